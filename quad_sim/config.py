@@ -1,0 +1,234 @@
+"""Loading ROS 2 parameter files and checking them against a schema.
+
+Every YAML file under ``config/`` is in ROS parameter format
+(``<node or /**>: {ros__parameters: {...}}``) so the nodes can take it with
+``--ros-args --params-file``; the offline tools read the same files through
+this module. The schema (:class:`Param`) is shared with the nodes, which turn
+it into parameter descriptors.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+import yaml
+
+
+class ConfigError(ValueError):
+    """A configuration file or value is wrong; the message says where and why."""
+
+
+@dataclass(frozen=True)
+class Param:
+    """One parameter: name (dotted), type, default, range and a description.
+
+    ``kind`` is one of ``float``, ``int``, ``bool``, ``str``, ``float[]``,
+    ``int[]``. ``length`` fixes an array's length; ``choices`` lists the
+    allowed strings; ``low``/``high`` bound numbers (and array elements).
+    A default of ``None`` means the parameter is required.
+    """
+
+    name: str
+    kind: str
+    default: Any
+    description: str
+    low: float | None = None
+    high: float | None = None
+    length: int | None = None
+    choices: tuple[str, ...] | None = None
+    low_open: bool = False
+
+    def expected(self) -> str:
+        """Human-readable statement of what a valid value looks like."""
+        base = {"float": "a number", "int": "an integer", "bool": "true or false",
+                "str": "a string", "float[]": "a list of numbers",
+                "int[]": "a list of integers"}[self.kind]
+        if self.length is not None:
+            base += f" of length {self.length}"
+        if self.choices:
+            base = "one of " + ", ".join(self.choices)
+        lo = "" if self.low is None else (f"> {self.low:g}" if self.low_open else f">= {self.low:g}")
+        hi = "" if self.high is None else f"<= {self.high:g}"
+        rng = " and ".join(x for x in (lo, hi) if x)
+        if rng:
+            base += (" with each element " if self.kind.endswith("[]") else " ") + rng
+        return base
+
+    def check(self, value: Any) -> Any:
+        """Return ``value`` coerced to the parameter's type, or raise ConfigError."""
+        def bad() -> ConfigError:
+            return ConfigError(f"parameter '{self.name}': expected {self.expected()}, got {value!r}")
+
+        if self.kind == "bool":
+            if not isinstance(value, bool):
+                raise bad()
+            return value
+        if self.kind == "str":
+            if not isinstance(value, str) or (self.choices and value not in self.choices):
+                raise bad()
+            return value
+        if self.kind in ("float", "int"):
+            items, scalar = [value], True
+        else:
+            if not isinstance(value, (list, tuple)):
+                raise bad()
+            items, scalar = list(value), False
+            if self.length is not None and len(items) != self.length:
+                raise bad()
+        out = []
+        for v in items:
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise bad()
+            if self.kind.startswith("int") and not float(v).is_integer():
+                raise bad()
+            if not math.isfinite(v):
+                raise bad()
+            if self.low is not None and (v < self.low or (self.low_open and v <= self.low)):
+                raise bad()
+            if self.high is not None and v > self.high:
+                raise bad()
+            out.append(int(v) if self.kind.startswith("int") else float(v))
+        return out[0] if scalar else out
+
+
+def _flatten(tree: Mapping, prefix: str = "") -> dict[str, Any]:
+    flat: dict[str, Any] = {}
+    for key, value in tree.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            flat.update(_flatten(value, name + "."))
+        else:
+            flat[name] = value
+    return flat
+
+
+def _key_lines(node: yaml.Node, prefix: str = "") -> dict[str, int]:
+    """Map dotted key -> 1-based line of every mapping key in a composed YAML tree."""
+    lines: dict[str, int] = {}
+    if isinstance(node, yaml.MappingNode):
+        for key_node, value_node in node.value:
+            name = f"{prefix}{key_node.value}"
+            lines[name] = key_node.start_mark.line + 1
+            lines.update(_key_lines(value_node, name + "."))
+    return lines
+
+
+@dataclass
+class ParamFile:
+    """The parameters one node takes from a ROS parameter file."""
+
+    path: Path
+    values: dict[str, Any]
+    lines: dict[str, int]
+
+    def where(self, name: str) -> str:
+        line = self.lines.get(name)
+        return f"{self.path}:{line}" if line else str(self.path)
+
+
+def read_param_file(path: str | Path, node_names: Iterable[str] = ()) -> ParamFile:
+    """Read the ``ros__parameters`` that apply to a node from a parameter file.
+
+    Sections for ``/**`` apply to every node; sections named after one of
+    ``node_names`` (with or without a leading slash or namespace) are merged
+    over them, later ones winning, as ``--params-file`` does.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read file: {exc.strerror}") from None
+    try:
+        tree = yaml.compose(text)
+        data = yaml.safe_load(text)
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        line = f":{mark.line + 1}" if mark else ""
+        raise ConfigError(f"{path}{line}: malformed YAML: {exc.problem or exc.context}") from None
+    if not isinstance(data, dict) or not data:
+        raise ConfigError(f"{path}: expected a ROS parameter file "
+                          "('<node name or /**>: {{ros__parameters: ...}}'), got no mapping")
+    wanted = {"/**"} | {n.strip("/").split("/")[-1] for n in node_names}
+    values: dict[str, Any] = {}
+    lines: dict[str, int] = {}
+    all_lines = _key_lines(tree)
+    found = False
+    for section, body in data.items():
+        short = section if section == "/**" else str(section).strip("/").split("/")[-1]
+        if short not in wanted:
+            continue
+        if not isinstance(body, dict) or "ros__parameters" not in body:
+            raise ConfigError(f"{path}:{all_lines.get(str(section), '?')}: section '{section}' "
+                              "has no 'ros__parameters' mapping")
+        params = body["ros__parameters"] or {}
+        if not isinstance(params, dict):
+            raise ConfigError(f"{path}: section '{section}': 'ros__parameters' must be a mapping")
+        found = True
+        prefix = f"{section}.ros__parameters."
+        for name, value in _flatten(params).items():
+            values[name] = value
+            lines[name] = all_lines.get(prefix + name, 0)
+    if not found:
+        raise ConfigError(f"{path}: no section for {sorted(wanted)} with 'ros__parameters'")
+    return ParamFile(path, values, lines)
+
+
+def validate(schema: Iterable[Param], values: Mapping[str, Any], where=lambda name: "",
+             prefix: str = "", allow_unknown: bool = False) -> dict[str, Any]:
+    """Check ``values`` against ``schema``; return every parameter, defaults filled.
+
+    ``prefix`` selects a group of keys (e.g. ``vehicle.``). Unknown keys are an
+    error (a typo would otherwise be silently ignored) unless ``allow_unknown``.
+    """
+    schema = list(schema)
+    known = {prefix + p.name for p in schema}
+    out: dict[str, Any] = {}
+    for p in schema:
+        key = prefix + p.name
+        loc = where(key)
+        loc = f"{loc}: " if loc else ""
+        if key not in values:
+            if p.default is None:
+                raise ConfigError(f"{loc}missing parameter '{key}': expected {p.expected()}")
+            out[p.name] = p.default
+            continue
+        try:
+            out[p.name] = p.check(values[key])
+        except ConfigError as exc:
+            raise ConfigError(f"{loc}{str(exc).replace(repr(p.name), repr(key), 1)}") from None
+    if not allow_unknown:
+        for key in values:
+            if key.startswith(prefix) and key not in known:
+                loc = where(key)
+                raise ConfigError(f"{loc + ': ' if loc else ''}unknown parameter '{key}' "
+                                  f"(known: {', '.join(sorted(known))})")
+    return out
+
+
+def package_share() -> Path:
+    """The folder holding ``config/``: the source tree, a colcon install or the venv."""
+    here = Path(__file__).resolve().parents[1]
+    if (here / "config" / "vehicles").is_dir() and (here / "package.xml").is_file():
+        return here
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        return Path(get_package_share_directory("quad_smc"))
+    except Exception:  # noqa: BLE001 - ament index absent or package not registered
+        pass
+    import sys
+    return Path(sys.prefix) / "share" / "quad_smc"
+
+
+def config_path(kind: str, name_or_path: str) -> Path:
+    """Resolve a shipped config by short name (``large``) or return a given path."""
+    candidate = Path(name_or_path)
+    if candidate.suffix in (".yaml", ".yml") or candidate.exists():
+        return candidate
+    shipped = package_share() / "config" / kind / f"{name_or_path}.yaml"
+    if not shipped.exists():
+        choices = sorted(p.stem for p in (package_share() / "config" / kind).glob("*.yaml"))
+        raise ConfigError(f"no {kind[:-1]} named '{name_or_path}' (shipped: {', '.join(choices)}; "
+                          "or give a path to a .yaml file)")
+    return shipped

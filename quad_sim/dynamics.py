@@ -1,0 +1,174 @@
+"""Rigid-body quadrotor plant: per-rotor lift and drag, rotor inertia, motor lag.
+
+State of one vehicle, a row of ``(N, 17)`` (batch first):
+
+====  ========  =============================================
+0:3   position  world ENU [m], z up, ground at z = 0
+3:6   velocity  world [m/s]
+6:10  attitude  unit quaternion (w, x, y, z), body FLU to world
+10:13 rates     body angular velocity p, q, r [rad/s]
+13:17 rotors    rotor speeds omega_i [rad/s]
+====  ========  =============================================
+
+The equations (``docs/plant.md``): rotor i gives lift ``k_i w_i^2`` along body z
+and drag torque ``alpha_i w_i^2`` against its spin; the body feels the
+reaction ``-d_i (alpha_i w_i^2 + J dw_i/dt)`` about z and the gyroscopic
+torque ``-J Omega_r (w x e_z)`` with ``Omega_r = sum d_i w_i``. Integration is
+fixed-step RK4 in a numba kernel that loops over the batch, so batch size 1
+costs a few microseconds and a thousand vehicles cost well under a millisecond.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .rotation import euler_to_quat
+from .vehicle import ROTORS, RotorSet, Vehicle
+
+STATE_SIZE = 13 + ROTORS
+POS, VEL, QUAT, RATE, ROTOR = slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13), slice(13, 17)
+
+
+@njit(cache=True)
+def _derivative(x, cmd, k, alpha, pos, spin, mass, inertia, J, tau_m, g, drag, h_force, ext, dx):
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    p, q, r = x[10], x[11], x[12]
+    # rotation matrix body -> world
+    r00 = 1 - 2 * (qy * qy + qz * qz); r01 = 2 * (qx * qy - qw * qz); r02 = 2 * (qx * qz + qw * qy)
+    r10 = 2 * (qx * qy + qw * qz); r11 = 1 - 2 * (qx * qx + qz * qz); r12 = 2 * (qy * qz - qw * qx)
+    r20 = 2 * (qx * qz - qw * qy); r21 = 2 * (qy * qz + qw * qx); r22 = 1 - 2 * (qx * qx + qy * qy)
+
+    thrust = 0.0; tx = 0.0; ty = 0.0; tz = 0.0; omega_r = 0.0; speed_sum = 0.0
+    for i in range(4):
+        w = x[13 + i]
+        wd = (cmd[i] - w) / tau_m if tau_m > 0.0 else 0.0
+        dx[13 + i] = wd
+        f = k[i] * w * w
+        thrust += f
+        tx += pos[i, 1] * f
+        ty -= pos[i, 0] * f
+        tz -= spin[i] * (alpha[i] * w * w + J * wd)   # reaction of drag and of spinning up
+        omega_r += spin[i] * w
+        speed_sum += abs(w)
+
+    vx, vy, vz = x[3], x[4], x[5]
+    bx = r00 * vx + r10 * vy + r20 * vz             # body-frame velocity for drag terms
+    by = r01 * vx + r11 * vy + r21 * vz
+    bz = r02 * vx + r12 * vy + r22 * vz
+    fx = -(drag[0] + h_force * speed_sum) * bx
+    fy = -(drag[1] + h_force * speed_sum) * by
+    fz = thrust - drag[2] * bz
+    dx[0] = vx; dx[1] = vy; dx[2] = vz
+    dx[3] = (r00 * fx + r01 * fy + r02 * fz + ext[0]) / mass
+    dx[4] = (r10 * fx + r11 * fy + r12 * fz + ext[1]) / mass
+    dx[5] = (r20 * fx + r21 * fy + r22 * fz + ext[2]) / mass - g
+
+    ix, iy, iz = inertia[0], inertia[1], inertia[2]
+    tx += -J * omega_r * q + ext[3]                 # gyroscopic: -J Omega_r (w x e_z)
+    ty += J * omega_r * p + ext[4]
+    tz += ext[5]
+    dx[10] = (tx - (iz - iy) * q * r) / ix          # Euler: I dw = tau - w x I w
+    dx[11] = (ty - (ix - iz) * r * p) / iy
+    dx[12] = (tz - (iy - ix) * p * q) / iz
+    dx[6] = 0.5 * (-qx * p - qy * q - qz * r)       # dq = q (x) (0, w) / 2
+    dx[7] = 0.5 * (qw * p + qy * r - qz * q)
+    dx[8] = 0.5 * (qw * q - qx * r + qz * p)
+    dx[9] = 0.5 * (qw * r + qx * q - qy * p)
+
+
+@njit(cache=True)
+def _rk4_batch(X, CMD, K, ALPHA, pos, spin, mass, inertia, J, tau_m, g, drag, h_force, EXT,
+               speed_max, dt, OUT, ACC):
+    n, m = X.shape
+    k1 = np.empty(m); k2 = np.empty(m); k3 = np.empty(m); k4 = np.empty(m)
+    xt = np.empty(m); cmd = np.empty(4); x0 = np.empty(m)
+    for b in range(n):
+        for i in range(4):
+            c = CMD[b, i]
+            if not c > 0.0:                          # also catches NaN: a NaN command stops the rotor
+                c = 0.0
+            cmd[i] = min(c, speed_max)
+        for j in range(m):
+            x0[j] = X[b, j]
+        if tau_m <= 0.0:
+            for i in range(4):
+                x0[13 + i] = cmd[i]
+        k_b = K[b]; a_b = ALPHA[b]; e_b = EXT[b]
+        _derivative(x0, cmd, k_b, a_b, pos, spin, mass, inertia, J, tau_m, g, drag, h_force, e_b, k1)
+        for j in range(m):
+            xt[j] = x0[j] + 0.5 * dt * k1[j]
+        _derivative(xt, cmd, k_b, a_b, pos, spin, mass, inertia, J, tau_m, g, drag, h_force, e_b, k2)
+        for j in range(m):
+            xt[j] = x0[j] + 0.5 * dt * k2[j]
+        _derivative(xt, cmd, k_b, a_b, pos, spin, mass, inertia, J, tau_m, g, drag, h_force, e_b, k3)
+        for j in range(m):
+            xt[j] = x0[j] + dt * k3[j]
+        _derivative(xt, cmd, k_b, a_b, pos, spin, mass, inertia, J, tau_m, g, drag, h_force, e_b, k4)
+        for j in range(m):
+            OUT[b, j] = x0[j] + dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+        norm = np.sqrt(OUT[b, 6] ** 2 + OUT[b, 7] ** 2 + OUT[b, 8] ** 2 + OUT[b, 9] ** 2)
+        for j in range(6, 10):
+            OUT[b, j] /= norm
+        # Ground contact: the plane z = 0 stops the vehicle; while pressed onto it
+        # (not climbing) it rests: no sliding, no rotation.
+        if OUT[b, 2] <= 0.0:
+            OUT[b, 2] = 0.0
+            if OUT[b, 5] <= 0.0:
+                for j in (3, 4, 5, 10, 11, 12):
+                    OUT[b, j] = 0.0
+        for j in range(3):
+            ACC[b, j] = (OUT[b, 3 + j] - x0[3 + j]) / dt
+
+
+class Plant:
+    """A batch of N quadrotors of one vehicle type, each with its own rotor truth.
+
+    ``step(state, command)`` advances ``(N, 17)`` states by ``dt`` with rotor
+    speed commands ``(N, 4)`` held constant over the step (zero-order hold).
+    """
+
+    def __init__(self, vehicle: Vehicle, rotors: RotorSet | None = None, batch: int = 1,
+                 dt: float = 1e-3, k: np.ndarray | None = None, alpha: np.ndarray | None = None):
+        rotors = rotors or vehicle.nominal
+        self.vehicle, self.batch, self.dt = vehicle, int(batch), float(dt)
+        self.k = np.ascontiguousarray(np.broadcast_to(rotors.k if k is None else k, (batch, ROTORS)), float)
+        self.alpha = np.ascontiguousarray(
+            np.broadcast_to(rotors.alpha if alpha is None else alpha, (batch, ROTORS)), float)
+        #: external force (world, N) and torque (body, N m) per vehicle, e.g. gusts
+        self.external_wrench = np.zeros((batch, 6))
+        #: world acceleration over the last step (for the accelerometer)
+        self.accel = np.zeros((batch, 3))
+        self._pos = np.ascontiguousarray(vehicle.positions, float)
+        self._spin = np.ascontiguousarray(vehicle.spin, float)
+        self._inertia = np.ascontiguousarray(vehicle.inertia, float)
+        self._drag = np.ascontiguousarray(vehicle.body_drag, float)
+
+    def initial_state(self, position=(0.0, 0.0, 0.0), euler=(0.0, 0.0, 0.0),
+                      rotor_speed=0.0, velocity=(0.0, 0.0, 0.0), rates=(0.0, 0.0, 0.0)) -> np.ndarray:
+        """States for the whole batch (each argument broadcasts over it)."""
+        x = np.zeros((self.batch, STATE_SIZE))
+        x[:, POS] = position
+        x[:, VEL] = velocity
+        x[:, QUAT] = euler_to_quat(np.broadcast_to(np.asarray(euler, float), (self.batch, 3)))
+        x[:, RATE] = rates
+        x[:, ROTOR] = rotor_speed
+        return x
+
+    def step(self, state: np.ndarray, command: np.ndarray, dt: float | None = None,
+             out: np.ndarray | None = None) -> np.ndarray:
+        """Advance by one step; returns the new state (``out`` when given, may be ``state``)."""
+        if out is None:
+            out = np.empty_like(state)
+        v = self.vehicle
+        _rk4_batch(state, command, self.k, self.alpha, self._pos, self._spin, v.mass, self._inertia,
+                   v.rotor_inertia, v.motor_time_constant, v.gravity, self._drag, v.h_force,
+                   self.external_wrench, v.rotor_speed_max, self.dt if dt is None else dt, out, self.accel)
+        return out
+
+    # Quantities the model predicts, used by tests, sensors and docs.
+    def wrench(self, state: np.ndarray) -> np.ndarray:
+        """Thrust and body torques (T, tau_x, tau_y, tau_z) of the rotors at steady speed, (N, 4)."""
+        w2 = state[:, ROTOR] ** 2
+        f = self.k * w2
+        return np.stack([f.sum(1), f @ self._pos[:, 1], -(f @ self._pos[:, 0]),
+                         -(self.alpha * w2) @ self._spin], axis=1)

@@ -1,0 +1,158 @@
+"""``quad-smc``: the command-line front end of the offline tools.
+
+Subcommands: ``compare`` (the paper's simulation studies) and ``demo`` (one
+offline closed-loop flight with a printed summary). User errors (a bad file,
+a value out of range) print one line naming the problem and exit with 2.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from quad_sim.config import ConfigError
+
+EXAMPLES = """examples:
+  quad-smc compare rotors                      # paper Fig. 10 on the large quadrotor
+  quad-smc compare controllers --vehicle small --out results/
+  quad-smc compare montecarlo --draws 200 --json
+  quad-smc demo --controller smc               # one offline flight, summary printed
+"""
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--vehicle", default="large", metavar="large|small|PATH",
+                   help="vehicle file: a shipped name or a path (default: large)")
+    p.add_argument("--gains", metavar="large|small|PATH",
+                   help="controller gains file (default: the one named like the vehicle)")
+    p.add_argument("--model", metavar="PATH",
+                   help="rotor coefficients the controller assumes (identified YAML); default nominal")
+    p.add_argument("--duration", type=float, default=30.0, help="flight time [s] (default: 30)")
+    p.add_argument("--seed", type=int, default=0, help="random seed; same seed, same result (default: 0)")
+    p.add_argument("--json", action="store_true", help="print the results as one JSON object, nothing else")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="quad-smc", description="Sliding-mode quadrotor control with offset cancellation: offline tools.",
+        epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    from .compare import SCENARIOS
+    cmp_ = sub.add_parser("compare", help="reproduce the paper's simulation studies offline",
+                          description="Run one of the paper's simulation studies offline and report the "
+                                      "steady-state errors (window: 5 s to the end).",
+                          epilog="scenarios:\n  rotors       conventional SMC, identical vs nonidentical rotors "
+                                 "(Fig. 10)\n  controllers  pid, smc, adaptive_smc, smc_oc on nonidentical rotors "
+                                 "(Fig. 11)\n  filter       with and without the low-pass filter (Fig. 12)\n"
+                                 "  gains        influence of lambda, M and C (Fig. 9)\n  montecarlo   random "
+                                 "rotor sets (+-5 %) through the batched core",
+                          formatter_class=argparse.RawDescriptionHelpFormatter)
+    cmp_.add_argument("scenario", choices=SCENARIOS, metavar="SCENARIO", help=", ".join(SCENARIOS))
+    _common(cmp_)
+    cmp_.add_argument("--draws", type=int, default=200, help="montecarlo: number of rotor sets (default: 200)")
+    cmp_.add_argument("--out", type=Path, metavar="DIR", help="write PNG figures and results.md / results.csv")
+    cmp_.set_defaults(func=cmd_compare)
+
+    demo = sub.add_parser("demo", help="fly once offline and print a summary")
+    _common(demo)
+    demo.add_argument("--controller", default="smc_oc", choices=("pid", "smc", "adaptive_smc", "smc_oc"))
+    demo.add_argument("--rotors", default="nonidentical", help="rotor set of the vehicle file (default: nonidentical)")
+    demo.set_defaults(func=cmd_demo)
+    return parser
+
+
+def _base_scenario(args, law: str = "smc_oc"):
+    from quad_sim.sensors import load_sensor_config
+    from quad_sim.vehicle import load_vehicle
+
+    from .gains import load_gains
+    from .identification import load_rotor_model
+    from .simulation import Scenario
+
+    vehicle = load_vehicle(args.vehicle)
+    gains = load_gains(args.gains or (vehicle.name if not Path(args.vehicle).suffix else args.vehicle))
+    model = load_rotor_model(args.model) if args.model else None
+    if args.duration <= 5.0 or args.duration > 3600:
+        raise ConfigError(f"--duration: expected more than 5 s (the steady window starts at 5 s) and at most "
+                          f"3600 s, got {args.duration:g}")
+    return Scenario(vehicle, gains, law, model=model, sensors=load_sensor_config(), duration=args.duration,
+                    seed=args.seed)
+
+
+def cmd_compare(args) -> int:
+    from . import compare
+
+    base = _base_scenario(args)
+    started = time.perf_counter()
+    if args.scenario == "montecarlo":
+        if not 1 <= args.draws <= 100000:
+            raise ConfigError(f"--draws: expected 1 to 100000, got {args.draws}")
+        rows = compare.monte_carlo(base, args.draws)
+        table_rows, figure = rows, (lambda out: compare.plot_monte_carlo(base.vehicle, rows, out))
+        columns = ["controller", "draws", "abs_offset_median_deg", "abs_offset_p99_deg", "abs_offset_max_deg",
+                   "share_within_0_1_deg", "alt_mean_m", "chattering", "stable_share"]
+    else:
+        cases, outcomes = compare.run_scenario(args.scenario, base, record=args.out is not None)
+        table_rows = compare.results_rows(cases, outcomes)
+        figure = lambda out: compare.plot_scenario(args.scenario, base.vehicle, cases, outcomes, out)  # noqa: E731
+        columns = compare.SUMMARY_COLUMNS
+    wall = time.perf_counter() - started
+    public = [{k: v for k, v in r.items() if not k.startswith("_")} for r in table_rows]
+    if args.out:
+        args.out.mkdir(parents=True, exist_ok=True)
+        figure(args.out)
+        (args.out / f"{args.scenario}_{base.vehicle.name}.md").write_text(compare.markdown_table(public, columns))
+        (args.out / f"{args.scenario}_{base.vehicle.name}.csv").write_text(compare.csv_table(public))
+    if args.json:
+        print(json.dumps({"scenario": args.scenario, "vehicle": base.vehicle.name, "seed": args.seed,
+                          "duration_s": args.duration, "wall_time_s": wall, "results": public}))
+    else:
+        print(f"{args.scenario} on the {base.vehicle.name} quadrotor, {args.duration:g} s, seed {args.seed} "
+              f"({wall:.1f} s wall)")
+        print(compare.markdown_table(public, columns), end="")
+        if args.out:
+            print(f"figures and tables written to {args.out}/")
+    return 0
+
+
+def cmd_demo(args) -> int:
+    from .simulation import run
+
+    scn = _base_scenario(args, args.controller)
+    scn = scn.with_(truth=scn.vehicle.rotor_set(args.rotors))
+    started = time.perf_counter()
+    r = run(scn).results[0]
+    wall = time.perf_counter() - started
+    summary = {"vehicle": scn.vehicle.name, "controller": args.controller, "rotors": args.rotors,
+               "duration_s": args.duration, "real_time_factor": args.duration / wall, **r}
+    if args.json:
+        print(json.dumps(summary))
+        return 0 if r["stable"] else 1
+    print(f"Offline flight: {scn.vehicle.name} quadrotor, {args.rotors} rotors, controller {args.controller}, "
+          f"hover at 1.0 m for {args.duration:g} s (seed {args.seed})")
+    print(f"  steady-state mean error  roll {r['roll_mean_deg']:+.3f} deg   pitch {r['pitch_mean_deg']:+.3f} deg"
+          f"   yaw {r['yaw_mean_deg']:+.3f} deg   altitude {r['alt_mean_m']:+.4f} m")
+    print(f"  RMS error                roll {r['roll_rms_deg']:.3f} deg   pitch {r['pitch_rms_deg']:.3f} deg")
+    print(f"  altitude settled after {r['settling_s']:.2f} s; chattering {r['chattering']:.3f} rad/s per step;"
+          f" {'stable' if r['stable'] else 'UNSTABLE'}; {summary['real_time_factor']:.1f}x real time")
+    return 0 if r["stable"] else 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ConfigError as exc:
+        print(f"quad-smc: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("quad-smc: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

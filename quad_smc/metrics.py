@@ -1,0 +1,62 @@
+"""Flight metrics, accumulated sample by sample so a batch of 1000 needs no trace.
+
+Errors are ``reference - true value`` of roll, pitch, yaw [deg] and altitude
+[m], taken over the steady window (``steady_from`` to the end). Chattering is
+the mean absolute change of the rotor-speed commands per control step [rad/s]
+over the same window. Settling time is when the altitude last left a band of
+5 % of the altitude step (at least 2 cm) around its setpoint. A run is stable
+when no roll or pitch exceeded ``max_angle_deg`` and nothing became non-finite.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+KEYS = ("roll", "pitch", "yaw", "alt")
+
+
+class FlightMetrics:
+    def __init__(self, batch: int, steady_from: float = 5.0, max_angle_deg: float = 30.0,
+                 settle_band: np.ndarray | float = 0.02):
+        self.steady_from, self.max_angle = steady_from, np.radians(max_angle_deg)
+        self.n = 0
+        self.sum = np.zeros((batch, 4))
+        self.sum_sq = np.zeros((batch, 4))
+        self.chatter_sum = np.zeros(batch)
+        self.chatter_n = 0
+        self.prev_cmd: np.ndarray | None = None
+        self.stable = np.ones(batch, dtype=bool)
+        self.settle_band = np.broadcast_to(np.asarray(settle_band, float), (batch,))
+        self.last_outside = np.zeros(batch)
+
+    def update(self, t: float, error: np.ndarray, command: np.ndarray) -> None:
+        """``error`` (N, 4): roll, pitch, yaw [rad], altitude [m]; ``command`` (N, 4) rad/s."""
+        self.stable &= np.isfinite(error).all(axis=1) & (np.abs(error[:, :2]) <= self.max_angle).all(axis=1)
+        self.last_outside = np.where(np.abs(error[:, 3]) > self.settle_band, t, self.last_outside)
+        if t >= self.steady_from:
+            self.n += 1
+            self.sum += error
+            self.sum_sq += error * error
+            if self.prev_cmd is not None:
+                self.chatter_sum += np.abs(command - self.prev_cmd).mean(axis=1)
+                self.chatter_n += 1
+        self.prev_cmd = command.copy()
+
+    def results(self) -> list[dict]:
+        n = max(self.n, 1)
+        mean, ms = self.sum / n, self.sum_sq / n
+        std = np.sqrt(np.maximum(ms - mean ** 2, 0.0))
+        rms = np.sqrt(ms)
+        scale = np.array([np.degrees(1.0)] * 3 + [1.0])
+        out = []
+        for b in range(mean.shape[0]):
+            row = {}
+            for j, key in enumerate(KEYS):
+                unit = "m" if key == "alt" else "deg"
+                row[f"{key}_mean_{unit}"] = float(mean[b, j] * scale[j])
+                row[f"{key}_std_{unit}"] = float(std[b, j] * scale[j])
+                row[f"{key}_rms_{unit}"] = float(rms[b, j] * scale[j])
+            row["chattering"] = float(self.chatter_sum[b] / max(self.chatter_n, 1))
+            row["settling_s"] = float(self.last_outside[b])
+            row["stable"] = bool(self.stable[b])
+            out.append(row)
+        return out

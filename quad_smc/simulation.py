@@ -1,0 +1,105 @@
+"""Closed-loop flight in one process: plant, sensors, estimator, controller.
+
+The loop runs at the same rates as the ROS graph (physics 1 kHz, IMU and
+control 500 Hz, sonar 50 Hz) with a zero-order hold on the command, so an
+offline run and a ROS run of the same scenario agree. It is batch-first: one
+call flies N vehicles, each with its own rotor truth.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from quad_sim.dynamics import POS, QUAT, Plant
+from quad_sim.rotation import quat_to_euler, wrap_angle
+from quad_sim.sensors import SensorConfig, Sensors
+from quad_sim.vehicle import RotorSet, Vehicle
+
+from .controller import FlightController
+from .metrics import FlightMetrics
+
+
+@dataclass
+class Scenario:
+    vehicle: Vehicle
+    gains: dict
+    law: str
+    truth: RotorSet | None = None           # the plant's rotors (default: the nominal ones)
+    truth_k: np.ndarray | None = None       # (N, 4) per-vehicle truth, overrides ``truth``
+    truth_alpha: np.ndarray | None = None
+    model: RotorSet | None = None           # the controller's rotor model (default: nominal)
+    sensors: SensorConfig = field(default_factory=SensorConfig)
+    batch: int = 1
+    duration: float = 30.0
+    seed: int = 0
+    physics_rate: float = 1000.0
+    setpoint: tuple = (0.0, 0.0, 0.0, 1.0)  # roll, pitch, yaw [rad], altitude [m]
+    initial_euler: tuple = (0.0, 0.0, 0.0)
+    initial_altitude: float = 0.0           # 0 = standing on the ground
+    steady_from: float = 5.0
+
+    def with_(self, **changes) -> "Scenario":
+        return replace(self, **changes)
+
+
+@dataclass
+class Trace:
+    """Time series at the control rate of vehicle 0 (or all, for small batches)."""
+
+    t: np.ndarray
+    euler: np.ndarray          # (steps, N, 3) true roll, pitch, yaw [rad]
+    altitude: np.ndarray       # (steps, N)
+    measured_euler: np.ndarray  # (steps, N, 3) what the controller used
+    command: np.ndarray        # (steps, N, 4)
+    integral: np.ndarray | None  # (steps, N, 4) offset-cancellation term, when the law has one
+
+
+@dataclass
+class Outcome:
+    results: list[dict]
+    trace: Trace | None
+    controller: FlightController
+
+
+def run(scn: Scenario, record: bool = False) -> Outcome:
+    v, n = scn.vehicle, scn.batch
+    rng = np.random.default_rng(scn.seed)
+    plant = Plant(v, scn.truth or v.nominal, batch=n, dt=1.0 / scn.physics_rate,
+                  k=scn.truth_k, alpha=scn.truth_alpha)
+    sensors = Sensors(scn.sensors, v.gravity, rng)
+    ctrl = FlightController(v, scn.gains, scn.law, batch=n, rate=scn.sensors.imu_rate, model=scn.model)
+    est = ctrl.new_estimator(scn.gains, scn.sensors.imu_rate, scn.sensors.sonar_min_range)
+    x = plant.initial_state(position=(0.0, 0.0, scn.initial_altitude), euler=scn.initial_euler)
+    est.altitude[:] = scn.initial_altitude
+    ref = np.broadcast_to(np.asarray(scn.setpoint, float), (n, 4)).copy()
+    step = scn.setpoint[3] - scn.initial_altitude
+    metrics = FlightMetrics(n, scn.steady_from, settle_band=max(0.05 * abs(step), 0.02))
+
+    imu_every = int(round(scn.physics_rate / scn.sensors.imu_rate))
+    sonar_every = int(round(scn.physics_rate / scn.sensors.sonar_rate))
+    steps = int(round(scn.duration * scn.physics_rate))
+    cmd = np.zeros((n, 4))
+    rows = []
+    for i in range(steps):
+        if i % imu_every == 0:
+            t = i / scn.physics_rate
+            if i % sonar_every == 0:
+                est.sonar_update(t, sensors.sonar(x), 1.0 / scn.sensors.sonar_rate)
+            est.imu_update(*sensors.imu(x, plant.accel))
+            cmd = ctrl.update(t, est, ref)
+            true_euler = quat_to_euler(x[:, QUAT])
+            error = ref - np.column_stack([true_euler, x[:, POS][:, 2]])
+            error[:, 2] = wrap_angle(error[:, 2])
+            metrics.update(t, error, cmd)
+            if record:
+                integ = ctrl.integral
+                rows.append((t, true_euler, x[:, 2].copy(), est.euler.copy(), cmd.copy(),
+                             None if integ is None else integ.copy()))
+        x = plant.step(x, cmd, out=x)
+    trace = None
+    if record:
+        t, e, z, me, c, integ = zip(*rows)
+        trace = Trace(np.array(t), np.array(e), np.array(z), np.array(me), np.array(c),
+                      None if integ[0] is None else np.array(integ))
+    return Outcome(metrics.results(), trace, ctrl)

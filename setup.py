@@ -1,0 +1,40 @@
+"""ament_python package quad_smc: builds with colcon on ROS 2 Jazzy and with pip in a venv."""
+from glob import glob
+import os
+
+from setuptools import find_packages, setup
+
+PACKAGE = "quad_smc"
+
+
+def tree(folder):
+    """data_files entries installing every file under folder to share/quad_smc/folder."""
+    entries = {}
+    for path in glob(os.path.join(folder, "**", "*"), recursive=True):
+        if os.path.isfile(path):
+            entries.setdefault(os.path.join("share", PACKAGE, os.path.dirname(path)), []).append(path)
+    return sorted(entries.items())
+
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(include=["quad_sim", "quad_sim.*", "quad_smc", "quad_smc.*"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
+        ("share/" + PACKAGE, ["package.xml"]),
+        *tree("config"),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="quad_smc developers",
+    maintainer_email="quad-smc@example.com",
+    description="Sliding-mode quadrotor flight stack with offset cancellation for nonidentical rotors",
+    license="Apache-2.0",
+    tests_require=["pytest"],
+    entry_points={
+        "console_scripts": [
+            "quad-smc = quad_smc.cli:main",
+        ],
+    },
+)
