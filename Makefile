@@ -1,28 +1,39 @@
 # Two commands on a machine with only Python 3.11:  make test  /  make demo
-# Both create .venv when it is missing and install the pinned dependencies.
+# Both create .venv when it is missing, install the pinned dependencies, and
+# (re)install this package whenever its sources or config change.
 PYTHON ?= $(shell command -v python3.11 2>/dev/null || command -v python3)
 VENV   ?= .venv
 BIN    := $(VENV)/bin
-STAMP  := $(VENV)/.installed-stamp
+PIP    := $(BIN)/python -m pip --disable-pip-version-check
+DEPS   := $(VENV)/.deps-stamp
+PKG    := $(VENV)/.package-stamp
+SOURCES := setup.py setup.cfg package.xml $(shell find quad_sim quad_smc config launch resource -type f \
+             ! -path '*__pycache__*' ! -name '*.nb[ic]' 2>/dev/null)
 PYTEST_ARGS ?=
 
 .PHONY: install test demo bench clean
 
-install: $(STAMP)
+install: $(PKG)
 
-$(STAMP): requirements.txt setup.py setup.cfg package.xml
+$(DEPS): requirements.txt
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r requirements.txt
-	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
-	@touch $(STAMP)
+	$(PIP) install --quiet -r requirements.txt
+	@touch $@
 
-test: $(STAMP)
+# A regular (not editable) install: pip then puts the console scripts on the
+# venv's PATH, while colcon honours setup.cfg and puts them in lib/quad_smc.
+$(PKG): $(DEPS) $(SOURCES)
+	$(PIP) install --quiet --no-deps --no-build-isolation --force-reinstall .
+	@rm -rf build quad_smc.egg-info
+	@touch $@
+
+test: $(PKG)
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
-demo: $(STAMP)
+demo: $(PKG)
 	$(BIN)/quad-smc demo
 
-bench: $(STAMP)
+bench: $(PKG)
 	$(BIN)/python bench/plant_speed.py
 
 clean:

@@ -1,41 +1,66 @@
 """Batch rotation helpers. Quaternions are (w, x, y, z), body to world (FLU to ENU).
 
-Euler angles are roll, pitch, yaw in the ZYX convention (REP-103).
+Euler angles are roll, pitch, yaw in the ZYX convention (REP-103). The
+kernels loop over the batch in numba: these helpers run several times per
+control step, and for one vehicle numpy's per-call overhead would dominate.
 """
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def _quat_to_euler(q, out):
+    for i in range(q.shape[0]):
+        w, x, y, z = q[i, 0], q[i, 1], q[i, 2], q[i, 3]
+        out[i, 0] = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+        out[i, 1] = np.arcsin(min(1.0, max(-1.0, 2.0 * (w * y - z * x))))
+        out[i, 2] = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+@njit(cache=True)
+def _euler_to_quat(e, out):
+    for i in range(e.shape[0]):
+        cr, sr = np.cos(e[i, 0] / 2), np.sin(e[i, 0] / 2)
+        cp, sp = np.cos(e[i, 1] / 2), np.sin(e[i, 1] / 2)
+        cy, sy = np.cos(e[i, 2] / 2), np.sin(e[i, 2] / 2)
+        out[i, 0] = cr * cp * cy + sr * sp * sy
+        out[i, 1] = sr * cp * cy - cr * sp * sy
+        out[i, 2] = cr * sp * cy + sr * cp * sy
+        out[i, 3] = cr * cp * sy - sr * sp * cy
+
+
+@njit(cache=True)
+def _quat_to_matrix(q, out):
+    for i in range(q.shape[0]):
+        w, x, y, z = q[i, 0], q[i, 1], q[i, 2], q[i, 3]
+        out[i, 0, 0] = 1 - 2 * (y * y + z * z); out[i, 0, 1] = 2 * (x * y - w * z); out[i, 0, 2] = 2 * (x * z + w * y)
+        out[i, 1, 0] = 2 * (x * y + w * z); out[i, 1, 1] = 1 - 2 * (x * x + z * z); out[i, 1, 2] = 2 * (y * z - w * x)
+        out[i, 2, 0] = 2 * (x * z - w * y); out[i, 2, 1] = 2 * (y * z + w * x); out[i, 2, 2] = 1 - 2 * (x * x + y * y)
+
+
+def _batch(fn, a, width_in, out_shape):
+    a = np.asarray(a, dtype=float)
+    flat = np.ascontiguousarray(a.reshape(-1, width_in))
+    out = np.empty((flat.shape[0],) + out_shape)
+    fn(flat, out)
+    return out.reshape(a.shape[:-1] + out_shape)
 
 
 def quat_to_euler(q: np.ndarray) -> np.ndarray:
     """(..., 4) quaternions -> (..., 3) roll, pitch, yaw [rad]."""
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
-    yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return np.stack([roll, pitch, yaw], axis=-1)
+    return _batch(_quat_to_euler, q, 4, (3,))
 
 
 def euler_to_quat(euler: np.ndarray) -> np.ndarray:
     """(..., 3) roll, pitch, yaw [rad] -> (..., 4) quaternions."""
-    e = np.asarray(euler, dtype=float)
-    cr, sr = np.cos(e[..., 0] / 2), np.sin(e[..., 0] / 2)
-    cp, sp = np.cos(e[..., 1] / 2), np.sin(e[..., 1] / 2)
-    cy, sy = np.cos(e[..., 2] / 2), np.sin(e[..., 2] / 2)
-    return np.stack([cr * cp * cy + sr * sp * sy,
-                     sr * cp * cy - cr * sp * sy,
-                     cr * sp * cy + sr * cp * sy,
-                     cr * cp * sy - sr * sp * cy], axis=-1)
+    return _batch(_euler_to_quat, euler, 3, (4,))
 
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     """(..., 4) quaternions -> (..., 3, 3) rotation matrices (body to world)."""
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1),
-    ], axis=-2)
+    return _batch(_quat_to_matrix, q, 4, (3, 3))
 
 
 def euler_rates(euler: np.ndarray, body_rates: np.ndarray) -> np.ndarray:

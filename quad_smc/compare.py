@@ -151,11 +151,13 @@ def plot_scenario(name: str, vehicle: Vehicle, cases: list[Case], outcomes: list
         for c, o in zip(cases, outcomes):
             if c.group == group:
                 tr = o.trace
-                ax.plot(tr.t, np.degrees(tr.euler[:, 0, 0]), lw=1.0,
+                # The filter acts on what the controller reads, so that is what its figure shows.
+                roll = tr.measured_euler if name == "filter" else tr.euler
+                ax.plot(tr.t, np.degrees(roll[:, 0, 0]), lw=1.0,
                         label=f"{c.label}: mean error {o.results[0]['roll_mean_deg']:+.3f} deg")
         ax.axhline(np.degrees(cases[0].scenario.setpoint[0]), color="k", ls="--", lw=1.0, label="setpoint")
         ax.axvspan(0, cases[0].scenario.steady_from, color="0.9", zorder=0)
-        ax.set_ylabel("roll angle [deg]")
+        ax.set_ylabel("measured roll [deg]" if name == "filter" else "roll angle [deg]")
         ax.set_title(group if len(groups) > 1 else "", fontsize=9)
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8, loc="best")

@@ -1,0 +1,160 @@
+"""Mixer, filter and the four control laws on the plant."""
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from quad_sim.dynamics import Plant
+from quad_sim.sensors import SensorConfig
+from quad_sim.vehicle import RotorSet, load_vehicle, rotor_positions
+from quad_smc.filters import LowPass
+from quad_smc.gains import load_gains
+from quad_smc.laws import CONTROLLERS
+from quad_smc.mixer import Mixer
+from quad_smc.simulation import Scenario, run
+
+
+@pytest.fixture(scope="module")
+def large():
+    return load_vehicle("large")
+
+
+@pytest.fixture(scope="module")
+def gains():
+    return load_gains("large")
+
+
+# ------------------------------------------------------------------ mixer
+
+def layouts(large):
+    asym = replace(large, frame="custom", positions=rotor_positions("custom", 0.25, (10.0, 100.0, 170.0, 280.0)))
+    return [large, load_vehicle("small"), asym]
+
+
+@pytest.mark.parametrize("which", [0, 1, 2], ids=["plus", "x", "asymmetric"])
+def test_mixer_inverts_layout_exactly(large, which):
+    v = layouts(large)[which]
+    model = RotorSet(v.nominal.k * [1.02, 0.97, 1.01, 0.99], v.nominal.alpha * [0.98, 1.03, 1.0, 1.01])
+    mixer = Mixer(v, model)
+    hover = v.mass * v.gravity
+    wrench = np.array([[hover, 0.05, -0.04, 0.01], [hover * 1.2, -0.02, 0.03, -0.005]])
+    speeds, saturated = mixer.mix(wrench)
+    assert not saturated.any()
+    # The plant with the same coefficients produces exactly the requested wrench.
+    plant = Plant(v, model, batch=2)
+    x = plant.initial_state(rotor_speed=speeds)
+    assert np.allclose(plant.wrench(x), wrench, rtol=1e-10, atol=1e-12)
+
+
+def test_mixer_saturation_keeps_thrust_then_roll_pitch_then_yaw(large):
+    mixer = Mixer(large)
+    hover = large.mass * large.gravity
+    # A yaw demand beyond reach: thrust and roll kept exactly, yaw cut.
+    speeds, sat = mixer.mix(np.array([[hover, 0.2, 0.0, 5.0]]))
+    got = mixer.wrench(speeds)[0]
+    assert sat[0] and got[0] == pytest.approx(hover) and got[1] == pytest.approx(0.2)
+    assert 0 < got[3] < 5.0
+    # A roll/pitch demand beyond reach: thrust kept, direction of (tau_x, tau_y) kept, yaw gets what is left.
+    speeds, sat = mixer.mix(np.array([[hover, 30.0, 10.0, 0.1]]))
+    got = mixer.wrench(speeds)[0]
+    assert sat[0] and got[0] == pytest.approx(hover)
+    assert got[1] / got[2] == pytest.approx(3.0) and got[1] < 30.0
+    assert 0.0 <= got[3] < 0.1
+    # Thrust beyond the rotors: clipped to the maximum, every rotor within its limits.
+    speeds, sat = mixer.mix(np.array([[1e3, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]]))
+    assert sat.all()
+    assert np.allclose(speeds[0], large.rotor_speed_max) and np.allclose(speeds[1], large.rotor_speed_min)
+
+
+# ------------------------------------------------------------------ filter
+
+@pytest.mark.parametrize("order", [1, 2])
+@pytest.mark.parametrize("cutoff", [10.0, 25.0, 60.0])
+def test_filter_minus_3db_point_within_5_percent_of_cutoff(order, cutoff):
+    fs = 500.0
+    t = np.arange(int(fs * 4)) / fs
+
+    def measured_gain(f):
+        lp = LowPass(cutoff, fs, order, (1,))
+        lp.reset(np.zeros(1))
+        y = np.array([lp(np.array([np.sin(2 * np.pi * f * ti)]))[0] for ti in t])
+        tail = int(len(t) / 2)
+        return np.sqrt(2) * np.sqrt(np.mean(y[tail:] ** 2))
+
+    lo, hi = 0.3 * cutoff, min(3 * cutoff, 0.49 * fs)
+    for _ in range(30):                       # bisection on the measured -3 dB crossing
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if measured_gain(mid) > 1 / np.sqrt(2) else (lo, mid)
+    assert abs(0.5 * (lo + hi) / cutoff - 1) < 0.05
+
+
+# ------------------------------------------------------------------ closed loop
+
+def hover_scenario(v, g, law, rotors, **kw):
+    return Scenario(v, g, law, truth=v.rotor_set(rotors), initial_altitude=1.0, **kw)
+
+
+@pytest.mark.parametrize("law", CONTROLLERS)
+def test_each_controller_recovers_from_15_deg_roll(large, gains, law):
+    scn = hover_scenario(large, gains, law, "identical", duration=8.0, initial_euler=(np.radians(15), 0, 0))
+    out = run(scn, record=True)
+    roll = np.degrees(out.trace.euler[:, 0, 0])
+    t = out.trace.t
+    assert out.results[0]["stable"]
+    assert np.abs(roll[t > 3.0]).max() < 1.0
+    assert abs(out.results[0]["alt_mean_m"]) < 0.05
+
+
+def mismatch_torque_per_inertia(v, gains):
+    """Roll/pitch disturbance d/I when the nominal mixer commands hover on the nonidentical rotors."""
+    speeds, _ = Mixer(v).mix(np.array([[v.mass * v.gravity, 0.0, 0.0, 0.0]]))
+    plant = Plant(v, v.rotor_set("nonidentical"))
+    actual = plant.wrench(plant.initial_state(rotor_speed=speeds))[0]
+    return actual[1:3] / v.inertia[:2]
+
+
+def test_smc_steady_offset_matches_boundary_layer_prediction(large, gains):
+    d = mismatch_torque_per_inertia(large, gains)
+    lam, M, phi = (np.array(gains[f"gains.smc.{k}"][:2]) for k in ("lambda", "M", "boundary_layer"))
+    predicted_deg = np.degrees(phi * d / (lam * M))           # roll, pitch of the vehicle
+    scn = hover_scenario(large, gains, "smc", "nonidentical", sensors=SensorConfig().noiseless())
+    r = run(scn).results[0]
+    measured_deg = -np.array([r["roll_mean_deg"], r["pitch_mean_deg"]])   # error = 0 - angle
+    assert np.all(np.abs(predicted_deg) > 1.0)
+    assert np.allclose(measured_deg, predicted_deg, rtol=0.3)
+
+
+def test_offset_cancellation_integral_converges_to_mismatch(large, gains):
+    d = mismatch_torque_per_inertia(large, gains)
+    scn = hover_scenario(large, gains, "smc_oc", "nonidentical", duration=20.0)
+    out = run(scn, record=True)
+    tail = out.trace.t > 12.0
+    integral = out.trace.integral[tail, 0, :2].mean(axis=0)      # C int(e) for roll, pitch [rad/s^2]
+    assert np.allclose(integral, -d, rtol=0.1)
+    assert abs(out.results[0]["roll_mean_deg"]) < 0.1 and abs(out.results[0]["pitch_mean_deg"]) < 0.1
+
+
+def roll_rms_after(out, t0, t1=np.inf):
+    t = out.trace.t
+    roll = np.degrees(out.trace.euler[(t > t0) & (t < t1), 0, 0])
+    return float(np.sqrt(np.mean(roll ** 2)))
+
+
+def test_too_large_C_destabilises_the_linear_loop_and_anti_windup_bounds_it(large, gains):
+    lam, M, phi = (gains[f"gains.smc.{k}"][0] for k in ("lambda", "M", "boundary_layer"))
+    K = M / phi
+    # Inside the boundary layer the error obeys e''' + (lambda + K) e'' + K lambda e' + C e = 0:
+    # stable iff C < (lambda + K) K lambda (Routh).
+    limit = (lam + K) * K * lam
+    assert gains["gains.smc_oc.C"][0] < 0.25 * limit
+    runs = {}
+    for factor in (1.0, 12.0):
+        g = dict(gains)
+        g["gains.smc_oc.C"] = [c * factor for c in g["gains.smc_oc.C"][:2]] + g["gains.smc_oc.C"][2:]
+        assert (g["gains.smc_oc.C"][0] > limit) == (factor > 1)
+        runs[factor] = run(hover_scenario(large, g, "smc_oc", "nonidentical", duration=10.0,
+                                          initial_euler=(np.radians(5), 0, 0)), record=True)
+    calm, shaky = runs[1.0], runs[12.0]
+    assert roll_rms_after(shaky, 5.0) > 10 * roll_rms_after(calm, 5.0)
+    assert roll_rms_after(shaky, 8.0) > 0.5 * roll_rms_after(shaky, 5.0, 7.0)   # sustained, not decaying
+    assert shaky.results[0]["stable"]          # bounded by the integral clamp: a limit cycle, no divergence
