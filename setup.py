@@ -24,6 +24,7 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
         *tree("config"),
+        *tree("launch"),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -35,6 +36,9 @@ setup(
     entry_points={
         "console_scripts": [
             "quad-smc = quad_smc.cli:main",
+            "simulator = quad_smc.nodes.simulator:main",
+            "attitude_controller = quad_smc.nodes.attitude_controller:main",
+            "position_tracker = quad_smc.nodes.position_tracker:main",
         ],
     },
 )

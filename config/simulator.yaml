@@ -1,8 +1,17 @@
 # Simulator settings. Sensor figures: the paper gives only the angle noise
 # (zero-mean Gaussian, variance 0.34 deg^2, applied to the gyro as deg^2/s^2
 # too); the rest are typical of MEMS IMUs, ultrasonic rangers and motion capture.
-simulator:
+/**/simulator:
   ros__parameters:
+    vehicle: large                    # config/vehicles/<name>.yaml, or a path
+    rotor_set: nonidentical           # the plant's truth: identical | nonidentical
+    seed: 0
+    physics_rate: 1000.0              # Hz, RK4
+    lockstep: true                    # wait for the command answering each IMU sample
+    lockstep_timeout: 0.5             # s of wall time
+    real_time_factor: 1.0             # pace when not in lockstep
+    command_timeout: 0.1              # s without a command -> motors off
+    initial_position: [0.0, 0.0, 0.0] # on the ground
     sensors:
       imu_rate: 500.0                 # Hz
       sonar_rate: 50.0                # Hz

@@ -25,7 +25,7 @@ class Param:
     """One parameter: name (dotted), type, default, range and a description.
 
     ``kind`` is one of ``float``, ``int``, ``bool``, ``str``, ``float[]``,
-    ``int[]``. ``length`` fixes an array's length; ``choices`` lists the
+    ``int[]``, ``str[]``. ``length`` fixes an array's length; ``choices`` lists the
     allowed strings; ``low``/``high`` bound numbers (and array elements).
     A default of ``None`` means the parameter is required.
     """
@@ -43,7 +43,7 @@ class Param:
     def expected(self) -> str:
         """Human-readable statement of what a valid value looks like."""
         base = {"float": "a number", "int": "an integer", "bool": "true or false",
-                "str": "a string", "float[]": "a list of numbers",
+                "str": "a string", "str[]": "a list of non-empty strings", "float[]": "a list of numbers",
                 "int[]": "a list of integers"}[self.kind]
         if self.length is not None:
             base += f" of length {self.length}"
@@ -69,6 +69,11 @@ class Param:
             if not isinstance(value, str) or (self.choices and value not in self.choices):
                 raise bad()
             return value
+        if self.kind == "str[]":
+            if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) and v for v in value) or (
+                    self.length is not None and len(value) != self.length):
+                raise bad()
+            return list(value)
         if self.kind in ("float", "int"):
             items, scalar = [value], True
         else:

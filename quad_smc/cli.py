@@ -18,6 +18,7 @@ EXAMPLES = """examples:
   quad-smc compare rotors                      # paper Fig. 10 on the large quadrotor
   quad-smc compare controllers --vehicle small --out results/
   quad-smc compare montecarlo --draws 200 --json
+  quad-smc fly --mission waypoints             # the full ROS 2 stack through A, B, C, D
   quad-smc demo --controller smc               # one offline flight, summary printed
 """
 
@@ -56,6 +57,15 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--draws", type=int, default=200, help="montecarlo: number of rotor sets (default: 200)")
     cmp_.add_argument("--out", type=Path, metavar="DIR", help="write PNG figures and results.md / results.csv")
     cmp_.set_defaults(func=cmd_compare)
+
+    fly = sub.add_parser("fly", help="fly the full ROS 2 stack (three node processes) and print a summary",
+                         description="Start simulator, attitude_controller and position_tracker as separate "
+                                     "processes in a fresh ROS domain, arm, fly, summarise, tear down. Exits 1 "
+                                     "when the flight failed (emergency stop, divergence, a node died, a "
+                                     "waypoint missed).")
+    from .nodes.fly import add_arguments
+    add_arguments(fly)
+    fly.set_defaults(func=cmd_fly)
 
     demo = sub.add_parser("demo", help="fly once offline and print a summary")
     _common(demo)
@@ -117,6 +127,11 @@ def cmd_compare(args) -> int:
         if args.out:
             print(f"figures and tables written to {args.out}/")
     return 0
+
+
+def cmd_fly(args) -> int:
+    from .nodes.fly import fly
+    return fly(args)
 
 
 def cmd_demo(args) -> int:

@@ -36,6 +36,16 @@ class FlightController:
         return Estimator(self.batch, imu_rate, self.vehicle.gravity, cutoff, gains["filter.order"],
                          gains["altitude_observer_bandwidth"], sonar_min_range)
 
+    def retune(self, gains: dict, law: str | None = None) -> None:
+        """New gains (or law) in flight: integral and adapted gain carry over where both laws have them."""
+        old = self.law
+        self.law = LAWS[law or gains["controller"]](gains, self.batch, self.dt)
+        if old.integrator is not None and self.law.integrator is not None:
+            self.law.integrator.value = np.clip(old.integrator.value, -self.law.integrator.limit,
+                                                self.law.integrator.limit)
+        if hasattr(old, "M") and hasattr(self.law, "M_min"):
+            self.law.M = np.clip(old.M, self.law.M_min, self.law.M_max)
+
     @property
     def integral(self) -> np.ndarray | None:
         """The integral terms' output (N, 4) [rad/s^2 | m/s^2], or None for laws without one."""

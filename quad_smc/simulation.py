@@ -12,12 +12,13 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from quad_sim.dynamics import POS, QUAT, Plant
-from quad_sim.rotation import quat_to_euler, wrap_angle
+from quad_sim.rotation import quat_to_euler, quat_to_matrix, wrap_angle
 from quad_sim.sensors import SensorConfig, Sensors
 from quad_sim.vehicle import RotorSet, Vehicle
 
 from .controller import FlightController
 from .metrics import FlightMetrics
+from .tracker import PositionTracker
 
 
 @dataclass
@@ -38,6 +39,7 @@ class Scenario:
     initial_euler: tuple = (0.0, 0.0, 0.0)
     initial_altitude: float = 0.0           # 0 = standing on the ground
     steady_from: float = 5.0
+    tracker: dict | None = None             # position-tracker parameters: fly a mission (batch 1)
 
     def with_(self, **changes) -> "Scenario":
         return replace(self, **changes)
@@ -53,6 +55,8 @@ class Trace:
     measured_euler: np.ndarray  # (steps, N, 3) what the controller used
     command: np.ndarray        # (steps, N, 4)
     integral: np.ndarray | None  # (steps, N, 4) offset-cancellation term, when the law has one
+    position: np.ndarray       # (steps, N, 3) true position [m]
+    reference: np.ndarray      # (steps, N, 4) setpoint roll, pitch, yaw [rad], altitude [m]
 
 
 @dataclass
@@ -60,6 +64,7 @@ class Outcome:
     results: list[dict]
     trace: Trace | None
     controller: FlightController
+    tracker: PositionTracker | None = None
 
 
 def run(scn: Scenario, record: bool = False) -> Outcome:
@@ -78,6 +83,12 @@ def run(scn: Scenario, record: bool = False) -> Outcome:
 
     imu_every = int(round(scn.physics_rate / scn.sensors.imu_rate))
     sonar_every = int(round(scn.physics_rate / scn.sensors.sonar_rate))
+    odom_every = int(round(scn.physics_rate / scn.sensors.odom_rate))
+    tracker = None
+    if scn.tracker is not None:
+        if n != 1:
+            raise ValueError("a mission (tracker) flies one vehicle: batch must be 1")
+        tracker = PositionTracker(scn.tracker, x[0, POS], v.gravity)
     steps = int(round(scn.duration * scn.physics_rate))
     cmd = np.zeros((n, 4))
     rows = []
@@ -86,6 +97,10 @@ def run(scn: Scenario, record: bool = False) -> Outcome:
             t = i / scn.physics_rate
             if i % sonar_every == 0:
                 est.sonar_update(t, sensors.sonar(x), 1.0 / scn.sensors.sonar_rate)
+            if tracker is not None and i % odom_every == 0:
+                pos, q, v_body, _ = sensors.odometry(x)
+                rot = quat_to_matrix(q)[0]
+                ref[0] = tracker.update(t, pos[0], rot @ v_body[0], quat_to_euler(q)[0, 2])
             est.imu_update(*sensors.imu(x, plant.accel))
             cmd = ctrl.update(t, est, ref)
             true_euler = quat_to_euler(x[:, QUAT])
@@ -95,11 +110,11 @@ def run(scn: Scenario, record: bool = False) -> Outcome:
             if record:
                 integ = ctrl.integral
                 rows.append((t, true_euler, x[:, 2].copy(), est.euler.copy(), cmd.copy(),
-                             None if integ is None else integ.copy()))
+                             None if integ is None else integ.copy(), x[:, POS].copy(), ref.copy()))
         x = plant.step(x, cmd, out=x)
     trace = None
     if record:
-        t, e, z, me, c, integ = zip(*rows)
+        t, e, z, me, c, integ, pos, refs = zip(*rows)
         trace = Trace(np.array(t), np.array(e), np.array(z), np.array(me), np.array(c),
-                      None if integ[0] is None else np.array(integ))
-    return Outcome(metrics.results(), trace, ctrl)
+                      None if integ[0] is None else np.array(integ), np.array(pos), np.array(refs))
+    return Outcome(metrics.results(), trace, ctrl, tracker)

@@ -1,6 +1,6 @@
 # Gains of the attitude/altitude controller for the large quadrotor.
 # Per-axis lists are [roll, pitch, yaw, altitude]. How they were chosen: docs/controllers.md.
-attitude_controller:
+/**/attitude_controller:
   ros__parameters:
     controller: smc_oc
     gains:

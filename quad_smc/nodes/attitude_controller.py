@@ -1,0 +1,228 @@
+"""`attitude_controller`: attitude and altitude control on IMU and sonar samples.
+
+One rotor-speed command per IMU sample, stamped with that sample's stamp.
+Starts disarmed (motors at zero). ``arm`` (std_srvs/SetBool) arms or disarms
+and clears a latched emergency stop; ``emergency_stop`` (std_srvs/Trigger)
+stops the motors and latches; so does an attitude beyond ``max_tilt_deg``.
+Armed without a setpoint yet, the rotors idle at ``rotor_speed_min``.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped
+from rclpy.node import Node
+from sensor_msgs.msg import Imu, JointState, Range
+from std_srvs.srv import SetBool, Trigger
+
+from quad_sim.config import ConfigError, Param
+from quad_sim.rotation import quat_to_euler
+from quad_sim.vehicle import load_vehicle
+
+from ..controller import FlightController
+from ..gains import GAIN_SCHEMA, load_gains
+from ..identification import load_rotor_model
+from .common import COMMAND_QOS, ROTOR_NAMES, SENSOR_QOS, SchemaParameters, descriptor, run_node
+from .simulator import stamp_ns
+
+VEHICLE = Param("vehicle", "str", "large", "vehicle file: shipped name (large, small) or path; "
+                "also names the default gains file config/controllers/<vehicle>.yaml")
+NODE_SCHEMA = (
+    Param("model_file", "str", "", "identified rotor coefficients (model.k, model.alpha) for the mixer; "
+          "empty = the vehicle's nominal coefficients"),
+    Param("imu_rate", "float", 500.0, "IMU rate the filter and integrators are designed for [Hz]",
+          low=10.0, high=2000.0),
+    Param("max_tilt_deg", "float", 35.0, "roll or pitch beyond this latches the emergency stop [deg]",
+          low=1.0, high=90.0),
+    Param("diagnostics_period", "float", 1.0, "period of /diagnostics (node clock) [s]", low=0.05, high=60.0),
+)
+SCHEMA = (VEHICLE,) + GAIN_SCHEMA + NODE_SCHEMA
+STRUCTURAL = ("vehicle", "model_file", "imu_rate", "filter.enabled", "filter.order", "filter.cutoff_ratio",
+              "altitude_observer_bandwidth", "diagnostics_period")
+
+TOPICS = """topics (relative to the node's namespace, default /quad):
+  subscribes imu/data            sensor_msgs/Imu        SensorDataQoS
+             sonar/range         sensor_msgs/Range      SensorDataQoS
+             setpoint            geometry_msgs/PoseStamped  attitude (orientation) and altitude (position.z)
+  publishes  command/motor_speed sensor_msgs/JointState one per IMU sample, stamp = the sample's stamp
+             /diagnostics        diagnostic_msgs/DiagnosticArray
+  services   arm                 std_srvs/SetBool
+             emergency_stop      std_srvs/Trigger"""
+
+# Samples outside these bounds are physically impossible for this vehicle class and are rejected.
+MAX_RATE = 35.0          # rad/s
+MAX_SPECIFIC_FORCE = 160.0   # m/s^2 (16 g)
+
+
+class AttitudeController(Node):
+    def __init__(self):
+        super().__init__("attitude_controller")
+        self.declare_parameter(VEHICLE.name, VEHICLE.default, descriptor(VEHICLE, read_only=True))
+        vehicle_name = VEHICLE.check(self.get_parameter(VEHICLE.name).value)
+        self.vehicle = load_vehicle(vehicle_name)
+        try:   # defaults: the shipped gains named like the vehicle; a params file overrides them
+            defaults = load_gains(self.vehicle.name)
+        except ConfigError:
+            defaults = {}
+        self.params = SchemaParameters(self, GAIN_SCHEMA + NODE_SCHEMA, defaults=defaults, read_only=STRUCTURAL,
+                                       on_change=self._retune)
+        p = self.params
+        self.model = load_rotor_model(p["model_file"]) if p["model_file"] else None
+        self.mode = "disarmed"
+        self.reason = ""
+        self.last_sample_t = 0.0       # stamp of the last IMU sample answered [s]
+        self._new_controller()
+        self.estimator = self.ctrl.new_estimator(p.values, p["imu_rate"])
+        self.reference: np.ndarray | None = None
+        self.rejected = {"imu": 0, "sonar": 0, "setpoint": 0}
+        self.saturated_count = self.command_count = 0
+        self.last = {"imu": None, "sonar": None, "setpoint": None}
+        self._last_sonar_ns = None
+        self.command_msg = JointState()
+        self.command_msg.name = list(ROTOR_NAMES)
+        self.command_msg.velocity = [0.0] * 4
+        self.command_pub = self.create_publisher(JointState, "command/motor_speed", COMMAND_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_subscription(Imu, "imu/data", self._on_imu, SENSOR_QOS)
+        self.create_subscription(Range, "sonar/range", self._on_sonar, SENSOR_QOS)
+        self.create_subscription(PoseStamped, "setpoint", self._on_setpoint, 10)
+        self.create_service(SetBool, "arm", self._on_arm)
+        self.create_service(Trigger, "emergency_stop", self._on_estop)
+        self.create_timer(p["diagnostics_period"], self._publish_diagnostics)
+        self.get_logger().info(f"controller '{p['controller']}' for vehicle '{self.vehicle.name}', "
+                               f"rotor model {'from ' + p['model_file'] if self.model else 'nominal'}; disarmed")
+
+    def _new_controller(self) -> None:
+        self.ctrl = FlightController(self.vehicle, self.params.values, batch=1, rate=self.params["imu_rate"],
+                                     model=self.model)
+
+    def _retune(self, values: dict) -> None:
+        self.ctrl.retune(values)
+        self.get_logger().info(f"gains updated (controller '{values['controller']}')")
+
+    # ------------------------------------------------------------ inputs
+    def _on_imu(self, msg: Imu) -> None:
+        o, w, a = msg.orientation, msg.angular_velocity, msg.linear_acceleration
+        q = np.array([[o.w, o.x, o.y, o.z]])
+        rates = np.array([[w.x, w.y, w.z]])
+        force = np.array([[a.x, a.y, a.z]])
+        valid = (np.isfinite(q).all() and np.isfinite(rates).all() and np.isfinite(force).all()
+                 and abs(float(np.linalg.norm(q)) - 1.0) < 0.01 and np.abs(rates).max() < MAX_RATE
+                 and np.abs(force).max() < MAX_SPECIFIC_FORCE)
+        if not valid:
+            self.rejected["imu"] += 1
+            self._publish_command(msg.header.stamp)      # hold: answer the sample with the last command
+            return
+        self.last["imu"] = self.get_clock().now()
+        self.estimator.imu_update(q / np.linalg.norm(q), rates, force)
+        t = stamp_ns(msg.header.stamp) / 1e9
+        self.last_sample_t = t
+        if self.mode == "armed":
+            if self.reference is None:
+                self.command_msg.velocity = [self.vehicle.rotor_speed_min] * 4
+            else:
+                speeds = self.ctrl.update(t, self.estimator, self.reference)
+                self.command_msg.velocity = [float(v) for v in speeds[0]]
+                self.command_count += 1
+                self.saturated_count += int(self.ctrl.saturated[0])
+            tilt = np.degrees(np.abs(self.estimator.euler[0, :2])).max()
+            if tilt > self.params["max_tilt_deg"]:
+                self._stop(f"tilt {tilt:.1f} deg beyond max_tilt_deg {self.params['max_tilt_deg']:g}")
+        self._publish_command(msg.header.stamp)
+
+    def _publish_command(self, stamp) -> None:
+        if self.mode != "armed":
+            self.command_msg.velocity = [0.0] * 4
+        self.command_msg.header.stamp = stamp
+        self.command_pub.publish(self.command_msg)
+
+    def _on_sonar(self, msg: Range) -> None:
+        r = msg.range
+        if math.isnan(r) or (math.isfinite(r) and not 0.0 <= r <= 1e3):
+            self.rejected["sonar"] += 1
+            return
+        t_ns = stamp_ns(msg.header.stamp)
+        period = 0.02 if self._last_sonar_ns is None else min(max((t_ns - self._last_sonar_ns) / 1e9, 0.001), 0.1)
+        self._last_sonar_ns = t_ns
+        self.last["sonar"] = self.get_clock().now()
+        self.estimator.sonar_update(t_ns / 1e9, np.array([r]), period)
+
+    def _on_setpoint(self, msg: PoseStamped) -> None:
+        o = msg.pose.orientation
+        q = np.array([[o.w, o.x, o.y, o.z]])
+        z = msg.pose.position.z
+        if not (np.isfinite(q).all() and math.isfinite(z)) or abs(float(np.linalg.norm(q)) - 1.0) > 0.01:
+            self.rejected["setpoint"] += 1
+            return
+        euler = quat_to_euler(q / np.linalg.norm(q))[0]
+        self.reference = np.array([[euler[0], euler[1], euler[2], z]])
+        self.last["setpoint"] = self.get_clock().now()
+
+    # ------------------------------------------------------------ safety
+    def _stop(self, reason: str) -> None:
+        if self.mode != "emergency_stop":
+            self.get_logger().error(f"EMERGENCY STOP: {reason}; motors off until re-armed")
+        self.mode, self.reason = "emergency_stop", reason
+
+    def _on_arm(self, request: SetBool.Request, response: SetBool.Response):
+        if request.data:
+            self._new_controller()          # fresh integrators for every flight
+            self.mode, self.reason = "armed", ""
+            response.message = "armed" + ("" if self.reference is not None else "; idling until a setpoint arrives")
+        else:
+            self.mode, self.reason = "disarmed", ""
+            response.message = "disarmed"
+        response.message += f" after the IMU sample at t = {self.last_sample_t:.3f} s"
+        self.get_logger().info(response.message)
+        response.success = True
+        return response
+
+    def _on_estop(self, request: Trigger.Request, response: Trigger.Response):
+        self._stop("requested on the emergency_stop service")
+        response.success = True
+        response.message = f"emergency stop latched after the IMU sample at t = {self.last_sample_t:.3f} s; re-arm to fly"
+        return response
+
+    # ------------------------------------------------------------ diagnostics
+    def diagnostics(self) -> dict[str, str]:
+        now = self.get_clock().now()
+
+        def age(key):
+            t = self.last[key]
+            return "never" if t is None else f"{(now - t).nanoseconds / 1e9:.3f}"
+        integ = self.ctrl.integral
+        values = {
+            "mode": self.mode, "reason": self.reason, "controller": self.params["controller"],
+            "saturation_share": f"{self.saturated_count / max(self.command_count, 1):.4f}",
+            "imu_age_s": age("imu"), "sonar_age_s": age("sonar"), "setpoint_age_s": age("setpoint"),
+            "rejected_imu": str(self.rejected["imu"]), "rejected_sonar": str(self.rejected["sonar"]),
+            "rejected_setpoint": str(self.rejected["setpoint"]),
+            "roll_deg": f"{np.degrees(self.estimator.euler[0, 0]):.3f}",
+            "pitch_deg": f"{np.degrees(self.estimator.euler[0, 1]):.3f}",
+            "altitude_m": f"{self.estimator.altitude[0]:.3f}",
+        }
+        if integ is not None:
+            for axis, v in zip(("roll", "pitch", "yaw", "altitude"), integ[0]):
+                values[f"oc_integral_{axis}"] = f"{v:.5f}"
+        return values
+
+    def _publish_diagnostics(self) -> None:
+        values = self.diagnostics()
+        status = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}", hardware_id=self.vehicle.name)
+        status.level = {"armed": DiagnosticStatus.OK, "disarmed": DiagnosticStatus.OK}.get(
+            self.mode, DiagnosticStatus.ERROR)
+        status.message = self.mode + (f": {self.reason}" if self.reason else "")
+        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(msg)
+
+
+def main(args=None) -> int:
+    return run_node("attitude_controller", AttitudeController, (__doc__, SCHEMA, TOPICS), argv=args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

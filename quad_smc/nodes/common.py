@@ -1,0 +1,143 @@
+"""What every node shares: parameters from a schema, QoS, `--help`, and `main()`.
+
+Nodes declare their parameters from the same :class:`~quad_sim.config.Param`
+schema the offline tools validate against, with descriptors (type, range,
+description). A bad value at start-up makes the node exit with status 2 and a
+message naming the parameter; a bad value set at run time is refused with the
+reason and the old value stays.
+"""
+from __future__ import annotations
+
+import sys
+from typing import Callable, Iterable
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+
+from quad_sim.config import ConfigError, Param
+
+SENSOR_QOS = qos_profile_sensor_data                      # best effort: also takes best-effort drivers
+COMMAND_QOS = QoSProfile(depth=1)                          # reliable, latest only
+CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)  # what rclpy's TimeSource expects
+ROTOR_NAMES = ("rotor_1", "rotor_2", "rotor_3", "rotor_4")
+
+_TYPES = {"float": ParameterType.PARAMETER_DOUBLE, "int": ParameterType.PARAMETER_INTEGER,
+          "bool": ParameterType.PARAMETER_BOOL, "str": ParameterType.PARAMETER_STRING,
+          "float[]": ParameterType.PARAMETER_DOUBLE_ARRAY, "int[]": ParameterType.PARAMETER_INTEGER_ARRAY,
+          "str[]": ParameterType.PARAMETER_STRING_ARRAY}
+
+
+def descriptor(p: Param, read_only: bool = False) -> ParameterDescriptor:
+    d = ParameterDescriptor(name=p.name, type=_TYPES[p.kind], description=p.description,
+                            additional_constraints=f"expected {p.expected()}", read_only=read_only)
+    if p.kind == "float" and p.low is not None and p.high is not None:
+        d.floating_point_range = [FloatingPointRange(from_value=float(p.low), to_value=float(p.high))]
+    if p.kind == "int" and p.low is not None and p.high is not None:
+        d.integer_range = [IntegerRange(from_value=int(p.low), to_value=int(p.high), step=1)]
+    return d
+
+
+def _ros_value(p: Param, value):
+    """A schema default in the type ROS expects (ints as floats for double parameters)."""
+    if p.kind == "float":
+        return float(value)
+    if p.kind == "float[]":
+        return [float(v) for v in value]
+    return value
+
+
+class SchemaParameters:
+    """Declares a schema on a node, reads it back validated, and guards run-time sets."""
+
+    def __init__(self, node: Node, schema: Iterable[Param], defaults: dict | None = None,
+                 read_only: Iterable[str] = (), on_change: Callable[[dict], None] | None = None,
+                 cross_check: Callable[[dict], None] | None = None):
+        self.node, self.schema = node, {p.name: p for p in schema}
+        self.on_change, self.cross_check = on_change, cross_check
+        defaults = defaults or {}
+        for p in self.schema.values():
+            default = defaults.get(p.name, p.default)
+            if default is None:
+                raise ConfigError(f"parameter '{p.name}' has no default and was not given: "
+                                  f"expected {p.expected()}")
+            try:
+                node.declare_parameter(p.name, _ros_value(p, default), descriptor(p, p.name in read_only))
+            except Exception as exc:  # noqa: BLE001 - rclpy raises several types for a bad override
+                raise ConfigError(f"parameter '{p.name}': expected {p.expected()} ({exc})") from None
+        self.values = {}
+        for name, p in self.schema.items():
+            value = node.get_parameter(name).value
+            try:
+                self.values[name] = p.check(list(value) if isinstance(value, (list, tuple)) or
+                                            type(value).__name__ == "array" else value)
+            except ConfigError as exc:
+                raise ConfigError(str(exc)) from None
+        if cross_check:
+            cross_check(self.values)
+        node.add_on_set_parameters_callback(self._on_set)
+
+    def __getitem__(self, name):
+        return self.values[name]
+
+    def _on_set(self, params) -> SetParametersResult:
+        new = dict(self.values)
+        for param in params:
+            p = self.schema.get(param.name)
+            if p is None:
+                continue          # use_sim_time and other ROS-owned parameters
+            value = param.value
+            if hasattr(value, "tolist"):
+                value = value.tolist()
+            try:
+                new[param.name] = p.check(list(value) if isinstance(value, tuple) else value)
+            except ConfigError as exc:
+                return SetParametersResult(successful=False, reason=f"{exc}; kept {self.values[param.name]!r}")
+        try:
+            if self.cross_check:
+                self.cross_check(new)
+            if self.on_change:
+                self.on_change(new)
+        except (ConfigError, ValueError) as exc:
+            return SetParametersResult(successful=False, reason=f"{exc}; old values kept")
+        self.values = new
+        return SetParametersResult(successful=True)
+
+
+def print_help(name: str, description: str, schema: Iterable[Param], topics: str) -> None:
+    print(f"usage: ros2 run quad_smc {name} [--ros-args --params-file FILE -p NAME:=VALUE -r __ns:=/quad]\n")
+    print(description.strip() + "\n")
+    print(topics.strip() + "\n")
+    print("parameters:")
+    for p in schema:
+        default = "" if p.default is None else f" (default: {p.default})"
+        print(f"  {p.name:<34} {p.kind:<8} {p.description}{default}")
+        print(f"  {'':<34} {'':<8} expected {p.expected()}")
+    print("\nFull contract: docs/interfaces.md")
+
+
+def run_node(name: str, make_node: Callable[[], Node], help_text: tuple[str, Iterable[Param], str],
+             spin: Callable[[Node], None] | None = None, argv: list[str] | None = None) -> int:
+    """init / create / spin / finally shutdown, with user errors as one line and exit status 2."""
+    argv = sys.argv if argv is None else argv
+    own = argv[1:argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
+    if "-h" in own or "--help" in own:
+        print_help(name, *help_text)
+        return 0
+    rclpy.init(args=argv)
+    node = None
+    try:
+        node = make_node()
+        (spin or rclpy.spin)(node)
+    except ConfigError as exc:
+        print(f"{name}: error: {exc}", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

@@ -1,0 +1,325 @@
+"""`quad-smc fly`: the whole stack as separate processes, as a launch file would start it.
+
+Starts ``simulator``, ``attitude_controller`` and ``position_tracker`` in a
+fresh ROS domain (localhost discovery), each with its parameter files, arms
+the controller, watches the flight from a monitor node, prints a summary and
+tears everything down at the end, on Ctrl-C, or when something fails.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import random
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from quad_sim.config import ConfigError, package_share
+from quad_sim.rotation import quat_to_euler, wrap_angle
+
+NODES = ("simulator", "attitude_controller", "position_tracker")
+DIVERGED_TILT_DEG = 60.0
+
+
+@dataclass
+class FlightLog:
+    """What the monitor accumulates; errors are setpoint - odometry after ``steady_from`` s of armed flight."""
+
+    steady_from: float
+    armed_at: float | None = None
+    setpoint: np.ndarray | None = None
+    n: int = 0
+    sums: np.ndarray = field(default_factory=lambda: np.zeros(4))
+    squares: np.ndarray = field(default_factory=lambda: np.zeros(4))
+    last_t: float = 0.0
+    last_position: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    last_target: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    diverged: str = ""
+    estop: str = ""
+    waypoints: dict = field(default_factory=dict)
+    controller_diag: dict = field(default_factory=dict)
+
+    def on_odom(self, t: float, pos: np.ndarray, q: np.ndarray) -> None:
+        self.last_t, self.last_position = t, pos
+        euler = quat_to_euler(q[None])[0]
+        if not np.isfinite(pos).all() or np.degrees(np.abs(euler[:2])).max() > DIVERGED_TILT_DEG:
+            self.diverged = f"attitude or position diverged at t = {t:.2f} s"
+        if self.armed_at is None or self.setpoint is None or t < self.armed_at + self.steady_from:
+            return
+        err = self.setpoint - np.array([*euler, pos[2]])
+        err[2] = wrap_angle(err[2])
+        self.n += 1
+        self.sums += err
+        self.squares += err * err
+
+    def summary(self) -> dict:
+        n = max(self.n, 1)
+        mean, rms = self.sums / n, np.sqrt(self.squares / n)
+        out = {}
+        for i, key in enumerate(("roll", "pitch", "yaw")):
+            out[f"{key}_mean_deg"] = float(np.degrees(mean[i]))
+            out[f"{key}_rms_deg"] = float(np.degrees(rms[i]))
+        out["alt_mean_m"], out["alt_rms_m"] = float(mean[3]), float(rms[3])
+        out["steady_samples"] = self.n
+        out["final_position_error_m"] = float(np.linalg.norm(self.last_position - self.last_target))
+        return out
+
+
+def _write_params(folder: Path, name: str, node: str, values: dict) -> Path:
+    path = folder / f"{name}.yaml"
+    path.write_text(yaml.safe_dump({"/**": {"ros__parameters": values}}))   # one file per node
+    return path
+
+
+def node_commands(args, folder: Path, namespace: str) -> dict[str, list[str]]:
+    cfg = package_share() / "config"
+    vehicle = args.vehicle
+    controller_file = args.gains or (cfg / "controllers" / f"{Path(vehicle).stem}.yaml")
+    sim = {"vehicle": vehicle, "rotor_set": args.rotors, "seed": args.seed, "lockstep": not args.real_time}
+    if args.truth:
+        sim["truth_file"] = str(Path(args.truth).resolve())
+    ctl = {"vehicle": vehicle, "controller": args.controller, "use_sim_time": True}
+    if args.model:
+        ctl["model_file"] = str(Path(args.model).resolve())
+    trk = {"mission": args.mission, "use_sim_time": True}
+    files = {
+        "simulator": [cfg / "simulator.yaml", _write_params(folder, "simulator", "simulator", sim)],
+        "attitude_controller": [Path(controller_file),
+                                _write_params(folder, "controller", "attitude_controller", ctl)],
+        "position_tracker": [cfg / "tracker.yaml", _write_params(folder, "tracker", "position_tracker", trk)],
+    }
+    cmds = {}
+    for node, paths in files.items():
+        cmd = [sys.executable, "-m", f"quad_smc.nodes.{node}", "--ros-args", "-r", f"__ns:={namespace}"]
+        for p in paths:
+            cmd += ["--params-file", str(p)]
+        cmds[node] = cmd
+    return cmds
+
+
+class Flight:
+    def __init__(self, args):
+        self.args = args
+        self.domain = args.domain if args.domain is not None else random.randint(1, 200)
+        self.env = {**os.environ, "ROS_DOMAIN_ID": str(self.domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+        self.folder = Path(tempfile.mkdtemp(prefix="quad-smc-fly-"))
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.log = FlightLog(steady_from=args.steady_from)
+
+    def start(self) -> None:
+        for node, cmd in node_commands(self.args, self.folder, self.args.namespace).items():
+            out = open(self.folder / f"{node}.log", "w")
+            self.procs[node] = subprocess.Popen(cmd, env=self.env, stdout=out, stderr=subprocess.STDOUT,
+                                                start_new_session=True)
+
+    def dead(self) -> str:
+        for node, proc in self.procs.items():
+            if proc.poll() is not None:
+                tail = (self.folder / f"{node}.log").read_text().strip().splitlines()[-3:]
+                return f"node {node} exited with status {proc.returncode}: " + " | ".join(tail)
+        return ""
+
+    def stop(self) -> None:
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + 10.0
+        for proc in self.procs.values():
+            try:
+                proc.wait(timeout=max(deadline - time.monotonic(), 0.1))
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+
+    def run(self) -> dict:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import PoseStamped
+        from nav_msgs.msg import Odometry
+        from std_srvs.srv import SetBool
+
+        from .common import SENSOR_QOS
+
+        args, log = self.args, self.log
+        ns = args.namespace.rstrip("/")
+        context = rclpy.Context()
+        rclpy.init(context=context, domain_id=self.domain)
+        node = rclpy.create_node("flight_monitor", context=context)
+        executor = rclpy.executors.SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+
+        def on_odom(m):
+            p, o = m.pose.pose.position, m.pose.pose.orientation
+            log.on_odom(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, np.array([p.x, p.y, p.z]),
+                        np.array([o.w, o.x, o.y, o.z]))
+
+        def on_setpoint(m):
+            o = m.pose.orientation
+            e = quat_to_euler(np.array([[o.w, o.x, o.y, o.z]]))[0]
+            log.setpoint = np.array([e[0], e[1], e[2], m.pose.position.z])
+
+        def on_diag(m):
+            for s in m.status:
+                kv = {v.key: v.value for v in s.values}
+                if s.name.endswith("attitude_controller"):
+                    log.controller_diag = kv
+                    if kv.get("mode") == "emergency_stop":
+                        log.estop = s.message
+                if s.name.endswith("position_tracker"):
+                    for k, v in kv.items():
+                        if k.startswith("waypoint "):
+                            log.waypoints[k[len("waypoint "):]] = dict(x.split("=") for x in v.split())
+
+        node.create_subscription(Odometry, f"{ns}/odom", on_odom, SENSOR_QOS)
+        node.create_subscription(PoseStamped, f"{ns}/setpoint", on_setpoint, 10)
+        node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
+        arm = node.create_client(SetBool, f"{ns}/arm")
+        failure, wall_start, sim_start = "", time.monotonic(), 0.0
+        try:
+            deadline = time.monotonic() + 60.0
+            while not (arm.service_is_ready() and log.last_t > 0.0):   # controller up, simulator publishing
+                executor.spin_once(timeout_sec=0.1)
+                failure = self.dead() or ("the controller's arm service or the odometry did not appear within 60 s"
+                                          if time.monotonic() > deadline else "")
+                if failure:
+                    raise RuntimeError(failure)
+            future = arm.call_async(SetBool.Request(data=True))
+            while not future.done():
+                executor.spin_once(timeout_sec=0.1)
+                if self.dead():
+                    raise RuntimeError(self.dead())
+            log.armed_at, sim_start, wall_start = log.last_t, log.last_t, time.monotonic()
+            if not args.json:
+                print(f"armed at t = {log.armed_at:.2f} s (domain {self.domain}); flying {args.mission} "
+                      f"for {args.duration:g} s of simulated time", file=sys.stderr)
+            wall_limit = time.monotonic() + args.duration / 0.2 + 30.0
+            while log.last_t < log.armed_at + args.duration:
+                executor.spin_once(timeout_sec=0.1)
+                failure = self.dead() or log.diverged or (f"emergency stop: {log.estop}" if log.estop else "")
+                if not failure and time.monotonic() > wall_limit:
+                    failure = "the flight ran slower than 0.2x real time; stopped"
+                if failure:
+                    break
+            # A last spin for the diagnostics that report the final arrivals.
+            end = time.monotonic() + 0.3
+            while time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.05)
+        except RuntimeError as exc:
+            failure = str(exc)
+        finally:
+            wall = time.monotonic() - wall_start
+            node.destroy_node()
+            rclpy.try_shutdown(context=context)
+        return self._summary(failure, (log.last_t - sim_start) / max(wall, 1e-9))
+
+    def _summary(self, failure: str, rtf: float) -> dict:
+        log, args = self.log, self.args
+        names = list(_mission_names(args.mission))
+        waypoints = []
+        for name in names:
+            w = log.waypoints.get(name)
+            waypoints.append({"name": name, "reached": w is not None,
+                              "arrival_s": None if w is None else float(w["arrival_s"]) - (log.armed_at or 0.0),
+                              "error_m": None if w is None else float(w["error_m"]),
+                              "max_error_m": None if w is None else float(w["max_error_m"])})
+        log.last_target = _mission_end(args.mission)
+        ok = not failure and all(w["reached"] for w in waypoints)
+        summary = {"ok": ok, "failure": failure or ("" if ok else "not every waypoint was reached"),
+                   "vehicle": args.vehicle, "rotors": args.truth or args.rotors, "controller": args.controller,
+                   "mission": args.mission, "duration_s": args.duration, "seed": args.seed,
+                   "waypoints": waypoints, **log.summary(), "rtf": rtf, "domain_id": self.domain,
+                   "logs": str(self.folder)}
+        integ = {k[len("oc_integral_"):]: float(v) for k, v in log.controller_diag.items()
+                 if k.startswith("oc_integral_")}
+        if integ:
+            summary["oc_integrals"] = integ
+        return summary
+
+
+def _tracker_defaults() -> dict:
+    from quad_sim.config import read_param_file, validate
+
+    from ..tracker import TRACKER_SCHEMA
+    pf = read_param_file(package_share() / "config" / "tracker.yaml", ["position_tracker"])
+    return validate(TRACKER_SCHEMA, pf.values, pf.where, allow_unknown=True)
+
+
+def _mission_names(mission: str):
+    return ["hover"] if mission == "hover" else _tracker_defaults()["waypoints.names"]
+
+
+def _mission_end(mission: str) -> np.ndarray:
+    p = _tracker_defaults()
+    if mission == "hover":
+        return np.array(p["hover_position"])
+    return np.array([p["waypoints.x"][-1], p["waypoints.y"][-1], p["waypoints.z"][-1]])
+
+
+def print_summary(s: dict) -> None:
+    print(f"{'OK' if s['ok'] else 'FAILED'}: {s['vehicle']} quadrotor, {s['rotors']} rotors, controller "
+          f"{s['controller']}, mission {s['mission']}, {s['duration_s']:g} s" +
+          ("" if s["ok"] else f" - {s['failure']}"))
+    for w in s["waypoints"]:
+        if w["reached"]:
+            print(f"  {w['name']:<6} reached {w['arrival_s']:6.2f} s after arming, mean distance during the "
+                  f"hold {w['error_m']:.3f} m (max {w['max_error_m']:.3f} m)")
+        else:
+            print(f"  {w['name']:<6} not reached")
+    print(f"  steady-state mean error  roll {s['roll_mean_deg']:+.3f} deg  pitch {s['pitch_mean_deg']:+.3f} deg  "
+          f"yaw {s['yaw_mean_deg']:+.3f} deg  altitude {s['alt_mean_m']:+.4f} m")
+    print(f"  final position error {s['final_position_error_m']:.3f} m; real-time factor {s['rtf']:.2f}; "
+          f"node logs in {s['logs']}")
+
+
+def fly(args) -> int:
+    if args.duration is None:
+        args.duration = 40.0 if args.mission == "waypoints" else 30.0
+    if not 6.0 <= args.duration <= 3600.0:
+        raise ConfigError(f"--duration: expected 6 to 3600 s, got {args.duration:g}")
+    if args.domain is not None and not 0 <= args.domain <= 232:
+        raise ConfigError(f"--domain: expected a ROS domain id from 0 to 232, got {args.domain}")
+    from quad_sim.vehicle import load_vehicle
+    load_vehicle(args.vehicle).rotor_set(args.rotors)      # fail before starting anything
+    flight = Flight(args)
+    interrupted = False
+    try:
+        flight.start()
+        summary = flight.run()
+    except KeyboardInterrupt:
+        interrupted = True
+        summary = flight._summary("interrupted", 0.0)
+    finally:
+        flight.stop()
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print_summary(summary)
+    if interrupted:
+        return 130
+    return 0 if summary["ok"] else 1
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--vehicle", default="large", metavar="large|small|PATH", help="vehicle file (default: large)")
+    p.add_argument("--rotors", default="nonidentical", help="the simulator's rotor set (default: nonidentical)")
+    p.add_argument("--truth", metavar="PATH", help="identified-coefficients YAML as the simulator's rotor truth")
+    p.add_argument("--controller", default="smc_oc", choices=("pid", "smc", "adaptive_smc", "smc_oc"))
+    p.add_argument("--gains", metavar="PATH", help="controller parameter file (default: config/controllers/<vehicle>.yaml)")
+    p.add_argument("--model", metavar="PATH", help="identified rotor coefficients for the controller's mixer")
+    p.add_argument("--mission", default="hover", choices=("hover", "waypoints"))
+    p.add_argument("--duration", type=float, default=None,
+                   help="simulated flight time after arming [s] (default: 30 hover, 40 waypoints)")
+    p.add_argument("--steady-from", type=float, default=5.0, help="steady window starts this long after arming [s]")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--real-time", action="store_true", help="step on the wall clock instead of lockstep")
+    p.add_argument("--namespace", default="/quad", help="namespace of the vehicle's nodes (default: /quad)")
+    p.add_argument("--domain", type=int, default=None, help="ROS domain id (default: a random one)")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object, nothing else")

@@ -1,0 +1,140 @@
+"""`position_tracker`: hover at a point or fly the waypoints, as attitude/altitude setpoints.
+
+On every odometry sample it publishes ``setpoint`` (geometry_msgs/PoseStamped,
+frame ``odom``): ``pose.orientation`` is the attitude wanted (roll, pitch from
+the position loop, yaw from ``yaw_deg``), ``pose.position`` the reference
+point, whose ``z`` is the altitude setpoint. A PoseStamped on ``goal``
+replaces the mission with a hover at that pose. Mission progress goes to
+/diagnostics on every arrival and once per ``diagnostics_period``.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+
+from quad_sim.config import ConfigError, Param
+from quad_sim.rotation import euler_to_quat, quat_to_euler, quat_to_matrix
+
+from ..tracker import TRACKER_SCHEMA, PositionTracker, check_waypoints
+from .common import SENSOR_QOS, SchemaParameters, run_node
+
+SCHEMA = TRACKER_SCHEMA + (
+    Param("gravity", "float", 9.81, "gravity used to turn accelerations into tilt [m/s^2]", low=0.1, high=30.0),
+    Param("odom_frame", "str", "odom", "frame of the setpoint"),
+    Param("diagnostics_period", "float", 1.0, "period of the mission report (node clock) [s]", low=0.05,
+          high=60.0),
+)
+
+TOPICS = """topics (relative to the node's namespace, default /quad):
+  subscribes odom        nav_msgs/Odometry          SensorDataQoS
+             goal        geometry_msgs/PoseStamped  new hover goal at run time
+  publishes  setpoint    geometry_msgs/PoseStamped  one per odometry sample
+             /diagnostics diagnostic_msgs/DiagnosticArray  mission progress"""
+
+
+def _check(values: dict) -> None:
+    try:
+        check_waypoints(values)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+
+
+class PositionTrackerNode(Node):
+    def __init__(self):
+        super().__init__("position_tracker")
+        self.params = SchemaParameters(self, SCHEMA, read_only=("mission",), cross_check=_check,
+                                       on_change=self._retune)
+        self.tracker: PositionTracker | None = None
+        self.reported = 0
+        self.rejected = 0
+        self.msg = PoseStamped()
+        self.msg.header.frame_id = self.params["odom_frame"]
+        self.pub = self.create_publisher(PoseStamped, "setpoint", 10)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_subscription(Odometry, "odom", self._on_odom, SENSOR_QOS)
+        self.create_subscription(PoseStamped, "goal", self._on_goal, 10)
+        self.create_timer(self.params["diagnostics_period"], self._publish_progress)
+        self.get_logger().info(f"mission '{self.params['mission']}'; waiting for odometry")
+
+    def _retune(self, values: dict) -> None:
+        if self.tracker is not None:
+            self.tracker.p = values
+
+    def _on_odom(self, msg: Odometry) -> None:
+        pp, oo = msg.pose.pose.position, msg.pose.pose.orientation
+        tl = msg.twist.twist.linear
+        pos = np.array([pp.x, pp.y, pp.z])
+        q = np.array([[oo.w, oo.x, oo.y, oo.z]])
+        v_body = np.array([tl.x, tl.y, tl.z])
+        if not (np.isfinite(pos).all() and np.isfinite(q).all() and np.isfinite(v_body).all()) or \
+                abs(float(np.linalg.norm(q)) - 1.0) > 0.01:
+            self.rejected += 1
+            return
+        q = q / np.linalg.norm(q)
+        t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        if self.tracker is None:
+            self.tracker = PositionTracker(self.params.values, pos, self.params["gravity"])
+            self.get_logger().info(f"start at ({pos[0]:.2f}, {pos[1]:.2f}, {pos[2]:.2f}) m")
+        velocity = quat_to_matrix(q)[0] @ v_body
+        sp = self.tracker.update(t, pos, velocity, float(quat_to_euler(q)[0, 2]))
+        m = self.msg
+        m.header.stamp = msg.header.stamp
+        p = m.pose.position
+        p.x, p.y, p.z = (float(v) for v in self.tracker.carrot)
+        o = m.pose.orientation
+        o.w, o.x, o.y, o.z = (float(v) for v in euler_to_quat(sp[:3]))
+        self.pub.publish(m)
+        if len(self.tracker.mission.arrivals) > self.reported:
+            self._report_arrivals()
+
+    def _report_arrivals(self) -> None:
+        for a in self.tracker.mission.arrivals[self.reported:]:
+            self.get_logger().info(f"waypoint {a.name} reached at t = {a.arrival_s:.2f} s "
+                                   f"(distance during the hold: mean {a.error_m:.3f} m, max {a.max_error_m:.3f} m)")
+        self.reported = len(self.tracker.mission.arrivals)
+        self._publish_progress()
+
+    def _on_goal(self, msg: PoseStamped) -> None:
+        p, o = msg.pose.position, msg.pose.orientation
+        pos = np.array([p.x, p.y, p.z])
+        q = np.array([[o.w, o.x, o.y, o.z]])
+        if not (np.isfinite(pos).all() and np.isfinite(q).all()) or pos[2] < 0:
+            self.rejected += 1
+            self.get_logger().warning(f"goal rejected: position {pos.tolist()} must be finite with z >= 0")
+            return
+        if self.tracker is None:
+            self.get_logger().warning("goal rejected: no odometry yet")
+            return
+        yaw = None if float(np.linalg.norm(q)) < 0.5 else math.degrees(float(quat_to_euler(q / np.linalg.norm(q))[0, 2]))
+        self.tracker.set_goal(pos, yaw)
+        self.get_logger().info(f"new goal ({pos[0]:.2f}, {pos[1]:.2f}, {pos[2]:.2f}) m")
+
+    def _publish_progress(self) -> None:
+        status = DiagnosticStatus(name=self.get_fully_qualified_name(), level=DiagnosticStatus.OK)
+        values = {"mission": self.params["mission"], "rejected_odom": str(self.rejected)}
+        if self.tracker is None:
+            status.message = "waiting for odometry"
+        else:
+            mission = self.tracker.mission
+            status.message = f"target {mission.names[self.tracker.index]}" + (" (done)" if self.tracker.done else "")
+            values["target"] = mission.names[self.tracker.index]
+            values["done"] = str(self.tracker.done).lower()
+            for a in mission.arrivals:
+                values[f"waypoint {a.name}"] = f"arrival_s={a.arrival_s:.3f} error_m={a.error_m:.4f} max_error_m={a.max_error_m:.4f}"
+        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(msg)
+
+
+def main(args=None) -> int:
+    return run_node("position_tracker", PositionTrackerNode, (__doc__, SCHEMA, TOPICS), argv=args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

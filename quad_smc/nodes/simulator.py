@@ -1,0 +1,282 @@
+"""`simulator`: the plant as a ROS 2 node. It owns /clock.
+
+Each IMU period it publishes /clock and the sensor samples that fall due,
+then integrates the physics (1 kHz RK4) over the period with the latest
+rotor-speed command. With ``lockstep: true`` it first waits for the command
+answering its latest IMU sample (matched by stamp), so a run is repeatable and
+can go faster than real time; while no controller answers (start-up, a
+controller killed, a timeout) it steps on the wall clock at
+``real_time_factor``. A command watchdog stops the motors when no command has
+arrived for ``command_timeout`` of simulated time.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from nav_msgs.msg import Odometry
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, JointState, Range
+
+from quad_sim.config import ConfigError, Param
+from quad_sim.dynamics import POS, QUAT, RATE, ROTOR, Plant
+from quad_sim.sensors import SENSOR_SCHEMA, SensorConfig, Sensors
+from quad_sim.vehicle import load_vehicle
+
+from ..identification import load_rotor_model
+from .common import CLOCK_QOS, ROTOR_NAMES, SENSOR_QOS, SchemaParameters, run_node
+
+SCHEMA = (
+    Param("vehicle", "str", "large", "vehicle file: shipped name (large, small) or path"),
+    Param("rotor_set", "str", "nonidentical", "the plant's rotor truth: a rotor set of the vehicle file"),
+    Param("truth_file", "str", "", "identified-coefficients YAML to use as the truth instead of rotor_set"),
+    Param("seed", "int", 0, "seed of the one random generator (same seed, same run)", low=0, high=2**31 - 1),
+    Param("physics_rate", "float", 1000.0, "RK4 integration rate [Hz]", low=100.0, high=10000.0),
+    Param("lockstep", "bool", True, "wait for the command answering each IMU sample before stepping on"),
+    Param("lockstep_timeout", "float", 0.5, "wall time to wait for that command before stepping on [s]",
+          low=0.001, high=60.0),
+    Param("real_time_factor", "float", 1.0, "pace when not in lockstep (1 = real time)", low=0.01, high=100.0),
+    Param("command_timeout", "float", 0.1, "no command for this long (sim time) stops the motors [s]",
+          low=0.001, high=10.0),
+    Param("initial_position", "float[]", [0.0, 0.0, 0.0], "start position in odom [m] (z = 0: on the ground)",
+          low=-1e4, high=1e4, length=3),
+    Param("initial_yaw_deg", "float", 0.0, "start heading [deg]", low=-180.0, high=180.0),
+    Param("publish_clock", "bool", True, "publish /clock (the simulator is the only source)"),
+    Param("base_frame", "str", "base_link", "body frame id (REP-105)"),
+    Param("odom_frame", "str", "odom", "world-fixed frame id (REP-105)"),
+    Param("sonar_frame", "str", "sonar_link", "sonar frame id"),
+) + tuple(replace(p, name="sensors." + p.name) for p in SENSOR_SCHEMA)
+
+STRUCTURAL = tuple(p.name for p in SCHEMA)   # changing any of them needs a restart
+
+TOPICS = """topics (relative to the node's namespace, default /quad):
+  publishes  imu/data            sensor_msgs/Imu        500 Hz  frame base_link
+             sonar/range         sensor_msgs/Range       50 Hz  frame sonar_link (ULTRASOUND, REP-117)
+             odom                nav_msgs/Odometry      100 Hz  odom -> base_link
+             motor_speeds        sensor_msgs/JointState 100 Hz  measured rotor speeds [rad/s]
+             /clock              rosgraph_msgs/Clock    500 Hz
+  subscribes command/motor_speed sensor_msgs/JointState         rotor_1..rotor_4 velocity [rad/s]"""
+
+
+def stamp(ns: int, msg: Time | None = None) -> Time:
+    msg = msg or Time()
+    msg.sec, msg.nanosec = divmod(int(ns), 1_000_000_000)
+    return msg
+
+
+def stamp_ns(t: Time) -> int:
+    return int(t.sec) * 1_000_000_000 + int(t.nanosec)
+
+
+class Simulator(Node):
+    def __init__(self):
+        super().__init__("simulator")
+        self.params = SchemaParameters(self, SCHEMA, read_only=STRUCTURAL, cross_check=self._check)
+        p = self.params
+        self.vehicle = load_vehicle(p["vehicle"])
+        truth = load_rotor_model(p["truth_file"]) if p["truth_file"] else self.vehicle.rotor_set(p["rotor_set"])
+        self.sensor_config = SensorConfig.from_values({k[len("sensors."):]: v for k, v in p.values.items()
+                                                       if k.startswith("sensors.")})
+        self.plant = Plant(self.vehicle, truth, dt=1.0 / p["physics_rate"])
+        self.sensors = Sensors(self.sensor_config, self.vehicle.gravity, np.random.default_rng(p["seed"]))
+        self.state = self.plant.initial_state(position=p["initial_position"],
+                                              euler=(0.0, 0.0, np.radians(p["initial_yaw_deg"])))
+        rate, c = p["physics_rate"], self.sensor_config
+        self.imu_every = int(round(rate / c.imu_rate))
+        self.sonar_every = int(round(rate / c.sonar_rate))
+        self.odom_every = int(round(rate / c.odom_rate))
+        self.dt_ns = int(round(1e9 / rate))
+        self.step = 0
+        self.command = np.zeros((1, 4))
+        self.last_command_ns = -10**18
+        self.last_command_stamp = -1
+        self.rejected_commands = 0
+        self.in_lockstep = False
+        self.stats = {"imu_samples": 0, "answered": 0, "lockstep_timeouts": 0, "watchdog_stops": 0}
+        self._watchdog_tripped = False
+        self._build_messages()
+        self.imu_pub = self.create_publisher(Imu, "imu/data", 10)
+        self.sonar_pub = self.create_publisher(Range, "sonar/range", 10)
+        self.odom_pub = self.create_publisher(Odometry, "odom", 10)
+        self.motor_pub = self.create_publisher(JointState, "motor_speeds", 10)
+        self.clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS) if p["publish_clock"] else None
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._wall_start = time.monotonic()
+        self.create_subscription(JointState, "command/motor_speed", self._on_command, SENSOR_QOS)
+        pace = "lockstep" if p["lockstep"] else f"real time x{p['real_time_factor']:g}"
+        self.get_logger().info(f"vehicle '{self.vehicle.name}' with rotor truth "
+                               f"'{p['truth_file'] or p['rotor_set']}', {rate:g} Hz physics, {pace}")
+
+    def _check(self, v: dict) -> None:
+        rate = v["physics_rate"]
+        for key in ("sensors.imu_rate", "sensors.sonar_rate", "sensors.odom_rate"):
+            ratio = rate / v[key]
+            if abs(ratio - round(ratio)) > 1e-9:
+                raise ConfigError(f"parameter '{key}': {v[key]:g} Hz must divide physics_rate ({rate:g} Hz)")
+        if v["sensors.sonar_min_range"] >= v["sensors.sonar_max_range"]:
+            raise ConfigError("parameter 'sensors.sonar_min_range' must be below sensors.sonar_max_range")
+
+    # ------------------------------------------------------------ messages
+    def _build_messages(self) -> None:
+        p, c = self.params, self.sensor_config
+        self.imu_msg = Imu()
+        self.imu_msg.header.frame_id = p["base_frame"]
+        self.imu_msg.orientation_covariance = list(np.diag([np.radians(c.angle_noise_deg) ** 2] * 3).ravel())
+        self.imu_msg.angular_velocity_covariance = list(
+            np.diag([np.radians(c.gyro_noise_deg_s) ** 2] * 3).ravel())
+        self.imu_msg.linear_acceleration_covariance = list(np.diag([c.accel_noise ** 2] * 3).ravel())
+        self.range_msg = Range()
+        self.range_msg.header.frame_id = p["sonar_frame"]
+        self.range_msg.radiation_type = Range.ULTRASOUND
+        self.range_msg.field_of_view = float(np.radians(c.sonar_field_of_view_deg))
+        self.range_msg.min_range, self.range_msg.max_range = float(c.sonar_min_range), float(c.sonar_max_range)
+        self.odom_msg = Odometry()
+        self.odom_msg.header.frame_id = p["odom_frame"]
+        self.odom_msg.child_frame_id = p["base_frame"]
+        pos_var, ang_var = c.odom_position_noise ** 2, np.radians(c.odom_angle_noise_deg) ** 2
+        self.odom_msg.pose.covariance = list(np.diag([pos_var] * 3 + [ang_var] * 3).ravel())
+        vel_var, rate_var = c.odom_velocity_noise ** 2, np.radians(c.odom_rate_noise_deg_s) ** 2
+        self.odom_msg.twist.covariance = list(np.diag([vel_var] * 3 + [rate_var] * 3).ravel())
+        self.motor_msg = JointState()
+        self.motor_msg.name = list(ROTOR_NAMES)
+        self.motor_msg.header.frame_id = p["base_frame"]
+        self.clock_msg = Clock()
+
+    def _on_command(self, msg: JointState) -> None:
+        speeds = self._parse_command(msg)
+        if speeds is None:
+            self.rejected_commands += 1
+            return
+        self.command[0] = speeds
+        self.last_command_ns = self.step * self.dt_ns
+        self.last_command_stamp = stamp_ns(msg.header.stamp)
+        if self.last_command_stamp == self._awaiting:
+            self.stats["answered"] += 1
+        if self.params["lockstep"] and self.last_command_stamp == self._awaiting and not self.in_lockstep:
+            self.in_lockstep = True
+            self.get_logger().info("controller answering: stepping in lockstep")
+
+    def _parse_command(self, msg: JointState):
+        vel = list(msg.velocity)
+        if len(vel) != 4:
+            return None
+        if msg.name:
+            if len(msg.name) != 4 or set(msg.name) != set(ROTOR_NAMES):
+                return None
+            vel = [vel[list(msg.name).index(n)] for n in ROTOR_NAMES]
+        speeds = np.asarray(vel, float)
+        if not np.all(np.isfinite(speeds)) or np.any(speeds < 0):
+            return None
+        return np.minimum(speeds, self.vehicle.rotor_speed_max)
+
+    # ------------------------------------------------------------ loop
+    _awaiting = -1
+
+    def publish_due(self) -> int:
+        """Publish /clock and the samples due at the current step; return the time [ns]."""
+        t_ns = self.step * self.dt_ns
+        x = self.state
+        if self.clock_pub is not None:
+            stamp(t_ns, self.clock_msg.clock)
+            self.clock_pub.publish(self.clock_msg)
+        if self.step % self.sonar_every == 0:
+            stamp(t_ns, self.range_msg.header.stamp)
+            self.range_msg.range = float(self.sensors.sonar(x)[0])
+            self.sonar_pub.publish(self.range_msg)
+        if self.step % self.odom_every == 0:
+            pos, q, v_body, rates = self.sensors.odometry(x)
+            m = self.odom_msg
+            stamp(t_ns, m.header.stamp)
+            pp, oo = m.pose.pose.position, m.pose.pose.orientation
+            pp.x, pp.y, pp.z = (float(v) for v in pos[0])
+            oo.w, oo.x, oo.y, oo.z = (float(v) for v in q[0])
+            tl, ta = m.twist.twist.linear, m.twist.twist.angular
+            tl.x, tl.y, tl.z = (float(v) for v in v_body[0])
+            ta.x, ta.y, ta.z = (float(v) for v in rates[0])
+            self.odom_pub.publish(m)
+            stamp(t_ns, self.motor_msg.header.stamp)
+            self.motor_msg.velocity = [float(v) for v in x[0, ROTOR]]
+            self.motor_pub.publish(self.motor_msg)
+        q, rates, f = self.sensors.imu(x, self.plant.accel)
+        m = self.imu_msg
+        stamp(t_ns, m.header.stamp)
+        o = m.orientation
+        o.w, o.x, o.y, o.z = (float(v) for v in q[0])
+        av, la = m.angular_velocity, m.linear_acceleration
+        av.x, av.y, av.z = (float(v) for v in rates[0])
+        la.x, la.y, la.z = (float(v) for v in f[0])
+        self._awaiting = t_ns
+        self.imu_pub.publish(m)
+        self.stats["imu_samples"] += 1
+        if t_ns % 1_000_000_000 == 0:
+            self._publish_diagnostics(t_ns)
+        return t_ns
+
+    def _publish_diagnostics(self, t_ns: int) -> None:
+        values = {"mode": "lockstep" if self.in_lockstep else "real time", "sim_time_s": f"{t_ns / 1e9:.3f}",
+                  "real_time_factor": f"{t_ns / 1e9 / max(time.monotonic() - self._wall_start, 1e-9):.3f}",
+                  "rejected_commands": str(self.rejected_commands), **{k: str(v) for k, v in self.stats.items()}}
+        status = DiagnosticStatus(name=self.get_fully_qualified_name(), level=DiagnosticStatus.OK,
+                                  message=values["mode"], hardware_id=self.vehicle.name,
+                                  values=[KeyValue(key=k, value=v) for k, v in values.items()])
+        msg = DiagnosticArray(status=[status])
+        stamp(t_ns, msg.header.stamp)
+        self.diag_pub.publish(msg)
+
+    def integrate(self) -> None:
+        t_ns = self.step * self.dt_ns
+        if t_ns - self.last_command_ns > self.params["command_timeout"] * 1e9:
+            self.command[:] = 0.0          # watchdog: no fresh command, motors off
+            if not self._watchdog_tripped and self.last_command_ns > 0:
+                self.stats["watchdog_stops"] += 1
+                self.get_logger().warning(f"no command for {self.params['command_timeout']:g} s: motors stopped")
+            self._watchdog_tripped = True
+        else:
+            self._watchdog_tripped = False
+        for _ in range(self.imu_every):
+            self.state = self.plant.step(self.state, self.command, out=self.state)
+        self.step += self.imu_every
+
+    def spin(self) -> None:
+        executor = SingleThreadedExecutor(context=self.context)
+        executor.add_node(self)
+        p = self.params
+        period = self.imu_every * self.dt_ns / 1e9
+        wall0 = time.monotonic()
+        sim0 = 0.0
+        while self.context.ok():
+            t_ns = self.publish_due()
+            if p["lockstep"] and self.in_lockstep:
+                deadline = time.monotonic() + p["lockstep_timeout"]
+                while self.last_command_stamp != t_ns and self.context.ok():
+                    remaining = deadline - time.monotonic()
+                    if remaining <= 0:
+                        self.get_logger().warning(
+                            f"no command answered the IMU sample at t = {t_ns / 1e9:.3f} s within "
+                            f"{p['lockstep_timeout']:g} s: holding the last command, stepping in real time")
+                        self.in_lockstep = False
+                        self.stats["lockstep_timeouts"] += 1
+                        wall0, sim0 = time.monotonic(), t_ns / 1e9
+                        break
+                    executor.spin_once(timeout_sec=remaining)
+                if self.in_lockstep:
+                    wall0, sim0 = time.monotonic(), (t_ns / 1e9) + period
+            else:
+                target = wall0 + ((t_ns / 1e9) + period - sim0) / p["real_time_factor"]
+                executor.spin_once(timeout_sec=0.0)
+                while self.context.ok() and (left := target - time.monotonic()) > 0:
+                    executor.spin_once(timeout_sec=left)
+            self.integrate()
+
+
+def main(args=None) -> int:
+    return run_node("simulator", Simulator, (__doc__, SCHEMA, TOPICS), spin=lambda node: node.spin(), argv=args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,136 @@
+"""Start node processes in a private ROS domain, probe them, and always tear them down."""
+from __future__ import annotations
+
+import itertools
+import os
+import signal
+import subprocess
+import sys
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "config"
+# One block of domain ids per test run (by pid), one id per graph within it.
+_BASE = 100 + (os.getpid() % 12) * 10
+_ids = itertools.count()
+
+
+def next_domain() -> int:
+    return _BASE + next(_ids) % 10
+
+
+def ros_env(domain: int) -> dict:
+    return {**os.environ, "ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+            "PYTHONUNBUFFERED": "1"}
+
+
+def params_file(tmp: Path, name: str, values: dict) -> Path:
+    path = tmp / f"{name}.yaml"
+    path.write_text(yaml.safe_dump({"/**": {"ros__parameters": values}}))
+    return path
+
+
+def node_cmd(node: str, *param_files: Path, ns: str = "/quad", extra: tuple = ()) -> list[str]:
+    cmd = [sys.executable, "-m", f"quad_smc.nodes.{node}", "--ros-args", "-r", f"__ns:={ns}"]
+    for p in param_files:
+        cmd += ["--params-file", str(p)]
+    return cmd + list(extra)
+
+
+class Graph:
+    """Node processes in one domain; ``stop()`` (also on failure) ends every one of them."""
+
+    def __init__(self, domain: int, tmp: Path):
+        self.domain, self.tmp, self.env = domain, tmp, ros_env(domain)
+        self.procs: dict[str, subprocess.Popen] = {}
+
+    def start(self, name: str, cmd: list[str]) -> subprocess.Popen:
+        log = open(self.tmp / f"{name}.log", "w")
+        proc = subprocess.Popen(cmd, env=self.env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        self.procs[name] = proc
+        return proc
+
+    def log(self, name: str) -> str:
+        return (self.tmp / f"{name}.log").read_text()
+
+    def stop(self, name: str | None = None, sig=signal.SIGINT, timeout: float = 10.0) -> dict[str, int]:
+        names = [name] if name else list(self.procs)
+        for n in names:
+            if self.procs[n].poll() is None:
+                self.procs[n].send_signal(sig)
+        codes = {}
+        for n in names:
+            try:
+                codes[n] = self.procs[n].wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.procs[n].pid, signal.SIGKILL)
+                codes[n] = self.procs[n].wait()
+        return codes
+
+
+def standard_stack(graph: Graph, sim: dict | None = None, ctl: dict | None = None, trk: dict | None = None,
+                   vehicle: str = "large") -> None:
+    tmp = graph.tmp
+    graph.start("simulator", node_cmd("simulator", CONFIG / "simulator.yaml",
+                                      params_file(tmp, "sim", {"vehicle": vehicle, **(sim or {})})))
+    graph.start("attitude_controller", node_cmd(
+        "attitude_controller", CONFIG / "controllers" / f"{vehicle}.yaml",
+        params_file(tmp, "ctl", {"vehicle": vehicle, "use_sim_time": True, **(ctl or {})})))
+    if trk is not None:
+        graph.start("position_tracker", node_cmd("position_tracker", CONFIG / "tracker.yaml",
+                                                 params_file(tmp, "trk", {"use_sim_time": True, **trk})))
+
+
+@contextmanager
+def graph(tmp: Path):
+    g = Graph(next_domain(), tmp)
+    try:
+        yield g
+    finally:
+        g.stop()
+
+
+class Probe:
+    """An rclpy node in the test process, in the graph's domain, with its own context."""
+
+    def __init__(self, domain: int, name: str = "probe"):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        self.rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin_until(self, condition, timeout: float, step: float = 0.05) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if condition():
+                return True
+            self.executor.spin_once(timeout_sec=step)
+        return condition()
+
+    def call(self, srv_type, name: str, request, timeout: float = 20.0):
+        client = self.node.create_client(srv_type, name)
+        assert self.spin_until(client.service_is_ready, timeout), f"service {name} not available"
+        future = client.call_async(request)
+        assert self.spin_until(future.done, timeout), f"service {name} did not answer"
+        return future.result()
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        self.rclpy.try_shutdown(context=self.context)
+
+
+@contextmanager
+def probe(domain: int, name: str = "probe"):
+    p = Probe(domain, name)
+    try:
+        yield p
+    finally:
+        p.close()

@@ -1,0 +1,199 @@
+"""The nodes over real DDS: the documented contract, stamps, arming and the emergency stop."""
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ros_harness import graph, probe, standard_stack
+
+DOC = Path(__file__).resolve().parents[1] / "docs" / "interfaces.md"
+
+
+def documented_topics():
+    """Rows of the topic table in docs/interfaces.md: name -> (type, publisher, rate_hz, frame, qos)."""
+    rows = {}
+    for line in DOC.read_text().splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) == 7 and cells[0].startswith("`"):
+            name = cells[0].strip("`")
+            rate = float(cells[3]) if re.fullmatch(r"[0-9.]+", cells[3]) else None
+            rows[name] = (cells[1], cells[2], rate, None if cells[4] == "-" else cells[4], cells[5])
+    return rows
+
+
+def msg_type_name(cls) -> str:
+    module = cls.__module__.split(".")
+    return f"{module[0]}/msg/{cls.__name__}"
+
+
+def stamp_s(msg):
+    h = msg.clock if hasattr(msg, "clock") else msg.header.stamp
+    return h.sec + h.nanosec * 1e-9
+
+
+def test_topics_types_frames_and_rates_match_the_doc(tmp_path):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PoseStamped
+    from nav_msgs.msg import Odometry
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import Imu, JointState, Range
+    from std_srvs.srv import SetBool
+
+    doc = documented_topics()
+    assert {"/clock", "imu/data", "sonar/range", "odom", "motor_speeds", "command/motor_speed", "setpoint",
+            "/diagnostics"} <= set(doc)
+    types = {"/clock": Clock, "imu/data": Imu, "sonar/range": Range, "odom": Odometry,
+             "motor_speeds": JointState, "command/motor_speed": JointState, "setpoint": PoseStamped,
+             "/diagnostics": DiagnosticArray}
+    with graph(tmp_path) as g:
+        # Real-time pacing leaves the probe CPU to keep up with every message (2 cores here).
+        standard_stack(g, sim={"lockstep": False}, trk={"mission": "hover"})
+        with probe(g.domain) as p:
+            seen = {name: [] for name in types}
+            for name, cls in types.items():
+                topic = name if name.startswith("/") else f"/quad/{name}"
+                best_effort = doc[name][4].startswith("best effort") if len(doc[name]) > 4 else False
+                qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT if best_effort
+                                 else ReliabilityPolicy.RELIABLE)
+                p.node.create_subscription(cls, topic, lambda m, n=name: seen[n].append(m), qos)
+            assert p.call(SetBool, "/quad/arm", SetBool.Request(data=True)).success
+            assert p.spin_until(lambda: len(seen["/clock"]) and stamp_s(seen["/clock"][-1]) > 6.0, 120.0)
+            graph_types = dict(p.node.get_topic_names_and_types())
+    for name, (doc_type, publisher, rate, frame, _qos) in doc.items():
+        if name not in types:
+            continue
+        topic = name if name.startswith("/") else f"/quad/{name}"
+        assert graph_types[topic] == [doc_type] == [msg_type_name(types[name])], name
+        msgs = seen[name]
+        if name == "/diagnostics":
+            by_node = {}
+            for m in msgs:
+                for s in m.status:
+                    by_node.setdefault(s.name, []).append(stamp_s(m))
+            assert {"/quad/attitude_controller", "/quad/position_tracker", "/quad/simulator"} <= set(by_node)
+            for node, stamps in by_node.items():
+                assert 1.0 / np.median(np.diff(np.unique(stamps))) == pytest.approx(rate, rel=0.05), node
+            continue
+        stamps = np.array([stamp_s(m) for m in msgs])
+        window = stamps[(stamps >= 2.0) & (stamps < 6.0)]
+        # The publish rate from the spacing of the stamps: a Python reader on a loaded 2-core machine
+        # misses samples, which would bias a count but not the median spacing.
+        assert len(window) > 0.5 * 4.0 * rate, (name, len(window))
+        measured = 1.0 / np.median(np.diff(np.unique(window)))
+        assert measured == pytest.approx(rate, rel=0.05), (name, measured, rate)
+        if frame and name != "setpoint":
+            frames = {m.header.frame_id for m in msgs}
+            assert frames == {frame}, (name, frames)
+        if name == "odom":
+            assert {m.child_frame_id for m in msgs} == {"base_link"}
+        if name == "setpoint":
+            assert {m.header.frame_id for m in msgs} == {"odom"}
+    rng = seen["sonar/range"][-1]
+    assert rng.radiation_type == Range.ULTRASOUND and rng.min_range == pytest.approx(0.02)
+    imu = seen["imu/data"][0]
+    assert imu.linear_acceleration.z == pytest.approx(9.81, abs=0.5)   # on the ground: +g (REP-145)
+
+
+def test_each_command_answers_an_imu_sample_with_its_stamp(tmp_path):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import Imu, JointState
+    from std_srvs.srv import SetBool
+
+    with graph(tmp_path) as g:
+        standard_stack(g, trk={"mission": "hover"})
+        with probe(g.domain) as p:
+            imu, cmd, sim = {}, [], []
+            qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+            p.node.create_subscription(Imu, "/quad/imu/data", lambda m: imu.__setitem__(stamp_s(m), m), qos)
+            p.node.create_subscription(JointState, "/quad/command/motor_speed", lambda m: cmd.append(m), qos)
+            p.node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: sim.extend(
+                {v.key: v.value for v in s.values} for s in m.status if s.name.endswith("simulator")), 10)
+            assert p.call(SetBool, "/quad/arm", SetBool.Request(data=True)).success
+            assert p.spin_until(lambda: sim and float(sim[-1]["sim_time_s"]) >= 8.0, 120.0)
+    # The simulator's own count: in lockstep every IMU sample got its answer, none timed out.
+    first, last = next(d for d in sim if d["mode"] == "lockstep"), sim[-1]
+    assert last["mode"] == "lockstep" and last["lockstep_timeouts"] == "0"
+    answered = int(last["answered"]) - int(first["answered"])
+    samples = int(last["imu_samples"]) - int(first["imu_samples"])
+    assert answered >= samples - 1 and samples >= 500 * (float(last["sim_time_s"]) - float(first["sim_time_s"]))
+    # What the probe saw: every command carries the stamp of an IMU sample (2 ms grid, 0.5 ms into nothing).
+    stamps = [stamp_s(m) for m in cmd]
+    assert stamps and all(abs(t * 500 - round(t * 500)) < 1e-6 for t in stamps)
+    matched = [t for t in stamps if t in imu]
+    assert len(matched) > 0.5 * len(stamps)
+    assert all(list(m.name) == ["rotor_1", "rotor_2", "rotor_3", "rotor_4"] for m in cmd)
+
+
+def test_arm_disarm_and_emergency_stop_cut_the_motors_within_one_period(tmp_path):
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+    from std_srvs.srv import SetBool, Trigger
+
+    with graph(tmp_path) as g:
+        standard_stack(g, trk={"mission": "hover"})
+        with probe(g.domain) as p:
+            cmd = []
+            qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.BEST_EFFORT)
+            p.node.create_subscription(JointState, "/quad/command/motor_speed",
+                                       lambda m: cmd.append((stamp_s(m), max(m.velocity))), qos)
+            assert p.spin_until(lambda: cmd and cmd[-1][0] > 0.5, 60.0)
+            assert all(v == 0.0 for _, v in cmd)                          # starts disarmed
+            for request, srv, expect_spin in ((SetBool.Request(data=True), SetBool, True),
+                                              (SetBool.Request(data=False), SetBool, False),
+                                              (SetBool.Request(data=True), SetBool, True),
+                                              (Trigger.Request(), Trigger, False)):
+                name = "/quad/arm" if srv is SetBool else "/quad/emergency_stop"
+                answer = p.call(srv, name, request)
+                assert answer.success
+                # The controller says after which sample it acted; the next one must obey.
+                t_answer = float(re.search(r"t = ([0-9.]+) s", answer.message).group(1))
+                assert p.spin_until(lambda: cmd[-1][0] > t_answer + 1.0, 60.0)
+                after = [v for t, v in cmd if t > t_answer + 0.002 + 1e-9]     # one control period
+                assert all(v > 0 for v in after) if expect_spin else all(v == 0.0 for v in after), request
+            assert p.spin_until(lambda: cmd[-1][0] > t_answer + 2.0, 60.0)
+            assert all(v == 0.0 for t, v in cmd if t > t_answer + 0.002)  # latched
+
+
+def test_tilt_beyond_limit_latches_the_emergency_stop(tmp_path):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+    from std_srvs.srv import SetBool
+
+    with graph(tmp_path) as g:
+        # conventional SMC on nonidentical rotors settles ~4 deg off level: beyond a 2 deg limit
+        standard_stack(g, ctl={"controller": "smc", "max_tilt_deg": 2.0}, trk={"mission": "hover"})
+        with probe(g.domain) as p:
+            modes, cmd = [], []
+            p.node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: modes.extend(
+                {v.key: v.value for v in s.values}.get("mode") for s in m.status
+                if s.name.endswith("attitude_controller")), 10)
+            p.node.create_subscription(JointState, "/quad/command/motor_speed",
+                                       lambda m: cmd.append((stamp_s(m), max(m.velocity))),
+                                       QoSProfile(depth=200, reliability=ReliabilityPolicy.BEST_EFFORT))
+            assert p.call(SetBool, "/quad/arm", SetBool.Request(data=True)).success
+            assert p.spin_until(lambda: "emergency_stop" in modes, 120.0)
+            t_stop = cmd[-1][0]
+            assert p.spin_until(lambda: cmd[-1][0] > t_stop + 1.0, 60.0)
+    assert all(v == 0.0 for t, v in cmd if t > t_stop)
+    assert "EMERGENCY STOP: tilt" in g.log("attitude_controller")
+
+
+@pytest.mark.parametrize("node,param,value,needle", [
+    ("simulator", "physics_rate", "5.0", "physics_rate"),
+    ("attitude_controller", "max_tilt_deg", "500.0", "max_tilt_deg"),
+    ("attitude_controller", "controller", "lqr", "'controller'"),
+    ("position_tracker", "acceptance_radius", "-1.0", "acceptance_radius"),
+])
+def test_a_bad_parameter_stops_the_node_with_a_message_naming_it(tmp_path, node, param, value, needle):
+    import subprocess
+    import sys
+    from ros_harness import next_domain, ros_env
+    out = subprocess.run([sys.executable, "-m", f"quad_smc.nodes.{node}", "--ros-args", "-p",
+                          f"{param}:={value}"], env=ros_env(next_domain()), capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 2, out.stdout + out.stderr
+    assert needle in out.stderr and "Traceback" not in out.stderr
