@@ -31,10 +31,12 @@ test: $(PKG)
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
 demo: $(PKG)
-	$(BIN)/quad-smc demo
+	$(BIN)/quad-smc fly --mission waypoints
 
 bench: $(PKG)
+	$(PIP) install --quiet -r requirements-bench.txt
 	$(BIN)/python bench/plant_speed.py
+	$(BIN)/python bench/closed_loop.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -68,3 +68,48 @@ def test_installed_cli_resolves_and_finds_its_config_through_the_ament_index(col
     out = subprocess.run([sys.executable, str(exe), "compare", "--help"], env=env, capture_output=True,
                          text=True, timeout=60, cwd=colcon_install)
     assert out.returncode == 0 and "montecarlo" in out.stdout
+
+
+@pytest.mark.parametrize("executable,params", [
+    ("simulator", "simulator.yaml"),
+    ("attitude_controller", "controllers/large.yaml"),
+    ("position_tracker", "tracker.yaml"),
+])
+def test_ros2_run_resolves_each_node_which_starts_with_a_params_file_and_stops_on_sigint(
+        colcon_install, tmp_path, executable, params):
+    import signal
+    import time
+
+    from ros_harness import next_domain
+    env = ros2_run_env(colcon_install)
+    env.update(ROS_DOMAIN_ID=str(next_domain()), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
+    exe = resolve_executable(env, executable)
+    params_file = colcon_install / "share" / "quad_smc" / "config" / params
+    log = tmp_path / "node.log"
+    with open(log, "w") as out:
+        proc = subprocess.Popen([str(exe), "--ros-args", "-r", "__ns:=/quad", "--params-file", str(params_file)],
+                                env=env, stdout=out, stderr=subprocess.STDOUT, cwd=tmp_path)
+    try:
+        deadline = time.monotonic() + 60
+        while "[INFO]" not in log.read_text() and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert proc.poll() is None, log.read_text()
+        assert f"[quad.{executable}]" in log.read_text()
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=15) == 0, log.read_text()
+        assert "Traceback" not in log.read_text()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def test_launch_file_is_installed_and_names_the_shipped_executables(colcon_install):
+    import ast
+    path = colcon_install / "share" / "quad_smc" / "launch" / "flight.launch.py"
+    tree = ast.parse(path.read_text())                 # launch itself is not on PyPI: check the file's shape
+    executables = {kw.value.value for node in ast.walk(tree) if isinstance(node, ast.Call)
+                   for kw in node.keywords if kw.arg == "executable"}
+    assert executables == {"simulator", "attitude_controller", "position_tracker"}
+    lib = colcon_install / "lib" / "quad_smc"
+    assert all((lib / name).is_file() for name in executables)

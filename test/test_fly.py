@@ -1,0 +1,59 @@
+"""`quad-smc fly`: the full stack as separate processes, against the acceptance bars."""
+import json
+import subprocess
+import sys
+
+import pytest
+
+from quad_sim.config import read_param_file, validate
+from quad_sim.sensors import load_sensor_config
+from quad_sim.vehicle import load_vehicle
+from quad_smc.gains import load_gains
+from quad_smc.simulation import Scenario, run
+from quad_smc.tracker import TRACKER_SCHEMA
+from ros_harness import CONFIG, next_domain
+
+
+def fly(*args):
+    out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "fly", "--json", "--domain", str(next_domain()),
+                          *args], capture_output=True, text=True, timeout=600)
+    lines = out.stdout.strip().splitlines()
+    assert len(lines) == 1, out.stdout + out.stderr          # one JSON object, nothing else, on stdout
+    return out.returncode, json.loads(lines[0])
+
+
+def test_waypoints_with_offset_cancellation():
+    code, s = fly("--vehicle", "large", "--rotors", "nonidentical", "--controller", "smc_oc",
+                  "--mission", "waypoints")
+    assert code == 0 and s["ok"], s
+    assert [w["name"] for w in s["waypoints"]] == ["A", "B", "C", "D"]
+    arrivals = [w["arrival_s"] for w in s["waypoints"]]
+    assert all(w["reached"] and w["max_error_m"] <= 0.15 for w in s["waypoints"])
+    assert arrivals == sorted(arrivals)
+    assert all(b - a >= 2.0 for a, b in zip(arrivals, arrivals[1:]))     # each held for hold_time
+    assert abs(s["roll_mean_deg"]) <= 0.2 and abs(s["pitch_mean_deg"]) <= 0.2
+    assert {"ok", "waypoints", "roll_mean_deg", "pitch_mean_deg", "alt_mean_m", "rtf"} <= set(s)
+
+
+def offline_hover(law):
+    v = load_vehicle("large")
+    pf = read_param_file(CONFIG / "tracker.yaml", ["position_tracker"])
+    tracker = validate(TRACKER_SCHEMA, pf.values, pf.where, allow_unknown=True)
+    scn = Scenario(v, load_gains("large"), law, truth=v.rotor_set("nonidentical"), sensors=load_sensor_config(),
+                   duration=30.0, seed=0, tracker={**tracker, "mission": "hover"})
+    return run(scn).results[0]
+
+
+def test_ros_run_agrees_with_the_offline_core():
+    code, ros = fly("--controller", "smc", "--mission", "hover", "--duration", "30")
+    offline = offline_hover("smc")
+    assert abs(ros["roll_mean_deg"]) > 1.0                              # the conventional SMC's offset
+    assert ros["roll_mean_deg"] == pytest.approx(offline["roll_mean_deg"], abs=0.1)
+    assert ros["pitch_mean_deg"] == pytest.approx(offline["pitch_mean_deg"], abs=0.1)
+    assert code == 1 and not ros["ok"]            # offset too large to hold the hover point within 0.15 m
+
+
+def test_bad_input_fails_before_starting_anything():
+    out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "fly", "--rotors", "bent"], capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 2 and "no rotor set 'bent'" in out.stderr
