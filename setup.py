@@ -39,6 +39,7 @@ setup(
             "simulator = quad_smc.nodes.simulator:main",
             "attitude_controller = quad_smc.nodes.attitude_controller:main",
             "position_tracker = quad_smc.nodes.position_tracker:main",
+            "param_identifier = quad_smc.nodes.param_identifier:main",
         ],
     },
 )

@@ -19,6 +19,7 @@ EXAMPLES = """examples:
   quad-smc compare controllers --vehicle small --out results/
   quad-smc compare montecarlo --draws 200 --json
   quad-smc fly --mission waypoints             # the full ROS 2 stack through A, B, C, D
+  quad-smc identify stand.csv -o rotors.yaml --plot plots/
   quad-smc demo --controller smc               # one offline flight, summary printed
 """
 
@@ -66,6 +67,35 @@ def build_parser() -> argparse.ArgumentParser:
     from .nodes.fly import add_arguments
     add_arguments(fly)
     fly.set_defaults(func=cmd_fly)
+
+    ident = sub.add_parser("identify", help="fit k_i and alpha_i from a thrust-stand CSV log",
+                           description="Fit each rotor's lift coefficient (F = k w^2) and drag-torque coefficient "
+                                       "(P = alpha w^3) by least squares through the origin, and write them as a "
+                                       "parameter file the controller loads (model_file) and the simulator can "
+                                       "take as its truth (truth_file).",
+                           epilog="CSV: a header and the columns rotor,speed_rad_s,thrust_n,power_w; speed_rpm "
+                                  "may replace speed_rad_s, thrust_kgf or thrust_g may replace thrust_n.\n"
+                                  "Any problem (missing column, bad value, fewer than 5 samples for a rotor, a "
+                                  "rotor outside the vehicle, an empty file) exits 2 and writes nothing.",
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
+    ident.add_argument("input", type=Path, metavar="INPUT.csv", help="thrust-stand log")
+    ident.add_argument("-o", "--output", type=Path, required=True, metavar="OUT.yaml", help="identified coefficients")
+    ident.add_argument("--plot", type=Path, metavar="DIR", help="write thrust and power plots (paper Figs. 4, 5)")
+    ident.add_argument("--json", action="store_true", help="print the fits as one JSON object, nothing else")
+    ident.add_argument("--vehicle", default="large", metavar="large|small|PATH", help="vehicle (rotor count)")
+    ident.add_argument("--efficiency", type=float, default=1.0,
+                       help="motor+ESC efficiency when power_w is electrical power (default 1: shaft power)")
+    ident.set_defaults(func=cmd_identify)
+
+    stand = sub.add_parser("stand", help="log the simulator's thrust stand to a CSV, as a real stand would",
+                           description="Sweep each rotor of the vehicle's rotor set on the simulated thrust stand "
+                                       "(the simulator's test_stand mode, offline) and write the samples as a CSV "
+                                       "that `quad-smc identify` reads.")
+    stand.add_argument("-o", "--output", type=Path, required=True, metavar="OUT.csv")
+    stand.add_argument("--vehicle", default="large", metavar="large|small|PATH")
+    stand.add_argument("--rotors", default="nonidentical", help="rotor set to put on the stand")
+    stand.add_argument("--seed", type=int, default=0)
+    stand.set_defaults(func=cmd_stand)
 
     demo = sub.add_parser("demo", help="fly once offline and print a summary")
     _common(demo)
@@ -126,6 +156,54 @@ def cmd_compare(args) -> int:
         print(compare.markdown_table(public, columns), end="")
         if args.out:
             print(f"figures and tables written to {args.out}/")
+    return 0
+
+
+def cmd_stand(args) -> int:
+    from quad_sim.vehicle import load_vehicle
+
+    from .identification import stand_log
+
+    vehicle = load_vehicle(args.vehicle)
+    text = stand_log(vehicle, vehicle.rotor_set(args.rotors), args.seed)
+    try:
+        args.output.parent.mkdir(parents=True, exist_ok=True)
+        args.output.write_text(text)
+    except OSError as exc:
+        raise ConfigError(f"{args.output}: cannot write: {exc.strerror}") from None
+    print(f"{text.count(chr(10)) - 1} thrust-stand samples of the {vehicle.name} quadrotor's "
+          f"{args.rotors} rotors -> {args.output}")
+    return 0
+
+
+def cmd_identify(args) -> int:
+    from quad_sim.vehicle import ROTORS, load_vehicle
+
+    from .identification import identify, model_yaml, plot_fits, read_stand_csv
+
+    load_vehicle(args.vehicle)
+    if not 0.05 <= args.efficiency <= 1.0:
+        raise ConfigError(f"--efficiency: expected 0.05 to 1, got {args.efficiency:g}")
+    fits = identify(read_stand_csv(args.input, ROTORS), args.efficiency)
+    text = model_yaml(fits, str(args.input), "shaft" if args.efficiency == 1.0 else
+                      f"electrical power x efficiency {args.efficiency:g}")
+    try:
+        args.output.parent.mkdir(parents=True, exist_ok=True)
+        args.output.write_text(text)
+    except OSError as exc:
+        raise ConfigError(f"{args.output}: cannot write: {exc.strerror}") from None
+    plots = plot_fits(fits, args.plot, args.input.name) if args.plot else []
+    if args.json:
+        print(json.dumps({"rotors": [f.as_dict() for f in fits], "output": str(args.output),
+                          "plots": [str(p) for p in plots]}))
+        return 0
+    print(f"identified {len(fits)} rotors from {args.input} -> {args.output}")
+    for f in fits:
+        d = f.as_dict()
+        print(f"  rotor {d['rotor']}: k = {d['k']:.5e} +- {d['k_stderr']:.1e} (R^2 {d['k_r2']:.5f})   "
+              f"alpha = {d['alpha']:.5e} +- {d['alpha_stderr']:.1e} (R^2 {d['alpha_r2']:.5f})   {d['samples']} samples")
+    for p in plots:
+        print(f"  plot: {p}")
     return 0
 
 

@@ -33,6 +33,9 @@ def test_waypoints_with_offset_cancellation():
     assert all(b - a >= 2.0 for a, b in zip(arrivals, arrivals[1:]))     # each held for hold_time
     assert abs(s["roll_mean_deg"]) <= 0.2 and abs(s["pitch_mean_deg"]) <= 0.2
     assert {"ok", "waypoints", "roll_mean_deg", "pitch_mean_deg", "alt_mean_m", "rtf"} <= set(s)
+    # The converged offset-cancellation terms estimate the rotors' lift asymmetry (issue: identification).
+    for axis in ("roll", "pitch"):
+        assert s["lift_asymmetry_estimate"][axis] == pytest.approx(s["lift_asymmetry_truth"][axis], rel=0.15)
 
 
 def offline_hover(law):
@@ -57,3 +60,13 @@ def test_bad_input_fails_before_starting_anything():
     out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "fly", "--rotors", "bent"], capture_output=True,
                          text=True, timeout=60)
     assert out.returncode == 2 and "no rotor set 'bent'" in out.stderr
+
+
+def test_conventional_smc_flies_level_with_identified_rotor_coefficients(tmp_path):
+    csv, model = tmp_path / "stand.csv", tmp_path / "rotors.yaml"
+    for cmd in (["stand", "-o", str(csv)], ["identify", str(csv), "-o", str(model)]):
+        assert subprocess.run([sys.executable, "-m", "quad_smc.cli", *cmd], capture_output=True,
+                              timeout=120).returncode == 0
+    code, s = fly("--controller", "smc", "--mission", "hover", "--model", str(model))
+    assert code == 0 and s["ok"], s
+    assert abs(s["roll_mean_deg"]) <= 0.2 and abs(s["pitch_mean_deg"]) <= 0.2

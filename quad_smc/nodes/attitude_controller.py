@@ -23,7 +23,7 @@ from quad_sim.vehicle import load_vehicle
 
 from ..controller import FlightController
 from ..gains import GAIN_SCHEMA, load_gains
-from ..identification import load_rotor_model
+from ..identification import asymmetry_from_integrals, load_rotor_model
 from .common import COMMAND_QOS, ROTOR_NAMES, SENSOR_QOS, SchemaParameters, descriptor, run_node
 from .simulator import stamp_ns
 
@@ -206,6 +206,9 @@ class AttitudeController(Node):
         if integ is not None:
             for axis, v in zip(("roll", "pitch", "yaw", "altitude"), integ[0]):
                 values[f"oc_integral_{axis}"] = f"{v:.5f}"
+            # In hover the integral cancels the rotors' unknown torque: an estimate of their asymmetry.
+            est = asymmetry_from_integrals(self.vehicle, integ[0])
+            values["lift_asymmetry_roll"], values["lift_asymmetry_pitch"] = f"{est[0]:.5f}", f"{est[1]:.5f}"
         return values
 
     def _publish_diagnostics(self) -> None:

@@ -241,6 +241,15 @@ class Flight:
                  if k.startswith("oc_integral_")}
         if integ:
             summary["oc_integrals"] = integ
+            from quad_sim.vehicle import load_vehicle
+
+            from ..identification import asymmetry, load_rotor_model
+            vehicle = load_vehicle(args.vehicle)
+            truth = load_rotor_model(args.truth) if args.truth else vehicle.rotor_set(args.rotors)
+            diag = log.controller_diag
+            summary["lift_asymmetry_estimate"] = {"roll": float(diag["lift_asymmetry_roll"]),
+                                                  "pitch": float(diag["lift_asymmetry_pitch"])}
+            summary["lift_asymmetry_truth"] = dict(zip(("roll", "pitch"), asymmetry(vehicle, truth.k).tolist()))
         return summary
 
 

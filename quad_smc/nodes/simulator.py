@@ -26,12 +26,15 @@ from sensor_msgs.msg import Imu, JointState, Range
 from quad_sim.config import ConfigError, Param
 from quad_sim.dynamics import POS, QUAT, RATE, ROTOR, Plant
 from quad_sim.sensors import SENSOR_SCHEMA, SensorConfig, Sensors
+from quad_sim.test_stand import STAND_SCHEMA, TestStand
 from quad_sim.vehicle import load_vehicle
 
 from ..identification import load_rotor_model
 from .common import CLOCK_QOS, ROTOR_NAMES, SENSOR_QOS, SchemaParameters, run_node
 
 SCHEMA = (
+    Param("mode", "str", "flight", "flight: the free vehicle; test_stand: held fixed, rotors swept one by one",
+          choices=("flight", "test_stand")),
     Param("vehicle", "str", "large", "vehicle file: shipped name (large, small) or path"),
     Param("rotor_set", "str", "nonidentical", "the plant's rotor truth: a rotor set of the vehicle file"),
     Param("truth_file", "str", "", "identified-coefficients YAML to use as the truth instead of rotor_set"),
@@ -50,7 +53,8 @@ SCHEMA = (
     Param("base_frame", "str", "base_link", "body frame id (REP-105)"),
     Param("odom_frame", "str", "odom", "world-fixed frame id (REP-105)"),
     Param("sonar_frame", "str", "sonar_link", "sonar frame id"),
-) + tuple(replace(p, name="sensors." + p.name) for p in SENSOR_SCHEMA)
+) + tuple(replace(p, name="sensors." + p.name) for p in SENSOR_SCHEMA) + \
+    tuple(replace(p, name="test_stand." + p.name) for p in STAND_SCHEMA)
 
 STRUCTURAL = tuple(p.name for p in SCHEMA)   # changing any of them needs a restart
 
@@ -60,7 +64,11 @@ TOPICS = """topics (relative to the node's namespace, default /quad):
              odom                nav_msgs/Odometry      100 Hz  odom -> base_link
              motor_speeds        sensor_msgs/JointState 100 Hz  measured rotor speeds [rad/s]
              /clock              rosgraph_msgs/Clock    500 Hz
-  subscribes command/motor_speed sensor_msgs/JointState         rotor_1..rotor_4 velocity [rad/s]"""
+  subscribes command/motor_speed sensor_msgs/JointState         rotor_1..rotor_4 velocity [rad/s]
+mode test_stand (vehicle held fixed) publishes instead, per sample of the rotor under test:
+             test_stand/rotor_speed sensor_msgs/JointState  name rotor_i, velocity [rad/s]
+             test_stand/wrench   geometry_msgs/WrenchStamped frame rotor_i, force.z thrust [N], torque.z [N m]
+             test_stand/power    sensor_msgs/BatteryState   frame rotor_i, voltage [V], current [A]"""
 
 
 def stamp(ns: int, msg: Time | None = None) -> Time:
@@ -83,6 +91,7 @@ class Simulator(Node):
         self.sensor_config = SensorConfig.from_values({k[len("sensors."):]: v for k, v in p.values.items()
                                                        if k.startswith("sensors.")})
         self.plant = Plant(self.vehicle, truth, dt=1.0 / p["physics_rate"])
+        self.plant_rotors = truth
         self.sensors = Sensors(self.sensor_config, self.vehicle.gravity, np.random.default_rng(p["seed"]))
         self.state = self.plant.initial_state(position=p["initial_position"],
                                               euler=(0.0, 0.0, np.radians(p["initial_yaw_deg"])))
@@ -108,7 +117,8 @@ class Simulator(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._wall_start = time.monotonic()
         self.create_subscription(JointState, "command/motor_speed", self._on_command, SENSOR_QOS)
-        pace = "lockstep" if p["lockstep"] else f"real time x{p['real_time_factor']:g}"
+        pace = ("test stand, " if p["mode"] == "test_stand" else "") + (
+            "lockstep" if p["lockstep"] and p["mode"] == "flight" else f"real time x{p['real_time_factor']:g}")
         self.get_logger().info(f"vehicle '{self.vehicle.name}' with rotor truth "
                                f"'{p['truth_file'] or p['rotor_set']}', {rate:g} Hz physics, {pace}")
 
@@ -242,10 +252,54 @@ class Simulator(Node):
             self.state = self.plant.step(self.state, self.command, out=self.state)
         self.step += self.imu_every
 
+    def spin_test_stand(self, executor) -> None:
+        from geometry_msgs.msg import WrenchStamped
+        from sensor_msgs.msg import BatteryState
+
+        p = self.params
+        stand = TestStand(self.vehicle, self.plant_rotors, {k[len("test_stand."):]: v for k, v in p.values.items()
+                                                            if k.startswith("test_stand.")}, self.sensors.rng)
+        speed_pub = self.create_publisher(JointState, "test_stand/rotor_speed", 100)
+        wrench_pub = self.create_publisher(WrenchStamped, "test_stand/wrench", 100)
+        power_pub = self.create_publisher(BatteryState, "test_stand/power", 100)
+        speed_msg, wrench_msg, power_msg = JointState(), WrenchStamped(), BatteryState()
+        power_msg.voltage, power_msg.present = float(p["test_stand.voltage"]), True
+        dt = self.imu_every * self.dt_ns / 1e9
+        wall0 = time.monotonic()
+        self.get_logger().info(f"test stand: {len(p['test_stand.speeds'])} speeds per rotor, "
+                               f"{stand.duration:g} s of sweep")
+        announced = False
+        while self.context.ok():
+            t_ns = self.step * self.dt_ns
+            if self.clock_pub is not None:
+                stamp(t_ns, self.clock_msg.clock)
+                self.clock_pub.publish(self.clock_msg)
+            for sample in stand.advance(dt):
+                frame = f"rotor_{sample.rotor}"
+                for m in (speed_msg, wrench_msg, power_msg):
+                    stamp(t_ns, m.header.stamp)
+                    m.header.frame_id = frame
+                speed_msg.name, speed_msg.velocity = [frame], [sample.speed]
+                wrench_msg.wrench.force.z, wrench_msg.wrench.torque.z = sample.thrust, sample.torque
+                power_msg.current = sample.power / power_msg.voltage
+                speed_pub.publish(speed_msg)
+                wrench_pub.publish(wrench_msg)
+                power_pub.publish(power_msg)
+            if stand.done and not announced:
+                announced = True
+                self.get_logger().info("test stand: sweep finished")
+            self.step += self.imu_every
+            target = wall0 + self.step * self.dt_ns / 1e9 / p["real_time_factor"]
+            executor.spin_once(timeout_sec=0.0)
+            while self.context.ok() and (left := target - time.monotonic()) > 0:
+                executor.spin_once(timeout_sec=left)
+
     def spin(self) -> None:
         executor = SingleThreadedExecutor(context=self.context)
         executor.add_node(self)
         p = self.params
+        if p["mode"] == "test_stand":
+            return self.spin_test_stand(executor)
         period = self.imu_every * self.dt_ns / 1e9
         wall0 = time.monotonic()
         sim0 = 0.0
