@@ -133,6 +133,19 @@ class ParamFile:
         return f"{self.path}:{line}" if line else str(self.path)
 
 
+def check_yaml(path: str | Path) -> None:
+    """Raise ConfigError with the path and line when a file is not readable, well-formed YAML."""
+    path = Path(path)
+    try:
+        yaml.compose(path.read_text())
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read file: {exc.strerror}") from None
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        line = f":{mark.line + 1}" if mark else ""
+        raise ConfigError(f"{path}{line}: malformed YAML: {exc.problem or exc.context}") from None
+
+
 def read_param_file(path: str | Path, node_names: Iterable[str] = ()) -> ParamFile:
     """Read the ``ros__parameters`` that apply to a node from a parameter file.
 

@@ -131,9 +131,9 @@ class Plant:
                  dt: float = 1e-3, k: np.ndarray | None = None, alpha: np.ndarray | None = None):
         rotors = rotors or vehicle.nominal
         self.vehicle, self.batch, self.dt = vehicle, int(batch), float(dt)
-        self.k = np.ascontiguousarray(np.broadcast_to(rotors.k if k is None else k, (batch, ROTORS)), float)
-        self.alpha = np.ascontiguousarray(
-            np.broadcast_to(rotors.alpha if alpha is None else alpha, (batch, ROTORS)), float)
+        # Own, writable copies: faults change them in flight (loss of effectiveness).
+        self.k = np.array(np.broadcast_to(rotors.k if k is None else k, (batch, ROTORS)), dtype=float)
+        self.alpha = np.array(np.broadcast_to(rotors.alpha if alpha is None else alpha, (batch, ROTORS)), dtype=float)
         #: external force (world, N) and torque (body, N m) per vehicle, e.g. gusts
         self.external_wrench = np.zeros((batch, 6))
         #: world acceleration over the last step (for the accelerometer)

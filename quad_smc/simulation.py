@@ -12,6 +12,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from quad_sim.dynamics import POS, QUAT, Plant
+from quad_sim.faults import FaultSchedule
 from quad_sim.rotation import quat_to_euler, quat_to_matrix, wrap_angle
 from quad_sim.sensors import SensorConfig, Sensors
 from quad_sim.vehicle import RotorSet, Vehicle
@@ -40,6 +41,7 @@ class Scenario:
     initial_altitude: float = 0.0           # 0 = standing on the ground
     steady_from: float = 5.0
     tracker: dict | None = None             # position-tracker parameters: fly a mission (batch 1)
+    faults: tuple = ()                      # plant faults (rotor_loss, dead_rotor, gust), docs/safety.md
 
     def with_(self, **changes) -> "Scenario":
         return replace(self, **changes)
@@ -75,6 +77,10 @@ def run(scn: Scenario, record: bool = False) -> Outcome:
     sensors = Sensors(scn.sensors, v.gravity, rng)
     ctrl = FlightController(v, scn.gains, scn.law, batch=n, rate=scn.sensors.imu_rate, model=scn.model)
     est = ctrl.new_estimator(scn.gains, scn.sensors.imu_rate, scn.sensors.sonar_min_range)
+    faults = FaultSchedule(scn.faults)
+    if any(f.args.get("sensor") for f in faults.faults):
+        raise ValueError("offline runs take plant faults only; sensor faults need the simulator node")
+    base_k, base_alpha = plant.k.copy(), plant.alpha.copy()
     x = plant.initial_state(position=(0.0, 0.0, scn.initial_altitude), euler=scn.initial_euler)
     est.altitude[:] = scn.initial_altitude
     ref = np.broadcast_to(np.asarray(scn.setpoint, float), (n, 4)).copy()
@@ -95,6 +101,10 @@ def run(scn: Scenario, record: bool = False) -> Outcome:
     for i in range(steps):
         if i % imu_every == 0:
             t = i / scn.physics_rate
+            if faults.faults:
+                scale = faults.rotor_effectiveness(t)
+                plant.k[:], plant.alpha[:] = base_k * scale, base_alpha * scale
+                plant.external_wrench[:] = faults.wrench(t)
             if i % sonar_every == 0:
                 est.sonar_update(t, sensors.sonar(x), 1.0 / scn.sensors.sonar_rate)
             if tracker is not None and i % odom_every == 0:

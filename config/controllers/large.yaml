@@ -10,7 +10,7 @@
         boundary_layer: [1.0, 1.0, 0.5, 0.5]
       smc_oc:
         C: [60.0, 60.0, 6.0, 20.0]      # 1/s^3
-        integral_limit: [6.0, 6.0, 2.0, 3.0]
+        integral_limit: [12.0, 12.0, 2.0, 3.0]
       adaptive_smc:
         gamma: [20.0, 20.0, 5.0, 5.0]
         M_max: [30.0, 30.0, 6.0, 12.0]
@@ -19,7 +19,7 @@
         kp: [40.0, 40.0, 8.0, 16.0]
         ki: [20.0, 20.0, 4.0, 8.0]
         kd: [14.0, 14.0, 6.0, 10.0]
-        integral_limit: [6.0, 6.0, 2.0, 3.0]
+        integral_limit: [12.0, 12.0, 2.0, 3.0]
         derivative_cutoff_hz: 20.0
       integration_band: [0.35, 0.35, 0.5, 0.3]
     filter:

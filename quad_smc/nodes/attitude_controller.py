@@ -2,9 +2,11 @@
 
 One rotor-speed command per IMU sample, stamped with that sample's stamp.
 Starts disarmed (motors at zero). ``arm`` (std_srvs/SetBool) arms or disarms
-and clears a latched emergency stop; ``emergency_stop`` (std_srvs/Trigger)
-stops the motors and latches; so does an attitude beyond ``max_tilt_deg``.
-Armed without a setpoint yet, the rotors idle at ``rotor_speed_min``.
+and clears a latched emergency stop or failsafe; ``emergency_stop``
+(std_srvs/Trigger) stops the motors and latches; so does an attitude beyond
+``max_tilt_deg``. Armed without a setpoint yet, the rotors idle at
+``rotor_speed_min``. Samples with NaN, Inf or impossible values are rejected
+and counted; a silent IMU or sonar starts the failsafe (docs/safety.md).
 """
 from __future__ import annotations
 
@@ -24,6 +26,7 @@ from quad_sim.vehicle import load_vehicle
 from ..controller import FlightController
 from ..gains import GAIN_SCHEMA, load_gains
 from ..identification import asymmetry_from_integrals, load_rotor_model
+from ..safety import SAFETY_SCHEMA, Supervisor, imu_sample_valid, range_sample_valid
 from .common import COMMAND_QOS, ROTOR_NAMES, SENSOR_QOS, SchemaParameters, descriptor, run_node
 from .simulator import stamp_ns
 
@@ -34,10 +37,9 @@ NODE_SCHEMA = (
           "empty = the vehicle's nominal coefficients"),
     Param("imu_rate", "float", 500.0, "IMU rate the filter and integrators are designed for [Hz]",
           low=10.0, high=2000.0),
-    Param("max_tilt_deg", "float", 35.0, "roll or pitch beyond this latches the emergency stop [deg]",
-          low=1.0, high=90.0),
     Param("diagnostics_period", "float", 1.0, "period of /diagnostics (node clock) [s]", low=0.05, high=60.0),
 )
+NODE_SCHEMA = NODE_SCHEMA + SAFETY_SCHEMA
 SCHEMA = (VEHICLE,) + GAIN_SCHEMA + NODE_SCHEMA
 STRUCTURAL = ("vehicle", "model_file", "imu_rate", "filter.enabled", "filter.order", "filter.cutoff_ratio",
               "altitude_observer_bandwidth", "diagnostics_period")
@@ -50,10 +52,6 @@ TOPICS = """topics (relative to the node's namespace, default /quad):
              /diagnostics        diagnostic_msgs/DiagnosticArray
   services   arm                 std_srvs/SetBool
              emergency_stop      std_srvs/Trigger"""
-
-# Samples outside these bounds are physically impossible for this vehicle class and are rejected.
-MAX_RATE = 35.0          # rad/s
-MAX_SPECIFIC_FORCE = 160.0   # m/s^2 (16 g)
 
 
 class AttitudeController(Node):
@@ -70,13 +68,15 @@ class AttitudeController(Node):
                                        on_change=self._retune)
         p = self.params
         self.model = load_rotor_model(p["model_file"]) if p["model_file"] else None
-        self.mode = "disarmed"
-        self.reason = ""
+        self.supervisor = Supervisor(p.values)
         self.last_sample_t = 0.0       # stamp of the last IMU sample answered [s]
+        self.last_echo = None          # node time of the last valid sonar echo
+        self.armed_at = None
         self._new_controller()
         self.estimator = self.ctrl.new_estimator(p.values, p["imu_rate"])
         self.reference: np.ndarray | None = None
-        self.rejected = {"imu": 0, "sonar": 0, "setpoint": 0}
+        self.rejected = {"imu": 0, "imu_stuck": 0, "sonar": 0, "setpoint": 0}
+        self._previous = None
         self.saturated_count = self.command_count = 0
         self.last = {"imu": None, "sonar": None, "setpoint": None}
         self._last_sonar_ns = None
@@ -91,6 +91,7 @@ class AttitudeController(Node):
         self.create_service(SetBool, "arm", self._on_arm)
         self.create_service(Trigger, "emergency_stop", self._on_estop)
         self.create_timer(p["diagnostics_period"], self._publish_diagnostics)
+        self.create_timer(0.01, self._watch_sensors)      # node clock: simulated time under use_sim_time
         self.get_logger().info(f"controller '{p['controller']}' for vehicle '{self.vehicle.name}', "
                                f"rotor model {'from ' + p['model_file'] if self.model else 'nominal'}; disarmed")
 
@@ -98,8 +99,13 @@ class AttitudeController(Node):
         self.ctrl = FlightController(self.vehicle, self.params.values, batch=1, rate=self.params["imu_rate"],
                                      model=self.model)
 
+    @property
+    def mode(self) -> str:
+        return self.supervisor.mode
+
     def _retune(self, values: dict) -> None:
         self.ctrl.retune(values)
+        self.supervisor.p = values
         self.get_logger().info(f"gains updated (controller '{values['controller']}')")
 
     # ------------------------------------------------------------ inputs
@@ -108,45 +114,78 @@ class AttitudeController(Node):
         q = np.array([[o.w, o.x, o.y, o.z]])
         rates = np.array([[w.x, w.y, w.z]])
         force = np.array([[a.x, a.y, a.z]])
-        valid = (np.isfinite(q).all() and np.isfinite(rates).all() and np.isfinite(force).all()
-                 and abs(float(np.linalg.norm(q)) - 1.0) < 0.01 and np.abs(rates).max() < MAX_RATE
-                 and np.abs(force).max() < MAX_SPECIFIC_FORCE)
-        if not valid:
+        if not imu_sample_valid(q, rates, force):
             self.rejected["imu"] += 1
             self._publish_command(msg.header.stamp)      # hold: answer the sample with the last command
             return
-        self.last["imu"] = self.get_clock().now()
+        sample = np.concatenate([q, rates, force], axis=1)
+        if self._previous is not None and np.array_equal(sample, self._previous):
+            self.rejected["imu_stuck"] += 1       # a noisy sensor never repeats itself exactly: it is stuck
+            self._publish_command(msg.header.stamp)
+            return
+        self._previous = sample
+        now = self.get_clock().now()
+        self.last["imu"] = now
         self.estimator.imu_update(q / np.linalg.norm(q), rates, force)
         t = stamp_ns(msg.header.stamp) / 1e9
         self.last_sample_t = t
-        if self.mode == "armed":
-            if self.reference is None:
+        sup = self.supervisor
+        if sup.mode == "armed":
+            since = self.last_echo if self.last_echo is not None else self.armed_at
+            age = (now - since).nanoseconds / 1e9 if since is not None else 0.0
+            if sup.check_sonar(t, age, float(self.estimator.altitude[0])):
+                self.get_logger().error(f"FAILSAFE: {sup.reason}; descending level")
+        if sup.mode in ("armed", "failsafe"):
+            reference = sup.reference(t, self.reference, float(self.estimator.euler[0, 2]))
+            if reference is None:
                 self.command_msg.velocity = [self.vehicle.rotor_speed_min] * 4
             else:
-                speeds = self.ctrl.update(t, self.estimator, self.reference)
+                speeds = self.ctrl.update(t, self.estimator, reference)
                 self.command_msg.velocity = [float(v) for v in speeds[0]]
                 self.command_count += 1
                 self.saturated_count += int(self.ctrl.saturated[0])
-            tilt = np.degrees(np.abs(self.estimator.euler[0, :2])).max()
-            if tilt > self.params["max_tilt_deg"]:
-                self._stop(f"tilt {tilt:.1f} deg beyond max_tilt_deg {self.params['max_tilt_deg']:g}")
+            tilt = sup.check_tilt(self.estimator.euler[0])
+            if tilt:
+                self._stop(tilt)
+            elif sup.landed(float(self.estimator.altitude[0]), self._sonar_below_min):
+                self.get_logger().info(f"{sup.reason}; motors off")
         self._publish_command(msg.header.stamp)
 
+    def _watch_sensors(self) -> None:
+        """A silent IMU: failsafe after sensor_timeout, motors off after imu_loss_timeout."""
+        sup, last = self.supervisor, self.last["imu"]
+        if sup.mode not in ("armed", "failsafe") or last is None:
+            return
+        now = self.get_clock().now()
+        age = (now - last).nanoseconds / 1e9
+        if age <= self.params["sensor_timeout"]:
+            return
+        if sup.failsafe(now.nanoseconds / 1e9, float(self.estimator.altitude[0]), f"IMU silent for {age:.3f} s"):
+            self.get_logger().error(f"FAILSAFE: {sup.reason}; holding the rotors, then descending level")
+        if age > self.params["imu_loss_timeout"]:
+            self._stop(f"IMU silent for {age:.2f} s")
+        self._publish_command(now.to_msg())                # keep the motors' watchdog fed (or stopped)
+
     def _publish_command(self, stamp) -> None:
-        if self.mode != "armed":
+        if self.mode not in ("armed", "failsafe"):
             self.command_msg.velocity = [0.0] * 4
         self.command_msg.header.stamp = stamp
         self.command_pub.publish(self.command_msg)
 
+    _sonar_below_min = False
+
     def _on_sonar(self, msg: Range) -> None:
         r = msg.range
-        if math.isnan(r) or (math.isfinite(r) and not 0.0 <= r <= 1e3):
+        if not range_sample_valid(r):
             self.rejected["sonar"] += 1
             return
         t_ns = stamp_ns(msg.header.stamp)
         period = 0.02 if self._last_sonar_ns is None else min(max((t_ns - self._last_sonar_ns) / 1e9, 0.001), 0.1)
         self._last_sonar_ns = t_ns
         self.last["sonar"] = self.get_clock().now()
+        self._sonar_below_min = r == -math.inf
+        if r != math.inf:                 # +inf: no echo (REP-117); -inf: closer than min_range
+            self.last_echo = self.last["sonar"]
         self.estimator.sonar_update(t_ns / 1e9, np.array([r]), period)
 
     def _on_setpoint(self, msg: PoseStamped) -> None:
@@ -162,17 +201,17 @@ class AttitudeController(Node):
 
     # ------------------------------------------------------------ safety
     def _stop(self, reason: str) -> None:
-        if self.mode != "emergency_stop":
+        if self.supervisor.stop(reason):
             self.get_logger().error(f"EMERGENCY STOP: {reason}; motors off until re-armed")
-        self.mode, self.reason = "emergency_stop", reason
 
     def _on_arm(self, request: SetBool.Request, response: SetBool.Response):
         if request.data:
             self._new_controller()          # fresh integrators for every flight
-            self.mode, self.reason = "armed", ""
+            self.supervisor.arm()
+            self.armed_at = self.get_clock().now()
             response.message = "armed" + ("" if self.reference is not None else "; idling until a setpoint arrives")
         else:
-            self.mode, self.reason = "disarmed", ""
+            self.supervisor.disarm()
             response.message = "disarmed"
         response.message += f" after the IMU sample at t = {self.last_sample_t:.3f} s"
         self.get_logger().info(response.message)
@@ -194,10 +233,11 @@ class AttitudeController(Node):
             return "never" if t is None else f"{(now - t).nanoseconds / 1e9:.3f}"
         integ = self.ctrl.integral
         values = {
-            "mode": self.mode, "reason": self.reason, "controller": self.params["controller"],
+            "mode": self.mode, "reason": self.supervisor.reason, "controller": self.params["controller"],
             "saturation_share": f"{self.saturated_count / max(self.command_count, 1):.4f}",
             "imu_age_s": age("imu"), "sonar_age_s": age("sonar"), "setpoint_age_s": age("setpoint"),
-            "rejected_imu": str(self.rejected["imu"]), "rejected_sonar": str(self.rejected["sonar"]),
+            "rejected_imu": str(self.rejected["imu"]), "rejected_imu_stuck": str(self.rejected["imu_stuck"]),
+            "rejected_sonar": str(self.rejected["sonar"]),
             "rejected_setpoint": str(self.rejected["setpoint"]),
             "roll_deg": f"{np.degrees(self.estimator.euler[0, 0]):.3f}",
             "pitch_deg": f"{np.degrees(self.estimator.euler[0, 1]):.3f}",
@@ -214,9 +254,10 @@ class AttitudeController(Node):
     def _publish_diagnostics(self) -> None:
         values = self.diagnostics()
         status = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}", hardware_id=self.vehicle.name)
-        status.level = {"armed": DiagnosticStatus.OK, "disarmed": DiagnosticStatus.OK}.get(
-            self.mode, DiagnosticStatus.ERROR)
-        status.message = self.mode + (f": {self.reason}" if self.reason else "")
+        status.level = {"armed": DiagnosticStatus.OK, "disarmed": DiagnosticStatus.OK,
+                        "failsafe": DiagnosticStatus.WARN}.get(self.mode, DiagnosticStatus.ERROR)
+        reason = self.supervisor.reason
+        status.message = self.mode + (f": {reason}" if reason else "")
         status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()

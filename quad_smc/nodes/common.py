@@ -13,11 +13,13 @@ from typing import Callable, Iterable
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
+from rclpy.exceptions import ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
-from quad_sim.config import ConfigError, Param
+from quad_sim.config import ConfigError, Param, check_yaml
 
 SENSOR_QOS = qos_profile_sensor_data                      # best effort: also takes best-effort drivers
 COMMAND_QOS = QoSProfile(depth=1)                          # reliable, latest only
@@ -64,12 +66,20 @@ class SchemaParameters:
                 raise ConfigError(f"parameter '{p.name}' has no default and was not given: "
                                   f"expected {p.expected()}")
             try:
-                node.declare_parameter(p.name, _ros_value(p, default), descriptor(p, p.name in read_only))
+                value = _ros_value(p, default)
+                if value == []:     # an empty list says nothing of its type: declare the type instead
+                    value = Parameter.Type(_TYPES[p.kind])
+                node.declare_parameter(p.name, value, descriptor(p, p.name in read_only))
             except Exception as exc:  # noqa: BLE001 - rclpy raises several types for a bad override
                 raise ConfigError(f"parameter '{p.name}': expected {p.expected()} ({exc})") from None
         self.values = {}
         for name, p in self.schema.items():
-            value = node.get_parameter(name).value
+            try:
+                value = node.get_parameter(name).value
+            except ParameterUninitializedException:     # declared by type only (an empty-list default)
+                value = None
+            if value is None:
+                value = self.schema[name].default
             try:
                 self.values[name] = p.check(list(value) if isinstance(value, (list, tuple)) or
                                             type(value).__name__ == "array" else value)
@@ -126,8 +136,15 @@ def run_node(name: str, make_node: Callable[[], Node], help_text: tuple[str, Ite
     if "-h" in own or "--help" in own:
         print_help(name, *help_text)
         return 0
-    rclpy.init(args=argv)
     node = None
+    try:
+        for i, arg in enumerate(argv[:-1]):       # rcl would only say "failed to parse": name the line
+            if arg == "--params-file":
+                check_yaml(argv[i + 1])
+    except ConfigError as exc:
+        print(f"{name}: error: {exc}", file=sys.stderr)
+        return 2
+    rclpy.init(args=argv)
     try:
         node = make_node()
         (spin or rclpy.spin)(node)

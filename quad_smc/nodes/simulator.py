@@ -11,6 +11,7 @@ arrived for ``command_timeout`` of simulated time.
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import replace
 
@@ -22,9 +23,11 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState, Range
+from std_msgs.msg import String
 
 from quad_sim.config import ConfigError, Param
 from quad_sim.dynamics import POS, QUAT, RATE, ROTOR, Plant
+from quad_sim.faults import FaultSchedule
 from quad_sim.sensors import SENSOR_SCHEMA, SensorConfig, Sensors
 from quad_sim.test_stand import STAND_SCHEMA, TestStand
 from quad_sim.vehicle import load_vehicle
@@ -50,6 +53,8 @@ SCHEMA = (
           low=-1e4, high=1e4, length=3),
     Param("initial_yaw_deg", "float", 0.0, "start heading [deg]", low=-180.0, high=180.0),
     Param("publish_clock", "bool", True, "publish /clock (the simulator is the only source)"),
+    Param("faults", "str[]", [], "fault schedule, one 'KIND start=S [duration=D] key=value' per entry "
+          "(docs/safety.md); more at run time on faults/inject"),
     Param("base_frame", "str", "base_link", "body frame id (REP-105)"),
     Param("odom_frame", "str", "odom", "world-fixed frame id (REP-105)"),
     Param("sonar_frame", "str", "sonar_link", "sonar frame id"),
@@ -92,6 +97,9 @@ class Simulator(Node):
                                                        if k.startswith("sensors.")})
         self.plant = Plant(self.vehicle, truth, dt=1.0 / p["physics_rate"])
         self.plant_rotors = truth
+        self.faults = FaultSchedule(p["faults"])
+        self._stuck: dict[str, object] = {}
+        self._delayed: list[tuple[int, object, object]] = []     # (due ns, publisher, message)
         self.sensors = Sensors(self.sensor_config, self.vehicle.gravity, np.random.default_rng(p["seed"]))
         self.state = self.plant.initial_state(position=p["initial_position"],
                                               euler=(0.0, 0.0, np.radians(p["initial_yaw_deg"])))
@@ -117,12 +125,18 @@ class Simulator(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._wall_start = time.monotonic()
         self.create_subscription(JointState, "command/motor_speed", self._on_command, SENSOR_QOS)
+        self.create_subscription(String, "faults/inject", self._on_fault, 10)
         pace = ("test stand, " if p["mode"] == "test_stand" else "") + (
             "lockstep" if p["lockstep"] and p["mode"] == "flight" else f"real time x{p['real_time_factor']:g}")
         self.get_logger().info(f"vehicle '{self.vehicle.name}' with rotor truth "
                                f"'{p['truth_file'] or p['rotor_set']}', {rate:g} Hz physics, {pace}")
 
     def _check(self, v: dict) -> None:
+        for i, line in enumerate(v["faults"]):
+            try:
+                FaultSchedule([line])
+            except ConfigError as exc:
+                raise ConfigError(f"parameter 'faults' entry {i}: {exc}") from None
         rate = v["physics_rate"]
         for key in ("sensors.imu_rate", "sensors.sonar_rate", "sensors.odom_rate"):
             ratio = rate / v[key]
@@ -171,6 +185,19 @@ class Simulator(Node):
             self.in_lockstep = True
             self.get_logger().info("controller answering: stepping in lockstep")
 
+    def _on_fault(self, msg: String) -> None:
+        text = msg.data.strip()
+        if text == "clear":
+            self.faults.faults.clear()
+            self.get_logger().warning("faults cleared")
+            return
+        try:
+            fault = self.faults.add(text)
+        except ConfigError as exc:
+            self.get_logger().error(f"fault refused: {exc}")
+            return
+        self.get_logger().warning(f"fault scheduled: {fault}")
+
     def _parse_command(self, msg: JointState):
         vel = list(msg.velocity)
         if len(vel) != 4:
@@ -187,17 +214,61 @@ class Simulator(Node):
     # ------------------------------------------------------------ loop
     _awaiting = -1
 
-    def publish_due(self) -> int:
-        """Publish /clock and the samples due at the current step; return the time [ns]."""
+    def _emit(self, sensor: str, t_ns: int, publisher, msg, fill) -> bool:
+        """Publish a sensor message through the faults active on it; False when nothing left now."""
+        import copy
+        active = self.faults.sensor(sensor, t_ns / 1e9)
+        kinds = {f.kind: f for f in active}
+        if "dropout" in kinds:
+            return False
+        if "stuck" in kinds:
+            if sensor not in self._stuck:
+                self._stuck[sensor] = copy.deepcopy(msg)
+            held = self._stuck[sensor]
+            stamp(t_ns, held.header.stamp)
+            msg = held
+        else:
+            self._stuck.pop(sensor, None)
+            if "nan" in kinds or "inf" in kinds:
+                fill(msg, math.nan if "nan" in kinds else math.inf)
+        if "delay" in kinds:
+            due = t_ns + int(kinds["delay"].args["delay"] * 1e9)
+            self._delayed.append((due, publisher, copy.deepcopy(msg)))
+            return False
+        publisher.publish(msg)
+        return True
+
+    def _flush_delayed(self, t_ns: int) -> None:
+        due = [d for d in self._delayed if d[0] <= t_ns]
+        self._delayed = [d for d in self._delayed if d[0] > t_ns]
+        for _, publisher, msg in due:
+            publisher.publish(msg)
+
+    def _apply_plant_faults(self, t: float) -> None:
+        scale = self.faults.rotor_effectiveness(t)
+        self.plant.k[0] = self.plant_rotors.k * scale
+        self.plant.alpha[0] = self.plant_rotors.alpha * scale
+        self.plant.external_wrench[0] = self.faults.wrench(t)
+
+    def _noise_scale(self, sensor: str, t: float) -> float:
+        bursts = [f.args["scale"] for f in self.faults.sensor(sensor, t) if f.kind == "noise_burst"]
+        return max(bursts) if bursts else 1.0
+
+    def publish_due(self) -> bool:
+        """Publish /clock and the samples due at the current step; True when an IMU sample went out now."""
         t_ns = self.step * self.dt_ns
+        t = t_ns / 1e9
         x = self.state
+        self._apply_plant_faults(t)
+        self._flush_delayed(t_ns)
         if self.clock_pub is not None:
             stamp(t_ns, self.clock_msg.clock)
             self.clock_pub.publish(self.clock_msg)
         if self.step % self.sonar_every == 0:
             stamp(t_ns, self.range_msg.header.stamp)
-            self.range_msg.range = float(self.sensors.sonar(x)[0])
-            self.sonar_pub.publish(self.range_msg)
+            extra = (self._noise_scale("sonar", t) - 1.0) * self.sensor_config.sonar_noise
+            self.range_msg.range = float(self.sensors.sonar(x)[0] + extra * self.sensors.rng.standard_normal())
+            self._emit("sonar", t_ns, self.sonar_pub, self.range_msg, lambda m, v: setattr(m, "range", v))
         if self.step % self.odom_every == 0:
             pos, q, v_body, rates = self.sensors.odometry(x)
             m = self.odom_msg
@@ -208,11 +279,20 @@ class Simulator(Node):
             tl, ta = m.twist.twist.linear, m.twist.twist.angular
             tl.x, tl.y, tl.z = (float(v) for v in v_body[0])
             ta.x, ta.y, ta.z = (float(v) for v in rates[0])
-            self.odom_pub.publish(m)
+
+            def fill_odom(msg, v):
+                p = msg.pose.pose.position
+                p.x = p.y = p.z = v
+            self._emit("odom", t_ns, self.odom_pub, m, fill_odom)
             stamp(t_ns, self.motor_msg.header.stamp)
             self.motor_msg.velocity = [float(v) for v in x[0, ROTOR]]
             self.motor_pub.publish(self.motor_msg)
         q, rates, f = self.sensors.imu(x, self.plant.accel)
+        burst = self._noise_scale("imu", t)
+        if burst != 1.0:
+            c, rng = self.sensor_config, self.sensors.rng
+            rates = rates + (burst - 1.0) * np.radians(c.gyro_noise_deg_s) * rng.standard_normal((1, 3))
+            f = f + (burst - 1.0) * c.accel_noise * rng.standard_normal((1, 3))
         m = self.imu_msg
         stamp(t_ns, m.header.stamp)
         o = m.orientation
@@ -220,12 +300,16 @@ class Simulator(Node):
         av, la = m.angular_velocity, m.linear_acceleration
         av.x, av.y, av.z = (float(v) for v in rates[0])
         la.x, la.y, la.z = (float(v) for v in f[0])
+
+        def fill_imu(msg, v):
+            for vec in (msg.angular_velocity, msg.linear_acceleration):
+                vec.x = vec.y = vec.z = v
         self._awaiting = t_ns
-        self.imu_pub.publish(m)
+        sent = self._emit("imu", t_ns, self.imu_pub, m, fill_imu)
         self.stats["imu_samples"] += 1
         if t_ns % 1_000_000_000 == 0:
             self._publish_diagnostics(t_ns)
-        return t_ns
+        return sent
 
     def _publish_diagnostics(self, t_ns: int) -> None:
         values = {"mode": "lockstep" if self.in_lockstep else "real time", "sim_time_s": f"{t_ns / 1e9:.3f}",
@@ -244,6 +328,8 @@ class Simulator(Node):
             self.command[:] = 0.0          # watchdog: no fresh command, motors off
             if not self._watchdog_tripped and self.last_command_ns > 0:
                 self.stats["watchdog_stops"] += 1
+                self.stats["watchdog_stop_at_s"] = t_ns / 1e9
+                self.stats["last_command_at_s"] = self.last_command_ns / 1e9
                 self.get_logger().warning(f"no command for {self.params['command_timeout']:g} s: motors stopped")
             self._watchdog_tripped = True
         else:
@@ -304,8 +390,9 @@ class Simulator(Node):
         wall0 = time.monotonic()
         sim0 = 0.0
         while self.context.ok():
-            t_ns = self.publish_due()
-            if p["lockstep"] and self.in_lockstep:
+            t_ns = self.step * self.dt_ns
+            sent = self.publish_due()
+            if p["lockstep"] and self.in_lockstep and sent:
                 deadline = time.monotonic() + p["lockstep_timeout"]
                 while self.last_command_stamp != t_ns and self.context.ok():
                     remaining = deadline - time.monotonic()

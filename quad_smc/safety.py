@@ -1,0 +1,104 @@
+"""Safety logic of the attitude controller: sample checks, timeouts, failsafe descent.
+
+Modes: ``disarmed`` (motors at zero), ``armed``, ``failsafe`` (a sensor went
+silent: level attitude and a controlled descent, then motors off on the
+ground), ``emergency_stop`` (motors at zero, latched). Only ``arm`` leaves
+``failsafe`` and ``emergency_stop``.
+
+- IMU silent for more than ``sensor_timeout``: the rotors hold their last
+  speeds (the best open-loop guess for a short gap) while the silence lasts;
+  when it ends the controller flies level and descends. If the IMU stays
+  silent for ``imu_loss_timeout`` the motors stop: without attitude there is
+  nothing safe left to do in the air.
+- Sonar silent or out of range for more than ``sonar_timeout``: the altitude
+  estimate has carried on from the accelerometer until then; now the vehicle
+  descends level at ``descent_rate``.
+- On the way down, landing is detected when the sonar reads below its
+  minimum range or the estimated altitude is below ``landed_altitude``; the
+  motors then stop.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from quad_sim.config import Param
+
+MAX_RATE = 35.0              # rad/s: beyond any rate this vehicle class can reach
+MAX_SPECIFIC_FORCE = 160.0   # m/s^2 (16 g)
+
+SAFETY_SCHEMA = (
+    Param("max_tilt_deg", "float", 35.0, "roll or pitch beyond this latches the emergency stop [deg]",
+          low=1.0, high=90.0),
+    Param("sensor_timeout", "float", 0.05, "IMU silent this long: failsafe [s]", low=0.005, high=5.0),
+    Param("imu_loss_timeout", "float", 1.0, "IMU silent this long: motors off [s]", low=0.05, high=30.0),
+    Param("sonar_timeout", "float", 0.5, "no valid sonar echo this long while flying: failsafe descent [s]",
+          low=0.05, high=30.0),
+    Param("descent_rate", "float", 0.3, "failsafe descent speed [m/s]", low=0.05, high=3.0),
+    Param("landed_altitude", "float", 0.05, "below this estimated altitude the vehicle counts as landed [m]",
+          low=0.0, high=1.0),
+)
+
+
+def imu_sample_valid(q: np.ndarray, rates: np.ndarray, force: np.ndarray) -> bool:
+    """Finite, a unit quaternion, and rates and specific force this vehicle can have."""
+    return bool(np.isfinite(q).all() and np.isfinite(rates).all() and np.isfinite(force).all()
+                and abs(float(np.linalg.norm(q)) - 1.0) < 0.01 and np.abs(rates).max() < MAX_RATE
+                and np.abs(force).max() < MAX_SPECIFIC_FORCE)
+
+
+def range_sample_valid(r: float) -> bool:
+    """A real range or one of REP-117's out-of-range values (+-inf); NaN and absurd values are not."""
+    return not math.isnan(r) and (math.isinf(r) or 0.0 <= r <= 1e3)
+
+
+class Supervisor:
+    def __init__(self, params: dict):
+        self.p = params
+        self.mode, self.reason = "disarmed", ""
+        self.descent_from: tuple[float, float] | None = None   # (time, altitude) the descent started at
+
+    def arm(self) -> None:
+        self.mode, self.reason, self.descent_from = "armed", "", None
+
+    def disarm(self) -> None:
+        self.mode, self.reason, self.descent_from = "disarmed", "", None
+
+    def stop(self, reason: str) -> bool:
+        """Latch the emergency stop; True when this call latched it."""
+        first = self.mode != "emergency_stop"
+        self.mode, self.reason = "emergency_stop", reason
+        return first
+
+    def failsafe(self, t: float, altitude: float, reason: str) -> bool:
+        if self.mode != "armed":
+            return False
+        self.mode, self.reason, self.descent_from = "failsafe", reason, (t, altitude)
+        return True
+
+    def check_tilt(self, euler: np.ndarray) -> str:
+        tilt = float(np.degrees(np.abs(euler[:2])).max())
+        if self.mode in ("armed", "failsafe") and tilt > self.p["max_tilt_deg"]:
+            return f"tilt {tilt:.1f} deg beyond max_tilt_deg {self.p['max_tilt_deg']:g}"
+        return ""
+
+    def check_sonar(self, t: float, sonar_age: float, altitude: float) -> bool:
+        if sonar_age > self.p["sonar_timeout"]:
+            return self.failsafe(t, altitude, f"no valid sonar echo for {sonar_age:.2f} s")
+        return False
+
+    def reference(self, t: float, reference: np.ndarray | None, yaw: float) -> np.ndarray | None:
+        """The setpoint to fly: the tracker's while armed, a level descent in failsafe."""
+        if self.mode != "failsafe":
+            return reference
+        t0, z0 = self.descent_from
+        z = max(z0 - self.p["descent_rate"] * (t - t0), -0.5)   # aim below ground: keep settling on it
+        return np.array([[0.0, 0.0, yaw, z]])
+
+    def landed(self, altitude: float, sonar_below_min: bool) -> bool:
+        if self.mode == "failsafe" and self.descent_from is not None and (
+                sonar_below_min or altitude < self.p["landed_altitude"]):
+            self.mode, self.reason = "disarmed", "landed after failsafe: " + self.reason
+            return True
+        return False

@@ -1,0 +1,174 @@
+"""One test per fault, each with an asserted outcome (docs/reliability.md lists the figures)."""
+import math
+import signal
+
+import numpy as np
+import pytest
+
+from quad_sim.config import ConfigError
+from quad_sim.faults import FaultSchedule, parse_fault
+from quad_sim.rotation import quat_to_euler
+from quad_sim.sensors import load_sensor_config
+from quad_sim.vehicle import load_vehicle
+from quad_smc.gains import load_gains
+from quad_smc.simulation import Scenario, run
+from ros_harness import graph, probe, standard_stack
+
+
+# ------------------------------------------------------------------ offline: plant faults
+
+def faulty(vehicle, law, faults, duration=25.0):
+    v = load_vehicle(vehicle)
+    scn = Scenario(v, load_gains(vehicle), law, truth=v.rotor_set("nonidentical"), sensors=load_sensor_config(),
+                   initial_altitude=1.0, duration=duration, faults=tuple(faults))
+    out = run(scn, record=True)
+    return out.trace.t, np.degrees(out.trace.euler[:, 0]), out
+
+
+def window_mean(t, e, a, b):
+    m = (t >= a) & (t < b)
+    return e[m].mean(axis=0)
+
+
+@pytest.mark.parametrize("vehicle", ["large", "small"])
+def test_rotor_2_at_minus_20_percent_smc_oc_recovers_within_5_s_smc_keeps_an_offset(vehicle):
+    fault = ["rotor_loss start=10 rotor=2 effectiveness=0.8"]
+    t, e, _ = faulty(vehicle, "smc_oc", fault)
+    assert np.abs(window_mean(t, e, 15.0, 25.0)[:2]).max() <= 0.2
+    assert np.abs(e[t > 10.0, :2]).max() > 2.0                     # the fault did bite
+    t, e, _ = faulty(vehicle, "smc", fault)
+    assert np.abs(window_mean(t, e, 15.0, 25.0)[:2]).max() >= 1.0
+
+
+def test_dead_rotor_cannot_be_flown_and_is_reported_unstable():
+    _, e, out = faulty("large", "smc_oc", ["dead_rotor start=5 rotor=1"], duration=10.0)
+    assert not out.results[0]["stable"]
+
+
+def test_gust_force_and_torque_are_rejected():
+    t, e, out = faulty("large", "smc_oc", ["gust start=8 duration=1 fx=3 tx=0.05"], duration=20.0)
+    assert np.abs(e[(t > 8) & (t < 9), 0]).max() > 1.0               # the torque gust tilts it
+    assert np.abs(e[t > 8, :2]).max() < 20.0
+    assert np.abs(window_mean(t, e, 14.0, 20.0)[:2]).max() <= 0.2
+    assert out.results[0]["stable"]
+
+
+@pytest.mark.parametrize("line,needle", [
+    ("wobble start=1", "unknown kind 'wobble'"),
+    ("dropout sensor=imu", "missing ['start']"),
+    ("dropout start=1 sensor=gps", "sensor=gps"),
+    ("rotor_loss start=1 rotor=5 effectiveness=0.5", "rotor=5"),
+    ("rotor_loss start=1 rotor=2 effectiveness=1.5", "effectiveness=1.5 outside [0, 1]"),
+    ("delay start=x sensor=imu delay=0.1", "start=x is not a number"),
+    ("nan start=1 sensor=imu colour=red", "unknown key(s) ['colour']"),
+])
+def test_bad_fault_lines_say_what_is_wrong(line, needle):
+    with pytest.raises(ConfigError) as err:
+        parse_fault(line)
+    assert needle in str(err.value)
+
+
+def test_schedule_windows():
+    s = FaultSchedule(["rotor_loss start=1 duration=2 rotor=2 effectiveness=0.8", "dead_rotor start=2 rotor=4",
+                       "gust start=0 duration=1 fz=-2"])
+    assert np.allclose(s.rotor_effectiveness(0.5), 1) and np.allclose(s.wrench(0.5), [0, 0, -2, 0, 0, 0])
+    assert np.allclose(s.rotor_effectiveness(2.5), [1, 0.8, 1, 0]) and np.allclose(s.rotor_effectiveness(3.5),
+                                                                                   [1, 1, 1, 0])
+
+
+# ------------------------------------------------------------------ over ROS: sensor faults and the failsafe
+
+def fly_with_faults(tmp_path, faults, seconds, ctl=None, kill_controller_at=None):
+    """Hover mission with the simulator's fault schedule; returns what a probe saw."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from nav_msgs.msg import Odometry
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+    from std_srvs.srv import SetBool
+
+    seen = {"tilt": [], "z": [], "cmd": [], "modes": [], "ctl": {}, "sim": {}, "motor": []}
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+
+    def on_odom(m):
+        o = m.pose.pose.orientation
+        t = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+        e = np.degrees(quat_to_euler(np.array([[o.w, o.x, o.y, o.z]]))[0])
+        seen["tilt"].append((t, float(np.abs(e[:2]).max())))
+        seen["z"].append((t, m.pose.pose.position.z))
+
+    def on_diag(m):
+        for s in m.status:
+            kv = {v.key: v.value for v in s.values}
+            if s.name.endswith("attitude_controller"):
+                seen["ctl"] = kv
+                seen["modes"].append(kv["mode"])
+            elif s.name.endswith("simulator"):
+                seen["sim"] = kv
+
+    with graph(tmp_path) as g:
+        standard_stack(g, sim={"faults": faults} if faults else {}, ctl=ctl or {}, trk={"mission": "hover"})
+        with probe(g.domain) as p:
+            p.node.create_subscription(Odometry, "/quad/odom", on_odom, qos)
+            p.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
+            p.node.create_subscription(JointState, "/quad/command/motor_speed", lambda m: seen["cmd"].append(
+                (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, list(m.velocity))), qos)
+            p.node.create_subscription(JointState, "/quad/motor_speeds", lambda m: seen["motor"].append(
+                (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, max(m.velocity))), qos)
+            assert p.call(SetBool, "/quad/arm", SetBool.Request(data=True)).success
+            if kill_controller_at is not None:
+                assert p.spin_until(lambda: seen["z"] and seen["z"][-1][0] > kill_controller_at, 120.0)
+                g.stop("attitude_controller", sig=signal.SIGKILL)
+            assert p.spin_until(lambda: seen["z"] and seen["z"][-1][0] > seconds, 180.0), g.log("simulator")
+            p.spin_until(lambda: False, 1.5)                # the last diagnostics
+        seen["logs"] = {name: g.log(name) for name in g.procs}
+    return seen
+
+
+def test_imu_dropout_200_ms_triggers_the_failsafe_and_never_exceeds_the_tilt_limit(tmp_path):
+    seen = fly_with_faults(tmp_path, ["dropout start=8 duration=0.2 sensor=imu"], 16.0)
+    assert "failsafe" in seen["modes"]
+    assert "FAILSAFE: IMU silent" in seen["logs"]["attitude_controller"]
+    assert max(tilt for _, tilt in seen["tilt"]) < 35.0              # max_tilt_deg
+    z_end = seen["z"][-1][1]
+    assert z_end < 0.1 and "landed after failsafe" in seen["logs"]["attitude_controller"]
+
+
+def test_nan_bursts_are_rejected_without_a_crash_or_a_nan_command(tmp_path):
+    # Bursts shorter than sensor_timeout (50 ms): rejected, and the flight goes on. (Longer ones are a
+    # silent IMU: the failsafe, as test_imu_dropout shows.)
+    seen = fly_with_faults(tmp_path, ["nan start=6 duration=0.03 sensor=imu", "nan start=7 duration=0.03 sensor=imu",
+                                      "inf start=8 duration=0.1 sensor=sonar", "nan start=9 duration=0.1 sensor=odom"],
+                           12.0)
+    assert int(seen["ctl"]["rejected_imu"]) >= 28 and seen["ctl"]["mode"] == "armed"
+    assert all(math.isfinite(v) and v >= 0 for _, vel in seen["cmd"] for v in vel)
+    assert abs(seen["z"][-1][1] - 1.0) < 0.1 and max(t for _, t in seen["tilt"] if _ > 5) < 10.0
+
+
+def test_sonar_silent_carries_on_then_descends(tmp_path):
+    seen = fly_with_faults(tmp_path, ["dropout start=8 sensor=sonar"], 16.0)
+    assert "failsafe" in seen["modes"] and "no valid sonar echo" in seen["logs"]["attitude_controller"]
+    z = dict(seen["z"])
+    assert abs(z[min(z, key=lambda t: abs(t - 8.4))] - 1.0) < 0.1     # carried on from the accelerometer
+    assert seen["z"][-1][1] < 0.5                                       # then came down
+
+
+def test_stuck_imu_is_treated_as_silent(tmp_path):
+    seen = fly_with_faults(tmp_path, ["stuck start=8 duration=0.3 sensor=imu"], 12.0)
+    assert int(seen["ctl"]["rejected_imu_stuck"]) >= 100 and "failsafe" in seen["modes"]
+    assert max(tilt for _, tilt in seen["tilt"]) < 35.0
+
+
+def test_delayed_and_noisy_imu_are_flown_through(tmp_path):
+    seen = fly_with_faults(tmp_path, ["delay start=7 duration=1 sensor=imu delay=0.02",
+                                      "noise_burst start=10 duration=1 sensor=imu scale=10"], 13.0)
+    assert seen["modes"][-1] == "armed" and "failsafe" not in seen["modes"]
+    assert max(t for s, t in seen["tilt"] if s > 6) < 10.0 and abs(seen["z"][-1][1] - 1.0) < 0.1
+
+
+def test_killing_the_controller_stops_the_motors_within_the_command_timeout(tmp_path):
+    seen = fly_with_faults(tmp_path, [], 12.0, kill_controller_at=8.0)
+    sim = seen["sim"]
+    assert int(sim["watchdog_stops"]) == 1
+    gap = float(sim["watchdog_stop_at_s"]) - float(sim["last_command_at_s"])
+    assert gap <= 0.1 + 0.002 + 1e-9                                 # command_timeout plus one step
+    assert seen["motor"][-1][1] < 1.0                                  # rotors spun down

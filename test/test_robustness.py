@@ -1,0 +1,210 @@
+"""Bad input never crashes a node: random and malformed messages, bad files, bad run-time sets."""
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from ros_harness import next_domain, ros_env
+
+rclpy = pytest.importorskip("rclpy")
+
+floats = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-1e6, 1e6),
+                   st.sampled_from([0.0, -0.0, 1e308, -1e308, math.nan, math.inf, -math.inf]))
+stamps = st.tuples(st.integers(0, 2**31 - 1), st.integers(0, 999_999_999))
+names = st.lists(st.sampled_from(["rotor_1", "rotor_2", "rotor_3", "rotor_4", "", "rotor_9", "x"]), max_size=6)
+SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+
+
+@pytest.fixture(scope="module")
+def context():
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=next_domain())
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
+def make(context, module, cls):
+    import importlib
+    mod = importlib.import_module(f"quad_smc.nodes.{module}")
+    rclpy_node = mod.Node.__init__
+
+    def init(self, name, **kw):
+        rclpy_node(self, name, context=context, **kw)
+    original = mod.Node.__init__
+    mod.Node.__init__ = init
+    try:
+        node = getattr(mod, cls)()
+    finally:
+        mod.Node.__init__ = original
+    return node
+
+
+def capture(publisher):
+    sent = []
+    publisher.publish = sent.append
+    return sent
+
+
+def set_stamp(msg, stamp):
+    msg.header.stamp.sec, msg.header.stamp.nanosec = stamp
+
+
+@pytest.fixture(scope="module")
+def controller(context):
+    from std_srvs.srv import SetBool
+    node = make(context, "attitude_controller", "AttitudeController")
+    node._on_arm(SetBool.Request(data=True), SetBool.Response())
+    yield node
+    node.destroy_node()
+
+
+def check_commands(sent, vmax):
+    for m in sent:
+        v = np.asarray(m.velocity, float)
+        assert v.shape == (4,) and np.all(np.isfinite(v)) and np.all(v >= 0) and np.all(v <= vmax)
+
+
+@SETTINGS
+@given(q=st.lists(floats, min_size=4, max_size=4), w=st.lists(floats, min_size=3, max_size=3),
+       a=st.lists(floats, min_size=3, max_size=3), stamp=stamps)
+def test_controller_imu_callback(controller, q, w, a, stamp):
+    from sensor_msgs.msg import Imu
+    sent = capture(controller.command_pub)
+    msg = Imu()
+    set_stamp(msg, stamp)
+    msg.orientation.w, msg.orientation.x, msg.orientation.y, msg.orientation.z = q
+    msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = w
+    msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z = a
+    controller._on_imu(msg)
+    assert len(sent) == 1
+    check_commands(sent, controller.vehicle.rotor_speed_max)
+
+
+@SETTINGS
+@given(r=floats, stamp=stamps, q=st.lists(floats, min_size=4, max_size=4), z=floats)
+def test_controller_sonar_and_setpoint_callbacks(controller, r, stamp, q, z):
+    from geometry_msgs.msg import PoseStamped
+    from sensor_msgs.msg import Imu, Range
+    sonar = Range()
+    set_stamp(sonar, stamp)
+    sonar.range = r
+    controller._on_sonar(sonar)
+    sp = PoseStamped()
+    sp.pose.orientation.w, sp.pose.orientation.x, sp.pose.orientation.y, sp.pose.orientation.z = q
+    sp.pose.position.z = z
+    controller._on_setpoint(sp)
+    assert controller.reference is None or np.all(np.isfinite(controller.reference))
+    sent = capture(controller.command_pub)
+    imu = Imu()
+    imu.orientation.w = 1.0
+    imu.linear_acceleration.z = 9.81
+    imu.angular_velocity.x = float(np.random.default_rng(stamp[1]).normal(0, 0.01))   # not a stuck repeat
+    controller._on_imu(imu)
+    check_commands(sent, controller.vehicle.rotor_speed_max)
+    assert np.all(np.isfinite(controller.estimator.altitude))
+
+
+@pytest.fixture(scope="module")
+def simulator(context):
+    node = make(context, "simulator", "Simulator")
+    yield node
+    node.destroy_node()
+
+
+@SETTINGS
+@given(vel=st.lists(floats, max_size=6), names=names, stamp=stamps)
+def test_simulator_command_callback(simulator, vel, names, stamp):
+    from sensor_msgs.msg import JointState
+    msg = JointState()
+    set_stamp(msg, stamp)
+    msg.name, msg.velocity = names, vel
+    simulator._on_command(msg)
+    c = simulator.command[0]
+    assert np.all(np.isfinite(c)) and np.all(c >= 0) and np.all(c <= simulator.vehicle.rotor_speed_max)
+    simulator.integrate()
+    assert np.all(np.isfinite(simulator.state))
+
+
+@pytest.fixture(scope="module")
+def tracker(context):
+    node = make(context, "position_tracker", "PositionTrackerNode")
+    yield node
+    node.destroy_node()
+
+
+@SETTINGS
+@given(p=st.lists(floats, min_size=3, max_size=3), q=st.lists(floats, min_size=4, max_size=4),
+       v=st.lists(floats, min_size=3, max_size=3), stamp=stamps, goal=st.lists(floats, min_size=3, max_size=3))
+def test_tracker_odom_and_goal_callbacks(tracker, p, q, v, stamp, goal):
+    from geometry_msgs.msg import PoseStamped
+    from nav_msgs.msg import Odometry
+    sent = capture(tracker.pub)
+    m = Odometry()
+    set_stamp(m, stamp)
+    m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z = p
+    o = m.pose.pose.orientation
+    o.w, o.x, o.y, o.z = q
+    m.twist.twist.linear.x, m.twist.twist.linear.y, m.twist.twist.linear.z = v
+    tracker._on_odom(m)
+    g = PoseStamped()
+    g.pose.position.x, g.pose.position.y, g.pose.position.z = goal
+    g.pose.orientation.w = 1.0
+    tracker._on_goal(g)
+    for s in sent:
+        vals = [s.pose.position.x, s.pose.position.y, s.pose.position.z, s.pose.orientation.w,
+                s.pose.orientation.x, s.pose.orientation.y, s.pose.orientation.z]
+        assert all(math.isfinite(x) for x in vals)
+
+
+@pytest.fixture(scope="module")
+def identifier(context, tmp_path_factory):
+    node = make(context, "param_identifier", "ParamIdentifier")
+    yield node
+    node.destroy_node()
+
+
+@SETTINGS
+@given(frame=st.sampled_from(["rotor_1", "rotor_4", "rotor_0", "rotor_x", "", "rotor_5"]), value=floats,
+       stamp=stamps, names=names, vel=st.lists(floats, max_size=3))
+def test_identifier_callbacks(identifier, frame, value, stamp, names, vel):
+    from geometry_msgs.msg import WrenchStamped
+    from sensor_msgs.msg import BatteryState, JointState
+    js = JointState(name=names, velocity=vel)
+    set_stamp(js, stamp)
+    identifier._on_speed(js)
+    w = WrenchStamped()
+    set_stamp(w, stamp)
+    w.header.frame_id, w.wrench.force.z = frame, value
+    identifier._on_wrench(w)
+    b = BatteryState(voltage=12.0, current=value)
+    set_stamp(b, stamp)
+    b.header.frame_id = frame
+    identifier._on_power(b)
+    for samples in identifier.samples.values():
+        assert all(all(math.isfinite(x) for x in s) and s[0] > 0 for s in samples)
+
+
+def test_invalid_run_time_set_is_refused_with_the_reason_and_the_old_value_stays(controller):
+    from rclpy.parameter import Parameter
+    before = controller.params["gains.smc.M"]
+    result = controller.set_parameters([Parameter("gains.smc.M", Parameter.Type.DOUBLE_ARRAY, [1.0, -2.0, 3.0, 4.0])])
+    assert not result[0].successful and "gains.smc.M" in result[0].reason and "> 0" in result[0].reason
+    assert controller.params["gains.smc.M"] == before
+    assert list(controller.get_parameter("gains.smc.M").value) == before
+    ok = controller.set_parameters([Parameter("gains.smc.M", Parameter.Type.DOUBLE_ARRAY, [12.0, 12.0, 2.0, 4.0])])
+    assert ok[0].successful and controller.params["gains.smc.M"] == [12.0, 12.0, 2.0, 4.0]
+    assert np.allclose(controller.ctrl.law.M[0], [12.0, 12.0, 2.0, 4.0])   # and the law flies with it
+
+
+@pytest.mark.parametrize("node", ["simulator", "attitude_controller", "position_tracker", "param_identifier"])
+def test_malformed_params_file_names_path_and_line(tmp_path, node):
+    path = tmp_path / "bad.yaml"
+    path.write_text("/**:\n  ros__parameters:\n    seed: [1, 2\n")
+    out = subprocess.run([sys.executable, "-m", f"quad_smc.nodes.{node}", "--ros-args", "--params-file", str(path)],
+                         env=ros_env(next_domain()), capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and f"{path}:" in out.stderr and "malformed YAML" in out.stderr, out.stderr
+    assert "Traceback" not in out.stderr
