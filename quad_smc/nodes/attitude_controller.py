@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState, Range
@@ -27,7 +27,7 @@ from ..controller import FlightController
 from ..gains import GAIN_SCHEMA, load_gains
 from ..identification import asymmetry_from_integrals, load_rotor_model
 from ..safety import SAFETY_SCHEMA, Supervisor, imu_sample_valid, range_sample_valid
-from .common import COMMAND_QOS, ROTOR_NAMES, SENSOR_QOS, SchemaParameters, descriptor, run_node
+from .common import COMMAND_QOS, ROTOR_NAMES, SENSOR_QOS, SchemaParameters, descriptor, publish_status, run_node
 from .simulator import stamp_ns
 
 VEHICLE = Param("vehicle", "str", "large", "vehicle file: shipped name (large, small) or path; "
@@ -252,16 +252,11 @@ class AttitudeController(Node):
         return values
 
     def _publish_diagnostics(self) -> None:
-        values = self.diagnostics()
-        status = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}", hardware_id=self.vehicle.name)
-        status.level = {"armed": DiagnosticStatus.OK, "disarmed": DiagnosticStatus.OK,
-                        "failsafe": DiagnosticStatus.WARN}.get(self.mode, DiagnosticStatus.ERROR)
+        level = {"armed": DiagnosticStatus.OK, "disarmed": DiagnosticStatus.OK,
+                 "failsafe": DiagnosticStatus.WARN}.get(self.mode, DiagnosticStatus.ERROR)
         reason = self.supervisor.reason
-        status.message = self.mode + (f": {reason}" if reason else "")
-        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.diag_pub.publish(msg)
+        publish_status(self, self.diag_pub, level, self.mode + (f": {reason}" if reason else ""),
+                       self.diagnostics(), self.vehicle.name)
 
 
 def main(args=None) -> int:

@@ -116,6 +116,17 @@ class SchemaParameters:
         return SetParametersResult(successful=True)
 
 
+def publish_status(node: Node, publisher, level: int, message: str, values: dict, hardware_id: str = "",
+                   stamp=None) -> None:
+    """One DiagnosticStatus named after the node, in a DiagnosticArray stamped now (or ``stamp``)."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    status = DiagnosticStatus(name=node.get_fully_qualified_name(), level=level, message=message,
+                              hardware_id=hardware_id, values=[KeyValue(key=k, value=v) for k, v in values.items()])
+    msg = DiagnosticArray(status=[status])
+    msg.header.stamp = stamp if stamp is not None else node.get_clock().now().to_msg()
+    publisher.publish(msg)
+
+
 def print_help(name: str, description: str, schema: Iterable[Param], topics: str) -> None:
     print(f"usage: ros2 run quad_smc {name} [--ros-args --params-file FILE -p NAME:=VALUE -r __ns:=/quad]\n")
     print(description.strip() + "\n")

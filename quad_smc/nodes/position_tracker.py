@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
@@ -21,7 +21,7 @@ from quad_sim.config import ConfigError, Param
 from quad_sim.rotation import euler_to_quat, quat_to_euler, quat_to_matrix
 
 from ..tracker import TRACKER_SCHEMA, PositionTracker, check_waypoints
-from .common import SENSOR_QOS, SchemaParameters, run_node
+from .common import SENSOR_QOS, SchemaParameters, publish_status, run_node
 
 SCHEMA = TRACKER_SCHEMA + (
     Param("gravity", "float", 9.81, "gravity used to turn accelerations into tilt [m/s^2]", low=0.1, high=30.0),
@@ -115,21 +115,18 @@ class PositionTrackerNode(Node):
         self.get_logger().info(f"new goal ({pos[0]:.2f}, {pos[1]:.2f}, {pos[2]:.2f}) m")
 
     def _publish_progress(self) -> None:
-        status = DiagnosticStatus(name=self.get_fully_qualified_name(), level=DiagnosticStatus.OK)
         values = {"mission": self.params["mission"], "rejected_odom": str(self.rejected)}
         if self.tracker is None:
-            status.message = "waiting for odometry"
+            message = "waiting for odometry"
         else:
             mission = self.tracker.mission
-            status.message = f"target {mission.names[self.tracker.index]}" + (" (done)" if self.tracker.done else "")
+            message = f"target {mission.names[self.tracker.index]}" + (" (done)" if self.tracker.done else "")
             values["target"] = mission.names[self.tracker.index]
             values["done"] = str(self.tracker.done).lower()
             for a in mission.arrivals:
-                values[f"waypoint {a.name}"] = f"arrival_s={a.arrival_s:.3f} error_m={a.error_m:.4f} max_error_m={a.max_error_m:.4f}"
-        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.diag_pub.publish(msg)
+                values[f"waypoint {a.name}"] = (f"arrival_s={a.arrival_s:.3f} error_m={a.error_m:.4f} "
+                                                f"max_error_m={a.max_error_m:.4f}")
+        publish_status(self, self.diag_pub, DiagnosticStatus.OK, message, values)
 
 
 def main(args=None) -> int:

@@ -17,7 +17,7 @@ from dataclasses import replace
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from nav_msgs.msg import Odometry
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -33,7 +33,7 @@ from quad_sim.test_stand import STAND_SCHEMA, TestStand
 from quad_sim.vehicle import load_vehicle
 
 from ..identification import load_rotor_model
-from .common import CLOCK_QOS, ROTOR_NAMES, SENSOR_QOS, SchemaParameters, run_node
+from .common import CLOCK_QOS, ROTOR_NAMES, SENSOR_QOS, SchemaParameters, publish_status, run_node
 
 SCHEMA = (
     Param("mode", "str", "flight", "flight: the free vehicle; test_stand: held fixed, rotors swept one by one",
@@ -315,12 +315,8 @@ class Simulator(Node):
         values = {"mode": "lockstep" if self.in_lockstep else "real time", "sim_time_s": f"{t_ns / 1e9:.3f}",
                   "real_time_factor": f"{t_ns / 1e9 / max(time.monotonic() - self._wall_start, 1e-9):.3f}",
                   "rejected_commands": str(self.rejected_commands), **{k: str(v) for k, v in self.stats.items()}}
-        status = DiagnosticStatus(name=self.get_fully_qualified_name(), level=DiagnosticStatus.OK,
-                                  message=values["mode"], hardware_id=self.vehicle.name,
-                                  values=[KeyValue(key=k, value=v) for k, v in values.items()])
-        msg = DiagnosticArray(status=[status])
-        stamp(t_ns, msg.header.stamp)
-        self.diag_pub.publish(msg)
+        publish_status(self, self.diag_pub, DiagnosticStatus.OK, values["mode"], values, self.vehicle.name,
+                       stamp(t_ns))
 
     def integrate(self) -> None:
         t_ns = self.step * self.dt_ns
