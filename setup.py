@@ -40,6 +40,8 @@ setup(
             "attitude_controller = quad_smc.nodes.attitude_controller:main",
             "position_tracker = quad_smc.nodes.position_tracker:main",
             "param_identifier = quad_smc.nodes.param_identifier:main",
+            "recorder = quad_smc.nodes.recorder:main",
+            "player = quad_smc.nodes.player:main",
         ],
     },
 )

@@ -12,6 +12,7 @@
     acceptance_radius: 0.15           # m
     hold_time: 2.0                    # s
     speed_limit: 0.5                  # m/s along the path
+    accel_limit: 0.15                 # m/s^2: the reference slows down before each waypoint (no overshoot)
     kp: 1.5                           # 1/s^2
     kd: 2.2                           # 1/s
     max_tilt_setpoint_deg: 15.0

@@ -97,6 +97,38 @@ def build_parser() -> argparse.ArgumentParser:
     stand.add_argument("--seed", type=int, default=0)
     stand.set_defaults(func=cmd_stand)
 
+    rep = sub.add_parser("replay", help="publish a recorded bag with its original timing (the player node)")
+    rep.add_argument("bag", type=Path, metavar="BAG")
+    rep.add_argument("--rate", type=float, default=1.0, help="playback speed (default 1)")
+    rep.add_argument("--loop", action="store_true", help="start again at the end")
+    rep.add_argument("--topics", nargs="+", default=[], metavar="TOPIC", help="only these topics")
+    rep.add_argument("--remap", nargs="+", default=[], metavar="FROM:=TO", help="rename topics")
+    rep.add_argument("--start-offset", type=float, default=0.0, help="skip this much of the start [s]")
+    rep.add_argument("--clock", action="store_true", help="publish /clock from bag timestamps if none recorded")
+    rep.set_defaults(func=cmd_replay)
+
+    ana = sub.add_parser("analyze", help="steady-state errors, waypoints, chattering and latency of recorded flights",
+                         description="Analyse one bag, or compare two side by side (analyze A B). Errors are "
+                                     "setpoint - odometry from 5 s after arming (the first non-zero command).")
+    ana.add_argument("bags", type=Path, nargs="+", metavar="BAG", help="one or two bags")
+    ana.add_argument("--plot", type=Path, metavar="DIR", help="write the paper-style plots")
+    ana.add_argument("--json", action="store_true", help="print one JSON object, nothing else")
+    ana.add_argument("--namespace", default="/quad")
+    ana.add_argument("--steady-from", type=float, default=5.0)
+    ana.set_defaults(func=cmd_analyze)
+
+    chk = sub.add_parser("check-driver", help="check a live driver against the hardware contract (docs/hardware.md)",
+                         description="Listen to a running driver (the simulator or your hardware) and report pass or "
+                                     "fail, with the measured figure, for each point of docs/hardware.md. The "
+                                     "watchdog check spins the motors at idle for a second: only with "
+                                     "--spin-motors, and with the propellers off on real hardware.")
+    chk.add_argument("--namespace", default="/quad")
+    chk.add_argument("--seconds", type=float, default=5.0, help="how long to listen (default 5)")
+    chk.add_argument("--spin-motors", action="store_true", help="also check the command watchdog (spins motors)")
+    chk.add_argument("--domain", type=int, default=None, help="ROS domain id (default: ROS_DOMAIN_ID)")
+    chk.add_argument("--json", action="store_true")
+    chk.set_defaults(func=cmd_check_driver)
+
     demo = sub.add_parser("demo", help="fly once offline and print a summary")
     _common(demo)
     demo.add_argument("--controller", default="smc_oc", choices=("pid", "smc", "adaptive_smc", "smc_oc"))
@@ -205,6 +237,55 @@ def cmd_identify(args) -> int:
     for p in plots:
         print(f"  plot: {p}")
     return 0
+
+
+def cmd_replay(args) -> int:
+    from .nodes.player import main as player
+    if not args.bag.exists():
+        raise ConfigError(f"{args.bag}: no such bag")
+    argv = ["player", "--ros-args", "-p", f"bag:={args.bag}", "-p", f"rate:={float(args.rate)}",
+            "-p", f"loop:={str(args.loop).lower()}", "-p", f"start_offset:={float(args.start_offset)}",
+            "-p", f"clock:={str(args.clock).lower()}"]
+    if args.topics:
+        argv += ["-p", "topics:=[" + ",".join(f"'{t}'" for t in args.topics) + "]"]
+    if args.remap:
+        argv += ["-p", "remap:=[" + ",".join(f"'{r}'" for r in args.remap) + "]"]
+    return player(argv)
+
+
+def cmd_analyze(args) -> int:
+    from . import bags
+    if len(args.bags) > 2:
+        raise ConfigError(f"analyze takes one bag or two to compare, got {len(args.bags)}")
+    labels = [str(b) for b in args.bags] if len(set(map(str, args.bags))) == len(args.bags) else \
+        [f"{i + 1}: {b}" for i, b in enumerate(args.bags)]
+    flights = {label: bags.read_flight(b, args.namespace) for label, b in zip(labels, args.bags)}
+    results = {name: bags.analyze(d, args.steady_from) for name, d in flights.items()}
+    plots = [str(p) for p in bags.plot_flights(flights, args.plot)] if args.plot else []
+    if args.json:
+        if len(results) == 1:
+            doc = {**next(iter(results.values())), "bag": str(args.bags[0])}
+        else:
+            doc = {"bags": [{"bag": str(b), **results[label]} for label, b in zip(labels, args.bags)]}
+        print(json.dumps({**doc, "plots": plots}))
+        return 0
+    keys = ["roll_mean_deg", "pitch_mean_deg", "yaw_mean_deg", "alt_mean_m", "roll_rms_deg", "pitch_rms_deg",
+            "path_error_rms_m", "chattering", "latency_median_ms", "latency_p99_ms", "duration_s"]
+    print("| figure | " + " | ".join(labels) + " |")
+    print("|---|" + "---|" * len(labels))
+    for k in keys:
+        print(f"| {k} | " + " | ".join(f"{results[n][k]:.4g}" for n in labels) + " |")
+    for n in labels:
+        for w in results[n]["waypoints"]:
+            print(f"  {n}: waypoint {w['name']} at {w['arrival_s']:.2f} s after arming, error {w['error_m']:.3f} m")
+    for p in plots:
+        print(f"plot: {p}")
+    return 0
+
+
+def cmd_check_driver(args) -> int:
+    from .nodes.check_driver import check_driver
+    return check_driver(args)
 
 
 def cmd_fly(args) -> int:

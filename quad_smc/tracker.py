@@ -1,7 +1,7 @@
 """Position tracker: hover at a point, or fly a path through named waypoints.
 
 The outer loop of the stack. A reference point (the "carrot") moves towards
-the active target at ``speed_limit``; a PD law on the carrot gives the
+the active target at ``speed_limit``, slowing down before it at ``accel_limit``; a PD law on the carrot gives the
 horizontal acceleration wanted, which becomes roll and pitch setpoints for
 the attitude controller (small-angle inversion about the current yaw, tilt
 limited); the carrot's height is the altitude setpoint.
@@ -32,6 +32,8 @@ TRACKER_SCHEMA = (
           high=100.0),
     Param("hold_time", "float", 2.0, "time to stay within the radius before moving on [s]", low=0.0, high=600.0),
     Param("speed_limit", "float", 0.5, "speed of the reference point along the path [m/s]", low=0.01, high=20.0),
+    Param("accel_limit", "float", 0.15, "the reference point slows down at this rate before a target [m/s^2]",
+          low=0.01, high=50.0),
     Param("kp", "float", 1.5, "position gain [1/s^2]", low=0.0, high=100.0),
     Param("kd", "float", 2.2, "velocity gain [1/s]", low=0.0, high=100.0),
     Param("max_tilt_setpoint_deg", "float", 15.0, "largest roll/pitch setpoint [deg]", low=0.1, high=45.0),
@@ -136,7 +138,9 @@ class PositionTracker:
         # Move the carrot towards the target at the speed limit.
         gap = self.target - self.carrot
         dist = float(np.linalg.norm(gap))
-        step = min(dist, self.p["speed_limit"] * dt)
+        # Slow down before the target (v^2 = 2 a d), so the vehicle does not overshoot it.
+        speed = min(self.p["speed_limit"], float(np.sqrt(2.0 * self.p["accel_limit"] * dist)))
+        step = min(dist, speed * dt)
         move = gap / dist * step if dist > 1e-12 else np.zeros(3)
         self.carrot = self.carrot + move
         self.carrot_velocity = move / dt if dt > 0 else np.zeros(3)

@@ -71,8 +71,10 @@ class AttitudeController(Node):
         self.supervisor = Supervisor(p.values)
         self.last_sample_t = 0.0       # stamp of the last IMU sample answered [s]
         self.last_echo = None          # node time of the last valid sonar echo
+        self._silence_suspected = False
         self.armed_at = None
         self._new_controller()
+        self._warm_up()
         self.estimator = self.ctrl.new_estimator(p.values, p["imu_rate"])
         self.reference: np.ndarray | None = None
         self.rejected = {"imu": 0, "imu_stuck": 0, "sonar": 0, "setpoint": 0}
@@ -94,6 +96,14 @@ class AttitudeController(Node):
         self.create_timer(0.01, self._watch_sensors)      # node clock: simulated time under use_sim_time
         self.get_logger().info(f"controller '{p['controller']}' for vehicle '{self.vehicle.name}', "
                                f"rotor model {'from ' + p['model_file'] if self.model else 'nominal'}; disarmed")
+
+    def _warm_up(self) -> None:
+        """Run the control path once at start-up, so the first real sample does not pay for first calls."""
+        est = self.ctrl.new_estimator(self.params.values, self.params["imu_rate"])
+        est.imu_update(np.array([[1.0, 0.0, 0.0, 0.0]]), np.zeros((1, 3)), np.array([[0.0, 0.0, 9.81]]))
+        est.sonar_update(0.0, np.array([1.0]), 0.02)
+        self.ctrl.update(0.0, est, np.array([[0.0, 0.0, 0.0, 1.0]]))
+        self._new_controller()
 
     def _new_controller(self) -> None:
         self.ctrl = FlightController(self.vehicle, self.params.values, batch=1, rate=self.params["imu_rate"],
@@ -159,6 +169,12 @@ class AttitudeController(Node):
         now = self.get_clock().now()
         age = (now - last).nanoseconds / 1e9
         if age <= self.params["sensor_timeout"]:
+            self._silence_suspected = False
+            return
+        if not self._silence_suspected:
+            # After a stall of this process the executor may run this timer before the samples that
+            # queued meanwhile: confirm on the next tick, once they had their turn.
+            self._silence_suspected = True
             return
         if sup.failsafe(now.nanoseconds / 1e9, float(self.estimator.altitude[0]), f"IMU silent for {age:.3f} s"):
             self.get_logger().error(f"FAILSAFE: {sup.reason}; holding the rotors, then descending level")

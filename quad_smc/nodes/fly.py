@@ -81,27 +81,34 @@ def _write_params(folder: Path, name: str, node: str, values: dict) -> Path:
 
 def node_commands(args, folder: Path, namespace: str) -> dict[str, list[str]]:
     cfg = package_share() / "config"
+    external = args.plant == "external"
     vehicle = args.vehicle
     controller_file = args.gains or (cfg / "controllers" / f"{Path(vehicle).stem}.yaml")
     sim = {"vehicle": vehicle, "rotor_set": args.rotors, "seed": args.seed, "lockstep": not args.real_time}
     if args.truth:
         sim["truth_file"] = str(Path(args.truth).resolve())
-    ctl = {"vehicle": vehicle, "controller": args.controller, "use_sim_time": True}
+    ctl = {"vehicle": vehicle, "controller": args.controller, "use_sim_time": not external}
     if args.model:
         ctl["model_file"] = str(Path(args.model).resolve())
-    trk = {"mission": args.mission, "use_sim_time": True}
+    trk = {"mission": args.mission, "use_sim_time": not external}
     files = {
         "simulator": [cfg / "simulator.yaml", _write_params(folder, "simulator", "simulator", sim)],
         "attitude_controller": [Path(controller_file),
                                 _write_params(folder, "controller", "attitude_controller", ctl)],
         "position_tracker": [cfg / "tracker.yaml", _write_params(folder, "tracker", "position_tracker", trk)],
     }
+    if external:
+        del files["simulator"]        # a driver started on its own takes its place
     cmds = {}
     for node, paths in files.items():
         cmd = [sys.executable, "-m", f"quad_smc.nodes.{node}", "--ros-args", "-r", f"__ns:={namespace}"]
         for p in paths:
             cmd += ["--params-file", str(p)]
         cmds[node] = cmd
+    if args.record:
+        rec = {"output": str(Path(args.record).resolve()), "use_sim_time": not external}
+        cmds["recorder"] = [sys.executable, "-m", "quad_smc.nodes.recorder", "--ros-args", "-r", f"__ns:={namespace}",
+                            "--params-file", str(_write_params(folder, "recorder", "recorder", rec))]
     return cmds
 
 
@@ -239,7 +246,13 @@ class Flight:
                    "logs": str(self.folder)}
         integ = {k[len("oc_integral_"):]: float(v) for k, v in log.controller_diag.items()
                  if k.startswith("oc_integral_")}
-        if integ:
+        if args.plant == "external":
+            summary["rotors"] = "external"
+        if args.record:
+            summary["bag"] = str(Path(args.record).resolve())
+        if integ and args.plant == "external":
+            summary["oc_integrals"] = integ
+        elif integ:
             summary["oc_integrals"] = integ
             from quad_sim.vehicle import load_vehicle
 
@@ -297,6 +310,8 @@ def fly(args) -> int:
         raise ConfigError(f"--domain: expected a ROS domain id from 0 to 232, got {args.domain}")
     from quad_sim.vehicle import load_vehicle
     load_vehicle(args.vehicle).rotor_set(args.rotors)      # fail before starting anything
+    if args.record and Path(args.record).exists():
+        raise ConfigError(f"--record: {args.record} already exists (a bag is a new folder)")
     flight = Flight(args)
     interrupted = False
     try:
@@ -331,4 +346,8 @@ def add_arguments(p) -> None:
     p.add_argument("--real-time", action="store_true", help="step on the wall clock instead of lockstep")
     p.add_argument("--namespace", default="/quad", help="namespace of the vehicle's nodes (default: /quad)")
     p.add_argument("--domain", type=int, default=None, help="ROS domain id (default: a random one)")
+    p.add_argument("--plant", default="sim", choices=("sim", "external"),
+                   help="sim: start the simulator; external: a driver started on its own (docs/hardware.md), "
+                        "use_sim_time off")
+    p.add_argument("--record", metavar="DIR", help="record the flight into this rosbag2 folder (MCAP)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object, nothing else")

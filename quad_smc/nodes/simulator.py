@@ -122,6 +122,8 @@ class Simulator(Node):
         self.odom_pub = self.create_publisher(Odometry, "odom", 10)
         self.motor_pub = self.create_publisher(JointState, "motor_speeds", 10)
         self.clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS) if p["publish_clock"] else None
+        # Without /clock the simulator stamps like a hardware driver: system time (ROS time).
+        self.stamp_offset_ns = 0 if p["publish_clock"] else time.time_ns()
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._wall_start = time.monotonic()
         self.create_subscription(JointState, "command/motor_speed", self._on_command, SENSOR_QOS)
@@ -225,7 +227,7 @@ class Simulator(Node):
             if sensor not in self._stuck:
                 self._stuck[sensor] = copy.deepcopy(msg)
             held = self._stuck[sensor]
-            stamp(t_ns, held.header.stamp)
+            stamp(self.stamp_offset_ns + t_ns, held.header.stamp)
             msg = held
         else:
             self._stuck.pop(sensor, None)
@@ -262,17 +264,17 @@ class Simulator(Node):
         self._apply_plant_faults(t)
         self._flush_delayed(t_ns)
         if self.clock_pub is not None:
-            stamp(t_ns, self.clock_msg.clock)
+            stamp(self.stamp_offset_ns + t_ns, self.clock_msg.clock)
             self.clock_pub.publish(self.clock_msg)
         if self.step % self.sonar_every == 0:
-            stamp(t_ns, self.range_msg.header.stamp)
+            stamp(self.stamp_offset_ns + t_ns, self.range_msg.header.stamp)
             extra = (self._noise_scale("sonar", t) - 1.0) * self.sensor_config.sonar_noise
             self.range_msg.range = float(self.sensors.sonar(x)[0] + extra * self.sensors.rng.standard_normal())
             self._emit("sonar", t_ns, self.sonar_pub, self.range_msg, lambda m, v: setattr(m, "range", v))
         if self.step % self.odom_every == 0:
             pos, q, v_body, rates = self.sensors.odometry(x)
             m = self.odom_msg
-            stamp(t_ns, m.header.stamp)
+            stamp(self.stamp_offset_ns + t_ns, m.header.stamp)
             pp, oo = m.pose.pose.position, m.pose.pose.orientation
             pp.x, pp.y, pp.z = (float(v) for v in pos[0])
             oo.w, oo.x, oo.y, oo.z = (float(v) for v in q[0])
@@ -284,7 +286,7 @@ class Simulator(Node):
                 p = msg.pose.pose.position
                 p.x = p.y = p.z = v
             self._emit("odom", t_ns, self.odom_pub, m, fill_odom)
-            stamp(t_ns, self.motor_msg.header.stamp)
+            stamp(self.stamp_offset_ns + t_ns, self.motor_msg.header.stamp)
             self.motor_msg.velocity = [float(v) for v in x[0, ROTOR]]
             self.motor_pub.publish(self.motor_msg)
         q, rates, f = self.sensors.imu(x, self.plant.accel)
@@ -294,7 +296,7 @@ class Simulator(Node):
             rates = rates + (burst - 1.0) * np.radians(c.gyro_noise_deg_s) * rng.standard_normal((1, 3))
             f = f + (burst - 1.0) * c.accel_noise * rng.standard_normal((1, 3))
         m = self.imu_msg
-        stamp(t_ns, m.header.stamp)
+        stamp(self.stamp_offset_ns + t_ns, m.header.stamp)
         o = m.orientation
         o.w, o.x, o.y, o.z = (float(v) for v in q[0])
         av, la = m.angular_velocity, m.linear_acceleration
@@ -304,7 +306,7 @@ class Simulator(Node):
         def fill_imu(msg, v):
             for vec in (msg.angular_velocity, msg.linear_acceleration):
                 vec.x = vec.y = vec.z = v
-        self._awaiting = t_ns
+        self._awaiting = self.stamp_offset_ns + t_ns
         sent = self._emit("imu", t_ns, self.imu_pub, m, fill_imu)
         self.stats["imu_samples"] += 1
         if t_ns % 1_000_000_000 == 0:
@@ -316,7 +318,7 @@ class Simulator(Node):
                   "real_time_factor": f"{t_ns / 1e9 / max(time.monotonic() - self._wall_start, 1e-9):.3f}",
                   "rejected_commands": str(self.rejected_commands), **{k: str(v) for k, v in self.stats.items()}}
         publish_status(self, self.diag_pub, DiagnosticStatus.OK, values["mode"], values, self.vehicle.name,
-                       stamp(t_ns))
+                       stamp(self.stamp_offset_ns + t_ns))
 
     def integrate(self) -> None:
         t_ns = self.step * self.dt_ns
@@ -354,12 +356,12 @@ class Simulator(Node):
         while self.context.ok():
             t_ns = self.step * self.dt_ns
             if self.clock_pub is not None:
-                stamp(t_ns, self.clock_msg.clock)
+                stamp(self.stamp_offset_ns + t_ns, self.clock_msg.clock)
                 self.clock_pub.publish(self.clock_msg)
             for sample in stand.advance(dt):
                 frame = f"rotor_{sample.rotor}"
                 for m in (speed_msg, wrench_msg, power_msg):
-                    stamp(t_ns, m.header.stamp)
+                    stamp(self.stamp_offset_ns + t_ns, m.header.stamp)
                     m.header.frame_id = frame
                 speed_msg.name, speed_msg.velocity = [frame], [sample.speed]
                 wrench_msg.wrench.force.z, wrench_msg.wrench.torque.z = sample.thrust, sample.torque
@@ -390,7 +392,7 @@ class Simulator(Node):
             sent = self.publish_due()
             if p["lockstep"] and self.in_lockstep and sent:
                 deadline = time.monotonic() + p["lockstep_timeout"]
-                while self.last_command_stamp != t_ns and self.context.ok():
+                while self.last_command_stamp != self._awaiting and self.context.ok():
                     remaining = deadline - time.monotonic()
                     if remaining <= 0:
                         self.get_logger().warning(

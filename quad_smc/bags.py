@@ -1,0 +1,239 @@
+"""rosbag2 bags with `rosbags`: writing what the recorder receives, and analysing flights.
+
+Bags are real rosbag2 bags (MCAP by default, sqlite3 on request) with the
+Jazzy message definitions, so `ros2 bag`, Foxglove and PlotJuggler open them.
+The analysis reads a bag with rosbags' ``AnyReader`` and computes the same
+steady-state figures as ``quad-smc fly``: errors are setpoint - odometry after
+``steady_from`` s of armed flight (arming: the first non-zero command).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from quad_sim.config import ConfigError
+from quad_sim.rotation import quat_to_euler, wrap_angle
+
+STORAGES = ("mcap", "sqlite3")
+
+
+def typestore():
+    from rosbags.typesys import Stores, get_typestore
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+class BagWriter:
+    """A rosbag2 writer that never leaves a bag unreadable: errors close it and say so."""
+
+    def __init__(self, path: str | Path, storage: str = "mcap"):
+        from rosbags.rosbag2 import StoragePlugin, Writer
+        if storage not in STORAGES:
+            raise ConfigError(f"storage '{storage}': expected one of {', '.join(STORAGES)}")
+        self.path = Path(path)
+        if self.path.exists():
+            raise ConfigError(f"{self.path}: already exists (rosbag2 writes a new folder)")
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ConfigError(f"{self.path.parent}: cannot create: {exc.strerror}") from None
+        plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+        self.writer = Writer(self.path, version=9, storage_plugin=plugin)
+        self.store = typestore()
+        try:
+            self.writer.open()
+        except OSError as exc:
+            raise ConfigError(f"{self.path}: cannot write: {exc.strerror}") from None
+        self.connections: dict[str, object] = {}
+        self.counts: dict[str, int] = {}
+        self.error = ""
+
+    def add(self, topic: str, msgtype: str, qos_profiles=()) -> None:
+        if msgtype not in self.store.types:
+            raise ConfigError(f"topic {topic}: type {msgtype} is not in the Jazzy type store")
+        self.connections[topic] = self.writer.add_connection(topic, msgtype, typestore=self.store,
+                                                             offered_qos_profiles=list(qos_profiles))
+        self.counts[topic] = 0
+
+    def write(self, topic: str, timestamp_ns: int, data: bytes) -> bool:
+        if self.error:
+            return False
+        try:
+            self.writer.write(self.connections[topic], int(timestamp_ns), data)
+        except OSError as exc:
+            self.error = f"{self.path}: write failed ({exc.strerror}); bag closed with what was written"
+            self.close()
+            return False
+        self.counts[topic] += 1
+        return True
+
+    def close(self) -> None:
+        if self.writer is not None:
+            try:
+                self.writer.close()
+            except OSError as exc:
+                self.error = self.error or f"{self.path}: closing failed ({exc.strerror})"
+            self.writer = None
+
+
+def rclpy_qos_to_rosbags(profile):
+    """An rclpy QoSProfile as rosbags' Qos, for the bag's offered_qos_profiles metadata."""
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+    def dur(d):
+        return QosTime(sec=int(d.nanoseconds // 10**9), nsec=int(d.nanoseconds % 10**9))
+    return Qos(history=QosHistory(int(profile.history)), depth=int(profile.depth),
+               reliability=QosReliability(int(profile.reliability)), durability=QosDurability(int(profile.durability)),
+               deadline=dur(profile.deadline), lifespan=dur(profile.lifespan),
+               liveliness=QosLiveliness(int(profile.liveliness)),
+               liveliness_lease_duration=dur(profile.liveliness_lease_duration),
+               avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
+
+
+# ------------------------------------------------------------------ analysis
+
+@dataclass
+class FlightData:
+    odom_t: list = field(default_factory=list)
+    position: list = field(default_factory=list)
+    euler: list = field(default_factory=list)
+    setpoint_t: list = field(default_factory=list)
+    setpoint: list = field(default_factory=list)          # roll, pitch, yaw, z
+    setpoint_pos: list = field(default_factory=list)
+    command_t: list = field(default_factory=list)
+    command: list = field(default_factory=list)
+    command_latency: list = field(default_factory=list)   # bag time - command stamp [s]
+    waypoints: dict = field(default_factory=dict)
+    counts: dict = field(default_factory=dict)
+
+
+def _stamp(h) -> float:
+    return h.stamp.sec + h.stamp.nanosec * 1e-9
+
+
+def read_flight(path: str | Path, namespace: str = "/quad") -> FlightData:
+    from rosbags.highlevel import AnyReader
+
+    path, ns = Path(path), namespace.rstrip("/")
+    if not path.exists():
+        raise ConfigError(f"{path}: no such bag")
+    data = FlightData()
+    try:
+        reader_cm = AnyReader([path], default_typestore=typestore())
+        reader_cm.open()
+    except Exception as exc:  # noqa: BLE001 - rosbags raises its own types for a broken bag
+        raise ConfigError(f"{path}: not a readable rosbag2 bag ({exc})") from None
+    try:
+        wanted = {f"{ns}/odom", f"{ns}/setpoint", f"{ns}/command/motor_speed", "/diagnostics"}
+        data.counts = {c.topic: c.msgcount for c in reader_cm.connections}
+        conns = [c for c in reader_cm.connections if c.topic in wanted]
+        for conn, t_ns, raw in reader_cm.messages(connections=conns):
+            msg = reader_cm.deserialize(raw, conn.msgtype)
+            if conn.topic.endswith("/odom"):
+                p, o = msg.pose.pose.position, msg.pose.pose.orientation
+                data.odom_t.append(_stamp(msg.header))
+                data.position.append((p.x, p.y, p.z))
+                data.euler.append(quat_to_euler(np.array([[o.w, o.x, o.y, o.z]]))[0])
+            elif conn.topic.endswith("/setpoint"):
+                o = msg.pose.orientation
+                e = quat_to_euler(np.array([[o.w, o.x, o.y, o.z]]))[0]
+                data.setpoint_t.append(_stamp(msg.header))
+                data.setpoint.append((e[0], e[1], e[2], msg.pose.position.z))
+                data.setpoint_pos.append((msg.pose.position.x, msg.pose.position.y, msg.pose.position.z))
+            elif conn.topic.endswith("/command/motor_speed"):
+                data.command_t.append(_stamp(msg.header))
+                data.command.append(list(msg.velocity))
+                data.command_latency.append(t_ns / 1e9 - _stamp(msg.header))
+            else:
+                for s in msg.status:
+                    if s.name.endswith("position_tracker"):
+                        for kv in s.values:
+                            if kv.key.startswith("waypoint "):
+                                data.waypoints[kv.key[9:]] = dict(x.split("=") for x in kv.value.split())
+    finally:
+        reader_cm.close()
+    return data
+
+
+def analyze(data: FlightData, steady_from: float = 5.0) -> dict:
+    if not data.odom_t or not data.setpoint_t or not data.command_t:
+        raise ConfigError("the bag lacks odom, setpoint or command/motor_speed messages: nothing to analyse")
+    cmd_t, cmd = np.array(data.command_t), np.array(data.command)
+    spinning = np.flatnonzero(cmd.max(axis=1) > 0)
+    armed_at = float(cmd_t[spinning[0]]) if spinning.size else float(cmd_t[0])
+    t, pos, euler = np.array(data.odom_t), np.array(data.position), np.array(data.euler)
+    sp_t, sp, sp_pos = np.array(data.setpoint_t), np.array(data.setpoint), np.array(data.setpoint_pos)
+    # The setpoint in force at each odometry sample: the latest one not newer than it.
+    idx = np.searchsorted(sp_t, t, side="right") - 1
+    ok = (idx >= 0) & (t >= armed_at + steady_from)
+    if not ok.any():
+        raise ConfigError(f"the bag ends before the steady window ({steady_from:g} s after arming)")
+    err = sp[idx[ok]] - np.column_stack([euler[ok], pos[ok, 2]])
+    err[:, 2] = wrap_angle(err[:, 2])
+    mean, rms = err.mean(axis=0), np.sqrt((err ** 2).mean(axis=0))
+    out = {}
+    for i, key in enumerate(("roll", "pitch", "yaw")):
+        out[f"{key}_mean_deg"] = float(np.degrees(mean[i]))
+        out[f"{key}_rms_deg"] = float(np.degrees(rms[i]))
+    out["alt_mean_m"], out["alt_rms_m"] = float(mean[3]), float(rms[3])
+    track = np.linalg.norm(pos[ok, :2] - sp_pos[idx[ok], :2], axis=1)
+    out["path_error_rms_m"] = float(np.sqrt((track ** 2).mean()))
+    steady_cmd = cmd[cmd_t >= armed_at + steady_from]
+    out["chattering"] = float(np.abs(np.diff(steady_cmd, axis=0)).mean()) if len(steady_cmd) > 1 else 0.0
+    lat = np.array(data.command_latency) * 1e3
+    out["latency_median_ms"], out["latency_p99_ms"] = float(np.median(lat)), float(np.percentile(lat, 99))
+    out["armed_at_s"], out["duration_s"], out["steady_samples"] = armed_at, float(t[-1] - armed_at), int(ok.sum())
+    out["waypoints"] = [{"name": n, "arrival_s": float(w["arrival_s"]) - armed_at, "error_m": float(w["error_m"])}
+                        for n, w in data.waypoints.items()]
+    out["message_counts"] = data.counts
+    return out
+
+
+def plot_flights(flights: dict[str, FlightData], out: Path) -> list[Path]:
+    """Roll and pitch (paper Figs. 14-17), altitude (18), yaw (19) and the x-y path (21)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    fig, axes = plt.subplots(4, 1, figsize=(9, 11), sharex=True)
+    for label, d in flights.items():
+        t, e, pos = np.array(d.odom_t), np.degrees(np.array(d.euler)), np.array(d.position)
+        for ax, series, name in zip(axes, (e[:, 0], e[:, 1], pos[:, 2], e[:, 2]), ("roll", "pitch", "altitude", "yaw")):
+            ax.plot(t, series, lw=0.9, label=f"{label}: {name}")
+    for label, d in flights.items():
+        st, sp = np.array(d.setpoint_t), np.array(d.setpoint)
+        for ax, series in zip(axes, (np.degrees(sp[:, 0]), np.degrees(sp[:, 1]), sp[:, 3], np.degrees(sp[:, 2]))):
+            ax.plot(st, series, "k--", lw=0.8, label=f"{label}: setpoint")
+    for ax, ylabel in zip(axes, ("roll [deg]", "pitch [deg]", "altitude [m]", "yaw [deg]")):
+        ax.set_ylabel(ylabel)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+    axes[-1].set_xlabel("time [s]")
+    fig.suptitle("Recorded flight: roll, pitch (paper Figs. 14-17), altitude (Fig. 18), yaw (Fig. 19)", fontsize=10)
+    fig.tight_layout()
+    paths.append(out / "flight_attitude.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(6.5, 6))
+    for label, d in flights.items():
+        pos = np.array(d.position)
+        ax.plot(pos[:, 0], pos[:, 1], lw=1.0, label=f"{label}: path")
+        sp = np.array(d.setpoint_pos)
+        ax.plot(sp[:, 0], sp[:, 1], "k--", lw=0.8, label=f"{label}: reference")
+        for name, w in d.waypoints.items():
+            i = int(np.argmin(np.abs(np.array(d.odom_t) - float(w["arrival_s"]))))
+            ax.annotate(name, pos[i, :2], fontsize=11, fontweight="bold")
+    ax.set_xlabel("x [m] (odom, east)")
+    ax.set_ylabel("y [m] (odom, north)")
+    ax.set_aspect("equal")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("x-y path through the waypoints (paper Fig. 21)", fontsize=10)
+    fig.tight_layout()
+    paths.append(out / "flight_path.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+    return paths

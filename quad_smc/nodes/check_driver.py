@@ -1,0 +1,150 @@
+"""`quad-smc check-driver`: a live driver against the hardware contract (docs/hardware.md).
+
+Each check prints PASS or FAIL with the figure it measured. Exit status 0 when
+every check passed, 1 otherwise.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+
+import numpy as np
+
+from .common import ROTOR_NAMES, SENSOR_QOS
+
+CONTRACT = {  # topic: (rate Hz, frame, child frame)
+    "imu/data": (500.0, "base_link", None),
+    "sonar/range": (50.0, "sonar_link", None),
+    "odom": (100.0, "odom", "base_link"),
+    "motor_speeds": (100.0, None, None),
+}
+RATE_TOLERANCE = 0.05
+STAMP_TOLERANCE_S = 0.5
+WATCHDOG_S = 0.1          # the contract's command_timeout
+SPIN_DOWN_S = 0.15        # allowance for the motors to spin down after the stop
+IDLE_SPEED = 100.0        # rad/s commanded during the watchdog check
+
+
+def _stamp(msg) -> float:
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+def check_driver(args) -> int:
+    import rclpy
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import Imu, JointState, Range
+
+    domain = args.domain if args.domain is not None else int(os.environ.get("ROS_DOMAIN_ID", "0"))
+    ns = args.namespace.rstrip("/")
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain)
+    node = rclpy.create_node("check_driver", context=context)
+    executor = rclpy.executors.SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    types = {"imu/data": Imu, "sonar/range": Range, "odom": Odometry, "motor_speeds": JointState}
+    got = {name: [] for name in types}
+    for name, cls in types.items():
+        node.create_subscription(cls, f"{ns}/{name}", lambda m, n=name: got[n].append((time.time(), m)), SENSOR_QOS)
+    results = []
+
+    def check(name, ok, figure):
+        results.append({"check": name, "pass": bool(ok), "measured": figure})
+
+    try:
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline and not all(got.values()):
+            executor.spin_once(timeout_sec=0.05)
+        for v in got.values():
+            v.clear()
+        end = time.monotonic() + args.seconds
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.01)
+        listened = args.seconds
+        for name, (rate, frame, child) in CONTRACT.items():
+            msgs = got[name]
+            if len(msgs) < 3:
+                check(f"{name}: rate {rate:g} Hz +-{RATE_TOLERANCE:.0%}", False, f"{len(msgs)} messages in {listened:g} s")
+                continue
+            # The driver's rate from its stamps' spacing (a loaded listener may miss samples, which would
+            # bias a count); the received rate is reported beside it.
+            measured = 1.0 / float(np.median(np.diff([_stamp(m) for _, m in msgs])))
+            check(f"{name}: rate {rate:g} Hz +-{RATE_TOLERANCE:.0%}", abs(measured / rate - 1) <= RATE_TOLERANCE,
+                  f"{measured:.1f} Hz by stamps, {len(msgs) / listened:.1f} Hz received")
+            if frame:
+                frames = sorted({m.header.frame_id for _, m in msgs})
+                check(f"{name}: frame_id '{frame}'", frames == [frame], ", ".join(frames))
+            if child:
+                children = sorted({m.child_frame_id for _, m in msgs})
+                check(f"{name}: child_frame_id '{child}'", children == [child], ", ".join(children))
+            stamps = np.array([_stamp(m) for _, m in msgs])
+            check(f"{name}: stamps increase", bool(np.all(np.diff(stamps) > 0)),
+                  f"{int(np.sum(np.diff(stamps) <= 0))} out of order")
+            lag = np.array([r for r, _ in msgs]) - stamps
+            check(f"{name}: stamped with ROS time (within {STAMP_TOLERANCE_S:g} s of reception)",
+                  bool(np.all(np.abs(lag) < STAMP_TOLERANCE_S)), f"median offset {np.median(lag) * 1e3:.1f} ms")
+        if got["imu/data"]:
+            a = np.array([[m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z]
+                          for _, m in got["imu/data"]])
+            q = np.array([[m.orientation.w, m.orientation.x, m.orientation.y, m.orientation.z] for _, m in got["imu/data"]])
+            check("imu/data: specific force includes gravity, +z up at rest (REP-145)",
+                  abs(np.median(a[:, 2]) - 9.81) < 0.5, f"median a_z {np.median(a[:, 2]):.2f} m/s^2")
+            check("imu/data: orientation is a unit quaternion", bool(np.all(np.abs(np.linalg.norm(q, axis=1) - 1) < 0.01)),
+                  f"max |q| error {np.abs(np.linalg.norm(q, axis=1) - 1).max():.2e}")
+        if got["sonar/range"]:
+            m = got["sonar/range"][-1][1]
+            check("sonar/range: ULTRASOUND with min_range < max_range",
+                  m.radiation_type == Range.ULTRASOUND and 0 <= m.min_range < m.max_range,
+                  f"type {m.radiation_type}, {m.min_range:g} .. {m.max_range:g} m")
+            bad = [r.range for _, r in got["sonar/range"]
+                   if not (math.isinf(r.range) or r.min_range <= r.range <= r.max_range)]
+            check("sonar/range: readings within range or +-inf (REP-117)", not bad, f"{len(bad)} outside")
+        if got["motor_speeds"]:
+            names = sorted({tuple(m.name) for _, m in got["motor_speeds"]})
+            check("motor_speeds: names rotor_1..rotor_4", names == [ROTOR_NAMES], str(names))
+        clocks = node.count_publishers("/clock")
+        check("never publishes /clock", clocks == 0, f"{clocks} publisher(s) on /clock")
+        subs = node.count_subscribers(f"{ns}/command/motor_speed")
+        check("subscribes command/motor_speed", subs > 0, f"{subs} subscriber(s)")
+        if args.spin_motors:
+            results.append(_watchdog(node, executor, ns, got))
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    failed = [r for r in results if not r["pass"]]
+    if args.json:
+        print(json.dumps({"pass": not failed, "checks": results}))
+    else:
+        for r in results:
+            print(f"{'PASS' if r['pass'] else 'FAIL'}  {r['check']}: {r['measured']}")
+        print(f"{len(results) - len(failed)} passed, {len(failed)} failed")
+    return 0 if not failed else 1
+
+
+def _watchdog(node, executor, ns, got) -> dict:
+    from rclpy.qos import QoSProfile
+    from sensor_msgs.msg import JointState
+
+    pub = node.create_publisher(JointState, f"{ns}/command/motor_speed", QoSProfile(depth=1))
+    cmd = JointState(name=list(ROTOR_NAMES), velocity=[IDLE_SPEED] * 4)
+    got["motor_speeds"].clear()
+    end = time.monotonic() + 1.0
+    while time.monotonic() < end:
+        cmd.header.stamp = node.get_clock().now().to_msg()
+        pub.publish(cmd)
+        executor.spin_once(timeout_sec=0.002)
+    spun = max((max(m.velocity) for _, m in got["motor_speeds"]), default=0.0)
+    stopped_at = time.time()
+    got["motor_speeds"].clear()
+    end = time.monotonic() + 1.0
+    while time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.01)
+    low = [r for r, m in got["motor_speeds"] if max(m.velocity) < 0.1 * IDLE_SPEED]
+    delay = (low[0] - stopped_at) if low else math.inf
+    limit = WATCHDOG_S + SPIN_DOWN_S
+    ok = spun > 0.5 * IDLE_SPEED and delay <= limit
+    figure = (f"rotors reached {spun:.0f} rad/s; below 10 % {delay:.3f} s after the last command"
+              if low else f"rotors reached {spun:.0f} rad/s; still spinning 1 s after the last command")
+    return {"check": f"command watchdog: motors stop within {WATCHDOG_S:g} s (+{SPIN_DOWN_S:g} s spin-down)",
+            "pass": ok, "measured": figure}

@@ -1,0 +1,120 @@
+"""`recorder`: record topics into a rosbag2 bag (MCAP or sqlite3) with `rosbags`.
+
+Subscribes raw (the serialized bytes go into the bag as they arrive: no
+deserialise and serialise again), with each topic's publishers' reliability,
+and stores the offered QoS profiles and message types in the bag's metadata.
+Topics are discovered as they appear. The bag is closed cleanly on SIGINT and
+SIGTERM with every received message in it; a write error (full or unwritable
+disk) closes it with what was written, says so, and exits 1.
+"""
+from __future__ import annotations
+
+import sys
+
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from quad_sim.config import ConfigError, Param
+
+from ..bags import STORAGES, BagWriter, rclpy_qos_to_rosbags
+from .common import SchemaParameters, run_node
+
+SCHEMA = (
+    Param("output", "str", "flight_bag", "bag folder to create (must not exist)"),
+    Param("storage", "str", "mcap", "storage plugin", choices=STORAGES),
+    Param("topics", "str[]", ["{namespace}/", "/clock", "/diagnostics"],
+          "topics to record; an entry ending in / records everything below it; {namespace} is this node's"),
+    Param("all_topics", "bool", False, "record every topic discovered (same as an empty topics list)"),
+    Param("discovery_period", "float", 0.2, "how often to look for new topics (wall time) [s]", low=0.01, high=10.0),
+)
+
+TOPICS = """subscribes (raw) every matching topic; publishes nothing."""
+
+
+class WriteFailed(RuntimeError):
+    pass
+
+
+class Recorder(Node):
+    def __init__(self):
+        super().__init__("recorder")
+        self.params = SchemaParameters(self, SCHEMA, read_only=[p.name for p in SCHEMA])
+        ns = self.get_namespace().rstrip("/")
+        self.patterns = [t.replace("{namespace}", ns) for t in self.params["topics"]]
+        self.everything = self.params["all_topics"] or not self.patterns
+        self.bag = BagWriter(self.params["output"], self.params["storage"])
+        self.subs = {}
+        self.failed = ""
+        # Discovery runs on a steady clock: under use_sim_time there may be no /clock yet.
+        self.create_timer(self.params["discovery_period"], self._discover, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.get_logger().info(f"recording {'all topics' if self.everything else ', '.join(self.patterns)} "
+                               f"into {self.params['output']} ({self.params['storage']})")
+        self._discover()
+
+    def _wanted(self, topic: str) -> bool:
+        if topic.endswith("/_action/status") or "/_action/" in topic or topic in ("/rosout", "/parameter_events"):
+            return self.everything and topic == "/rosout"
+        return self.everything or any(topic == p or (p.endswith("/") and topic.startswith(p)) for p in self.patterns)
+
+    def _discover(self) -> None:
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self.subs or not self._wanted(topic) or len(types) != 1:
+                continue
+            infos = self.get_publishers_info_by_topic(topic)
+            if not infos:
+                continue
+            msgtype = types[0]
+            offered = [i.qos_profile for i in infos]
+            reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
+            qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE if reliable
+                             else ReliabilityPolicy.BEST_EFFORT,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL
+                             if all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+                             else DurabilityPolicy.VOLATILE)
+            try:
+                self.bag.add(topic, msgtype, [rclpy_qos_to_rosbags(q) for q in offered])
+                cls = _message_class(msgtype)
+            except (ConfigError, ImportError, AttributeError) as exc:
+                self.get_logger().warning(f"not recording {topic}: {exc}")
+                self.subs[topic] = None
+                continue
+            self.subs[topic] = self.create_subscription(cls, topic, lambda data, t=topic: self._on_message(t, data),
+                                                        qos, raw=True)
+            self.get_logger().info(f"recording {topic} [{msgtype}]")
+
+    def _on_message(self, topic: str, data: bytes) -> None:
+        if not self.bag.write(topic, self.get_clock().now().nanoseconds, data) and not self.failed:
+            self.failed = self.bag.error
+            raise WriteFailed(self.failed)
+
+    def close(self) -> None:
+        self.bag.close()
+        total = sum(self.bag.counts.values())
+        self.get_logger().info(f"bag {self.params['output']} closed: {total} messages on {len(self.bag.counts)} topics")
+
+
+def _message_class(msgtype: str):
+    import importlib
+    package, kind, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{package}.{kind}"), name)
+
+
+def _spin(node: Recorder) -> None:
+    import rclpy
+    try:
+        rclpy.spin(node)
+    except WriteFailed as exc:
+        node.get_logger().error(str(exc))
+        node.close()
+        sys.exit(1)
+    finally:
+        node.close()
+
+
+def main(args=None) -> int:
+    return run_node("recorder", Recorder, (__doc__, SCHEMA, TOPICS), spin=_spin, argv=args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,171 @@
+"""Recording, replaying and analysing flights; the hardware-driver contract."""
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ros_harness import graph, next_domain, node_cmd, params_file, probe, ros_env, standard_stack
+
+DOC_RATES = {"/quad/imu/data": 500, "/quad/sonar/range": 50, "/quad/odom": 100, "/quad/motor_speeds": 100,
+             "/quad/command/motor_speed": 500, "/quad/setpoint": 100}
+
+
+def cli(*args, timeout=600):
+    return subprocess.run([sys.executable, "-m", "quad_smc.cli", *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    """One recorded waypoint flight, its fly summary and its bag."""
+    bag = tmp_path_factory.mktemp("rec") / "flight"
+    out = cli("fly", "--mission", "waypoints", "--record", bag, "--json", "--domain", next_domain())
+    assert out.returncode == 0, out.stdout + out.stderr
+    return json.loads(out.stdout), bag
+
+
+def test_recorded_bag_opens_with_rosbags_alone_and_counts_match_the_documented_rates(recorded):
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+    summary, bag = recorded
+    assert (bag / "metadata.yaml").exists() and list(bag.glob("*.mcap"))
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        topics = {c.topic: c for c in reader.connections}
+        assert set(DOC_RATES) | {"/clock", "/diagnostics"} <= set(topics)
+        stamps = {t: [] for t in DOC_RATES}
+        for conn, _, raw in reader.messages(connections=[topics[t] for t in DOC_RATES]):
+            msg = reader.deserialize(raw, conn.msgtype)
+            stamps[conn.topic].append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+        clock = [reader.deserialize(raw, c.msgtype).clock.sec for c, _, raw in
+                 reader.messages(connections=[topics["/clock"]])]
+    for topic, rate in DOC_RATES.items():
+        s = np.array(stamps[topic])
+        window = (s > s[0] + 1.0) & (s < s[-1] - 1.0)              # whole seconds inside the recording
+        measured = window.sum() / (s[window][-1] - s[window][0])
+        assert measured == pytest.approx(rate, rel=0.05), (topic, measured)
+    assert len(clock) > 0.95 * 500 * (summary["duration_s"])
+    meta = (bag / "metadata.yaml").read_text()
+    assert "offered_qos_profiles" in meta and "sensor_msgs/msg/Imu" in meta
+
+
+def test_analyze_agrees_with_the_fly_summary(recorded, tmp_path):
+    summary, bag = recorded
+    out = cli("analyze", bag, "--json", "--plot", tmp_path)
+    assert out.returncode == 0, out.stderr
+    a = json.loads(out.stdout)
+    assert a["roll_mean_deg"] == pytest.approx(summary["roll_mean_deg"], abs=0.05)
+    assert a["pitch_mean_deg"] == pytest.approx(summary["pitch_mean_deg"], abs=0.05)
+    assert [w["name"] for w in a["waypoints"]] == ["A", "B", "C", "D"]
+    assert a["latency_median_ms"] >= 0 and a["chattering"] > 0 and a["path_error_rms_m"] < 0.3
+    assert {Path(p).name for p in a["plots"]} == {"flight_attitude.png", "flight_path.png"}
+    both = cli("analyze", bag, bag, "--json")
+    pair = json.loads(both.stdout)["bags"]
+    assert both.returncode == 0 and len(pair) == 2 and pair[0]["roll_mean_deg"] == pair[1]["roll_mean_deg"]
+
+
+def test_replay_publishes_the_same_messages_in_order_with_the_same_stamps(recorded, tmp_path):
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+    from sensor_msgs.msg import Imu
+    _, bag = recorded
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        conn = [c for c in reader.connections if c.topic == "/quad/imu/data"]
+        expected = [(m.header.stamp.sec, m.header.stamp.nanosec) for m in
+                    (reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(connections=conn))]
+    domain = next_domain()
+    with probe(domain) as p:
+        got = []
+        p.node.create_subscription(Imu, "/replayed/imu", lambda m: got.append((m.header.stamp.sec,
+                                                                                m.header.stamp.nanosec)),
+                                   QoSProfile(depth=20000, reliability=ReliabilityPolicy.RELIABLE))
+        player = subprocess.Popen([sys.executable, "-m", "quad_smc.cli", "replay", str(bag), "--rate", "4",
+                                   "--topics", "/quad/imu/data", "--remap", "/quad/imu/data:=/replayed/imu"],
+                                  env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        try:
+            assert p.spin_until(lambda: player.poll() is not None, 120.0)
+            p.spin_until(lambda: len(got) >= len(expected), 5.0)
+        finally:
+            if player.poll() is None:
+                player.kill()
+    assert player.returncode == 0, player.stdout.read()
+    # Discovery may miss the very first messages; from the first one received on, every one in order.
+    first = expected.index(got[0])
+    assert got == expected[first:] and first < 50
+
+
+def test_recorder_sigterm_mid_flight_leaves_a_readable_bag_with_every_message(tmp_path):
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+    from std_srvs.srv import SetBool
+    bag = tmp_path / "bag"
+    with graph(tmp_path) as g:
+        standard_stack(g, trk={"mission": "hover"})
+        g.start("recorder", node_cmd("recorder", params_file(tmp_path, "rec", {
+            "output": str(bag), "use_sim_time": True, "topics": ["/quad/odom"]})))
+        with probe(g.domain) as p:
+            seen = []
+            from nav_msgs.msg import Odometry
+            p.node.create_subscription(Odometry, "/quad/odom", lambda m: seen.append(m.header.stamp.sec * 10**9 +
+                                                                                       m.header.stamp.nanosec),
+                                       QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+            assert p.call(SetBool, "/quad/arm", SetBool.Request(data=True)).success
+            assert p.spin_until(lambda: seen and seen[-1] > 6e9, 120.0)
+            codes = g.stop("recorder", sig=signal.SIGTERM)
+            sent_before = [t for t in seen]
+    assert codes["recorder"] == 0, g.log("recorder")
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        stamps = [reader.deserialize(raw, c.msgtype).header.stamp for c, _, raw in reader.messages()]
+    recorded = [s.sec * 10**9 + s.nanosec for s in stamps]
+    assert recorded == sorted(recorded) and len(recorded) > 400
+    # Every message the recorder got before the signal is in the bag: no gap in the 100 Hz stream.
+    assert np.all(np.diff(recorded) == 10_000_000)
+    assert recorded[-1] >= sent_before[-1] - 0.5e9
+
+
+def test_check_driver_passes_against_the_simulator_run_as_a_driver(tmp_path):
+    with graph(tmp_path) as g:
+        g.start("simulator", node_cmd("simulator", params_file(tmp_path, "sim", {"publish_clock": False,
+                                                                                 "lockstep": False})))
+        out = cli("check-driver", "--seconds", "4", "--spin-motors", "--json", "--domain", g.domain, timeout=120)
+    doc = json.loads(out.stdout)
+    assert out.returncode == 0 and doc["pass"], json.dumps([c for c in doc["checks"] if not c["pass"]])
+    assert any(c["check"].startswith("command watchdog") and c["pass"] for c in doc["checks"])
+
+
+def test_check_driver_names_the_broken_points_of_a_broken_driver(tmp_path):
+    with graph(tmp_path) as g:
+        g.start("broken", [sys.executable, str(Path(__file__).parent / "broken_driver.py"), "--ros-args",
+                           "-r", "__ns:=/quad"])
+        out = cli("check-driver", "--seconds", "3", "--spin-motors", "--json", "--domain", g.domain, timeout=120)
+    doc = json.loads(out.stdout)
+    assert out.returncode == 1 and not doc["pass"]
+    failed = {c["check"].split(":")[0] + ":" + c["check"].split(":")[1][:6] for c in doc["checks"] if not c["pass"]}
+    names = " | ".join(c["check"] for c in doc["checks"] if not c["pass"])
+    assert "imu/data: frame_id" in names and "imu/data: rate" in names and "command watchdog" in names, names
+    assert "odom: rate" not in names and failed
+
+
+def test_fly_with_an_external_plant(tmp_path):
+    with graph(tmp_path) as g:
+        g.start("simulator", node_cmd("simulator", params_file(tmp_path, "sim", {"publish_clock": False,
+                                                                                 "lockstep": False})))
+        time.sleep(1.0)
+        # In real time on this shared 2-core VM the IMU stream shows gaps of up to ~60 ms (scheduling
+        # stalls), beyond the 50 ms default: give the failsafe more room for this wall-clock flight.
+        import yaml
+        gains = yaml.safe_load((Path(__file__).parents[1] / "config" / "controllers" / "large.yaml").read_text())
+        next(iter(gains.values()))["ros__parameters"]["sensor_timeout"] = 0.15
+        (tmp_path / "gains.yaml").write_text(yaml.safe_dump(gains))
+        out = cli("fly", "--plant", "external", "--mission", "hover", "--duration", "15", "--json",
+                  "--gains", tmp_path / "gains.yaml", "--domain", g.domain, timeout=300)
+    s = json.loads(out.stdout)
+    assert out.returncode == 0 and s["ok"], s
+    assert s["rotors"] == "external" and abs(s["roll_mean_deg"]) <= 0.3
+    assert 0.8 < s["rtf"] < 1.2                                   # the driver's wall clock sets the pace
