@@ -75,6 +75,7 @@ def test_installed_cli_resolves_and_finds_its_config_through_the_ament_index(col
     ("attitude_controller", "controllers/large.yaml"),
     ("position_tracker", "tracker.yaml"),
     ("param_identifier", "tracker.yaml"),     # any file: the node takes the parameters meant for it only
+    ("recorder", "tracker.yaml"),
 ])
 def test_ros2_run_resolves_each_node_which_starts_with_a_params_file_and_stops_on_sigint(
         colcon_install, tmp_path, executable, params):
