@@ -46,6 +46,7 @@ class FlightLog:
     estop: str = ""
     waypoints: dict = field(default_factory=dict)
     controller_diag: dict = field(default_factory=dict)
+    simulator_diag: dict = field(default_factory=dict)
 
     def on_odom(self, t: float, pos: np.ndarray, q: np.ndarray) -> None:
         self.last_t, self.last_position = t, pos
@@ -134,6 +135,18 @@ class Flight:
                 return f"node {node} exited with status {proc.returncode}: " + " | ".join(tail)
         return ""
 
+    def cpu_seconds(self) -> dict[str, float]:
+        """CPU time (user + system) each node process has used so far."""
+        tick = os.sysconf("SC_CLK_TCK")
+        out = {}
+        for node, proc in self.procs.items():
+            try:
+                fields = Path(f"/proc/{proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
+                out[node] = (int(fields[11]) + int(fields[12])) / tick
+            except (OSError, IndexError, ValueError):
+                pass
+        return out
+
     def stop(self) -> None:
         for proc in self.procs.values():
             if proc.poll() is None:
@@ -176,6 +189,8 @@ class Flight:
         def on_diag(m):
             for s in m.status:
                 kv = {v.key: v.value for v in s.values}
+                if s.name.endswith("simulator"):
+                    log.simulator_diag = kv
                 if s.name.endswith("attitude_controller"):
                     log.controller_diag = kv
                     if kv.get("mode") == "emergency_stop":
@@ -223,9 +238,16 @@ class Flight:
             failure = str(exc)
         finally:
             wall = time.monotonic() - wall_start
+            cpu = self.cpu_seconds()
             node.destroy_node()
             rclpy.try_shutdown(context=context)
-        return self._summary(failure, (log.last_t - sim_start) / max(wall, 1e-9))
+        summary = self._summary(failure, (log.last_t - sim_start) / max(wall, 1e-9))
+        summary["cpu_s"] = cpu
+        summary["wall_s"] = wall
+        latency = {k: float(v) for k, v in log.simulator_diag.items() if k.startswith(("latency", "late"))}
+        if latency:
+            summary["latency"] = latency
+        return summary
 
     def _summary(self, failure: str, rtf: float) -> dict:
         log, args = self.log, self.args

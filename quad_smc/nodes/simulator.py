@@ -115,6 +115,8 @@ class Simulator(Node):
         self.rejected_commands = 0
         self.in_lockstep = False
         self.stats = {"imu_samples": 0, "answered": 0, "lockstep_timeouts": 0, "watchdog_stops": 0}
+        self.latencies: list[float] = []     # IMU publication to the answering command's arrival [s, wall]
+        self._imu_sent_at = 0.0
         self._watchdog_tripped = False
         self._build_messages()
         self.imu_pub = self.create_publisher(Imu, "imu/data", 10)
@@ -183,6 +185,7 @@ class Simulator(Node):
         self.last_command_stamp = stamp_ns(msg.header.stamp)
         if self.last_command_stamp == self._awaiting:
             self.stats["answered"] += 1
+            self.latencies.append(time.perf_counter() - self._imu_sent_at)
         if self.params["lockstep"] and self.last_command_stamp == self._awaiting and not self.in_lockstep:
             self.in_lockstep = True
             self.get_logger().info("controller answering: stepping in lockstep")
@@ -307,6 +310,7 @@ class Simulator(Node):
             for vec in (msg.angular_velocity, msg.linear_acceleration):
                 vec.x = vec.y = vec.z = v
         self._awaiting = self.stamp_offset_ns + t_ns
+        self._imu_sent_at = time.perf_counter()
         sent = self._emit("imu", t_ns, self.imu_pub, m, fill_imu)
         self.stats["imu_samples"] += 1
         if t_ns % 1_000_000_000 == 0:
@@ -317,6 +321,11 @@ class Simulator(Node):
         values = {"mode": "lockstep" if self.in_lockstep else "real time", "sim_time_s": f"{t_ns / 1e9:.3f}",
                   "real_time_factor": f"{t_ns / 1e9 / max(time.monotonic() - self._wall_start, 1e-9):.3f}",
                   "rejected_commands": str(self.rejected_commands), **{k: str(v) for k, v in self.stats.items()}}
+        if self.latencies:
+            lat = np.array(self.latencies) * 1e3
+            values.update(latency_median_ms=f"{np.median(lat):.4f}", latency_p99_ms=f"{np.percentile(lat, 99):.4f}",
+                          latency_max_ms=f"{lat.max():.4f}", late_command_share=f"{np.mean(lat > 2.0):.6f}",
+                          latency_samples=str(lat.size))
         publish_status(self, self.diag_pub, DiagnosticStatus.OK, values["mode"], values, self.vehicle.name,
                        stamp(self.stamp_offset_ns + t_ns))
 

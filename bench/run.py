@@ -1,0 +1,74 @@
+"""The benchmark suite: every figure of BENCHMARKS.md in one run, so ratios hold on a noisy machine.
+
+    python bench/run.py            # a table
+    python bench/run.py --json     # one JSON object
+    python bench/run.py --quick    # shorter windows (a smoke run; figures less steady)
+
+Figures: the plant core against RotorPy; the closed-loop core at N = 1, 64,
+1024; the full ROS stack (three processes) in lockstep against the bare
+ping-pong bound of the same messages and executor; the stack in real time at
+500 Hz (latency from IMU publication to the command's arrival at the
+simulator, share later than 2 ms, CPU per node); `compare montecarlo
+--draws 1000` wall time.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+import closed_loop  # noqa: E402
+import pingpong  # noqa: E402
+import plant_speed  # noqa: E402
+
+
+def fly(*args, timeout=900) -> dict:
+    out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "fly", "--json", *args], capture_output=True,
+                         text=True, timeout=timeout)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def measure(quick: bool) -> dict:
+    r = {"machine": f"{platform.machine()}, {platform.python_implementation()} {platform.python_version()}",
+         "date": time.strftime("%Y-%m-%d")}
+    plant = plant_speed.measure(repeats=2 if quick else 3)
+    r.update(plant_steps_per_s_n1=plant["plant_steps_per_s_n1"], rotorpy_steps_per_s=plant["rotorpy_steps_per_s"],
+             plant_speedup_vs_rotorpy=plant["plant_speedup_vs_rotorpy"],
+             plant_vehicle_steps_per_s_n1024=plant["plant_vehicle_steps_per_s_n1024"])
+    r.update(closed_loop.measure(montecarlo=not quick))
+    r.update(pingpong.measure(5.0 if quick else 10.0))
+    lock = fly("--mission", "hover", "--duration", "10" if quick else "30", "--domain", "71")
+    r["lockstep_rtf"] = lock["rtf"]
+    r["lockstep_cpu_s"] = lock.get("cpu_s", {})
+    rt = fly("--mission", "hover", "--real-time", "--duration", "15" if quick else "60", "--domain", "72")
+    lat = rt.get("latency", {})
+    r.update(latency_median_ms=lat.get("latency_median_ms"), latency_p99_ms=lat.get("latency_p99_ms"),
+             latency_max_ms=lat.get("latency_max_ms"), late_command_share=lat.get("late_command_share"),
+             realtime_cpu_share={k: v / rt["wall_s"] for k, v in rt.get("cpu_s", {}).items()},
+             realtime_flight_ok=rt["ok"])
+    r["lockstep_vs_roundtrip"] = r["lockstep_rtf"] / r["dds_roundtrip_rtf"]
+    return r
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--json", action="store_true")
+    parser.add_argument("--quick", action="store_true")
+    args = parser.parse_args()
+    r = measure(args.quick)
+    if args.json:
+        print(json.dumps(r))
+        return
+    for k, v in r.items():
+        print(f"  {k:<36} {v:,.4g}" if isinstance(v, float) else f"  {k:<36} {v}")
+
+
+if __name__ == "__main__":
+    main()
