@@ -169,3 +169,37 @@ def test_fly_with_an_external_plant(tmp_path):
     assert out.returncode == 0 and s["ok"], s
     assert s["rotors"] == "external" and abs(s["roll_mean_deg"]) <= 0.3
     assert 0.8 < s["rtf"] < 1.2                                   # the driver's wall clock sets the pace
+
+
+def test_a_recorded_flight_replayed_into_a_fresh_controller(recorded, tmp_path):
+    """Testing a controller on a recorded flight: the bag's /clock, sensors and setpoints go in, commands come out."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+    from std_srvs.srv import SetBool
+    _, bag = recorded
+    with graph(tmp_path) as g:
+        g.start("attitude_controller", node_cmd("attitude_controller", Path(__file__).parents[1] / "config" /
+                                                "controllers" / "large.yaml",
+                                                params_file(tmp_path, "ctl", {"use_sim_time": True}),
+                                                ns="/replay"))
+        with probe(g.domain) as p:
+            cmds = []
+            p.node.create_subscription(JointState, "/replay/command/motor_speed", lambda m: cmds.append(m),
+                                       QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE))
+            player = subprocess.Popen(
+                [sys.executable, "-m", "quad_smc.cli", "replay", str(bag), "--topics", "/clock", "/quad/imu/data",
+                 "/quad/sonar/range", "/quad/setpoint", "--remap", "/quad/imu/data:=/replay/imu/data",
+                 "/quad/sonar/range:=/replay/sonar/range", "/quad/setpoint:=/replay/setpoint", "--start-offset", "3",
+                 "--rate", "1"], env=ros_env(g.domain), stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+            try:
+                # Arm once the replayed samples flow and the altitude estimate has caught up with them.
+                assert p.spin_until(lambda: len(cmds) > 500, 60.0)
+                assert p.call(SetBool, "/replay/arm", SetBool.Request(data=True)).success
+                p.spin_until(lambda: len(cmds) > 3500, 60.0)
+            finally:
+                player.terminate()
+                player.wait(timeout=10)
+    flying = [m for m in cmds if max(m.velocity) > 0]
+    assert len(flying) > 2000
+    speeds = np.array([m.velocity for m in flying[-1000:]])
+    assert np.all(np.isfinite(speeds)) and 400 < speeds.mean() < 600      # hover speeds of the large vehicle

@@ -158,3 +158,18 @@ def test_too_large_C_destabilises_the_linear_loop_and_anti_windup_bounds_it(larg
     assert roll_rms_after(shaky, 5.0) > 10 * roll_rms_after(calm, 5.0)
     assert roll_rms_after(shaky, 8.0) > 0.5 * roll_rms_after(shaky, 5.0, 7.0)   # sustained, not decaying
     assert shaky.results[0]["stable"]          # bounded by the integral clamp: a limit cycle, no divergence
+
+
+def test_tracker_takes_a_new_goal_at_run_time():
+    from quad_sim.config import validate
+    from quad_smc.tracker import TRACKER_SCHEMA, PositionTracker
+    params = validate(TRACKER_SCHEMA, {"mission": "waypoints"})
+    tracker = PositionTracker(params, np.zeros(3))
+    tracker.update(0.0, np.zeros(3), np.zeros(3), 0.0)
+    tracker.set_goal([2.0, -1.0, 1.5], yaw_deg=90.0)
+    assert np.allclose(tracker.target, [2.0, -1.0, 1.5])
+    for i in range(1, 2000):                       # a vehicle that sits exactly on the reference point
+        sp = tracker.update(i * 0.01, tracker.carrot.copy(), tracker.carrot_velocity.copy(), np.radians(90.0))
+    assert np.allclose(tracker.carrot, [2.0, -1.0, 1.5]) and sp[3] == pytest.approx(1.5)
+    assert sp[2] == pytest.approx(np.radians(90.0))
+    assert tracker.mission.arrivals[-1].name == "goal"

@@ -158,9 +158,10 @@ def test_stuck_imu_is_treated_as_silent(tmp_path):
     assert max(tilt for _, tilt in seen["tilt"]) < 35.0
 
 
-def test_delayed_and_noisy_imu_are_flown_through(tmp_path):
+def test_delayed_and_noisy_imu_and_an_odometry_gap_are_flown_through(tmp_path):
     seen = fly_with_faults(tmp_path, ["delay start=7 duration=1 sensor=imu delay=0.02",
-                                      "noise_burst start=10 duration=1 sensor=imu scale=10"], 13.0)
+                                      "noise_burst start=10 duration=1 sensor=imu scale=10",
+                                      "dropout start=11.5 duration=0.5 sensor=odom"], 13.5)
     assert seen["modes"][-1] == "armed" and "failsafe" not in seen["modes"]
     assert max(t for s, t in seen["tilt"] if s > 6) < 10.0 and abs(seen["z"][-1][1] - 1.0) < 0.1
 

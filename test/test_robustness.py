@@ -208,3 +208,17 @@ def test_malformed_params_file_names_path_and_line(tmp_path, node):
                          env=ros_env(next_domain()), capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and f"{path}:" in out.stderr and "malformed YAML" in out.stderr, out.stderr
     assert "Traceback" not in out.stderr
+
+
+def test_faults_can_be_injected_at_run_time_and_bad_lines_are_refused(simulator):
+    from std_msgs.msg import String
+    before = len(simulator.faults.faults)
+    simulator._on_fault(String(data="rotor_loss start=0 rotor=2 effectiveness=0.5"))
+    assert len(simulator.faults.faults) == before + 1
+    simulator._apply_plant_faults(1.0)
+    assert simulator.plant.k[0, 1] == pytest.approx(0.5 * simulator.plant_rotors.k[1])
+    simulator._on_fault(String(data="rotor_loss start=0 rotor=9"))        # refused, logged
+    assert len(simulator.faults.faults) == before + 1
+    simulator._on_fault(String(data="clear"))
+    simulator._apply_plant_faults(1.0)
+    assert not simulator.faults.faults and simulator.plant.k[0, 1] == simulator.plant_rotors.k[1]

@@ -187,6 +187,8 @@ def test_tilt_beyond_limit_latches_the_emergency_stop(tmp_path):
     ("attitude_controller", "max_tilt_deg", "500.0", "max_tilt_deg"),
     ("attitude_controller", "controller", "lqr", "'controller'"),
     ("position_tracker", "acceptance_radius", "-1.0", "acceptance_radius"),
+    ("param_identifier", "min_samples", "2", "min_samples"),
+    ("simulator", "faults", "['wobble start=1']", "unknown kind 'wobble'"),
 ])
 def test_a_bad_parameter_stops_the_node_with_a_message_naming_it(tmp_path, node, param, value, needle):
     import subprocess
