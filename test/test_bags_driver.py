@@ -203,3 +203,26 @@ def test_a_recorded_flight_replayed_into_a_fresh_controller(recorded, tmp_path):
     assert len(flying) > 2000
     speeds = np.array([m.velocity for m in flying[-1000:]])
     assert np.all(np.isfinite(speeds)) and 400 < speeds.mean() < 600      # hover speeds of the large vehicle
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_bag_writer_storages_open_with_rosbags_alone(tmp_path, storage):
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+    from quad_smc.bags import BagWriter
+    store = get_typestore(Stores.ROS2_JAZZY)
+    Range = store.types["sensor_msgs/msg/Range"]
+    Header, Time = store.types["std_msgs/msg/Header"], store.types["builtin_interfaces/msg/Time"]
+    bag = BagWriter(tmp_path / "bag", storage)
+    bag.add("/quad/sonar/range", "sensor_msgs/msg/Range")
+    for i in range(10):
+        msg = Range(header=Header(stamp=Time(sec=i, nanosec=0), frame_id="sonar_link"), radiation_type=0,
+                    field_of_view=0.5, min_range=0.02, max_range=4.0, range=1.0 + i, variance=0.0)
+        bag.write("/quad/sonar/range", i * 10**9, bytes(store.serialize_cdr(msg, "sensor_msgs/msg/Range")))
+    bag.close()
+    with AnyReader([tmp_path / "bag"], default_typestore=store) as reader:
+        ranges = [reader.deserialize(raw, c.msgtype).range for c, _, raw in reader.messages()]
+    assert ranges == [1.0 + i for i in range(10)]
+    from quad_sim.config import ConfigError
+    with pytest.raises(ConfigError, match="already exists"):
+        BagWriter(tmp_path / "bag", storage)          # an existing bag is never overwritten

@@ -145,7 +145,10 @@ def run_node(name: str, make_node: Callable[[], Node], help_text: tuple[str, Ite
     argv = sys.argv if argv is None else argv
     own = argv[1:argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
     if "-h" in own or "--help" in own:
-        print_help(name, *help_text)
+        try:
+            print_help(name, *help_text)
+        except BrokenPipeError:       # `--help | head`
+            pass
         return 0
     node = None
     try:

@@ -69,7 +69,9 @@ TOPICS = """topics (relative to the node's namespace, default /quad):
              odom                nav_msgs/Odometry      100 Hz  odom -> base_link
              motor_speeds        sensor_msgs/JointState 100 Hz  measured rotor speeds [rad/s]
              /clock              rosgraph_msgs/Clock    500 Hz
+             /diagnostics        diagnostic_msgs/DiagnosticArray  1 Hz of simulated time
   subscribes command/motor_speed sensor_msgs/JointState         rotor_1..rotor_4 velocity [rad/s]
+             faults/inject       std_msgs/String                one fault line (docs/safety.md) or 'clear'
 mode test_stand (vehicle held fixed) publishes instead, per sample of the rotor under test:
              test_stand/rotor_speed sensor_msgs/JointState  name rotor_i, velocity [rad/s]
              test_stand/wrench   geometry_msgs/WrenchStamped frame rotor_i, force.z thrust [N], torque.z [N m]
