@@ -33,6 +33,8 @@ SAFETY_SCHEMA = (
           low=1.0, high=90.0),
     Param("sensor_timeout", "float", 0.05, "IMU silent this long: failsafe [s]", low=0.005, high=5.0),
     Param("imu_loss_timeout", "float", 1.0, "IMU silent this long: motors off [s]", low=0.05, high=30.0),
+    Param("imu_stuck_samples", "int", 5, "this many exact repeats of an IMU sample in a row count as a stuck "
+          "sensor (0: off, for noiseless simulations)", low=0, high=10000),
     Param("sonar_timeout", "float", 0.5, "no valid sonar echo this long while flying: failsafe descent [s]",
           low=0.05, high=30.0),
     Param("descent_rate", "float", 0.3, "failsafe descent speed [m/s]", low=0.05, high=3.0),

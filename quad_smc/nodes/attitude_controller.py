@@ -79,6 +79,7 @@ class AttitudeController(Node):
         self.reference: np.ndarray | None = None
         self.rejected = {"imu": 0, "imu_stuck": 0, "sonar": 0, "setpoint": 0}
         self._previous = None
+        self._repeats = 0
         self.saturated_count = self.command_count = 0
         self.last = {"imu": None, "sonar": None, "setpoint": None}
         self._last_sonar_ns = None
@@ -129,11 +130,13 @@ class AttitudeController(Node):
             self._publish_command(msg.header.stamp)      # hold: answer the sample with the last command
             return
         sample = np.concatenate([q, rates, force], axis=1)
-        if self._previous is not None and np.array_equal(sample, self._previous):
+        repeated = self._previous is not None and np.array_equal(sample, self._previous)
+        self._repeats = self._repeats + 1 if repeated else 0
+        self._previous = sample
+        if 0 < self.params["imu_stuck_samples"] <= self._repeats:
             self.rejected["imu_stuck"] += 1       # a noisy sensor never repeats itself exactly: it is stuck
             self._publish_command(msg.header.stamp)
             return
-        self._previous = sample
         now = self.get_clock().now()
         self.last["imu"] = now
         self.estimator.imu_update(q / np.linalg.norm(q), rates, force)
