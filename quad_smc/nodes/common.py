@@ -167,9 +167,10 @@ def run_node(name: str, make_node: Callable[[], Node], help_text: tuple[str, Ite
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except Exception as exc:  # noqa: BLE001
-        # A signal shuts the context down under a loop's wait: rcl then reports an invalid context.
-        if node is not None and node.context.ok() or "context is not valid" not in str(exc):
+    except Exception:  # noqa: BLE001
+        # A signal shuts the context down under a loop's wait or publish: rcl then reports an invalid
+        # context. That is a clean shutdown; anything else is a real error.
+        if node.context.ok() if node is not None else rclpy.ok():
             raise
     finally:
         if node is not None:
