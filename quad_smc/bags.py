@@ -16,6 +16,8 @@ import numpy as np
 from quad_sim.config import ConfigError
 from quad_sim.rotation import quat_to_euler, wrap_angle
 
+from .metrics import error_summary
+
 STORAGES = ("mcap", "sqlite3")
 
 
@@ -171,12 +173,7 @@ def analyze(data: FlightData, steady_from: float = 5.0) -> dict:
         raise ConfigError(f"the bag ends before the steady window ({steady_from:g} s after arming)")
     err = sp[idx[ok]] - np.column_stack([euler[ok], pos[ok, 2]])
     err[:, 2] = wrap_angle(err[:, 2])
-    mean, rms = err.mean(axis=0), np.sqrt((err ** 2).mean(axis=0))
-    out = {}
-    for i, key in enumerate(("roll", "pitch", "yaw")):
-        out[f"{key}_mean_deg"] = float(np.degrees(mean[i]))
-        out[f"{key}_rms_deg"] = float(np.degrees(rms[i]))
-    out["alt_mean_m"], out["alt_rms_m"] = float(mean[3]), float(rms[3])
+    out = error_summary(err.mean(axis=0), np.sqrt((err ** 2).mean(axis=0)))
     track = np.linalg.norm(pos[ok, :2] - sp_pos[idx[ok], :2], axis=1)
     out["path_error_rms_m"] = float(np.sqrt((track ** 2).mean()))
     steady_cmd = cmd[cmd_t >= armed_at + steady_from]

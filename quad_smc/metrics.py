@@ -60,3 +60,13 @@ class FlightMetrics:
             row["stable"] = bool(self.stable[b])
             out.append(row)
         return out
+
+
+def error_summary(mean: np.ndarray, rms: np.ndarray) -> dict:
+    """Mean and RMS of (roll, pitch, yaw [rad], altitude [m]) errors as the reports' keys (deg and m)."""
+    out = {}
+    for i, key in enumerate(("roll", "pitch", "yaw")):
+        out[f"{key}_mean_deg"] = float(np.degrees(mean[i]))
+        out[f"{key}_rms_deg"] = float(np.degrees(rms[i]))
+    out["alt_mean_m"], out["alt_rms_m"] = float(mean[3]), float(rms[3])
+    return out

@@ -8,7 +8,6 @@ tears everything down at the end, on Ctrl-C, or when something fails.
 from __future__ import annotations
 
 import json
-import math
 import os
 import random
 import signal
@@ -24,6 +23,8 @@ import yaml
 
 from quad_sim.config import ConfigError, package_share
 from quad_sim.rotation import quat_to_euler, wrap_angle
+
+from ..metrics import error_summary
 
 NODES = ("simulator", "attitude_controller", "position_tracker")
 DIVERGED_TILT_DEG = 60.0
@@ -63,12 +64,7 @@ class FlightLog:
 
     def summary(self) -> dict:
         n = max(self.n, 1)
-        mean, rms = self.sums / n, np.sqrt(self.squares / n)
-        out = {}
-        for i, key in enumerate(("roll", "pitch", "yaw")):
-            out[f"{key}_mean_deg"] = float(np.degrees(mean[i]))
-            out[f"{key}_rms_deg"] = float(np.degrees(rms[i]))
-        out["alt_mean_m"], out["alt_rms_m"] = float(mean[3]), float(rms[3])
+        out = error_summary(self.sums / n, np.sqrt(self.squares / n))
         out["steady_samples"] = self.n
         out["final_position_error_m"] = float(np.linalg.norm(self.last_position - self.last_target))
         return out

@@ -26,7 +26,7 @@ from sensor_msgs.msg import Imu, JointState, Range
 from std_msgs.msg import String
 
 from quad_sim.config import ConfigError, Param
-from quad_sim.dynamics import POS, QUAT, RATE, ROTOR, Plant
+from quad_sim.dynamics import ROTOR, Plant
 from quad_sim.faults import FaultSchedule
 from quad_sim.sensors import SENSOR_SCHEMA, SensorConfig, Sensors
 from quad_sim.test_stand import STAND_SCHEMA, TestStand
