@@ -11,6 +11,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -101,6 +102,8 @@ class Player(Node):
                     self.published += 1
                 if not p["loop"]:
                     break
+            for pub in pubs.values():      # reliable subscribers get the last messages before we exit
+                pub.wait_for_all_acked(Duration(seconds=2.0))
             self.get_logger().info(f"played {self.published} messages")
         finally:
             reader.close()
