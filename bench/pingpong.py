@@ -1,9 +1,18 @@
 """The middleware's bound: a bare two-process ping-pong of the stack's messages (Imu out, JointState back).
 
-    python bench/pingpong.py --seconds 10          # prints round trips/s and the real-time factor at 500 Hz
+    python bench/pingpong.py --seconds 10          # both variants: round trips/s and real-time factor at 500 Hz
 
-Both sides use rclpy's SingleThreadedExecutor, as the nodes do; the driver
-publishes an Imu, waits for the JointState that answers it, and sends the next.
+Two variants, each in its own pair of processes:
+
+* ``lean`` (the bound the stack is held to): what the nodes do, and nothing
+  else. Both sides spin :class:`quad_smc.nodes.executor.LeanExecutor`, take
+  and publish CDR bytes through :mod:`quad_smc.nodes.wire`; the driver
+  busy-takes the answer for up to 2 ms as the simulator does (``command_poll``).
+* ``rclpy`` (the issue's anchor): rclpy's SingleThreadedExecutor and message
+  objects on both sides, the driver spinning once per message.
+
+The driver publishes an Imu, waits for the JointState that answers it (matched
+by stamp), and sends the next.
 """
 from __future__ import annotations
 
@@ -14,82 +23,128 @@ import subprocess
 import sys
 import time
 
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROTORS = ["rotor_1", "rotor_2", "rotor_3", "rotor_4"]
+POLL_S = 0.002
 
-def echo() -> None:
+
+def _node(name: str, variant: str):
     import rclpy
+    rclpy.init()
+    node = rclpy.create_node(name)
+    if variant == "lean":
+        from quad_smc.nodes.executor import LeanExecutor
+        return rclpy, node, LeanExecutor(node)
+    executor = rclpy.executors.SingleThreadedExecutor()
+    executor.add_node(node)
+    return rclpy, node, executor
+
+
+def echo(variant: str) -> None:
     from rclpy.executors import ExternalShutdownException
     from sensor_msgs.msg import Imu, JointState
-    rclpy.init()
-    node = rclpy.create_node("pong")
-    out = JointState(name=["rotor_1", "rotor_2", "rotor_3", "rotor_4"], velocity=[0.0] * 4)
+    rclpy, node, executor = _node("pong", variant)
     pub = node.create_publisher(JointState, "pong", 1)
+    if variant == "lean":
+        from quad_smc.nodes.wire import JointStateWire, decode_imu
+        wire = JointStateWire(ROTORS)
 
-    def answer(msg):
-        out.header.stamp = msg.header.stamp
-        pub.publish(out)
-    node.create_subscription(Imu, "ping", answer, 10)
+        def answer(raw):
+            sec, nanosec, *_ = decode_imu(raw)
+            pub.publish(wire.pack(sec, nanosec, (0.0, 0.0, 0.0, 0.0)))
+    else:
+        out = JointState(name=ROTORS, velocity=[0.0] * 4)
+
+        def answer(msg):
+            out.header.stamp = msg.header.stamp
+            pub.publish(out)
+    node.create_subscription(Imu, "ping", answer, 10, raw=variant == "lean")
     try:
-        rclpy.spin(node)
+        while rclpy.ok():
+            executor.spin_once(1.0)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         rclpy.try_shutdown()
 
 
-def drive(seconds: float) -> dict:
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
+def drive(seconds: float, variant: str) -> dict:
     from sensor_msgs.msg import Imu, JointState
-    rclpy.init()
-    node = rclpy.create_node("ping")
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
+    rclpy, node, executor = _node("ping", variant)
     state = {"last": -1}
     pub = node.create_publisher(Imu, "ping", 10)
-    node.create_subscription(JointState, "pong", lambda m: state.__setitem__("last", m.header.stamp.nanosec), 1)
-    msg = Imu()
+    if variant == "lean":
+        from quad_smc.nodes.wire import ImuWire, decode_joint_state
+        wire = ImuWire(Imu())
+        sub = node.create_subscription(JointState, "pong", lambda raw: state.__setitem__(
+            "last", decode_joint_state(raw)[1]), 1, raw=True)
+    else:
+        node.create_subscription(JointState, "pong", lambda m: state.__setitem__("last", m.header.stamp.nanosec), 1)
+        msg = Imu()
     deadline = time.monotonic() + 20
-    while node.count_subscribers("ping") == 0 and time.monotonic() < deadline:
+    while not (node.count_subscribers("ping") and node.count_publishers("pong")) and time.monotonic() < deadline:
         executor.spin_once(timeout_sec=0.05)
     time.sleep(0.5)
     i, lost, t0 = 0, 0, time.monotonic()
     while time.monotonic() - t0 < seconds:
         i += 1
-        msg.header.stamp.nanosec = i % 1_000_000_000
-        pub.publish(msg)
+        stamp = i % 1_000_000_000
+        if variant == "lean":
+            pub.publish(wire.pack(0, stamp, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 9.81)))
+            executor.poll(lambda: state["last"] == stamp, time.monotonic() + POLL_S, [sub])
+        else:
+            msg.header.stamp.nanosec = stamp
+            pub.publish(msg)
         wait_until = time.monotonic() + 0.5
-        while state["last"] != msg.header.stamp.nanosec and time.monotonic() < wait_until:
+        while state["last"] != stamp and time.monotonic() < wait_until:
             executor.spin_once(timeout_sec=0.5)
-        lost += state["last"] != msg.header.stamp.nanosec
+        lost += state["last"] != stamp
     elapsed = time.monotonic() - t0
     rclpy.try_shutdown()
-    return {"roundtrips_per_s": i / elapsed, "dds_roundtrip_rtf": i / elapsed / 500.0, "lost": lost}
+    return {"roundtrips_per_s": i / elapsed, "rtf": i / elapsed / 500.0, "lost": lost}
 
 
-def measure(seconds: float = 10.0) -> dict:
-    env = {**os.environ, "ROS_DOMAIN_ID": os.environ.get("ROS_DOMAIN_ID", "77"),
-           "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    pong = subprocess.Popen([sys.executable, __file__, "--role", "echo"], env=env)
+def measure_variant(seconds: float, variant: str, domain: int) -> dict:
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    pong = subprocess.Popen([sys.executable, __file__, "--role", "echo", "--variant", variant], env=env)
     try:
-        out = subprocess.run([sys.executable, __file__, "--role", "drive", "--seconds", str(seconds), "--json"],
-                             env=env, capture_output=True, text=True, timeout=seconds + 60)
+        out = subprocess.run([sys.executable, __file__, "--role", "drive", "--variant", variant,
+                              "--seconds", str(seconds)], env=env, capture_output=True, text=True,
+                             timeout=seconds + 60)
         return json.loads(out.stdout.strip().splitlines()[-1])
     finally:
         pong.terminate()
         pong.wait(timeout=10)
 
 
+def measure(seconds: float = 10.0) -> dict:
+    """Both variants; ``dds_roundtrip_rtf`` is the lean one (the stack's own path)."""
+    domain = int(os.environ.get("ROS_DOMAIN_ID", "77"))
+    lean = measure_variant(seconds, "lean", domain)
+    anchor = measure_variant(seconds, "rclpy", domain)
+    return {"dds_roundtrip_rtf": lean["rtf"], "dds_roundtrips_per_s": lean["roundtrips_per_s"],
+            "dds_roundtrip_lost": lean["lost"], "dds_roundtrip_rtf_rclpy_executor": anchor["rtf"]}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--role", choices=("measure", "echo", "drive"), default="measure")
+    parser.add_argument("--variant", choices=("lean", "rclpy"), default="lean")
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
+    sys.path.insert(0, os.path.dirname(HERE))
     if args.role == "echo":
-        return echo()
-    r = drive(args.seconds) if args.role == "drive" else measure(args.seconds)
-    print(json.dumps(r) if args.json or args.role == "drive" else
-          f"ping-pong: {r['roundtrips_per_s']:.0f} round trips/s = {r['dds_roundtrip_rtf']:.2f}x real time at 500 Hz")
+        return echo(args.variant)
+    if args.role == "drive":
+        print(json.dumps(drive(args.seconds, args.variant)))
+        return
+    r = measure(args.seconds)
+    print(json.dumps(r) if args.json else
+          f"ping-pong, lean executor + CDR bytes (the stack's path): {r['dds_roundtrip_rtf']:.2f}x real time "
+          f"at 500 Hz ({r['dds_roundtrips_per_s']:.0f} round trips/s, {r['dds_roundtrip_lost']} lost)\n"
+          f"ping-pong, rclpy SingleThreadedExecutor + message objects: "
+          f"{r['dds_roundtrip_rtf_rclpy_executor']:.2f}x real time at 500 Hz")
 
 
 if __name__ == "__main__":

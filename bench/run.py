@@ -6,10 +6,12 @@
 
 Figures: the plant core against RotorPy; the closed-loop core at N = 1, 64,
 1024; the full ROS stack (three processes) in lockstep against the bare
-ping-pong bound of the same messages and executor; the stack in real time at
-500 Hz (latency from IMU publication to the command's arrival at the
-simulator, share later than 2 ms, CPU per node); `compare montecarlo
---draws 1000` wall time.
+ping-pong bound of the same messages, executor and wire path; the stack in
+real time at 500 Hz (latency from the IMU sample's stamp, i.e. its place on the
+wall clock, to the command's arrival at the simulator; share later than 2 ms;
+CPU per node); `compare montecarlo --draws 1000` wall time; and how often this
+machine itself stalls a busy loop (``vm_stalls_*``), the floor under any
+latency tail.
 """
 from __future__ import annotations
 
@@ -35,6 +37,19 @@ def fly(*args, timeout=900) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def vm_stalls(seconds: float) -> dict:
+    """Gaps in a bare busy loop: time the (virtual) machine did not run this process."""
+    gaps, end = [], time.monotonic() + seconds
+    last = time.monotonic()
+    while (now := time.monotonic()) < end:
+        if now - last > 0.001:
+            gaps.append(now - last)
+        last = now
+    return {"vm_stalls_over_2ms_per_min": sum(g > 0.002 for g in gaps) * 60.0 / seconds,
+            "vm_stall_max_ms": max(gaps, default=0.0) * 1e3,
+            "vm_stalled_share": sum(gaps) / seconds}
+
+
 def measure(quick: bool) -> dict:
     r = {"machine": f"{platform.machine()}, {platform.python_implementation()} {platform.python_version()}",
          "date": time.strftime("%Y-%m-%d")}
@@ -43,6 +58,7 @@ def measure(quick: bool) -> dict:
              plant_speedup_vs_rotorpy=plant["plant_speedup_vs_rotorpy"],
              plant_vehicle_steps_per_s_n1024=plant["plant_vehicle_steps_per_s_n1024"])
     r.update(closed_loop.measure(montecarlo=not quick))
+    r.update(vm_stalls(5.0 if quick else 20.0))
     r.update(pingpong.measure(5.0 if quick else 10.0))
     lock = fly("--mission", "hover", "--duration", "10" if quick else "30", "--domain", "71")
     r["lockstep_rtf"] = lock["rtf"]
@@ -51,6 +67,8 @@ def measure(quick: bool) -> dict:
     lat = rt.get("latency", {})
     r.update(latency_median_ms=lat.get("latency_median_ms"), latency_p99_ms=lat.get("latency_p99_ms"),
              latency_max_ms=lat.get("latency_max_ms"), late_command_share=lat.get("late_command_share"),
+             latency_from_publish_median_ms=lat.get("latency_from_publish_median_ms"),
+             latency_from_publish_p99_ms=lat.get("latency_from_publish_p99_ms"),
              realtime_cpu_share={k: v / rt["wall_s"] for k, v in rt.get("cpu_s", {}).items()},
              realtime_flight_ok=rt["ok"])
     r["lockstep_vs_roundtrip"] = r["lockstep_rtf"] / r["dds_roundtrip_rtf"]

@@ -11,11 +11,14 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from pathlib import Path
 
+import math
+
 import numpy as np
+from numba import njit
 
 from .config import Param, package_share, read_param_file, validate
-from .dynamics import POS, QUAT, RATE, VEL
-from .rotation import euler_to_quat, quat_to_euler, quat_to_matrix
+from .dynamics import QUAT
+from .rotation import quat_to_matrix
 
 PAPER_NOISE_STD = float(np.sqrt(0.34))   # deg (angles) and deg/s (rates)
 
@@ -85,21 +88,33 @@ class Sensors:
         # A noiseless channel draws nothing (cheap noiseless runs).
         return self.rng.standard_normal(shape) * std if std > 0 else 0.0
 
+    def _draws(self, n: int, stds) -> np.ndarray:
+        """Scaled noise (channels, n, 3): one draw for the noisy channels, zeros for the others.
+
+        The same numbers, in the same order, as one ``(n, 3)`` draw per noisy channel.
+        """
+        stds = np.array(stds, float)[:, None, None]
+        if (stds > 0).all():
+            out = self.rng.standard_normal((stds.shape[0], n, 3))
+            out *= stds
+            return out
+        out = np.zeros((stds.shape[0], n, 3))
+        noisy = stds[:, 0, 0] > 0
+        if noisy.any():
+            out[noisy] = self.rng.standard_normal((int(noisy.sum()), n, 3)) * stds[noisy]
+        return out
+
     def imu(self, state: np.ndarray, accel_world: np.ndarray):
         """Orientation (N,4), body rates (N,3) [rad/s], specific force (N,3) [m/s^2].
 
         The specific force includes gravity (REP-145): at rest it reads +g on body z.
         """
         c, n = self.config, state.shape[0]
-        q = state[:, QUAT]
-        if c.angle_noise_deg > 0:
-            q = euler_to_quat(quat_to_euler(q) + self._noise((n, 3), np.radians(c.angle_noise_deg)))
-        rates = state[:, RATE] + self._gyro_bias + self._noise((n, 3), np.radians(c.gyro_noise_deg_s))
-        rot = quat_to_matrix(state[:, QUAT])
-        f_world = accel_world + np.array([0.0, 0.0, self.gravity])
-        f_body = np.einsum("nji,nj->ni", rot, f_world)
-        f_body = f_body + self._accel_bias + self._noise((n, 3), c.accel_noise)
-        return q, rates, f_body
+        noise = self._draws(n, (np.radians(c.angle_noise_deg), np.radians(c.gyro_noise_deg_s), c.accel_noise))
+        q, rates, f = np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3))
+        _imu(state, np.ascontiguousarray(accel_world, dtype=float), self.gravity, self._gyro_bias,
+             self._accel_bias, noise, c.angle_noise_deg > 0, q, rates, f)
+        return q, rates, f
 
     def sonar(self, state: np.ndarray) -> np.ndarray:
         """Range along the body's down axis to the ground (N,) [m].
@@ -123,14 +138,67 @@ class Sensors:
         Velocities are in the child frame (base_link), as nav_msgs/Odometry expects.
         """
         c, n = self.config, state.shape[0]
-        pos = state[:, POS] + self._noise((n, 3), c.odom_position_noise)
-        q = state[:, QUAT]
-        if c.odom_angle_noise_deg > 0:
-            q = euler_to_quat(quat_to_euler(q) + self._noise((n, 3), np.radians(c.odom_angle_noise_deg)))
-        rot = quat_to_matrix(state[:, QUAT])
-        v_body = np.einsum("nji,nj->ni", rot, state[:, VEL]) + self._noise((n, 3), c.odom_velocity_noise)
-        rates = state[:, RATE] + self._noise((n, 3), np.radians(c.odom_rate_noise_deg_s))
+        noise = self._draws(n, (c.odom_position_noise, np.radians(c.odom_angle_noise_deg), c.odom_velocity_noise,
+                                np.radians(c.odom_rate_noise_deg_s)))
+        pos, q, v_body, rates = np.empty((n, 3)), np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3))
+        _odometry(state, noise, c.odom_angle_noise_deg > 0, pos, q, v_body, rates)
         return pos, q, v_body, rates
+
+
+# Kernels over the batch (numba): state columns 0:3 position, 3:6 velocity, 6:10 quaternion, 10:13 rates.
+
+@njit(cache=True)
+def _noisy_attitude(state, n, noise, q):
+    """The attitude with ``noise`` (3,) added to its roll, pitch, yaw, as a quaternion into ``q``."""
+    w, x, y, z = state[n, 6], state[n, 7], state[n, 8], state[n, 9]
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y)) + noise[0]
+    pitch = math.asin(min(1.0, max(-1.0, 2.0 * (w * y - z * x)))) + noise[1]
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)) + noise[2]
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    q[0] = cr * cp * cy + sr * sp * sy
+    q[1] = sr * cp * cy - cr * sp * sy
+    q[2] = cr * sp * cy + sr * cp * sy
+    q[3] = cr * cp * sy - sr * sp * cy
+
+
+@njit(cache=True)
+def _to_body(state, n, v, out):
+    """``out`` = R^T v: a world vector in the body frame (R body to world, from the quaternion)."""
+    w, x, y, z = state[n, 6], state[n, 7], state[n, 8], state[n, 9]
+    out[0] = (1 - 2 * (y * y + z * z)) * v[0] + 2 * (x * y + w * z) * v[1] + 2 * (x * z - w * y) * v[2]
+    out[1] = 2 * (x * y - w * z) * v[0] + (1 - 2 * (x * x + z * z)) * v[1] + 2 * (y * z + w * x) * v[2]
+    out[2] = 2 * (x * z + w * y) * v[0] + 2 * (y * z - w * x) * v[1] + (1 - 2 * (x * x + y * y)) * v[2]
+
+
+@njit(cache=True)
+def _imu(state, accel, gravity, gyro_bias, accel_bias, noise, angle_noisy, q, rates, f):
+    f_world = np.empty(3)
+    for n in range(state.shape[0]):
+        if angle_noisy:
+            _noisy_attitude(state, n, noise[0, n], q[n])
+        else:
+            q[n] = state[n, 6:10]
+        f_world[0], f_world[1], f_world[2] = accel[n, 0], accel[n, 1], accel[n, 2] + gravity
+        _to_body(state, n, f_world, f[n])
+        for j in range(3):
+            rates[n, j] = state[n, 10 + j] + gyro_bias[j] + noise[1, n, j]
+            f[n, j] = f[n, j] + accel_bias[j] + noise[2, n, j]
+
+
+@njit(cache=True)
+def _odometry(state, noise, angle_noisy, pos, q, v_body, rates):
+    for n in range(state.shape[0]):
+        if angle_noisy:
+            _noisy_attitude(state, n, noise[1, n], q[n])
+        else:
+            q[n] = state[n, 6:10]
+        _to_body(state, n, state[n, 3:6], v_body[n])
+        for j in range(3):
+            pos[n, j] = state[n, j] + noise[0, n, j]
+            v_body[n, j] = v_body[n, j] + noise[2, n, j]
+            rates[n, j] = state[n, 10 + j] + noise[3, n, j]
 
 
 def load_sensor_config(path: str | Path | None = None) -> SensorConfig:

@@ -56,6 +56,8 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("scenario", choices=SCENARIOS, metavar="SCENARIO", help=", ".join(SCENARIOS))
     _common(cmp_)
     cmp_.add_argument("--draws", type=int, default=200, help="montecarlo: number of rotor sets (default: 200)")
+    cmp_.add_argument("--jobs", type=int, default=0, metavar="N",
+                      help="montecarlo: worker processes, one controller each (default 0: one per core)")
     cmp_.add_argument("--out", type=Path, metavar="DIR", help="write SCENARIO_VEHICLE.png, .md and .csv (figure and results table)")
     cmp_.set_defaults(func=cmd_compare)
 
@@ -163,7 +165,9 @@ def cmd_compare(args) -> int:
     if args.scenario == "montecarlo":
         if not 1 <= args.draws <= 100000:
             raise ConfigError(f"--draws: expected 1 to 100000, got {args.draws}")
-        rows = compare.monte_carlo(base, args.draws)
+        if not 0 <= args.jobs <= 64:
+            raise ConfigError(f"--jobs: expected 0 (one per core) to 64, got {args.jobs}")
+        rows = compare.monte_carlo(base, args.draws, jobs=args.jobs or None)
         table_rows, figure = rows, (lambda out: compare.plot_monte_carlo(base.vehicle, rows, out))
         columns = ["controller", "draws", "abs_offset_median_deg", "abs_offset_p99_deg", "abs_offset_max_deg",
                    "share_within_0_1_deg", "alt_mean_m", "chattering", "stable_share"]

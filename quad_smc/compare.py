@@ -8,6 +8,10 @@ from __future__ import annotations
 
 import csv
 import io
+import multiprocessing
+import os
+import threading
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -71,32 +75,47 @@ def run_scenario(name: str, base: Scenario, record: bool = True) -> tuple[list[C
     return cases, [run(c.scenario, record=record) for c in cases]
 
 
-def monte_carlo(base: Scenario, draws: int) -> list[dict]:
-    """Each controller on the same ``draws`` random rotor sets, flown as one batch."""
+def _monte_carlo_row(base: Scenario, law: str, k: np.ndarray, alpha: np.ndarray) -> dict:
+    draws = k.shape[0]
+    out = run(base.with_(law=law, batch=draws, truth_k=k, truth_alpha=alpha))
+    rm = np.array([r["roll_mean_deg"] for r in out.results])
+    pm = np.array([r["pitch_mean_deg"] for r in out.results])
+    worst = np.maximum(np.abs(rm), np.abs(pm))
+    return {
+        "controller": law, "rotors": f"random +-{MONTE_CARLO_SPREAD:.0%}", "draws": draws,
+        "roll_mean_deg": float(rm.mean()), "pitch_mean_deg": float(pm.mean()),
+        "abs_offset_median_deg": float(np.median(worst)),
+        "abs_offset_p99_deg": float(np.percentile(worst, 99)),
+        "abs_offset_max_deg": float(worst.max()),
+        "share_within_0_1_deg": float(np.mean(worst <= 0.1)),
+        "alt_mean_m": float(np.mean([r["alt_mean_m"] for r in out.results])),
+        "chattering": float(np.mean([r["chattering"] for r in out.results])),
+        "stable_share": float(np.mean([r["stable"] for r in out.results])),
+        "stable": bool(all(r["stable"] for r in out.results)),
+        "_offsets": worst,
+    }
+
+
+def monte_carlo(base: Scenario, draws: int, jobs: int | None = None) -> list[dict]:
+    """Each controller on the same ``draws`` random rotor sets, flown as one batch.
+
+    The controllers fly in ``jobs`` worker processes (default: one per core, at
+    most one per controller); each run seeds its own generator, so the rows do
+    not depend on ``jobs``.
+    """
     v = base.vehicle
     rng = np.random.default_rng(base.seed)
     k = v.nominal.k * rng.uniform(1 - MONTE_CARLO_SPREAD, 1 + MONTE_CARLO_SPREAD, (draws, 4))
     alpha = v.nominal.alpha * rng.uniform(1 - MONTE_CARLO_SPREAD, 1 + MONTE_CARLO_SPREAD, (draws, 4))
-    rows = []
-    for law in CONTROLLERS:
-        out = run(base.with_(law=law, batch=draws, truth_k=k, truth_alpha=alpha))
-        rm = np.array([r["roll_mean_deg"] for r in out.results])
-        pm = np.array([r["pitch_mean_deg"] for r in out.results])
-        worst = np.maximum(np.abs(rm), np.abs(pm))
-        rows.append({
-            "controller": law, "rotors": f"random +-{MONTE_CARLO_SPREAD:.0%}", "draws": draws,
-            "roll_mean_deg": float(rm.mean()), "pitch_mean_deg": float(pm.mean()),
-            "abs_offset_median_deg": float(np.median(worst)),
-            "abs_offset_p99_deg": float(np.percentile(worst, 99)),
-            "abs_offset_max_deg": float(worst.max()),
-            "share_within_0_1_deg": float(np.mean(worst <= 0.1)),
-            "alt_mean_m": float(np.mean([r["alt_mean_m"] for r in out.results])),
-            "chattering": float(np.mean([r["chattering"] for r in out.results])),
-            "stable_share": float(np.mean([r["stable"] for r in out.results])),
-            "stable": bool(all(r["stable"] for r in out.results)),
-            "_offsets": worst,
-        })
-    return rows
+    jobs = min(jobs or os.cpu_count() or 1, len(CONTROLLERS))
+    if jobs <= 1:
+        return [_monte_carlo_row(base, law, k, alpha) for law in CONTROLLERS]
+    # fork is cheapest (no re-import, nothing to pickle back but rows); a process with other threads
+    # (DDS, a GUI) spawns instead, since a forked copy of a lock held by another thread deadlocks.
+    method = "fork" if threading.active_count() == 1 and os.name == "posix" else "spawn"
+    with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context(method)) as pool:
+        futures = [pool.submit(_monte_carlo_row, base, law, k, alpha) for law in CONTROLLERS]
+        return [f.result() for f in futures]
 
 
 # ---------------------------------------------------------------- output

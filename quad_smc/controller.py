@@ -8,14 +8,16 @@ coefficients): the plant's truth never enters here.
 """
 from __future__ import annotations
 
-import numpy as np
+import math
 
-from quad_sim.rotation import wrap_angle
+import numpy as np
+from numba import njit
+
 from quad_sim.vehicle import RotorSet, Vehicle
 
 from .estimator import Estimator
 from .laws import LAWS
-from .mixer import Mixer
+from .mixer import Mixer, mix_row
 
 
 class FlightController:
@@ -30,6 +32,7 @@ class FlightController:
         self.speeds = np.zeros((batch, 4))
         self.saturated = np.zeros(batch, dtype=bool)
         self.wrench = np.zeros((batch, 4))
+        self._body = np.array([vehicle.mass, vehicle.gravity, *vehicle.inertia, vehicle.rotor_inertia], float)
 
     def new_estimator(self, gains: dict, imu_rate: float, sonar_min_range: float = 0.02) -> Estimator:
         cutoff = gains["filter.cutoff_ratio"] * imu_rate if gains["filter.enabled"] else None
@@ -53,22 +56,49 @@ class FlightController:
         return None if integ is None else integ.gain * integ.value
 
     def update(self, t: float, est: Estimator, reference: np.ndarray) -> np.ndarray:
-        v = self.vehicle
-        euler, rate = est.euler, est.euler_rate
-        measured = np.column_stack([euler, est.altitude])
-        e = reference - measured
-        e[:, 2] = wrap_angle(e[:, 2])
-        de = -np.column_stack([rate, est.climb_rate])
+        v, n = self.vehicle, self.batch
+        e, de = np.empty((n, 4)), np.empty((n, 4))
+        _errors(est.euler, est.euler_rate, est.altitude, est.climb_rate,
+                np.ascontiguousarray(reference, dtype=float), e, de)
         a = self.law.update(e, de, self.saturated)
+        speeds, saturated = np.empty((n, 4)), np.empty(n, dtype=np.bool_)
+        m = self.mixer
+        _allocate(a, est.euler, est.euler_rate, self.speeds, self._body, v.spin, m.inverse, m.u_min, m.u_max,
+                  m.thrust_min, m.thrust_max, self.wrench, speeds, saturated)
+        self.speeds, self.saturated = speeds, saturated
+        return speeds
 
-        ix, iy, iz = v.inertia
-        dphi, dtheta, dpsi = rate[:, 0], rate[:, 1], rate[:, 2]
-        omega_r = self.speeds @ v.spin
-        w = self.wrench
-        tilt = np.maximum(np.cos(euler[:, 0]) * np.cos(euler[:, 1]), 0.5)
-        w[:, 0] = v.mass * (v.gravity + a[:, 3]) / tilt
-        w[:, 1] = ix * a[:, 0] - dtheta * dpsi * (iy - iz) + v.rotor_inertia * dtheta * omega_r
-        w[:, 2] = iy * a[:, 1] - dphi * dpsi * (iz - ix) - v.rotor_inertia * dphi * omega_r
-        w[:, 3] = iz * a[:, 2] - dphi * dtheta * (ix - iy)
-        self.speeds, self.saturated = self.mixer.mix(w)
-        return self.speeds
+
+@njit(cache=True)
+def _errors(euler, euler_rate, altitude, climb_rate, reference, e, de):
+    """e = reference - (roll, pitch, yaw, altitude), yaw wrapped; de = -(their rates)."""
+    for n in range(e.shape[0]):
+        for j in range(3):
+            e[n, j] = reference[n, j] - euler[n, j]
+            de[n, j] = -euler_rate[n, j]
+        e[n, 2] = (e[n, 2] + math.pi) % (2.0 * math.pi) - math.pi
+        e[n, 3] = reference[n, 3] - altitude[n]
+        de[n, 3] = -climb_rate[n]
+
+
+@njit(cache=True)
+def _allocate(a, euler, rate, last_speeds, body, spin, inverse, u_min, u_max, thrust_min, thrust_max,
+              wrench, speeds, saturated):
+    """Axis accelerations -> thrust and torques (model inversion with gyroscopic terms) -> rotor speeds.
+
+    ``body`` = (mass, gravity, Ix, Iy, Iz, rotor inertia); the rotors' net spin uses the last command.
+    """
+    mass, gravity, ix, iy, iz, jr = body[0], body[1], body[2], body[3], body[4], body[5]
+    scratch = np.empty((3, 4))
+    for n in range(a.shape[0]):
+        dphi, dtheta, dpsi = rate[n, 0], rate[n, 1], rate[n, 2]
+        omega_r = 0.0
+        for j in range(4):
+            omega_r += last_speeds[n, j] * spin[j]
+        tilt = max(math.cos(euler[n, 0]) * math.cos(euler[n, 1]), 0.5)
+        w = wrench[n]
+        w[0] = mass * (gravity + a[n, 3]) / tilt
+        w[1] = ix * a[n, 0] - dtheta * dpsi * (iy - iz) + jr * dtheta * omega_r
+        w[2] = iy * a[n, 1] - dphi * dpsi * (iz - ix) - jr * dphi * omega_r
+        w[3] = iz * a[n, 2] - dphi * dtheta * (ix - iy)
+        saturated[n] = mix_row(w, inverse, u_min, u_max, thrust_min, thrust_max, speeds, n, scratch)

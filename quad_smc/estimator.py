@@ -7,11 +7,78 @@ corrects with the tilt-compensated sonar range when a valid echo arrives.
 """
 from __future__ import annotations
 
-import numpy as np
+import math
 
-from quad_sim.rotation import euler_rates, quat_to_euler, quat_to_matrix, wrap_angle
+import numpy as np
+from numba import njit
 
 from .filters import LowPass
+
+_NO_COEFFS = np.zeros(5)
+_NO_STATE = np.zeros((1, 3))
+
+
+@njit(cache=True)
+def _wrap(a):
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@njit(cache=True)
+def _filter_step(x, z1, z2, n, j, b0, b1, b2, a1, a2, prime):
+    """One sample of :class:`~quad_smc.filters.LowPass` for element (n, j) of its state."""
+    if prime:
+        z1[n, j] = (1.0 - b0) * x
+        z2[n, j] = (b2 - a2) * x
+    y = b0 * x + z1[n, j]
+    z1[n, j] = b1 * x - a1 * y + z2[n, j]
+    z2[n, j] = b2 * x - a2 * y
+    return y
+
+
+@njit(cache=True)
+def _imu_update(q, w, f, filtered, prime, c, az1, az2, rz1, rz2, yaw_raw, yaw_unwrapped, gravity, dt,
+                euler, rates, euler_rate, cos_tilt, altitude, climb_rate):
+    """The IMU step of every vehicle in one pass: attitude, filter, Euler rates, vertical kinematics.
+
+    The filter (coefficients ``c`` = b0, b1, b2, a1, a2) runs on roll, pitch and a continuous
+    (unwrapped) yaw, so the jump at +-pi does not ring.
+    """
+    b0, b1, b2, a1, a2 = c[0], c[1], c[2], c[3], c[4]
+    raw = np.empty(3)     # roll, pitch, (unwrapped) yaw of one vehicle
+    for n in range(q.shape[0]):
+        qw, qx, qy, qz = q[n, 0], q[n, 1], q[n, 2], q[n, 3]
+        raw[0] = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
+        raw[1] = math.asin(min(1.0, max(-1.0, 2.0 * (qw * qy - qz * qx))))
+        raw[2] = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+        if filtered:
+            yaw_unwrapped[n] = yaw_unwrapped[n] + _wrap(raw[2] - yaw_raw[n])
+            yaw_raw[n] = raw[2]
+            raw[2] = yaw_unwrapped[n]
+            for j in range(3):
+                euler[n, j] = _filter_step(raw[j], az1, az2, n, j, b0, b1, b2, a1, a2, prime)
+                rates[n, j] = _filter_step(w[n, j], rz1, rz2, n, j, b0, b1, b2, a1, a2, prime)
+            euler[n, 2] = _wrap(euler[n, 2])
+        else:
+            for j in range(3):
+                euler[n, j] = raw[j]
+                rates[n, j] = w[n, j]
+        # Body rates -> ZYX Euler rates.
+        phi, theta = euler[n, 0], euler[n, 1]
+        p, r_q, r = rates[n, 0], rates[n, 1], rates[n, 2]
+        sphi, cphi = math.sin(phi), math.cos(phi)
+        ctheta = max(math.cos(theta), 1e-6)
+        ttheta = math.sin(theta) / ctheta
+        euler_rate[n, 0] = p + (r_q * sphi + r * cphi) * ttheta
+        euler_rate[n, 1] = r_q * cphi - r * sphi
+        euler_rate[n, 2] = (r_q * sphi + r * cphi) / ctheta
+        # Vertical kinematics from the accelerometer (third row of the body-to-world matrix).
+        m20 = 2.0 * (qx * qz - qw * qy)
+        m21 = 2.0 * (qy * qz + qw * qx)
+        m22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+        cos_tilt[n] = m22
+        a_up = m20 * f[n, 0] + m21 * f[n, 1] + m22 * f[n, 2] - gravity
+        altitude[n] = altitude[n] + climb_rate[n] * dt + 0.5 * a_up * dt * dt
+        climb_rate[n] = climb_rate[n] + a_up * dt
 
 
 class Estimator:
@@ -36,21 +103,21 @@ class Estimator:
         self._yaw_unwrapped = np.zeros(batch)
 
     def imu_update(self, orientation: np.ndarray, rates: np.ndarray, specific_force: np.ndarray) -> None:
-        euler = quat_to_euler(orientation)
-        if self.angle_filter is not None:
-            # Filter a continuous (unwrapped) yaw so the jump at +-pi does not ring.
-            self._yaw_unwrapped = self._yaw_unwrapped + wrap_angle(euler[:, 2] - self._yaw_raw)
-            self._yaw_raw = euler[:, 2]
-            euler = self.angle_filter(np.stack([euler[:, 0], euler[:, 1], self._yaw_unwrapped], axis=1))
-            euler[:, 2] = wrap_angle(euler[:, 2])
-            rates = self.rate_filter(rates)
-        self.euler, self.rates = euler, rates
-        self.euler_rate = euler_rates(euler, rates)
-        rot = quat_to_matrix(orientation)
-        self._cos_tilt = rot[:, 2, 2]
-        a_up = np.einsum("nj,nj->n", rot[:, 2, :], specific_force) - self.gravity
-        self.altitude = self.altitude + self.climb_rate * self.dt + 0.5 * a_up * self.dt ** 2
-        self.climb_rate = self.climb_rate + a_up * self.dt
+        q = np.ascontiguousarray(orientation, dtype=float)
+        w = np.ascontiguousarray(rates, dtype=float)
+        f = np.ascontiguousarray(specific_force, dtype=float)
+        self.euler, self.rates = np.empty((self.batch, 3)), np.empty((self.batch, 3))
+        self.euler_rate = np.empty((self.batch, 3))
+        af, rf = self.angle_filter, self.rate_filter
+        if af is None:
+            _imu_update(q, w, f, False, False, _NO_COEFFS, _NO_STATE, _NO_STATE, _NO_STATE, _NO_STATE,
+                        self._yaw_raw, self._yaw_unwrapped, self.gravity, self.dt, self.euler, self.rates,
+                        self.euler_rate, self._cos_tilt, self.altitude, self.climb_rate)
+            return
+        _imu_update(q, w, f, True, not af.primed, np.array(af.b + af.a), af.z1, af.z2, rf.z1, rf.z2,
+                    self._yaw_raw, self._yaw_unwrapped, self.gravity, self.dt, self.euler, self.rates,
+                    self.euler_rate, self._cos_tilt, self.altitude, self.climb_rate)
+        af.primed = rf.primed = True
 
     def sonar_update(self, t: float, distance: np.ndarray, period: float) -> None:
         """Correct the altitude with a sonar range (REP-117: -inf too close, +inf no echo)."""

@@ -8,6 +8,24 @@ the IMU's 500 Hz).
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def biquad(x, y, z1, z2, b0, b1, b2, a1, a2, prime):
+    """One sample of the filter on flat arrays, in place (transposed direct form II).
+
+    ``prime`` first sets the state to the steady state on ``x`` (no start-up transient).
+    """
+    for i in range(x.shape[0]):
+        xi = x[i]
+        if prime:
+            z1[i] = (1.0 - b0) * xi
+            z2[i] = (b2 - a2) * xi
+        yi = b0 * xi + z1[i]
+        z1[i] = b1 * xi - a1 * yi + z2[i]
+        z2[i] = b2 * xi - a2 * yi
+        y[i] = yi
 
 
 class LowPass:
@@ -21,13 +39,13 @@ class LowPass:
         w = np.tan(np.pi * cutoff_hz / sample_hz)
         if order == 1:
             b0 = w / (1 + w)
-            self.b, self.a = (b0, b0, 0.0), ((w - 1) / (w + 1), 0.0)
+            self.b, self.a = (float(b0), float(b0), 0.0), (float((w - 1) / (w + 1)), 0.0)
         else:
             norm = 1.0 / (1 + np.sqrt(2) * w + w * w)
             b0 = w * w * norm
-            self.b = (b0, 2 * b0, b0)
-            self.a = (2 * (w * w - 1) * norm, (1 - np.sqrt(2) * w + w * w) * norm)
-        self.z1 = np.zeros(shape)
+            self.b = (float(b0), float(2 * b0), float(b0))
+            self.a = (float(2 * (w * w - 1) * norm), float((1 - np.sqrt(2) * w + w * w) * norm))
+        self.z1 = np.zeros(shape)     # state, updated in place (contiguous)
         self.z2 = np.zeros(shape)
         self.primed = False
 
@@ -36,18 +54,18 @@ class LowPass:
         value = np.asarray(value, float)
         b0, b1, b2 = self.b
         a1, a2 = self.a
-        self.z1 = np.broadcast_to((1 - b0) * value, self.z1.shape).copy()
-        self.z2 = np.broadcast_to((b2 - a2) * value, self.z2.shape).copy()
+        self.z1[...] = (1 - b0) * value
+        self.z2[...] = (b2 - a2) * value
         self.primed = True
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
-        if not self.primed:
-            self.reset(x)
-        b0, b1, b2 = self.b
-        a1, a2 = self.a
-        y = b0 * x + self.z1
-        self.z1 = b1 * x - a1 * y + self.z2
-        self.z2 = b2 * x - a2 * y
+        x = np.ascontiguousarray(x, dtype=float)
+        if x.shape != self.z1.shape:
+            x = np.broadcast_to(x, self.z1.shape).copy()
+        y = np.empty_like(x)
+        biquad(x.reshape(-1), y.reshape(-1), self.z1.reshape(-1), self.z2.reshape(-1), *self.b, *self.a,
+               not self.primed)
+        self.primed = True
         return y
 
     def gain(self, freq_hz: float) -> float:

@@ -19,27 +19,75 @@ is clamped to ``integral_limit``.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from .filters import LowPass
 
 AXES = ("roll", "pitch", "yaw", "altitude")
 
 
+# Kernels over the batch (numba): for one vehicle numpy's per-call cost would be most of the step.
+
+@njit(cache=True)
+def _integrate(e, dt, saturated, value, gain, limit, band, a):
+    """Anti-windup integral step in place on ``value``; adds ``gain * value`` to ``a``."""
+    for n in range(e.shape[0]):
+        for j in range(4):
+            x = value[n, j]
+            growing = saturated[n] and e[n, j] * x > 0
+            if abs(e[n, j]) < band[j] and not growing:
+                x += e[n, j] * dt
+            x = min(max(x, -limit[j]), limit[j])
+            value[n, j] = x
+            a[n, j] += gain[j] * x
+
+
+@njit(cache=True)
+def _sliding(e, de, lam, M, phi, s, a):
+    """s = de + lambda e; a = lambda de + M sat(s / Phi) (sign for Phi = 0)."""
+    for n in range(e.shape[0]):
+        for j in range(4):
+            sj = de[n, j] + lam[j] * e[n, j]
+            s[n, j] = sj
+            if phi[j] > 0:
+                sw = min(max(sj / phi[j], -1.0), 1.0)
+            else:
+                sw = 1.0 if sj > 0 else (-1.0 if sj < 0 else 0.0)
+            a[n, j] = lam[j] * de[n, j] + M[n, j] * sw
+
+
+@njit(cache=True)
+def _adapt(s, dead_zone, gamma, dt, saturated, M, M_min, M_max):
+    """dM/dt = gamma |s| outside the dead zone and while not saturated, M in [M_min, M_max], in place."""
+    for n in range(s.shape[0]):
+        for j in range(4):
+            grow = gamma[j] * abs(s[n, j]) * dt if abs(s[n, j]) > dead_zone[j] and not saturated[n] else 0.0
+            M[n, j] = min(max(M[n, j] + grow, M_min[n, j]), M_max[j])
+
+
+def _rows(x) -> np.ndarray:
+    return np.ascontiguousarray(x, dtype=float)
+
+
 class Integrator:
     """Anti-windup integral of the error, (N, 4)."""
 
     def __init__(self, batch: int, gain: np.ndarray, output_limit: np.ndarray, band: np.ndarray):
-        self.gain = np.asarray(gain, float)
+        self.gain = _rows(gain)
         with np.errstate(divide="ignore"):
             self.limit = np.where(self.gain > 0, np.asarray(output_limit, float) / self.gain, 0.0)
-        self.band = np.asarray(band, float)
+        self.band = _rows(band)
         self.value = np.zeros((batch, 4))
 
     def update(self, e: np.ndarray, dt: float, saturated: np.ndarray) -> np.ndarray:
-        growing = saturated[:, None] & (e * self.value > 0)
-        active = (np.abs(e) < self.band) & ~growing
-        self.value = np.clip(np.where(active, self.value + e * dt, self.value), -self.limit, self.limit)
-        return self.gain * self.value
+        """The integral term ``gain * int(e) dt``, (N, 4)."""
+        out = np.zeros_like(self.value)
+        self.add_to(out, _rows(e), dt, saturated)
+        return out
+
+    def add_to(self, a: np.ndarray, e: np.ndarray, dt: float, saturated: np.ndarray) -> None:
+        _integrate(e, dt, np.ascontiguousarray(saturated, dtype=np.bool_), self.value, self.gain, self.limit,
+                   self.band, a)
 
 
 class SlidingMode:
@@ -48,20 +96,18 @@ class SlidingMode:
     name = "smc"
 
     def __init__(self, gains: dict, batch: int, dt: float):
-        self.lam = np.asarray(gains["gains.smc.lambda"], float)
+        self.lam = _rows(gains["gains.smc.lambda"])
         self.M = np.broadcast_to(np.asarray(gains["gains.smc.M"], float), (batch, 4)).copy()
-        self.phi = np.asarray(gains["gains.smc.boundary_layer"], float)
+        self.phi = _rows(gains["gains.smc.boundary_layer"])
         self.dt, self.batch = dt, batch
         self.integrator: Integrator | None = None
         self.s = np.zeros((batch, 4))
 
-    def switching(self, s: np.ndarray) -> np.ndarray:
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where(self.phi > 0, np.clip(s / self.phi, -1.0, 1.0), np.sign(s))
-
     def update(self, e: np.ndarray, de: np.ndarray, saturated: np.ndarray) -> np.ndarray:
-        self.s = de + self.lam * e
-        return self.lam * de + self.M * self.switching(self.s)
+        a = np.empty((e.shape[0], 4))
+        self.s = np.empty_like(a)
+        _sliding(_rows(e), _rows(de), self.lam, self.M, self.phi, self.s, a)
+        return a
 
 
 class SlidingModeOffsetCancellation(SlidingMode):
@@ -75,7 +121,9 @@ class SlidingModeOffsetCancellation(SlidingMode):
                                      gains["gains.integration_band"])
 
     def update(self, e, de, saturated):
-        return super().update(e, de, saturated) + self.integrator.update(e, self.dt, saturated)
+        a = super().update(e, de, saturated)
+        self.integrator.add_to(a, _rows(e), self.dt, saturated)
+        return a
 
 
 class AdaptiveSlidingMode(SlidingMode):
@@ -86,14 +134,14 @@ class AdaptiveSlidingMode(SlidingMode):
     def __init__(self, gains: dict, batch: int, dt: float):
         super().__init__(gains, batch, dt)
         self.M_min = self.M.copy()
-        self.gamma = np.asarray(gains["gains.adaptive_smc.gamma"], float)
-        self.M_max = np.asarray(gains["gains.adaptive_smc.M_max"], float)
-        self.dead_zone = np.asarray(gains["gains.adaptive_smc.dead_zone"], float)
+        self.gamma = _rows(gains["gains.adaptive_smc.gamma"])
+        self.M_max = _rows(gains["gains.adaptive_smc.M_max"])
+        self.dead_zone = _rows(gains["gains.adaptive_smc.dead_zone"])
 
     def update(self, e, de, saturated):
         a = super().update(e, de, saturated)
-        grow = np.where(np.abs(self.s) > self.dead_zone, self.gamma * np.abs(self.s) * self.dt, 0.0)
-        self.M = np.clip(self.M + np.where(saturated[:, None], 0.0, grow), self.M_min, self.M_max)
+        _adapt(self.s, self.dead_zone, self.gamma, self.dt, np.ascontiguousarray(saturated, dtype=np.bool_),
+               self.M, self.M_min, self.M_max)
         return a
 
 
@@ -111,7 +159,9 @@ class PID:
         self.derivative_filter = LowPass(gains["gains.pid.derivative_cutoff_hz"], 1.0 / dt, 1, (batch, 4))
 
     def update(self, e, de, saturated):
-        return self.kp * e + self.integrator.update(e, self.dt, saturated) + self.kd * self.derivative_filter(de)
+        a = self.kp * e + self.kd * self.derivative_filter(de)
+        self.integrator.add_to(a, _rows(e), self.dt, saturated)
+        return a
 
 
 LAWS = {law.name: law for law in (PID, SlidingMode, AdaptiveSlidingMode, SlidingModeOffsetCancellation)}

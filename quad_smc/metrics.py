@@ -70,3 +70,37 @@ def error_summary(mean: np.ndarray, rms: np.ndarray) -> dict:
         out[f"{key}_rms_deg"] = float(np.degrees(rms[i]))
     out["alt_mean_m"], out["alt_rms_m"] = float(mean[3]), float(rms[3])
     return out
+
+
+class LatencyHistogram:
+    """Latencies in fixed bins (``resolution`` wide, up to ``limit``): O(1) to record, O(bins) to summarise.
+
+    A loop that records one latency per sample cannot afford a sorted list: the summary (median,
+    p99, max, share above ``late_after``) would cost more every time the run grows.
+    """
+
+    def __init__(self, resolution: float = 1e-5, limit: float = 0.1, late_after: float = 0.002):
+        self.resolution, self.late_after = resolution, late_after
+        self.counts = np.zeros(int(round(limit / resolution)) + 1, dtype=np.int64)  # last bin: beyond limit
+        self.n = self.late = 0
+        self.max = 0.0
+
+    def record(self, seconds: float) -> None:
+        i = int(seconds / self.resolution) if seconds > 0 else 0
+        self.counts[min(i, self.counts.size - 1)] += 1
+        self.n += 1
+        self.late += seconds > self.late_after
+        if seconds > self.max:
+            self.max = seconds
+
+    def quantile(self, q: float) -> float:
+        """Upper edge of the bin holding the ``q`` quantile [s] (the limit's bin: the largest seen)."""
+        if self.n == 0:
+            return float("nan")
+        i = int(np.searchsorted(np.cumsum(self.counts), q * self.n))
+        return self.max if i == self.counts.size - 1 else min((i + 1) * self.resolution, self.max)
+
+    def summary(self) -> dict[str, float]:
+        """Median, p99 and max [ms], the share later than ``late_after``, and the count."""
+        return {"median_ms": self.quantile(0.5) * 1e3, "p99_ms": self.quantile(0.99) * 1e3,
+                "max_ms": self.max * 1e3, "late_share": self.late / max(self.n, 1), "samples": self.n}

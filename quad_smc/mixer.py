@@ -11,7 +11,10 @@ and yaw torque last. Speeds are finally clipped to ``[w_min, w_max]``.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 from quad_sim.vehicle import RotorSet, Vehicle
 
@@ -22,11 +25,47 @@ def allocation_matrix(positions: np.ndarray, spin: np.ndarray, k: np.ndarray, al
     return np.stack([k, positions[:, 1] * k, -positions[:, 0] * k, -spin * alpha])
 
 
-def _max_scale(base: np.ndarray, step: np.ndarray, lo: float, hi: float) -> np.ndarray:
-    """Largest s in [0, 1] with lo <= base + s * step <= hi on every rotor, (N,)."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        room = np.where(step > 0, (hi - base) / step, np.where(step < 0, (lo - base) / step, np.inf))
-    return np.clip(room.min(axis=1), 0.0, 1.0)
+@njit(cache=True)
+def _max_scale(base, step, lo, hi):
+    """Largest s in [0, 1] with lo <= base + s * step <= hi on every rotor."""
+    room = np.inf
+    for j in range(4):
+        if step[j] > 0:
+            r = (hi - base[j]) / step[j]
+        elif step[j] < 0:
+            r = (lo - base[j]) / step[j]
+        else:
+            continue
+        room = min(room, r)
+    return min(max(room, 0.0), 1.0)
+
+
+@njit(cache=True)
+def mix_row(w, inverse, u_min, u_max, thrust_min, thrust_max, speeds, n, scratch):
+    """Mix one wrench ``w`` (T, tau_x, tau_y, tau_z) into ``speeds[n]``; True when saturated.
+
+    ``scratch`` is a (3, 4) work array (allocated once per batch, not per vehicle).
+    """
+    thrust = min(max(w[0], thrust_min), thrust_max)
+    base, rp, yaw = scratch[0], scratch[1], scratch[2]
+    for j in range(4):
+        base[j] = thrust * inverse[j, 0]
+        rp[j] = w[1] * inverse[j, 1] + w[2] * inverse[j, 2]
+        yaw[j] = w[3] * inverse[j, 3]
+    s_rp = _max_scale(base, rp, u_min, u_max)
+    for j in range(4):
+        base[j] += s_rp * rp[j]
+    s_yaw = _max_scale(base, yaw, u_min, u_max)
+    for j in range(4):
+        speeds[n, j] = math.sqrt(min(max(base[j] + s_yaw * yaw[j], u_min), u_max))
+    return thrust != w[0] or s_rp < 1.0 or s_yaw < 1.0
+
+
+@njit(cache=True)
+def _mix(wrench, inverse, u_min, u_max, thrust_min, thrust_max, speeds, saturated):
+    scratch = np.empty((3, 4))
+    for n in range(wrench.shape[0]):
+        saturated[n] = mix_row(wrench[n], inverse, u_min, u_max, thrust_min, thrust_max, speeds, n, scratch)
 
 
 class Mixer:
@@ -38,8 +77,8 @@ class Mixer:
                              "thrust/torque combination (allocation matrix is singular)")
         self.inverse = np.linalg.inv(self.matrix)
         self.spin = vehicle.spin
-        self.u_min = vehicle.rotor_speed_min ** 2
-        self.u_max = vehicle.rotor_speed_max ** 2
+        self.u_min = float(vehicle.rotor_speed_min ** 2)
+        self.u_max = float(vehicle.rotor_speed_max ** 2)
         self._thrust_col = self.inverse[:, 0]
         # Thrust range for which every rotor stays within its limits.
         self.thrust_min = float(np.max(self.u_min / self._thrust_col))
@@ -47,16 +86,10 @@ class Mixer:
 
     def mix(self, wrench: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N, 4) wrench -> (N, 4) rotor speeds [rad/s] and (N,) saturated flags."""
-        thrust = np.clip(wrench[:, 0], self.thrust_min, self.thrust_max)
-        u_thrust = thrust[:, None] * self._thrust_col
-        u_rp = wrench[:, 1:3] @ self.inverse[:, 1:3].T
-        u_yaw = wrench[:, 3:4] * self.inverse[:, 3]
-        s_rp = _max_scale(u_thrust, u_rp, self.u_min, self.u_max)
-        base = u_thrust + s_rp[:, None] * u_rp
-        s_yaw = _max_scale(base, u_yaw, self.u_min, self.u_max)
-        u = np.clip(base + s_yaw[:, None] * u_yaw, self.u_min, self.u_max)
-        saturated = (thrust != wrench[:, 0]) | (s_rp < 1.0) | (s_yaw < 1.0)
-        return np.sqrt(u), saturated
+        wrench = np.ascontiguousarray(wrench, dtype=float)
+        speeds, saturated = np.empty((wrench.shape[0], 4)), np.empty(wrench.shape[0], dtype=np.bool_)
+        _mix(wrench, self.inverse, self.u_min, self.u_max, self.thrust_min, self.thrust_max, speeds, saturated)
+        return speeds, saturated
 
     def wrench(self, speeds: np.ndarray) -> np.ndarray:
         """What the model expects the rotors at ``speeds`` (N, 4) to produce, (N, 4)."""

@@ -43,11 +43,12 @@ SAFETY_SCHEMA = (
 )
 
 
-def imu_sample_valid(q: np.ndarray, rates: np.ndarray, force: np.ndarray) -> bool:
-    """Finite, a unit quaternion, and rates and specific force this vehicle can have."""
-    return bool(np.isfinite(q).all() and np.isfinite(rates).all() and np.isfinite(force).all()
-                and abs(float(np.linalg.norm(q)) - 1.0) < 0.01 and np.abs(rates).max() < MAX_RATE
-                and np.abs(force).max() < MAX_SPECIFIC_FORCE)
+def imu_sample_valid(q, rates, force) -> bool:
+    """Finite, a unit quaternion, and rates and specific force this vehicle can have (one sample)."""
+    q, rates, force = (np.ravel(x).tolist() if isinstance(x, np.ndarray) else x for x in (q, rates, force))
+    # Each test is a "<" comparison, which NaN fails; an infinite component makes the norm infinite.
+    return (abs(math.sqrt(sum(v * v for v in q)) - 1.0) < 0.01 and all(abs(v) < MAX_RATE for v in rates)
+            and all(abs(v) < MAX_SPECIFIC_FORCE for v in force))
 
 
 def range_sample_valid(r: float) -> bool:

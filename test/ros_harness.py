@@ -72,11 +72,17 @@ class Graph:
         return codes
 
 
-def standard_stack(graph: Graph, sim: dict | None = None, ctl: dict | None = None, trk: dict | None = None,
-                   vehicle: str = "large") -> None:
-    tmp = graph.tmp
+def start_simulator(graph: Graph, sim: dict | None = None, vehicle: str = "large") -> None:
     graph.start("simulator", node_cmd("simulator", CONFIG / "simulator.yaml",
-                                      params_file(tmp, "sim", {"vehicle": vehicle, **(sim or {})})))
+                                      params_file(graph.tmp, "sim", {"vehicle": vehicle, **(sim or {})})))
+
+
+def standard_stack(graph: Graph, sim: dict | None = None, ctl: dict | None = None, trk: dict | None = None,
+                   vehicle: str = "large", simulator: bool = True) -> None:
+    """The three nodes; ``simulator=False`` leaves the simulator to :func:`start_simulator` later."""
+    tmp = graph.tmp
+    if simulator:
+        start_simulator(graph, sim, vehicle)
     graph.start("attitude_controller", node_cmd(
         "attitude_controller", CONFIG / "controllers" / f"{vehicle}.yaml",
         params_file(tmp, "ctl", {"vehicle": vehicle, "use_sim_time": True, **(ctl or {})})))

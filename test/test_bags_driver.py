@@ -48,7 +48,7 @@ def test_recorded_bag_opens_with_rosbags_alone_and_counts_match_the_documented_r
         window = (s > s[0] + 1.0) & (s < s[-1] - 1.0)              # whole seconds inside the recording
         measured = window.sum() / (s[window][-1] - s[window][0])
         assert measured == pytest.approx(rate, rel=0.05), (topic, measured)
-    assert len(clock) > 0.95 * 500 * (summary["duration_s"])
+    assert len(clock) > 0.95 * 500 * (summary["duration_s"])      # clock_rate 500 Hz
     meta = (bag / "metadata.yaml").read_text()
     assert "offered_qos_profiles" in meta and "sensor_msgs/msg/Imu" in meta
 

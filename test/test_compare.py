@@ -53,6 +53,14 @@ def test_montecarlo_200_draws(vehicle_name):
     assert rows["smc_oc"]["draws"] == 200
 
 
+def test_montecarlo_rows_do_not_depend_on_the_worker_count():
+    short = base("large").with_(duration=1.5, steady_from=0.5)
+    one, two = (compare.monte_carlo(short, 12, jobs=j) for j in (1, 2))
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "_offsets"} for r in rows]  # noqa: E731
+    assert strip(one) == strip(two) and [r["controller"] for r in two] == list(compare.CONTROLLERS)
+    assert all((a["_offsets"] == b["_offsets"]).all() for a, b in zip(one, two))
+
+
 def test_filter_smooths_what_the_controller_reads_and_its_commands():
     cases, outcomes = compare.run_scenario("filter", base("large").with_(duration=15.0), record=True)
     by = {(c.fields["controller"], c.fields["filter"]): o for c, o in zip(cases, outcomes)}

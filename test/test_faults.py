@@ -12,7 +12,7 @@ from quad_sim.sensors import load_sensor_config
 from quad_sim.vehicle import load_vehicle
 from quad_smc.gains import load_gains
 from quad_smc.simulation import Scenario, run
-from ros_harness import graph, probe, standard_stack
+from ros_harness import graph, probe, standard_stack, start_simulator
 
 
 # ------------------------------------------------------------------ offline: plant faults
@@ -106,14 +106,25 @@ def fly_with_faults(tmp_path, faults, seconds, ctl=None, kill_controller_at=None
                 seen["sim"] = kv
 
     with graph(tmp_path) as g:
-        standard_stack(g, sim={"faults": faults} if faults else {}, ctl=ctl or {}, trk={"mission": "hover"})
+        # Simulated time runs several times faster than the wall clock in lockstep, and the fault times
+        # are simulated: so arm right as the simulator starts. Controller and tracker come up first,
+        # the probe finds the arm service, and only then does the simulator (and time) start.
+        standard_stack(g, ctl=ctl or {}, trk={"mission": "hover"}, simulator=False)
         with probe(g.domain) as p:
+            arm = p.node.create_client(SetBool, "/quad/arm")
+            assert p.spin_until(arm.service_is_ready, 60.0), g.log("attitude_controller")
+            start_simulator(g, {"faults": faults} if faults else {})
             p.node.create_subscription(Odometry, "/quad/odom", on_odom, qos)
             p.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
             p.node.create_subscription(JointState, "/quad/command/motor_speed", lambda m: seen["cmd"].append(
                 (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, list(m.velocity))), qos)
             p.node.create_subscription(JointState, "/quad/motor_speeds", lambda m: seen["motor"].append(
                 (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, max(m.velocity))), qos)
+            # Arm once the controller has samples (its clock then runs): armed before its first /clock, it
+            # would count the time to that clock as sensor silence.
+            assert p.spin_until(lambda: seen["z"] and all(seen["ctl"].get(k, "never") != "never"
+                                                          for k in ("imu_age_s", "sonar_age_s")), 60.0), \
+                g.log("simulator")
             assert p.call(SetBool, "/quad/arm", SetBool.Request(data=True)).success
             if kill_controller_at is not None:
                 assert p.spin_until(lambda: seen["z"] and seen["z"][-1][0] > kill_controller_at, 120.0)
@@ -146,7 +157,8 @@ def test_nan_bursts_are_rejected_without_a_crash_or_a_nan_command(tmp_path):
 
 def test_sonar_silent_carries_on_then_descends(tmp_path):
     seen = fly_with_faults(tmp_path, ["dropout start=8 sensor=sonar"], 16.0)
-    assert "failsafe" in seen["modes"] and "no valid sonar echo" in seen["logs"]["attitude_controller"]
+    assert "failsafe" in seen["modes"] and "no valid sonar echo" in seen["logs"]["attitude_controller"], (
+        seen["modes"], seen["logs"]["attitude_controller"])
     z = dict(seen["z"])
     assert abs(z[min(z, key=lambda t: abs(t - 8.4))] - 1.0) < 0.1     # carried on from the accelerometer
     assert seen["z"][-1][1] < 0.5                                       # then came down
@@ -154,7 +166,7 @@ def test_sonar_silent_carries_on_then_descends(tmp_path):
 
 def test_stuck_imu_is_treated_as_silent(tmp_path):
     seen = fly_with_faults(tmp_path, ["stuck start=8 duration=0.3 sensor=imu"], 12.0)
-    assert int(seen["ctl"]["rejected_imu_stuck"]) >= 100 and "failsafe" in seen["modes"]
+    assert int(seen["ctl"]["rejected_imu_stuck"]) >= 100 and "failsafe" in seen["modes"], seen["logs"]["attitude_controller"]
     assert max(tilt for _, tilt in seen["tilt"]) < 35.0
 
 

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from ros_harness import next_domain, ros_env
 
 rclpy = pytest.importorskip("rclpy")
+from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 
 floats = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-1e6, 1e6),
                    st.sampled_from([0.0, -0.0, 1e308, -1e308, math.nan, math.inf, -math.inf]))
@@ -63,8 +64,10 @@ def controller(context):
 
 
 def check_commands(sent, vmax):
-    for m in sent:
-        v = np.asarray(m.velocity, float)
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+    for raw in sent:                       # the controller publishes its commands as CDR bytes
+        v = np.asarray(deserialize_message(raw, JointState).velocity, float)
         assert v.shape == (4,) and np.all(np.isfinite(v)) and np.all(v >= 0) and np.all(v <= vmax)
 
 
@@ -79,7 +82,7 @@ def test_controller_imu_callback(controller, q, w, a, stamp):
     msg.orientation.w, msg.orientation.x, msg.orientation.y, msg.orientation.z = q
     msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = w
     msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z = a
-    controller._on_imu(msg)
+    controller._on_imu(serialize_message(msg))
     assert len(sent) == 1
     check_commands(sent, controller.vehicle.rotor_speed_max)
 
@@ -96,14 +99,14 @@ def test_controller_sonar_and_setpoint_callbacks(controller, r, stamp, q, z):
     sp = PoseStamped()
     sp.pose.orientation.w, sp.pose.orientation.x, sp.pose.orientation.y, sp.pose.orientation.z = q
     sp.pose.position.z = z
-    controller._on_setpoint(sp)
+    controller._on_setpoint(serialize_message(sp))
     assert controller.reference is None or np.all(np.isfinite(controller.reference))
     sent = capture(controller.command_pub)
     imu = Imu()
     imu.orientation.w = 1.0
     imu.linear_acceleration.z = 9.81
     imu.angular_velocity.x = float(np.random.default_rng(stamp[1]).normal(0, 0.01))   # not a stuck repeat
-    controller._on_imu(imu)
+    controller._on_imu(serialize_message(imu))
     check_commands(sent, controller.vehicle.rotor_speed_max)
     assert np.all(np.isfinite(controller.estimator.altitude))
 
@@ -122,7 +125,7 @@ def test_simulator_command_callback(simulator, vel, names, stamp):
     msg = JointState()
     set_stamp(msg, stamp)
     msg.name, msg.velocity = names, vel
-    simulator._on_command(msg)
+    simulator._on_command(serialize_message(msg))
     c = simulator.command[0]
     assert np.all(np.isfinite(c)) and np.all(c >= 0) and np.all(c <= simulator.vehicle.rotor_speed_max)
     simulator.integrate()
@@ -149,12 +152,13 @@ def test_tracker_odom_and_goal_callbacks(tracker, p, q, v, stamp, goal):
     o = m.pose.pose.orientation
     o.w, o.x, o.y, o.z = q
     m.twist.twist.linear.x, m.twist.twist.linear.y, m.twist.twist.linear.z = v
-    tracker._on_odom(m)
+    tracker._on_odom(serialize_message(m))
     g = PoseStamped()
     g.pose.position.x, g.pose.position.y, g.pose.position.z = goal
     g.pose.orientation.w = 1.0
     tracker._on_goal(g)
-    for s in sent:
+    for raw in sent:
+        s = deserialize_message(raw, PoseStamped)
         vals = [s.pose.position.x, s.pose.position.y, s.pose.position.z, s.pose.orientation.w,
                 s.pose.orientation.x, s.pose.orientation.y, s.pose.orientation.z]
         assert all(math.isfinite(x) for x in vals)

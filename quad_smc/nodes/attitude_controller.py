@@ -29,6 +29,7 @@ from ..identification import asymmetry_from_integrals, load_rotor_model
 from ..safety import SAFETY_SCHEMA, Supervisor, imu_sample_valid, range_sample_valid
 from .common import COMMAND_QOS, ROTOR_NAMES, SENSOR_QOS, SchemaParameters, descriptor, publish_status, run_node
 from .simulator import stamp_ns
+from .wire import JointStateWire, decode_imu, decode_pose_stamped
 
 VEHICLE = Param("vehicle", "str", "large", "vehicle file: shipped name (large, small) or path; "
                 "also names the default gains file config/controllers/<vehicle>.yaml")
@@ -83,14 +84,13 @@ class AttitudeController(Node):
         self.saturated_count = self.command_count = 0
         self.last = {"imu": None, "sonar": None, "setpoint": None}
         self._last_sonar_ns = None
-        self.command_msg = JointState()
-        self.command_msg.name = list(ROTOR_NAMES)
-        self.command_msg.velocity = [0.0] * 4
+        self.command = (0.0,) * 4                      # rotor speeds last sent [rad/s]
+        self.command_wire = JointStateWire(ROTOR_NAMES)
         self.command_pub = self.create_publisher(JointState, "command/motor_speed", COMMAND_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(Imu, "imu/data", self._on_imu, SENSOR_QOS)
+        self.create_subscription(Imu, "imu/data", self._on_imu, SENSOR_QOS, raw=True)
         self.create_subscription(Range, "sonar/range", self._on_sonar, SENSOR_QOS)
-        self.create_subscription(PoseStamped, "setpoint", self._on_setpoint, 10)
+        self.create_subscription(PoseStamped, "setpoint", self._on_setpoint, 10, raw=True)
         self.create_service(SetBool, "arm", self._on_arm)
         self.create_service(Trigger, "emergency_stop", self._on_estop)
         self.create_timer(p["diagnostics_period"], self._publish_diagnostics)
@@ -120,27 +120,26 @@ class AttitudeController(Node):
         self.get_logger().info(f"gains updated (controller '{values['controller']}')")
 
     # ------------------------------------------------------------ inputs
-    def _on_imu(self, msg: Imu) -> None:
-        o, w, a = msg.orientation, msg.angular_velocity, msg.linear_acceleration
-        q = np.array([[o.w, o.x, o.y, o.z]])
-        rates = np.array([[w.x, w.y, w.z]])
-        force = np.array([[a.x, a.y, a.z]])
-        if not imu_sample_valid(q, rates, force):
+    def _on_imu(self, raw: bytes) -> None:
+        """One IMU sample (CDR bytes, see :mod:`.wire`) in, one command out, stamped like the sample."""
+        sec, nanosec, q, w, a = decode_imu(raw)
+        if not imu_sample_valid(q, w, a):
             self.rejected["imu"] += 1
-            self._publish_command(msg.header.stamp)      # hold: answer the sample with the last command
+            self._publish_command(sec, nanosec)      # hold: answer the sample with the last command
             return
-        sample = np.concatenate([q, rates, force], axis=1)
-        repeated = self._previous is not None and np.array_equal(sample, self._previous)
-        self._repeats = self._repeats + 1 if repeated else 0
+        sample = (q, w, a)
+        self._repeats = self._repeats + 1 if sample == self._previous else 0
         self._previous = sample
         if 0 < self.params["imu_stuck_samples"] <= self._repeats:
             self.rejected["imu_stuck"] += 1       # a noisy sensor never repeats itself exactly: it is stuck
-            self._publish_command(msg.header.stamp)
+            self._publish_command(sec, nanosec)
             return
         now = self.get_clock().now()
         self.last["imu"] = now
-        self.estimator.imu_update(q / np.linalg.norm(q), rates, force)
-        t = stamp_ns(msg.header.stamp) / 1e9
+        norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        self.estimator.imu_update(np.array([[q[0] / norm, q[1] / norm, q[2] / norm, q[3] / norm]]),
+                                  np.array([w]), np.array([a]))
+        t = sec + nanosec * 1e-9
         self.last_sample_t = t
         sup = self.supervisor
         if sup.mode == "armed":
@@ -151,10 +150,10 @@ class AttitudeController(Node):
         if sup.mode in ("armed", "failsafe"):
             reference = sup.reference(t, self.reference, float(self.estimator.euler[0, 2]))
             if reference is None:
-                self.command_msg.velocity = [self.vehicle.rotor_speed_min] * 4
+                self.command = (self.vehicle.rotor_speed_min,) * 4
             else:
                 speeds = self.ctrl.update(t, self.estimator, reference)
-                self.command_msg.velocity = [float(v) for v in speeds[0]]
+                self.command = tuple(speeds[0].tolist())
                 self.command_count += 1
                 self.saturated_count += int(self.ctrl.saturated[0])
             tilt = sup.check_tilt(self.estimator.euler[0])
@@ -162,7 +161,7 @@ class AttitudeController(Node):
                 self._stop(tilt)
             elif sup.landed(float(self.estimator.altitude[0]), self._sonar_below_min):
                 self.get_logger().info(f"{sup.reason}; motors off")
-        self._publish_command(msg.header.stamp)
+        self._publish_command(sec, nanosec)
 
     def _watch_sensors(self) -> None:
         """A silent IMU: failsafe after sensor_timeout, motors off after imu_loss_timeout."""
@@ -183,13 +182,12 @@ class AttitudeController(Node):
             self.get_logger().error(f"FAILSAFE: {sup.reason}; holding the rotors, then descending level")
         if age > self.params["imu_loss_timeout"]:
             self._stop(f"IMU silent for {age:.2f} s")
-        self._publish_command(now.to_msg())                # keep the motors' watchdog fed (or stopped)
+        self._publish_command(*divmod(now.nanoseconds, 1_000_000_000))   # keep the motors' watchdog fed
 
-    def _publish_command(self, stamp) -> None:
+    def _publish_command(self, sec: int, nanosec: int) -> None:
         if self.mode not in ("armed", "failsafe"):
-            self.command_msg.velocity = [0.0] * 4
-        self.command_msg.header.stamp = stamp
-        self.command_pub.publish(self.command_msg)
+            self.command = (0.0,) * 4
+        self.command_pub.publish(self.command_wire.pack(sec, nanosec, self.command))
 
     _sonar_below_min = False
 
@@ -207,10 +205,11 @@ class AttitudeController(Node):
             self.last_echo = self.last["sonar"]
         self.estimator.sonar_update(t_ns / 1e9, np.array([r]), period)
 
-    def _on_setpoint(self, msg: PoseStamped) -> None:
-        o = msg.pose.orientation
-        q = np.array([[o.w, o.x, o.y, o.z]])
-        z = msg.pose.position.z
+    def _on_setpoint(self, raw: bytes) -> None:
+        """Attitude (orientation) and altitude (position.z) wanted, PoseStamped as CDR bytes."""
+        _, _, position, orientation = decode_pose_stamped(raw)
+        q = np.array([orientation])
+        z = position[2]
         if not (np.isfinite(q).all() and math.isfinite(z)) or abs(float(np.linalg.norm(q)) - 1.0) > 0.01:
             self.rejected["setpoint"] += 1
             return

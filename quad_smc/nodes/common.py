@@ -8,6 +8,9 @@ reason and the old value stays.
 """
 from __future__ import annotations
 
+import cProfile
+import gc
+import os
 import sys
 from typing import Callable, Iterable
 
@@ -139,6 +142,34 @@ def print_help(name: str, description: str, schema: Iterable[Param], topics: str
     print("\nFull contract: docs/interfaces.md")
 
 
+def spin_lean(node: Node) -> None:
+    """Spin ``node`` on the :class:`~quad_smc.nodes.executor.LeanExecutor` until shutdown."""
+    from .executor import LeanExecutor
+    executor = LeanExecutor(node)
+    try:
+        executor.spin()
+    finally:
+        executor.shutdown()
+
+
+def settle_for_real_time() -> None:
+    """Make a started node's loop steadier: no full garbage collections, precise timed waits.
+
+    Everything built at start-up (modules, numba kernels, the node) is moved out of the collector's
+    reach (``gc.freeze``): a full collection of it takes milliseconds, longer than a control period.
+    On Linux the thread's timer slack (50 us by default) is set to 1 ns, so a timed wait ends when
+    asked, not up to 50 us later.
+    """
+    gc.collect()
+    gc.freeze()
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+            ctypes.CDLL(None).prctl(29, 1, 0, 0, 0)      # PR_SET_TIMERSLACK
+        except (OSError, AttributeError):
+            pass
+
+
 def run_node(name: str, make_node: Callable[[], Node], help_text: tuple[str, Iterable[Param], str],
              spin: Callable[[Node], None] | None = None, argv: list[str] | None = None) -> int:
     """init / create / spin / finally shutdown, with user errors as one line and exit status 2."""
@@ -159,9 +190,14 @@ def run_node(name: str, make_node: Callable[[], Node], help_text: tuple[str, Ite
         print(f"{name}: error: {exc}", file=sys.stderr)
         return 2
     rclpy.init(args=argv)
+    profile_dir = os.environ.get("QUAD_SMC_PROFILE")     # a directory: write <node>.prof (cProfile) at exit
+    profiler = cProfile.Profile() if profile_dir else None
     try:
         node = make_node()
-        (spin or rclpy.spin)(node)
+        settle_for_real_time()
+        if profiler:
+            profiler.enable()
+        (spin or spin_lean)(node)
     except ConfigError as exc:
         print(f"{name}: error: {exc}", file=sys.stderr)
         return 2
@@ -173,6 +209,9 @@ def run_node(name: str, make_node: Callable[[], Node], help_text: tuple[str, Ite
         if node.context.ok() if node is not None else rclpy.ok():
             raise
     finally:
+        if profiler:
+            profiler.disable()
+            profiler.dump_stats(os.path.join(profile_dir, f"{name}.prof"))
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

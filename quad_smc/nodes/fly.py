@@ -163,24 +163,24 @@ class Flight:
         from std_srvs.srv import SetBool
 
         from .common import SENSOR_QOS
+        from .executor import LeanExecutor
+        from .wire import decode_odometry, decode_pose_stamped
 
         args, log = self.args, self.log
         ns = args.namespace.rstrip("/")
         context = rclpy.Context()
         rclpy.init(context=context, domain_id=self.domain)
         node = rclpy.create_node("flight_monitor", context=context)
-        executor = rclpy.executors.SingleThreadedExecutor(context=context)
-        executor.add_node(node)
+        executor = LeanExecutor(node)
 
-        def on_odom(m):
-            p, o = m.pose.pose.position, m.pose.pose.orientation
-            log.on_odom(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, np.array([p.x, p.y, p.z]),
-                        np.array([o.w, o.x, o.y, o.z]))
+        def on_odom(raw):
+            sec, nanosec, p, q, _, _ = decode_odometry(raw)
+            log.on_odom(sec + nanosec * 1e-9, np.array(p), np.array(q))
 
-        def on_setpoint(m):
-            o = m.pose.orientation
-            e = quat_to_euler(np.array([[o.w, o.x, o.y, o.z]]))[0]
-            log.setpoint = np.array([e[0], e[1], e[2], m.pose.position.z])
+        def on_setpoint(raw):
+            _, _, p, q = decode_pose_stamped(raw)
+            e = quat_to_euler(np.array([q]))[0]
+            log.setpoint = np.array([e[0], e[1], e[2], p[2]])
 
         def on_diag(m):
             for s in m.status:
@@ -196,8 +196,8 @@ class Flight:
                         if k.startswith("waypoint "):
                             log.waypoints[k[len("waypoint "):]] = dict(x.split("=") for x in v.split())
 
-        node.create_subscription(Odometry, f"{ns}/odom", on_odom, SENSOR_QOS)
-        node.create_subscription(PoseStamped, f"{ns}/setpoint", on_setpoint, 10)
+        node.create_subscription(Odometry, f"{ns}/odom", on_odom, SENSOR_QOS, raw=True)
+        node.create_subscription(PoseStamped, f"{ns}/setpoint", on_setpoint, 10, raw=True)
         node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
         arm = node.create_client(SetBool, f"{ns}/arm")
         failure, wall_start, sim_start = "", time.monotonic(), 0.0
@@ -235,6 +235,7 @@ class Flight:
         finally:
             wall = time.monotonic() - wall_start
             cpu = self.cpu_seconds()
+            executor.shutdown()
             node.destroy_node()
             rclpy.try_shutdown(context=context)
         summary = self._summary(failure, (log.last_t - sim_start) / max(wall, 1e-9))

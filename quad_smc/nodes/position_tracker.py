@@ -22,6 +22,7 @@ from quad_sim.rotation import euler_to_quat, quat_to_euler, quat_to_matrix
 
 from ..tracker import TRACKER_SCHEMA, PositionTracker, check_waypoints
 from .common import SENSOR_QOS, SchemaParameters, publish_status, run_node
+from .wire import PoseStampedWire, decode_odometry
 
 SCHEMA = TRACKER_SCHEMA + (
     Param("gravity", "float", 9.81, "gravity used to turn accelerations into tilt [m/s^2]", low=0.1, high=30.0),
@@ -52,11 +53,10 @@ class PositionTrackerNode(Node):
         self.tracker: PositionTracker | None = None
         self.reported = 0
         self.rejected = 0
-        self.msg = PoseStamped()
-        self.msg.header.frame_id = self.params["odom_frame"]
+        self.setpoint_wire = PoseStampedWire(self.params["odom_frame"])
         self.pub = self.create_publisher(PoseStamped, "setpoint", 10)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(Odometry, "odom", self._on_odom, SENSOR_QOS)
+        self.create_subscription(Odometry, "odom", self._on_odom, SENSOR_QOS, raw=True)
         self.create_subscription(PoseStamped, "goal", self._on_goal, 10)
         self.create_timer(self.params["diagnostics_period"], self._publish_progress)
         self.get_logger().info(f"mission '{self.params['mission']}'; waiting for odometry")
@@ -65,30 +65,25 @@ class PositionTrackerNode(Node):
         if self.tracker is not None:
             self.tracker.p = values
 
-    def _on_odom(self, msg: Odometry) -> None:
-        pp, oo = msg.pose.pose.position, msg.pose.pose.orientation
-        tl = msg.twist.twist.linear
-        pos = np.array([pp.x, pp.y, pp.z])
-        q = np.array([[oo.w, oo.x, oo.y, oo.z]])
-        v_body = np.array([tl.x, tl.y, tl.z])
+    def _on_odom(self, raw: bytes) -> None:
+        """An odometry sample (CDR bytes, see wire.py) in, a setpoint out with its stamp."""
+        sec, nanosec, position, orientation, linear, _ = decode_odometry(raw)
+        pos = np.array(position)
+        q = np.array([orientation])
+        v_body = np.array(linear)
         if not (np.isfinite(pos).all() and np.isfinite(q).all() and np.isfinite(v_body).all()) or \
                 abs(float(np.linalg.norm(q)) - 1.0) > 0.01:
             self.rejected += 1
             return
         q = q / np.linalg.norm(q)
-        t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        t = sec + nanosec * 1e-9
         if self.tracker is None:
             self.tracker = PositionTracker(self.params.values, pos, self.params["gravity"])
             self.get_logger().info(f"start at ({pos[0]:.2f}, {pos[1]:.2f}, {pos[2]:.2f}) m")
         velocity = quat_to_matrix(q)[0] @ v_body
         sp = self.tracker.update(t, pos, velocity, float(quat_to_euler(q)[0, 2]))
-        m = self.msg
-        m.header.stamp = msg.header.stamp
-        p = m.pose.position
-        p.x, p.y, p.z = (float(v) for v in self.tracker.carrot)
-        o = m.pose.orientation
-        o.w, o.x, o.y, o.z = (float(v) for v in euler_to_quat(sp[:3]))
-        self.pub.publish(m)
+        self.pub.publish(self.setpoint_wire.pack(sec, nanosec, self.tracker.carrot.tolist(),
+                                                 euler_to_quat(sp[:3]).tolist()))
         if len(self.tracker.mission.arrivals) > self.reported:
             self._report_arrivals()
 

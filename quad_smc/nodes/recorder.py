@@ -18,7 +18,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from quad_sim.config import ConfigError, Param
 
 from ..bags import STORAGES, BagWriter, rclpy_qos_to_rosbags
-from .common import SchemaParameters, run_node
+from .common import SchemaParameters, run_node, spin_lean
 
 SCHEMA = (
     Param("output", "str", "flight_bag", "bag folder to create (must not exist)"),
@@ -101,9 +101,8 @@ def _message_class(msgtype: str):
 
 
 def _spin(node: Recorder) -> None:
-    import rclpy
     try:
-        rclpy.spin(node)
+        spin_lean(node)
     except WriteFailed as exc:
         node.get_logger().error(str(exc))
         node.close()

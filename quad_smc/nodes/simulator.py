@@ -11,6 +11,7 @@ arrived for ``command_timeout`` of simulated time.
 """
 from __future__ import annotations
 
+import copy
 import math
 import time
 from dataclasses import replace
@@ -19,7 +20,6 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from nav_msgs.msg import Odometry
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState, Range
@@ -33,6 +33,9 @@ from quad_sim.test_stand import STAND_SCHEMA, TestStand
 from quad_sim.vehicle import load_vehicle
 
 from ..identification import load_rotor_model
+from ..metrics import LatencyHistogram
+from .executor import LeanExecutor
+from .wire import ImuWire, JointStateWire, OdometryWire, decode_joint_state
 from .common import CLOCK_QOS, ROTOR_NAMES, SENSOR_QOS, SchemaParameters, publish_status, run_node
 
 SCHEMA = (
@@ -47,12 +50,18 @@ SCHEMA = (
     Param("lockstep_timeout", "float", 0.5, "wall time to wait for that command before stepping on [s]",
           low=0.001, high=60.0),
     Param("real_time_factor", "float", 1.0, "pace when not in lockstep (1 = real time)", low=0.01, high=100.0),
+    Param("command_poll", "float", 0.002, "after each IMU sample, busy-take the command answering it for up to "
+          "this long before sleeping on it (costs CPU while waiting, saves a wake-up) [s]", low=0.0, high=0.01),
+    Param("real_time_spin", "float", 0.0003, "when not in lockstep, busy-wait this long before each IMU sample "
+          "instead of sleeping to it: a sleeping (virtual) CPU wakes late [s]", low=0.0, high=0.002),
     Param("command_timeout", "float", 0.1, "no command for this long (sim time) stops the motors [s]",
           low=0.001, high=10.0),
     Param("initial_position", "float[]", [0.0, 0.0, 0.0], "start position in odom [m] (z = 0: on the ground)",
           low=-1e4, high=1e4, length=3),
     Param("initial_yaw_deg", "float", 0.0, "start heading [deg]", low=-180.0, high=180.0),
     Param("publish_clock", "bool", True, "publish /clock (the simulator is the only source)"),
+    Param("clock_rate", "float", 500.0, "rate of /clock [Hz]: node clocks (timers, sensor ages) advance in these "
+          "steps; message stamps stay exact", low=1.0, high=10000.0),
     Param("faults", "str[]", [], "fault schedule, one 'KIND start=S [duration=D] key=value' per entry "
           "(docs/safety.md); more at run time on faults/inject"),
     Param("base_frame", "str", "base_link", "body frame id (REP-105)"),
@@ -68,7 +77,7 @@ TOPICS = """topics (relative to the node's namespace, default /quad):
              sonar/range         sensor_msgs/Range       50 Hz  frame sonar_link (ULTRASOUND, REP-117)
              odom                nav_msgs/Odometry      100 Hz  odom -> base_link
              motor_speeds        sensor_msgs/JointState 100 Hz  measured rotor speeds [rad/s]
-             /clock              rosgraph_msgs/Clock    500 Hz
+             /clock              rosgraph_msgs/Clock    500 Hz (clock_rate)
              /diagnostics        diagnostic_msgs/DiagnosticArray  1 Hz of simulated time
   subscribes command/motor_speed sensor_msgs/JointState         rotor_1..rotor_4 velocity [rad/s]
              faults/inject       std_msgs/String                one fault line (docs/safety.md) or 'clear'
@@ -109,6 +118,7 @@ class Simulator(Node):
         self.imu_every = int(round(rate / c.imu_rate))
         self.sonar_every = int(round(rate / c.sonar_rate))
         self.odom_every = int(round(rate / c.odom_rate))
+        self.clock_every = int(round(rate / p["clock_rate"]))
         self.dt_ns = int(round(1e9 / rate))
         self.step = 0
         self.command = np.zeros((1, 4))
@@ -117,8 +127,12 @@ class Simulator(Node):
         self.rejected_commands = 0
         self.in_lockstep = False
         self.stats = {"imu_samples": 0, "answered": 0, "lockstep_timeouts": 0, "watchdog_stops": 0}
-        self.latencies: list[float] = []     # IMU publication to the answering command's arrival [s, wall]
-        self._imu_sent_at = 0.0
+        # Wall time from each IMU sample to the arrival of the command answering it: from its stamp (the
+        # time it was due: its publication in lockstep, its place on the wall clock in real time), and
+        # from its publication.
+        self.latency, self.latency_from_publish = LatencyHistogram(), LatencyHistogram()
+        self._imu_sent_at = self._imu_due_at = 0.0
+        self._due_at: float | None = None           # wall time the next sample is due (real time only)
         self._watchdog_tripped = False
         self._build_messages()
         self.imu_pub = self.create_publisher(Imu, "imu/data", 10)
@@ -130,7 +144,8 @@ class Simulator(Node):
         self.stamp_offset_ns = 0 if p["publish_clock"] else time.time_ns()
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._wall_start = time.monotonic()
-        self.create_subscription(JointState, "command/motor_speed", self._on_command, SENSOR_QOS)
+        self.command_sub = self.create_subscription(JointState, "command/motor_speed", self._on_command,
+                                                    SENSOR_QOS, raw=True)
         self.create_subscription(String, "faults/inject", self._on_fault, 10)
         pace = ("test stand, " if p["mode"] == "test_stand" else "") + (
             "lockstep" if p["lockstep"] and p["mode"] == "flight" else f"real time x{p['real_time_factor']:g}")
@@ -144,10 +159,14 @@ class Simulator(Node):
             except ConfigError as exc:
                 raise ConfigError(f"parameter 'faults' entry {i}: {exc}") from None
         rate = v["physics_rate"]
-        for key in ("sensors.imu_rate", "sensors.sonar_rate", "sensors.odom_rate"):
+        for key in ("sensors.imu_rate", "sensors.sonar_rate", "sensors.odom_rate", "clock_rate"):
             ratio = rate / v[key]
             if abs(ratio - round(ratio)) > 1e-9:
                 raise ConfigError(f"parameter '{key}': {v[key]:g} Hz must divide physics_rate ({rate:g} Hz)")
+        ratio = v["sensors.imu_rate"] / v["clock_rate"]
+        if ratio < 1.0 or abs(ratio - round(ratio)) > 1e-9:
+            raise ConfigError(f"parameter 'clock_rate': {v['clock_rate']:g} Hz must divide sensors.imu_rate "
+                              f"({v['sensors.imu_rate']:g} Hz): /clock goes out with IMU samples")
         if v["sensors.sonar_min_range"] >= v["sensors.sonar_max_range"]:
             raise ConfigError("parameter 'sensors.sonar_min_range' must be below sensors.sonar_max_range")
 
@@ -172,22 +191,27 @@ class Simulator(Node):
         self.odom_msg.pose.covariance = list(np.diag([pos_var] * 3 + [ang_var] * 3).ravel())
         vel_var, rate_var = c.odom_velocity_noise ** 2, np.radians(c.odom_rate_noise_deg_s) ** 2
         self.odom_msg.twist.covariance = list(np.diag([vel_var] * 3 + [rate_var] * 3).ravel())
-        self.motor_msg = JointState()
-        self.motor_msg.name = list(ROTOR_NAMES)
-        self.motor_msg.header.frame_id = p["base_frame"]
         self.clock_msg = Clock()
+        # The busy topics go out as CDR bytes (wire.py): templates of the messages above.
+        self.imu_wire = ImuWire(self.imu_msg)
+        self.odom_wire = OdometryWire(self.odom_msg)
+        self.motor_wire = JointStateWire(ROTOR_NAMES, p["base_frame"])
 
-    def _on_command(self, msg: JointState) -> None:
-        speeds = self._parse_command(msg)
+    def _on_command(self, raw: bytes) -> None:
+        """A rotor-speed command (JointState as CDR bytes, see wire.py)."""
+        sec, nanosec, names, _, velocity, _ = decode_joint_state(raw)
+        speeds = self._parse_command(names, velocity)
         if speeds is None:
             self.rejected_commands += 1
             return
         self.command[0] = speeds
         self.last_command_ns = self.step * self.dt_ns
-        self.last_command_stamp = stamp_ns(msg.header.stamp)
+        self.last_command_stamp = sec * 1_000_000_000 + nanosec
         if self.last_command_stamp == self._awaiting:
             self.stats["answered"] += 1
-            self.latencies.append(time.perf_counter() - self._imu_sent_at)
+            now = time.monotonic()
+            self.latency.record(now - self._imu_due_at)
+            self.latency_from_publish.record(now - self._imu_sent_at)
         if self.params["lockstep"] and self.last_command_stamp == self._awaiting and not self.in_lockstep:
             self.in_lockstep = True
             self.get_logger().info("controller answering: stepping in lockstep")
@@ -196,6 +220,7 @@ class Simulator(Node):
         text = msg.data.strip()
         if text == "clear":
             self.faults.faults.clear()
+            self._apply_plant_faults(self.step * self.dt_ns / 1e9)     # the plant's own rotors again
             self.get_logger().warning("faults cleared")
             return
         try:
@@ -205,45 +230,58 @@ class Simulator(Node):
             return
         self.get_logger().warning(f"fault scheduled: {fault}")
 
-    def _parse_command(self, msg: JointState):
-        vel = list(msg.velocity)
+    def _parse_command(self, names: list[str], vel: list[float]):
+        """Speeds in rotor order, or None: four finite speeds >= 0, named rotor_1..4 (any order) or unnamed."""
         if len(vel) != 4:
             return None
-        if msg.name:
-            if len(msg.name) != 4 or set(msg.name) != set(ROTOR_NAMES):
+        if names and names != self._rotor_names:
+            if len(names) != 4 or set(names) != set(ROTOR_NAMES):
                 return None
-            vel = [vel[list(msg.name).index(n)] for n in ROTOR_NAMES]
-        speeds = np.asarray(vel, float)
-        if not np.all(np.isfinite(speeds)) or np.any(speeds < 0):
+            vel = [vel[names.index(n)] for n in ROTOR_NAMES]
+        if not all(0.0 <= v < math.inf for v in vel):       # NaN fails too
             return None
-        return np.minimum(speeds, self.vehicle.rotor_speed_max)
+        top = self.vehicle.rotor_speed_max
+        return [min(v, top) for v in vel]
+
+    _rotor_names = list(ROTOR_NAMES)
 
     # ------------------------------------------------------------ loop
     _awaiting = -1
 
-    def _emit(self, sensor: str, t_ns: int, publisher, msg, fill) -> bool:
-        """Publish a sensor message through the faults active on it; False when nothing left now."""
-        import copy
-        active = self.faults.sensor(sensor, t_ns / 1e9)
-        kinds = {f.kind: f for f in active}
+    def _emit(self, sensor: str, t_ns: int, publisher, values, pack, blank) -> bool:
+        """Publish a sensor sample through the faults active on it; False when nothing went out now.
+
+        ``pack(values, stamp_ns)`` makes what is published (a message or CDR bytes), ``blank(values, v)``
+        the sample with its readings replaced by ``v`` (NaN, Inf faults).
+        """
+        kinds = {f.kind: f for f in self.faults.sensor(sensor, t_ns / 1e9)} if self.faults.faults else {}
         if "dropout" in kinds:
             return False
         if "stuck" in kinds:
-            if sensor not in self._stuck:
-                self._stuck[sensor] = copy.deepcopy(msg)
-            held = self._stuck[sensor]
-            stamp(self.stamp_offset_ns + t_ns, held.header.stamp)
-            msg = held
+            values = self._stuck.setdefault(sensor, values)      # the reading at the start, restamped
         else:
             self._stuck.pop(sensor, None)
             if "nan" in kinds or "inf" in kinds:
-                fill(msg, math.nan if "nan" in kinds else math.inf)
+                values = blank(values, math.nan if "nan" in kinds else math.inf)
+        out = pack(values, self.stamp_offset_ns + t_ns)
         if "delay" in kinds:
             due = t_ns + int(kinds["delay"].args["delay"] * 1e9)
-            self._delayed.append((due, publisher, copy.deepcopy(msg)))
+            self._delayed.append((due, publisher, out if isinstance(out, bytes) else copy.deepcopy(out)))
             return False
-        publisher.publish(msg)
+        publisher.publish(out)
         return True
+
+    def _pack_imu(self, sample, stamp_ns: int) -> bytes:
+        q, rates, f = sample
+        return self.imu_wire.pack(*divmod(stamp_ns, 1_000_000_000), q, rates, f)
+
+    def _pack_range(self, distance: float, stamp_ns: int) -> Range:
+        stamp(stamp_ns, self.range_msg.header.stamp)
+        self.range_msg.range = distance
+        return self.range_msg
+
+    def _pack_odom(self, sample, stamp_ns: int) -> bytes:
+        return self.odom_wire.pack(*divmod(stamp_ns, 1_000_000_000), *sample)
 
     def _flush_delayed(self, t_ns: int) -> None:
         due = [d for d in self._delayed if d[0] <= t_ns]
@@ -252,6 +290,7 @@ class Simulator(Node):
             publisher.publish(msg)
 
     def _apply_plant_faults(self, t: float) -> None:
+        """Rotor and gust faults onto the plant (only called while a fault is scheduled; "clear" resets)."""
         scale = self.faults.rotor_effectiveness(t)
         self.plant.k[0] = self.plant_rotors.k * scale
         self.plant.alpha[0] = self.plant_rotors.alpha * scale
@@ -262,58 +301,45 @@ class Simulator(Node):
         return max(bursts) if bursts else 1.0
 
     def publish_due(self) -> bool:
-        """Publish /clock and the samples due at the current step; True when an IMU sample went out now."""
+        """Publish the samples due at the current step and /clock; True when an IMU sample went out now.
+
+        The IMU sample goes out as early as it can (in lockstep the controller's answer is the critical
+        path); odometry, motor speeds and /clock follow it. The samples are drawn in a fixed order
+        (sonar, odometry, IMU), the order of the offline simulation, so one seed gives one run.
+        """
         t_ns = self.step * self.dt_ns
         t = t_ns / 1e9
         x = self.state
-        self._apply_plant_faults(t)
-        self._flush_delayed(t_ns)
-        if self.clock_pub is not None:
-            stamp(self.stamp_offset_ns + t_ns, self.clock_msg.clock)
-            self.clock_pub.publish(self.clock_msg)
+        if self.faults.faults:
+            self._apply_plant_faults(t)
+        if self._delayed:
+            self._flush_delayed(t_ns)
         if self.step % self.sonar_every == 0:
-            stamp(self.stamp_offset_ns + t_ns, self.range_msg.header.stamp)
             extra = (self._noise_scale("sonar", t) - 1.0) * self.sensor_config.sonar_noise
-            self.range_msg.range = float(self.sensors.sonar(x)[0] + extra * self.sensors.rng.standard_normal())
-            self._emit("sonar", t_ns, self.sonar_pub, self.range_msg, lambda m, v: setattr(m, "range", v))
+            distance = float(self.sensors.sonar(x)[0] + extra * self.sensors.rng.standard_normal())
+            self._emit("sonar", t_ns, self.sonar_pub, distance, self._pack_range, lambda r, v: v)
+        odom = None
         if self.step % self.odom_every == 0:
             pos, q, v_body, rates = self.sensors.odometry(x)
-            m = self.odom_msg
-            stamp(self.stamp_offset_ns + t_ns, m.header.stamp)
-            pp, oo = m.pose.pose.position, m.pose.pose.orientation
-            pp.x, pp.y, pp.z = (float(v) for v in pos[0])
-            oo.w, oo.x, oo.y, oo.z = (float(v) for v in q[0])
-            tl, ta = m.twist.twist.linear, m.twist.twist.angular
-            tl.x, tl.y, tl.z = (float(v) for v in v_body[0])
-            ta.x, ta.y, ta.z = (float(v) for v in rates[0])
-
-            def fill_odom(msg, v):
-                p = msg.pose.pose.position
-                p.x = p.y = p.z = v
-            self._emit("odom", t_ns, self.odom_pub, m, fill_odom)
-            stamp(self.stamp_offset_ns + t_ns, self.motor_msg.header.stamp)
-            self.motor_msg.velocity = [float(v) for v in x[0, ROTOR]]
-            self.motor_pub.publish(self.motor_msg)
+            odom = (pos[0].tolist(), q[0].tolist(), v_body[0].tolist(), rates[0].tolist())
         q, rates, f = self.sensors.imu(x, self.plant.accel)
-        burst = self._noise_scale("imu", t)
+        burst = self._noise_scale("imu", t) if self.faults.faults else 1.0
         if burst != 1.0:
             c, rng = self.sensor_config, self.sensors.rng
             rates = rates + (burst - 1.0) * np.radians(c.gyro_noise_deg_s) * rng.standard_normal((1, 3))
             f = f + (burst - 1.0) * c.accel_noise * rng.standard_normal((1, 3))
-        m = self.imu_msg
-        stamp(self.stamp_offset_ns + t_ns, m.header.stamp)
-        o = m.orientation
-        o.w, o.x, o.y, o.z = (float(v) for v in q[0])
-        av, la = m.angular_velocity, m.linear_acceleration
-        av.x, av.y, av.z = (float(v) for v in rates[0])
-        la.x, la.y, la.z = (float(v) for v in f[0])
-
-        def fill_imu(msg, v):
-            for vec in (msg.angular_velocity, msg.linear_acceleration):
-                vec.x = vec.y = vec.z = v
         self._awaiting = self.stamp_offset_ns + t_ns
-        self._imu_sent_at = time.perf_counter()
-        sent = self._emit("imu", t_ns, self.imu_pub, m, fill_imu)
+        self._imu_sent_at = time.monotonic()
+        self._imu_due_at = self._imu_sent_at if self._due_at is None else min(self._due_at, self._imu_sent_at)
+        sent = self._emit("imu", t_ns, self.imu_pub, (q[0].tolist(), rates[0].tolist(), f[0].tolist()),
+                          self._pack_imu, lambda s, v: (s[0], [v] * 3, [v] * 3))
+        if odom is not None:
+            self._emit("odom", t_ns, self.odom_pub, odom, self._pack_odom, lambda s, v: ([v] * 3,) + s[1:])
+            self.motor_pub.publish(self.motor_wire.pack(*divmod(self.stamp_offset_ns + t_ns, 1_000_000_000),
+                                                        x[0, ROTOR].tolist()))
+        if self.clock_pub is not None and self.step % self.clock_every == 0:
+            stamp(self.stamp_offset_ns + t_ns, self.clock_msg.clock)
+            self.clock_pub.publish(self.clock_msg)
         self.stats["imu_samples"] += 1
         if t_ns % 1_000_000_000 == 0:
             self._publish_diagnostics(t_ns)
@@ -323,13 +349,23 @@ class Simulator(Node):
         values = {"mode": "lockstep" if self.in_lockstep else "real time", "sim_time_s": f"{t_ns / 1e9:.3f}",
                   "real_time_factor": f"{t_ns / 1e9 / max(time.monotonic() - self._wall_start, 1e-9):.3f}",
                   "rejected_commands": str(self.rejected_commands), **{k: str(v) for k, v in self.stats.items()}}
-        if self.latencies:
-            lat = np.array(self.latencies) * 1e3
-            values.update(latency_median_ms=f"{np.median(lat):.4f}", latency_p99_ms=f"{np.percentile(lat, 99):.4f}",
-                          latency_max_ms=f"{lat.max():.4f}", late_command_share=f"{np.mean(lat > 2.0):.6f}",
-                          latency_samples=str(lat.size))
+        if self.latency.n:
+            lat, pub = self.latency.summary(), self.latency_from_publish.summary()
+            values.update(latency_median_ms=f"{lat['median_ms']:.4f}", latency_p99_ms=f"{lat['p99_ms']:.4f}",
+                          latency_max_ms=f"{lat['max_ms']:.4f}", late_command_share=f"{lat['late_share']:.6f}",
+                          latency_samples=str(lat["samples"]),
+                          latency_from_publish_median_ms=f"{pub['median_ms']:.4f}",
+                          latency_from_publish_p99_ms=f"{pub['p99_ms']:.4f}")
         publish_status(self, self.diag_pub, DiagnosticStatus.OK, values["mode"], values, self.vehicle.name,
                        stamp(self.stamp_offset_ns + t_ns))
+
+    def _poll_command(self, executor, end: float) -> None:
+        """Busy-take the command answering the IMU sample just sent, until ``end`` (monotonic) at most.
+
+        The answer comes within a fraction of a millisecond; taking it in a loop (yielding the CPU
+        between tries) beats a wait that puts this thread to sleep and has the middleware wake it.
+        """
+        executor.poll(lambda: self.last_command_stamp == self._awaiting, end, [self.command_sub])
 
     def integrate(self) -> None:
         t_ns = self.step * self.dt_ns
@@ -366,7 +402,7 @@ class Simulator(Node):
         announced = False
         while self.context.ok():
             t_ns = self.step * self.dt_ns
-            if self.clock_pub is not None:
+            if self.clock_pub is not None and self.step % self.clock_every == 0:
                 stamp(self.stamp_offset_ns + t_ns, self.clock_msg.clock)
                 self.clock_pub.publish(self.clock_msg)
             for sample in stand.advance(dt):
@@ -390,11 +426,17 @@ class Simulator(Node):
                 executor.spin_once(timeout_sec=left)
 
     def spin(self) -> None:
-        executor = SingleThreadedExecutor(context=self.context)
-        executor.add_node(self)
+        executor = LeanExecutor(self)
+        try:
+            if self.params["mode"] == "test_stand":
+                self.spin_test_stand(executor)
+            else:
+                self._spin_flight(executor)
+        finally:
+            executor.shutdown()
+
+    def _spin_flight(self, executor: LeanExecutor) -> None:
         p = self.params
-        if p["mode"] == "test_stand":
-            return self.spin_test_stand(executor)
         period = self.imu_every * self.dt_ns / 1e9
         wall0 = time.monotonic()
         sim0 = 0.0
@@ -403,6 +445,7 @@ class Simulator(Node):
             sent = self.publish_due()
             if p["lockstep"] and self.in_lockstep and sent:
                 deadline = time.monotonic() + p["lockstep_timeout"]
+                self._poll_command(executor, time.monotonic() + p["command_poll"])
                 while self.last_command_stamp != self._awaiting and self.context.ok():
                     remaining = deadline - time.monotonic()
                     if remaining <= 0:
@@ -416,11 +459,21 @@ class Simulator(Node):
                     executor.spin_once(timeout_sec=remaining)
                 if self.in_lockstep:
                     wall0, sim0 = time.monotonic(), (t_ns / 1e9) + period
+                self._due_at = None
             else:
                 target = wall0 + ((t_ns / 1e9) + period - sim0) / p["real_time_factor"]
-                executor.spin_once(timeout_sec=0.0)
-                while self.context.ok() and (left := target - time.monotonic()) > 0:
-                    executor.spin_once(timeout_sec=left)
+                if sent:        # never past the next sample: behind schedule, catch up first
+                    self._poll_command(executor, min(time.monotonic() + p["command_poll"],
+                                                     target - p["real_time_spin"]))
+                self._due_at = target           # the next sample's place on the wall clock
+                served, spin = False, p["real_time_spin"]
+                while self.context.ok() and (left := target - time.monotonic()) > spin:
+                    executor.spin_once(timeout_sec=left - spin)
+                    served = True
+                if not served:                  # already late: still take what arrived
+                    executor.spin_once(timeout_sec=0.0)
+                while time.monotonic() < target:
+                    pass
             self.integrate()
 
 

@@ -1,0 +1,211 @@
+"""A lean single-threaded executor for one node: reused wait sets and plain calls.
+
+rclpy's ``SingleThreadedExecutor`` rebuilds a wait set, enters a context manager
+per entity and wraps every callback in a coroutine task on each ``spin_once``;
+with a timeout it also creates and destroys a timer. At 500 Hz that is most of
+a control node's CPU. This executor gathers the node's entities once (again
+when their number changes), keeps its ``rcl`` wait sets, and calls callbacks
+directly.
+
+Two wait sets: the *hot* one (subscriptions, timers, clients, guard
+conditions) is what ``spin_once`` blocks on; the *slow* one (services, and
+waitables such as the QoS event handlers) is polled without blocking once per
+``SLOW_PERIOD_S`` of wall time. The middleware's wait costs time per entity
+it watches, and a node has six parameter services besides its own, so keeping
+them out of the per-message wait is most of the saving; a service request
+waits at most ``SLOW_PERIOD_S`` longer. ROS-time timers work under
+``use_sim_time`` (rcl wakes the wait on a ``/clock`` jump). Callbacks must be
+plain functions (no coroutines); one node per executor.
+
+    executor = LeanExecutor(node)
+    executor.spin()                    # until the context shuts down
+    executor.spin_once(timeout_sec)    # wait once, run everything ready
+"""
+from __future__ import annotations
+
+import os
+import time
+
+from rclpy.exceptions import InvalidHandle
+from rclpy.executors import ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerGuardCondition
+from rclpy.subscription import Subscription
+
+SLOW_PERIOD_S = 0.01       # services and QoS events are served at least this often [s, wall]
+
+
+def _finish(coroutine) -> None:
+    """Run a coroutine that never really waits (the bodies of rclpy's waitables)."""
+    try:
+        coroutine.send(None)
+    except StopIteration:
+        return
+    coroutine.close()
+    raise RuntimeError("LeanExecutor runs plain callbacks only; a callback awaited something")
+
+
+class LeanExecutor:
+    def __init__(self, node: Node):
+        self.node = node
+        self.context = node.context
+        self._sigint = SignalHandlerGuardCondition(self.context)
+        self._next_slow = 0.0
+        self._refresh()
+
+    def _counts(self) -> tuple:
+        n = self.node
+        return tuple(len(list(e)) for e in (n.subscriptions, n.timers, n.services, n.clients, n.guards,
+                                             n.waitables))
+
+    def _refresh(self) -> None:
+        n = self.node
+        self.subs, self.timers, self.services = list(n.subscriptions), list(n.timers), list(n.services)
+        self.clients, self.guards, self.waitables = list(n.clients), list(n.guards), list(n.waitables)
+        self._key = self._counts()
+        self._plain = [s._callback_type is Subscription.CallbackType.MessageOnly for s in self.subs]
+        ctx = self.context.handle
+        self.hot = _rclpy.WaitSet(len(self.subs), len(self.guards) + 1, len(self.timers), len(self.clients), 0, 0,
+                                  ctx)
+        sizes = [0, 0, 0, 0, len(self.services), 0]          # subs, guards, timers, clients, services, events
+        for w in self.waitables:
+            c = w.get_num_entities()
+            for i, k in enumerate((c.num_subscriptions, c.num_guard_conditions, c.num_timers, c.num_clients,
+                                   c.num_services, c.num_events)):
+                sizes[i] += k
+        self.slow = _rclpy.WaitSet(*sizes, ctx)
+
+    def spin(self) -> None:
+        while self.context.ok():
+            self.spin_once(1.0)
+
+    def spin_once(self, timeout_sec: float | None = None) -> None:
+        """Wait up to ``timeout_sec`` (None: forever) and run every callback that is ready."""
+        now = time.monotonic()
+        if now >= self._next_slow:
+            self._next_slow = now + SLOW_PERIOD_S
+            self._serve_slow()
+        until_slow = max(self._next_slow - now, 0.0)           # wake for it when idle
+        if timeout_sec is None or timeout_sec < 0 or timeout_sec > until_slow:
+            timeout_sec = until_slow
+        ws = self.hot
+        ws.clear_entities()
+        try:
+            for s in self.subs:
+                ws.add_subscription(s.handle)
+            for t in self.timers:
+                ws.add_timer(t.handle)
+            for c in self.clients:
+                ws.add_client(c.handle)
+            for g in self.guards:
+                ws.add_guard_condition(g.handle)
+            ws.add_guard_condition(self._sigint.handle)
+        except InvalidHandle:          # an entity destroyed meanwhile
+            self._refresh()
+            return
+        ws.wait(int(timeout_sec * 1e9))
+        if not self.context.ok():
+            raise ExternalShutdownException()
+        self._run_timers(ws)
+        self._run_subscriptions(ws)
+        self._run_clients(ws)
+        if self.guards:
+            ready = ws.get_ready_entities("guard_condition")
+            for g in self.guards:
+                if g.handle.pointer in ready and g.callback is not None:
+                    g.callback()
+
+    def poll(self, until, end: float, subscriptions=None) -> bool:
+        """Busy-take ``subscriptions`` (default: all, in order) until ``until()`` or monotonic ``end``.
+
+        For a message due within a fraction of a millisecond: taking in a loop, yielding the CPU
+        between rounds, is cheaper than a wait that puts the thread to sleep and has the middleware
+        wake it. Timers and services wait meanwhile, so keep the window short. True if ``until()``.
+        """
+        subs = [(s, s._callback_type is Subscription.CallbackType.MessageOnly)
+                for s in (self.subs if subscriptions is None else subscriptions)]
+        while not until():
+            for s, plain in subs:
+                taken = s.handle.take_message(s.msg_type, s.raw)
+                if taken is not None:
+                    if plain:
+                        s.callback(taken[0])
+                    else:
+                        s.callback(*taken)
+            if until():
+                return True
+            if time.monotonic() >= end:
+                return False
+            os.sched_yield()
+        return True
+
+    # ------------------------------------------------------------ the entities
+    def _run_timers(self, ws) -> None:
+        ready = ws.get_ready_entities("timer")
+        if ready:
+            for t in self.timers:
+                if t.handle.pointer in ready and t.handle.is_timer_ready():
+                    t.handle.call_timer()
+                    t.callback()
+
+    def _run_subscriptions(self, ws) -> None:
+        ready = ws.get_ready_entities("subscription")
+        if ready:
+            for s, plain in zip(self.subs, self._plain):
+                if s.handle.pointer in ready:
+                    taken = s.handle.take_message(s.msg_type, s.raw)
+                    if taken is not None:
+                        if plain:
+                            s.callback(taken[0])
+                        else:
+                            s.callback(*taken)
+
+    def _run_clients(self, ws) -> None:
+        ready = ws.get_ready_entities("client")
+        if ready:
+            for c in self.clients:
+                if c.handle.pointer in ready:
+                    header, response = c.handle.take_response(c.srv_type.Response)
+                    if header is not None:
+                        try:
+                            future = c.get_pending_request(header.request_id.sequence_number)
+                        except KeyError:
+                            continue     # cancelled
+                        future.set_result(response)
+
+    def _serve_slow(self) -> None:
+        """Services and waitables, polled without blocking; new entities picked up."""
+        if self._counts() != self._key:
+            self._refresh()
+        if not (self.services or self.waitables):
+            return
+        ws = self.slow
+        ws.clear_entities()
+        try:
+            for s in self.services:
+                ws.add_service(s.handle)
+            for w in self.waitables:
+                w.add_to_wait_set(ws)
+        except InvalidHandle:
+            self._refresh()
+            return
+        ws.wait(0)
+        ready = ws.get_ready_entities("service")
+        for s in self.services:
+            if s.handle.pointer in ready:
+                request, header = s.handle.service_take_request(s.srv_type.Request)
+                if header is not None:
+                    s.send_response(s.callback(request, s.srv_type.Response()), header)
+        for w in self.waitables:
+            if w.is_ready(ws):
+                _finish(w.execute(w.take_data()))
+
+    def shutdown(self) -> None:
+        """Release the wait sets and the signal guard, before the node's entities go."""
+        for ws in (self.hot, self.slow):
+            ws.clear_entities()
+            ws.destroy_when_not_in_use()
+        if self._sigint is not None:
+            self._sigint.destroy()
+            self._sigint = None

@@ -1,0 +1,97 @@
+"""The lean executor serves what rclpy's would: messages, timers, services, parameters; and polls."""
+import time
+
+import pytest
+
+from ros_harness import next_domain
+
+rclpy = pytest.importorskip("rclpy")
+from rcl_interfaces.msg import Parameter, ParameterValue  # noqa: E402
+from rcl_interfaces.srv import SetParameters  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
+from std_srvs.srv import SetBool  # noqa: E402
+
+from quad_smc.metrics import LatencyHistogram  # noqa: E402
+from quad_smc.nodes.executor import SLOW_PERIOD_S, LeanExecutor  # noqa: E402
+
+
+@pytest.fixture()
+def pair():
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=next_domain())
+    served = rclpy.create_node("served", context=ctx)
+    other = rclpy.create_node("other", context=ctx)
+    lean = LeanExecutor(served)
+    plain = rclpy.executors.SingleThreadedExecutor(context=ctx)
+    plain.add_node(other)
+    try:
+        yield served, other, lean, plain
+    finally:
+        lean.shutdown()
+        plain.shutdown()
+        served.destroy_node()
+        other.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+def spin_both(lean, plain, until, seconds=10.0):
+    end = time.monotonic() + seconds
+    while not until() and time.monotonic() < end:
+        lean.spin_once(0.005)
+        plain.spin_once(0.005)
+    return until()
+
+
+def test_messages_timers_services_and_parameters(pair):
+    served, other, lean, plain = pair
+    got, ticks = [], []
+    served.create_subscription(String, "topic", lambda m: got.append(m.data), 10)
+    served.create_timer(0.01, lambda: ticks.append(1))
+    served.create_service(SetBool, "srv", lambda req, res: setattr(res, "success", req.data) or res)
+    served.declare_parameter("gain", 1.0)
+    pub = other.create_publisher(String, "topic", 10)
+    assert spin_both(lean, plain, lambda: pub.get_subscription_count() > 0 and served.count_publishers("/topic"))
+    spin_both(lean, plain, lambda: False, 0.3)
+    pub.publish(String(data="hello"))
+    assert spin_both(lean, plain, lambda: got == ["hello"])
+    assert spin_both(lean, plain, lambda: len(ticks) >= 5)             # a timer created after the executor
+
+    client = other.create_client(SetBool, "/srv")
+    assert spin_both(lean, plain, client.service_is_ready)
+    future = client.call_async(SetBool.Request(data=True))
+    assert spin_both(lean, plain, future.done) and future.result().success
+
+    params = other.create_client(SetParameters, "/served/set_parameters")
+    assert spin_both(lean, plain, params.service_is_ready)
+    future = params.call_async(SetParameters.Request(parameters=[Parameter(
+        name="gain", value=ParameterValue(type=3, double_value=2.5))]))
+    assert spin_both(lean, plain, future.done) and future.result().results[0].successful
+    assert served.get_parameter("gain").value == 2.5
+
+
+def test_poll_takes_in_order_until_told(pair):
+    served, other, lean, plain = pair
+    got = []
+    a = served.create_subscription(String, "a", lambda m: got.append("a" + m.data), 10)
+    served.create_subscription(String, "b", lambda m: got.append("b" + m.data), 10)
+    pub_a, pub_b = other.create_publisher(String, "a", 10), other.create_publisher(String, "b", 10)
+    assert spin_both(lean, plain, lambda: pub_a.get_subscription_count() and pub_b.get_subscription_count() and served.count_publishers("/a")
+                     and served.count_publishers("/b"))
+    spin_both(lean, plain, lambda: False, 0.3)           # both ends matched, not just the publisher's
+    pub_b.publish(String(data="1"))
+    assert lean.poll(lambda: got == ["b1"], time.monotonic() + 5.0), got
+    assert not lean.poll(lambda: False, time.monotonic() + 0.01, [a])   # nothing came: gives up at the end
+    pub_a.publish(String(data="2"))
+    pub_b.publish(String(data="3"))
+    assert lean.poll(lambda: "a2" in got, time.monotonic() + 5.0, [a]) and "b3" not in got   # only `a` taken
+    assert SLOW_PERIOD_S <= 0.01
+
+
+def test_latency_histogram_summary():
+    h = LatencyHistogram(resolution=1e-5, limit=0.1, late_after=0.002)
+    for ms in [0.3] * 90 + [1.0] * 9 + [5.0, 250.0]:
+        h.record(ms / 1e3)
+    s = h.summary()
+    assert s["samples"] == 101 and s["median_ms"] == pytest.approx(0.31, abs=0.011)
+    assert s["p99_ms"] == pytest.approx(5.0, abs=0.011)     # the 100th of 101 values
+    assert s["max_ms"] == pytest.approx(250.0) and s["late_share"] == pytest.approx(2 / 101)

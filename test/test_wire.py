@@ -1,0 +1,109 @@
+"""The CDR codecs of the busy topics agree with rclpy's own serialization, both ways."""
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+pytest.importorskip("rclpy")
+from geometry_msgs.msg import PoseStamped  # noqa: E402
+from nav_msgs.msg import Odometry  # noqa: E402
+from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
+from sensor_msgs.msg import Imu, JointState  # noqa: E402
+
+from quad_smc.nodes import wire  # noqa: E402
+
+finite = st.floats(-1e9, 1e9)
+anything = st.floats(allow_nan=False)          # NaN != NaN would fail the equality, not the codec
+frames = st.text(st.characters(codec="ascii", exclude_characters="\x00"), max_size=13)
+stamps = st.tuples(st.integers(-2**31, 2**31 - 1), st.integers(0, 2**32 - 1))
+vec = st.tuples(anything, anything, anything)
+quat = st.tuples(anything, anything, anything, anything)
+cov9 = st.lists(finite, min_size=9, max_size=9)
+cov36 = st.lists(finite, min_size=36, max_size=36)
+SETTINGS = settings(max_examples=150, deadline=None)
+
+
+def stamped(msg, stamp, frame):
+    msg.header.stamp.sec, msg.header.stamp.nanosec = stamp
+    msg.header.frame_id = frame
+    return msg
+
+
+@SETTINGS
+@given(stamp=stamps, frame=frames, q=quat, w=vec, a=vec, covs=st.tuples(cov9, cov9, cov9))
+def test_imu(stamp, frame, q, w, a, covs):
+    m = stamped(Imu(), stamp, frame)
+    m.orientation_covariance, m.angular_velocity_covariance, m.linear_acceleration_covariance = covs
+    o = m.orientation
+    o.w, o.x, o.y, o.z = q
+    m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z = w
+    m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z = a
+    assert wire.decode_imu(serialize_message(m)) == (*stamp, q, w, a)
+    assert deserialize_message(wire.ImuWire(m).pack(*stamp, q, w, a), Imu) == m
+
+
+names = st.lists(st.text(st.characters(codec="ascii", exclude_characters="\x00"), max_size=9), max_size=5)
+doubles = st.lists(anything, max_size=5)
+
+
+@SETTINGS
+@given(stamp=stamps, frame=frames, name=names, position=doubles, velocity=doubles, effort=doubles)
+def test_joint_state(stamp, frame, name, position, velocity, effort):
+    m = stamped(JointState(name=name, position=position, velocity=velocity, effort=effort), stamp, frame)
+    assert wire.decode_joint_state(serialize_message(m)) == (*stamp, name, position, velocity, effort)
+    if name:
+        v = [float(i) for i in range(len(name))]
+        sent = deserialize_message(wire.JointStateWire(name, frame).pack(*stamp, v), JointState)
+        assert sent == stamped(JointState(name=name, velocity=v), stamp, frame)
+
+
+@SETTINGS
+@given(stamp=stamps, frame=frames, child=frames, p=vec, q=quat, v=vec, r=vec, covs=st.tuples(cov36, cov36))
+def test_odometry(stamp, frame, child, p, q, v, r, covs):
+    m = stamped(Odometry(child_frame_id=child), stamp, frame)
+    m.pose.covariance, m.twist.covariance = covs
+    pp, oo = m.pose.pose.position, m.pose.pose.orientation
+    pp.x, pp.y, pp.z = p
+    oo.w, oo.x, oo.y, oo.z = q
+    tl, ta = m.twist.twist.linear, m.twist.twist.angular
+    tl.x, tl.y, tl.z = v
+    ta.x, ta.y, ta.z = r
+    assert wire.decode_odometry(serialize_message(m)) == (*stamp, p, q, v, r)
+    assert deserialize_message(wire.OdometryWire(m).pack(*stamp, p, q, v, r), Odometry) == m
+
+
+@SETTINGS
+@given(stamp=stamps, frame=frames, p=vec, q=quat)
+def test_pose_stamped(stamp, frame, p, q):
+    m = stamped(PoseStamped(), stamp, frame)
+    m.pose.position.x, m.pose.position.y, m.pose.position.z = p
+    o = m.pose.orientation
+    o.w, o.x, o.y, o.z = q
+    assert wire.decode_pose_stamped(serialize_message(m)) == (*stamp, p, q)
+    assert deserialize_message(wire.PoseStampedWire(frame).pack(*stamp, p, q), PoseStamped) == m
+
+
+def test_big_endian_bytes_decode_like_little_endian():
+    """CDR from a big-endian host: the same values, through the same fast path."""
+    m = stamped(Imu(), (7, 8), "imu")
+    m.orientation.w, m.angular_velocity.y, m.linear_acceleration.z = 1.0, -0.5, 9.81
+    little = serialize_message(m)
+    big = bytearray(b"\x00\x00\x00\x00")
+    big += struct_swap(little[4:], [("i", 4), ("I", 4), ("I", 4)], "imu\x00")
+    assert wire.decode_imu(bytes(big)) == wire.decode_imu(little)
+
+
+def struct_swap(body: bytes, head, text: str) -> bytes:
+    """Big-endian copy of an Imu body: stamp, frame string, then 37 doubles (aligned to 8)."""
+    import struct
+    out = bytearray()
+    pos = 0
+    for fmt, size in head:
+        out += struct.pack(">" + fmt, *struct.unpack_from("<" + fmt, body, pos))
+        pos += size
+    out += text.encode()
+    pos += len(text)
+    while len(out) % 8:
+        out += b"\x00"
+        pos += 1
+    out += struct.pack(">37d", *struct.unpack_from("<37d", body, pos))
+    return bytes(out)
