@@ -11,6 +11,7 @@ and counted; a silent IMU or sonar starts the failsafe (docs/safety.md).
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -28,6 +29,7 @@ from ..gains import GAIN_SCHEMA, load_gains
 from ..identification import asymmetry_from_integrals, load_rotor_model
 from ..safety import SAFETY_SCHEMA, Supervisor, imu_sample_valid, range_sample_valid
 from .common import COMMAND_QOS, ROTOR_NAMES, SENSOR_QOS, SchemaParameters, descriptor, publish_status, run_node
+from .executor import LeanExecutor
 from .simulator import stamp_ns
 from .wire import JointStateWire, decode_imu, decode_pose_stamped
 
@@ -39,11 +41,14 @@ NODE_SCHEMA = (
     Param("imu_rate", "float", 500.0, "IMU rate the filter and integrators are designed for [Hz]",
           low=10.0, high=2000.0),
     Param("diagnostics_period", "float", 1.0, "period of /diagnostics (node clock) [s]", low=0.05, high=60.0),
+    Param("imu_poll", "float", 0.0003, "busy-take the subscriptions from this long before the next IMU sample is "
+          "expected (one IMU period after the last) instead of sleeping to it, a sleeping (virtual) CPU waking "
+          "late; 0 = always sleep [s, wall]", low=0.0, high=0.002),
 )
 NODE_SCHEMA = NODE_SCHEMA + SAFETY_SCHEMA
 SCHEMA = (VEHICLE,) + GAIN_SCHEMA + NODE_SCHEMA
 STRUCTURAL = ("vehicle", "model_file", "imu_rate", "filter.enabled", "filter.order", "filter.cutoff_ratio",
-              "altitude_observer_bandwidth", "diagnostics_period")
+              "altitude_observer_bandwidth", "diagnostics_period", "imu_poll")
 
 TOPICS = """topics (relative to the node's namespace, default /quad):
   subscribes imu/data            sensor_msgs/Imu        SensorDataQoS
@@ -71,6 +76,7 @@ class AttitudeController(Node):
         self.model = load_rotor_model(p["model_file"]) if p["model_file"] else None
         self.supervisor = Supervisor(p.values)
         self.last_sample_t = 0.0       # stamp of the last IMU sample answered [s]
+        self.imu_arrived_at: float | None = None     # wall (monotonic) time of the last IMU sample
         self.last_echo = None          # node time of the last valid sonar echo
         self._silence_suspected = False
         self.armed_at = None
@@ -122,6 +128,7 @@ class AttitudeController(Node):
     # ------------------------------------------------------------ inputs
     def _on_imu(self, raw: bytes) -> None:
         """One IMU sample (CDR bytes, see :mod:`.wire`) in, one command out, stamped like the sample."""
+        self.imu_arrived_at = time.monotonic()
         sec, nanosec, q, w, a = decode_imu(raw)
         if not imu_sample_valid(q, w, a):
             self.rejected["imu"] += 1
@@ -162,6 +169,27 @@ class AttitudeController(Node):
             elif sup.landed(float(self.estimator.altitude[0]), self._sonar_below_min):
                 self.get_logger().info(f"{sup.reason}; motors off")
         self._publish_command(sec, nanosec)
+
+    def spin(self) -> None:
+        """Serve callbacks; from ``imu_poll`` before the next IMU sample is due, poll for it instead of sleeping.
+
+        In lockstep the next sample comes sooner than one period after the last, so this never polls.
+        """
+        executor = LeanExecutor(self)
+        period, window = 1.0 / self.params["imu_rate"], self.params["imu_poll"]
+        try:
+            while self.context.ok():
+                last = self.imu_arrived_at
+                if window <= 0 or last is None:
+                    executor.spin_once(1.0)
+                    continue
+                expected = last + period
+                if (left := expected - window - time.monotonic()) > 0:
+                    executor.spin_once(left)          # returns early on any message, the IMU's too
+                elif not executor.poll(lambda: self.imu_arrived_at != last, expected + window):
+                    executor.spin_once(1.0)           # a late sample: sleep on it (timers served too)
+        finally:
+            executor.shutdown()
 
     def _watch_sensors(self) -> None:
         """A silent IMU: failsafe after sensor_timeout, motors off after imu_loss_timeout."""
@@ -278,7 +306,8 @@ class AttitudeController(Node):
 
 
 def main(args=None) -> int:
-    return run_node("attitude_controller", AttitudeController, (__doc__, SCHEMA, TOPICS), argv=args)
+    return run_node("attitude_controller", AttitudeController, (__doc__, SCHEMA, TOPICS),
+                    spin=lambda node: node.spin(), argv=args)
 
 
 if __name__ == "__main__":
