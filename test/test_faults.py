@@ -107,12 +107,11 @@ def fly_with_faults(tmp_path, faults, seconds, ctl=None, kill_controller_at=None
 
     with graph(tmp_path) as g:
         # Simulated time runs several times faster than the wall clock in lockstep, and the fault times
-        # are simulated: so arm right as the simulator starts. Controller and tracker come up first,
-        # the probe finds the arm service, and only then does the simulator (and time) start.
+        # are simulated: so the controller is armed before the simulator (and time) starts.
         standard_stack(g, ctl=ctl or {}, trk={"mission": "hover"}, simulator=False)
         with probe(g.domain) as p:
-            arm = p.node.create_client(SetBool, "/quad/arm")
-            assert p.spin_until(arm.service_is_ready, 60.0), g.log("attitude_controller")
+            assert p.call(SetBool, "/quad/arm", SetBool.Request(data=True), timeout=60.0).success, \
+                g.log("attitude_controller")
             start_simulator(g, {"faults": faults} if faults else {})
             p.node.create_subscription(Odometry, "/quad/odom", on_odom, qos)
             p.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
@@ -120,12 +119,6 @@ def fly_with_faults(tmp_path, faults, seconds, ctl=None, kill_controller_at=None
                 (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, list(m.velocity))), qos)
             p.node.create_subscription(JointState, "/quad/motor_speeds", lambda m: seen["motor"].append(
                 (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, max(m.velocity))), qos)
-            # Arm once the controller has samples (its clock then runs): armed before its first /clock, it
-            # would count the time to that clock as sensor silence.
-            assert p.spin_until(lambda: seen["z"] and all(seen["ctl"].get(k, "never") != "never"
-                                                          for k in ("imu_age_s", "sonar_age_s")), 60.0), \
-                g.log("simulator")
-            assert p.call(SetBool, "/quad/arm", SetBool.Request(data=True)).success
             if kill_controller_at is not None:
                 assert p.spin_until(lambda: seen["z"] and seen["z"][-1][0] > kill_controller_at, 120.0)
                 g.stop("attitude_controller", sig=signal.SIGKILL)

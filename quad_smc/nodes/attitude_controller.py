@@ -150,6 +150,8 @@ class AttitudeController(Node):
         self.last_sample_t = t
         sup = self.supervisor
         if sup.mode == "armed":
+            if self.armed_at is None and now.nanoseconds > 0:     # the clock runs (a /clock came)
+                self.armed_at = now
             since = self.last_echo if self.last_echo is not None else self.armed_at
             age = (now - since).nanoseconds / 1e9 if since is not None else 0.0
             if sup.check_sonar(t, age, float(self.estimator.altitude[0])):
@@ -254,7 +256,10 @@ class AttitudeController(Node):
         if request.data:
             self._new_controller()          # fresh integrators for every flight
             self.supervisor.arm()
-            self.armed_at = self.get_clock().now()
+            # Armed before any IMU sample, this node's clock may not run yet (no /clock): the sonar's
+            # silence then counts from the first sample, not from a clock that is about to jump.
+            now = self.get_clock().now()
+            self.armed_at = now if self.last["imu"] is not None and now.nanoseconds > 0 else None
             response.message = "armed" + ("" if self.reference is not None else "; idling until a setpoint arrives")
         else:
             self.supervisor.disarm()

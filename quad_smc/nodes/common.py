@@ -25,6 +25,9 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from quad_sim.config import ConfigError, Param, check_yaml
 
 SENSOR_QOS = qos_profile_sensor_data                      # best effort: also takes best-effort drivers
+# Best effort as SensorDataQoS, with room for a burst: in lockstep the simulator does not wait for the
+# tracker, whose odometry comes several times faster than real time and must not overflow a queue of 5.
+SENSOR_BURST_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
 COMMAND_QOS = QoSProfile(depth=1)                          # reliable, latest only
 CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)  # what rclpy's TimeSource expects
 ROTOR_NAMES = ("rotor_1", "rotor_2", "rotor_3", "rotor_4")

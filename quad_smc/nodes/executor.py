@@ -46,6 +46,18 @@ def _finish(coroutine) -> None:
     raise RuntimeError("LeanExecutor runs plain callbacks only; a callback awaited something")
 
 
+def _take(subscription, plain: bool) -> bool:
+    """Take one message and run the callback on it (``plain``: the callback wants the message only)."""
+    taken = subscription.handle.take_message(subscription.msg_type, subscription.raw)
+    if taken is None:
+        return False
+    if plain:
+        subscription.callback(taken[0])
+    else:
+        subscription.callback(*taken)
+    return True
+
+
 class LeanExecutor:
     def __init__(self, node: Node):
         self.node = node
@@ -127,12 +139,7 @@ class LeanExecutor:
                 for s in (self.subs if subscriptions is None else subscriptions)]
         while not until():
             for s, plain in subs:
-                taken = s.handle.take_message(s.msg_type, s.raw)
-                if taken is not None:
-                    if plain:
-                        s.callback(taken[0])
-                    else:
-                        s.callback(*taken)
+                _take(s, plain)
             if until():
                 return True
             if time.monotonic() >= end:
@@ -154,12 +161,7 @@ class LeanExecutor:
         if ready:
             for s, plain in zip(self.subs, self._plain):
                 if s.handle.pointer in ready:
-                    taken = s.handle.take_message(s.msg_type, s.raw)
-                    if taken is not None:
-                        if plain:
-                            s.callback(taken[0])
-                        else:
-                            s.callback(*taken)
+                    _take(s, plain)
 
     def _run_clients(self, ws) -> None:
         ready = ws.get_ready_entities("client")

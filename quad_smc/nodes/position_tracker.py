@@ -21,7 +21,7 @@ from quad_sim.config import ConfigError, Param
 from quad_sim.rotation import euler_to_quat, quat_to_euler, quat_to_matrix
 
 from ..tracker import TRACKER_SCHEMA, PositionTracker, check_waypoints
-from .common import SENSOR_QOS, SchemaParameters, publish_status, run_node
+from .common import SENSOR_BURST_QOS, SchemaParameters, publish_status, run_node
 from .wire import PoseStampedWire, decode_odometry
 
 SCHEMA = TRACKER_SCHEMA + (
@@ -32,7 +32,7 @@ SCHEMA = TRACKER_SCHEMA + (
 )
 
 TOPICS = """topics (relative to the node's namespace, default /quad):
-  subscribes odom        nav_msgs/Odometry          SensorDataQoS
+  subscribes odom        nav_msgs/Odometry          best effort, depth 100 (bursts in lockstep)
              goal        geometry_msgs/PoseStamped  new hover goal at run time
   publishes  setpoint    geometry_msgs/PoseStamped  one per odometry sample
              /diagnostics diagnostic_msgs/DiagnosticArray  mission progress"""
@@ -56,7 +56,7 @@ class PositionTrackerNode(Node):
         self.setpoint_wire = PoseStampedWire(self.params["odom_frame"])
         self.pub = self.create_publisher(PoseStamped, "setpoint", 10)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(Odometry, "odom", self._on_odom, SENSOR_QOS, raw=True)
+        self.create_subscription(Odometry, "odom", self._on_odom, SENSOR_BURST_QOS, raw=True)
         self.create_subscription(PoseStamped, "goal", self._on_goal, 10)
         self.create_timer(self.params["diagnostics_period"], self._publish_progress)
         self.get_logger().info(f"mission '{self.params['mission']}'; waiting for odometry")
