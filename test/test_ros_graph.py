@@ -122,8 +122,12 @@ def test_each_command_answers_an_imu_sample_with_its_stamp(tmp_path):
     # What the probe saw: every command carries the stamp of an IMU sample (2 ms grid, 0.5 ms into nothing).
     stamps = [stamp_s(m) for m in cmd]
     assert stamps and all(abs(t * 500 - round(t * 500)) < 1e-6 for t in stamps)
-    matched = [t for t in stamps if t in imu]
-    assert len(matched) > 0.5 * len(stamps)
+    # Of the commands while the probe's IMU subscription was matched (discovery may complete seconds of
+    # simulated time apart for the two), most carry the stamp of a sample the probe saw.
+    assert len(imu) > 100
+    during = [t for t in stamps if min(imu) <= t <= max(imu)]
+    matched = [t for t in during if t in imu]
+    assert len(matched) > 0.5 * len(during)
     assert all(list(m.name) == ["rotor_1", "rotor_2", "rotor_3", "rotor_4"] for m in cmd)
 
 
