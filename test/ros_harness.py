@@ -73,8 +73,9 @@ class Graph:
 
 
 def start_simulator(graph: Graph, sim: dict | None = None, vehicle: str = "large") -> None:
-    graph.start("simulator", node_cmd("simulator", CONFIG / "simulator.yaml",
-                                      params_file(graph.tmp, "sim", {"vehicle": vehicle, **(sim or {})})))
+    """The simulator; unless told otherwise, time starts once the controller and the tracker listen."""
+    values = {"vehicle": vehicle, "wait_for_subscribers": ["imu/data", "odom"], **(sim or {})}
+    graph.start("simulator", node_cmd("simulator", CONFIG / "simulator.yaml", params_file(graph.tmp, "sim", values)))
 
 
 def standard_stack(graph: Graph, sim: dict | None = None, ctl: dict | None = None, trk: dict | None = None,

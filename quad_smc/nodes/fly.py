@@ -81,7 +81,8 @@ def node_commands(args, folder: Path, namespace: str) -> dict[str, list[str]]:
     external = args.plant == "external"
     vehicle = args.vehicle
     controller_file = args.gains or (cfg / "controllers" / f"{Path(vehicle).stem}.yaml")
-    sim = {"vehicle": vehicle, "rotor_set": args.rotors, "seed": args.seed, "lockstep": not args.real_time}
+    sim = {"vehicle": vehicle, "rotor_set": args.rotors, "seed": args.seed, "lockstep": not args.real_time,
+           "wait_for_subscribers": ["imu/data", "odom"]}        # time starts once controller and tracker listen
     if args.truth:
         sim["truth_file"] = str(Path(args.truth).resolve())
     ctl = {"vehicle": vehicle, "controller": args.controller, "use_sim_time": not external}

@@ -62,6 +62,8 @@ SCHEMA = (
     Param("publish_clock", "bool", True, "publish /clock (the simulator is the only source)"),
     Param("clock_rate", "float", 500.0, "rate of /clock [Hz]: node clocks (timers, sensor ages) advance in these "
           "steps; message stamps stay exact", low=1.0, high=10000.0),
+    Param("wait_for_subscribers", "str[]", [], "topics (of this node's publishers, e.g. imu/data, odom) that "
+          "must have a subscriber before simulated time starts; empty: start at once"),
     Param("faults", "str[]", [], "fault schedule, one 'KIND start=S [duration=D] key=value' per entry "
           "(docs/safety.md); more at run time on faults/inject"),
     Param("base_frame", "str", "base_link", "body frame id (REP-105)"),
@@ -147,10 +149,33 @@ class Simulator(Node):
         self.command_sub = self.create_subscription(JointState, "command/motor_speed", self._on_command,
                                                     SENSOR_QOS, raw=True)
         self.create_subscription(String, "faults/inject", self._on_fault, 10)
+        self._warm_up()
         pace = ("test stand, " if p["mode"] == "test_stand" else "") + (
             "lockstep" if p["lockstep"] and p["mode"] == "flight" else f"real time x{p['real_time_factor']:g}")
         self.get_logger().info(f"vehicle '{self.vehicle.name}' with rotor truth "
                                f"'{p['truth_file'] or p['rotor_set']}', {rate:g} Hz physics, {pace}")
+
+    def _warm_up(self) -> None:
+        """Compile the sensor and plant kernels now (a throw-away generator: the run's stream is untouched)."""
+        sensors = Sensors(self.sensor_config, self.vehicle.gravity, np.random.default_rng(0))
+        x = self.state.copy()
+        sensors.imu(x, self.plant.accel)
+        sensors.odometry(x)
+        sensors.sonar(x)
+
+    def _wait_for_subscribers(self, executor: LeanExecutor) -> None:
+        publishers = {pub.topic_name: pub for pub in self.publishers}
+        wanted = []
+        for topic in self.params["wait_for_subscribers"]:
+            name = topic if topic.startswith("/") else f"{self.get_namespace().rstrip('/')}/{topic}"
+            if name not in publishers:
+                raise ConfigError(f"parameter 'wait_for_subscribers': '{topic}' is not a topic this node "
+                                  f"publishes (expected one of {', '.join(sorted(publishers))})")
+            wanted.append(publishers[name])
+        if wanted:
+            self.get_logger().info(f"waiting for subscribers on {', '.join(p.topic_name for p in wanted)}")
+        while self.context.ok() and not all(p.get_subscription_count() for p in wanted):
+            executor.spin_once(0.05)
 
     def _check(self, v: dict) -> None:
         for i, line in enumerate(v["faults"]):
@@ -437,6 +462,7 @@ class Simulator(Node):
 
     def _spin_flight(self, executor: LeanExecutor) -> None:
         p = self.params
+        self._wait_for_subscribers(executor)
         period = self.imu_every * self.dt_ns / 1e9
         wall0 = time.monotonic()
         sim0 = 0.0
