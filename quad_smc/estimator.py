@@ -12,7 +12,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .filters import LowPass
+from .filters import LowPass, filter_step
 
 _NO_COEFFS = np.zeros(5)
 _NO_STATE = np.zeros((1, 3))
@@ -21,18 +21,6 @@ _NO_STATE = np.zeros((1, 3))
 @njit(cache=True)
 def _wrap(a):
     return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
-@njit(cache=True)
-def _filter_step(x, z1, z2, n, j, b0, b1, b2, a1, a2, prime):
-    """One sample of :class:`~quad_smc.filters.LowPass` for element (n, j) of its state."""
-    if prime:
-        z1[n, j] = (1.0 - b0) * x
-        z2[n, j] = (b2 - a2) * x
-    y = b0 * x + z1[n, j]
-    z1[n, j] = b1 * x - a1 * y + z2[n, j]
-    z2[n, j] = b2 * x - a2 * y
-    return y
 
 
 @njit(cache=True)
@@ -55,8 +43,8 @@ def _imu_update(q, w, f, filtered, prime, c, az1, az2, rz1, rz2, yaw_raw, yaw_un
             yaw_raw[n] = raw[2]
             raw[2] = yaw_unwrapped[n]
             for j in range(3):
-                euler[n, j] = _filter_step(raw[j], az1, az2, n, j, b0, b1, b2, a1, a2, prime)
-                rates[n, j] = _filter_step(w[n, j], rz1, rz2, n, j, b0, b1, b2, a1, a2, prime)
+                euler[n, j] = filter_step(raw[j], az1[n], az2[n], j, b0, b1, b2, a1, a2, prime)
+                rates[n, j] = filter_step(w[n, j], rz1[n], rz2[n], j, b0, b1, b2, a1, a2, prime)
             euler[n, 2] = _wrap(euler[n, 2])
         else:
             for j in range(3):

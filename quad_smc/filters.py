@@ -12,20 +12,25 @@ from numba import njit
 
 
 @njit(cache=True)
-def biquad(x, y, z1, z2, b0, b1, b2, a1, a2, prime):
-    """One sample of the filter on flat arrays, in place (transposed direct form II).
+def filter_step(x, z1, z2, i, b0, b1, b2, a1, a2, prime):
+    """One sample ``x`` through element ``i`` of the state (transposed direct form II); the output.
 
-    ``prime`` first sets the state to the steady state on ``x`` (no start-up transient).
+    ``prime`` first sets that state to the steady state on ``x`` (no start-up transient).
     """
+    if prime:
+        z1[i] = (1.0 - b0) * x
+        z2[i] = (b2 - a2) * x
+    y = b0 * x + z1[i]
+    z1[i] = b1 * x - a1 * y + z2[i]
+    z2[i] = b2 * x - a2 * y
+    return y
+
+
+@njit(cache=True)
+def biquad(x, y, z1, z2, b0, b1, b2, a1, a2, prime):
+    """One sample of the filter on flat arrays, in place."""
     for i in range(x.shape[0]):
-        xi = x[i]
-        if prime:
-            z1[i] = (1.0 - b0) * xi
-            z2[i] = (b2 - a2) * xi
-        yi = b0 * xi + z1[i]
-        z1[i] = b1 * xi - a1 * yi + z2[i]
-        z2[i] = b2 * xi - a2 * yi
-        y[i] = yi
+        y[i] = filter_step(x[i], z1, z2, i, b0, b1, b2, a1, a2, prime)
 
 
 class LowPass:

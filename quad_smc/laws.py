@@ -79,13 +79,8 @@ class Integrator:
         self.band = _rows(band)
         self.value = np.zeros((batch, 4))
 
-    def update(self, e: np.ndarray, dt: float, saturated: np.ndarray) -> np.ndarray:
-        """The integral term ``gain * int(e) dt``, (N, 4)."""
-        out = np.zeros_like(self.value)
-        self.add_to(out, _rows(e), dt, saturated)
-        return out
-
     def add_to(self, a: np.ndarray, e: np.ndarray, dt: float, saturated: np.ndarray) -> None:
+        """One step of the integral; adds ``gain * int(e) dt`` to ``a`` (N, 4) in place."""
         _integrate(e, dt, np.ascontiguousarray(saturated, dtype=np.bool_), self.value, self.gain, self.limit,
                    self.band, a)
 

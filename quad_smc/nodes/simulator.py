@@ -156,7 +156,7 @@ class Simulator(Node):
                                f"'{p['truth_file'] or p['rotor_set']}', {rate:g} Hz physics, {pace}")
 
     def _warm_up(self) -> None:
-        """Compile the sensor and plant kernels now (a throw-away generator: the run's stream is untouched)."""
+        """Compile the sensor kernels now (a throw-away generator: the run's stream is untouched)."""
         sensors = Sensors(self.sensor_config, self.vehicle.gravity, np.random.default_rng(0))
         x = self.state.copy()
         sensors.imu(x, self.plant.accel)
