@@ -163,7 +163,7 @@ class Flight:
         from nav_msgs.msg import Odometry
         from std_srvs.srv import SetBool
 
-        from .common import SENSOR_QOS
+        from .common import SENSOR_BURST_QOS
         from .executor import LeanExecutor
         from .wire import decode_odometry, decode_pose_stamped
 
@@ -197,7 +197,7 @@ class Flight:
                         if k.startswith("waypoint "):
                             log.waypoints[k[len("waypoint "):]] = dict(x.split("=") for x in v.split())
 
-        node.create_subscription(Odometry, f"{ns}/odom", on_odom, SENSOR_QOS, raw=True)
+        node.create_subscription(Odometry, f"{ns}/odom", on_odom, SENSOR_BURST_QOS, raw=True)  # every sample
         node.create_subscription(PoseStamped, f"{ns}/setpoint", on_setpoint, 10, raw=True)
         node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
         arm = node.create_client(SetBool, f"{ns}/arm")
