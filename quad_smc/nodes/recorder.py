@@ -18,7 +18,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from quad_sim.config import ConfigError, Param
 
 from ..bags import STORAGES, BagWriter, rclpy_qos_to_rosbags
-from .common import SchemaParameters, run_node, spin_lean
+from .common import SchemaParameters, run_node
 
 SCHEMA = (
     Param("output", "str", "flight_bag", "bag folder to create (must not exist)"),
@@ -101,8 +101,11 @@ def _message_class(msgtype: str):
 
 
 def _spin(node: Recorder) -> None:
+    import rclpy
     try:
-        spin_lean(node)
+        # rclpy's executor, not the lean one: the recorder adds subscriptions as topics appear, and
+        # once it ended with a segfault on SIGINT under the lean executor (cause not found yet).
+        rclpy.spin(node)
     except WriteFailed as exc:
         node.get_logger().error(str(exc))
         node.close()
