@@ -103,14 +103,16 @@ def test_each_command_answers_an_imu_sample_with_its_stamp(tmp_path):
     from std_srvs.srv import SetBool
 
     with graph(tmp_path) as g:
-        standard_stack(g, trk={"mission": "hover"})
         with probe(g.domain) as p:
+            # Subscribed before the nodes start: both streams are seen from their beginning, not from
+            # whenever discovery completes (seconds of simulated time at lockstep speed).
             imu, cmd, sim = {}, [], []
             qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
             p.node.create_subscription(Imu, "/quad/imu/data", lambda m: imu.__setitem__(stamp_s(m), m), qos)
             p.node.create_subscription(JointState, "/quad/command/motor_speed", lambda m: cmd.append(m), qos)
             p.node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: sim.extend(
                 {v.key: v.value for v in s.values} for s in m.status if s.name.endswith("simulator")), 10)
+            standard_stack(g, trk={"mission": "hover"})
             assert p.call(SetBool, "/quad/arm", SetBool.Request(data=True)).success
             assert p.spin_until(lambda: sim and float(sim[-1]["sim_time_s"]) >= 8.0, 120.0)
     # The simulator's own count: in lockstep every IMU sample got its answer, none timed out.
