@@ -11,6 +11,9 @@ Two variants, each in its own pair of processes:
 * ``rclpy`` (the issue's anchor): rclpy's SingleThreadedExecutor and message
   objects on both sides, the driver spinning once per message.
 
+Both run with idle CPUs held to wake at once (PM QoS), as the stack's nodes
+hold them by default.
+
 The driver publishes an Imu, waits for the JointState that answers it (matched
 by stamp), and sends the next.
 """
@@ -118,11 +121,20 @@ def measure_variant(seconds: float, variant: str, domain: int) -> dict:
 
 
 def measure(seconds: float = 10.0) -> dict:
-    """Both variants; ``dds_roundtrip_rtf`` is the lean one (the stack's own path)."""
+    """Both variants; ``dds_roundtrip_rtf`` is the lean one (the stack's own path).
+
+    Idle CPUs are held to wake at once (PM QoS, as the simulator and the controller do by default,
+    ``cpu_wake_latency_us``), so the bound sees the system the stack sees.
+    """
+    from quad_smc.realtime import CpuLatencyRequest
     domain = int(os.environ.get("ROS_DOMAIN_ID", "77"))
-    lean = measure_variant(seconds, "lean", domain)
-    anchor = measure_variant(seconds, "rclpy", domain)
+    with CpuLatencyRequest(0) as request:
+        lean = measure_variant(seconds, "lean", domain)
+        anchor = measure_variant(seconds, "rclpy", domain)
+    if not request.held:
+        print(f"pingpong: {request.error}: measured with the system's idle states", file=sys.stderr)
     return {"dds_roundtrip_rtf": lean["rtf"], "dds_roundtrips_per_s": lean["roundtrips_per_s"],
+            "cpu_wake_latency_held": request.held,
             "dds_roundtrip_lost": lean["lost"], "dds_roundtrip_rtf_rclpy_executor": anchor["rtf"]}
 
 

@@ -11,7 +11,9 @@ real time at 500 Hz (latency from the IMU sample's stamp, i.e. its place on the
 wall clock, to the command's arrival at the simulator; share later than 2 ms;
 CPU per node); `compare montecarlo --draws 1000` wall time; and how often this
 machine itself stalls a busy loop (``vm_stalls_*``), the floor under any
-latency tail.
+latency tail. The ROS figures run with idle CPUs held to wake at once (PM QoS,
+``cpu_wake_latency_us``, the nodes' default; ``cpu_wake_latency_held`` says
+whether this machine let them).
 """
 from __future__ import annotations
 
@@ -67,6 +69,7 @@ def measure(quick: bool) -> dict:
     lat = rt.get("latency", {})
     r.update(latency_median_ms=lat.get("latency_median_ms"), latency_p99_ms=lat.get("latency_p99_ms"),
              latency_max_ms=lat.get("latency_max_ms"), late_command_share=lat.get("late_command_share"),
+             latency_missing=lat.get("latency_missing"), latency_samples=lat.get("latency_samples"),
              latency_from_publish_median_ms=lat.get("latency_from_publish_median_ms"),
              latency_from_publish_p99_ms=lat.get("latency_from_publish_p99_ms"),
              realtime_cpu_share={k: v / rt["wall_s"] for k, v in rt.get("cpu_s", {}).items()},

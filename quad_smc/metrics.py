@@ -9,6 +9,8 @@ when no roll or pitch exceeded ``max_angle_deg`` and nothing became non-finite.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 KEYS = ("roll", "pitch", "yaw", "alt")
@@ -76,13 +78,14 @@ class LatencyHistogram:
     """Latencies in fixed bins (``resolution`` wide, up to ``limit``): O(1) to record, O(bins) to summarise.
 
     A loop that records one latency per sample cannot afford a sorted list: the summary (median,
-    p99, max, share above ``late_after``) would cost more every time the run grows.
+    p99, max, share above ``late_after``) would cost more every time the run grows. A sample that was
+    never answered is recorded with :meth:`record_missing`: late, and beyond every quantile (infinite).
     """
 
     def __init__(self, resolution: float = 1e-5, limit: float = 0.1, late_after: float = 0.002):
-        self.resolution, self.late_after = resolution, late_after
+        self.resolution, self.late_after, self.limit = resolution, late_after, limit
         self.counts = np.zeros(int(round(limit / resolution)) + 1, dtype=np.int64)  # last bin: beyond limit
-        self.n = self.late = 0
+        self.n = self.late = self.missing = 0
         self.max = 0.0
 
     def record(self, seconds: float) -> None:
@@ -93,14 +96,24 @@ class LatencyHistogram:
         if seconds > self.max:
             self.max = seconds
 
+    def record_missing(self) -> None:
+        self.counts[-1] += 1
+        self.n += 1
+        self.late += 1
+        self.missing += 1
+
     def quantile(self, q: float) -> float:
-        """Upper edge of the bin holding the ``q`` quantile [s] (the limit's bin: the largest seen)."""
+        """Upper edge of the bin holding the ``q`` quantile [s] (the limit's bin: the largest seen, or
+        infinite when answers are missing)."""
         if self.n == 0:
             return float("nan")
         i = int(np.searchsorted(np.cumsum(self.counts), q * self.n))
-        return self.max if i == self.counts.size - 1 else min((i + 1) * self.resolution, self.max)
+        if i == self.counts.size - 1:
+            return math.inf if self.missing else self.max
+        return min((i + 1) * self.resolution, self.max)
 
     def summary(self) -> dict[str, float]:
-        """Median, p99 and max [ms], the share later than ``late_after``, and the count."""
+        """Median, p99 and max [ms] of the answers, the share later than ``late_after`` or missing, the counts."""
         return {"median_ms": self.quantile(0.5) * 1e3, "p99_ms": self.quantile(0.99) * 1e3,
-                "max_ms": self.max * 1e3, "late_share": self.late / max(self.n, 1), "samples": self.n}
+                "max_ms": self.max * 1e3, "late_share": self.late / max(self.n, 1), "samples": self.n,
+                "missing": self.missing}

@@ -95,3 +95,49 @@ def test_latency_histogram_summary():
     assert s["samples"] == 101 and s["median_ms"] == pytest.approx(0.31, abs=0.011)
     assert s["p99_ms"] == pytest.approx(5.0, abs=0.011)     # the 100th of 101 values
     assert s["max_ms"] == pytest.approx(250.0) and s["late_share"] == pytest.approx(2 / 101)
+
+
+def test_qos_events_are_served(pair):
+    """An incompatible-QoS event (a reliable reader, a best-effort writer) reaches its callback."""
+    from rclpy.event_handler import SubscriptionEventCallbacks
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    served, other, lean, plain = pair
+    events = []
+    served.create_subscription(String, "qos", lambda m: None, QoSProfile(depth=1),
+                               event_callbacks=SubscriptionEventCallbacks(incompatible_qos=events.append))
+    other.create_publisher(String, "qos", QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+    assert spin_both(lean, plain, lambda: bool(events))
+    assert events[0].total_count >= 1
+
+
+def test_latency_histogram_counts_missing_answers_as_late():
+    h = LatencyHistogram(resolution=1e-5, limit=0.1, late_after=0.002)
+    for _ in range(98):
+        h.record(0.0003)
+    h.record_missing()
+    h.record_missing()
+    s = h.summary()
+    assert s["samples"] == 100 and s["missing"] == 2 and s["late_share"] == pytest.approx(0.02)
+    assert s["median_ms"] == pytest.approx(0.31, abs=0.011) and s["p99_ms"] == float("inf")
+    assert s["max_ms"] == pytest.approx(0.3)         # of the answers that came
+
+
+def test_lazy_subscriptions_are_not_waited_on_and_are_taken_first(pair):
+    served, other, lean_unused, plain = pair
+    lean = LeanExecutor(served, lazy_topics=("/lazy",))
+    got = []
+    served.create_subscription(String, "lazy", lambda m: got.append("lazy" + m.data), 10)
+    served.create_subscription(String, "eager", lambda m: got.append("eager" + m.data), 10)
+    pubs = [other.create_publisher(String, t, 10) for t in ("lazy", "eager")]
+    assert spin_both(lean, plain, lambda: all(p.get_subscription_count() for p in pubs)
+                     and served.count_publishers("/lazy") and served.count_publishers("/eager"))
+    spin_both(lean, plain, lambda: False, 0.3)
+    lean._refresh()
+    assert [s.topic_name for s in lean.subs] == ["/eager"] and len(lean.lazy) == 1
+    pubs[0].publish(String(data="1"))
+    pubs[0].publish(String(data="2"))
+    time.sleep(0.2)
+    pubs[1].publish(String(data="3"))
+    assert spin_both(lean, plain, lambda: "eager3" in got)
+    assert got == ["lazy1", "lazy2", "eager3"]           # the lazy ones drained first
+    lean.shutdown()

@@ -28,7 +28,8 @@ from ..controller import FlightController
 from ..gains import GAIN_SCHEMA, load_gains
 from ..identification import asymmetry_from_integrals, load_rotor_model
 from ..safety import SAFETY_SCHEMA, Supervisor, imu_sample_valid, range_sample_valid
-from .common import COMMAND_QOS, ROTOR_NAMES, SENSOR_QOS, SchemaParameters, descriptor, publish_status, run_node
+from .common import (COMMAND_QOS, CPU_WAKE_LATENCY, ROTOR_NAMES, SENSOR_QOS, SchemaParameters, descriptor,
+                     hold_cpu_latency, publish_status, run_node)
 from .executor import LeanExecutor
 from .simulator import stamp_ns
 from .wire import JointStateWire, decode_imu, decode_pose_stamped
@@ -44,11 +45,12 @@ NODE_SCHEMA = (
     Param("imu_poll", "float", 0.0003, "busy-take the subscriptions from this long before the next IMU sample is "
           "expected (one IMU period after the last) instead of sleeping to it, a sleeping (virtual) CPU waking "
           "late; 0 = always sleep [s, wall]", low=0.0, high=0.002),
+    CPU_WAKE_LATENCY,
 )
 NODE_SCHEMA = NODE_SCHEMA + SAFETY_SCHEMA
 SCHEMA = (VEHICLE,) + GAIN_SCHEMA + NODE_SCHEMA
 STRUCTURAL = ("vehicle", "model_file", "imu_rate", "filter.enabled", "filter.order", "filter.cutoff_ratio",
-              "altitude_observer_bandwidth", "diagnostics_period", "imu_poll")
+              "altitude_observer_bandwidth", "diagnostics_period", "imu_poll", "cpu_wake_latency_us")
 
 TOPICS = """topics (relative to the node's namespace, default /quad):
   subscribes imu/data            sensor_msgs/Imu        SensorDataQoS
@@ -101,8 +103,13 @@ class AttitudeController(Node):
         self.create_service(Trigger, "emergency_stop", self._on_estop)
         self.create_timer(p["diagnostics_period"], self._publish_diagnostics)
         self.create_timer(0.01, self._watch_sensors)      # node clock: simulated time under use_sim_time
+        self.cpu_latency = hold_cpu_latency(self, p["cpu_wake_latency_us"])
         self.get_logger().info(f"controller '{p['controller']}' for vehicle '{self.vehicle.name}', "
                                f"rotor model {'from ' + p['model_file'] if self.model else 'nominal'}; disarmed")
+
+    def destroy_node(self):
+        self.cpu_latency.close()
+        super().destroy_node()
 
     def _warm_up(self) -> None:
         """Run the control path once at start-up, so the first real sample does not pay for first calls."""

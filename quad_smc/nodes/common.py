@@ -24,6 +24,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 from quad_sim.config import ConfigError, Param, check_yaml
 
+from ..realtime import CpuLatencyRequest
+
 SENSOR_QOS = qos_profile_sensor_data                      # best effort: also takes best-effort drivers
 # Best effort as SensorDataQoS, with room for a burst: in lockstep the simulator does not wait for the
 # tracker, whose odometry comes several times faster than real time and must not overflow a queue of 5.
@@ -31,6 +33,10 @@ SENSOR_BURST_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFO
 COMMAND_QOS = QoSProfile(depth=1)                          # reliable, latest only
 CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)  # what rclpy's TimeSource expects
 ROTOR_NAMES = ("rotor_1", "rotor_2", "rotor_3", "rotor_4")
+CPU_WAKE_LATENCY = Param(
+    "cpu_wake_latency_us", "int", 0, "bound on how long an idle CPU takes to wake, held while the node runs "
+    "(PM QoS, /dev/cpu_dma_latency, as cyclictest does; system-wide; needs write access to it): 0 = idle CPUs "
+    "poll, the lowest latency and the most power; -1 = leave the system's setting [us]", low=-1, high=1_000_000)
 
 _TYPES = {"float": ParameterType.PARAMETER_DOUBLE, "int": ParameterType.PARAMETER_INTEGER,
           "bool": ParameterType.PARAMETER_BOOL, "str": ParameterType.PARAMETER_STRING,
@@ -122,6 +128,18 @@ class SchemaParameters:
         return SetParametersResult(successful=True)
 
 
+def hold_cpu_latency(node: Node, microseconds: int) -> CpuLatencyRequest:
+    """Place the ``cpu_wake_latency_us`` request for the node's lifetime (closed with the process), and say so."""
+    request = CpuLatencyRequest(microseconds)
+    if request.open():
+        node.get_logger().info(f"idle CPUs held to wake within {microseconds} us (/dev/cpu_dma_latency; "
+                               f"parameter cpu_wake_latency_us, -1 to leave alone)")
+    elif microseconds >= 0:
+        node.get_logger().info(f"{request.error}: idle CPUs may wake late (parameter cpu_wake_latency_us, "
+                               f"docs/hardware.md)")
+    return request
+
+
 def publish_status(node: Node, publisher, level: int, message: str, values: dict, hardware_id: str = "",
                    stamp=None) -> None:
     """One DiagnosticStatus named after the node, in a DiagnosticArray stamped now (or ``stamp``)."""
@@ -145,10 +163,10 @@ def print_help(name: str, description: str, schema: Iterable[Param], topics: str
     print("\nFull contract: docs/interfaces.md")
 
 
-def spin_lean(node: Node) -> None:
+def spin_lean(node: Node, lazy_topics: tuple[str, ...] = ()) -> None:
     """Spin ``node`` on the :class:`~quad_smc.nodes.executor.LeanExecutor` until shutdown."""
     from .executor import LeanExecutor
-    executor = LeanExecutor(node)
+    executor = LeanExecutor(node, lazy_topics)
     try:
         executor.spin()
     finally:

@@ -7,17 +7,27 @@ a control node's CPU. This executor gathers the node's entities once (again
 when their number changes), keeps its ``rcl`` wait sets, and calls callbacks
 directly.
 
-Two wait sets: the *hot* one (subscriptions, timers, clients, guard
-conditions) is what ``spin_once`` blocks on; the *slow* one (services, and
-waitables such as the QoS event handlers) is polled without blocking once per
-``SLOW_PERIOD_S`` of wall time. The middleware's wait costs time per entity
-it watches, and a node has six parameter services besides its own, so keeping
-them out of the per-message wait is most of the saving; a service request
-waits at most ``SLOW_PERIOD_S`` longer. ROS-time timers work under
-``use_sim_time`` (rcl wakes the wait on a ``/clock`` jump). Callbacks must be
-plain functions (no coroutines); one node per executor.
+``spin_once`` blocks on one wait set: subscriptions, timers, clients, guard
+conditions. The middleware's wait costs time per entity it watches, and even
+with nothing to wait for it puts the thread to sleep for a moment (a wait of 0
+costs ~30 us here, ~100 us with the default timer slack). So the rest is
+polled: services are taken directly (no wait) once per ``SLOW_PERIOD_S`` of
+wall time, so a request waits at most that much longer; waitables (the QoS
+event handlers: incompatible-QoS warnings) go through a wait of 0 once per
+``EVENTS_PERIOD_S``. A node has six parameter services besides its own and an
+event handler per publisher and subscription: on the per-message wait they
+had cost a ping-pong 25 %, in a wait of 0 every 10 ms about 1 ms each time,
+cold, under load. ROS-time timers work under ``use_sim_time`` (rcl wakes the
+wait on a ``/clock`` jump). Callbacks must be plain functions (no
+coroutines); one node per executor.
 
-    executor = LeanExecutor(node)
+``lazy_topics`` names subscriptions that are not waited on but drained,
+before anything else, whenever the executor wakes (a message, a timer, or the
+service period): the position tracker takes ``/clock`` so, as its node clock
+only needs to be current when odometry comes; woken for each ``/clock`` at 500
+Hz of simulated time it had cost the lockstep stack 15 % of its speed.
+
+    executor = LeanExecutor(node)      # LeanExecutor(node, lazy_topics=("/clock",))
     executor.spin()                    # until the context shuts down
     executor.spin_once(timeout_sec)    # wait once, run everything ready
 """
@@ -33,7 +43,8 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerGuardCondition
 from rclpy.subscription import Subscription
 
-SLOW_PERIOD_S = 0.01       # services and QoS events are served at least this often [s, wall]
+SLOW_PERIOD_S = 0.01       # services are served at least this often [s, wall]
+EVENTS_PERIOD_S = 0.5      # waitables (QoS events) at least this often [s, wall]
 
 
 def _finish(coroutine) -> None:
@@ -59,11 +70,12 @@ def _take(subscription, plain: bool) -> bool:
 
 
 class LeanExecutor:
-    def __init__(self, node: Node):
+    def __init__(self, node: Node, lazy_topics: tuple[str, ...] = ()):
         self.node = node
+        self.lazy_topics = tuple(lazy_topics)
         self.context = node.context
         self._sigint = SignalHandlerGuardCondition(self.context)
-        self._next_slow = 0.0
+        self._next_slow = self._next_events = 0.0
         self._refresh()
 
     def _counts(self) -> tuple:
@@ -73,20 +85,24 @@ class LeanExecutor:
 
     def _refresh(self) -> None:
         n = self.node
-        self.subs, self.timers, self.services = list(n.subscriptions), list(n.timers), list(n.services)
+        subs = list(n.subscriptions)
+        self.subs = [s for s in subs if s.topic_name not in self.lazy_topics]
+        self.lazy = [(s, s._callback_type is Subscription.CallbackType.MessageOnly) for s in subs
+                     if s.topic_name in self.lazy_topics]
+        self.timers, self.services = list(n.timers), list(n.services)
         self.clients, self.guards, self.waitables = list(n.clients), list(n.guards), list(n.waitables)
         self._key = self._counts()
         self._plain = [s._callback_type is Subscription.CallbackType.MessageOnly for s in self.subs]
         ctx = self.context.handle
         self.hot = _rclpy.WaitSet(len(self.subs), len(self.guards) + 1, len(self.timers), len(self.clients), 0, 0,
                                   ctx)
-        sizes = [0, 0, 0, 0, len(self.services), 0]          # subs, guards, timers, clients, services, events
+        sizes = [0, 0, 0, 0, 0, 0]          # subs, guards, timers, clients, services, events
         for w in self.waitables:
             c = w.get_num_entities()
             for i, k in enumerate((c.num_subscriptions, c.num_guard_conditions, c.num_timers, c.num_clients,
                                    c.num_services, c.num_events)):
                 sizes[i] += k
-        self.slow = _rclpy.WaitSet(*sizes, ctx)
+        self.events = _rclpy.WaitSet(*sizes, ctx) if self.waitables else None
 
     def spin(self) -> None:
         while self.context.ok():
@@ -119,6 +135,9 @@ class LeanExecutor:
         ws.wait(int(timeout_sec * 1e9))
         if not self.context.ok():
             raise ExternalShutdownException()
+        for sub, plain in self.lazy:
+            while _take(sub, plain):
+                pass
         self._run_timers(ws)
         self._run_subscriptions(ws)
         self._run_clients(ws)
@@ -135,8 +154,10 @@ class LeanExecutor:
         between rounds, is cheaper than a wait that puts the thread to sleep and has the middleware
         wake it. Timers and services wait meanwhile, so keep the window short. True if ``until()``.
         """
-        subs = [(s, s._callback_type is Subscription.CallbackType.MessageOnly)
-                for s in (self.subs if subscriptions is None else subscriptions)]
+        if subscriptions is None:      # the lazy ones first, as in spin_once
+            subs = self.lazy + list(zip(self.subs, self._plain))
+        else:
+            subs = [(s, s._callback_type is Subscription.CallbackType.MessageOnly) for s in subscriptions]
         while not until():
             for s, plain in subs:
                 _take(s, plain)
@@ -177,37 +198,40 @@ class LeanExecutor:
                         future.set_result(response)
 
     def _serve_slow(self) -> None:
-        """Services and waitables, polled without blocking; new entities picked up."""
+        """Services taken directly, new entities picked up; waitables less often, through a wait of 0."""
         if self._counts() != self._key:
             self._refresh()
-        if not (self.services or self.waitables):
-            return
-        ws = self.slow
-        ws.clear_entities()
         try:
             for s in self.services:
-                ws.add_service(s.handle)
+                request, header = s.handle.service_take_request(s.srv_type.Request)
+                if header is not None:
+                    s.send_response(s.callback(request, s.srv_type.Response()), header)
+        except InvalidHandle:          # a service destroyed meanwhile
+            self._refresh()
+            return
+        now = time.monotonic()
+        if self.events is None or now < self._next_events:
+            return
+        self._next_events = now + EVENTS_PERIOD_S
+        ws = self.events
+        ws.clear_entities()
+        try:
             for w in self.waitables:
                 w.add_to_wait_set(ws)
         except InvalidHandle:
             self._refresh()
             return
         ws.wait(0)
-        ready = ws.get_ready_entities("service")
-        for s in self.services:
-            if s.handle.pointer in ready:
-                request, header = s.handle.service_take_request(s.srv_type.Request)
-                if header is not None:
-                    s.send_response(s.callback(request, s.srv_type.Response()), header)
         for w in self.waitables:
             if w.is_ready(ws):
                 _finish(w.execute(w.take_data()))
 
     def shutdown(self) -> None:
         """Release the wait sets and the signal guard, before the node's entities go."""
-        for ws in (self.hot, self.slow):
-            ws.clear_entities()
-            ws.destroy_when_not_in_use()
+        for ws in (self.hot, self.events):
+            if ws is not None:
+                ws.clear_entities()
+                ws.destroy_when_not_in_use()
         if self._sigint is not None:
             self._sigint.destroy()
             self._sigint = None

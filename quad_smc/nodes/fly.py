@@ -89,6 +89,8 @@ def node_commands(args, folder: Path, namespace: str) -> dict[str, list[str]]:
     if args.model:
         ctl["model_file"] = str(Path(args.model).resolve())
     trk = {"mission": args.mission, "use_sim_time": not external}
+    for node, values in (("simulator", sim), ("attitude_controller", ctl), ("position_tracker", trk)):
+        values.update(args.overrides.get(node, {}))
     files = {
         "simulator": [cfg / "simulator.yaml", _write_params(folder, "simulator", "simulator", sim)],
         "attitude_controller": [Path(controller_file),
@@ -321,7 +323,33 @@ def print_summary(s: dict) -> None:
           f"node logs in {s['logs']}")
 
 
+def parse_overrides(items: list[str]) -> dict[str, dict]:
+    """``NODE:NAME=VALUE`` items (VALUE read as YAML) as {node: {name: value}}; the node validates the value."""
+    out: dict[str, dict] = {}
+    if not items:
+        return out
+    from .attitude_controller import SCHEMA as CONTROLLER_SCHEMA
+    from .position_tracker import SCHEMA as TRACKER_SCHEMA
+    from .simulator import SCHEMA as SIMULATOR_SCHEMA
+    floats = {node: {p.name for p in schema if p.kind == "float"} for node, schema in
+              zip(NODES, (SIMULATOR_SCHEMA, CONTROLLER_SCHEMA, TRACKER_SCHEMA))}
+    for item in items:
+        node, sep, rest = item.partition(":")
+        name, eq, value = rest.partition("=")
+        if not (sep and eq and name) or node not in NODES:
+            raise ConfigError(f"--param '{item}': expected NODE:NAME=VALUE with NODE one of {', '.join(NODES)}")
+        try:
+            value = yaml.safe_load(value)
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"--param '{item}': the value is not YAML ({exc.problem})") from None
+        if name in floats[node] and type(value) is int:
+            value = float(value)             # YAML reads 0 as an integer; the parameter is a double
+        out.setdefault(node, {})[name] = value
+    return out
+
+
 def fly(args) -> int:
+    args.overrides = parse_overrides(args.param)
     if args.duration is None:
         args.duration = 40.0 if args.mission == "waypoints" else 30.0
     if not 6.0 <= args.duration <= 3600.0:
@@ -370,4 +398,7 @@ def add_arguments(p) -> None:
                    help="sim: start the simulator; external: a driver started on its own (docs/hardware.md), "
                         "use_sim_time off")
     p.add_argument("--record", metavar="DIR", help="record the flight into this rosbag2 folder (MCAP)")
+    p.add_argument("--param", action="append", default=[], metavar="NODE:NAME=VALUE",
+                   help="override one node parameter (VALUE as YAML), e.g. simulator:command_poll=0.001; "
+                        "repeatable; applied after the parameter files")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object, nothing else")

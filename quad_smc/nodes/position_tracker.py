@@ -21,7 +21,7 @@ from quad_sim.config import ConfigError, Param
 from quad_sim.rotation import euler_to_quat, quat_to_euler, quat_to_matrix
 
 from ..tracker import TRACKER_SCHEMA, PositionTracker, check_waypoints
-from .common import SENSOR_BURST_QOS, SchemaParameters, publish_status, run_node
+from .common import SENSOR_BURST_QOS, SchemaParameters, publish_status, run_node, spin_lean
 from .wire import PoseStampedWire, decode_odometry
 
 SCHEMA = TRACKER_SCHEMA + (
@@ -59,7 +59,16 @@ class PositionTrackerNode(Node):
         self.create_subscription(Odometry, "odom", self._on_odom, SENSOR_BURST_QOS, raw=True)
         self.create_subscription(PoseStamped, "goal", self._on_goal, 10)
         self.create_timer(self.params["diagnostics_period"], self._publish_progress)
+        self._warm_up()
         self.get_logger().info(f"mission '{self.params['mission']}'; waiting for odometry")
+
+    def _warm_up(self) -> None:
+        """Load the compiled rotation kernels now: on the first odometry sample that took a second of CPU
+        in flight, beside a simulator and a controller that need it."""
+        q = np.array([[1.0, 0.0, 0.0, 0.0]])
+        tracker = PositionTracker(self.params.values, np.zeros(3), self.params["gravity"])
+        sp = tracker.update(0.0, np.zeros(3), quat_to_matrix(q)[0] @ np.zeros(3), float(quat_to_euler(q)[0, 2]))
+        euler_to_quat(sp[:3])
 
     def _retune(self, values: dict) -> None:
         if self.tracker is not None:
@@ -125,7 +134,8 @@ class PositionTrackerNode(Node):
 
 
 def main(args=None) -> int:
-    return run_node("position_tracker", PositionTrackerNode, (__doc__, SCHEMA, TOPICS), argv=args)
+    return run_node("position_tracker", PositionTrackerNode, (__doc__, SCHEMA, TOPICS),
+                    spin=lambda node: spin_lean(node, lazy_topics=("/clock",)), argv=args)
 
 
 if __name__ == "__main__":

@@ -36,7 +36,8 @@ from ..identification import load_rotor_model
 from ..metrics import LatencyHistogram
 from .executor import LeanExecutor
 from .wire import ImuWire, JointStateWire, OdometryWire, decode_joint_state
-from .common import CLOCK_QOS, ROTOR_NAMES, SENSOR_QOS, SchemaParameters, publish_status, run_node
+from .common import (CLOCK_QOS, CPU_WAKE_LATENCY, ROTOR_NAMES, SENSOR_QOS, SchemaParameters, hold_cpu_latency,
+                     publish_status, run_node)
 
 SCHEMA = (
     Param("mode", "str", "flight", "flight: the free vehicle; test_stand: held fixed, rotors swept one by one",
@@ -64,6 +65,7 @@ SCHEMA = (
           "steps; message stamps stay exact", low=1.0, high=10000.0),
     Param("wait_for_subscribers", "str[]", [], "topics (of this node's publishers, e.g. imu/data, odom) that "
           "must have a subscriber before simulated time starts; empty: start at once"),
+    CPU_WAKE_LATENCY,
     Param("faults", "str[]", [], "fault schedule, one 'KIND start=S [duration=D] key=value' per entry "
           "(docs/safety.md); more at run time on faults/inject"),
     Param("base_frame", "str", "base_link", "body frame id (REP-105)"),
@@ -131,9 +133,10 @@ class Simulator(Node):
         self.stats = {"imu_samples": 0, "answered": 0, "lockstep_timeouts": 0, "watchdog_stops": 0}
         # Wall time from each IMU sample to the arrival of the command answering it: from its stamp (the
         # time it was due: its publication in lockstep, its place on the wall clock in real time), and
-        # from its publication.
+        # from its publication. A sample with no answer within the histogram's limit counts as missing
+        # (late), once the controller has answered at all.
         self.latency, self.latency_from_publish = LatencyHistogram(), LatencyHistogram()
-        self._imu_sent_at = self._imu_due_at = 0.0
+        self._pending: dict[int, tuple[float, float]] = {}     # stamp -> (due, published), oldest first
         self._due_at: float | None = None           # wall time the next sample is due (real time only)
         self._watchdog_tripped = False
         self._build_messages()
@@ -150,10 +153,15 @@ class Simulator(Node):
                                                     SENSOR_QOS, raw=True)
         self.create_subscription(String, "faults/inject", self._on_fault, 10)
         self._warm_up()
+        self.cpu_latency = hold_cpu_latency(self, p["cpu_wake_latency_us"])
         pace = ("test stand, " if p["mode"] == "test_stand" else "") + (
             "lockstep" if p["lockstep"] and p["mode"] == "flight" else f"real time x{p['real_time_factor']:g}")
         self.get_logger().info(f"vehicle '{self.vehicle.name}' with rotor truth "
                                f"'{p['truth_file'] or p['rotor_set']}', {rate:g} Hz physics, {pace}")
+
+    def destroy_node(self):
+        self.cpu_latency.close()
+        super().destroy_node()
 
     def _warm_up(self) -> None:
         """Compile the sensor kernels now (a throw-away generator: the run's stream is untouched)."""
@@ -232,11 +240,12 @@ class Simulator(Node):
         self.command[0] = speeds
         self.last_command_ns = self.step * self.dt_ns
         self.last_command_stamp = sec * 1_000_000_000 + nanosec
-        if self.last_command_stamp == self._awaiting:
+        sample = self._pending.pop(self.last_command_stamp, None)
+        if sample is not None:
             self.stats["answered"] += 1
             now = time.monotonic()
-            self.latency.record(now - self._imu_due_at)
-            self.latency_from_publish.record(now - self._imu_sent_at)
+            self.latency.record(now - sample[0])
+            self.latency_from_publish.record(now - sample[1])
         if self.params["lockstep"] and self.last_command_stamp == self._awaiting and not self.in_lockstep:
             self.in_lockstep = True
             self.get_logger().info("controller answering: stepping in lockstep")
@@ -308,6 +317,18 @@ class Simulator(Node):
     def _pack_odom(self, sample, stamp_ns: int) -> bytes:
         return self.odom_wire.pack(*divmod(stamp_ns, 1_000_000_000), *sample)
 
+    def _expire_pending(self, now: float) -> None:
+        """Samples unanswered for longer than the latency histogram holds: missing (late)."""
+        limit = now - self.latency.limit
+        while self._pending:
+            stamp_key = next(iter(self._pending))
+            if self._pending[stamp_key][1] > limit:
+                return
+            del self._pending[stamp_key]
+            if self.stats["answered"]:       # before the first answer no controller listens yet
+                self.latency.record_missing()
+                self.latency_from_publish.record_missing()
+
     def _flush_delayed(self, t_ns: int) -> None:
         due = [d for d in self._delayed if d[0] <= t_ns]
         self._delayed = [d for d in self._delayed if d[0] > t_ns]
@@ -326,10 +347,15 @@ class Simulator(Node):
         return max(bursts) if bursts else 1.0
 
     def publish_due(self) -> bool:
-        """Publish the samples due at the current step and /clock; True when an IMU sample went out now.
+        """Publish the sonar and IMU samples due at the current step; True when an IMU sample went out now.
 
-        The IMU sample goes out as early as it can (in lockstep the controller's answer is the critical
-        path); odometry, motor speeds and /clock follow it. The samples are drawn in a fixed order
+        The IMU sample goes out as early as it can: the controller's answer to it is the critical path.
+        Odometry, motor speeds, /clock and diagnostics wait for :meth:`publish_after`. In real time
+        that comes once the answer is in (or the wait for it ended), so the tracker and the nodes'
+        clocks do not compete with the controller for the CPU meanwhile: on two cores that halved the
+        share of late commands. In lockstep it comes at once, in the controller's shadow, as the
+        simulator has nothing else to do until the answer (and a recorder then stamps each command
+        on a clock that already shows its sample's time). The samples are drawn in a fixed order
         (sonar, odometry, IMU), the order of the offline simulation, so one seed gives one run.
         """
         t_ns = self.step * self.dt_ns
@@ -354,21 +380,33 @@ class Simulator(Node):
             rates = rates + (burst - 1.0) * np.radians(c.gyro_noise_deg_s) * rng.standard_normal((1, 3))
             f = f + (burst - 1.0) * c.accel_noise * rng.standard_normal((1, 3))
         self._awaiting = self.stamp_offset_ns + t_ns
-        self._imu_sent_at = time.monotonic()
-        self._imu_due_at = self._imu_sent_at if self._due_at is None else min(self._due_at, self._imu_sent_at)
+        sent_at = time.monotonic()
         sent = self._emit("imu", t_ns, self.imu_pub, (q[0].tolist(), rates[0].tolist(), f[0].tolist()),
                           self._pack_imu, lambda s, v: (s[0], [v] * 3, [v] * 3))
+        if sent:    # callbacks run on this thread only: the answer cannot come before this line
+            self._expire_pending(sent_at)
+            self._pending[self._awaiting] = (sent_at if self._due_at is None else min(self._due_at, sent_at),
+                                             sent_at)
+        self._after = (t_ns, odom, x[0, ROTOR].tolist() if odom is not None else None)
+        self.stats["imu_samples"] += 1
+        return sent
+
+    _after = None
+
+    def publish_after(self) -> None:
+        """What :meth:`publish_due` left for after the answer: odometry, motor speeds, /clock, diagnostics."""
+        if self._after is None:
+            return
+        (t_ns, odom, speeds), self._after = self._after, None
         if odom is not None:
             self._emit("odom", t_ns, self.odom_pub, odom, self._pack_odom, lambda s, v: ([v] * 3,) + s[1:])
             self.motor_pub.publish(self.motor_wire.pack(*divmod(self.stamp_offset_ns + t_ns, 1_000_000_000),
-                                                        x[0, ROTOR].tolist()))
+                                                        speeds))
         if self.clock_pub is not None and self.step % self.clock_every == 0:
             stamp(self.stamp_offset_ns + t_ns, self.clock_msg.clock)
             self.clock_pub.publish(self.clock_msg)
-        self.stats["imu_samples"] += 1
         if t_ns % 1_000_000_000 == 0:
             self._publish_diagnostics(t_ns)
-        return sent
 
     def _publish_diagnostics(self, t_ns: int) -> None:
         values = {"mode": "lockstep" if self.in_lockstep else "real time", "sim_time_s": f"{t_ns / 1e9:.3f}",
@@ -378,7 +416,7 @@ class Simulator(Node):
             lat, pub = self.latency.summary(), self.latency_from_publish.summary()
             values.update(latency_median_ms=f"{lat['median_ms']:.4f}", latency_p99_ms=f"{lat['p99_ms']:.4f}",
                           latency_max_ms=f"{lat['max_ms']:.4f}", late_command_share=f"{lat['late_share']:.6f}",
-                          latency_samples=str(lat["samples"]),
+                          latency_samples=str(lat["samples"]), latency_missing=str(lat["missing"]),
                           latency_from_publish_median_ms=f"{pub['median_ms']:.4f}",
                           latency_from_publish_p99_ms=f"{pub['p99_ms']:.4f}")
         publish_status(self, self.diag_pub, DiagnosticStatus.OK, values["mode"], values, self.vehicle.name,
@@ -469,6 +507,8 @@ class Simulator(Node):
         while self.context.ok():
             t_ns = self.step * self.dt_ns
             sent = self.publish_due()
+            if p["lockstep"] and self.in_lockstep:
+                self.publish_after()          # while the controller computes
             if p["lockstep"] and self.in_lockstep and sent:
                 deadline = time.monotonic() + p["lockstep_timeout"]
                 self._poll_command(executor, time.monotonic() + p["command_poll"])
@@ -491,6 +531,7 @@ class Simulator(Node):
                 if sent:        # never past the next sample: behind schedule, catch up first
                     self._poll_command(executor, min(time.monotonic() + p["command_poll"],
                                                      target - p["real_time_spin"]))
+                self.publish_after()            # once answered: not competing with the controller
                 self._due_at = target           # the next sample's place on the wall clock
                 served, spin = False, p["real_time_spin"]
                 while self.context.ok() and (left := target - time.monotonic()) > spin:

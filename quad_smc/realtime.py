@@ -1,0 +1,62 @@
+"""Operating-system settings a real-time loop asks for: how fast an idle CPU wakes up.
+
+An idle CPU enters an idle state it takes time to leave: tens of microseconds
+on a laptop, and on a virtual machine (the haltpoll idle driver) a halted
+virtual CPU the host must reschedule, measured here at 0.3 ms of a 0.8 ms
+sensor-to-command round trip. Linux's PM QoS interface lets a process bound
+that exit latency while it keeps ``/dev/cpu_dma_latency`` open with the bound
+written to it, as ``cyclictest`` does; 0 makes idle CPUs poll. The request is
+system-wide and ends when the file is closed (the process exiting included).
+
+    with CpuLatencyRequest(0) as request:      # request.error says why it was not held
+        run_the_loop()
+"""
+from __future__ import annotations
+
+import os
+import struct
+
+PM_QOS_DEVICE = "/dev/cpu_dma_latency"
+
+
+class CpuLatencyRequest:
+    """Hold a PM QoS CPU wake-up latency bound of ``microseconds`` (negative: ask for nothing)."""
+
+    def __init__(self, microseconds: int, device: str = PM_QOS_DEVICE):
+        self.microseconds, self.device = int(microseconds), device
+        self._fd: int | None = None
+        self.error = ""
+
+    @property
+    def held(self) -> bool:
+        return self._fd is not None
+
+    def open(self) -> bool:
+        """Place the request; False (and ``error`` set) when this system or user may not."""
+        if self.microseconds < 0 or self._fd is not None:
+            return self._fd is not None
+        try:
+            fd = os.open(self.device, os.O_WRONLY)
+        except OSError as exc:
+            self.error = f"cannot open {self.device}: {exc.strerror}"
+            return False
+        try:
+            os.write(fd, struct.pack("i", self.microseconds))
+        except OSError as exc:
+            os.close(fd)
+            self.error = f"cannot write {self.device}: {exc.strerror}"
+            return False
+        self._fd = fd
+        return True
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+    def __enter__(self) -> "CpuLatencyRequest":
+        self.open()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
