@@ -129,12 +129,13 @@ def measure(seconds: float = 10.0) -> dict:
     from quad_smc.realtime import CpuLatencyRequest
     domain = int(os.environ.get("ROS_DOMAIN_ID", "77"))
     with CpuLatencyRequest(0) as request:
+        held = request.held
         lean = measure_variant(seconds, "lean", domain)
         anchor = measure_variant(seconds, "rclpy", domain)
-    if not request.held:
+    if not held:
         print(f"pingpong: {request.error}: measured with the system's idle states", file=sys.stderr)
     return {"dds_roundtrip_rtf": lean["rtf"], "dds_roundtrips_per_s": lean["roundtrips_per_s"],
-            "cpu_wake_latency_held": request.held,
+            "cpu_wake_latency_held": held,
             "dds_roundtrip_lost": lean["lost"], "dds_roundtrip_rtf_rclpy_executor": anchor["rtf"]}
 
 

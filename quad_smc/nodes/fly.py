@@ -27,6 +27,7 @@ from quad_sim.rotation import quat_to_euler, wrap_angle
 from ..metrics import error_summary
 
 NODES = ("simulator", "attitude_controller", "position_tracker")
+MONITOR_PERIOD_S = 0.01          # the monitor takes odometry and setpoints this often [s, wall]
 DIVERGED_TILT_DEG = 60.0
 
 
@@ -174,16 +175,30 @@ class Flight:
         context = rclpy.Context()
         rclpy.init(context=context, domain_id=self.domain)
         node = rclpy.create_node("flight_monitor", context=context)
-        executor = LeanExecutor(node)
+
+        # Odometry and setpoints are taken in batches (every MONITOR_PERIOD_S, everything queued) and
+        # applied in stamp order, a setpoint after the odometry sample it answers: the pairing no longer
+        # depends on arrival order, and the monitor, woken for each sample before, uses about a third
+        # less CPU beside the three nodes it measures (lockstep: ~1 s less per 30 s flight).
+        samples = []
 
         def on_odom(raw):
             sec, nanosec, p, q, _, _ = decode_odometry(raw)
-            log.on_odom(sec + nanosec * 1e-9, np.array(p), np.array(q))
+            samples.append((sec, nanosec, 0, p, q))
 
         def on_setpoint(raw):
-            _, _, p, q = decode_pose_stamped(raw)
-            e = quat_to_euler(np.array([q]))[0]
-            log.setpoint = np.array([e[0], e[1], e[2], p[2]])
+            sec, nanosec, p, q = decode_pose_stamped(raw)
+            samples.append((sec, nanosec, 1, p, q))
+
+        def apply_samples():
+            samples.sort(key=lambda s: s[:3])
+            for sec, nanosec, kind, p, q in samples:
+                if kind == 0:
+                    log.on_odom(sec + nanosec * 1e-9, np.array(p), np.array(q))
+                else:
+                    e = quat_to_euler(np.array([q]))[0]
+                    log.setpoint = np.array([e[0], e[1], e[2], p[2]])
+            samples.clear()
 
         def on_diag(m):
             for s in m.status:
@@ -199,22 +214,30 @@ class Flight:
                         if k.startswith("waypoint "):
                             log.waypoints[k[len("waypoint "):]] = dict(x.split("=") for x in v.split())
 
-        node.create_subscription(Odometry, f"{ns}/odom", on_odom, SENSOR_BURST_QOS, raw=True)  # every sample
-        node.create_subscription(PoseStamped, f"{ns}/setpoint", on_setpoint, 10, raw=True)
+        streams = [node.create_subscription(Odometry, f"{ns}/odom", on_odom, SENSOR_BURST_QOS, raw=True),
+                   node.create_subscription(PoseStamped, f"{ns}/setpoint", on_setpoint, SENSOR_BURST_QOS,
+                                            raw=True)]            # every sample of both, in bursts
         node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
         arm = node.create_client(SetBool, f"{ns}/arm")
+        executor = LeanExecutor(node, lazy_topics=tuple(s.topic_name for s in streams))
+
+        def watch(seconds: float) -> None:
+            """Wait up to ``seconds`` for diagnostics and service answers; then take the streams."""
+            executor.spin_once(timeout_sec=min(seconds, MONITOR_PERIOD_S))
+            apply_samples()
+
         failure, wall_start, sim_start = "", time.monotonic(), 0.0
         try:
             deadline = time.monotonic() + 60.0
             while not (arm.service_is_ready() and log.last_t > 0.0):   # controller up, simulator publishing
-                executor.spin_once(timeout_sec=0.1)
+                watch(0.1)
                 failure = self.dead() or ("the controller's arm service or the odometry did not appear within 60 s"
                                           if time.monotonic() > deadline else "")
                 if failure:
                     raise RuntimeError(failure)
             future = arm.call_async(SetBool.Request(data=True))
             while not future.done():
-                executor.spin_once(timeout_sec=0.1)
+                watch(0.1)
                 if self.dead():
                     raise RuntimeError(self.dead())
             log.armed_at, sim_start, wall_start = log.last_t, log.last_t, time.monotonic()
@@ -223,7 +246,7 @@ class Flight:
                       f"for {args.duration:g} s of simulated time", file=sys.stderr)
             wall_limit = time.monotonic() + args.duration / 0.2 + 30.0
             while log.last_t < log.armed_at + args.duration:
-                executor.spin_once(timeout_sec=0.1)
+                watch(0.1)
                 failure = self.dead() or log.diverged or (f"emergency stop: {log.estop}" if log.estop else "")
                 if not failure and time.monotonic() > wall_limit:
                     failure = "the flight ran slower than 0.2x real time; stopped"
@@ -232,7 +255,7 @@ class Flight:
             # A last spin for the diagnostics that report the final arrivals.
             end = time.monotonic() + 0.3
             while time.monotonic() < end:
-                executor.spin_once(timeout_sec=0.05)
+                watch(0.05)
         except RuntimeError as exc:
             failure = str(exc)
         finally:
