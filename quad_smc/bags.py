@@ -8,6 +8,7 @@ steady-state figures as ``quad-smc fly``: errors are setpoint - odometry after
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -158,7 +159,8 @@ def read_flight(path: str | Path, namespace: str = "/quad") -> FlightData:
     return data
 
 
-def analyze(data: FlightData, steady_from: float = 5.0) -> dict:
+def analyze(data: FlightData, steady_from: float = 5.0, until: float | None = None) -> dict:
+    """Errors (setpoint - odometry) from ``steady_from`` to ``until`` s after arming (None: the bag's end)."""
     if not data.odom_t or not data.setpoint_t or not data.command_t:
         raise ConfigError("the bag lacks odom, setpoint or command/motor_speed messages: nothing to analyse")
     cmd_t, cmd = np.array(data.command_t), np.array(data.command)
@@ -168,7 +170,8 @@ def analyze(data: FlightData, steady_from: float = 5.0) -> dict:
     sp_t, sp, sp_pos = np.array(data.setpoint_t), np.array(data.setpoint), np.array(data.setpoint_pos)
     # The setpoint in force at each odometry sample: the latest one not newer than it.
     idx = np.searchsorted(sp_t, t, side="right") - 1
-    ok = (idx >= 0) & (t >= armed_at + steady_from)
+    end = math.inf if until is None else armed_at + until
+    ok = (idx >= 0) & (t >= armed_at + steady_from) & (t <= end)
     if not ok.any():
         raise ConfigError(f"the bag ends before the steady window ({steady_from:g} s after arming)")
     err = sp[idx[ok]] - np.column_stack([euler[ok], pos[ok, 2]])
@@ -176,7 +179,7 @@ def analyze(data: FlightData, steady_from: float = 5.0) -> dict:
     out = error_summary(err.mean(axis=0), np.sqrt((err ** 2).mean(axis=0)))
     track = np.linalg.norm(pos[ok, :2] - sp_pos[idx[ok], :2], axis=1)
     out["path_error_rms_m"] = float(np.sqrt((track ** 2).mean()))
-    steady_cmd = cmd[cmd_t >= armed_at + steady_from]
+    steady_cmd = cmd[(cmd_t >= armed_at + steady_from) & (cmd_t <= end)]
     out["chattering"] = float(np.abs(np.diff(steady_cmd, axis=0)).mean()) if len(steady_cmd) > 1 else 0.0
     lat = np.array(data.command_latency) * 1e3
     out["latency_median_ms"], out["latency_p99_ms"] = float(np.median(lat)), float(np.percentile(lat, 99))

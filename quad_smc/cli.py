@@ -116,7 +116,10 @@ def build_parser() -> argparse.ArgumentParser:
     ana.add_argument("--plot", type=Path, metavar="DIR", help="write the paper-style plots")
     ana.add_argument("--json", action="store_true", help="print one JSON object, nothing else")
     ana.add_argument("--namespace", default="/quad")
-    ana.add_argument("--steady-from", type=float, default=5.0)
+    ana.add_argument("--steady-from", type=float, default=5.0, help="the window starts this long after arming [s]")
+    ana.add_argument("--until", type=float, default=None,
+                     help="the window ends this long after arming [s] (default: the end of the bag); "
+                          "`fly --duration` for the span its summary covers")
     ana.set_defaults(func=cmd_analyze)
 
     chk = sub.add_parser("check-driver", help="check a live driver against the hardware contract (docs/hardware.md)",
@@ -264,7 +267,9 @@ def cmd_analyze(args) -> int:
     labels = [str(b) for b in args.bags] if len(set(map(str, args.bags))) == len(args.bags) else \
         [f"{i + 1}: {b}" for i, b in enumerate(args.bags)]
     flights = {label: bags.read_flight(b, args.namespace) for label, b in zip(labels, args.bags)}
-    results = {name: bags.analyze(d, args.steady_from) for name, d in flights.items()}
+    if args.until is not None and args.until <= args.steady_from:
+        raise ConfigError(f"--until: expected more than --steady-from ({args.steady_from:g} s), got {args.until:g}")
+    results = {name: bags.analyze(d, args.steady_from, args.until) for name, d in flights.items()}
     plots = [str(p) for p in bags.plot_flights(flights, args.plot)] if args.plot else []
     if args.json:
         if len(results) == 1:

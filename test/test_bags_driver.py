@@ -55,14 +55,17 @@ def test_recorded_bag_opens_with_rosbags_alone_and_counts_match_the_documented_r
 
 def test_analyze_agrees_with_the_fly_summary(recorded, tmp_path):
     summary, bag = recorded
-    out = cli("analyze", bag, "--json", "--plot", tmp_path)
+    out = cli("analyze", bag, "--json", "--plot", tmp_path, "--until", summary["duration_s"])  # the same span
     assert out.returncode == 0, out.stderr
     a = json.loads(out.stdout)
+    assert a["armed_at_s"] == pytest.approx(summary["armed_at_s"], abs=0.1)     # arming seen alike
     assert a["roll_mean_deg"] == pytest.approx(summary["roll_mean_deg"], abs=0.05)
     assert a["pitch_mean_deg"] == pytest.approx(summary["pitch_mean_deg"], abs=0.05)
     assert [w["name"] for w in a["waypoints"]] == ["A", "B", "C", "D"]
     assert a["latency_median_ms"] >= 0 and a["chattering"] > 0 and a["path_error_rms_m"] < 0.3
     assert {Path(p).name for p in a["plots"]} == {"flight_attitude.png", "flight_path.png"}
+    bad = cli("analyze", bag, "--until", "3")
+    assert bad.returncode == 2 and "--until" in bad.stderr and "Traceback" not in bad.stderr
     both = cli("analyze", bag, bag, "--json")
     pair = json.loads(both.stdout)["bags"]
     assert both.returncode == 0 and len(pair) == 2 and pair[0]["roll_mean_deg"] == pair[1]["roll_mean_deg"]

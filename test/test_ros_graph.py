@@ -114,7 +114,9 @@ def test_each_command_answers_an_imu_sample_with_its_stamp(tmp_path):
                 {v.key: v.value for v in s.values} for s in m.status if s.name.endswith("simulator")), 10)
             standard_stack(g, trk={"mission": "hover"})
             assert p.call(SetBool, "/quad/arm", SetBool.Request(data=True)).success
-            assert p.spin_until(lambda: sim and float(sim[-1]["sim_time_s"]) >= 8.0, 120.0)
+            # Until 8 s of simulated time and 2 s of samples seen by the probe: its subscription may still
+            # be matched seconds of simulated time late when the machine is busy (a fresh clone compiling).
+            assert p.spin_until(lambda: sim and float(sim[-1]["sim_time_s"]) >= 8.0 and len(imu) > 1000, 120.0)
     # The simulator's own count: in lockstep every IMU sample got its answer, none timed out.
     first, last = next(d for d in sim if d["mode"] == "lockstep"), sim[-1]
     assert last["mode"] == "lockstep" and last["lockstep_timeouts"] == "0"

@@ -28,14 +28,17 @@ from ..metrics import error_summary
 
 NODES = ("simulator", "attitude_controller", "position_tracker")
 MONITOR_PERIOD_S = 0.01          # the monitor takes odometry and setpoints this often [s, wall]
+HOLD_SAMPLES = 50                # odometry samples it holds at most for their setpoints
 DIVERGED_TILT_DEG = 60.0
 
 
 @dataclass
 class FlightLog:
-    """What the monitor accumulates; errors are setpoint - odometry after ``steady_from`` s of armed flight."""
+    """What the monitor accumulates; errors are setpoint - odometry from ``steady_from`` s after arming to
+    ``until`` s after it (the flight's duration: not the samples that come while the flight is torn down)."""
 
     steady_from: float
+    until: float = float("inf")
     armed_at: float | None = None
     setpoint: np.ndarray | None = None
     n: int = 0
@@ -55,7 +58,8 @@ class FlightLog:
         euler = quat_to_euler(q[None])[0]
         if not np.isfinite(pos).all() or np.degrees(np.abs(euler[:2])).max() > DIVERGED_TILT_DEG:
             self.diverged = f"attitude or position diverged at t = {t:.2f} s"
-        if self.armed_at is None or self.setpoint is None or t < self.armed_at + self.steady_from:
+        if self.armed_at is None or self.setpoint is None or not \
+                self.armed_at + self.steady_from <= t <= self.armed_at + self.until:
             return
         err = self.setpoint - np.array([*euler, pos[2]])
         err[2] = wrap_angle(err[2])
@@ -120,7 +124,7 @@ class Flight:
         self.env = {**os.environ, "ROS_DOMAIN_ID": str(self.domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
         self.folder = Path(tempfile.mkdtemp(prefix="quad-smc-fly-"))
         self.procs: dict[str, subprocess.Popen] = {}
-        self.log = FlightLog(steady_from=args.steady_from)
+        self.log = FlightLog(steady_from=args.steady_from, until=args.duration)
 
     def start(self) -> None:
         for node, cmd in node_commands(self.args, self.folder, self.args.namespace).items():
@@ -177,28 +181,38 @@ class Flight:
         node = rclpy.create_node("flight_monitor", context=context)
 
         # Odometry and setpoints are taken in batches (every MONITOR_PERIOD_S, everything queued) and
-        # applied in stamp order, a setpoint after the odometry sample it answers: the pairing no longer
-        # depends on arrival order, and the monitor, woken for each sample before, uses about a third
-        # less CPU beside the three nodes it measures (lockstep: ~1 s less per 30 s flight).
-        samples = []
+        # paired as `quad-smc analyze` pairs them in a bag: each odometry sample with the latest setpoint
+        # stamped no later than it. A sample waits until a setpoint that new has come (the tracker
+        # answers each odometry sample with one of the same stamp), or, without a tracker answering,
+        # until HOLD_SAMPLES wait. Woken for each sample, this monitor had used a third more CPU beside
+        # the three nodes it measures.
+        pending, newest_setpoint = [], [-1]
 
         def on_odom(raw):
             sec, nanosec, p, q, _, _ = decode_odometry(raw)
-            samples.append((sec, nanosec, 0, p, q))
+            pending.append((sec * 1_000_000_000 + nanosec, 1, p, q))
 
         def on_setpoint(raw):
             sec, nanosec, p, q = decode_pose_stamped(raw)
-            samples.append((sec, nanosec, 1, p, q))
+            stamp_ns = sec * 1_000_000_000 + nanosec
+            newest_setpoint[0] = max(newest_setpoint[0], stamp_ns)
+            pending.append((stamp_ns, 0, p, q))          # before an odometry sample of the same stamp
 
         def apply_samples():
-            samples.sort(key=lambda s: s[:3])
-            for sec, nanosec, kind, p, q in samples:
-                if kind == 0:
-                    log.on_odom(sec + nanosec * 1e-9, np.array(p), np.array(q))
+            pending.sort(key=lambda s: s[:2])
+            waiting = sum(kind for _, kind, _, _ in pending)
+            done = 0
+            for stamp_ns, kind, p, q in pending:
+                if kind == 1:
+                    if stamp_ns > newest_setpoint[0] and waiting <= HOLD_SAMPLES:
+                        break                            # its setpoint may still be on its way
+                    log.on_odom(stamp_ns * 1e-9, np.array(p), np.array(q))
+                    waiting -= 1
                 else:
                     e = quat_to_euler(np.array([q]))[0]
                     log.setpoint = np.array([e[0], e[1], e[2], p[2]])
-            samples.clear()
+                done += 1
+            del pending[:done]
 
         def on_diag(m):
             for s in m.status:
@@ -287,7 +301,8 @@ class Flight:
         summary = {"ok": ok, "failure": failure or ("" if ok else "not every waypoint was reached"),
                    "vehicle": args.vehicle, "rotors": args.truth or args.rotors, "controller": args.controller,
                    "mission": args.mission, "duration_s": args.duration, "seed": args.seed,
-                   "waypoints": waypoints, **log.summary(), "rtf": rtf, "domain_id": self.domain,
+                   "waypoints": waypoints, **log.summary(), "armed_at_s": log.armed_at, "rtf": rtf,
+                   "domain_id": self.domain,
                    "logs": str(self.folder)}
         integ = {k[len("oc_integral_"):]: float(v) for k, v in log.controller_diag.items()
                  if k.startswith("oc_integral_")}

@@ -101,16 +101,16 @@ def _message_class(msgtype: str):
 
 
 def _spin(node: Recorder) -> None:
-    import rclpy
+    from .executor import LeanExecutor
+    executor = LeanExecutor(node)      # rclpy's executor fell behind a lockstep flight and lost samples
     try:
-        # rclpy's executor, not the lean one: the recorder adds subscriptions as topics appear, and
-        # once it ended with a segfault on SIGINT under the lean executor (cause not found yet).
-        rclpy.spin(node)
+        executor.spin()
     except WriteFailed as exc:
         node.get_logger().error(str(exc))
         node.close()
         sys.exit(1)
     finally:
+        executor.shutdown()
         node.close()
 
 
