@@ -107,6 +107,10 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--remap", nargs="+", default=[], metavar="FROM:=TO", help="rename topics")
     rep.add_argument("--start-offset", type=float, default=0.0, help="skip this much of the start [s]")
     rep.add_argument("--clock", action="store_true", help="publish /clock from bag timestamps if none recorded")
+    rep.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="S",
+                     help="wait up to S seconds for a subscriber on each topic (default: start at once)")
+    rep.add_argument("--delay", type=float, default=0.0, metavar="S",
+                     help="then wait S seconds more, so subscribers finish matching on their side (default 0)")
     rep.set_defaults(func=cmd_replay)
 
     ana = sub.add_parser("analyze", help="steady-state errors, waypoints, chattering and latency of recorded flights",
@@ -252,7 +256,8 @@ def cmd_replay(args) -> int:
         raise ConfigError(f"{args.bag}: no such bag")
     argv = ["player", "--ros-args", "-p", f"bag:={args.bag}", "-p", f"rate:={float(args.rate)}",
             "-p", f"loop:={str(args.loop).lower()}", "-p", f"start_offset:={float(args.start_offset)}",
-            "-p", f"clock:={str(args.clock).lower()}"]
+            "-p", f"clock:={str(args.clock).lower()}",
+            "-p", f"wait_for_subscribers:={float(args.wait_for_subscribers)}", "-p", f"delay:={float(args.delay)}"]
     if args.topics:
         argv += ["-p", "topics:=[" + ",".join(f"'{t}'" for t in args.topics) + "]"]
     if args.remap:

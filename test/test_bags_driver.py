@@ -87,8 +87,11 @@ def test_replay_publishes_the_same_messages_in_order_with_the_same_stamps(record
         p.node.create_subscription(Imu, "/replayed/imu", lambda m: got.append((m.header.stamp.sec,
                                                                                 m.header.stamp.nanosec)),
                                    QoSProfile(depth=20000, reliability=ReliabilityPolicy.RELIABLE))
+        # The player starts once it sees the probe, and a second later: the probe's side of the match may
+        # lag its own (it had, by 2.7 s, on a fresh clone).
         player = subprocess.Popen([sys.executable, "-m", "quad_smc.cli", "replay", str(bag), "--rate", "4",
-                                   "--topics", "/quad/imu/data", "--remap", "/quad/imu/data:=/replayed/imu"],
+                                   "--topics", "/quad/imu/data", "--remap", "/quad/imu/data:=/replayed/imu",
+                                   "--wait-for-subscribers", "30", "--delay", "1"],
                                   env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         try:
             assert p.spin_until(lambda: player.poll() is not None, 120.0)

@@ -31,6 +31,9 @@ SCHEMA = (
     Param("clock", "bool", False, "publish /clock from the bag timestamps when the bag has no /clock"),
     Param("wait_for_subscribers", "float", 0.0, "wait up to this long for a subscriber on each topic [s]",
           low=0.0, high=60.0),
+    Param("delay", "float", 0.0, "then wait this long before playing: a subscriber seen here may still be "
+          "matching this node on its side, and misses what comes before (as ros2 bag play --delay) [s]",
+          low=0.0, high=3600.0),
 )
 
 TOPICS = """publishes every recorded topic (or those in 'topics'), renamed by 'remap'."""
@@ -84,6 +87,7 @@ class Player(Node):
             deadline = time.monotonic() + p["wait_for_subscribers"]
             while time.monotonic() < deadline and any(pub.get_subscription_count() == 0 for pub in pubs.values()):
                 time.sleep(0.05)
+            time.sleep(p["delay"])
             start = reader.start_time + int(p["start_offset"] * 1e9)
             self.get_logger().info(f"playing {self.path}: {len(conns)} topics at x{p['rate']:g}")
             while self.context.ok():
