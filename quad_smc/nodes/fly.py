@@ -186,11 +186,13 @@ class Flight:
         # answers each odometry sample with one of the same stamp), or, without a tracker answering,
         # until HOLD_SAMPLES wait. Woken for each sample, this monitor had used a third more CPU beside
         # the three nodes it measures.
-        pending, newest_setpoint = [], [-1]
+        pending, newest_setpoint, newest_odom = [], [-1], [0]     # stamps [ns]
 
         def on_odom(raw):
             sec, nanosec, p, q, _, _ = decode_odometry(raw)
-            pending.append((sec * 1_000_000_000 + nanosec, 1, p, q))
+            stamp_ns = sec * 1_000_000_000 + nanosec
+            newest_odom[0] = max(newest_odom[0], stamp_ns)      # simulated time now, held samples or not
+            pending.append((stamp_ns, 1, p, q))
 
         def on_setpoint(raw):
             sec, nanosec, p, q = decode_pose_stamped(raw)
@@ -240,10 +242,13 @@ class Flight:
             executor.spin_once(timeout_sec=min(seconds, MONITOR_PERIOD_S))
             apply_samples()
 
+        def sim_now() -> float:
+            return newest_odom[0] * 1e-9
+
         failure, wall_start, sim_start = "", time.monotonic(), 0.0
         try:
             deadline = time.monotonic() + 60.0
-            while not (arm.service_is_ready() and log.last_t > 0.0):   # controller up, simulator publishing
+            while not (arm.service_is_ready() and sim_now() > 0.0):   # controller up, simulator publishing
                 watch(0.1)
                 failure = self.dead() or ("the controller's arm service or the odometry did not appear within 60 s"
                                           if time.monotonic() > deadline else "")
@@ -254,12 +259,13 @@ class Flight:
                 watch(0.1)
                 if self.dead():
                     raise RuntimeError(self.dead())
-            log.armed_at, sim_start, wall_start = log.last_t, log.last_t, time.monotonic()
+            log.armed_at = sim_start = sim_now()
+            wall_start = time.monotonic()
             if not args.json:
                 print(f"armed at t = {log.armed_at:.2f} s (domain {self.domain}); flying {args.mission} "
                       f"for {args.duration:g} s of simulated time", file=sys.stderr)
             wall_limit = time.monotonic() + args.duration / 0.2 + 30.0
-            while log.last_t < log.armed_at + args.duration:
+            while sim_now() < log.armed_at + args.duration:
                 watch(0.1)
                 failure = self.dead() or log.diverged or (f"emergency stop: {log.estop}" if log.estop else "")
                 if not failure and time.monotonic() > wall_limit:
@@ -278,7 +284,7 @@ class Flight:
             executor.shutdown()
             node.destroy_node()
             rclpy.try_shutdown(context=context)
-        summary = self._summary(failure, (log.last_t - sim_start) / max(wall, 1e-9))
+        summary = self._summary(failure, (newest_odom[0] * 1e-9 - sim_start) / max(wall, 1e-9))
         summary["cpu_s"] = cpu
         summary["wall_s"] = wall
         latency = {k: float(v) for k, v in log.simulator_diag.items() if k.startswith(("latency", "late"))}
