@@ -122,12 +122,19 @@ class Probe:
             self.executor.spin_once(timeout_sec=step)
         return condition()
 
-    def call(self, srv_type, name: str, request, timeout: float = 20.0):
+    def call(self, srv_type, name: str, request, timeout: float = 20.0, resend_after: float = 5.0):
+        """Call once the service is ready; ask again every ``resend_after`` s without an answer: a client
+        that sees the service may not be matched on the service's side yet, which then drops its
+        answer (rmw_fastrtps waits 100 ms for that match)."""
         client = self.node.create_client(srv_type, name)
         assert self.spin_until(client.service_is_ready, timeout), f"service {name} not available"
-        future = client.call_async(request)
-        assert self.spin_until(future.done, timeout), f"service {name} did not answer"
-        return future.result()
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            future = client.call_async(request)
+            if self.spin_until(future.done, min(resend_after, end - time.monotonic())):
+                return future.result()
+            client.remove_pending_request(future)
+        raise AssertionError(f"service {name} did not answer")
 
     def close(self) -> None:
         self.node.destroy_node()

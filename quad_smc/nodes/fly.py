@@ -29,6 +29,7 @@ from ..metrics import error_summary
 NODES = ("simulator", "attitude_controller", "position_tracker")
 MONITOR_PERIOD_S = 0.01          # the monitor takes odometry and setpoints this often [s, wall]
 HOLD_SAMPLES = 50                # odometry samples it holds at most for their setpoints
+ARM_RESEND_S = 5.0               # ask the controller to arm again after this long without an answer [s]
 DIVERGED_TILT_DEG = 60.0
 
 
@@ -254,11 +255,18 @@ class Flight:
                                           if time.monotonic() > deadline else "")
                 if failure:
                     raise RuntimeError(failure)
-            future = arm.call_async(SetBool.Request(data=True))
+            # Asked again without an answer: a client that sees the service may not be matched on the
+            # service's side yet, which then drops the answer (rmw_fastrtps waits 100 ms for that match).
+            future, asked = arm.call_async(SetBool.Request(data=True)), time.monotonic()
             while not future.done():
                 watch(0.1)
                 if self.dead():
                     raise RuntimeError(self.dead())
+                if time.monotonic() > deadline:
+                    raise RuntimeError("the controller's arm service did not answer within 60 s")
+                if time.monotonic() - asked > ARM_RESEND_S:
+                    arm.remove_pending_request(future)
+                    future, asked = arm.call_async(SetBool.Request(data=True)), time.monotonic()
             log.armed_at = sim_start = sim_now()
             wall_start = time.monotonic()
             if not args.json:
