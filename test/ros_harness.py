@@ -124,8 +124,8 @@ class Probe:
 
     def call(self, srv_type, name: str, request, timeout: float = 20.0, resend_after: float = 5.0):
         """Call once the service is ready; ask again every ``resend_after`` s without an answer: a client
-        that sees the service may not be matched on the service's side yet, which then drops its
-        answer (rmw_fastrtps waits 100 ms for that match)."""
+        that sees the service may not be matched on the service's side yet, and its answer is then lost
+        (seen under load, here and by others with rclcpp clients; asked again, the service answers)."""
         client = self.node.create_client(srv_type, name)
         assert self.spin_until(client.service_is_ready, timeout), f"service {name} not available"
         end = time.monotonic() + timeout

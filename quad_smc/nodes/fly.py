@@ -256,7 +256,8 @@ class Flight:
                 if failure:
                     raise RuntimeError(failure)
             # Asked again without an answer: a client that sees the service may not be matched on the
-            # service's side yet, which then drops the answer (rmw_fastrtps waits 100 ms for that match).
+            # service's side yet, and the answer is then lost (seen under load, here and by others with
+            # rclcpp clients; asked again, the service answers).
             future, asked = arm.call_async(SetBool.Request(data=True)), time.monotonic()
             while not future.done():
                 watch(0.1)
