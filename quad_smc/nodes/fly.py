@@ -293,7 +293,7 @@ class Flight:
             executor.shutdown()
             node.destroy_node()
             rclpy.try_shutdown(context=context)
-        summary = self._summary(failure, (newest_odom[0] * 1e-9 - sim_start) / max(wall, 1e-9))
+        summary = self._summary(failure, (sim_now() - sim_start) / max(wall, 1e-9))
         summary["cpu_s"] = cpu
         summary["wall_s"] = wall
         latency = {k: float(v) for k, v in log.simulator_diag.items() if k.startswith(("latency", "late"))}
