@@ -29,6 +29,8 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROTORS = ["rotor_1", "rotor_2", "rotor_3", "rotor_4"]
 POLL_S = 0.002
+SPIN_S = 0.0003          # as the simulator's real_time_spin
+PRIORITY = 50            # as the nodes' thread_priority
 
 
 def _node(name: str, variant: str):
@@ -43,7 +45,7 @@ def _node(name: str, variant: str):
     return rclpy, node, executor
 
 
-def echo(variant: str) -> None:
+def echo(variant: str, priority: bool = False) -> None:
     from rclpy.executors import ExternalShutdownException
     from sensor_msgs.msg import Imu, JointState
     rclpy, node, executor = _node("pong", variant)
@@ -62,6 +64,8 @@ def echo(variant: str) -> None:
             out.header.stamp = msg.header.stamp
             pub.publish(out)
     node.create_subscription(Imu, "ping", answer, 10, raw=variant == "lean")
+    if priority:
+        _real_time_priority()
     try:
         while rclpy.ok():
             executor.spin_once(1.0)
@@ -84,10 +88,7 @@ def drive(seconds: float, variant: str) -> dict:
     else:
         node.create_subscription(JointState, "pong", lambda m: state.__setitem__("last", m.header.stamp.nanosec), 1)
         msg = Imu()
-    deadline = time.monotonic() + 20
-    while not (node.count_subscribers("ping") and node.count_publishers("pong")) and time.monotonic() < deadline:
-        executor.spin_once(timeout_sec=0.05)
-    time.sleep(0.5)
+    _wait_for_peer(node, executor)
     i, lost, t0 = 0, 0, time.monotonic()
     while time.monotonic() - t0 < seconds:
         i += 1
@@ -107,17 +108,83 @@ def drive(seconds: float, variant: str) -> dict:
     return {"roundtrips_per_s": i / elapsed, "rtf": i / elapsed / 500.0, "lost": lost}
 
 
-def measure_variant(seconds: float, variant: str, domain: int) -> dict:
+def drive_real_time(seconds: float) -> dict:
+    """The real-time floor: an Imu every 2 ms on the wall clock, timed as the simulator times its samples.
+
+    Sleep to each sample's time (the last ``SPIN_S`` busy), send, busy-take the answer for up to
+    ``POLL_S``, then sleep on it until the next sample is near. Latency runs from the sample's time
+    to the answer's arrival; an answer that never comes counts as late.
+    """
+    from sensor_msgs.msg import Imu, JointState
+    from quad_smc.nodes.wire import ImuWire, decode_joint_state
+    rclpy, node, executor = _node("ping", "lean")
+    arrived: dict[int, float] = {}
+    pub = node.create_publisher(Imu, "ping", 10)
+    sub = node.create_subscription(JointState, "pong", lambda raw: arrived.setdefault(
+        decode_joint_state(raw)[1], time.monotonic()), 1, raw=True)
+    wire = ImuWire(Imu())
+    _wait_for_peer(node, executor)
+    _real_time_priority()
+    period, due, n = 0.002, time.monotonic() + 0.5, int(seconds / 0.002)
+    dues = []
+    for i in range(1, n + 1):
+        while (left := due - time.monotonic()) > SPIN_S:
+            executor.spin_once(timeout_sec=left - SPIN_S)
+        while time.monotonic() < due:
+            pass
+        pub.publish(wire.pack(0, i, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 9.81)))
+        dues.append(due)
+        due += period
+        executor.poll(lambda: i in arrived, min(time.monotonic() + POLL_S, due - SPIN_S), [sub])
+    end = time.monotonic() + 0.1
+    while time.monotonic() < end:
+        executor.spin_once(timeout_sec=end - time.monotonic())
+    rclpy.try_shutdown()
+    lat = sorted((arrived[i] - d) * 1e3 if i in arrived else float("inf") for i, d in enumerate(dues, 1))
+    return {"samples": n, "median_ms": lat[n // 2], "p99_ms": lat[int(0.99 * n)],
+            "late_share": sum(x > 2.0 for x in lat) / n, "missing": n - len(arrived)}
+
+
+def _wait_for_peer(node, executor) -> None:
+    deadline = time.monotonic() + 20
+    while not (node.count_subscribers("ping") and node.count_publishers("pong")) and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+    time.sleep(0.5)
+
+
+def _real_time_priority() -> None:
+    from quad_smc.realtime import set_fifo_priority
+    error = set_fifo_priority(PRIORITY)
+    if error:
+        print(f"pingpong: {error}", file=sys.stderr)
+
+
+def _run_pair(role: str, variant: str, seconds: float, domain: int, priority: bool) -> dict:
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    pong = subprocess.Popen([sys.executable, __file__, "--role", "echo", "--variant", variant], env=env)
+    extra = ["--priority"] if priority else []
+    pong = subprocess.Popen([sys.executable, __file__, "--role", "echo", "--variant", variant, *extra], env=env)
     try:
-        out = subprocess.run([sys.executable, __file__, "--role", "drive", "--variant", variant,
+        out = subprocess.run([sys.executable, __file__, "--role", role, "--variant", variant,
                               "--seconds", str(seconds)], env=env, capture_output=True, text=True,
                              timeout=seconds + 60)
         return json.loads(out.stdout.strip().splitlines()[-1])
     finally:
         pong.terminate()
         pong.wait(timeout=10)
+
+
+def measure_variant(seconds: float, variant: str, domain: int) -> dict:
+    return _run_pair("drive", variant, seconds, domain, priority=False)
+
+
+def measure_real_time(seconds: float = 30.0) -> dict:
+    """The real-time floor under the nodes' defaults: SCHED_FIFO both sides, idle CPUs held awake."""
+    from quad_smc.realtime import CpuLatencyRequest
+    domain = int(os.environ.get("ROS_DOMAIN_ID", "77"))
+    with CpuLatencyRequest(0):
+        r = _run_pair("realtime", "lean", seconds, domain, priority=True)
+    return {"floor_latency_median_ms": r["median_ms"], "floor_latency_p99_ms": r["p99_ms"],
+            "floor_late_command_share": r["late_share"], "floor_missing": r["missing"]}
 
 
 def measure(seconds: float = 10.0) -> dict:
@@ -141,23 +208,30 @@ def measure(seconds: float = 10.0) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--role", choices=("measure", "echo", "drive"), default="measure")
+    parser.add_argument("--role", choices=("measure", "echo", "drive", "realtime"), default="measure")
+    parser.add_argument("--priority", action="store_true", help="echo: at SCHED_FIFO, as the nodes run")
     parser.add_argument("--variant", choices=("lean", "rclpy"), default="lean")
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     sys.path.insert(0, os.path.dirname(HERE))
     if args.role == "echo":
-        return echo(args.variant)
+        return echo(args.variant, args.priority)
     if args.role == "drive":
         print(json.dumps(drive(args.seconds, args.variant)))
         return
+    if args.role == "realtime":
+        print(json.dumps(drive_real_time(args.seconds)))
+        return
     r = measure(args.seconds)
+    r.update(measure_real_time(args.seconds))
     print(json.dumps(r) if args.json else
           f"ping-pong, lean executor + CDR bytes (the stack's path): {r['dds_roundtrip_rtf']:.2f}x real time "
           f"at 500 Hz ({r['dds_roundtrips_per_s']:.0f} round trips/s, {r['dds_roundtrip_lost']} lost)\n"
           f"ping-pong, rclpy SingleThreadedExecutor + message objects: "
-          f"{r['dds_roundtrip_rtf_rclpy_executor']:.2f}x real time at 500 Hz")
+          f"{r['dds_roundtrip_rtf_rclpy_executor']:.2f}x real time at 500 Hz\n"
+          f"real-time floor at 500 Hz (SCHED_FIFO, no computation): median {r['floor_latency_median_ms']:.2f} ms, "
+          f"p99 {r['floor_latency_p99_ms']:.2f} ms, later than 2 ms {r['floor_late_command_share']:.2%}")
 
 
 if __name__ == "__main__":

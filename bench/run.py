@@ -9,11 +9,15 @@ Figures: the plant core against RotorPy; the closed-loop core at N = 1, 64,
 ping-pong bound of the same messages, executor and wire path; the stack in
 real time at 500 Hz (latency from the IMU sample's stamp, i.e. its place on the
 wall clock, to the command's arrival at the simulator; share later than 2 ms;
-CPU per node); `compare montecarlo --draws 1000` wall time; and how often this
-machine itself stalls a busy loop (``vm_stalls_*``), the floor under any
-latency tail. The ROS figures run with idle CPUs held to wake at once (PM QoS,
-``cpu_wake_latency_us``, the nodes' default; ``cpu_wake_latency_held`` says
-whether this machine let them).
+CPU per node) beside its floor on this machine (``floor_*``: the bare
+ping-pong paced the same way at 500 Hz, both ends at SCHED_FIFO, nothing
+computed); `compare montecarlo --draws 1000` wall time; and how often this
+machine itself stalls a busy loop (``vm_stalls_*``). The ROS figures run as the
+nodes do by default: idle CPUs held to wake at once (PM QoS,
+``cpu_wake_latency_us``; ``cpu_wake_latency_held`` says whether this machine
+let them). The real-time flight runs with the nodes' ``thread_priority``
+raised (SCHED_FIFO 50, the tracker 40; opt-in), and again at the defaults
+(``ordinary_*``).
 """
 from __future__ import annotations
 
@@ -52,6 +56,23 @@ def vm_stalls(seconds: float) -> dict:
             "vm_stalled_share": sum(gaps) / seconds}
 
 
+# The real-time figures are taken with the nodes at SCHED_FIFO (thread_priority, opt-in: on two cores
+# it starves ordinary processes beside them); ``ordinary_*`` are the same flight at the defaults.
+RAISED = ("--param", "simulator:thread_priority=50", "--param", "attitude_controller:thread_priority=50",
+          "--param", "position_tracker:thread_priority=40")
+
+
+def _latency(rt: dict) -> dict:
+    lat = rt.get("latency", {})
+    return dict(latency_median_ms=lat.get("latency_median_ms"), latency_p99_ms=lat.get("latency_p99_ms"),
+                latency_max_ms=lat.get("latency_max_ms"), late_command_share=lat.get("late_command_share"),
+                latency_missing=lat.get("latency_missing"), latency_samples=lat.get("latency_samples"),
+                latency_from_publish_median_ms=lat.get("latency_from_publish_median_ms"),
+                latency_from_publish_p99_ms=lat.get("latency_from_publish_p99_ms"),
+                realtime_cpu_share={k: v / rt["wall_s"] for k, v in rt.get("cpu_s", {}).items()},
+                realtime_flight_ok=rt["ok"])
+
+
 def measure(quick: bool) -> dict:
     r = {"machine": f"{platform.machine()}, {platform.python_implementation()} {platform.python_version()}",
          "date": time.strftime("%Y-%m-%d")}
@@ -62,18 +83,15 @@ def measure(quick: bool) -> dict:
     r.update(closed_loop.measure(montecarlo=not quick))
     r.update(vm_stalls(5.0 if quick else 20.0))
     r.update(pingpong.measure(5.0 if quick else 10.0))
+    r.update(pingpong.measure_real_time(10.0 if quick else 30.0))
     lock = fly("--mission", "hover", "--duration", "10" if quick else "30", "--domain", "71")
     r["lockstep_rtf"] = lock["rtf"]
     r["lockstep_cpu_s"] = lock.get("cpu_s", {})
-    rt = fly("--mission", "hover", "--real-time", "--duration", "15" if quick else "60", "--domain", "72")
-    lat = rt.get("latency", {})
-    r.update(latency_median_ms=lat.get("latency_median_ms"), latency_p99_ms=lat.get("latency_p99_ms"),
-             latency_max_ms=lat.get("latency_max_ms"), late_command_share=lat.get("late_command_share"),
-             latency_missing=lat.get("latency_missing"), latency_samples=lat.get("latency_samples"),
-             latency_from_publish_median_ms=lat.get("latency_from_publish_median_ms"),
-             latency_from_publish_p99_ms=lat.get("latency_from_publish_p99_ms"),
-             realtime_cpu_share={k: v / rt["wall_s"] for k, v in rt.get("cpu_s", {}).items()},
-             realtime_flight_ok=rt["ok"])
+    seconds = "15" if quick else "60"
+    rt = fly("--mission", "hover", "--real-time", "--duration", seconds, "--domain", "72", *RAISED)
+    r.update(_latency(rt))
+    ordinary = fly("--mission", "hover", "--real-time", "--duration", seconds, "--domain", "73")
+    r.update({f"ordinary_{k}": v for k, v in _latency(ordinary).items()})
     r["lockstep_vs_roundtrip"] = r["lockstep_rtf"] / r["dds_roundtrip_rtf"]
     return r
 

@@ -1,4 +1,4 @@
-"""Operating-system settings a real-time loop asks for: how fast an idle CPU wakes up.
+"""Operating-system settings a real-time loop asks for: how fast an idle CPU wakes up, and who runs first.
 
 An idle CPU enters an idle state it takes time to leave: tens of microseconds
 on a laptop, and on a virtual machine (the haltpoll idle driver) a halted
@@ -10,6 +10,12 @@ system-wide and ends when the file is closed (the process exiting included).
 
     with CpuLatencyRequest(0) as request:      # request.error says why it was not held
         run_the_loop()
+
+A thread under SCHED_FIFO runs as soon as it is ready, ahead of every ordinary (SCHED_OTHER)
+thread: on two cores shared with the tracker, a monitor and four processes' middleware threads,
+that is the difference between waking at once and waiting out another process's time slice.
+:func:`set_fifo_priority` puts every thread of the process there (the middleware's receive threads
+with it; threads started later inherit it), as ros2_control's controller manager does for its loop.
 """
 from __future__ import annotations
 
@@ -60,3 +66,33 @@ class CpuLatencyRequest:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def set_fifo_priority(priority: int, tasks_dir: str = "/proc/self/task") -> str:
+    """Every thread of this process to SCHED_FIFO ``priority`` (1-99; 0: leave alone); '' or why not.
+
+    Needs CAP_SYS_NICE or an ``rtprio`` limit (``ulimit -r``) of at least ``priority``. A thread that
+    cannot be moved leaves the process as it was found: all or none.
+    """
+    if priority <= 0:
+        return ""
+    if not hasattr(os, "sched_setscheduler"):
+        return "SCHED_FIFO is not available on this system"
+    moved: list[tuple[int, int, int]] = []         # (thread, old policy, old priority)
+    try:
+        for name in os.listdir(tasks_dir):
+            tid = int(name)
+            try:
+                old = (os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority)
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+            except ProcessLookupError:        # the thread ended meanwhile
+                continue
+            moved.append((tid, *old))
+    except OSError as exc:
+        for tid, policy, old_priority in moved:
+            try:
+                os.sched_setscheduler(tid, policy, os.sched_param(old_priority))
+            except OSError:
+                pass
+        return f"cannot run at SCHED_FIFO priority {priority}: {exc.strerror}"
+    return ""

@@ -57,6 +57,16 @@ class Graph:
     def log(self, name: str) -> str:
         return (self.tmp / f"{name}.log").read_text()
 
+    def policies(self, name: str) -> set[int]:
+        """The scheduling policies of a running node's threads (os.SCHED_OTHER, os.SCHED_FIFO, ...)."""
+        pid, out = self.procs[name].pid, set()
+        for tid in os.listdir(f"/proc/{pid}/task"):
+            try:
+                out.add(os.sched_getscheduler(int(tid)))
+            except ProcessLookupError:
+                pass
+        return out
+
     def stop(self, name: str | None = None, sig=signal.SIGINT, timeout: float = 10.0) -> dict[str, int]:
         names = [name] if name else list(self.procs)
         for n in names:
@@ -148,3 +158,9 @@ def probe(domain: int, name: str = "probe"):
         yield p
     finally:
         p.close()
+
+
+def may_raise_priority(priority: int = 50) -> bool:
+    """Whether a process started here may move itself to SCHED_FIFO ``priority``."""
+    import resource
+    return os.geteuid() == 0 or resource.getrlimit(resource.RLIMIT_RTPRIO)[0] >= priority

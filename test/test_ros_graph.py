@@ -1,11 +1,12 @@
 """The nodes over real DDS: the documented contract, stamps, arming and the emergency stop."""
+import os
 import re
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from ros_harness import graph, probe, standard_stack
+from ros_harness import graph, may_raise_priority, probe, standard_stack
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "interfaces.md"
 
@@ -48,8 +49,10 @@ def test_topics_types_frames_and_rates_match_the_doc(tmp_path):
              "motor_speeds": JointState, "command/motor_speed": JointState, "setpoint": PoseStamped,
              "/diagnostics": DiagnosticArray}
     with graph(tmp_path) as g:
-        # Real-time pacing leaves the probe CPU to keep up with every message (2 cores here).
-        standard_stack(g, sim={"lockstep": False}, trk={"mission": "hover"})
+        # Real-time pacing, and no busy-waiting in the nodes, leave the probe CPU to keep up with every
+        # message (2 cores here; the probe is an ordinary rclpy node with eight subscriptions).
+        standard_stack(g, sim={"lockstep": False, "command_poll": 0.0, "real_time_spin": 0.0},
+                       ctl={"imu_poll": 0.0}, trk={"mission": "hover"})
         with probe(g.domain) as p:
             seen = {name: [] for name in types}
             for name, cls in types.items():
@@ -61,6 +64,9 @@ def test_topics_types_frames_and_rates_match_the_doc(tmp_path):
             assert p.call(SetBool, "/quad/arm", SetBool.Request(data=True)).success
             assert p.spin_until(lambda: len(seen["/clock"]) and stamp_s(seen["/clock"][-1]) > 6.0, 120.0)
             graph_types = dict(p.node.get_topic_names_and_types())
+            # By default no node takes a real-time priority (thread_priority 0): they share the CPU.
+            for node in ("simulator", "attitude_controller", "position_tracker"):
+                assert os.SCHED_FIFO not in g.policies(node), node
     for name, (doc_type, publisher, rate, frame, _qos) in doc.items():
         if name not in types:
             continue
@@ -112,11 +118,16 @@ def test_each_command_answers_an_imu_sample_with_its_stamp(tmp_path):
             p.node.create_subscription(JointState, "/quad/command/motor_speed", lambda m: cmd.append(m), qos)
             p.node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: sim.extend(
                 {v.key: v.value for v in s.values} for s in m.status if s.name.endswith("simulator")), 10)
-            standard_stack(g, trk={"mission": "hover"})
+            # Raised priorities asked of all: a lockstep simulator declines (it busy-waits on each answer).
+            standard_stack(g, sim={"thread_priority": 50}, ctl={"thread_priority": 50},
+                           trk={"mission": "hover", "thread_priority": 40})
             assert p.call(SetBool, "/quad/arm", SetBool.Request(data=True)).success
             # Until 8 s of simulated time and 2 s of samples seen by the probe: its subscription may still
             # be matched seconds of simulated time late when the machine is busy (a fresh clone compiling).
             assert p.spin_until(lambda: sim and float(sim[-1]["sim_time_s"]) >= 8.0 and len(imu) > 1000, 120.0)
+            if may_raise_priority():       # a lockstep simulator stays at ordinary priority, the others not
+                assert os.SCHED_FIFO not in g.policies("simulator")
+                assert g.policies("attitude_controller") == g.policies("position_tracker") == {os.SCHED_FIFO}
     # The simulator's own count: in lockstep every IMU sample got its answer, none timed out.
     first, last = next(d for d in sim if d["mode"] == "lockstep"), sim[-1]
     assert last["mode"] == "lockstep" and last["lockstep_timeouts"] == "0"

@@ -28,8 +28,8 @@ from ..controller import FlightController
 from ..gains import GAIN_SCHEMA, load_gains
 from ..identification import asymmetry_from_integrals, load_rotor_model
 from ..safety import SAFETY_SCHEMA, Supervisor, imu_sample_valid, range_sample_valid
-from .common import (COMMAND_QOS, CPU_WAKE_LATENCY, ROTOR_NAMES, SENSOR_QOS, SchemaParameters, descriptor,
-                     hold_cpu_latency, publish_status, run_node)
+from .common import (COMMAND_QOS, CPU_WAKE_LATENCY, ROTOR_NAMES, SENSOR_QOS, THREAD_PRIORITY, RealTimeHold,
+                     SchemaParameters, descriptor, publish_status, run_node)
 from .executor import LeanExecutor
 from .simulator import stamp_ns
 from .wire import JointStateWire, decode_imu, decode_pose_stamped
@@ -44,13 +44,15 @@ NODE_SCHEMA = (
     Param("diagnostics_period", "float", 1.0, "period of /diagnostics (node clock) [s]", low=0.05, high=60.0),
     Param("imu_poll", "float", 0.0003, "busy-take the subscriptions from this long before the next IMU sample is "
           "expected (one IMU period after the last) instead of sleeping to it, a sleeping (virtual) CPU waking "
-          "late; 0 = always sleep [s, wall]", low=0.0, high=0.002),
+          "late; only while samples come at their period (not in lockstep); 0 = always sleep [s, wall]", low=0.0, high=0.002),
     CPU_WAKE_LATENCY,
+    THREAD_PRIORITY,
 )
 NODE_SCHEMA = NODE_SCHEMA + SAFETY_SCHEMA
 SCHEMA = (VEHICLE,) + GAIN_SCHEMA + NODE_SCHEMA
 STRUCTURAL = ("vehicle", "model_file", "imu_rate", "filter.enabled", "filter.order", "filter.cutoff_ratio",
-              "altitude_observer_bandwidth", "diagnostics_period", "imu_poll", "cpu_wake_latency_us")
+              "altitude_observer_bandwidth", "diagnostics_period", "imu_poll", "cpu_wake_latency_us",
+              "thread_priority")
 
 TOPICS = """topics (relative to the node's namespace, default /quad):
   subscribes imu/data            sensor_msgs/Imu        SensorDataQoS
@@ -79,6 +81,7 @@ class AttitudeController(Node):
         self.supervisor = Supervisor(p.values)
         self.last_sample_t = 0.0       # stamp of the last IMU sample answered [s]
         self.imu_arrived_at: float | None = None     # wall (monotonic) time of the last IMU sample
+        self.imu_interval = 0.0                      # wall time between the last two IMU samples [s]
         self.last_echo = None          # node time of the last valid sonar echo
         self._silence_suspected = False
         self.armed_at = None
@@ -103,12 +106,12 @@ class AttitudeController(Node):
         self.create_service(Trigger, "emergency_stop", self._on_estop)
         self.create_timer(p["diagnostics_period"], self._publish_diagnostics)
         self.create_timer(0.01, self._watch_sensors)      # node clock: simulated time under use_sim_time
-        self.cpu_latency = hold_cpu_latency(self, p["cpu_wake_latency_us"])
+        self.real_time = RealTimeHold(self, p["cpu_wake_latency_us"], p["thread_priority"])
         self.get_logger().info(f"controller '{p['controller']}' for vehicle '{self.vehicle.name}', "
                                f"rotor model {'from ' + p['model_file'] if self.model else 'nominal'}; disarmed")
 
     def destroy_node(self):
-        self.cpu_latency.close()
+        self.real_time.close()
         super().destroy_node()
 
     def _warm_up(self) -> None:
@@ -135,7 +138,10 @@ class AttitudeController(Node):
     # ------------------------------------------------------------ inputs
     def _on_imu(self, raw: bytes) -> None:
         """One IMU sample (CDR bytes, see :mod:`.wire`) in, one command out, stamped like the sample."""
-        self.imu_arrived_at = time.monotonic()
+        arrived = time.monotonic()
+        if self.imu_arrived_at is not None:
+            self.imu_interval = arrived - self.imu_arrived_at
+        self.imu_arrived_at = arrived
         sec, nanosec, q, w, a = decode_imu(raw)
         if not imu_sample_valid(q, w, a):
             self.rejected["imu"] += 1
@@ -182,14 +188,17 @@ class AttitudeController(Node):
     def spin(self) -> None:
         """Serve callbacks; from ``imu_poll`` before the next IMU sample is due, poll for it instead of sleeping.
 
-        In lockstep the next sample comes sooner than one period after the last, so this never polls.
+        Only while samples come at their period on the wall clock (the last interval at least 3/4 of
+        it): in lockstep they come as fast as the stack runs, and a poll at this node's real-time
+        priority would take the CPU the simulator and the tracker need to send the next one.
+        /clock is taken lazily: drained before each sample, and at least every 10 ms of wall time.
         """
-        executor = LeanExecutor(self)
+        executor = LeanExecutor(self, ("/clock",))
         period, window = 1.0 / self.params["imu_rate"], self.params["imu_poll"]
         try:
             while self.context.ok():
                 last = self.imu_arrived_at
-                if window <= 0 or last is None:
+                if window <= 0 or last is None or self.imu_interval < 0.75 * period:
                     executor.spin_once(1.0)
                     continue
                 expected = last + period

@@ -24,7 +24,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 from quad_sim.config import ConfigError, Param, check_yaml
 
-from ..realtime import CpuLatencyRequest
+from ..realtime import CpuLatencyRequest, set_fifo_priority
 
 SENSOR_QOS = qos_profile_sensor_data                      # best effort: also takes best-effort drivers
 # Best effort as SensorDataQoS, with room for a burst: in lockstep the simulator does not wait for the
@@ -37,6 +37,10 @@ CPU_WAKE_LATENCY = Param(
     "cpu_wake_latency_us", "int", 0, "bound on how long an idle CPU takes to wake, held while the node runs "
     "(PM QoS, /dev/cpu_dma_latency, as cyclictest does; system-wide; needs write access to it): 0 = idle CPUs "
     "poll, the lowest latency and the most power; -1 = leave the system's setting [us]", low=-1, high=1_000_000)
+THREAD_PRIORITY = Param(
+    "thread_priority", "int", 0, "run every thread of the node (its middleware threads too) at this SCHED_FIFO "
+    "priority once started, ahead of every ordinary process (on a small computer they may then lag: a recorder, "
+    "a viewer); needs CAP_SYS_NICE or an rtprio limit (docs/hardware.md); 0 = ordinary scheduling", low=0, high=99)
 
 _TYPES = {"float": ParameterType.PARAMETER_DOUBLE, "int": ParameterType.PARAMETER_INTEGER,
           "bool": ParameterType.PARAMETER_BOOL, "str": ParameterType.PARAMETER_STRING,
@@ -128,16 +132,34 @@ class SchemaParameters:
         return SetParametersResult(successful=True)
 
 
-def hold_cpu_latency(node: Node, microseconds: int) -> CpuLatencyRequest:
-    """Place the ``cpu_wake_latency_us`` request for the node's lifetime (closed with the process), and say so."""
-    request = CpuLatencyRequest(microseconds)
-    if request.open():
-        node.get_logger().info(f"idle CPUs held to wake within {microseconds} us (/dev/cpu_dma_latency; "
-                               f"parameter cpu_wake_latency_us, -1 to leave alone)")
-    elif microseconds >= 0:
-        node.get_logger().info(f"{request.error}: idle CPUs may wake late (parameter cpu_wake_latency_us, "
-                               f"docs/hardware.md)")
-    return request
+class RealTimeHold:
+    """A node's real-time requests: the PM QoS wake-up bound from construction, SCHED_FIFO once started.
+
+    Neither is required: a request the system refuses is logged once, and the node runs on.
+    """
+
+    def __init__(self, node: Node, wake_latency_us: int, thread_priority: int):
+        self.node, self.thread_priority = node, thread_priority
+        self.cpu_latency = CpuLatencyRequest(wake_latency_us)
+        log = node.get_logger()
+        if self.cpu_latency.open():
+            log.info(f"idle CPUs held to wake within {wake_latency_us} us (/dev/cpu_dma_latency; "
+                     f"parameter cpu_wake_latency_us, -1 to leave alone)")
+        elif wake_latency_us >= 0:
+            log.info(f"{self.cpu_latency.error}: idle CPUs may wake late (parameter cpu_wake_latency_us, "
+                     f"docs/hardware.md)")
+
+    def raise_priority(self) -> None:
+        error = set_fifo_priority(self.thread_priority)
+        if error:
+            self.node.get_logger().warning(f"{error}: running at ordinary priority, samples may be answered "
+                                           f"late under load (parameter thread_priority, docs/hardware.md)")
+        elif self.thread_priority > 0:
+            self.node.get_logger().info(f"running at SCHED_FIFO priority {self.thread_priority} "
+                                        f"(parameter thread_priority, 0 for ordinary scheduling)")
+
+    def close(self) -> None:
+        self.cpu_latency.close()
 
 
 def publish_status(node: Node, publisher, level: int, message: str, values: dict, hardware_id: str = "",
@@ -216,6 +238,8 @@ def run_node(name: str, make_node: Callable[[], Node], help_text: tuple[str, Ite
     try:
         node = make_node()
         settle_for_real_time()
+        if isinstance(getattr(node, "real_time", None), RealTimeHold):
+            node.real_time.raise_priority()          # after start-up's compiling, before the loop
         if profiler:
             profiler.enable()
         (spin or spin_lean)(node)

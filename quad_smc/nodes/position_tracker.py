@@ -10,6 +10,7 @@ replaces the mission with a hover at that pose. Mission progress goes to
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -21,7 +22,8 @@ from quad_sim.config import ConfigError, Param
 from quad_sim.rotation import euler_to_quat, quat_to_euler, quat_to_matrix
 
 from ..tracker import TRACKER_SCHEMA, PositionTracker, check_waypoints
-from .common import SENSOR_BURST_QOS, SchemaParameters, publish_status, run_node, spin_lean
+from .common import (SENSOR_BURST_QOS, THREAD_PRIORITY, RealTimeHold, SchemaParameters, publish_status, run_node,
+                     spin_lean)
 from .wire import PoseStampedWire, decode_odometry
 
 SCHEMA = TRACKER_SCHEMA + (
@@ -29,6 +31,8 @@ SCHEMA = TRACKER_SCHEMA + (
     Param("odom_frame", "str", "odom", "frame of the setpoint"),
     Param("diagnostics_period", "float", 1.0, "period of the mission report (node clock) [s]", low=0.05,
           high=60.0),
+    replace(THREAD_PRIORITY, description=THREAD_PRIORITY.description + "; below the controller's, if both "
+            "are raised: the setpoints must keep up (the simulator does not wait for them), the command first"),
 )
 
 TOPICS = """topics (relative to the node's namespace, default /quad):
@@ -48,7 +52,7 @@ def _check(values: dict) -> None:
 class PositionTrackerNode(Node):
     def __init__(self):
         super().__init__("position_tracker")
-        self.params = SchemaParameters(self, SCHEMA, read_only=("mission",), cross_check=_check,
+        self.params = SchemaParameters(self, SCHEMA, read_only=("mission", "thread_priority"), cross_check=_check,
                                        on_change=self._retune)
         self.tracker: PositionTracker | None = None
         self.reported = 0
@@ -60,6 +64,7 @@ class PositionTrackerNode(Node):
         self.create_subscription(PoseStamped, "goal", self._on_goal, 10)
         self.create_timer(self.params["diagnostics_period"], self._publish_progress)
         self._warm_up()
+        self.real_time = RealTimeHold(self, -1, self.params["thread_priority"])
         self.get_logger().info(f"mission '{self.params['mission']}'; waiting for odometry")
 
     def _warm_up(self) -> None:

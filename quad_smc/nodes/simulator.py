@@ -36,8 +36,8 @@ from ..identification import load_rotor_model
 from ..metrics import LatencyHistogram
 from .executor import LeanExecutor
 from .wire import ImuWire, JointStateWire, OdometryWire, decode_joint_state
-from .common import (CLOCK_QOS, CPU_WAKE_LATENCY, ROTOR_NAMES, SENSOR_QOS, SchemaParameters, hold_cpu_latency,
-                     publish_status, run_node)
+from .common import (CLOCK_QOS, CPU_WAKE_LATENCY, ROTOR_NAMES, SENSOR_QOS, THREAD_PRIORITY, RealTimeHold,
+                     SchemaParameters, publish_status, run_node)
 
 SCHEMA = (
     Param("mode", "str", "flight", "flight: the free vehicle; test_stand: held fixed, rotors swept one by one",
@@ -52,7 +52,8 @@ SCHEMA = (
           low=0.001, high=60.0),
     Param("real_time_factor", "float", 1.0, "pace when not in lockstep (1 = real time)", low=0.01, high=100.0),
     Param("command_poll", "float", 0.002, "after each IMU sample, busy-take the command answering it for up to "
-          "this long before sleeping on it (costs CPU while waiting, saves a wake-up) [s]", low=0.0, high=0.01),
+          "this long before sleeping on it (costs CPU while waiting, saves a wake-up); in real time only while the "
+          "sample before was answered [s]", low=0.0, high=0.01),
     Param("real_time_spin", "float", 0.0003, "when not in lockstep, busy-wait this long before each IMU sample "
           "instead of sleeping to it: a sleeping (virtual) CPU wakes late [s]", low=0.0, high=0.002),
     Param("command_timeout", "float", 0.1, "no command for this long (sim time) stops the motors [s]",
@@ -66,6 +67,8 @@ SCHEMA = (
     Param("wait_for_subscribers", "str[]", [], "topics (of this node's publishers, e.g. imu/data, odom) that "
           "must have a subscriber before simulated time starts; empty: start at once"),
     CPU_WAKE_LATENCY,
+    replace(THREAD_PRIORITY, description=THREAD_PRIORITY.description + "; real time only (in lockstep the "
+            "simulator busy-waits on each answer and would starve ordinary processes)"),
     Param("faults", "str[]", [], "fault schedule, one 'KIND start=S [duration=D] key=value' per entry "
           "(docs/safety.md); more at run time on faults/inject"),
     Param("base_frame", "str", "base_link", "body frame id (REP-105)"),
@@ -99,6 +102,11 @@ def stamp(ns: int, msg: Time | None = None) -> Time:
 
 def stamp_ns(t: Time) -> int:
     return int(t.sec) * 1_000_000_000 + int(t.nanosec)
+
+
+# In real time, the next sample is prepared (plant step, sensor models, encoding: ~0.1 ms) this long
+# before it is due, so that at its time it only has to be sent.
+PREPARE_LEAD_S = 0.0003
 
 
 class Simulator(Node):
@@ -153,14 +161,20 @@ class Simulator(Node):
                                                     SENSOR_QOS, raw=True)
         self.create_subscription(String, "faults/inject", self._on_fault, 10)
         self._warm_up()
-        self.cpu_latency = hold_cpu_latency(self, p["cpu_wake_latency_us"])
+        lockstep = p["lockstep"] and p["mode"] == "flight"
+        # In lockstep the simulator busy-waits on each answer: at a real-time priority that would starve
+        # every ordinary process (the tracker, a monitor) on a small machine, and pacing needs none.
+        self.real_time = RealTimeHold(self, p["cpu_wake_latency_us"], 0 if lockstep else p["thread_priority"])
+        if lockstep and p["thread_priority"] > 0:
+            self.get_logger().info(f"thread_priority {p['thread_priority']} not taken: in lockstep the simulator "
+                                   f"busy-waits on each answer and stays at ordinary priority")
         pace = ("test stand, " if p["mode"] == "test_stand" else "") + (
-            "lockstep" if p["lockstep"] and p["mode"] == "flight" else f"real time x{p['real_time_factor']:g}")
+            "lockstep" if lockstep else f"real time x{p['real_time_factor']:g}")
         self.get_logger().info(f"vehicle '{self.vehicle.name}' with rotor truth "
                                f"'{p['truth_file'] or p['rotor_set']}', {rate:g} Hz physics, {pace}")
 
     def destroy_node(self):
-        self.cpu_latency.close()
+        self.real_time.close()
         super().destroy_node()
 
     def _warm_up(self) -> None:
@@ -242,6 +256,8 @@ class Simulator(Node):
         self.last_command_stamp = sec * 1_000_000_000 + nanosec
         sample = self._pending.pop(self.last_command_stamp, None)
         if sample is not None:
+            if not self.stats["answered"]:
+                self._forget_unmatched(self.last_command_stamp)
             self.stats["answered"] += 1
             now = time.monotonic()
             self.latency.record(now - sample[0])
@@ -302,8 +318,15 @@ class Simulator(Node):
             due = t_ns + int(kinds["delay"].args["delay"] * 1e9)
             self._delayed.append((due, publisher, out if isinstance(out, bytes) else copy.deepcopy(out)))
             return False
-        publisher.publish(out)
+        self._out(publisher, out)
         return True
+
+    def _out(self, publisher, msg) -> None:
+        """Publish now, or into the outbox when the sample is prepared ahead of its time."""
+        if self._outbox is None:
+            publisher.publish(msg)
+        else:
+            self._outbox.append((publisher, msg))
 
     def _pack_imu(self, sample, stamp_ns: int) -> bytes:
         q, rates, f = sample
@@ -329,11 +352,18 @@ class Simulator(Node):
                 self.latency.record_missing()
                 self.latency_from_publish.record_missing()
 
+    def _forget_unmatched(self, first_answered: int) -> None:
+        """On the first answer: samples sent before the one answered went out before the controller's
+        subscription was matched (discovery lists a reader a little before data reaches it); they are
+        not the controller's misses."""
+        for stamp_key in [k for k in self._pending if k < first_answered]:
+            del self._pending[stamp_key]
+
     def _flush_delayed(self, t_ns: int) -> None:
         due = [d for d in self._delayed if d[0] <= t_ns]
         self._delayed = [d for d in self._delayed if d[0] > t_ns]
         for _, publisher, msg in due:
-            publisher.publish(msg)
+            self._out(publisher, msg)
 
     def _apply_plant_faults(self, t: float) -> None:
         """Rotor and gust faults onto the plant (only called while a fault is scheduled; "clear" resets)."""
@@ -346,8 +376,11 @@ class Simulator(Node):
         bursts = [f.args["scale"] for f in self.faults.sensor(sensor, t) if f.kind == "noise_burst"]
         return max(bursts) if bursts else 1.0
 
-    def publish_due(self) -> bool:
+    def publish_due(self, ahead: bool = False) -> bool:
         """Publish the sonar and IMU samples due at the current step; True when an IMU sample went out now.
+
+        ``ahead``: only prepare them (sensor models, faults, encoding) into the outbox, for
+        :meth:`send_prepared` to publish at their time; True when an IMU sample is among them.
 
         The IMU sample goes out as early as it can: the controller's answer to it is the critical path.
         Odometry, motor speeds, /clock and diagnostics wait for :meth:`publish_after`. In real time
@@ -361,6 +394,7 @@ class Simulator(Node):
         t_ns = self.step * self.dt_ns
         t = t_ns / 1e9
         x = self.state
+        self._outbox = []         # everything goes out together, the IMU sample last
         if self.faults.faults:
             self._apply_plant_faults(t)
         if self._delayed:
@@ -379,19 +413,35 @@ class Simulator(Node):
             c, rng = self.sensor_config, self.sensors.rng
             rates = rates + (burst - 1.0) * np.radians(c.gyro_noise_deg_s) * rng.standard_normal((1, 3))
             f = f + (burst - 1.0) * c.accel_noise * rng.standard_normal((1, 3))
-        self._awaiting = self.stamp_offset_ns + t_ns
+        # Whether the sample before this one was answered: only then is an answer worth busy-waiting for
+        # (no controller, or a driver checker sending commands at its own pace, answers none).
+        self._answering = self.last_command_stamp == self._awaiting
+        self._prepared_stamp = self.stamp_offset_ns + t_ns      # awaited once sent
+        self._imu_out = self._emit("imu", t_ns, self.imu_pub, (q[0].tolist(), rates[0].tolist(), f[0].tolist()),
+                                   self._pack_imu, lambda s, v: (s[0], [v] * 3, [v] * 3))
+        self._after = (t_ns, odom, x[0, ROTOR].tolist() if odom is not None else None)
+        self.stats["imu_samples"] += 1
+        return self._imu_out if ahead else self.send_prepared()
+
+    _after = None
+    _answering = False
+    _outbox: list | None = None     # (publisher, message) prepared by publish_due(ahead=True)
+    _imu_out = False
+
+    def send_prepared(self) -> bool:
+        """Publish what :meth:`publish_due` prepared; True when an IMU sample went out."""
+        if self._outbox is None:
+            return False
+        outbox, self._outbox = self._outbox, None
+        self._awaiting = self._prepared_stamp
         sent_at = time.monotonic()
-        sent = self._emit("imu", t_ns, self.imu_pub, (q[0].tolist(), rates[0].tolist(), f[0].tolist()),
-                          self._pack_imu, lambda s, v: (s[0], [v] * 3, [v] * 3))
-        if sent:    # callbacks run on this thread only: the answer cannot come before this line
+        for publisher, msg in outbox:
+            publisher.publish(msg)
+        if self._imu_out:   # callbacks run on this thread only: the answer cannot come before this line
             self._expire_pending(sent_at)
             self._pending[self._awaiting] = (sent_at if self._due_at is None else min(self._due_at, sent_at),
                                              sent_at)
-        self._after = (t_ns, odom, x[0, ROTOR].tolist() if odom is not None else None)
-        self.stats["imu_samples"] += 1
-        return sent
-
-    _after = None
+        return self._imu_out
 
     def publish_after(self) -> None:
         """What :meth:`publish_due` left for after the answer: odometry, motor speeds, /clock, diagnostics."""
@@ -506,7 +556,7 @@ class Simulator(Node):
         sim0 = 0.0
         while self.context.ok():
             t_ns = self.step * self.dt_ns
-            sent = self.publish_due()
+            sent = self.send_prepared() if self._outbox is not None else self.publish_due()
             if p["lockstep"] and self.in_lockstep:
                 self.publish_after()          # while the controller computes
             if p["lockstep"] and self.in_lockstep and sent:
@@ -526,22 +576,31 @@ class Simulator(Node):
                 if self.in_lockstep:
                     wall0, sim0 = time.monotonic(), (t_ns / 1e9) + period
                 self._due_at = None
-            else:
-                target = wall0 + ((t_ns / 1e9) + period - sim0) / p["real_time_factor"]
-                if sent:        # never past the next sample: behind schedule, catch up first
-                    self._poll_command(executor, min(time.monotonic() + p["command_poll"],
-                                                     target - p["real_time_spin"]))
-                self.publish_after()            # once answered: not competing with the controller
-                self._due_at = target           # the next sample's place on the wall clock
-                served, spin = False, p["real_time_spin"]
-                while self.context.ok() and (left := target - time.monotonic()) > spin:
-                    executor.spin_once(timeout_sec=left - spin)
-                    served = True
-                if not served:                  # already late: still take what arrived
-                    executor.spin_once(timeout_sec=0.0)
-                while time.monotonic() < target:
-                    pass
+                self.integrate()
+                continue
+            # Real time. The answer is waited for until shortly before the next sample is due; then
+            # the plant steps and the next sample is prepared, so at its time it only has to be sent.
+            # (An answer later than that acts from the next step on, as a late command would.)
+            target = wall0 + ((t_ns / 1e9) + period - sim0) / p["real_time_factor"]
+            prepare_by = target - p["real_time_spin"] - PREPARE_LEAD_S
+            if sent:
+                if self._answering:
+                    self._poll_command(executor, min(time.monotonic() + p["command_poll"], prepare_by))
+                while (self.last_command_stamp != self._awaiting and self.context.ok()
+                       and (left := prepare_by - time.monotonic()) > 0):
+                    executor.spin_once(timeout_sec=left)
+            self.publish_after()            # once answered: not competing with the controller
             self.integrate()
+            self.publish_due(ahead=True)
+            self._due_at = target           # the next sample's place on the wall clock
+            served, spin = False, p["real_time_spin"]
+            while self.context.ok() and (left := target - time.monotonic()) > spin:
+                executor.spin_once(timeout_sec=left - spin)
+                served = True
+            if not served:                  # already late: still take what arrived
+                executor.spin_once(timeout_sec=0.0)
+            while time.monotonic() < target:
+                pass
 
 
 def main(args=None) -> int:

@@ -1,0 +1,82 @@
+"""The simulator node's loop pieces, in-process: samples prepared ahead, and the latency book-keeping."""
+from pathlib import Path
+
+import pytest
+
+from ros_harness import next_domain
+
+rclpy = pytest.importorskip("rclpy")
+
+CONFIG = Path(__file__).resolve().parents[1] / "config" / "simulator.yaml"
+
+
+@pytest.fixture()
+def make_sim():
+    """Simulator nodes (real-time pacing) whose publishers record instead of sending."""
+    from rclpy.serialization import deserialize_message
+
+    from quad_smc.nodes.simulator import Simulator
+    rclpy.init(args=["sim", "--ros-args", "--params-file", str(CONFIG), "-p", "lockstep:=false",
+                     "-p", "cpu_wake_latency_us:=-1"], domain_id=next_domain())
+    nodes = []
+
+    def make():
+        node = Simulator()
+        node.sent = []
+        for name in ("imu_pub", "sonar_pub", "odom_pub", "motor_pub", "clock_pub", "diag_pub"):
+            pub = getattr(node, name)
+            # CDR bytes decoded (their alignment padding is whatever the template's buffer held)
+            pub.publish = lambda msg, name=name, t=pub.msg_type: node.sent.append(
+                (name, repr(deserialize_message(msg, t) if isinstance(msg, bytes) else msg)))
+        nodes.append(node)
+        return node
+    try:
+        yield make
+    finally:
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def step(sim):
+    """One period as the real-time loop runs it: the sample out, then what waits for the answer, then the plant."""
+    sent = sim.send_prepared() if sim._outbox is not None else sim.publish_due()
+    sim.publish_after()
+    sim.integrate()
+    return sent
+
+
+def test_a_sample_prepared_ahead_is_the_sample_sent_at_once(make_sim):
+    at_once, ahead = make_sim(), make_sim()
+    for _ in range(30):                        # 60 ms: sonar (50 Hz) and odometry (100 Hz) samples among them
+        assert step(at_once)
+        assert step(ahead)
+        before = len(ahead.sent)
+        assert ahead.publish_due(ahead=True)   # the next one, ready before its time ...
+        assert len(ahead.sent) == before       # ... and held until sent
+    assert sum(name == "imu_pub" for name, _ in at_once.sent) == 30
+    assert ahead.sent == at_once.sent          # the same samples, in the same order
+
+
+def test_a_prepared_sample_is_sent_once(make_sim):
+    sim = make_sim()
+    assert sim.publish_due(ahead=True) and sim.sent == [] and sim._pending == {}
+    assert sim.send_prepared()
+    assert sim.sent[-1][0] == "imu_pub" and list(sim._pending) == [sim._awaiting]
+    count = len(sim.sent)
+    assert not sim.send_prepared() and len(sim.sent) == count
+
+
+def test_samples_sent_before_the_controller_listened_are_not_its_misses(make_sim):
+    from quad_smc.nodes.wire import JointStateWire
+    sim = make_sim()
+    wire = JointStateWire(("rotor_1", "rotor_2", "rotor_3", "rotor_4"))
+    for _ in range(5):                          # five samples; the controller's first answer is to the last
+        step(sim)
+    stamps = list(sim._pending)
+    assert len(stamps) == 5
+    sim._on_command(wire.pack(*divmod(stamps[-1], 1_000_000_000), (500.0,) * 4))
+    assert sim._pending == {} and sim.latency.n == 1
+    step(sim)                                  # the next one goes unanswered: that one is a miss
+    sim._expire_pending(float("inf"))
+    assert sim.latency.summary()["missing"] == 1
