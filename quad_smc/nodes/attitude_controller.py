@@ -44,7 +44,8 @@ NODE_SCHEMA = (
     Param("diagnostics_period", "float", 1.0, "period of /diagnostics (node clock) [s]", low=0.05, high=60.0),
     Param("imu_poll", "float", 0.0003, "busy-take the subscriptions from this long before the next IMU sample is "
           "expected (one IMU period after the last) instead of sleeping to it, a sleeping (virtual) CPU waking "
-          "late; only while samples come at their period (not in lockstep); 0 = always sleep [s, wall]", low=0.0, high=0.002),
+          "late; only while samples come at their period (not in lockstep); 0 = always sleep [s, wall]",
+          low=0.0, high=0.002),
     CPU_WAKE_LATENCY,
     THREAD_PRIORITY,
 )

@@ -353,9 +353,8 @@ class Simulator(Node):
                 self.latency_from_publish.record_missing()
 
     def _forget_unmatched(self, first_answered: int) -> None:
-        """On the first answer: samples sent before the one answered went out before the controller's
-        subscription was matched (discovery lists a reader a little before data reaches it); they are
-        not the controller's misses."""
+        """On the first answer: samples sent before the one answered went out before the controller
+        took any (its subscription not yet matched, or the node still starting); not its misses."""
         for stamp_key in [k for k in self._pending if k < first_answered]:
             del self._pending[stamp_key]
 
