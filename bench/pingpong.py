@@ -30,7 +30,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROTORS = ["rotor_1", "rotor_2", "rotor_3", "rotor_4"]
 POLL_S = 0.002
 SPIN_S = 0.0003          # as the simulator's real_time_spin
-PRIORITY = 50            # as the nodes' thread_priority
+PRIORITY = 50            # as bench/run.py raises the nodes (thread_priority)
 
 
 def _node(name: str, variant: str):
@@ -178,7 +178,7 @@ def measure_variant(seconds: float, variant: str, domain: int) -> dict:
 
 
 def measure_real_time(seconds: float = 30.0) -> dict:
-    """The real-time floor under the nodes' defaults: SCHED_FIFO both sides, idle CPUs held awake."""
+    """The real-time floor: SCHED_FIFO both sides (as bench/run.py raises the nodes), idle CPUs held awake."""
     from quad_smc.realtime import CpuLatencyRequest
     domain = int(os.environ.get("ROS_DOMAIN_ID", "77"))
     with CpuLatencyRequest(0):

@@ -60,7 +60,12 @@ early = threading.Thread(target=threading.Event().wait, args=(5,), daemon=True);
 assert set_fifo_priority(1) == ""
 later = []
 t = threading.Thread(target=lambda: later.append(os.sched_getscheduler(0))); t.start(); t.join()
-policies = {os.sched_getscheduler(int(tid)) for tid in os.listdir("/proc/self/task")}
+policies = set()
+for tid in os.listdir("/proc/self/task"):
+    try:
+        policies.add(os.sched_getscheduler(int(tid)))
+    except ProcessLookupError:      # a thread just ended (the one joined above, still listed)
+        pass
 print(policies == {os.SCHED_FIFO} and later == [os.SCHED_FIFO])
 """
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
