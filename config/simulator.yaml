@@ -11,6 +11,7 @@
     lockstep_timeout: 0.5             # s of wall time
     real_time_factor: 1.0             # pace when not in lockstep
     command_timeout: 0.1              # s without a command -> motors off
+    clock_rate: 100.0                 # Hz of /clock: node clocks step 10 ms (stamps exact)
     initial_position: [0.0, 0.0, 0.0] # on the ground
     sensors:
       imu_rate: 500.0                 # Hz

@@ -27,10 +27,15 @@ def typestore():
     return get_typestore(Stores.ROS2_JAZZY)
 
 
+RECEIVE_CLOCK_KEY = "quad_smc.receive_clock"
+
+
 class BagWriter:
     """A rosbag2 writer that never leaves a bag unreadable: errors close it and say so."""
 
-    def __init__(self, path: str | Path, storage: str = "mcap"):
+    def __init__(self, path: str | Path, storage: str = "mcap", receive_clock: str = "system"):
+        """``receive_clock``: the clock of the receive times written, "system" or "simulated" (a
+        recorder on use_sim_time); kept in the bag's custom metadata for :func:`read_flight`."""
         from rosbags.rosbag2 import StoragePlugin, Writer
         if storage not in STORAGES:
             raise ConfigError(f"storage '{storage}': expected one of {', '.join(STORAGES)}")
@@ -43,6 +48,7 @@ class BagWriter:
             raise ConfigError(f"{self.path.parent}: cannot create: {exc.strerror}") from None
         plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
         self.writer = Writer(self.path, version=9, storage_plugin=plugin)
+        self.writer.set_custom_data(RECEIVE_CLOCK_KEY, receive_clock)
         self.store = typestore()
         try:
             self.writer.open()
@@ -107,6 +113,7 @@ class FlightData:
     command_t: list = field(default_factory=list)
     command: list = field(default_factory=list)
     command_latency: list = field(default_factory=list)   # bag time - command stamp [s]
+    receive_clock: str = "system"                         # bag times: "system" or "simulated"
     waypoints: dict = field(default_factory=dict)
     counts: dict = field(default_factory=dict)
 
@@ -130,6 +137,7 @@ def read_flight(path: str | Path, namespace: str = "/quad") -> FlightData:
     try:
         wanted = {f"{ns}/odom", f"{ns}/setpoint", f"{ns}/command/motor_speed", "/diagnostics"}
         data.counts = {c.topic: c.msgcount for c in reader_cm.connections}
+        data.receive_clock = _receive_clock(reader_cm, _custom_data(path))
         conns = [c for c in reader_cm.connections if c.topic in wanted]
         for conn, t_ns, raw in reader_cm.messages(connections=conns):
             msg = reader_cm.deserialize(raw, conn.msgtype)
@@ -159,6 +167,34 @@ def read_flight(path: str | Path, namespace: str = "/quad") -> FlightData:
     return data
 
 
+def _custom_data(path: Path) -> dict:
+    """rosbag2's ``custom_data`` (metadata.yaml, version >= 6) of a bag folder; {} when absent."""
+    import yaml
+    try:
+        info = yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    except (OSError, KeyError, TypeError, yaml.YAMLError):
+        return {}
+    return info.get("custom_data") or {}
+
+
+def _receive_clock(reader, custom: dict) -> str:
+    """The clock of a bag's receive times: as the recorder wrote it, else judged from /clock.
+
+    A recorder on simulated time (``ros2 bag record --use-sim-time``) receives each /clock message
+    at about the time it carries; on the system clock, at an unrelated epoch.
+    """
+    if custom.get(RECEIVE_CLOCK_KEY) in ("system", "simulated"):
+        return custom[RECEIVE_CLOCK_KEY]
+    clocks = [c for c in reader.connections if c.topic == "/clock"]
+    offsets = []
+    for conn, t_ns, raw in reader.messages(connections=clocks):
+        c = reader.deserialize(raw, conn.msgtype).clock
+        offsets.append(t_ns - (c.sec * 1_000_000_000 + c.nanosec))
+        if len(offsets) == 100:
+            break
+    return "simulated" if offsets and abs(float(np.median(offsets))) < 1e8 else "system"
+
+
 def analyze(data: FlightData, steady_from: float = 5.0, until: float | None = None) -> dict:
     """Errors (setpoint - odometry) from ``steady_from`` to ``until`` s after arming (None: the bag's end)."""
     if not data.odom_t or not data.setpoint_t or not data.command_t:
@@ -181,8 +217,14 @@ def analyze(data: FlightData, steady_from: float = 5.0, until: float | None = No
     out["path_error_rms_m"] = float(np.sqrt((track ** 2).mean()))
     steady_cmd = cmd[(cmd_t >= armed_at + steady_from) & (cmd_t <= end)]
     out["chattering"] = float(np.abs(np.diff(steady_cmd, axis=0)).mean()) if len(steady_cmd) > 1 else 0.0
-    lat = np.array(data.command_latency) * 1e3
-    out["latency_median_ms"], out["latency_p99_ms"] = float(np.median(lat)), float(np.percentile(lat, 99))
+    # Receive time - stamp is a latency on the system clock only: on simulated time it counts /clock
+    # steps (the recorder's clock is one behind the command, or more), so it is left out.
+    out["receive_clock"] = data.receive_clock
+    if data.receive_clock == "system":
+        lat = np.array(data.command_latency) * 1e3
+        out["latency_median_ms"], out["latency_p99_ms"] = float(np.median(lat)), float(np.percentile(lat, 99))
+    else:
+        out["latency_median_ms"] = out["latency_p99_ms"] = None
     out["armed_at_s"], out["duration_s"], out["steady_samples"] = armed_at, float(t[-1] - armed_at), int(ok.sum())
     out["waypoints"] = [{"name": n, "arrival_s": float(w["arrival_s"]) - armed_at, "error_m": float(w["error_m"])}
                         for n, w in data.waypoints.items()]

@@ -115,7 +115,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     ana = sub.add_parser("analyze", help="steady-state errors, waypoints, chattering and latency of recorded flights",
                          description="Analyse one bag, or compare two side by side (analyze A B). Errors are "
-                                     "setpoint - odometry from 5 s after arming (the first non-zero command).")
+                                     "setpoint - odometry from 5 s after arming (the first non-zero command). Command "
+                                     "latency (receive time - stamp) only for bags received on the system clock: "
+                                     "on simulated time receive times move in /clock steps.")
     ana.add_argument("bags", type=Path, nargs="+", metavar="BAG", help="one or two bags")
     ana.add_argument("--plot", type=Path, metavar="DIR", help="write the paper-style plots")
     ana.add_argument("--json", action="store_true", help="print one JSON object, nothing else")
@@ -288,10 +290,13 @@ def cmd_analyze(args) -> int:
     print("| figure | " + " | ".join(labels) + " |")
     print("|---|" + "---|" * len(labels))
     for k in keys:
-        print(f"| {k} | " + " | ".join(f"{results[n][k]:.4g}" for n in labels) + " |")
+        print(f"| {k} | " + " | ".join("-" if results[n][k] is None else f"{results[n][k]:.4g}" for n in labels) + " |")
     for n in labels:
         for w in results[n]["waypoints"]:
             print(f"  {n}: waypoint {w['name']} at {w['arrival_s']:.2f} s after arming, error {w['error_m']:.3f} m")
+    for n in labels:
+        if results[n]["latency_median_ms"] is None:
+            print(f"  {n}: received on simulated time: no command latency (the recorder's clock moves in /clock steps)")
     for p in plots:
         print(f"plot: {p}")
     return 0

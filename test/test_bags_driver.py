@@ -48,7 +48,7 @@ def test_recorded_bag_opens_with_rosbags_alone_and_counts_match_the_documented_r
         window = (s > s[0] + 1.0) & (s < s[-1] - 1.0)              # whole seconds inside the recording
         measured = window.sum() / (s[window][-1] - s[window][0])
         assert measured == pytest.approx(rate, rel=0.05), (topic, measured)
-    assert len(clock) > 0.95 * 500 * (summary["duration_s"])      # clock_rate 500 Hz
+    assert len(clock) > 0.95 * 100 * (summary["duration_s"])      # clock_rate 100 Hz
     meta = (bag / "metadata.yaml").read_text()
     assert "offered_qos_profiles" in meta and "sensor_msgs/msg/Imu" in meta
 
@@ -62,7 +62,9 @@ def test_analyze_agrees_with_the_fly_summary(recorded, tmp_path):
     assert a["roll_mean_deg"] == pytest.approx(summary["roll_mean_deg"], abs=0.05)
     assert a["pitch_mean_deg"] == pytest.approx(summary["pitch_mean_deg"], abs=0.05)
     assert [w["name"] for w in a["waypoints"]] == ["A", "B", "C", "D"]
-    assert a["latency_median_ms"] >= 0 and a["chattering"] > 0 and a["path_error_rms_m"] < 0.3
+    # Recorded on simulated time: receive times are /clock steps, not a latency.
+    assert a["receive_clock"] == "simulated" and a["latency_median_ms"] is None
+    assert a["chattering"] > 0 and a["path_error_rms_m"] < 0.3
     assert {Path(p).name for p in a["plots"]} == {"flight_attitude.png", "flight_path.png"}
     bad = cli("analyze", bag, "--until", "3")
     assert bad.returncode == 2 and "--until" in bad.stderr and "Traceback" not in bad.stderr
@@ -232,3 +234,58 @@ def test_bag_writer_storages_open_with_rosbags_alone(tmp_path, storage):
     from quad_sim.config import ConfigError
     with pytest.raises(ConfigError, match="already exists"):
         BagWriter(tmp_path / "bag", storage)          # an existing bag is never overwritten
+
+
+def _clock_bag(path, offset_ns, receive_clock=None):
+    """/clock every 10 ms for 1 s, received ``offset_ns`` after the time it carries; with our writer's
+    metadata when ``receive_clock`` is given, else as a plain rosbag2 bag (``ros2 bag record``)."""
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+    from quad_smc.bags import BagWriter
+    store = get_typestore(Stores.ROS2_JAZZY)
+    Clock, Time = store.types["rosgraph_msgs/msg/Clock"], store.types["builtin_interfaces/msg/Time"]
+    if receive_clock:
+        bag = BagWriter(path, "mcap", receive_clock=receive_clock)
+        bag.add("/clock", "rosgraph_msgs/msg/Clock")
+        write, close = (lambda t, raw: bag.write("/clock", t, raw)), bag.close
+    else:
+        writer = Writer(path, version=9)
+        writer.open()
+        conn = writer.add_connection("/clock", "rosgraph_msgs/msg/Clock", typestore=store)
+        write, close = (lambda t, raw: writer.write(conn, t, raw)), writer.close
+    for i in range(100):
+        t = i * 10_000_000
+        write(t + offset_ns, bytes(store.serialize_cdr(Clock(clock=Time(sec=t // 10**9, nanosec=t % 10**9)),
+                                                        "rosgraph_msgs/msg/Clock")))
+    close()
+    return path
+
+
+@pytest.mark.parametrize("written, offset_ns, expected", [
+    ("simulated", 0, "simulated"), ("system", 1_765_000_000 * 10**9, "system"),
+    ("system", 0, "system"),                      # the recorder's word beats the guess
+    (None, 2_000_000, "simulated"),               # ros2 bag record --use-sim-time: a step behind
+    (None, 1_765_000_000 * 10**9, "system")])
+def test_a_bag_says_on_which_clock_it_was_received(tmp_path, written, offset_ns, expected):
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+    from quad_smc.bags import _custom_data, _receive_clock
+    bag = _clock_bag(tmp_path / "bag", offset_ns, written)
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        assert _receive_clock(reader, _custom_data(bag)) == expected
+
+
+@pytest.mark.parametrize("receive_clock", ["system", "simulated"])
+def test_analyze_gives_command_latency_only_on_system_receive_times(receive_clock):
+    from quad_smc.bags import FlightData, analyze
+    t = np.arange(0.0, 10.0, 0.01)
+    data = FlightData(odom_t=list(t), position=[(0.0, 0.0, 1.0)] * len(t), euler=[(0.0, 0.0, 0.0)] * len(t),
+                      setpoint_t=[0.0], setpoint=[(0.0, 0.0, 0.0, 1.0)], setpoint_pos=[(0.0, 0.0, 1.0)],
+                      command_t=list(t), command=[[500.0] * 4] * len(t), command_latency=[0.0012] * len(t),
+                      receive_clock=receive_clock)
+    out = analyze(data)
+    assert out["receive_clock"] == receive_clock
+    if receive_clock == "system":
+        assert out["latency_median_ms"] == pytest.approx(1.2) and out["latency_p99_ms"] == pytest.approx(1.2)
+    else:
+        assert out["latency_median_ms"] is None and out["latency_p99_ms"] is None

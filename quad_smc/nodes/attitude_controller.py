@@ -17,6 +17,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
+from rclpy.time import Time
 from sensor_msgs.msg import Imu, JointState, Range
 from std_srvs.srv import SetBool, Trigger
 
@@ -155,7 +156,7 @@ class AttitudeController(Node):
             self.rejected["imu_stuck"] += 1       # a noisy sensor never repeats itself exactly: it is stuck
             self._publish_command(sec, nanosec)
             return
-        now = self.get_clock().now()
+        now = self._seen_at(sec * 1_000_000_000 + nanosec)
         self.last["imu"] = now
         norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
         self.estimator.imu_update(np.array([[q[0] / norm, q[1] / norm, q[2] / norm, q[3] / norm]]),
@@ -210,13 +211,29 @@ class AttitudeController(Node):
         finally:
             executor.shutdown()
 
+    def _seen_at(self, stamp_ns: int) -> Time:
+        """When a sample counts as seen: on arrival, by this node's clock.
+
+        Under simulated time that clock advances in /clock steps (``clock_rate``) and lags the
+        samples by up to a step or two, so an age read from it could exceed the true silence. The
+        simulator stamps samples on the timeline of /clock, so a stamp newer than the clock is taken
+        instead (a delayed sample still counts from its arrival). Ages then read short by at most the
+        clock's lag: a silence is caught that much late, never early. On the wall clock a driver's
+        stamps need not share this node's clock, so arrival alone counts.
+        """
+        clock = self.get_clock()
+        now = clock.now()
+        if stamp_ns > now.nanoseconds and clock.ros_time_is_active:
+            return Time(nanoseconds=stamp_ns, clock_type=now.clock_type)
+        return now
+
     def _watch_sensors(self) -> None:
         """A silent IMU: failsafe after sensor_timeout, motors off after imu_loss_timeout."""
         sup, last = self.supervisor, self.last["imu"]
         if sup.mode not in ("armed", "failsafe") or last is None:
             return
         now = self.get_clock().now()
-        age = (now - last).nanoseconds / 1e9
+        age = max((now - last).nanoseconds, 0) / 1e9      # < 0: the clock behind the newest stamp
         if age <= self.params["sensor_timeout"]:
             self._silence_suspected = False
             return
@@ -246,7 +263,7 @@ class AttitudeController(Node):
         t_ns = stamp_ns(msg.header.stamp)
         period = 0.02 if self._last_sonar_ns is None else min(max((t_ns - self._last_sonar_ns) / 1e9, 0.001), 0.1)
         self._last_sonar_ns = t_ns
-        self.last["sonar"] = self.get_clock().now()
+        self.last["sonar"] = self._seen_at(t_ns)
         self._sonar_below_min = r == -math.inf
         if r != math.inf:                 # +inf: no echo (REP-117); -inf: closer than min_range
             self.last_echo = self.last["sonar"]
@@ -276,6 +293,8 @@ class AttitudeController(Node):
             # Armed before any IMU sample, this node's clock may not run yet (no /clock): the sonar's
             # silence then counts from the first sample, not from a clock that is about to jump.
             now = self.get_clock().now()
+            if self.last["imu"] is not None:
+                now = max(now, self.last["imu"])      # the newest sample's time, as the sonar's ages are
             self.armed_at = now if self.last["imu"] is not None and now.nanoseconds > 0 else None
             response.message = "armed" + ("" if self.reference is not None else "; idling until a setpoint arrives")
         else:
@@ -298,7 +317,7 @@ class AttitudeController(Node):
 
         def age(key):
             t = self.last[key]
-            return "never" if t is None else f"{(now - t).nanoseconds / 1e9:.3f}"
+            return "never" if t is None else f"{max((now - t).nanoseconds, 0) / 1e9:.3f}"
         integ = self.ctrl.integral
         values = {
             "mode": self.mode, "reason": self.supervisor.reason, "controller": self.params["controller"],

@@ -43,7 +43,9 @@ class Recorder(Node):
         ns = self.get_namespace().rstrip("/")
         self.patterns = [t.replace("{namespace}", ns) for t in self.params["topics"]]
         self.everything = self.params["all_topics"] or not self.patterns
-        self.bag = BagWriter(self.params["output"], self.params["storage"])
+        sim_time = bool(self.get_parameter("use_sim_time").value)
+        self.bag = BagWriter(self.params["output"], self.params["storage"],
+                             receive_clock="simulated" if sim_time else "system")
         self.subs = {}
         self.failed = ""
         # Discovery runs on a steady clock: under use_sim_time there may be no /clock yet.

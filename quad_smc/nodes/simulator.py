@@ -62,7 +62,7 @@ SCHEMA = (
           low=-1e4, high=1e4, length=3),
     Param("initial_yaw_deg", "float", 0.0, "start heading [deg]", low=-180.0, high=180.0),
     Param("publish_clock", "bool", True, "publish /clock (the simulator is the only source)"),
-    Param("clock_rate", "float", 500.0, "rate of /clock [Hz]: node clocks (timers, sensor ages) advance in these "
+    Param("clock_rate", "float", 100.0, "rate of /clock [Hz]: node clocks (timers, sensor ages) advance in these "
           "steps; message stamps stay exact", low=1.0, high=10000.0),
     Param("wait_for_subscribers", "str[]", [], "topics (of this node's publishers, e.g. imu/data, odom) that "
           "must have a subscriber before simulated time starts; empty: start at once"),
@@ -84,7 +84,7 @@ TOPICS = """topics (relative to the node's namespace, default /quad):
              sonar/range         sensor_msgs/Range       50 Hz  frame sonar_link (ULTRASOUND, REP-117)
              odom                nav_msgs/Odometry      100 Hz  odom -> base_link
              motor_speeds        sensor_msgs/JointState 100 Hz  measured rotor speeds [rad/s]
-             /clock              rosgraph_msgs/Clock    500 Hz (clock_rate)
+             /clock              rosgraph_msgs/Clock    100 Hz (clock_rate)
              /diagnostics        diagnostic_msgs/DiagnosticArray  1 Hz of simulated time
   subscribes command/motor_speed sensor_msgs/JointState         rotor_1..rotor_4 velocity [rad/s]
              faults/inject       std_msgs/String                one fault line (docs/safety.md) or 'clear'

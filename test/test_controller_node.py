@@ -1,0 +1,80 @@
+"""The controller node's sensor ages under simulated time, in-process, on a /clock that steps and lags."""
+from pathlib import Path
+
+import pytest
+
+from ros_harness import next_domain
+
+rclpy = pytest.importorskip("rclpy")
+
+CONFIG = Path(__file__).resolve().parents[1] / "config" / "controllers" / "large.yaml"
+CLOCK_STEP_NS = 10_000_000          # /clock at 100 Hz
+SAMPLE_NS = 2_000_000               # IMU at 500 Hz
+
+
+@pytest.fixture()
+def controller():
+    from quad_smc.nodes.attitude_controller import AttitudeController
+    from std_srvs.srv import SetBool
+    rclpy.init(args=["ctl", "--ros-args", "--params-file", str(CONFIG), "-p", "use_sim_time:=true",
+                     "-p", "cpu_wake_latency_us:=-1"], domain_id=next_domain())
+    node = AttitudeController()
+    node.command_pub.publish = lambda raw: None
+    try:
+        node._on_arm(SetBool.Request(data=True), SetBool.Response())
+        yield node
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def fly(ctl, until_ns: int, silent: range = range(0), lag_steps=lambda stamp: 1) -> list:
+    """IMU samples every 2 ms, except those stamped in ``silent``; the node's clock steps at 100 Hz and
+    runs ``lag_steps(stamp)`` steps behind them (/clock goes out after the sample it belongs to). The
+    watch ticks on every clock step. Returns (clock, silence by the clock, imu_age_s, mode) per tick."""
+    from rclpy.serialization import serialize_message
+    from rclpy.time import Time
+    from sensor_msgs.msg import Imu
+    msg, ticks, clock_ns, last_ns = Imu(), [], None, None
+    msg.orientation.w, msg.linear_acceleration.z = 1.0, 9.81
+    for stamp in range(SAMPLE_NS, until_ns, SAMPLE_NS):
+        lagged = max(stamp // CLOCK_STEP_NS - lag_steps(stamp), 0) * CLOCK_STEP_NS
+        if lagged != clock_ns:
+            clock_ns = lagged
+            ctl.get_clock().set_ros_time_override(Time(nanoseconds=clock_ns))
+            ctl._watch_sensors()
+            if last_ns is not None:
+                ticks.append((clock_ns, (clock_ns - last_ns) / 1e9, float(ctl.diagnostics()["imu_age_s"]), ctl.mode))
+        if stamp not in silent:
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+            msg.angular_velocity.x = stamp * 1e-12         # a live sensor: never the same sample twice
+            ctl._on_imu(serialize_message(msg))
+            last_ns = stamp
+    return ticks
+
+
+def test_imu_age_on_a_lagging_clock_never_exceeds_the_true_silence(controller):
+    ticks = fly(controller, 300_000_000, lag_steps=lambda stamp: 1 + stamp // 50_000_000 % 3)
+    assert len(ticks) > 20
+    for clock_ns, silence, age, _ in ticks:
+        assert age <= max(silence, 0.0) + 1e-9, (clock_ns, silence, age)
+    assert all(mode == "armed" for *_, mode in ticks)
+
+
+def test_a_gap_shorter_than_sensor_timeout_is_not_silence_on_a_lagging_clock(controller):
+    # 48 ms without a sample (the timeout is 50 ms); the last one before the gap arrived on a clock three
+    # steps behind, which then caught up (/clock held up): counted from that arrival, the gap would
+    # read 80-90 ms on two ticks.
+    ticks = fly(controller, 400_000_000, silent=range(100_000_000, 150_000_000),
+                lag_steps=lambda stamp: 3 if stamp < 100_000_000 else 0)
+    assert all(mode == "armed" for *_, mode in ticks), ticks
+
+
+def test_a_long_gap_is_caught_once_the_clock_shows_it(controller):
+    ticks = fly(controller, 400_000_000, silent=range(100_000_000, 400_000_000))
+    failed = [(clock_ns, silence) for clock_ns, silence, _, mode in ticks if mode == "failsafe"]
+    assert failed, ticks
+    clock_ns, silence = failed[0]
+    # Never before the timeout (50 ms) has passed on the clock; at the latest on the tick after the
+    # first that shows it (the confirming one).
+    assert 0.05 < silence <= 0.05 + 2 * CLOCK_STEP_NS / 1e9 + 1e-9, failed[0]
