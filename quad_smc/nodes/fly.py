@@ -246,7 +246,7 @@ class Flight:
         def sim_now() -> float:
             return newest_odom[0] * 1e-9
 
-        failure, wall_start, sim_start = "", time.monotonic(), 0.0
+        failure, wall_start, sim_start, cpu_start = "", time.monotonic(), 0.0, {}
         try:
             deadline = time.monotonic() + 60.0
             while not (arm.service_is_ready() and sim_now() > 0.0):   # controller up, simulator publishing
@@ -269,7 +269,7 @@ class Flight:
                     arm.remove_pending_request(future)
                     future, asked = arm.call_async(SetBool.Request(data=True)), time.monotonic()
             log.armed_at = sim_start = sim_now()
-            wall_start = time.monotonic()
+            wall_start, cpu_start = time.monotonic(), self.cpu_seconds()
             if not args.json:
                 print(f"armed at t = {log.armed_at:.2f} s (domain {self.domain}); flying {args.mission} "
                       f"for {args.duration:g} s of simulated time", file=sys.stderr)
@@ -289,7 +289,7 @@ class Flight:
             failure = str(exc)
         finally:
             wall = time.monotonic() - wall_start
-            cpu = self.cpu_seconds()
+            cpu = {k: v - cpu_start.get(k, 0.0) for k, v in self.cpu_seconds().items()}   # the flight's, not start-up's
             executor.shutdown()
             node.destroy_node()
             rclpy.try_shutdown(context=context)
