@@ -35,8 +35,7 @@ demo: $(PKG)
 
 bench: $(PKG)
 	$(PIP) install --quiet -r requirements-bench.txt
-	$(BIN)/python bench/plant_speed.py
-	$(BIN)/python bench/closed_loop.py
+	$(BIN)/python bench/run.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -5,8 +5,10 @@
     python bench/run.py --quick    # shorter windows (a smoke run; figures less steady)
 
 Figures: the plant core against RotorPy; the closed-loop core at N = 1, 64,
-1024; the full ROS stack (three processes) in lockstep against the bare
-ping-pong bound of the same messages, executor and wire path; the stack in
+1024; the nodes' own Python work per IMU sample, in-process without the
+middleware (``controller_imu_callback_us``, ``simulator_sample_step_us``,
+``bench/callbacks.py``); the full ROS stack (three processes) in lockstep
+against the bare ping-pong bound of the same messages, executor and wire path; the stack in
 real time at 500 Hz (latency from the IMU sample's stamp, i.e. its place on the
 wall clock, to the command's arrival at the simulator; share later than 2 ms;
 CPU per node) beside its floor on this machine (``floor_*``: the bare
@@ -32,6 +34,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
+import callbacks  # noqa: E402
 import closed_loop  # noqa: E402
 import pingpong  # noqa: E402
 import plant_speed  # noqa: E402
@@ -81,6 +84,7 @@ def measure(quick: bool) -> dict:
              plant_speedup_vs_rotorpy=plant["plant_speedup_vs_rotorpy"],
              plant_vehicle_steps_per_s_n1024=plant["plant_vehicle_steps_per_s_n1024"])
     r.update(closed_loop.measure(montecarlo=not quick))
+    r.update({k: v for k, v in callbacks.measure(2000 if quick else 5000).items() if k.endswith("_us")})
     r.update(vm_stalls(5.0 if quick else 20.0))
     r.update(pingpong.measure(5.0 if quick else 10.0))
     r.update(pingpong.measure_real_time(10.0 if quick else 30.0))

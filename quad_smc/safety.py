@@ -45,10 +45,14 @@ SAFETY_SCHEMA = (
 
 def imu_sample_valid(q, rates, force) -> bool:
     """Finite, a unit quaternion, and rates and specific force this vehicle can have (one sample)."""
-    q, rates, force = (np.ravel(x).tolist() if isinstance(x, np.ndarray) else x for x in (q, rates, force))
+    if isinstance(q, np.ndarray) or isinstance(rates, np.ndarray) or isinstance(force, np.ndarray):
+        q, rates, force = (np.ravel(x).tolist() for x in (q, rates, force))
+    (qw, qx, qy, qz), (wx, wy, wz), (fx, fy, fz) = q, rates, force
     # Each test is a "<" comparison, which NaN fails; an infinite component makes the norm infinite.
-    return (abs(math.sqrt(sum(v * v for v in q)) - 1.0) < 0.01 and all(abs(v) < MAX_RATE for v in rates)
-            and all(abs(v) < MAX_SPECIFIC_FORCE for v in force))
+    # Written out: this runs on every IMU sample.
+    return (abs(math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz) - 1.0) < 0.01
+            and abs(wx) < MAX_RATE and abs(wy) < MAX_RATE and abs(wz) < MAX_RATE
+            and abs(fx) < MAX_SPECIFIC_FORCE and abs(fy) < MAX_SPECIFIC_FORCE and abs(fz) < MAX_SPECIFIC_FORCE)
 
 
 def range_sample_valid(r: float) -> bool:
@@ -81,7 +85,7 @@ class Supervisor:
         return True
 
     def check_tilt(self, euler: np.ndarray) -> str:
-        tilt = float(np.degrees(np.abs(euler[:2])).max())
+        tilt = math.degrees(max(abs(float(euler[0])), abs(float(euler[1]))))
         if self.mode in ("armed", "failsafe") and tilt > self.p["max_tilt_deg"]:
             return f"tilt {tilt:.1f} deg beyond max_tilt_deg {self.p['max_tilt_deg']:g}"
         return ""

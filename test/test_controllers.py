@@ -173,3 +173,29 @@ def test_tracker_takes_a_new_goal_at_run_time():
     assert np.allclose(tracker.carrot, [2.0, -1.0, 1.5]) and sp[3] == pytest.approx(1.5)
     assert sp[2] == pytest.approx(np.radians(90.0))
     assert tracker.mission.arrivals[-1].name == "goal"
+
+
+@pytest.mark.parametrize("q, w, a, valid", [
+    ((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 9.81), True),
+    ((0.7071, 0.7071, 0.0, 0.0), (34.0, -34.0, 0.0), (0.0, 0.0, -159.0), True),
+    ((1.0, 0.0, 0.0, 0.0), (0.0, float("nan"), 0.0), (0.0, 0.0, 9.81), False),
+    ((1.0, 0.0, 0.0, float("nan")), (0.0, 0.0, 0.0), (0.0, 0.0, 9.81), False),
+    ((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (float("-inf"), 0.0, 9.81), False),
+    ((float("inf"), 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 9.81), False),
+    ((1.02, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 9.81), False),     # not a unit quaternion
+    ((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, -36.0), (0.0, 0.0, 9.81), False),    # beyond MAX_RATE
+    ((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 161.0, 9.81), False),    # beyond MAX_SPECIFIC_FORCE
+])
+def test_imu_sample_validity(q, w, a, valid):
+    from quad_smc.safety import imu_sample_valid
+    assert imu_sample_valid(q, w, a) is valid
+    assert imu_sample_valid(np.array([q]), np.array([w]), np.array([a])) is valid    # as arrays, batch of one
+
+
+def test_tilt_check_takes_the_larger_of_roll_and_pitch(large, gains):
+    from quad_smc.safety import Supervisor
+    sup = Supervisor({**gains, "max_tilt_deg": 35.0})
+    sup.arm()
+    assert sup.check_tilt(np.radians([10.0, -34.0, 170.0])) == ""                     # yaw does not count
+    assert "tilt 36.0 deg" in sup.check_tilt(np.radians([-36.0, 5.0, 0.0]))
+    assert "tilt 40.0 deg" in sup.check_tilt(np.radians([1.0, -40.0, 0.0]))

@@ -17,7 +17,6 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
-from rclpy.time import Time
 from sensor_msgs.msg import Imu, JointState, Range
 from std_srvs.srv import SetBool, Trigger
 
@@ -84,7 +83,7 @@ class AttitudeController(Node):
         self.last_sample_t = 0.0       # stamp of the last IMU sample answered [s]
         self.imu_arrived_at: float | None = None     # wall (monotonic) time of the last IMU sample
         self.imu_interval = 0.0                      # wall time between the last two IMU samples [s]
-        self.last_echo = None          # node time of the last valid sonar echo
+        self.last_echo = None          # node time of the last valid sonar echo [ns]
         self._silence_suspected = False
         self.armed_at = None
         self._new_controller()
@@ -95,7 +94,7 @@ class AttitudeController(Node):
         self._previous = None
         self._repeats = 0
         self.saturated_count = self.command_count = 0
-        self.last = {"imu": None, "sonar": None, "setpoint": None}
+        self.last = {"imu": None, "sonar": None, "setpoint": None}   # node time each was last seen [ns]
         self._last_sonar_ns = None
         self.command = (0.0,) * 4                      # rotor speeds last sent [rad/s]
         self.command_wire = JointStateWire(ROTOR_NAMES)
@@ -165,10 +164,10 @@ class AttitudeController(Node):
         self.last_sample_t = t
         sup = self.supervisor
         if sup.mode == "armed":
-            if self.armed_at is None and now.nanoseconds > 0:     # the clock runs (a /clock came)
+            if self.armed_at is None and now > 0:     # the clock runs (a /clock came)
                 self.armed_at = now
             since = self.last_echo if self.last_echo is not None else self.armed_at
-            age = (now - since).nanoseconds / 1e9 if since is not None else 0.0
+            age = (now - since) / 1e9 if since is not None else 0.0
             if sup.check_sonar(t, age, float(self.estimator.altitude[0])):
                 self.get_logger().error(f"FAILSAFE: {sup.reason}; descending level")
         if sup.mode in ("armed", "failsafe"):
@@ -211,7 +210,7 @@ class AttitudeController(Node):
         finally:
             executor.shutdown()
 
-    def _seen_at(self, stamp_ns: int) -> Time:
+    def _seen_at(self, stamp_ns: int) -> int:
         """When a sample counts as seen: on arrival, by this node's clock.
 
         Under simulated time that clock advances in /clock steps (``clock_rate``) and lags the
@@ -222,18 +221,16 @@ class AttitudeController(Node):
         stamps need not share this node's clock, so arrival alone counts.
         """
         clock = self.get_clock()
-        now = clock.now()
-        if stamp_ns > now.nanoseconds and clock.ros_time_is_active:
-            return Time(nanoseconds=stamp_ns, clock_type=now.clock_type)
-        return now
+        now = clock.now().nanoseconds
+        return stamp_ns if stamp_ns > now and clock.ros_time_is_active else now
 
     def _watch_sensors(self) -> None:
         """A silent IMU: failsafe after sensor_timeout, motors off after imu_loss_timeout."""
         sup, last = self.supervisor, self.last["imu"]
         if sup.mode not in ("armed", "failsafe") or last is None:
             return
-        now = self.get_clock().now()
-        age = max((now - last).nanoseconds, 0) / 1e9      # < 0: the clock behind the newest stamp
+        now = self.get_clock().now().nanoseconds
+        age = max(now - last, 0) / 1e9      # < 0: the clock behind the newest stamp
         if age <= self.params["sensor_timeout"]:
             self._silence_suspected = False
             return
@@ -242,11 +239,11 @@ class AttitudeController(Node):
             # queued meanwhile: confirm on the next tick, once they had their turn.
             self._silence_suspected = True
             return
-        if sup.failsafe(now.nanoseconds / 1e9, float(self.estimator.altitude[0]), f"IMU silent for {age:.3f} s"):
+        if sup.failsafe(now / 1e9, float(self.estimator.altitude[0]), f"IMU silent for {age:.3f} s"):
             self.get_logger().error(f"FAILSAFE: {sup.reason}; holding the rotors, then descending level")
         if age > self.params["imu_loss_timeout"]:
             self._stop(f"IMU silent for {age:.2f} s")
-        self._publish_command(*divmod(now.nanoseconds, 1_000_000_000))   # keep the motors' watchdog fed
+        self._publish_command(*divmod(now, 1_000_000_000))   # keep the motors' watchdog fed
 
     def _publish_command(self, sec: int, nanosec: int) -> None:
         if self.mode not in ("armed", "failsafe"):
@@ -279,7 +276,7 @@ class AttitudeController(Node):
             return
         euler = quat_to_euler(q / np.linalg.norm(q))[0]
         self.reference = np.array([[euler[0], euler[1], euler[2], z]])
-        self.last["setpoint"] = self.get_clock().now()
+        self.last["setpoint"] = self.get_clock().now().nanoseconds
 
     # ------------------------------------------------------------ safety
     def _stop(self, reason: str) -> None:
@@ -292,10 +289,10 @@ class AttitudeController(Node):
             self.supervisor.arm()
             # Armed before any IMU sample, this node's clock may not run yet (no /clock): the sonar's
             # silence then counts from the first sample, not from a clock that is about to jump.
-            now = self.get_clock().now()
+            now = self.get_clock().now().nanoseconds
             if self.last["imu"] is not None:
                 now = max(now, self.last["imu"])      # the newest sample's time, as the sonar's ages are
-            self.armed_at = now if self.last["imu"] is not None and now.nanoseconds > 0 else None
+            self.armed_at = now if self.last["imu"] is not None and now > 0 else None
             response.message = "armed" + ("" if self.reference is not None else "; idling until a setpoint arrives")
         else:
             self.supervisor.disarm()
@@ -313,11 +310,11 @@ class AttitudeController(Node):
 
     # ------------------------------------------------------------ diagnostics
     def diagnostics(self) -> dict[str, str]:
-        now = self.get_clock().now()
+        now = self.get_clock().now().nanoseconds
 
         def age(key):
             t = self.last[key]
-            return "never" if t is None else f"{max((now - t).nanoseconds, 0) / 1e9:.3f}"
+            return "never" if t is None else f"{max(now - t, 0) / 1e9:.3f}"
         integ = self.ctrl.integral
         values = {
             "mode": self.mode, "reason": self.supervisor.reason, "controller": self.params["controller"],

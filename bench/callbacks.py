@@ -1,0 +1,119 @@
+"""The nodes' own work per IMU sample, in-process, with no middleware: what lockstep spends outside DDS.
+
+    python bench/callbacks.py            # microseconds per sample, best of a few windows
+    python bench/callbacks.py --json
+
+* ``controller_imu_callback_us``: the attitude controller's IMU callback, armed and flying a hover
+  setpoint (sample decoded from CDR bytes, checked, estimator, smc_oc, mixer, command encoded); the
+  command's publish is replaced by nothing.
+* ``simulator_sample_step_us``: one 2 ms step of the simulator node in lockstep (the IMU sample and,
+  at their rates, sonar, odometry, motor speeds and /clock, all encoded; then two 1 ms RK4 steps); its
+  publishes replaced by nothing.
+
+Both nodes are real :mod:`rclpy` nodes (in a domain of their own, talking to nobody). Beside the
+ping-pong bound (``bench/pingpong.py``), these say how much of a lockstep cycle is Python in the
+nodes and how much is the middleware.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _best_us(fn, samples: int, repeats: int) -> float:
+    best = float("inf")
+    for _ in range(repeats):
+        started = time.perf_counter()
+        fn(samples)
+        best = min(best, (time.perf_counter() - started) / samples * 1e6)
+    return best
+
+
+def measure(samples: int = 5000, repeats: int = 3) -> dict:
+    import rclpy
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import Imu, Range
+    from std_srvs.srv import SetBool
+
+    from quad_smc.nodes.attitude_controller import AttitudeController
+    from quad_smc.nodes.simulator import Simulator
+
+    domain = int(os.environ.get("ROS_DOMAIN_ID", "79"))
+    quiet = ["-p", "cpu_wake_latency_us:=-1", "--log-level", "warn"]
+    out = {}
+
+    rclpy.init(args=["ctl", "--ros-args", "--params-file", str(ROOT / "config" / "controllers" / "large.yaml"),
+                     "-p", "use_sim_time:=true", *quiet], domain_id=domain)
+    try:
+        ctl = AttitudeController()
+        ctl.command_pub.publish = lambda raw: None
+        setpoint = PoseStamped()
+        setpoint.pose.orientation.w, setpoint.pose.position.z = 1.0, 1.0
+        ctl._on_setpoint(serialize_message(setpoint))
+        ctl._on_arm(SetBool.Request(data=True), SetBool.Response())
+        imu, sonar = Imu(), Range()
+        imu.orientation.w, imu.linear_acceleration.z, sonar.range = 1.0, 9.81, 1.0
+        total = samples * (repeats + 1)
+        raws = []
+        for i in range(1, total + 1):
+            imu.header.stamp.sec, imu.header.stamp.nanosec = divmod(i * 2_000_000, 1_000_000_000)
+            imu.angular_velocity.x = i * 1e-9           # a live sensor never repeats a sample exactly
+            raws.append(serialize_message(imu))
+        fed = iter(range(total))
+
+        def fly(n: int) -> None:
+            for _ in range(n):
+                i = next(fed)
+                if i % 10 == 0:                          # sonar at 50 Hz keeps the failsafe away
+                    sonar.header.stamp.sec, sonar.header.stamp.nanosec = divmod(i * 2_000_000, 1_000_000_000)
+                    ctl._on_sonar(sonar)
+                ctl._on_imu(raws[i])
+        fly(samples)                                     # warm-up
+        out["controller_imu_callback_us"] = _best_us(fly, samples, repeats)
+        out["controller_mode_after"] = ctl.mode
+        ctl.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+
+    rclpy.init(args=["sim", "--ros-args", "--params-file", str(ROOT / "config" / "simulator.yaml"),
+                     "-p", "lockstep:=true", *quiet], domain_id=domain)
+    try:
+        sim = Simulator()
+        for name in ("imu_pub", "sonar_pub", "odom_pub", "motor_pub", "clock_pub", "diag_pub"):
+            getattr(sim, name).publish = lambda msg: None
+
+        def step(n: int) -> None:
+            for _ in range(n):
+                sim.publish_due()
+                sim.publish_after()
+                sim.integrate()
+        step(samples)
+        out["simulator_sample_step_us"] = _best_us(step, samples, repeats)
+        sim.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--samples", type=int, default=5000, help="samples per timed window (default 5000)")
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    r = measure(args.samples)
+    if args.json:
+        print(json.dumps(r))
+        return
+    print(f"controller IMU callback: {r['controller_imu_callback_us']:.1f} us per sample "
+          f"(mode {r['controller_mode_after']}, publish excluded)")
+    print(f"simulator step (2 ms, lockstep): {r['simulator_sample_step_us']:.1f} us per sample (publishes excluded)")
+
+
+if __name__ == "__main__":
+    main()
