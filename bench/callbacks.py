@@ -16,11 +16,11 @@ nodes and how much is the middleware.
 """
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import time
 from pathlib import Path
+
+import report
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -101,19 +101,12 @@ def measure(samples: int = 5000, repeats: int = 3) -> dict:
     return out
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--samples", type=int, default=5000, help="samples per timed window (default 5000)")
-    parser.add_argument("--json", action="store_true")
-    args = parser.parse_args()
-    r = measure(args.samples)
-    if args.json:
-        print(json.dumps(r))
-        return
+def show(r: dict) -> None:
     print(f"controller IMU callback: {r['controller_imu_callback_us']:.1f} us per sample "
           f"(mode {r['controller_mode_after']}, publish excluded)")
     print(f"simulator step (2 ms, lockstep): {r['simulator_sample_step_us']:.1f} us per sample (publishes excluded)")
 
 
 if __name__ == "__main__":
-    main()
+    report.main(__doc__, lambda args: measure(args.samples), show, lambda parser: parser.add_argument(
+        "--samples", type=int, default=5000, help="samples per timed window (default 5000)"))

@@ -9,9 +9,9 @@ every second one (500 Hz), exactly as in `quad-smc compare`.
 """
 from __future__ import annotations
 
-import argparse
-import json
 import time
+
+import report
 
 from quad_sim.sensors import load_sensor_config
 from quad_sim.vehicle import load_vehicle
@@ -45,19 +45,12 @@ def measure(montecarlo: bool) -> dict:
     return out
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument("--montecarlo", action="store_true", help="also time montecarlo --draws 1000 (minutes)")
-    args = parser.parse_args()
-    r = measure(args.montecarlo)
-    if args.json:
-        print(json.dumps(r))
-        return
+def show(r: dict) -> None:
     for key, value in r.items():
         unit = "s wall" if key.endswith("_s") else "vehicle-steps/s"
         print(f"  {key:<36} {value:>14,.1f} {unit}")
 
 
 if __name__ == "__main__":
-    main()
+    report.main(__doc__, lambda args: measure(args.montecarlo), show, lambda parser: parser.add_argument(
+        "--montecarlo", action="store_true", help="also time montecarlo --draws 1000 (minutes)"))

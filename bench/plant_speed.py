@@ -9,12 +9,11 @@ on a noisy machine. Each figure is the best of ``--repeats`` timed windows.
 """
 from __future__ import annotations
 
-import argparse
-import json
 import platform
 import time
 
 import numpy as np
+import report
 
 from quad_sim.dynamics import Plant
 from quad_sim.vehicle import load_vehicle
@@ -76,15 +75,7 @@ def measure(repeats: int = 3) -> dict:
     }
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument("--repeats", type=int, default=3, help="timed windows per figure (best is kept)")
-    args = parser.parse_args()
-    r = measure(args.repeats)
-    if args.json:
-        print(json.dumps(r))
-        return
+def show(r: dict) -> None:
     print(f"plant core, dt = {DT * 1e3:g} ms, {r['machine']}")
     print(f"  single vehicle           {r['plant_steps_per_s_n1']:>14,.0f} steps/s")
     for n, rate in r["plant_vehicle_steps_per_s"].items():
@@ -97,4 +88,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    report.main(__doc__, lambda args: measure(args.repeats), show, lambda parser: parser.add_argument(
+        "--repeats", type=int, default=3, help="timed windows per figure (best is kept)"))

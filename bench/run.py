@@ -23,7 +23,6 @@ raised (SCHED_FIFO 50, the tracker 40; opt-in), and again at the defaults
 """
 from __future__ import annotations
 
-import argparse
 import json
 import platform
 import subprocess
@@ -38,6 +37,7 @@ import callbacks  # noqa: E402
 import closed_loop  # noqa: E402
 import pingpong  # noqa: E402
 import plant_speed  # noqa: E402
+import report  # noqa: E402
 
 
 def fly(*args, timeout=900) -> dict:
@@ -100,18 +100,11 @@ def measure(quick: bool) -> dict:
     return r
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--json", action="store_true")
-    parser.add_argument("--quick", action="store_true")
-    args = parser.parse_args()
-    r = measure(args.quick)
-    if args.json:
-        print(json.dumps(r))
-        return
+def show(r: dict) -> None:
     for k, v in r.items():
         print(f"  {k:<36} {v:,.4g}" if isinstance(v, float) else f"  {k:<36} {v}")
 
 
 if __name__ == "__main__":
-    main()
+    report.main(__doc__, lambda args: measure(args.quick), show, lambda parser: parser.add_argument(
+        "--quick", action="store_true", help="shorter windows (a smoke run; figures less steady)"))

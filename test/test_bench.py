@@ -1,0 +1,27 @@
+"""The benchmark commands run and print what BENCHMARKS.md says they print (no figure is asserted)."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from ros_harness import next_domain, ros_env
+
+BENCH = Path(__file__).resolve().parents[1] / "bench"
+
+
+@pytest.mark.parametrize("script", ["run", "plant_speed", "closed_loop", "callbacks", "pingpong"])
+def test_each_benchmark_explains_itself(script):
+    out = subprocess.run([sys.executable, str(BENCH / f"{script}.py"), "--help"], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0 and "--json" in out.stdout and "python bench/" in out.stdout, out.stderr
+
+
+def test_the_callback_benchmark_flies_the_controller_armed():
+    out = subprocess.run([sys.executable, str(BENCH / "callbacks.py"), "--samples", "300", "--json"],
+                         capture_output=True, text=True, timeout=300, env=ros_env(next_domain()))
+    assert out.returncode == 0, out.stderr
+    r = json.loads(out.stdout)
+    assert r["controller_mode_after"] == "armed"        # the flying path was timed, not a failsafe
+    assert r["controller_imu_callback_us"] > 0 and r["simulator_sample_step_us"] > 0
