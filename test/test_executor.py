@@ -141,3 +141,27 @@ def test_lazy_subscriptions_are_not_waited_on_and_are_taken_first(pair):
     assert spin_both(lean, plain, lambda: "eager3" in got)
     assert got == ["lazy1", "lazy2", "eager3"]           # the lazy ones drained first
     lean.shutdown()
+
+
+def test_an_executor_made_after_a_signal_stops_cleanly_and_quietly():
+    """Ctrl-C during a node's start-up: rclpy has shut the context down before the executor exists."""
+    import subprocess
+    import sys
+    from pathlib import Path
+    code = """
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from quad_smc.nodes.executor import LeanExecutor
+rclpy.init(domain_id=%d)
+node = Node("starting")
+rclpy.shutdown()                      # what rclpy's SIGINT handler does
+try:
+    LeanExecutor(node)
+except ExternalShutdownException:
+    print("clean stop")
+""" % next_domain()
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
+                         cwd=Path(__file__).resolve().parents[1])
+    assert out.stdout.strip() == "clean stop" and out.returncode == 0, out.stdout + out.stderr
+    assert "Traceback" not in out.stderr and "Exception ignored" not in out.stderr, out.stderr

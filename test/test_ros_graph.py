@@ -142,7 +142,9 @@ def test_each_command_answers_an_imu_sample_with_its_stamp(tmp_path):
     assert len(imu) > 100
     during = [t for t in stamps if min(imu) <= t <= max(imu)]
     matched = [t for t in during if t in imu]
-    assert len(matched) > 0.5 * len(during)
+    assert len(matched) > 0.5 * len(during), (   # seen once on a fresh clone with none during: say what was seen
+        f"{len(cmd)} commands stamped {min(stamps):.3f}..{max(stamps):.3f} s, {len(imu)} IMU samples "
+        f"{min(imu):.3f}..{max(imu):.3f} s, {len(during)} commands within them")
     assert all(list(m.name) == ["rotor_1", "rotor_2", "rotor_3", "rotor_4"] for m in cmd)
 
 

@@ -47,6 +47,18 @@ SLOW_PERIOD_S = 0.01       # services are served at least this often [s, wall]
 EVENTS_PERIOD_S = 0.5      # waitables (QoS events) at least this often [s, wall]
 
 
+class _SigintGuard(SignalHandlerGuardCondition):
+    """rclpy's SIGINT guard condition, without its complaint at collection when it was never made.
+
+    Interrupted at start-up, rclpy shuts the context down, and making the guard condition then fails
+    inside its ``__init__``; the half-made object's ``__del__`` would print a traceback at exit.
+    """
+
+    def __del__(self):
+        if hasattr(self, "_GuardCondition__gc"):
+            super().__del__()
+
+
 def _finish(coroutine) -> None:
     """Run a coroutine that never really waits (the bodies of rclpy's waitables)."""
     try:
@@ -74,7 +86,13 @@ class LeanExecutor:
         self.node = node
         self.lazy_topics = tuple(lazy_topics)
         self.context = node.context
-        self._sigint = SignalHandlerGuardCondition(self.context)
+        self._sigint = None
+        try:
+            self._sigint = _SigintGuard(self.context)
+        except Exception:  # noqa: BLE001 - rcl's error for a context already shut down
+            if self.context.ok():
+                raise
+            raise ExternalShutdownException() from None      # a signal during start-up: a clean stop
         self._next_slow = self._next_events = 0.0
         self._refresh()
 
