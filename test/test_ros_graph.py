@@ -122,9 +122,12 @@ def test_each_command_answers_an_imu_sample_with_its_stamp(tmp_path):
             standard_stack(g, sim={"thread_priority": 50}, ctl={"thread_priority": 50},
                            trk={"mission": "hover", "thread_priority": 40})
             assert p.call(SetBool, "/quad/arm", SetBool.Request(data=True)).success
-            # Until 8 s of simulated time and 2 s of samples seen by the probe: its subscription may still
-            # be matched seconds of simulated time late when the machine is busy (a fresh clone compiling).
-            assert p.spin_until(lambda: sim and float(sim[-1]["sim_time_s"]) >= 8.0 and len(imu) > 1000, 120.0)
+            # Until 8 s of simulated time and 2 s of both streams seen by the probe: its subscriptions may be
+            # matched seconds of simulated time late when the machine is busy (a fresh clone compiling; the
+            # controller and tracker at SCHED_FIFO here), each at its own moment (seen: the command one 9 s
+            # of simulated time after the IMU one).
+            assert p.spin_until(lambda: sim and float(sim[-1]["sim_time_s"]) >= 8.0 and len(imu) > 1000
+                                and len(cmd) > 1000, 120.0), (len(imu), len(cmd))
             if may_raise_priority():       # a lockstep simulator stays at ordinary priority, the others not
                 assert os.SCHED_FIFO not in g.policies("simulator")
                 assert g.policies("attitude_controller") == g.policies("position_tracker") == {os.SCHED_FIFO}
@@ -142,7 +145,7 @@ def test_each_command_answers_an_imu_sample_with_its_stamp(tmp_path):
     assert len(imu) > 100
     during = [t for t in stamps if min(imu) <= t <= max(imu)]
     matched = [t for t in during if t in imu]
-    assert len(matched) > 0.5 * len(during), (   # seen once on a fresh clone with none during: say what was seen
+    assert len(during) > 100 and len(matched) > 0.5 * len(during), (
         f"{len(cmd)} commands stamped {min(stamps):.3f}..{max(stamps):.3f} s, {len(imu)} IMU samples "
         f"{min(imu):.3f}..{max(imu):.3f} s, {len(during)} commands within them")
     assert all(list(m.name) == ["rotor_1", "rotor_2", "rotor_3", "rotor_4"] for m in cmd)
