@@ -174,7 +174,7 @@ def _custom_data(path: Path) -> dict:
         info = yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     except (OSError, KeyError, TypeError, yaml.YAMLError):
         return {}
-    return info.get("custom_data") or {}
+    return (info.get("custom_data") if isinstance(info, dict) else None) or {}
 
 
 def _receive_clock(reader, custom: dict) -> str:

@@ -164,7 +164,7 @@ class AttitudeController(Node):
         self.last_sample_t = t
         sup = self.supervisor
         if sup.mode == "armed":
-            if self.armed_at is None and now > 0:     # the clock runs (a /clock came)
+            if self.armed_at is None and now > 0:     # a time to count from (a /clock came, or a stamp)
                 self.armed_at = now
             since = self.last_echo if self.last_echo is not None else self.armed_at
             age = (now - since) / 1e9 if since is not None else 0.0

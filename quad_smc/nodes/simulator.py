@@ -62,8 +62,8 @@ SCHEMA = (
           low=-1e4, high=1e4, length=3),
     Param("initial_yaw_deg", "float", 0.0, "start heading [deg]", low=-180.0, high=180.0),
     Param("publish_clock", "bool", True, "publish /clock (the simulator is the only source)"),
-    Param("clock_rate", "float", 100.0, "rate of /clock [Hz]: node clocks (timers, sensor ages) advance in these "
-          "steps; message stamps stay exact", low=1.0, high=10000.0),
+    Param("clock_rate", "float", 100.0, "rate of /clock [Hz]: node clocks (timers) advance in these steps; "
+          "message stamps stay exact (the controller dates its samples by them)", low=1.0, high=10000.0),
     Param("wait_for_subscribers", "str[]", [], "topics (of this node's publishers, e.g. imu/data, odom) that "
           "must have a subscriber before simulated time starts; empty: start at once"),
     CPU_WAKE_LATENCY,
