@@ -87,10 +87,12 @@ def measure(quick: bool) -> dict:
     r.update({k: v for k, v in callbacks.measure(2000 if quick else 5000).items() if k.endswith("_us")})
     r.update(vm_stalls(5.0 if quick else 20.0))
     r.update(pingpong.measure(5.0 if quick else 10.0))
-    r.update(pingpong.measure_real_time(10.0 if quick else 30.0))
+    # Lockstep straight after its bound, the real-time flights straight after their floor: the host's
+    # speed drifts over minutes, and each pair is read as a ratio.
     lock = fly("--mission", "hover", "--duration", "10" if quick else "30", "--domain", "71")
     r["lockstep_rtf"] = lock["rtf"]
     r["lockstep_cpu_s"] = lock.get("cpu_s", {})
+    r.update(pingpong.measure_real_time(10.0 if quick else 30.0))
     seconds = "15" if quick else "60"
     rt = fly("--mission", "hover", "--real-time", "--duration", seconds, "--domain", "72", *RAISED)
     r.update(_latency(rt))
