@@ -28,7 +28,7 @@ def controller():
         rclpy.try_shutdown()
 
 
-def fly(ctl, until_ns: int, silent: range = range(0), lag_steps=lambda stamp: 1) -> list:
+def fly(ctl, until_ns: int, silent: range = range(0), lag_steps=lambda stamp: 1, stamp_offset_ns: int = 0) -> list:
     """IMU samples every 2 ms, except those stamped in ``silent``; the node's clock steps at 100 Hz and
     runs ``lag_steps(stamp)`` steps behind them (/clock goes out after the sample it belongs to). The
     watch ticks on every clock step. Returns (clock, silence by the clock, imu_age_s, mode) per tick."""
@@ -46,7 +46,7 @@ def fly(ctl, until_ns: int, silent: range = range(0), lag_steps=lambda stamp: 1)
             if last_ns is not None:
                 ticks.append((clock_ns, (clock_ns - last_ns) / 1e9, float(ctl.diagnostics()["imu_age_s"]), ctl.mode))
         if stamp not in silent:
-            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp + stamp_offset_ns, 1_000_000_000)
             msg.angular_velocity.x = stamp * 1e-12         # a live sensor: never the same sample twice
             ctl._on_imu(serialize_message(msg))
             last_ns = stamp
@@ -78,3 +78,10 @@ def test_a_long_gap_is_caught_once_the_clock_shows_it(controller):
     # Never before the timeout (50 ms) has passed on the clock; at the latest on the tick after the
     # first that shows it (the confirming one).
     assert 0.05 < silence <= 0.05 + 2 * CLOCK_STEP_NS / 1e9 + 1e-9, failed[0]
+
+
+def test_stamps_on_another_timeline_do_not_hide_a_silence(controller):
+    # A driver stamping the system clock in a graph on simulated time: its stamps are years ahead of
+    # the clock. Were they taken as the samples' times, no silence would ever show.
+    ticks = fly(controller, 400_000_000, silent=range(100_000_000, 400_000_000), stamp_offset_ns=1_765_000_000 * 10**9)
+    assert any(mode == "failsafe" for *_, mode in ticks), ticks

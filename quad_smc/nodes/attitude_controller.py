@@ -217,12 +217,16 @@ class AttitudeController(Node):
         samples by up to a step or two, so an age read from it could exceed the true silence. The
         simulator stamps samples on the timeline of /clock, so a stamp newer than the clock is taken
         instead (a delayed sample still counts from its arrival). Ages then read short by at most the
-        clock's lag: a silence is caught that much late, never early. On the wall clock a driver's
-        stamps need not share this node's clock, so arrival alone counts.
+        clock's lag: a silence is caught that much late, never early. A stamp further ahead than
+        ``sensor_timeout`` is no lag but another timeline (a driver stamping the system clock in a
+        graph on simulated time): arrival counts, or silence would never show. On the wall clock a
+        driver's stamps need not share this node's clock either, so arrival alone counts.
         """
         clock = self.get_clock()
         now = clock.now().nanoseconds
-        return stamp_ns if stamp_ns > now and clock.ros_time_is_active else now
+        if now < stamp_ns <= now + self.params["sensor_timeout"] * 1e9 and clock.ros_time_is_active:
+            return stamp_ns
+        return now
 
     def _watch_sensors(self) -> None:
         """A silent IMU: failsafe after sensor_timeout, motors off after imu_loss_timeout."""
