@@ -202,7 +202,11 @@ def test_tilt_beyond_limit_latches_the_emergency_stop(tmp_path):
             assert p.spin_until(lambda: "emergency_stop" in modes, 120.0)
             t_stop = cmd[-1][0]
             assert p.spin_until(lambda: cmd[-1][0] > t_stop + 1.0, 60.0)
-    assert all(v == 0.0 for t, v in cmd if t > t_stop)
+    # Flying, then stopped for good (latched). In stamp order: the probe may have taken the diagnostics
+    # before commands stamped earlier (best effort, a lockstep stack several times faster than real time).
+    ordered = sorted(cmd)
+    last_spin = max(i for i, (_, v) in enumerate(ordered) if v > 0.0)
+    assert ordered[-1][0] - ordered[last_spin][0] > 1.0, f"rotors spun at {ordered[last_spin][0]:.3f} s"
     assert "EMERGENCY STOP: tilt" in g.log("attitude_controller")
 
 
