@@ -200,13 +200,15 @@ def test_tilt_beyond_limit_latches_the_emergency_stop(tmp_path):
                                        QoSProfile(depth=200, reliability=ReliabilityPolicy.BEST_EFFORT))
             assert p.call(SetBool, "/quad/arm", SetBool.Request(data=True)).success
             assert p.spin_until(lambda: "emergency_stop" in modes, 120.0)
-            t_stop = cmd[-1][0]
-            assert p.spin_until(lambda: cmd[-1][0] > t_stop + 1.0, 60.0)
-    # Flying, then stopped for good (latched). In stamp order: the probe may have taken the diagnostics
-    # before commands stamped earlier (best effort, a lockstep stack several times faster than real time).
-    ordered = sorted(cmd)
-    last_spin = max(i for i, (_, v) in enumerate(ordered) if v > 0.0)
-    assert ordered[-1][0] - ordered[last_spin][0] > 1.0, f"rotors spun at {ordered[last_spin][0]:.3f} s"
+
+            def stopped_for() -> float:
+                """Simulated time of zero commands after the last spinning one, in stamp order (the probe
+                may take the diagnostics before commands stamped earlier)."""
+                ordered = sorted(cmd)
+                spins = [t for t, v in ordered if v > 0.0]
+                return ordered[-1][0] - spins[-1] if spins else 0.0
+            # Stopped for good (latched): a second of zero commands after the last spinning one.
+            assert p.spin_until(lambda: stopped_for() > 1.0, 60.0), f"stopped for {stopped_for():.3f} s"
     assert "EMERGENCY STOP: tilt" in g.log("attitude_controller")
 
 
