@@ -86,7 +86,6 @@ class LeanExecutor:
         self.node = node
         self.lazy_topics = tuple(lazy_topics)
         self.context = node.context
-        self._sigint = None
         try:
             self._sigint = _SigintGuard(self.context)
         except Exception:  # noqa: BLE001 - rcl's error for a context already shut down
