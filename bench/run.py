@@ -8,7 +8,10 @@ Figures: the plant core against RotorPy; the closed-loop core at N = 1, 64,
 1024; the nodes' own Python work per IMU sample, in-process without the
 middleware (``controller_imu_callback_us``, ``simulator_sample_step_us``,
 ``bench/callbacks.py``); the full ROS stack (three processes) in lockstep
-against the bare ping-pong bound of the same messages, executor and wire path; the stack in
+against the bare ping-pong bound of the same messages, executor and wire path
+(``lockstep_rtf`` watched on /diagnostics only, as the bound has no observer;
+``lockstep_rtf_monitored`` with `quad-smc fly`'s default monitor taking
+odometry and setpoints); the stack in
 real time at 500 Hz (latency from the IMU sample's stamp, i.e. its place on the
 wall clock, to the command's arrival at the simulator; share later than 2 ms;
 CPU per node) beside its floor on this machine (``floor_*``: the bare
@@ -89,9 +92,15 @@ def measure(quick: bool) -> dict:
     r.update(pingpong.measure(5.0 if quick else 10.0))
     # Lockstep straight after its bound, the real-time flights straight after their floor: the host's
     # speed drifts over minutes, and each pair is read as a ratio.
-    lock = fly("--mission", "hover", "--duration", "10" if quick else "30", "--domain", "71")
+    # The stack's speed is read with a monitor on /diagnostics only, as the bound has no observer; the
+    # flight with `quad-smc fly`'s default monitor (odometry and setpoints, 100 Hz each) comes beside it.
+    lock = fly("--mission", "hover", "--duration", "10" if quick else "30", "--domain", "71",
+               "--monitor", "diagnostics")
     r["lockstep_rtf"] = lock["rtf"]
+    r["lockstep_flight_ok"] = lock["ok"]
     r["lockstep_cpu_s"] = lock.get("cpu_s", {})
+    r["lockstep_rtf_monitored"] = fly("--mission", "hover", "--duration", "10" if quick else "30",
+                                      "--domain", "74")["rtf"]
     r.update(pingpong.measure_real_time(10.0 if quick else 30.0))
     seconds = "15" if quick else "60"
     rt = fly("--mission", "hover", "--real-time", "--duration", seconds, "--domain", "72", *RAISED)

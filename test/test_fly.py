@@ -9,6 +9,7 @@ from quad_sim.config import read_param_file, validate
 from quad_sim.sensors import load_sensor_config
 from quad_sim.vehicle import load_vehicle
 from quad_smc.gains import load_gains
+from quad_smc.nodes.fly import FlightLog, _armed_at
 from quad_smc.simulation import Scenario, run
 from quad_smc.tracker import TRACKER_SCHEMA
 from ros_harness import CONFIG, next_domain
@@ -60,6 +61,31 @@ def test_bad_input_fails_before_starting_anything():
     out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "fly", "--rotors", "bent"], capture_output=True,
                          text=True, timeout=60)
     assert out.returncode == 2 and "no rotor set 'bent'" in out.stderr
+    out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "fly", "--plant", "external", "--monitor",
+                          "diagnostics"], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "--monitor diagnostics" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_a_monitor_on_diagnostics_only_still_judges_the_flight():
+    code, s = fly("--mission", "hover", "--duration", "12", "--monitor", "diagnostics")
+    assert code == 0 and s["ok"] and s["monitor"] == "diagnostics", s
+    hover = s["waypoints"][0]
+    assert hover["reached"] and 1.0 < hover["arrival_s"] < 10.0 and hover["max_error_m"] <= 0.15
+    assert s["roll_mean_deg"] is None and s["final_position_error_m"] is None and s["steady_samples"] == 0
+    assert 0.2 < s["rtf"] < 100.0          # from the simulator's reports, dated on arrival
+
+
+def test_without_odometry_the_monitor_reads_arming_and_tilt_from_the_controller():
+    assert _armed_at("armed after the IMU sample at t = 12.340 s", 11.0) == 12.34
+    assert _armed_at("armed", 11.0) == 11.0
+    log = FlightLog(steady_from=5.0)
+    log.check_tilt({"roll_deg": "-12.0", "pitch_deg": "3.0"})
+    assert not log.diverged
+    log.check_tilt({"roll_deg": "2.0", "pitch_deg": "-61.0"})
+    assert "61.0 deg" in log.diverged
+    log = FlightLog(steady_from=5.0)
+    log.check_tilt({"roll_deg": "nan", "pitch_deg": "0.0"})
+    assert log.diverged
 
 
 def test_conventional_smc_flies_level_with_identified_rotor_coefficients(tmp_path):

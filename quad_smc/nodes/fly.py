@@ -4,12 +4,19 @@ Starts ``simulator``, ``attitude_controller`` and ``position_tracker`` in a
 fresh ROS domain (localhost discovery), each with its parameter files, arms
 the controller, watches the flight from a monitor node, prints a summary and
 tears everything down at the end, on Ctrl-C, or when something fails.
+
+The monitor takes odometry and setpoints (100 Hz each) for the attitude-error
+summary; ``--monitor diagnostics`` watches /diagnostics only (1 Hz): no error
+summary, but no observer on the stack's streams either. In lockstep that
+observer costs the stack about a sixth of its speed on two cores (each sample
+wakes one more process), so the benchmark measures the stack's speed so.
 """
 from __future__ import annotations
 
 import json
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
@@ -68,12 +75,32 @@ class FlightLog:
         self.sums += err
         self.squares += err * err
 
-    def summary(self) -> dict:
+    def check_tilt(self, controller_diag: dict) -> None:
+        """Divergence from the controller's reports, when odometry is not watched."""
+        try:
+            tilt = max(abs(float(controller_diag["roll_deg"])), abs(float(controller_diag["pitch_deg"])))
+        except (KeyError, ValueError):
+            return
+        if not tilt <= DIVERGED_TILT_DEG:
+            self.diverged = f"attitude diverged (the controller reports a tilt of {tilt:.1f} deg)"
+
+    def summary(self, watched: bool = True) -> dict:
+        """The error summary; ``watched`` False (odometry not taken): its fields are None."""
         n = max(self.n, 1)
         out = error_summary(self.sums / n, np.sqrt(self.squares / n))
+        if not watched:
+            out = dict.fromkeys(out)
         out["steady_samples"] = self.n
-        out["final_position_error_m"] = float(np.linalg.norm(self.last_position - self.last_target))
+        out["final_position_error_m"] = (float(np.linalg.norm(self.last_position - self.last_target)) if watched
+                                         else None)
         return out
+
+
+def _armed_at(answer: str, fallback: float) -> float:
+    """The simulated time of arming from the arm service's answer ("... after the IMU sample at t = T s"):
+    without odometry the monitor's own clock is the simulator's report, a second coarse."""
+    found = re.search(r"at t = ([0-9.]+) s", answer)
+    return float(found.group(1)) if found else fallback
 
 
 def _write_params(folder: Path, name: str, node: str, values: dict) -> Path:
@@ -176,6 +203,7 @@ class Flight:
         from .wire import decode_odometry, decode_pose_stamped
 
         args, log = self.args, self.log
+        streams_watched = args.monitor == "streams"
         ns = args.namespace.rstrip("/")
         context = rclpy.Context()
         rclpy.init(context=context, domain_id=self.domain)
@@ -188,6 +216,7 @@ class Flight:
         # until HOLD_SAMPLES wait. Woken for each sample, this monitor had used a third more CPU beside
         # the three nodes it measures.
         pending, newest_setpoint, newest_odom = [], [-1], [0]     # stamps [ns]
+        sim_clock = []            # (simulated s, monotonic s) of each simulator report: the time without odometry
 
         def on_odom(raw):
             sec, nanosec, p, q, _, _ = decode_odometry(raw)
@@ -222,10 +251,14 @@ class Flight:
                 kv = {v.key: v.value for v in s.values}
                 if s.name.endswith("simulator"):
                     log.simulator_diag = kv
+                    if "sim_time_s" in kv:
+                        sim_clock.append((float(kv["sim_time_s"]), time.monotonic()))
                 if s.name.endswith("attitude_controller"):
                     log.controller_diag = kv
                     if kv.get("mode") == "emergency_stop":
                         log.estop = s.message
+                    if not streams_watched:
+                        log.check_tilt(kv)
                 if s.name.endswith("position_tracker"):
                     for k, v in kv.items():
                         if k.startswith("waypoint "):
@@ -233,7 +266,7 @@ class Flight:
 
         streams = [node.create_subscription(Odometry, f"{ns}/odom", on_odom, SENSOR_BURST_QOS, raw=True),
                    node.create_subscription(PoseStamped, f"{ns}/setpoint", on_setpoint, SENSOR_BURST_QOS,
-                                            raw=True)]            # every sample of both, in bursts
+                                            raw=True)] if streams_watched else []   # every sample, in bursts
         node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
         arm = node.create_client(SetBool, f"{ns}/arm")
         executor = LeanExecutor(node, lazy_topics=tuple(s.topic_name for s in streams))
@@ -244,7 +277,9 @@ class Flight:
             apply_samples()
 
         def sim_now() -> float:
-            return newest_odom[0] * 1e-9
+            if streams_watched:
+                return newest_odom[0] * 1e-9
+            return sim_clock[-1][0] if sim_clock else 0.0
 
         failure, wall_start, sim_start, cpu_start = "", time.monotonic(), 0.0, {}
         try:
@@ -268,7 +303,7 @@ class Flight:
                 if time.monotonic() - asked > ARM_RESEND_S:
                     arm.remove_pending_request(future)
                     future, asked = arm.call_async(SetBool.Request(data=True)), time.monotonic()
-            log.armed_at = sim_start = sim_now()
+            log.armed_at = sim_start = sim_now() if streams_watched else _armed_at(future.result().message, sim_now())
             wall_start, cpu_start = time.monotonic(), self.cpu_seconds()
             if not args.json:
                 print(f"armed at t = {log.armed_at:.2f} s (domain {self.domain}); flying {args.mission} "
@@ -293,7 +328,12 @@ class Flight:
             executor.shutdown()
             node.destroy_node()
             rclpy.try_shutdown(context=context)
-        summary = self._summary(failure, (sim_now() - sim_start) / max(wall, 1e-9))
+        if streams_watched:
+            rtf = (sim_now() - sim_start) / max(wall, 1e-9)
+        else:       # between the first and the last report of the flight, each dated on arrival
+            seen = [c for c in sim_clock if c[0] >= sim_start]
+            rtf = (seen[-1][0] - seen[0][0]) / max(seen[-1][1] - seen[0][1], 1e-9) if len(seen) > 1 else 0.0
+        summary = self._summary(failure, rtf)
         summary["cpu_s"] = cpu
         summary["wall_s"] = wall
         latency = {k: float(v) for k, v in log.simulator_diag.items() if k.startswith(("latency", "late"))}
@@ -316,8 +356,8 @@ class Flight:
         summary = {"ok": ok, "failure": failure or ("" if ok else "not every waypoint was reached"),
                    "vehicle": args.vehicle, "rotors": args.truth or args.rotors, "controller": args.controller,
                    "mission": args.mission, "duration_s": args.duration, "seed": args.seed,
-                   "waypoints": waypoints, **log.summary(), "armed_at_s": log.armed_at, "rtf": rtf,
-                   "domain_id": self.domain,
+                   "waypoints": waypoints, **log.summary(args.monitor == "streams"), "armed_at_s": log.armed_at,
+                   "rtf": rtf, "monitor": args.monitor, "domain_id": self.domain,
                    "logs": str(self.folder)}
         integ = {k[len("oc_integral_"):]: float(v) for k, v in log.controller_diag.items()
                  if k.startswith("oc_integral_")}
@@ -370,6 +410,10 @@ def print_summary(s: dict) -> None:
                   f"hold {w['error_m']:.3f} m (max {w['max_error_m']:.3f} m)")
         else:
             print(f"  {w['name']:<6} not reached")
+    if s["roll_mean_deg"] is None:
+        print("  steady-state error and final position not watched (--monitor diagnostics); "
+              f"real-time factor {s['rtf']:.2f}; node logs in {s['logs']}")
+        return
     print(f"  steady-state mean error  roll {s['roll_mean_deg']:+.3f} deg  pitch {s['pitch_mean_deg']:+.3f} deg  "
           f"yaw {s['yaw_mean_deg']:+.3f} deg  altitude {s['alt_mean_m']:+.4f} m")
     print(f"  final position error {s['final_position_error_m']:.3f} m; real-time factor {s['rtf']:.2f}; "
@@ -411,6 +455,9 @@ def fly(args) -> int:
         raise ConfigError(f"--domain: expected a ROS domain id from 0 to 232, got {args.domain}")
     from quad_sim.vehicle import load_vehicle
     load_vehicle(args.vehicle).rotor_set(args.rotors)      # fail before starting anything
+    if args.monitor == "diagnostics" and args.plant == "external":
+        raise ConfigError("--monitor diagnostics: the flight's time comes from the simulator's diagnostics; "
+                          "with --plant external use --monitor streams")
     if args.record and Path(args.record).exists():
         raise ConfigError(f"--record: {args.record} already exists (a bag is a new folder)")
     flight = Flight(args)
@@ -454,4 +501,8 @@ def add_arguments(p) -> None:
     p.add_argument("--param", action="append", default=[], metavar="NODE:NAME=VALUE",
                    help="override one node parameter (VALUE as YAML), e.g. simulator:command_poll=0.001; "
                         "repeatable; applied after the parameter files")
+    p.add_argument("--monitor", default="streams", choices=("streams", "diagnostics"),
+                   help="streams: take odometry and setpoints for the error summary (default); diagnostics: "
+                        "/diagnostics only, no error summary, the stack without an observer on its 100 Hz "
+                        "streams (how bench/run.py measures lockstep speed); not with --plant external")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object, nothing else")
