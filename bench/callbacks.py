@@ -1,4 +1,4 @@
-"""The nodes' own work per IMU sample, in-process, with no middleware: what lockstep spends outside DDS.
+"""The nodes' own work per message, in-process, with no middleware: what lockstep spends outside DDS.
 
     python bench/callbacks.py            # microseconds per sample, best of a few windows
     python bench/callbacks.py --json
@@ -9,8 +9,10 @@
 * ``simulator_sample_step_us``: one 2 ms step of the simulator node in lockstep (the IMU sample and,
   at their rates, sonar, odometry, motor speeds and /clock, all encoded; then two 1 ms RK4 steps); its
   publishes replaced by nothing.
+* ``tracker_odom_callback_us``: the position tracker's odometry callback flying the waypoints (sample
+  decoded from CDR bytes, checked, the tracker core, setpoint encoded); its publish replaced by nothing.
 
-Both nodes are real :mod:`rclpy` nodes (in a domain of their own, talking to nobody). Beside the
+The nodes are real :mod:`rclpy` nodes (in a domain of their own, talking to nobody). Beside the
 ping-pong bound (``bench/pingpong.py``), these say how much of a lockstep cycle is Python in the
 nodes and how much is the middleware.
 """
@@ -41,7 +43,10 @@ def measure(samples: int = 5000, repeats: int = 3) -> dict:
     from sensor_msgs.msg import Imu, Range
     from std_srvs.srv import SetBool
 
+    from nav_msgs.msg import Odometry
+
     from quad_smc.nodes.attitude_controller import AttitudeController
+    from quad_smc.nodes.position_tracker import PositionTrackerNode
     from quad_smc.nodes.simulator import Simulator
 
     domain = int(os.environ.get("ROS_DOMAIN_ID", "79"))
@@ -98,6 +103,31 @@ def measure(samples: int = 5000, repeats: int = 3) -> dict:
         sim.destroy_node()
     finally:
         rclpy.try_shutdown()
+
+    rclpy.init(args=["trk", "--ros-args", "--params-file", str(ROOT / "config" / "tracker.yaml"),
+                     "-p", "mission:=waypoints", *quiet], domain_id=domain)
+    try:
+        trk = PositionTrackerNode()
+        trk.pub.publish = lambda raw: None
+        odom = Odometry()
+        odom.pose.pose.orientation.w = 1.0
+        total = samples * (repeats + 1)
+        raws = []
+        for i in range(1, total + 1):           # 100 Hz, a vehicle on its way (distance to the target moves)
+            odom.header.stamp.sec, odom.header.stamp.nanosec = divmod(i * 10_000_000, 1_000_000_000)
+            odom.pose.pose.position.x = odom.pose.pose.position.z = (i % 1000) * 1e-3
+            odom.twist.twist.linear.x = 0.1
+            raws.append(serialize_message(odom))
+        fed = iter(range(total))
+
+        def track(n: int) -> None:
+            for _ in range(n):
+                trk._on_odom(raws[next(fed)])
+        track(samples)
+        out["tracker_odom_callback_us"] = _best_us(track, samples, repeats)
+        trk.destroy_node()
+    finally:
+        rclpy.try_shutdown()
     return out
 
 
@@ -105,6 +135,7 @@ def show(r: dict) -> None:
     print(f"controller IMU callback: {r['controller_imu_callback_us']:.1f} us per sample "
           f"(mode {r['controller_mode_after']}, publish excluded)")
     print(f"simulator step (2 ms, lockstep): {r['simulator_sample_step_us']:.1f} us per sample (publishes excluded)")
+    print(f"tracker odometry callback: {r['tracker_odom_callback_us']:.1f} us per sample (publish excluded)")
 
 
 if __name__ == "__main__":

@@ -6,7 +6,7 @@
 
 Figures: the plant core against RotorPy; the closed-loop core at N = 1, 64,
 1024; the nodes' own Python work per IMU sample, in-process without the
-middleware (``controller_imu_callback_us``, ``simulator_sample_step_us``,
+middleware (``controller_imu_callback_us``, ``simulator_sample_step_us``, ``tracker_odom_callback_us``,
 ``bench/callbacks.py``); the full ROS stack (three processes) in lockstep
 against the bare ping-pong bound of the same messages, executor and wire path
 (``lockstep_rtf`` watched on /diagnostics only, as the bound has no observer;

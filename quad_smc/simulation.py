@@ -13,7 +13,7 @@ import numpy as np
 
 from quad_sim.dynamics import POS, QUAT, Plant
 from quad_sim.faults import FaultSchedule
-from quad_sim.rotation import quat_to_euler, quat_to_matrix, wrap_angle
+from quad_sim.rotation import quat_to_euler, wrap_angle
 from quad_sim.sensors import SensorConfig, Sensors
 from quad_sim.vehicle import RotorSet, Vehicle
 
@@ -40,7 +40,7 @@ class Scenario:
     initial_euler: tuple = (0.0, 0.0, 0.0)
     initial_altitude: float = 0.0           # 0 = standing on the ground
     steady_from: float = 5.0
-    tracker: dict | None = None             # position-tracker parameters: fly a mission (batch 1)
+    tracker: dict | None = None             # position-tracker parameters: every vehicle flies the mission
     faults: tuple = ()                      # plant faults (rotor_loss, dead_rotor, gust), docs/safety.md
 
     def with_(self, **changes) -> "Scenario":
@@ -92,9 +92,7 @@ def run(scn: Scenario, record: bool = False) -> Outcome:
     odom_every = int(round(scn.physics_rate / scn.sensors.odom_rate))
     tracker = None
     if scn.tracker is not None:
-        if n != 1:
-            raise ValueError("a mission (tracker) flies one vehicle: batch must be 1")
-        tracker = PositionTracker(scn.tracker, x[0, POS], v.gravity)
+        tracker = PositionTracker(scn.tracker, x[:, POS], v.gravity)
     steps = int(round(scn.duration * scn.physics_rate))
     cmd = np.zeros((n, 4))
     rows = []
@@ -109,8 +107,7 @@ def run(scn: Scenario, record: bool = False) -> Outcome:
                 est.sonar_update(t, sensors.sonar(x), 1.0 / scn.sensors.sonar_rate)
             if tracker is not None and i % odom_every == 0:
                 pos, q, v_body, _ = sensors.odometry(x)
-                rot = quat_to_matrix(q)[0]
-                ref[0] = tracker.update(t, pos[0], rot @ v_body[0], quat_to_euler(q)[0, 2])
+                ref[:] = tracker.update(t, pos, q, v_body)
             est.imu_update(*sensors.imu(x, plant.accel))
             cmd = ctrl.update(t, est, ref)
             true_euler = quat_to_euler(x[:, QUAT])

@@ -1,10 +1,12 @@
 """Mixer, filter and the four control laws on the plant."""
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from quad_sim.dynamics import Plant
+from quad_sim.rotation import euler_to_quat, quat_to_matrix
 from quad_sim.sensors import SensorConfig
 from quad_sim.vehicle import RotorSet, load_vehicle, rotor_positions
 from quad_smc.filters import LowPass
@@ -12,6 +14,7 @@ from quad_smc.gains import load_gains
 from quad_smc.laws import CONTROLLERS
 from quad_smc.mixer import Mixer
 from quad_smc.simulation import Scenario, run
+from quad_smc.tracker import TRACKER_SCHEMA, PositionTracker
 
 
 @pytest.fixture(scope="module")
@@ -162,17 +165,56 @@ def test_too_large_C_destabilises_the_linear_loop_and_anti_windup_bounds_it(larg
 
 def test_tracker_takes_a_new_goal_at_run_time():
     from quad_sim.config import validate
-    from quad_smc.tracker import TRACKER_SCHEMA, PositionTracker
     params = validate(TRACKER_SCHEMA, {"mission": "waypoints"})
-    tracker = PositionTracker(params, np.zeros(3))
-    tracker.update(0.0, np.zeros(3), np.zeros(3), 0.0)
+    tracker = PositionTracker(params, np.zeros((1, 3)))
+    level = np.array([[1.0, 0.0, 0.0, 0.0]])
+    tracker.update(0.0, np.zeros((1, 3)), level, np.zeros((1, 3)))
     tracker.set_goal([2.0, -1.0, 1.5], yaw_deg=90.0)
-    assert np.allclose(tracker.target, [2.0, -1.0, 1.5])
+    assert np.allclose(tracker.target, [[2.0, -1.0, 1.5]])
+    yawed = np.array([[np.cos(np.pi / 4), 0.0, 0.0, np.sin(np.pi / 4)]])
+    to_body = quat_to_matrix(yawed)[0].T
     for i in range(1, 2000):                       # a vehicle that sits exactly on the reference point
-        sp = tracker.update(i * 0.01, tracker.carrot.copy(), tracker.carrot_velocity.copy(), np.radians(90.0))
-    assert np.allclose(tracker.carrot, [2.0, -1.0, 1.5]) and sp[3] == pytest.approx(1.5)
+        sp = tracker.update(i * 0.01, tracker.carrot.copy(), yawed, tracker.carrot_velocity @ to_body.T)[0]
+    assert np.allclose(tracker.carrot, [[2.0, -1.0, 1.5]]) and sp[3] == pytest.approx(1.5)
     assert sp[2] == pytest.approx(np.radians(90.0))
-    assert tracker.mission.arrivals[-1].name == "goal"
+    assert np.allclose(tracker.setpoint_orientation, yawed)
+    assert tracker.mission.arrivals[0][-1].name == "goal" and tracker.done[0]
+    # Facing +y and moving forward (body x) at 1 m/s, on the goal: brake by pitching back (nose up).
+    sp = tracker.update(20.0, tracker.carrot.copy(), yawed, np.array([[1.0, 0.0, 0.0]]))[0]
+    assert sp[0] == pytest.approx(0.0, abs=1e-12) and sp[1] == pytest.approx(-params["kd"] / 9.81)
+
+
+def _one_by_one(params, starts, odometry):
+    """Each vehicle on its own tracker, for comparison with one tracker over the batch."""
+    trackers = [PositionTracker(params, s[None]) for s in starts]
+    out = []
+    for t, pos, q, v in odometry:
+        out.append(np.vstack([tr.update(t, pos[i:i + 1], q[i:i + 1], v[i:i + 1]) for i, tr in enumerate(trackers)]))
+    return np.array(out), trackers
+
+
+def test_a_batch_of_vehicles_is_tracked_as_each_on_its_own():
+    from quad_sim.config import validate
+    params = validate(TRACKER_SCHEMA, {"mission": "waypoints", "hold_time": 0.2, "acceptance_radius": 0.3})
+    rng = np.random.default_rng(3)
+    starts = rng.uniform(-1.0, 1.0, (5, 3)) * [1.0, 1.0, 0.0]
+    batch = PositionTracker(params, starts)
+    odometry, pos = [], starts.copy()
+    for k in range(1500):                  # vehicles that follow their carrots, each with its own lag and yaw
+        q = euler_to_quat(np.column_stack([rng.normal(0, 0.05, (5, 2)), np.linspace(-3.0, 3.0, 5)]))
+        v = rng.normal(0.0, 0.2, (5, 3))
+        odometry.append((k * 0.01, pos.copy(), q, v))
+        batch.update(*odometry[-1])
+        pos += (batch.carrot - pos) * np.linspace(0.05, 0.3, 5)[:, None]
+    batch = PositionTracker(params, starts)
+    together = np.array([batch.update(*o) for o in odometry])
+    alone, trackers = _one_by_one(params, starts, odometry)
+    assert np.allclose(together, alone, rtol=0, atol=1e-12)
+    for i, tr in enumerate(trackers):
+        assert batch.mission.arrivals[i] == tr.mission.arrivals[0]
+        assert batch.index[i] == tr.index[0] and batch.done[i] == tr.done[0]
+    reached = [len(a) for a in batch.mission.arrivals]
+    assert max(reached) == 4 and min(reached) < 4      # the vehicles differ: some finished, some not yet
 
 
 @pytest.mark.parametrize("q, w, a, valid", [
@@ -199,3 +241,19 @@ def test_tilt_check_takes_the_larger_of_roll_and_pitch(large, gains):
     assert sup.check_tilt(np.radians([10.0, -34.0, 170.0])) == ""                     # yaw does not count
     assert "tilt 36.0 deg" in sup.check_tilt(np.radians([-36.0, 5.0, 0.0]))
     assert "tilt 40.0 deg" in sup.check_tilt(np.radians([1.0, -40.0, 0.0]))
+
+
+def test_a_mission_flies_a_batch_of_vehicles_offline():
+    from quad_sim.config import read_param_file, validate
+    from quad_sim.sensors import load_sensor_config
+    v = load_vehicle("large")
+    pf = read_param_file(Path(__file__).resolve().parents[1] / "config" / "tracker.yaml", ["position_tracker"])
+    tracker = validate(TRACKER_SCHEMA, pf.values, pf.where, allow_unknown=True)
+    scn = Scenario(v, load_gains("large"), "smc_oc", truth=v.rotor_set("nonidentical"), sensors=load_sensor_config(),
+                   duration=12.0, seed=1, batch=16, tracker={**tracker, "mission": "hover"})
+    out = run(scn)
+    arrivals = out.tracker.mission.arrivals
+    assert len(arrivals) == 16 and all(len(a) == 1 and a[0].name == "hover" for a in arrivals)
+    times = [a[0].arrival_s for a in arrivals]
+    assert 2.0 < min(times) and max(times) < 10.0 and len(set(times)) > 1     # each vehicle its own noise
+    assert out.tracker.done.all()

@@ -19,7 +19,7 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 
 from quad_sim.config import ConfigError, Param
-from quad_sim.rotation import euler_to_quat, quat_to_euler, quat_to_matrix
+from quad_sim.rotation import quat_to_euler
 
 from ..tracker import TRACKER_SCHEMA, PositionTracker, check_waypoints
 from .common import (SENSOR_BURST_QOS, THREAD_PRIORITY, RealTimeHold, SchemaParameters, publish_status, run_node,
@@ -70,10 +70,9 @@ class PositionTrackerNode(Node):
     def _warm_up(self) -> None:
         """Load the compiled rotation kernels now: on the first odometry sample that took a second of CPU
         in flight, beside a simulator and a controller that need it."""
-        q = np.array([[1.0, 0.0, 0.0, 0.0]])
-        tracker = PositionTracker(self.params.values, np.zeros(3), self.params["gravity"])
-        sp = tracker.update(0.0, np.zeros(3), quat_to_matrix(q)[0] @ np.zeros(3), float(quat_to_euler(q)[0, 2]))
-        euler_to_quat(sp[:3])
+        tracker = PositionTracker(self.params.values, np.zeros((1, 3)), self.params["gravity"])
+        for t in (0.0, 0.01):
+            tracker.update(t, np.zeros((1, 3)), np.array([[1.0, 0.0, 0.0, 0.0]]), np.zeros((1, 3)))
 
     def _retune(self, values: dict) -> None:
         if self.tracker is not None:
@@ -82,30 +81,26 @@ class PositionTrackerNode(Node):
     def _on_odom(self, raw: bytes) -> None:
         """An odometry sample (CDR bytes, see wire.py) in, a setpoint out with its stamp."""
         sec, nanosec, position, orientation, linear, _ = decode_odometry(raw)
-        pos = np.array(position)
-        q = np.array([orientation])
-        v_body = np.array(linear)
-        if not (np.isfinite(pos).all() and np.isfinite(q).all() and np.isfinite(v_body).all()) or \
-                abs(float(np.linalg.norm(q)) - 1.0) > 0.01:
+        norm = math.sqrt(sum(c * c for c in orientation))
+        if not all(map(math.isfinite, (*position, *orientation, *linear))) or abs(norm - 1.0) > 0.01:
             self.rejected += 1
             return
-        q = q / np.linalg.norm(q)
-        t = sec + nanosec * 1e-9
+        pos = np.array([position])
         if self.tracker is None:
             self.tracker = PositionTracker(self.params.values, pos, self.params["gravity"])
-            self.get_logger().info(f"start at ({pos[0]:.2f}, {pos[1]:.2f}, {pos[2]:.2f}) m")
-        velocity = quat_to_matrix(q)[0] @ v_body
-        sp = self.tracker.update(t, pos, velocity, float(quat_to_euler(q)[0, 2]))
-        self.pub.publish(self.setpoint_wire.pack(sec, nanosec, self.tracker.carrot.tolist(),
-                                                 euler_to_quat(sp[:3]).tolist()))
-        if len(self.tracker.mission.arrivals) > self.reported:
+            self.get_logger().info(f"start at ({position[0]:.2f}, {position[1]:.2f}, {position[2]:.2f}) m")
+        self.tracker.update(sec + nanosec * 1e-9, pos, np.array([orientation]) / norm, np.array([linear]))
+        self.pub.publish(self.setpoint_wire.pack(sec, nanosec, self.tracker.carrot[0].tolist(),
+                                                 self.tracker.setpoint_orientation[0].tolist()))
+        if len(self.tracker.mission.arrivals[0]) > self.reported:
             self._report_arrivals()
 
     def _report_arrivals(self) -> None:
-        for a in self.tracker.mission.arrivals[self.reported:]:
+        arrivals = self.tracker.mission.arrivals[0]
+        for a in arrivals[self.reported:]:
             self.get_logger().info(f"waypoint {a.name} reached at t = {a.arrival_s:.2f} s "
                                    f"(distance during the hold: mean {a.error_m:.3f} m, max {a.max_error_m:.3f} m)")
-        self.reported = len(self.tracker.mission.arrivals)
+        self.reported = len(arrivals)
         self._publish_progress()
 
     def _on_goal(self, msg: PoseStamped) -> None:
@@ -128,11 +123,12 @@ class PositionTrackerNode(Node):
         if self.tracker is None:
             message = "waiting for odometry"
         else:
-            mission = self.tracker.mission
-            message = f"target {mission.names[self.tracker.index]}" + (" (done)" if self.tracker.done else "")
-            values["target"] = mission.names[self.tracker.index]
-            values["done"] = str(self.tracker.done).lower()
-            for a in mission.arrivals:
+            mission, done = self.tracker.mission, bool(self.tracker.done[0])
+            target = mission.names[self.tracker.index[0]]
+            message = f"target {target}" + (" (done)" if done else "")
+            values["target"] = target
+            values["done"] = str(done).lower()
+            for a in mission.arrivals[0]:
                 values[f"waypoint {a.name}"] = (f"arrival_s={a.arrival_s:.3f} error_m={a.error_m:.4f} "
                                                 f"max_error_m={a.max_error_m:.4f}")
         publish_status(self, self.diag_pub, DiagnosticStatus.OK, message, values)
