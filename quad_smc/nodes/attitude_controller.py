@@ -273,12 +273,12 @@ class AttitudeController(Node):
     def _on_setpoint(self, raw: bytes) -> None:
         """Attitude (orientation) and altitude (position.z) wanted, PoseStamped as CDR bytes."""
         _, _, position, orientation = decode_pose_stamped(raw)
-        q = np.array([orientation])
         z = position[2]
-        if not (np.isfinite(q).all() and math.isfinite(z)) or abs(float(np.linalg.norm(q)) - 1.0) > 0.01:
+        norm = math.hypot(*orientation)
+        if not (all(map(math.isfinite, orientation)) and math.isfinite(z)) or abs(norm - 1.0) > 0.01:
             self.rejected["setpoint"] += 1
             return
-        euler = quat_to_euler(q / np.linalg.norm(q))[0]
+        euler = quat_to_euler(np.array([orientation]) / norm)[0]
         self.reference = np.array([[euler[0], euler[1], euler[2], z]])
         self.last["setpoint"] = self.get_clock().now().nanoseconds
 

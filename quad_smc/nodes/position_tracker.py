@@ -81,7 +81,7 @@ class PositionTrackerNode(Node):
     def _on_odom(self, raw: bytes) -> None:
         """An odometry sample (CDR bytes, see wire.py) in, a setpoint out with its stamp."""
         sec, nanosec, position, orientation, linear, _ = decode_odometry(raw)
-        norm = math.sqrt(sum(c * c for c in orientation))
+        norm = math.hypot(*orientation)
         if not all(map(math.isfinite, (*position, *orientation, *linear))) or abs(norm - 1.0) > 0.01:
             self.rejected += 1
             return
