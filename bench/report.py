@@ -3,6 +3,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
+from pathlib import Path
+
+# Every benchmark imports this first: the checkout's own code then comes before an installed copy, so the
+# in-process figures describe this tree, as the flights (`python -m` from the checkout) do.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def main(doc: str, measure, show, add_arguments=lambda parser: None) -> None:

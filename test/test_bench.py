@@ -25,3 +25,10 @@ def test_the_callback_benchmark_flies_the_controller_armed():
     r = json.loads(out.stdout)
     assert r["controller_mode_after"] == "armed"        # the flying path was timed, not a failsafe
     assert r["controller_imu_callback_us"] > 0 and r["simulator_sample_step_us"] > 0
+
+
+def test_the_benchmarks_measure_this_checkout_not_an_installed_copy(tmp_path):
+    code = f"import sys; sys.path.insert(0, {str(BENCH)!r}); import report, quad_smc; print(quad_smc.__file__)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    assert out.returncode == 0 and Path(out.stdout.strip()) == BENCH.parent / "quad_smc" / "__init__.py", \
+        out.stdout + out.stderr
