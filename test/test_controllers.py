@@ -257,3 +257,17 @@ def test_a_mission_flies_a_batch_of_vehicles_offline():
     times = [a[0].arrival_s for a in arrivals]
     assert 2.0 < min(times) and max(times) < 10.0 and len(set(times)) > 1     # each vehicle its own noise
     assert out.tracker.done.all()
+
+
+def test_the_tracker_takes_new_gains_at_run_time():
+    from quad_sim.config import validate
+    params = validate(TRACKER_SCHEMA, {"mission": "hover"})
+    level, still = np.array([[1.0, 0.0, 0.0, 0.0]]), np.zeros((1, 3))
+    trackers = [PositionTracker(params, np.zeros((1, 3))) for _ in range(2)]
+    for tr in trackers:
+        tr.update(0.0, np.zeros((1, 3)), level, still)
+    trackers[1].p = {**params, "kp": 2 * params["kp"], "yaw_deg": 30.0}     # what the node's retune does
+    off = np.array([[-0.1, 0.0, 0.0]])                  # behind the reference point in x
+    sp = [tr.update(0.01, off, level, still)[0] for tr in trackers]
+    assert sp[1][1] > sp[0][1] > 0                       # pitch forward, more with the larger gain
+    assert sp[0][2] == 0.0 and sp[1][2] == pytest.approx(np.radians(30.0))

@@ -68,7 +68,7 @@ class PositionTrackerNode(Node):
         self.get_logger().info(f"mission '{self.params['mission']}'; waiting for odometry")
 
     def _warm_up(self) -> None:
-        """Load the compiled rotation kernels now: on the first odometry sample that took a second of CPU
+        """Load the tracker's compiled kernels now: on the first odometry sample that took a second of CPU
         in flight, beside a simulator and a controller that need it."""
         tracker = PositionTracker(self.params.values, np.zeros((1, 3)), self.params["gravity"])
         for t in (0.0, 0.01):
