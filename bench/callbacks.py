@@ -36,6 +36,18 @@ def _best_us(fn, samples: int, repeats: int) -> float:
     return best
 
 
+def _stamped(msg, count: int, period_ns: int, vary) -> list[bytes]:
+    """``count`` CDR copies of ``msg``, stamped every ``period_ns`` from one period on; ``vary(msg, i)`` sets
+    the rest of sample ``i``."""
+    from rclpy.serialization import serialize_message
+    raws = []
+    for i in range(1, count + 1):
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(i * period_ns, 1_000_000_000)
+        vary(msg, i)
+        raws.append(serialize_message(msg))
+    return raws
+
+
 def measure(samples: int = 5000, repeats: int = 3) -> dict:
     import rclpy
     from geometry_msgs.msg import PoseStamped
@@ -65,11 +77,8 @@ def measure(samples: int = 5000, repeats: int = 3) -> dict:
         imu, sonar = Imu(), Range()
         imu.orientation.w, imu.linear_acceleration.z, sonar.range = 1.0, 9.81, 1.0
         total = samples * (repeats + 1)
-        raws = []
-        for i in range(1, total + 1):
-            imu.header.stamp.sec, imu.header.stamp.nanosec = divmod(i * 2_000_000, 1_000_000_000)
-            imu.angular_velocity.x = i * 1e-9           # a live sensor never repeats a sample exactly
-            raws.append(serialize_message(imu))
+        # 500 Hz; a live sensor never repeats a sample exactly
+        raws = _stamped(imu, total, 2_000_000, lambda m, i: setattr(m.angular_velocity, "x", i * 1e-9))
         fed = iter(range(total))
 
         def fly(n: int) -> None:
@@ -111,13 +120,12 @@ def measure(samples: int = 5000, repeats: int = 3) -> dict:
         trk.pub.publish = lambda raw: None
         odom = Odometry()
         odom.pose.pose.orientation.w = 1.0
+        odom.twist.twist.linear.x = 0.1
         total = samples * (repeats + 1)
-        raws = []
-        for i in range(1, total + 1):           # 100 Hz, a vehicle on its way (distance to the target moves)
-            odom.header.stamp.sec, odom.header.stamp.nanosec = divmod(i * 10_000_000, 1_000_000_000)
-            odom.pose.pose.position.x = odom.pose.pose.position.z = (i % 1000) * 1e-3
-            odom.twist.twist.linear.x = 0.1
-            raws.append(serialize_message(odom))
+
+        def on_its_way(m, i: int) -> None:          # the distance to the target moves
+            m.pose.pose.position.x = m.pose.pose.position.z = (i % 1000) * 1e-3
+        raws = _stamped(odom, total, 10_000_000, on_its_way)          # 100 Hz
         fed = iter(range(total))
 
         def track(n: int) -> None:
