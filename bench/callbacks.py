@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import os
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import report
@@ -48,8 +49,22 @@ def _stamped(msg, count: int, period_ns: int, vary) -> list[bytes]:
     return raws
 
 
-def measure(samples: int = 5000, repeats: int = 3) -> dict:
+@contextmanager
+def _node(make, params_file: str, *arguments: str):
+    """A node of ours made by ``make()`` in a context of its own (a domain of its own, quiet), torn down after."""
     import rclpy
+    domain = int(os.environ.get("ROS_DOMAIN_ID", "79"))
+    rclpy.init(args=["bench", "--ros-args", "--params-file", str(ROOT / "config" / params_file), *arguments,
+                     "-p", "cpu_wake_latency_us:=-1", "--log-level", "warn"], domain_id=domain)
+    try:
+        node = make()
+        yield node
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+
+
+def measure(samples: int = 5000, repeats: int = 3) -> dict:
     from geometry_msgs.msg import PoseStamped
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import Imu, Range
@@ -61,14 +76,8 @@ def measure(samples: int = 5000, repeats: int = 3) -> dict:
     from quad_smc.nodes.position_tracker import PositionTrackerNode
     from quad_smc.nodes.simulator import Simulator
 
-    domain = int(os.environ.get("ROS_DOMAIN_ID", "79"))
-    quiet = ["-p", "cpu_wake_latency_us:=-1", "--log-level", "warn"]
     out = {}
-
-    rclpy.init(args=["ctl", "--ros-args", "--params-file", str(ROOT / "config" / "controllers" / "large.yaml"),
-                     "-p", "use_sim_time:=true", *quiet], domain_id=domain)
-    try:
-        ctl = AttitudeController()
+    with _node(AttitudeController, "controllers/large.yaml", "-p", "use_sim_time:=true") as ctl:
         ctl.command_pub.publish = lambda raw: None
         setpoint = PoseStamped()
         setpoint.pose.orientation.w, setpoint.pose.position.z = 1.0, 1.0
@@ -91,14 +100,8 @@ def measure(samples: int = 5000, repeats: int = 3) -> dict:
         fly(samples)                                     # warm-up
         out["controller_imu_callback_us"] = _best_us(fly, samples, repeats)
         out["controller_mode_after"] = ctl.mode
-        ctl.destroy_node()
-    finally:
-        rclpy.try_shutdown()
 
-    rclpy.init(args=["sim", "--ros-args", "--params-file", str(ROOT / "config" / "simulator.yaml"),
-                     "-p", "lockstep:=true", *quiet], domain_id=domain)
-    try:
-        sim = Simulator()
+    with _node(Simulator, "simulator.yaml", "-p", "lockstep:=true") as sim:
         for name in ("imu_pub", "sonar_pub", "odom_pub", "motor_pub", "clock_pub", "diag_pub"):
             getattr(sim, name).publish = lambda msg: None
 
@@ -109,14 +112,8 @@ def measure(samples: int = 5000, repeats: int = 3) -> dict:
                 sim.integrate()
         step(samples)
         out["simulator_sample_step_us"] = _best_us(step, samples, repeats)
-        sim.destroy_node()
-    finally:
-        rclpy.try_shutdown()
 
-    rclpy.init(args=["trk", "--ros-args", "--params-file", str(ROOT / "config" / "tracker.yaml"),
-                     "-p", "mission:=waypoints", *quiet], domain_id=domain)
-    try:
-        trk = PositionTrackerNode()
+    with _node(PositionTrackerNode, "tracker.yaml", "-p", "mission:=waypoints") as trk:
         trk.pub.publish = lambda raw: None
         odom = Odometry()
         odom.pose.pose.orientation.w = 1.0
@@ -133,9 +130,6 @@ def measure(samples: int = 5000, repeats: int = 3) -> dict:
                 trk._on_odom(raws[next(fed)])
         track(samples)
         out["tracker_odom_callback_us"] = _best_us(track, samples, repeats)
-        trk.destroy_node()
-    finally:
-        rclpy.try_shutdown()
     return out
 
 
