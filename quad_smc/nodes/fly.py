@@ -96,6 +96,14 @@ class FlightLog:
         return out
 
 
+def ready_to_arm(service_ready: bool, sim_time: float, lockstep: bool, seen_lockstep: bool) -> bool:
+    """Arm once the controller is up and the simulator publishes; in lockstep, once the simulator has reported
+    stepping in lockstep. Until the controller's first answer it steps in real time, and a flight armed then
+    starts from a controller still catching up: of 36 conventional-SMC hovers, the 2 armed so had a mean pitch
+    0.08 and 0.11 deg off the offline run's, the 34 others 0.012 at most."""
+    return service_ready and sim_time > 0.0 and (seen_lockstep or not lockstep)
+
+
 def _armed_at(answer: str, fallback: float) -> float:
     """The simulated time of arming from the arm service's answer ("... after the IMU sample at t = T s"):
     without odometry the monitor's own clock is the simulator's report, a second coarse."""
@@ -284,10 +292,13 @@ class Flight:
         failure, wall_start, sim_start, cpu_start = "", time.monotonic(), 0.0, {}
         try:
             deadline = time.monotonic() + 60.0
-            while not (arm.service_is_ready() and sim_now() > 0.0):   # controller up, simulator publishing
+            lockstep = args.plant == "sim" and args.overrides.get("simulator", {}).get("lockstep", not args.real_time)
+            seen_lockstep = False
+            while not ready_to_arm(arm.service_is_ready(), sim_now(), lockstep, seen_lockstep):
                 watch(0.1)
-                failure = self.dead() or ("the controller's arm service or the odometry did not appear within 60 s"
-                                          if time.monotonic() > deadline else "")
+                seen_lockstep = seen_lockstep or log.simulator_diag.get("mode") == "lockstep"
+                failure = self.dead() or ("the controller's arm service, the odometry or the simulator stepping in "
+                                          "lockstep did not appear within 60 s" if time.monotonic() > deadline else "")
                 if failure:
                     raise RuntimeError(failure)
             # Asked again without an answer: a client that sees the service may not be matched on the
