@@ -9,7 +9,7 @@ from quad_sim.config import read_param_file, validate
 from quad_sim.sensors import load_sensor_config
 from quad_sim.vehicle import load_vehicle
 from quad_smc.gains import load_gains
-from quad_smc.nodes.fly import FlightLog, _armed_at, ready_to_arm
+from quad_smc.nodes.fly import ARM_AFTER_S, FlightLog, _armed_at, ready_to_arm
 from quad_smc.simulation import Scenario, run
 from quad_smc.tracker import TRACKER_SCHEMA
 from ros_harness import CONFIG, next_domain
@@ -98,9 +98,10 @@ def test_conventional_smc_flies_level_with_identified_rotor_coefficients(tmp_pat
     assert abs(s["roll_mean_deg"]) <= 0.2 and abs(s["pitch_mean_deg"]) <= 0.2
 
 
-def test_a_lockstep_flight_is_armed_only_once_the_simulator_steps_in_lockstep():
-    assert not ready_to_arm(True, 0.05, lockstep=True, seen_lockstep=False)     # still stepping in real time
-    assert ready_to_arm(True, 1.0, lockstep=True, seen_lockstep=True)
-    assert ready_to_arm(True, 0.05, lockstep=False, seen_lockstep=False)        # real time, or a driver
-    assert not ready_to_arm(False, 1.0, lockstep=True, seen_lockstep=True)      # no arm service yet
+def test_a_flight_is_armed_once_the_stack_has_settled():
+    assert not ready_to_arm(True, 6.0, lockstep=True, seen_lockstep=False)      # still stepping in real time
+    assert ready_to_arm(True, ARM_AFTER_S, lockstep=True, seen_lockstep=True)
+    assert ready_to_arm(True, ARM_AFTER_S, lockstep=False, seen_lockstep=False)  # real time, or a driver
+    assert not ready_to_arm(True, 1.0, lockstep=True, seen_lockstep=True)       # the take-off point not reached
+    assert not ready_to_arm(False, 6.0, lockstep=True, seen_lockstep=True)      # no arm service yet
     assert not ready_to_arm(True, 0.0, lockstep=False, seen_lockstep=False)     # nothing published yet

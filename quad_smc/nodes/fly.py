@@ -37,6 +37,7 @@ NODES = ("simulator", "attitude_controller", "position_tracker")
 MONITOR_PERIOD_S = 0.01          # the monitor takes odometry and setpoints this often [s, wall]
 HOLD_SAMPLES = 50                # odometry samples it holds at most for their setpoints
 ARM_RESEND_S = 5.0               # ask the controller to arm again after this long without an answer [s]
+ARM_AFTER_S = 5.0                # arm no earlier than this much simulated time: the tracker's take-off point reached
 DIVERGED_TILT_DEG = 60.0
 
 
@@ -97,11 +98,17 @@ class FlightLog:
 
 
 def ready_to_arm(service_ready: bool, sim_time: float, lockstep: bool, seen_lockstep: bool) -> bool:
-    """Arm once the controller is up and the simulator publishes; in lockstep, once the simulator has reported
-    stepping in lockstep. Until the controller's first answer it steps in real time, and a flight armed then
-    starts from a controller still catching up: of 36 conventional-SMC hovers, the 2 armed so had a mean pitch
-    0.08 and 0.11 deg off the offline run's, the 34 others 0.012 at most."""
-    return service_ready and sim_time > 0.0 and (seen_lockstep or not lockstep)
+    """Arm once the controller is up, ``ARM_AFTER_S`` of simulated time have passed and, in lockstep, the
+    simulator has reported stepping in lockstep.
+
+    Until the controller's first answer the simulator steps in real time, and a flight armed then starts
+    from a controller still catching up: of 36 conventional-SMC hovers, the 2 armed so had a mean pitch 0.08
+    and 0.11 deg off the offline run's, the 34 others 0.012 at most. And the tracker starts its mission at
+    its first odometry sample, armed or not: armed in the first seconds, a vehicle on the ground chases a
+    reference point already on its way up (a recorded flight armed at 1.0 s no longer matched its bag's
+    analysis; armed later, flights see the take-off point reached and agree).
+    """
+    return service_ready and sim_time >= ARM_AFTER_S and (seen_lockstep or not lockstep)
 
 
 def _armed_at(answer: str, fallback: float) -> float:
