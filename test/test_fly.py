@@ -99,9 +99,9 @@ def test_conventional_smc_flies_level_with_identified_rotor_coefficients(tmp_pat
 
 
 def test_a_flight_is_armed_once_the_stack_has_settled():
-    assert not ready_to_arm(True, 6.0, lockstep=True, seen_lockstep=False)      # still stepping in real time
-    assert ready_to_arm(True, ARM_AFTER_S, lockstep=True, seen_lockstep=True)
-    assert ready_to_arm(True, ARM_AFTER_S, lockstep=False, seen_lockstep=False)  # real time, or a driver
-    assert not ready_to_arm(True, 1.0, lockstep=True, seen_lockstep=True)       # the take-off point not reached
-    assert not ready_to_arm(False, 6.0, lockstep=True, seen_lockstep=True)      # no arm service yet
-    assert not ready_to_arm(True, 0.0, lockstep=False, seen_lockstep=False)     # nothing published yet
+    assert not ready_to_arm(True, 6.0, lockstep=True, stepping_in_lockstep=False)      # still stepping in real time
+    assert ready_to_arm(True, ARM_AFTER_S, lockstep=True, stepping_in_lockstep=True)
+    assert ready_to_arm(True, ARM_AFTER_S, lockstep=False, stepping_in_lockstep=False)  # real time, or a driver
+    assert not ready_to_arm(True, 1.0, lockstep=True, stepping_in_lockstep=True)       # the take-off point not reached
+    assert not ready_to_arm(False, 6.0, lockstep=True, stepping_in_lockstep=True)      # no arm service yet
+    assert not ready_to_arm(True, 0.0, lockstep=False, stepping_in_lockstep=False)     # nothing published yet

@@ -97,9 +97,9 @@ class FlightLog:
         return out
 
 
-def ready_to_arm(service_ready: bool, sim_time: float, lockstep: bool, seen_lockstep: bool) -> bool:
+def ready_to_arm(service_ready: bool, sim_time: float, lockstep: bool, stepping_in_lockstep: bool) -> bool:
     """Arm once the controller is up, ``ARM_AFTER_S`` of simulated time have passed and, in lockstep, the
-    simulator has reported stepping in lockstep.
+    simulator's latest report says it steps in lockstep.
 
     Until the controller's first answer the simulator steps in real time, and a flight armed then starts
     from a controller still catching up: of 36 conventional-SMC hovers, the 2 armed so had a mean pitch 0.08
@@ -108,7 +108,7 @@ def ready_to_arm(service_ready: bool, sim_time: float, lockstep: bool, seen_lock
     reference point already on its way up (a recorded flight armed at 1.0 s no longer matched its bag's
     analysis; armed later, flights see the take-off point reached and agree).
     """
-    return service_ready and sim_time >= ARM_AFTER_S and (seen_lockstep or not lockstep)
+    return service_ready and sim_time >= ARM_AFTER_S and (stepping_in_lockstep or not lockstep)
 
 
 def _armed_at(answer: str, fallback: float) -> float:
@@ -300,10 +300,9 @@ class Flight:
         try:
             deadline = time.monotonic() + 60.0
             lockstep = args.plant == "sim" and args.overrides.get("simulator", {}).get("lockstep", not args.real_time)
-            seen_lockstep = False
-            while not ready_to_arm(arm.service_is_ready(), sim_now(), lockstep, seen_lockstep):
+            while not ready_to_arm(arm.service_is_ready(), sim_now(), lockstep,
+                                   log.simulator_diag.get("mode") == "lockstep"):
                 watch(0.1)
-                seen_lockstep = seen_lockstep or log.simulator_diag.get("mode") == "lockstep"
                 failure = self.dead() or ("the controller's arm service, the odometry or the simulator stepping in "
                                           "lockstep did not appear within 60 s" if time.monotonic() > deadline else "")
                 if failure:
