@@ -184,7 +184,11 @@ def test_a_recorded_flight_replayed_into_a_fresh_controller(recorded, tmp_path):
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
     from std_srvs.srv import SetBool
-    _, bag = recorded
+    from rosbags.highlevel import AnyReader
+    summary, bag = recorded
+    with AnyReader([bag]) as reader:
+        bag_start_s = reader.start_time / 1e9
+    offset = summary["armed_at_s"] + 3.0 - bag_start_s       # the recorded vehicle in the air, on its mission
     with graph(tmp_path) as g:
         g.start("attitude_controller", node_cmd("attitude_controller", Path(__file__).parents[1] / "config" /
                                                 "controllers" / "large.yaml",
@@ -197,7 +201,7 @@ def test_a_recorded_flight_replayed_into_a_fresh_controller(recorded, tmp_path):
             player = subprocess.Popen(
                 [sys.executable, "-m", "quad_smc.cli", "replay", str(bag), "--topics", "/clock", "/quad/imu/data",
                  "/quad/sonar/range", "/quad/setpoint", "--remap", "/quad/imu/data:=/replay/imu/data",
-                 "/quad/sonar/range:=/replay/sonar/range", "/quad/setpoint:=/replay/setpoint", "--start-offset", "3",
+                 "/quad/sonar/range:=/replay/sonar/range", "/quad/setpoint:=/replay/setpoint", "--start-offset", str(offset),
                  "--rate", "1"], env=ros_env(g.domain), stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
             try:
                 # Arm once the replayed samples flow and the altitude estimate has caught up with them.

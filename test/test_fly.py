@@ -9,7 +9,7 @@ from quad_sim.config import read_param_file, validate
 from quad_sim.sensors import load_sensor_config
 from quad_sim.vehicle import load_vehicle
 from quad_smc.gains import load_gains
-from quad_smc.nodes.fly import ARM_AFTER_S, FlightLog, _armed_at, ready_to_arm
+from quad_smc.nodes.fly import FlightLog, _armed_at, ready_to_arm
 from quad_smc.simulation import Scenario, run
 from quad_smc.tracker import TRACKER_SCHEMA
 from ros_harness import CONFIG, next_domain
@@ -52,8 +52,8 @@ def test_ros_run_agrees_with_the_offline_core():
     code, ros = fly("--controller", "smc", "--mission", "hover", "--duration", "30")
     offline = offline_hover("smc")
     assert abs(ros["roll_mean_deg"]) > 1.0                              # the conventional SMC's offset
-    assert ros["roll_mean_deg"] == pytest.approx(offline["roll_mean_deg"], abs=0.1)
-    assert ros["pitch_mean_deg"] == pytest.approx(offline["pitch_mean_deg"], abs=0.1)
+    assert ros["roll_mean_deg"] == pytest.approx(offline["roll_mean_deg"], abs=0.1), ros
+    assert ros["pitch_mean_deg"] == pytest.approx(offline["pitch_mean_deg"], abs=0.1), ros
     assert code == 1 and not ros["ok"]            # offset too large to hold the hover point within 0.15 m
 
 
@@ -100,8 +100,7 @@ def test_conventional_smc_flies_level_with_identified_rotor_coefficients(tmp_pat
 
 def test_a_flight_is_armed_once_the_stack_has_settled():
     assert not ready_to_arm(True, 6.0, lockstep=True, stepping_in_lockstep=False)      # still stepping in real time
-    assert ready_to_arm(True, ARM_AFTER_S, lockstep=True, stepping_in_lockstep=True)
-    assert ready_to_arm(True, ARM_AFTER_S, lockstep=False, stepping_in_lockstep=False)  # real time, or a driver
-    assert not ready_to_arm(True, 1.0, lockstep=True, stepping_in_lockstep=True)       # the take-off point not reached
+    assert ready_to_arm(True, 0.5, lockstep=True, stepping_in_lockstep=True)
+    assert ready_to_arm(True, 0.5, lockstep=False, stepping_in_lockstep=False)        # real time, or a driver
     assert not ready_to_arm(False, 6.0, lockstep=True, stepping_in_lockstep=True)      # no arm service yet
     assert not ready_to_arm(True, 0.0, lockstep=False, stepping_in_lockstep=False)     # nothing published yet

@@ -134,7 +134,9 @@ def test_simulator_command_callback(simulator, vel, names, stamp):
 
 @pytest.fixture(scope="module")
 def tracker(context):
+    from std_msgs.msg import String
     node = make(context, "position_tracker", "PositionTrackerNode")
+    node._on_mode(String(data="armed"))           # the mission runs: every path of the callbacks is taken
     yield node
     node.destroy_node()
 

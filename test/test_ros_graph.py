@@ -37,17 +37,18 @@ def test_topics_types_frames_and_rates_match_the_doc(tmp_path):
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseStamped
     from nav_msgs.msg import Odometry
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import Imu, JointState, Range
+    from std_msgs.msg import String
     from std_srvs.srv import SetBool
 
     doc = documented_topics()
     assert {"/clock", "imu/data", "sonar/range", "odom", "motor_speeds", "command/motor_speed", "setpoint",
-            "/diagnostics"} <= set(doc)
+            "/diagnostics", "mode"} <= set(doc)
     types = {"/clock": Clock, "imu/data": Imu, "sonar/range": Range, "odom": Odometry,
              "motor_speeds": JointState, "command/motor_speed": JointState, "setpoint": PoseStamped,
-             "/diagnostics": DiagnosticArray}
+             "/diagnostics": DiagnosticArray, "mode": String}
     with graph(tmp_path) as g:
         # Real-time pacing, and no busy-waiting in the nodes, leave the probe CPU to keep up with every
         # message (2 cores here; the probe is an ordinary rclpy node with eight subscriptions).
@@ -59,7 +60,8 @@ def test_topics_types_frames_and_rates_match_the_doc(tmp_path):
                 topic = name if name.startswith("/") else f"/quad/{name}"
                 best_effort = doc[name][4].startswith("best effort") if len(doc[name]) > 4 else False
                 qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT if best_effort
-                                 else ReliabilityPolicy.RELIABLE)
+                                 else ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+                                 if "transient local" in doc[name][4] else DurabilityPolicy.VOLATILE)
                 p.node.create_subscription(cls, topic, lambda m, n=name: seen[n].append(m), qos)
             assert p.call(SetBool, "/quad/arm", SetBool.Request(data=True)).success
             assert p.spin_until(lambda: len(seen["/clock"]) and stamp_s(seen["/clock"][-1]) > 6.0, 120.0)
@@ -73,6 +75,9 @@ def test_topics_types_frames_and_rates_match_the_doc(tmp_path):
         topic = name if name.startswith("/") else f"/quad/{name}"
         assert graph_types[topic] == [doc_type] == [msg_type_name(types[name])], name
         msgs = seen[name]
+        if name == "mode":                # on change, no rate
+            assert [m.data for m in msgs][-1:] == ["armed"], msgs
+            continue
         if name == "/diagnostics":
             by_node = {}
             for m in msgs:
@@ -152,33 +157,54 @@ def test_each_command_answers_an_imu_sample_with_its_stamp(tmp_path):
 
 
 def test_arm_disarm_and_emergency_stop_cut_the_motors_within_one_period(tmp_path):
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    """... and the tracker flies its mission only while armed (the controller's latched `mode`)."""
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
     from std_srvs.srv import SetBool, Trigger
+
+    def level(m):
+        return m.pose.orientation.x == 0.0 and m.pose.orientation.y == 0.0
 
     with graph(tmp_path) as g:
         standard_stack(g, trk={"mission": "hover"})
         with probe(g.domain) as p:
-            cmd = []
+            cmd, modes, setpoints = [], [], []
             qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.BEST_EFFORT)
             p.node.create_subscription(JointState, "/quad/command/motor_speed",
                                        lambda m: cmd.append((stamp_s(m), max(m.velocity))), qos)
-            assert p.spin_until(lambda: cmd and cmd[-1][0] > 0.5, 60.0)
+            p.node.create_subscription(PoseStamped, "/quad/setpoint",
+                                       lambda m: setpoints.append((stamp_s(m), m.pose.position.z, level(m))), qos)
+            p.node.create_subscription(String, "/quad/mode", lambda m: modes.append(m.data),
+                                       QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+            assert p.spin_until(lambda: cmd and cmd[-1][0] > 0.5 and setpoints, 60.0)
             assert all(v == 0.0 for _, v in cmd)                          # starts disarmed
-            for request, srv, expect_spin in ((SetBool.Request(data=True), SetBool, True),
-                                              (SetBool.Request(data=False), SetBool, False),
-                                              (SetBool.Request(data=True), SetBool, True),
-                                              (Trigger.Request(), Trigger, False)):
+            assert modes == ["disarmed"]                                  # latched: published before we joined
+            assert all(abs(z) < 0.05 and flat for _, z, flat in setpoints)   # held on the ground, level
+            for request, srv, expect_spin, mode in ((SetBool.Request(data=True), SetBool, True, "armed"),
+                                                    (SetBool.Request(data=False), SetBool, False, "disarmed"),
+                                                    (SetBool.Request(data=True), SetBool, True, "armed"),
+                                                    (Trigger.Request(), Trigger, False, "emergency_stop")):
                 name = "/quad/arm" if srv is SetBool else "/quad/emergency_stop"
                 answer = p.call(srv, name, request)
                 assert answer.success
                 # The controller says after which sample it acted; the next one must obey.
                 t_answer = float(re.search(r"t = ([0-9.]+) s", answer.message).group(1))
-                assert p.spin_until(lambda: cmd[-1][0] > t_answer + 1.0, 60.0)
+                assert p.spin_until(lambda: cmd[-1][0] > t_answer + 1.0 and setpoints[-1][0] > t_answer + 1.0,
+                                    60.0)
                 after = [v for t, v in cmd if t > t_answer + 0.002 + 1e-9]     # one control period
                 assert all(v > 0 for v in after) if expect_spin else all(v == 0.0 for v in after), request
+                assert modes[-1] == mode
+                # Armed, the mission climbs from the ground; otherwise the setpoint holds the vehicle, level.
+                late = [(z, flat) for t, z, flat in setpoints if t > t_answer + 0.1]
+                if expect_spin:
+                    assert late[-1][0] > 0.2 and not all(flat for _, flat in late), request
+                else:
+                    assert all(flat for _, flat in late), request
             assert p.spin_until(lambda: cmd[-1][0] > t_answer + 2.0, 60.0)
             assert all(v == 0.0 for t, v in cmd if t > t_answer + 0.002)  # latched
+    assert g.log("position_tracker").count("mission 'hover' starts at") == 2      # restarted on re-arming
 
 
 def test_tilt_beyond_limit_latches_the_emergency_stop(tmp_path):

@@ -4,8 +4,9 @@ One rotor-speed command per IMU sample, stamped with that sample's stamp.
 Starts disarmed (motors at zero). ``arm`` (std_srvs/SetBool) arms or disarms
 and clears a latched emergency stop or failsafe; ``emergency_stop``
 (std_srvs/Trigger) stops the motors and latches; so does an attitude beyond
-``max_tilt_deg``. Armed without a setpoint yet, the rotors idle at
-``rotor_speed_min``. Samples with NaN, Inf or impossible values are rejected
+``max_tilt_deg``. Every change of mode goes out on ``mode`` (std_msgs/String,
+latched): the tracker starts its mission when it reads ``armed``. Armed
+without a setpoint yet, the rotors idle at ``rotor_speed_min``. Samples with NaN, Inf or impossible values are rejected
 and counted; a silent IMU or sonar starts the failsafe (docs/safety.md).
 """
 from __future__ import annotations
@@ -18,6 +19,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState, Range
+from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 
 from quad_sim.config import ConfigError, Param
@@ -28,7 +30,7 @@ from ..controller import FlightController
 from ..gains import GAIN_SCHEMA, load_gains
 from ..identification import asymmetry_from_integrals, load_rotor_model
 from ..safety import SAFETY_SCHEMA, Supervisor, imu_sample_valid, range_sample_valid
-from .common import (COMMAND_QOS, CPU_WAKE_LATENCY, ROTOR_NAMES, SENSOR_QOS, THREAD_PRIORITY, RealTimeHold,
+from .common import (COMMAND_QOS, CPU_WAKE_LATENCY, LATCHED_QOS, ROTOR_NAMES, SENSOR_QOS, THREAD_PRIORITY, RealTimeHold,
                      SchemaParameters, descriptor, publish_status, run_node)
 from .executor import LeanExecutor
 from .simulator import stamp_ns
@@ -60,6 +62,8 @@ TOPICS = """topics (relative to the node's namespace, default /quad):
              sonar/range         sensor_msgs/Range      SensorDataQoS
              setpoint            geometry_msgs/PoseStamped  attitude (orientation) and altitude (position.z)
   publishes  command/motor_speed sensor_msgs/JointState one per IMU sample, stamp = the sample's stamp
+             mode                std_msgs/String        on every change (latched): disarmed, armed, failsafe,
+                                                        emergency_stop
              /diagnostics        diagnostic_msgs/DiagnosticArray
   services   arm                 std_srvs/SetBool
              emergency_stop      std_srvs/Trigger"""
@@ -81,6 +85,7 @@ class AttitudeController(Node):
         self.model = load_rotor_model(p["model_file"]) if p["model_file"] else None
         self.supervisor = Supervisor(p.values)
         self.last_sample_t = 0.0       # stamp of the last IMU sample answered [s]
+        self.setpoint_lag = self.setpoint_lag_max = math.nan    # IMU stamp - setpoint stamp [s]
         self.imu_arrived_at: float | None = None     # wall (monotonic) time of the last IMU sample
         self.imu_interval = 0.0                      # wall time between the last two IMU samples [s]
         self.last_echo = None          # node time of the last valid sonar echo [ns]
@@ -100,6 +105,9 @@ class AttitudeController(Node):
         self.command_wire = JointStateWire(ROTOR_NAMES)
         self.command_pub = self.create_publisher(JointState, "command/motor_speed", COMMAND_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.mode_pub = self.create_publisher(String, "mode", LATCHED_QOS)
+        self._mode_sent = ""
+        self._publish_mode()
         self.create_subscription(Imu, "imu/data", self._on_imu, SENSOR_QOS, raw=True)
         self.create_subscription(Range, "sonar/range", self._on_sonar, SENSOR_QOS)
         self.create_subscription(PoseStamped, "setpoint", self._on_setpoint, 10, raw=True)
@@ -253,6 +261,12 @@ class AttitudeController(Node):
         if self.mode not in ("armed", "failsafe"):
             self.command = (0.0,) * 4
         self.command_pub.publish(self.command_wire.pack(sec, nanosec, self.command))
+        if self.supervisor.mode != self._mode_sent:      # every path that changes the mode ends here or below
+            self._publish_mode()
+
+    def _publish_mode(self) -> None:
+        self._mode_sent = self.supervisor.mode
+        self.mode_pub.publish(String(data=self._mode_sent))
 
     _sonar_below_min = False
 
@@ -272,7 +286,7 @@ class AttitudeController(Node):
 
     def _on_setpoint(self, raw: bytes) -> None:
         """Attitude (orientation) and altitude (position.z) wanted, PoseStamped as CDR bytes."""
-        _, _, position, orientation = decode_pose_stamped(raw)
+        sec, nanosec, position, orientation = decode_pose_stamped(raw)
         z = position[2]
         norm = math.hypot(*orientation)
         if not (all(map(math.isfinite, orientation)) and math.isfinite(z)) or abs(norm - 1.0) > 0.01:
@@ -281,6 +295,10 @@ class AttitudeController(Node):
         euler = quat_to_euler(np.array([orientation]) / norm)[0]
         self.reference = np.array([[euler[0], euler[1], euler[2], z]])
         self.last["setpoint"] = self.get_clock().now().nanoseconds
+        # The outer loop's delay: the tracker stamps a setpoint with the odometry sample it answers.
+        self.setpoint_lag = self.last_sample_t - (sec + nanosec * 1e-9)
+        if self.mode == "armed" and not self.setpoint_lag <= self.setpoint_lag_max:     # also the first (nan)
+            self.setpoint_lag_max = self.setpoint_lag
 
     # ------------------------------------------------------------ safety
     def _stop(self, reason: str) -> None:
@@ -290,6 +308,7 @@ class AttitudeController(Node):
     def _on_arm(self, request: SetBool.Request, response: SetBool.Response):
         if request.data:
             self._new_controller()          # fresh integrators for every flight
+            self.setpoint_lag_max = math.nan
             self.supervisor.arm()
             # Armed before any IMU sample, this node's clock may not run yet (no /clock): the sonar's
             # silence then counts from the first sample, not from a clock that is about to jump.
@@ -302,12 +321,14 @@ class AttitudeController(Node):
             self.supervisor.disarm()
             response.message = "disarmed"
         response.message += f" after the IMU sample at t = {self.last_sample_t:.3f} s"
+        self._publish_mode()
         self.get_logger().info(response.message)
         response.success = True
         return response
 
     def _on_estop(self, request: Trigger.Request, response: Trigger.Response):
         self._stop("requested on the emergency_stop service")
+        self._publish_mode()
         response.success = True
         response.message = f"emergency stop latched after the IMU sample at t = {self.last_sample_t:.3f} s; re-arm to fly"
         return response
@@ -327,6 +348,7 @@ class AttitudeController(Node):
             "rejected_imu": str(self.rejected["imu"]), "rejected_imu_stuck": str(self.rejected["imu_stuck"]),
             "rejected_sonar": str(self.rejected["sonar"]),
             "rejected_setpoint": str(self.rejected["setpoint"]),
+            "setpoint_lag_s": f"{self.setpoint_lag:.4f}", "setpoint_lag_max_s": f"{self.setpoint_lag_max:.4f}",
             "roll_deg": f"{np.degrees(self.estimator.euler[0, 0]):.3f}",
             "pitch_deg": f"{np.degrees(self.estimator.euler[0, 1]):.3f}",
             "altitude_m": f"{self.estimator.altitude[0]:.3f}",

@@ -20,7 +20,7 @@ from rclpy.exceptions import ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 from quad_sim.config import ConfigError, Param, check_yaml
 
@@ -31,6 +31,8 @@ SENSOR_QOS = qos_profile_sensor_data                      # best effort: also ta
 # tracker, whose odometry comes several times faster than real time and must not overflow a queue of 5.
 SENSOR_BURST_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
 COMMAND_QOS = QoSProfile(depth=1)                          # reliable, latest only
+# A state that changes seldom: kept for subscribers that join later (a latched topic in ROS 1 terms).
+LATCHED_QOS = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)  # what rclpy's TimeSource expects
 ROTOR_NAMES = ("rotor_1", "rotor_2", "rotor_3", "rotor_4")
 CPU_WAKE_LATENCY = Param(

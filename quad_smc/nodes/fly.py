@@ -10,6 +10,11 @@ summary; ``--monitor diagnostics`` watches /diagnostics only (1 Hz): no error
 summary, but no observer on the stack's streams either. In lockstep that
 observer costs the stack about a sixth of its speed on two cores (each sample
 wakes one more process), so the benchmark measures the stack's speed so.
+
+The summary's ``stack`` entry carries the nodes' last word on how the flight
+went as a system: the controller's mode, the largest setpoint lag (the outer
+loop's delay), the simulator's lockstep timeouts and watchdog stops: what
+tells a stack that fell behind from a controller that flew differently.
 """
 from __future__ import annotations
 
@@ -37,7 +42,6 @@ NODES = ("simulator", "attitude_controller", "position_tracker")
 MONITOR_PERIOD_S = 0.01          # the monitor takes odometry and setpoints this often [s, wall]
 HOLD_SAMPLES = 50                # odometry samples it holds at most for their setpoints
 ARM_RESEND_S = 5.0               # ask the controller to arm again after this long without an answer [s]
-ARM_AFTER_S = 5.0                # arm no earlier than this much simulated time: the tracker's take-off point reached
 DIVERGED_TILT_DEG = 60.0
 
 
@@ -98,17 +102,22 @@ class FlightLog:
 
 
 def ready_to_arm(service_ready: bool, sim_time: float, lockstep: bool, stepping_in_lockstep: bool) -> bool:
-    """Arm once the controller is up, ``ARM_AFTER_S`` of simulated time have passed and, in lockstep, the
-    simulator's latest report says it steps in lockstep.
+    """Arm once the controller is up, the simulator has published and, in lockstep, its latest report says it
+    steps in lockstep.
 
     Until the controller's first answer the simulator steps in real time, and a flight armed then starts
     from a controller still catching up: of 36 conventional-SMC hovers, the 2 armed so had a mean pitch 0.08
-    and 0.11 deg off the offline run's, the 34 others 0.012 at most. And the tracker starts its mission at
-    its first odometry sample, armed or not: armed in the first seconds, a vehicle on the ground chases a
-    reference point already on its way up (a recorded flight armed at 1.0 s no longer matched its bag's
-    analysis; armed later, flights see the take-off point reached and agree).
+    and 0.11 deg off the offline run's, the 34 others 0.012 at most. (When in simulated time it arms does not
+    matter: the tracker starts its mission on arming.)
     """
-    return service_ready and sim_time >= ARM_AFTER_S and (stepping_in_lockstep or not lockstep)
+    return service_ready and sim_time > 0.0 and (stepping_in_lockstep or not lockstep)
+
+
+def _number(text: str | None) -> float | None:
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        return None
 
 
 def _armed_at(answer: str, fallback: float) -> float:
@@ -356,6 +365,12 @@ class Flight:
         latency = {k: float(v) for k, v in log.simulator_diag.items() if k.startswith(("latency", "late"))}
         if latency:
             summary["latency"] = latency
+        # What tells a flight that went wrong from a controller that did: the last reports of the nodes.
+        ctl, sim = log.controller_diag, log.simulator_diag
+        summary["stack"] = {"controller_mode": ctl.get("mode"),
+                            "setpoint_lag_max_s": _number(ctl.get("setpoint_lag_max_s")),
+                            "lockstep_timeouts": _number(sim.get("lockstep_timeouts")),
+                            "watchdog_stops": _number(sim.get("watchdog_stops"))}
         return summary
 
     def _summary(self, failure: str, rtf: float) -> dict:
