@@ -66,11 +66,11 @@ def _node(make, params_file: str, *arguments: str):
 
 def measure(samples: int = 5000, repeats: int = 3) -> dict:
     from geometry_msgs.msg import PoseStamped
+    from nav_msgs.msg import Odometry
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import Imu, Range
+    from std_msgs.msg import String
     from std_srvs.srv import SetBool
-
-    from nav_msgs.msg import Odometry
 
     from quad_smc.nodes.attitude_controller import AttitudeController
     from quad_smc.nodes.position_tracker import PositionTrackerNode
@@ -115,6 +115,7 @@ def measure(samples: int = 5000, repeats: int = 3) -> dict:
 
     with _node(PositionTrackerNode, "tracker.yaml", "-p", "mission:=waypoints") as trk:
         trk.pub.publish = lambda raw: None
+        trk._on_mode(String(data="armed"))         # the mission runs (held until the controller is armed)
         odom = Odometry()
         odom.pose.pose.orientation.w = 1.0
         odom.twist.twist.linear.x = 0.1
@@ -129,6 +130,8 @@ def measure(samples: int = 5000, repeats: int = 3) -> dict:
             for _ in range(n):
                 trk._on_odom(raws[next(fed)])
         track(samples)
+        if trk.tracker is None:
+            raise RuntimeError("the tracker flies no mission: its callback would be timed holding the vehicle")
         out["tracker_odom_callback_us"] = _best_us(track, samples, repeats)
     return out
 
