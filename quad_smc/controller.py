@@ -29,9 +29,11 @@ class FlightController:
         self.vehicle, self.batch, self.dt = vehicle, batch, 1.0 / rate
         self.law = LAWS[law](gains, batch, self.dt)
         self.mixer = Mixer(vehicle, model)
+        # Written in place on every update (no allocation per sample): ``update`` returns ``speeds`` itself.
         self.speeds = np.zeros((batch, 4))
         self.saturated = np.zeros(batch, dtype=bool)
         self.wrench = np.zeros((batch, 4))
+        self._e, self._de = np.zeros((batch, 4)), np.zeros((batch, 4))
         self._body = np.array([vehicle.mass, vehicle.gravity, *vehicle.inertia, vehicle.rotor_inertia], float)
 
     def new_estimator(self, gains: dict, imu_rate: float, sonar_min_range: float = 0.02) -> Estimator:
@@ -56,17 +58,16 @@ class FlightController:
         return None if integ is None else integ.gain * integ.value
 
     def update(self, t: float, est: Estimator, reference: np.ndarray) -> np.ndarray:
-        v, n = self.vehicle, self.batch
-        e, de = np.empty((n, 4)), np.empty((n, 4))
+        """Rotor speeds (N, 4) for the estimate and the setpoint: ``self.speeds``, overwritten by the next call."""
+        e, de = self._e, self._de
         _errors(est.euler, est.euler_rate, est.altitude, est.climb_rate,
                 np.ascontiguousarray(reference, dtype=float), e, de)
-        a = self.law.update(e, de, self.saturated)
-        speeds, saturated = np.empty((n, 4)), np.empty(n, dtype=np.bool_)
+        a = self.law.update(e, de, self.saturated)      # the law reads the last step's saturation
         m = self.mixer
-        _allocate(a, est.euler, est.euler_rate, self.speeds, self._body, v.spin, m.inverse, m.u_min, m.u_max,
-                  m.thrust_min, m.thrust_max, self.wrench, speeds, saturated)
-        self.speeds, self.saturated = speeds, saturated
-        return speeds
+        # In place: each vehicle's row of the last command is read (the rotors' net spin) before it is written.
+        _allocate(a, est.euler, est.euler_rate, self.speeds, self._body, self.vehicle.spin, m.inverse, m.u_min,
+                  m.u_max, m.thrust_min, m.thrust_max, self.wrench, self.speeds, self.saturated)
+        return self.speeds
 
 
 @njit(cache=True)

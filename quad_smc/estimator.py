@@ -89,20 +89,23 @@ class Estimator:
         self._last_sonar_t = np.full(batch, -np.inf)
         self._yaw_raw = np.zeros(batch)
         self._yaw_unwrapped = np.zeros(batch)
+        af = self.angle_filter
+        self._coeffs = _NO_COEFFS if af is None else np.array(af.b + af.a)
+
+    # The outputs (euler, rates, euler_rate, altitude, climb_rate) are written in place, one sample after
+    # the other: no allocation per sample. Keep a copy of what you want to keep.
 
     def imu_update(self, orientation: np.ndarray, rates: np.ndarray, specific_force: np.ndarray) -> None:
         q = np.ascontiguousarray(orientation, dtype=float)
         w = np.ascontiguousarray(rates, dtype=float)
         f = np.ascontiguousarray(specific_force, dtype=float)
-        self.euler, self.rates = np.empty((self.batch, 3)), np.empty((self.batch, 3))
-        self.euler_rate = np.empty((self.batch, 3))
         af, rf = self.angle_filter, self.rate_filter
         if af is None:
             _imu_update(q, w, f, False, False, _NO_COEFFS, _NO_STATE, _NO_STATE, _NO_STATE, _NO_STATE,
                         self._yaw_raw, self._yaw_unwrapped, self.gravity, self.dt, self.euler, self.rates,
                         self.euler_rate, self._cos_tilt, self.altitude, self.climb_rate)
             return
-        _imu_update(q, w, f, True, not af.primed, np.array(af.b + af.a), af.z1, af.z2, rf.z1, rf.z2,
+        _imu_update(q, w, f, True, not af.primed, self._coeffs, af.z1, af.z2, rf.z1, rf.z2,
                     self._yaw_raw, self._yaw_unwrapped, self.gravity, self.dt, self.euler, self.rates,
                     self.euler_rate, self._cos_tilt, self.altitude, self.climb_rate)
         af.primed = rf.primed = True
@@ -113,6 +116,6 @@ class Estimator:
         valid = np.isfinite(distance) | too_close
         z = np.where(too_close, 0.0, np.where(valid, distance, 0.0) * self._cos_tilt)
         innovation = np.where(valid, z - self.altitude, 0.0)
-        self.altitude = self.altitude + self.l1 * period * innovation
-        self.climb_rate = self.climb_rate + self.l2 * period * innovation
+        self.altitude += self.l1 * period * innovation
+        self.climb_rate += self.l2 * period * innovation
         self._last_sonar_t = np.where(valid, t, self._last_sonar_t)

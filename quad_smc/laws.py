@@ -97,12 +97,11 @@ class SlidingMode:
         self.dt, self.batch = dt, batch
         self.integrator: Integrator | None = None
         self.s = np.zeros((batch, 4))
+        self._a = np.zeros((batch, 4))      # the output, written in place on every update
 
     def update(self, e: np.ndarray, de: np.ndarray, saturated: np.ndarray) -> np.ndarray:
-        a = np.empty((e.shape[0], 4))
-        self.s = np.empty_like(a)
-        _sliding(_rows(e), _rows(de), self.lam, self.M, self.phi, self.s, a)
-        return a
+        _sliding(_rows(e), _rows(de), self.lam, self.M, self.phi, self.s, self._a)
+        return self._a
 
 
 class SlidingModeOffsetCancellation(SlidingMode):

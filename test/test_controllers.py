@@ -271,3 +271,33 @@ def test_the_tracker_takes_new_gains_at_run_time():
     sp = [tr.update(0.01, off, level, still)[0] for tr in trackers]
     assert sp[1][1] > sp[0][1] > 0                       # pitch forward, more with the larger gain
     assert sp[0][2] == 0.0 and sp[1][2] == pytest.approx(np.radians(30.0))
+
+
+@pytest.mark.parametrize("law", CONTROLLERS)
+def test_a_control_step_allocates_no_new_arrays_and_matches_a_fresh_controller(large, gains, law):
+    """The estimator and the controller write their outputs in place (issue: performance): the arrays a
+    caller holds are the ones updated, and a step gives what a fresh controller gives on the same state."""
+    from quad_smc.controller import FlightController
+    ctrl = FlightController(large, {**gains, "filter.enabled": True}, law, batch=2)
+    est = ctrl.new_estimator({**gains, "filter.enabled": True}, 500.0)
+    held = (est.euler, est.rates, est.euler_rate, est.altitude, est.climb_rate, ctrl.speeds, ctrl.saturated)
+    q = euler_to_quat(np.array([[0.05, -0.02, 0.3], [0.0, 0.01, -0.2]]))
+    ref = np.array([[0.0, 0.0, 0.0, 1.0], [0.02, 0.0, 0.1, 1.5]])
+    outputs = []
+    for i in range(50):
+        est.imu_update(q, np.full((2, 3), 0.01 * i), np.tile([0.0, 0.0, 9.81], (2, 1)))
+        est.sonar_update(i * 0.002, np.array([0.5, np.inf]), 0.02)
+        speeds = ctrl.update(i * 0.002, est, ref)
+        assert speeds is held[5]
+        outputs.append(speeds.copy())
+    now = (est.euler, est.rates, est.euler_rate, est.altitude, est.climb_rate, ctrl.speeds, ctrl.saturated)
+    assert all(a is b for a, b in zip(now, held))
+    assert not np.allclose(outputs[0], outputs[-1])            # the outputs do move, in place
+    # The same 50 samples through a fresh controller, batch of one each: the same commands.
+    for n in range(2):
+        c1 = FlightController(large, {**gains, "filter.enabled": True}, law, batch=1)
+        e1 = c1.new_estimator({**gains, "filter.enabled": True}, 500.0)
+        for i in range(50):
+            e1.imu_update(q[n:n + 1], np.full((1, 3), 0.01 * i), np.array([[0.0, 0.0, 9.81]]))
+            e1.sonar_update(i * 0.002, np.array([[0.5, np.inf][n]]), 0.02)
+            np.testing.assert_allclose(c1.update(i * 0.002, e1, ref[n:n + 1])[0], outputs[i][n], rtol=1e-12)
