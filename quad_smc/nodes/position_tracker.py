@@ -30,8 +30,8 @@ from quad_sim.config import ConfigError, Param
 from quad_sim.rotation import quat_to_euler
 
 from ..tracker import TRACKER_SCHEMA, PositionTracker, check_waypoints
-from .common import (LATCHED_QOS, SENSOR_BURST_QOS, THREAD_PRIORITY, RealTimeHold, SchemaParameters, publish_status, run_node,
-                     spin_lean)
+from .common import (LATCHED_QOS, SENSOR_BURST_QOS, THREAD_PRIORITY, RealTimeHold, SchemaParameters, publish_status,
+                     run_node, spin_lean)
 from .wire import PoseStampedWire, decode_odometry
 
 SCHEMA = TRACKER_SCHEMA + (
