@@ -178,7 +178,7 @@ def test_arm_disarm_and_emergency_stop_cut_the_motors_within_one_period(tmp_path
                                        lambda m: setpoints.append((stamp_s(m), m.pose.position.z, level(m))), qos)
             p.node.create_subscription(String, "/quad/mode", lambda m: modes.append(m.data),
                                        QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL))
-            assert p.spin_until(lambda: cmd and cmd[-1][0] > 0.5 and setpoints, 60.0)
+            assert p.spin_until(lambda: cmd and cmd[-1][0] > 0.5 and setpoints and modes, 60.0)
             assert all(v == 0.0 for _, v in cmd)                          # starts disarmed
             assert modes == ["disarmed"]                                  # latched: published before we joined
             assert all(abs(z) < 0.05 and flat for _, z, flat in setpoints)   # held on the ground, level
