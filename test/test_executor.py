@@ -165,3 +165,24 @@ except ExternalShutdownException:
                          cwd=Path(__file__).resolve().parents[1])
     assert out.stdout.strip() == "clean stop" and out.returncode == 0, out.stdout + out.stderr
     assert "Traceback" not in out.stderr and "Exception ignored" not in out.stderr, out.stderr
+
+
+def test_a_shut_down_executor_keeps_its_signal_guard_registered_until_exit():
+    """rclpy's signal thread walks its guard list without a lock; unregistering frees that list. So
+    ``shutdown`` retires the guard (still registered, still alive) and exit releases it."""
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+    from quad_smc.nodes import executor
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=next_domain())
+    node = rclpy.create_node("stopping", context=ctx)
+    lean = LeanExecutor(node)
+    guard = lean._sigint
+    try:
+        lean.shutdown()
+        assert guard in executor._RETIRED_GUARDS
+        with guard.handle, pytest.raises(ValueError, match="already registered"):
+            _rclpy.register_sigint_guard_condition(guard.handle)       # still in rclpy's list, not freed
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)

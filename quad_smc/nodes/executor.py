@@ -30,9 +30,18 @@ Hz of simulated time it had cost the lockstep stack 15 % of its speed.
     executor = LeanExecutor(node)      # LeanExecutor(node, lazy_topics=("/clock",))
     executor.spin()                    # until the context shuts down
     executor.spin_once(timeout_sec)    # wait once, run everything ready
+
+Its SIGINT guard condition outlives ``shutdown``: rclpy's signal thread walks
+the list of registered guards without a lock, and unregistering one frees that
+list. A signal reaches the main thread as ``KeyboardInterrupt`` before that
+thread has run, so a node that stops on it and unregisters at once could free
+the list under it (a recorder closing its bag after Ctrl-C crashed so, 3 to 4
+times in 40). The guards of shut-down executors are released at exit, after
+rclpy's signal thread has been stopped.
 """
 from __future__ import annotations
 
+import atexit
 import os
 import time
 
@@ -40,7 +49,7 @@ from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerGuardCondition
+from rclpy.signals import SignalHandlerGuardCondition, uninstall_signal_handlers
 from rclpy.subscription import Subscription
 
 SLOW_PERIOD_S = 0.01       # services are served at least this often [s, wall]
@@ -57,6 +66,21 @@ class _SigintGuard(SignalHandlerGuardCondition):
     def __del__(self):
         if hasattr(self, "_GuardCondition__gc"):
             super().__del__()
+
+
+_RETIRED_GUARDS: list[_SigintGuard] = []     # the SIGINT guards of shut-down executors, released at exit
+
+
+@atexit.register
+def _release_retired_guards() -> None:
+    if not _RETIRED_GUARDS:
+        return
+    uninstall_signal_handlers()        # joins rclpy's signal thread: nothing walks the guard list after this
+    while _RETIRED_GUARDS:
+        try:
+            _RETIRED_GUARDS.pop().destroy()
+        except Exception:  # noqa: BLE001 - at exit, a guard rclpy has released already
+            pass
 
 
 def _finish(coroutine) -> None:
@@ -244,11 +268,11 @@ class LeanExecutor:
                 _finish(w.execute(w.take_data()))
 
     def shutdown(self) -> None:
-        """Release the wait sets and the signal guard, before the node's entities go."""
+        """Release the wait sets, before the node's entities go; retire the signal guard (module docstring)."""
         for ws in (self.hot, self.events):
             if ws is not None:
                 ws.clear_entities()
                 ws.destroy_when_not_in_use()
         if self._sigint is not None:
-            self._sigint.destroy()
+            _RETIRED_GUARDS.append(self._sigint)
             self._sigint = None
