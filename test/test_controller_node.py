@@ -85,3 +85,50 @@ def test_stamps_on_another_timeline_do_not_hide_a_silence(controller):
     # the clock. Were they taken as the samples' times, no silence would ever show.
     ticks = fly(controller, 400_000_000, silent=range(100_000_000, 400_000_000), stamp_offset_ns=1_765_000_000 * 10**9)
     assert any(mode == "failsafe" for *_, mode in ticks), ticks
+
+
+@pytest.mark.parametrize("start_on_arming", [True, False])
+def test_the_tracker_runs_its_mission_only_while_the_controller_is_armed(start_on_arming):
+    """In-process, odometry at rest on the ground: a setpoint holding the vehicle until ``mode`` says armed
+    (or at once with ``start_on_arming: false``); a mission from the first sample after, restarted on re-arming."""
+    from nav_msgs.msg import Odometry
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import String
+
+    from quad_smc.nodes.position_tracker import PositionTrackerNode
+    from quad_smc.nodes.wire import decode_pose_stamped
+    tracker_yaml = CONFIG.parents[1] / "tracker.yaml"
+    rclpy.init(args=["trk", "--ros-args", "--params-file", str(tracker_yaml), "-p",
+                     f"start_on_arming:={str(start_on_arming).lower()}"], domain_id=next_domain())
+    node = PositionTrackerNode()
+    sent = []
+    node.pub.publish = sent.append
+    odom = Odometry()
+    odom.pose.pose.orientation.w = 1.0
+
+    def feed(first: int, count: int) -> list:
+        for i in range(first, first + count):
+            odom.header.stamp.sec, odom.header.stamp.nanosec = divmod(i * 10_000_000, 1_000_000_000)
+            node._on_odom(serialize_message(odom))
+        out = [decode_pose_stamped(raw)[2][2] for raw in sent]      # the setpoints' z
+        sent.clear()
+        return out
+
+    try:
+        before = feed(1, 200)                         # 2 s on the ground, no mode yet
+        if start_on_arming:
+            assert before == [0.0] * 200 and node.tracker is None
+            node._on_mode(String(data="disarmed"))
+            assert feed(201, 100) == [0.0] * 100
+            node._on_mode(String(data="armed"))
+            climb = feed(301, 100)
+            assert node.tracker is not None and climb[0] < 0.01 and 0.3 < climb[-1] < 0.6     # from the ground
+            node._on_mode(String(data="emergency_stop"))
+            assert node.tracker is None and feed(401, 50) == [0.0] * 50
+            node._on_mode(String(data="armed"))
+            assert feed(451, 1)[0] < 0.01                     # restarted from the ground (was at 0.4 m)
+        else:
+            assert node.tracker is not None and before[0] < 0.01 and before[-1] > 0.6
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()

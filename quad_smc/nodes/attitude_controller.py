@@ -6,8 +6,9 @@ and clears a latched emergency stop or failsafe; ``emergency_stop``
 (std_srvs/Trigger) stops the motors and latches; so does an attitude beyond
 ``max_tilt_deg``. Every change of mode goes out on ``mode`` (std_msgs/String,
 latched): the tracker starts its mission when it reads ``armed``. Armed
-without a setpoint yet, the rotors idle at ``rotor_speed_min``. Samples with NaN, Inf or impossible values are rejected
-and counted; a silent IMU or sonar starts the failsafe (docs/safety.md).
+without a setpoint yet, the rotors idle at ``rotor_speed_min``. Samples with
+NaN, Inf or impossible values are rejected and counted; a silent IMU or sonar
+starts the failsafe (docs/safety.md).
 """
 from __future__ import annotations
 
@@ -30,8 +31,8 @@ from ..controller import FlightController
 from ..gains import GAIN_SCHEMA, load_gains
 from ..identification import asymmetry_from_integrals, load_rotor_model
 from ..safety import SAFETY_SCHEMA, Supervisor, imu_sample_valid, range_sample_valid
-from .common import (COMMAND_QOS, CPU_WAKE_LATENCY, LATCHED_QOS, ROTOR_NAMES, SENSOR_QOS, THREAD_PRIORITY, RealTimeHold,
-                     SchemaParameters, descriptor, publish_status, run_node)
+from .common import (COMMAND_QOS, CPU_WAKE_LATENCY, LATCHED_QOS, ROTOR_NAMES, SENSOR_QOS, THREAD_PRIORITY,
+                     RealTimeHold, SchemaParameters, descriptor, publish_status, run_node)
 from .executor import LeanExecutor
 from .simulator import stamp_ns
 from .wire import JointStateWire, decode_imu, decode_pose_stamped
