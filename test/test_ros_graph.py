@@ -28,6 +28,10 @@ def msg_type_name(cls) -> str:
     return f"{module[0]}/msg/{cls.__name__}"
 
 
+def stamp_ns(msg) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
 def stamp_s(msg):
     h = msg.clock if hasattr(msg, "clock") else msg.header.stamp
     return h.sec + h.nanosec * 1e-9
@@ -117,9 +121,9 @@ def test_each_command_answers_an_imu_sample_with_its_stamp(tmp_path):
         with probe(g.domain) as p:
             # Subscribed before the nodes start: both streams are seen from their beginning, not from
             # whenever discovery completes (seconds of simulated time at lockstep speed).
-            imu, cmd, sim = {}, [], []
+            imu, cmd, sim = set(), [], []
             qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-            p.node.create_subscription(Imu, "/quad/imu/data", lambda m: imu.__setitem__(stamp_s(m), m), qos)
+            p.node.create_subscription(Imu, "/quad/imu/data", lambda m: imu.add(stamp_ns(m)), qos)
             p.node.create_subscription(JointState, "/quad/command/motor_speed", lambda m: cmd.append(m), qos)
             p.node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: sim.extend(
                 {v.key: v.value for v in s.values} for s in m.status if s.name.endswith("simulator")), 10)
@@ -145,14 +149,17 @@ def test_each_command_answers_an_imu_sample_with_its_stamp(tmp_path):
     # What the probe saw: every command carries the stamp of an IMU sample (2 ms grid, 0.5 ms into nothing).
     stamps = [stamp_s(m) for m in cmd]
     assert stamps and all(abs(t * 500 - round(t * 500)) < 1e-6 for t in stamps)
-    # Of the commands while the probe's IMU subscription was matched (discovery may complete seconds of
-    # simulated time apart for the two), most carry the stamp of a sample the probe saw.
+    # Where the probe saw the IMU stream whole (a sample each side of the command's stamp: its reader
+    # falls behind on a busy machine and loses samples in bursts, and discovery may match its two
+    # subscriptions seconds of simulated time apart), the commands carry the stamps of samples it saw.
     assert len(imu) > 100
-    during = [t for t in stamps if min(imu) <= t <= max(imu)]
-    matched = [t for t in during if t in imu]
-    assert len(during) > 100 and len(matched) > 0.5 * len(during), (
+    period = 2_000_000
+    covered = [t for t in map(stamp_ns, cmd) if t - period in imu and t + period in imu]
+    matched = [t for t in covered if t in imu]
+    assert len(covered) > 100 and len(matched) > 0.9 * len(covered), (
         f"{len(cmd)} commands stamped {min(stamps):.3f}..{max(stamps):.3f} s, {len(imu)} IMU samples "
-        f"{min(imu):.3f}..{max(imu):.3f} s, {len(during)} commands within them")
+        f"{min(imu) / 1e9:.3f}..{max(imu) / 1e9:.3f} s, {len(covered)} commands where the probe saw both "
+        f"neighbours, {len(matched)} of them on a sample it saw")
     assert all(list(m.name) == ["rotor_1", "rotor_2", "rotor_3", "rotor_4"] for m in cmd)
 
 
