@@ -28,10 +28,6 @@ def msg_type_name(cls) -> str:
     return f"{module[0]}/msg/{cls.__name__}"
 
 
-def stamp_ns(msg) -> int:
-    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-
-
 def stamp_s(msg):
     h = msg.clock if hasattr(msg, "clock") else msg.header.stamp
     return h.sec + h.nanosec * 1e-9
@@ -117,13 +113,15 @@ def test_each_command_answers_an_imu_sample_with_its_stamp(tmp_path):
     from sensor_msgs.msg import Imu, JointState
     from std_srvs.srv import SetBool
 
+    from quad_smc.nodes.simulator import stamp_ns
+
     with graph(tmp_path) as g:
         with probe(g.domain) as p:
             # Subscribed before the nodes start: both streams are seen from their beginning, not from
             # whenever discovery completes (seconds of simulated time at lockstep speed).
             imu, cmd, sim = set(), [], []
             qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-            p.node.create_subscription(Imu, "/quad/imu/data", lambda m: imu.add(stamp_ns(m)), qos)
+            p.node.create_subscription(Imu, "/quad/imu/data", lambda m: imu.add(stamp_ns(m.header.stamp)), qos)
             p.node.create_subscription(JointState, "/quad/command/motor_speed", lambda m: cmd.append(m), qos)
             p.node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: sim.extend(
                 {v.key: v.value for v in s.values} for s in m.status if s.name.endswith("simulator")), 10)
@@ -154,7 +152,7 @@ def test_each_command_answers_an_imu_sample_with_its_stamp(tmp_path):
     # subscriptions seconds of simulated time apart), the commands carry the stamps of samples it saw.
     assert len(imu) > 100
     period = 2_000_000
-    covered = [t for t in map(stamp_ns, cmd) if t - period in imu and t + period in imu]
+    covered = [t for t in (stamp_ns(m.header.stamp) for m in cmd) if t - period in imu and t + period in imu]
     matched = [t for t in covered if t in imu]
     assert len(covered) > 100 and len(matched) > 0.9 * len(covered), (
         f"{len(cmd)} commands stamped {min(stamps):.3f}..{max(stamps):.3f} s, {len(imu)} IMU samples "
