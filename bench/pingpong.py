@@ -95,7 +95,7 @@ def drive(seconds: float, variant: str) -> dict:
         stamp = i % 1_000_000_000
         if variant == "lean":
             pub.publish(wire.pack(0, stamp, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 9.81)))
-            executor.poll(lambda: state["last"] == stamp, time.monotonic() + POLL_S, [sub])
+            executor.poll(lambda: state["last"] == stamp, time.monotonic() + POLL_S, [sub])  # noqa: B023 - called here
         else:
             msg.header.stamp.nanosec = stamp
             pub.publish(msg)
@@ -135,7 +135,7 @@ def drive_real_time(seconds: float) -> dict:
         pub.publish(wire.pack(0, i, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 9.81)))
         dues.append(due)
         due += period
-        executor.poll(lambda: i in arrived, min(time.monotonic() + POLL_S, due - SPIN_S), [sub])
+        executor.poll(lambda: i in arrived, min(time.monotonic() + POLL_S, due - SPIN_S), [sub])  # noqa: B023
     end = time.monotonic() + 0.1
     while time.monotonic() < end:
         executor.spin_once(timeout_sec=end - time.monotonic())

@@ -17,7 +17,8 @@ wall clock, to the command's arrival at the simulator; share later than 2 ms;
 CPU per node) beside its floor on this machine (``floor_*``: the bare
 ping-pong paced the same way at 500 Hz, both ends at SCHED_FIFO, nothing
 computed); `compare montecarlo --draws 1000` wall time; and how often this
-machine itself stalls a busy loop (``vm_stalls_*``). The ROS figures run as the
+machine itself stalls a busy loop (``vm_stalls_*``) and how much a busy CPU
+slows the other (``cpu_slowdown_beside_busy_cpu``). The ROS figures run as the
 nodes do by default: idle CPUs held to wake at once (PM QoS,
 ``cpu_wake_latency_us``; ``cpu_wake_latency_held`` says whether this machine
 let them). The real-time flight runs with the nodes' ``thread_priority``
@@ -27,6 +28,7 @@ raised (SCHED_FIFO 50, the tracker 40; opt-in), and again at the defaults
 from __future__ import annotations
 
 import json
+import os
 import platform
 import subprocess
 import sys
@@ -62,6 +64,49 @@ def vm_stalls(seconds: float) -> dict:
             "vm_stalled_share": sum(gaps) / seconds}
 
 
+_LOOP = """
+import os, sys, time
+os.sched_setaffinity(0, {int(sys.argv[1])})
+def loop(n=2_000_000):
+    t = time.perf_counter(); s = 0
+    for i in range(n): s += i * i
+    return time.perf_counter() - t
+print(min(loop() for _ in range(int(sys.argv[2]))))
+"""
+_SPIN = """
+import os, sys, time
+os.sched_setaffinity(0, {int(sys.argv[1])})
+end = time.monotonic() + float(sys.argv[2])
+while time.monotonic() < end:
+    pass
+"""
+
+
+def cpu_sharing(repeats: int) -> dict:
+    """How much slower a busy loop on CPU 0 runs while CPU 1 is busy too (1.0: independent cores).
+
+    The nodes' work per message in flight is 3-5 times their work in-process; part of that is
+    this: on a virtual machine the two CPUs may share a physical core or its clock.
+    """
+    if len(os.sched_getaffinity(0)) < 2:
+        return {"cpu_slowdown_beside_busy_cpu": None}
+
+    def timed() -> float:
+        return float(subprocess.run([sys.executable, "-c", _LOOP, "0", str(repeats)], capture_output=True,
+                                    text=True, check=True).stdout)
+    alone, beside = [], []
+    for _ in range(3):
+        alone.append(timed())
+        spinner = subprocess.Popen([sys.executable, "-c", _SPIN, "1", "30"])
+        try:
+            time.sleep(0.2)
+            beside.append(timed())
+        finally:
+            spinner.kill()
+            spinner.wait()
+    return {"cpu_slowdown_beside_busy_cpu": min(beside) / min(alone)}
+
+
 # The real-time figures are taken with the nodes at SCHED_FIFO (thread_priority, opt-in: on two cores
 # it starves ordinary processes beside them); ``ordinary_*`` are the same flight at the defaults.
 RAISED = ("--param", "simulator:thread_priority=50", "--param", "attitude_controller:thread_priority=50",
@@ -89,6 +134,7 @@ def measure(quick: bool) -> dict:
     r.update(closed_loop.measure(montecarlo=not quick))
     r.update({k: v for k, v in callbacks.measure(2000 if quick else 5000).items() if k.endswith("_us")})
     r.update(vm_stalls(5.0 if quick else 20.0))
+    r.update(cpu_sharing(3 if quick else 5))
     r.update(pingpong.measure(5.0 if quick else 10.0))
     # Lockstep straight after its bound, the real-time flights straight after their floor: the host's
     # speed drifts over minutes, and each pair is read as a ratio.

@@ -33,7 +33,8 @@ def _nodes(context):
     nodes = [
         Node(package="quad_smc", executable="attitude_controller", name="attitude_controller",
              namespace=arg["namespace"], output="screen",
-             parameters=[os.path.join(config, "controllers", f"{os.path.splitext(os.path.basename(arg['vehicle']))[0]}.yaml"),
+             parameters=[os.path.join(config, "controllers",
+                                      f"{os.path.splitext(os.path.basename(arg['vehicle']))[0]}.yaml"),
                          {"vehicle": arg["vehicle"], "controller": arg["controller"], "use_sim_time": sim_time}]),
         Node(package="quad_smc", executable="position_tracker", name="position_tracker",
              namespace=arg["namespace"], output="screen",

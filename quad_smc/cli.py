@@ -58,7 +58,8 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--draws", type=int, default=200, help="montecarlo: number of rotor sets (default: 200)")
     cmp_.add_argument("--jobs", type=int, default=0, metavar="N",
                       help="montecarlo: worker processes, one controller each (default 0: one per core)")
-    cmp_.add_argument("--out", type=Path, metavar="DIR", help="write SCENARIO_VEHICLE.png, .md and .csv (figure and results table)")
+    cmp_.add_argument("--out", type=Path, metavar="DIR",
+                      help="write SCENARIO_VEHICLE.png, .md and .csv (figure and results table)")
     cmp_.set_defaults(func=cmd_compare)
 
     fly = sub.add_parser("fly", help="fly the full ROS 2 stack (three node processes) and print a summary",

@@ -209,9 +209,9 @@ def asymmetry(vehicle, k: np.ndarray) -> np.ndarray:
     ``sum y_i (k_i - k) / (l k)`` and ``-sum x_i (k_i - k) / (l k)``: for the "+"
     frame ``(k_2 - k_4) / k`` and ``(k_3 - k_1) / k``.
     """
-    k0, l = vehicle.nominal.k, vehicle.arm_length
+    k0, arm = vehicle.nominal.k, vehicle.arm_length
     dk = (np.asarray(k, float) - k0) / k0
-    return np.array([vehicle.positions[:, 1] @ dk, -vehicle.positions[:, 0] @ dk]) / l
+    return np.array([vehicle.positions[:, 1] @ dk, -vehicle.positions[:, 0] @ dk]) / arm
 
 
 def asymmetry_from_integrals(vehicle, integral: np.ndarray) -> np.ndarray:

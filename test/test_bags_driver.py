@@ -201,7 +201,8 @@ def test_a_recorded_flight_replayed_into_a_fresh_controller(recorded, tmp_path):
             player = subprocess.Popen(
                 [sys.executable, "-m", "quad_smc.cli", "replay", str(bag), "--topics", "/clock", "/quad/imu/data",
                  "/quad/sonar/range", "/quad/setpoint", "--remap", "/quad/imu/data:=/replay/imu/data",
-                 "/quad/sonar/range:=/replay/sonar/range", "/quad/setpoint:=/replay/setpoint", "--start-offset", str(offset),
+                 "/quad/sonar/range:=/replay/sonar/range", "/quad/setpoint:=/replay/setpoint",
+                 "--start-offset", str(offset),
                  "--rate", "1"], env=ros_env(g.domain), stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
             try:
                 # Arm once the replayed samples flow and the altitude estimate has caught up with them.

@@ -32,3 +32,11 @@ def test_the_benchmarks_measure_this_checkout_not_an_installed_copy(tmp_path):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=tmp_path)
     assert out.returncode == 0 and Path(out.stdout.strip()) == BENCH.parent / "quad_smc" / "__init__.py", \
         out.stdout + out.stderr
+
+
+def test_the_suite_reads_how_much_one_busy_cpu_slows_the_other():
+    sys.path.insert(0, str(BENCH))
+    import run
+    r = run.cpu_sharing(1)
+    slowdown = r["cpu_slowdown_beside_busy_cpu"]
+    assert slowdown is None or 0.5 < slowdown < 10.0, r

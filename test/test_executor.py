@@ -75,8 +75,8 @@ def test_poll_takes_in_order_until_told(pair):
     a = served.create_subscription(String, "a", lambda m: got.append("a" + m.data), 10)
     served.create_subscription(String, "b", lambda m: got.append("b" + m.data), 10)
     pub_a, pub_b = other.create_publisher(String, "a", 10), other.create_publisher(String, "b", 10)
-    assert spin_both(lean, plain, lambda: pub_a.get_subscription_count() and pub_b.get_subscription_count() and served.count_publishers("/a")
-                     and served.count_publishers("/b"))
+    assert spin_both(lean, plain, lambda: pub_a.get_subscription_count() and pub_b.get_subscription_count()
+                     and served.count_publishers("/a") and served.count_publishers("/b"))
     spin_both(lean, plain, lambda: False, 0.3)           # both ends matched, not just the publisher's
     pub_b.publish(String(data="1"))
     assert lean.poll(lambda: got == ["b1"], time.monotonic() + 5.0), got

@@ -159,7 +159,8 @@ def test_sonar_silent_carries_on_then_descends(tmp_path):
 
 def test_stuck_imu_is_treated_as_silent(tmp_path):
     seen = fly_with_faults(tmp_path, ["stuck start=8 duration=0.3 sensor=imu"], 12.0)
-    assert int(seen["ctl"]["rejected_imu_stuck"]) >= 100 and "failsafe" in seen["modes"], seen["logs"]["attitude_controller"]
+    assert int(seen["ctl"]["rejected_imu_stuck"]) >= 100 and "failsafe" in seen["modes"], \
+        seen["logs"]["attitude_controller"]
     assert max(tilt for _, tilt in seen["tilt"]) < 35.0
 
 

@@ -41,10 +41,10 @@ def test_rotor_mismatch_torque_sign_and_size(large):
     plant = Plant(large, rotors)
     w = large.hover_speed()
     x = plant.initial_state(position=(0, 0, 1.0), rotor_speed=w)
-    l, w2 = large.arm_length, w * w
+    arm, w2 = large.arm_length, w * w
     # "+" frame, rotor 2 on +y and rotor 4 on -y: roll torque l (k2 - k4) w^2 (positive: k2 > k4)
-    tau_x = l * (rotors.k[1] - rotors.k[3]) * w2
-    tau_y = l * (rotors.k[2] - rotors.k[0]) * w2
+    tau_x = arm * (rotors.k[1] - rotors.k[3]) * w2
+    tau_y = arm * (rotors.k[2] - rotors.k[0]) * w2
     assert tau_x > 0 and tau_y < 0
     wrench = plant.wrench(x)[0]
     assert wrench[1] == pytest.approx(tau_x, rel=1e-12)

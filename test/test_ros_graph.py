@@ -69,7 +69,7 @@ def test_topics_types_frames_and_rates_match_the_doc(tmp_path):
             # By default no node takes a real-time priority (thread_priority 0): they share the CPU.
             for node in ("simulator", "attitude_controller", "position_tracker"):
                 assert os.SCHED_FIFO not in g.policies(node), node
-    for name, (doc_type, publisher, rate, frame, _qos) in doc.items():
+    for name, (doc_type, _publisher, rate, frame, _qos) in doc.items():
         if name not in types:
             continue
         topic = name if name.startswith("/") else f"/quad/{name}"
@@ -196,7 +196,7 @@ def test_arm_disarm_and_emergency_stop_cut_the_motors_within_one_period(tmp_path
                 assert answer.success
                 # The controller says after which sample it acted; the next one must obey.
                 t_answer = float(re.search(r"t = ([0-9.]+) s", answer.message).group(1))
-                assert p.spin_until(lambda: cmd[-1][0] > t_answer + 1.0 and setpoints[-1][0] > t_answer + 1.0,
+                assert p.spin_until(lambda: cmd[-1][0] > t_answer + 1.0 and setpoints[-1][0] > t_answer + 1.0,  # noqa: B023
                                     60.0)
                 after = [v for t, v in cmd if t > t_answer + 0.002 + 1e-9]     # one control period
                 assert all(v > 0 for v in after) if expect_spin else all(v == 0.0 for v in after), request

@@ -214,7 +214,7 @@ class AttitudeController(Node):
                 expected = last + period
                 if (left := expected - window - time.monotonic()) > 0:
                     executor.spin_once(left)          # returns early on any message, the IMU's too
-                elif not executor.poll(lambda: self.imu_arrived_at != last, expected + window):
+                elif not executor.poll(lambda: self.imu_arrived_at != last, expected + window):  # noqa: B023
                     executor.spin_once(1.0)           # a late sample: sleep on it (timers served too)
         finally:
             executor.shutdown()
@@ -331,7 +331,8 @@ class AttitudeController(Node):
         self._stop("requested on the emergency_stop service")
         self._publish_mode()
         response.success = True
-        response.message = f"emergency stop latched after the IMU sample at t = {self.last_sample_t:.3f} s; re-arm to fly"
+        response.message = (f"emergency stop latched after the IMU sample at t = {self.last_sample_t:.3f} s; "
+                            "re-arm to fly")
         return response
 
     # ------------------------------------------------------------ diagnostics

@@ -65,7 +65,8 @@ def check_driver(args) -> int:
         for name, (rate, frame, child) in CONTRACT.items():
             msgs = got[name]
             if len(msgs) < 3:
-                check(f"{name}: rate {rate:g} Hz +-{RATE_TOLERANCE:.0%}", False, f"{len(msgs)} messages in {listened:g} s")
+                check(f"{name}: rate {rate:g} Hz +-{RATE_TOLERANCE:.0%}", False,
+                      f"{len(msgs)} messages in {listened:g} s")
                 continue
             # The driver's rate from its stamps' spacing (a loaded listener may miss samples, which would
             # bias a count); the received rate is reported beside it.
@@ -87,10 +88,12 @@ def check_driver(args) -> int:
         if got["imu/data"]:
             a = np.array([[m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z]
                           for _, m in got["imu/data"]])
-            q = np.array([[m.orientation.w, m.orientation.x, m.orientation.y, m.orientation.z] for _, m in got["imu/data"]])
+            q = np.array([[m.orientation.w, m.orientation.x, m.orientation.y, m.orientation.z]
+                          for _, m in got["imu/data"]])
             check("imu/data: specific force includes gravity, +z up at rest (REP-145)",
                   abs(np.median(a[:, 2]) - 9.81) < 0.5, f"median a_z {np.median(a[:, 2]):.2f} m/s^2")
-            check("imu/data: orientation is a unit quaternion", bool(np.all(np.abs(np.linalg.norm(q, axis=1) - 1) < 0.01)),
+            check("imu/data: orientation is a unit quaternion",
+                  bool(np.all(np.abs(np.linalg.norm(q, axis=1) - 1) < 0.01)),
                   f"max |q| error {np.abs(np.linalg.norm(q, axis=1) - 1).max():.2e}")
         if got["sonar/range"]:
             m = got["sonar/range"][-1][1]

@@ -516,7 +516,8 @@ def add_arguments(p) -> None:
     p.add_argument("--rotors", default="nonidentical", help="the simulator's rotor set (default: nonidentical)")
     p.add_argument("--truth", metavar="PATH", help="identified-coefficients YAML as the simulator's rotor truth")
     p.add_argument("--controller", default="smc_oc", choices=("pid", "smc", "adaptive_smc", "smc_oc"))
-    p.add_argument("--gains", metavar="PATH", help="controller parameter file (default: config/controllers/<vehicle>.yaml)")
+    p.add_argument("--gains", metavar="PATH",
+                   help="controller parameter file (default: config/controllers/<vehicle>.yaml)")
     p.add_argument("--model", metavar="PATH", help="identified rotor coefficients for the controller's mixer")
     p.add_argument("--mission", default="hover", choices=("hover", "waypoints"))
     p.add_argument("--duration", type=float, default=None,

@@ -80,7 +80,8 @@ class Player(Node):
             pubs = {}
             for c in conns:
                 name = self.remap.get(c.topic, c.topic)
-                qos = CLOCK_QOS if c.topic == "/clock" else QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+                qos = (CLOCK_QOS if c.topic == "/clock"
+                       else QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
                 pubs[c.id] = self.create_publisher(_message_class(c.msgtype), name, qos)
             synth_clock = p["clock"] and not any(c.topic == "/clock" for c in conns)
             clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS) if synth_clock else None

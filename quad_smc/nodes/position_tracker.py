@@ -155,7 +155,8 @@ class PositionTrackerNode(Node):
             self.get_logger().warning("goal rejected: no mission running (no odometry yet, or the controller "
                                       f"is not armed: mode {self.controller_mode})")
             return
-        yaw = None if float(np.linalg.norm(q)) < 0.5 else math.degrees(float(quat_to_euler(q / np.linalg.norm(q))[0, 2]))
+        norm = float(np.linalg.norm(q))
+        yaw = None if norm < 0.5 else math.degrees(float(quat_to_euler(q / norm)[0, 2]))
         self.tracker.set_goal(pos, yaw)
         self.get_logger().info(f"new goal ({pos[0]:.2f}, {pos[1]:.2f}, {pos[2]:.2f}) m")
 

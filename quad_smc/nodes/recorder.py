@@ -49,7 +49,8 @@ class Recorder(Node):
         self.subs = {}
         self.failed = ""
         # Discovery runs on a steady clock: under use_sim_time there may be no /clock yet.
-        self.create_timer(self.params["discovery_period"], self._discover, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.create_timer(self.params["discovery_period"], self._discover,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"recording {'all topics' if self.everything else ', '.join(self.patterns)} "
                                f"into {self.params['output']} ({self.params['storage']})")
         self._discover()
