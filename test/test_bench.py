@@ -35,8 +35,9 @@ def test_the_benchmarks_measure_this_checkout_not_an_installed_copy(tmp_path):
 
 
 def test_the_suite_reads_how_much_one_busy_cpu_slows_the_other():
-    sys.path.insert(0, str(BENCH))
-    import run
-    r = run.cpu_sharing(1)
-    slowdown = r["cpu_slowdown_beside_busy_cpu"]
-    assert slowdown is None or 0.5 < slowdown < 10.0, r
+    # In a process of its own: importing bench/run.py puts the checkout first on sys.path.
+    code = f"import json, sys; sys.path.insert(0, {str(BENCH)!r}); import run; print(json.dumps(run.cpu_sharing(1)))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    slowdown = json.loads(out.stdout)["cpu_slowdown_beside_busy_cpu"]
+    assert slowdown is None or 0.5 < slowdown < 10.0, out.stdout
