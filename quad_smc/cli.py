@@ -65,8 +65,8 @@ def build_parser() -> argparse.ArgumentParser:
     fly = sub.add_parser("fly", help="fly the full ROS 2 stack (three node processes) and print a summary",
                          description="Start simulator, attitude_controller and position_tracker as separate "
                                      "processes in a fresh ROS domain, arm, fly, summarise, tear down. Exits 1 "
-                                     "when the flight failed (emergency stop, divergence, a node died, a "
-                                     "waypoint missed).")
+                                     "when the flight failed (emergency stop, a failsafe, divergence, a node "
+                                     "died, a waypoint missed).")
     from .nodes.fly import add_arguments
     add_arguments(fly)
     fly.set_defaults(func=cmd_fly)

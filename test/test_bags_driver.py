@@ -165,16 +165,19 @@ def test_fly_with_an_external_plant(tmp_path):
         g.start("simulator", node_cmd("simulator", params_file(tmp_path, "sim", {"publish_clock": False,
                                                                                  "lockstep": False})))
         time.sleep(1.0)
-        # In real time on this shared 2-core VM the IMU stream shows gaps of up to ~60 ms (scheduling
-        # stalls), beyond the 50 ms default: give the failsafe more room for this wall-clock flight.
+        # In real time on a shared VM the host stops a virtual CPU now and then: the IMU stream here shows
+        # gaps of up to ~80 ms, beyond the 50 ms default. A CI run with 0.15 s here ended in a failsafe,
+        # disarmed, before any setpoint was taken (fly now arms once the tracker answers). This flight tests
+        # the driver contract, not the failsafe (test_faults does): room up to half the IMU-loss timeout.
         import yaml
         gains = yaml.safe_load((Path(__file__).parents[1] / "config" / "controllers" / "large.yaml").read_text())
-        next(iter(gains.values()))["ros__parameters"]["sensor_timeout"] = 0.15
+        next(iter(gains.values()))["ros__parameters"]["sensor_timeout"] = 0.5
         (tmp_path / "gains.yaml").write_text(yaml.safe_dump(gains))
         out = cli("fly", "--plant", "external", "--mission", "hover", "--duration", "15", "--json",
                   "--gains", tmp_path / "gains.yaml", "--domain", g.domain, timeout=300)
     s = json.loads(out.stdout)
-    assert out.returncode == 0 and s["ok"], s
+    controller_log = (Path(s["logs"]) / "attitude_controller.log").read_text()[-2000:]
+    assert out.returncode == 0 and s["ok"], (s, controller_log)
     assert s["rotors"] == "external" and abs(s["roll_mean_deg"]) <= 0.3
     assert 0.8 < s["rtf"] < 1.2                                   # the driver's wall clock sets the pace
 

@@ -9,7 +9,7 @@ from quad_sim.config import read_param_file, validate
 from quad_sim.sensors import load_sensor_config
 from quad_sim.vehicle import load_vehicle
 from quad_smc.gains import load_gains
-from quad_smc.nodes.fly import FlightLog, _armed_at, ready_to_arm
+from quad_smc.nodes.fly import FlightLog, _armed_at, waiting_for
 from quad_smc.simulation import Scenario, run
 from quad_smc.tracker import TRACKER_SCHEMA
 from ros_harness import CONFIG, next_domain
@@ -99,8 +99,19 @@ def test_conventional_smc_flies_level_with_identified_rotor_coefficients(tmp_pat
 
 
 def test_a_flight_is_armed_once_the_stack_has_settled():
-    assert not ready_to_arm(True, 6.0, lockstep=True, stepping_in_lockstep=False)      # still stepping in real time
-    assert ready_to_arm(True, 0.5, lockstep=True, stepping_in_lockstep=True)
-    assert ready_to_arm(True, 0.5, lockstep=False, stepping_in_lockstep=False)        # real time, or a driver
-    assert not ready_to_arm(False, 6.0, lockstep=True, stepping_in_lockstep=True)      # no arm service yet
-    assert not ready_to_arm(True, 0.0, lockstep=False, stepping_in_lockstep=False)     # nothing published yet
+    ready = dict(service_ready=True, sim_time=0.5, tracker_up=True, lockstep=True, stepping_in_lockstep=True)
+    assert waiting_for(**ready) == []
+    assert waiting_for(**{**ready, "lockstep": False, "stepping_in_lockstep": False}) == []   # real time, a driver
+    assert waiting_for(**{**ready, "stepping_in_lockstep": False}) == ["the simulator stepping in lockstep"]
+    assert waiting_for(**{**ready, "service_ready": False}) == ["the controller's arm service"]
+    assert waiting_for(**{**ready, "sim_time": 0.0}) == ["odometry"]                 # nothing published yet
+    assert waiting_for(**{**ready, "tracker_up": False}) == ["the tracker's setpoints"]   # the tracker still starting
+    assert len(waiting_for(False, 0.0, False, True, False)) == 4
+
+
+def test_a_failsafe_fails_the_flight_and_says_why():
+    code, s = fly("--mission", "hover", "--duration", "12",
+                  "--param", 'simulator:faults=["dropout start=8 duration=0.2 sensor=imu"]')
+    assert code == 1 and not s["ok"], s
+    assert s["failure"].startswith("the controller went to failsafe") and "IMU silent" in s["failure"], s
+    assert "failsafe" in s["stack"]["controller_reason"] or s["stack"]["controller_mode"] == "failsafe", s

@@ -62,6 +62,8 @@ class FlightLog:
     last_target: np.ndarray = field(default_factory=lambda: np.zeros(3))
     diverged: str = ""
     estop: str = ""
+    failsafe: str = ""            # the controller's first report of a failsafe (or of landing after one)
+    tracker_seen: bool = False    # a report of the position tracker came
     waypoints: dict = field(default_factory=dict)
     controller_diag: dict = field(default_factory=dict)
     simulator_diag: dict = field(default_factory=dict)
@@ -101,16 +103,31 @@ class FlightLog:
         return out
 
 
-def ready_to_arm(service_ready: bool, sim_time: float, lockstep: bool, stepping_in_lockstep: bool) -> bool:
-    """Arm once the controller is up, the simulator has published and, in lockstep, its latest report says it
-    steps in lockstep.
+def waiting_for(service_ready: bool, sim_time: float, tracker_up: bool, lockstep: bool,
+                stepping_in_lockstep: bool) -> list[str]:
+    """What the flight still waits for before it arms (nothing: arm): the controller's arm service, the
+    simulator's (or driver's) first samples, the tracker answering them and, in lockstep, the simulator's
+    latest report saying it steps in lockstep.
 
     Until the controller's first answer the simulator steps in real time, and a flight armed then starts
     from a controller still catching up: of 36 conventional-SMC hovers, the 2 armed so had a mean pitch 0.08
     and 0.11 deg off the offline run's, the 34 others 0.012 at most. (When in simulated time it arms does not
-    matter: the tracker starts its mission on arming.)
+    matter: the tracker starts its mission on arming.) Armed before the tracker answers, the controller
+    idles on the ground without a setpoint while the tracker starts up beside a plant on the wall clock (a
+    driver, or ``--real-time``); a CI flight with a driver ended disarmed after a failsafe without one
+    setpoint taken while armed. In lockstep the simulator waits for the tracker's odometry subscription;
+    on the wall clock nothing did.
     """
-    return service_ready and sim_time > 0.0 and (stepping_in_lockstep or not lockstep)
+    missing = []
+    if not service_ready:
+        missing.append("the controller's arm service")
+    if not sim_time > 0.0:
+        missing.append("odometry")
+    if not tracker_up:
+        missing.append("the tracker's setpoints")
+    if lockstep and not stepping_in_lockstep:
+        missing.append("the simulator stepping in lockstep")
+    return missing
 
 
 def _number(text: str | None) -> float | None:
@@ -281,9 +298,12 @@ class Flight:
                     log.controller_diag = kv
                     if kv.get("mode") == "emergency_stop":
                         log.estop = s.message
+                    if "failsafe" in s.message and not log.failsafe:
+                        log.failsafe = s.message
                     if not streams_watched:
                         log.check_tilt(kv)
                 if s.name.endswith("position_tracker"):
+                    log.tracker_seen = True
                     for k, v in kv.items():
                         if k.startswith("waypoint "):
                             log.waypoints[k[len("waypoint "):]] = dict(x.split("=") for x in v.split())
@@ -309,11 +329,12 @@ class Flight:
         try:
             deadline = time.monotonic() + 60.0
             lockstep = args.plant == "sim" and args.overrides.get("simulator", {}).get("lockstep", not args.real_time)
-            while not ready_to_arm(arm.service_is_ready(), sim_now(), lockstep,
-                                   log.simulator_diag.get("mode") == "lockstep"):
+            while missing := waiting_for(arm.service_is_ready(), sim_now(),
+                                         newest_setpoint[0] >= 0 if streams_watched else log.tracker_seen,
+                                         lockstep, log.simulator_diag.get("mode") == "lockstep"):
                 watch(0.1)
-                failure = self.dead() or ("the controller's arm service, the odometry or the simulator stepping in "
-                                          "lockstep did not appear within 60 s" if time.monotonic() > deadline else "")
+                failure = self.dead() or (" and ".join(missing) + " did not appear within 60 s"
+                                          if time.monotonic() > deadline else "")
                 if failure:
                     raise RuntimeError(failure)
             # Asked again without an answer: a client that sees the service may not be matched on the
@@ -367,7 +388,7 @@ class Flight:
             summary["latency"] = latency
         # What tells a flight that went wrong from a controller that did: the last reports of the nodes.
         ctl, sim = log.controller_diag, log.simulator_diag
-        summary["stack"] = {"controller_mode": ctl.get("mode"),
+        summary["stack"] = {"controller_mode": ctl.get("mode"), "controller_reason": ctl.get("reason", ""),
                             "setpoint_lag_max_s": _number(ctl.get("setpoint_lag_max_s")),
                             "lockstep_timeouts": _number(sim.get("lockstep_timeouts")),
                             "watchdog_stops": _number(sim.get("watchdog_stops"))}
@@ -384,6 +405,8 @@ class Flight:
                               "error_m": None if w is None else float(w["error_m"]),
                               "max_error_m": None if w is None else float(w["max_error_m"])})
         log.last_target = _mission_end(args.mission)
+        # A flight the controller ended in a failsafe descent failed, whether or not it saw the waypoints first.
+        failure = failure or (f"the controller went to failsafe ({log.failsafe})" if log.failsafe else "")
         ok = not failure and all(w["reached"] for w in waypoints)
         summary = {"ok": ok, "failure": failure or ("" if ok else "not every waypoint was reached"),
                    "vehicle": args.vehicle, "rotors": args.truth or args.rotors, "controller": args.controller,
