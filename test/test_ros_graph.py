@@ -229,16 +229,23 @@ def test_tilt_beyond_limit_latches_the_emergency_stop(tmp_path):
             p.node.create_subscription(JointState, "/quad/command/motor_speed",
                                        lambda m: cmd.append((stamp_s(m), max(m.velocity))),
                                        QoSProfile(depth=200, reliability=ReliabilityPolicy.BEST_EFFORT))
-            assert p.call(SetBool, "/quad/arm", SetBool.Request(data=True)).success
+            # Take the commands (zeros while disarmed) before arming: the stop may latch a few ms of wall
+            # time after arming, before a probe matched late would see a spinning command.
+            assert p.spin_until(lambda: cmd, 30.0), g.log("attitude_controller")
+            answer = p.call(SetBool, "/quad/arm", SetBool.Request(data=True))
+            assert answer.success
+            armed_t = float(re.search(r"at t = ([0-9.]+) s", answer.message).group(1))
             assert p.spin_until(lambda: "emergency_stop" in modes, 120.0)
 
             def stopped_for() -> float:
-                """Simulated time of zero commands after the last spinning one, in stamp order (the probe
-                may take the diagnostics before commands stamped earlier)."""
+                """Simulated time of zero commands after the last spinning one (or after arming, when the
+                stop latched before a command spun), in stamp order (the probe may take the diagnostics
+                before commands stamped earlier)."""
                 ordered = sorted(cmd)
                 spins = [t for t, v in ordered if v > 0.0]
-                return ordered[-1][0] - spins[-1] if spins else 0.0
-            # Stopped for good (latched): a second of zero commands after the last spinning one.
+                return ordered[-1][0] - (spins[-1] if spins else armed_t)
+            # Stopped for good (latched): a second of zero commands after the last spinning one. (A fresh
+            # clone's stop latched 3 ms of wall time after arming, at a tilt of 2.3 deg: no command spun.)
             assert p.spin_until(lambda: stopped_for() > 1.0, 60.0), f"stopped for {stopped_for():.3f} s"
     assert "EMERGENCY STOP: tilt" in g.log("attitude_controller")
 
