@@ -110,8 +110,11 @@ def test_a_flight_is_armed_once_the_stack_has_settled():
 
 
 def test_a_failsafe_fails_the_flight_and_says_why():
-    code, s = fly("--mission", "hover", "--duration", "12",
-                  "--param", 'simulator:faults=["dropout start=8 duration=0.2 sensor=imu"]')
+    # The sonar silent from t = 15 s on: a failsafe 0.5 s later, or 0.5 s after arming when the stack armed later
+    # (fault times are simulated time from the simulator's start, arming is when the stack is up). Armed
+    # early, the hover point is reached first: the flight still fails.
+    code, s = fly("--mission", "hover", "--duration", "20",
+                  "--param", 'simulator:faults=["dropout start=15 duration=1000 sensor=sonar"]')
     assert code == 1 and not s["ok"], s
-    assert s["failure"].startswith("the controller went to failsafe") and "IMU silent" in s["failure"], s
+    assert s["failure"].startswith("the controller went to failsafe") and "no valid sonar echo" in s["failure"], s
     assert "failsafe" in s["stack"]["controller_reason"] or s["stack"]["controller_mode"] == "failsafe", s

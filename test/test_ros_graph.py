@@ -136,14 +136,16 @@ def test_each_command_answers_an_imu_sample_with_its_stamp(tmp_path):
             assert p.spin_until(lambda: sim and float(sim[-1]["sim_time_s"]) >= 8.0 and len(imu) > 1000
                                 and len(cmd) > 1000, 120.0), (len(imu), len(cmd))
             if may_raise_priority():       # a lockstep simulator stays at ordinary priority, the others not
-                assert os.SCHED_FIFO not in g.policies("simulator")
-                assert g.policies("attitude_controller") == g.policies("position_tracker") == {os.SCHED_FIFO}
+                assert os.SCHED_FIFO not in g.policies("simulator"), g.log("simulator")[-2000:]
+                assert g.policies("attitude_controller") == g.policies("position_tracker") == {os.SCHED_FIFO}, (
+                    g.policies("attitude_controller"), g.policies("position_tracker"))
     # The simulator's own count: in lockstep every IMU sample got its answer, none timed out.
     first, last = next(d for d in sim if d["mode"] == "lockstep"), sim[-1]
-    assert last["mode"] == "lockstep" and last["lockstep_timeouts"] == "0"
+    assert last["mode"] == "lockstep" and last["lockstep_timeouts"] == "0", (last, g.log("simulator")[-2000:])
     answered = int(last["answered"]) - int(first["answered"])
     samples = int(last["imu_samples"]) - int(first["imu_samples"])
-    assert answered >= samples - 1 and samples >= 500 * (float(last["sim_time_s"]) - float(first["sim_time_s"]))
+    assert answered >= samples - 1 and samples >= 500 * (float(last["sim_time_s"]) - float(first["sim_time_s"])), \
+        (first, last)
     # What the probe saw: every command carries the stamp of an IMU sample (2 ms grid, 0.5 ms into nothing).
     stamps = [stamp_s(m) for m in cmd]
     assert stamps and all(abs(t * 500 - round(t * 500)) < 1e-6 for t in stamps)
