@@ -1,4 +1,5 @@
 """The nodes over real DDS: the documented contract, stamps, arming and the emergency stop."""
+import math
 import os
 import re
 from pathlib import Path
@@ -6,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from quad_smc.nodes.fly import _armed_at
 from ros_harness import graph, may_raise_priority, probe, standard_stack
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "interfaces.md"
@@ -197,7 +199,7 @@ def test_arm_disarm_and_emergency_stop_cut_the_motors_within_one_period(tmp_path
                 answer = p.call(srv, name, request)
                 assert answer.success
                 # The controller says after which sample it acted; the next one must obey.
-                t_answer = float(re.search(r"t = ([0-9.]+) s", answer.message).group(1))
+                t_answer = _armed_at(answer.message, math.nan)       # its sample's time, for any of the answers
                 assert p.spin_until(lambda: cmd[-1][0] > t_answer + 1.0 and setpoints[-1][0] > t_answer + 1.0,  # noqa: B023
                                     60.0)
                 after = [v for t, v in cmd if t > t_answer + 0.002 + 1e-9]     # one control period
@@ -236,7 +238,7 @@ def test_tilt_beyond_limit_latches_the_emergency_stop(tmp_path):
             assert p.spin_until(lambda: cmd, 30.0), g.log("attitude_controller")
             answer = p.call(SetBool, "/quad/arm", SetBool.Request(data=True))
             assert answer.success
-            armed_t = float(re.search(r"at t = ([0-9.]+) s", answer.message).group(1))
+            armed_t = _armed_at(answer.message, math.nan)
             assert p.spin_until(lambda: "emergency_stop" in modes, 120.0)
 
             def stopped_for() -> float:

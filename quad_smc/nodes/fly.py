@@ -299,7 +299,7 @@ class Flight:
                     if kv.get("mode") == "emergency_stop":
                         log.estop = s.message
                     if "failsafe" in s.message and not log.failsafe:
-                        log.failsafe = s.message
+                        log.failsafe = kv.get("reason") or s.message
                     if not streams_watched:
                         log.check_tilt(kv)
                 if s.name.endswith("position_tracker"):
