@@ -15,8 +15,11 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
+from quad_sim.vehicle import load_vehicle
+from quad_smc.gains import gains_file
+
 ARGS = {
-    "vehicle": ("large", "vehicle file: large, small or a path"),
+    "vehicle": ("large", "vehicle file: large, small, micro, heavy or a path"),
     "rotors": ("nonidentical", "the simulator's rotor set"),
     "controller": ("smc_oc", "pid, smc, adaptive_smc or smc_oc"),
     "mission": ("hover", "hover or waypoints"),
@@ -33,8 +36,7 @@ def _nodes(context):
     nodes = [
         Node(package="quad_smc", executable="attitude_controller", name="attitude_controller",
              namespace=arg["namespace"], output="screen",
-             parameters=[os.path.join(config, "controllers",
-                                      f"{os.path.splitext(os.path.basename(arg['vehicle']))[0]}.yaml"),
+             parameters=[str(gains_file(load_vehicle(arg["vehicle"]).name)),
                          {"vehicle": arg["vehicle"], "controller": arg["controller"], "use_sim_time": sim_time}]),
         Node(package="quad_smc", executable="position_tracker", name="position_tracker",
              namespace=arg["namespace"], output="screen",

@@ -15,19 +15,47 @@ import numpy as np
 from .config import Param
 from .vehicle import ROTORS, RotorSet, Vehicle
 
+# Defaults relative to the vehicle, so the stand suits a 30 g and a 10 kg vehicle alike: the schedule
+# spans 20-93 % of rotor_speed_max (150-700 rad/s on the large vehicle) and each instrument's noise
+# is a share of the largest value it reads at rotor_speed_max (0.5 rad/s, 0.02 N, 0.001 N m and
+# 0.2 W on the large vehicle). A value given (>= 0) is used as it is.
+AUTO_SCHEDULE = (0.2, 0.9333, 12)       # first and last speed as a share of rotor_speed_max, steps
+AUTO_NOISE = {"speed_noise": 0.00067, "thrust_noise": 0.0025, "torque_noise": 0.0075, "power_noise": 0.002}
+
 STAND_SCHEMA = (
-    Param("speeds", "float[]", [150.0, 200.0, 250.0, 300.0, 350.0, 400.0, 450.0, 500.0, 550.0, 600.0, 650.0, 700.0],
-          "speed schedule of every rotor [rad/s]", low=1.0, high=1e4),
-    Param("dwell", "float", 0.5, "time at each speed [s]", low=0.05, high=60.0),
+    Param("speeds", "float[]", [], "speed schedule of every rotor [rad/s]; empty: 12 speeds from 20 to 93 % "
+          "of the vehicle's rotor_speed_max", low=1.0, high=1e4),
+    Param("dwell", "float", 0.5, "time sampled at each speed once the rotor settled (a step lasts 5 motor time "
+          "constants more) [s]", low=0.05, high=60.0),
     Param("sample_rate", "float", 50.0, "samples per second while settled [Hz]", low=1.0, high=1000.0),
-    Param("speed_noise", "float", 0.5, "std of the tachometer [rad/s]", low=0.0, high=100.0),
-    Param("thrust_noise", "float", 0.02, "std of the load cell's thrust [N]", low=0.0, high=10.0),
-    Param("torque_noise", "float", 0.001, "std of the load cell's torque [N m]", low=0.0, high=1.0),
-    Param("power_noise", "float", 0.2, "std of the power module [W]", low=0.0, high=100.0),
+    Param("speed_noise", "float", -1.0, "std of the tachometer [rad/s]; -1: 0.067 % of rotor_speed_max",
+          low=-1.0, high=100.0),
+    Param("thrust_noise", "float", -1.0, "std of the load cell's thrust [N]; -1: 0.25 % of a rotor's thrust at "
+          "rotor_speed_max", low=-1.0, high=1000.0),
+    Param("torque_noise", "float", -1.0, "std of the load cell's torque [N m]; -1: 0.75 % of a rotor's torque "
+          "at rotor_speed_max", low=-1.0, high=100.0),
+    Param("power_noise", "float", -1.0, "std of the power module [W]; -1: 0.2 % of a rotor's shaft power at "
+          "rotor_speed_max", low=-1.0, high=1e4),
     Param("efficiency", "float", 1.0, "motor+ESC efficiency: electrical power = shaft power / efficiency",
           low=0.05, high=1.0),
     Param("voltage", "float", 12.0, "supply voltage the power module reports [V]", low=1.0, high=100.0),
 )
+
+
+def resolve_stand_params(vehicle: Vehicle, params: dict) -> dict:
+    """``params`` with the automatic (vehicle-relative) schedule and noise levels filled in."""
+    out = dict(params)
+    w_max = vehicle.rotor_speed_max
+    if not out["speeds"]:
+        first, last, steps = AUTO_SCHEDULE
+        out["speeds"] = [round(w_max * f, 3) for f in np.linspace(first, last, steps)]
+    k, alpha = float(np.mean(vehicle.nominal.k)), float(np.mean(vehicle.nominal.alpha))
+    largest = {"speed_noise": w_max, "thrust_noise": k * w_max ** 2, "torque_noise": alpha * w_max ** 2,
+               "power_noise": alpha * w_max ** 3}
+    for key, share in AUTO_NOISE.items():
+        if out[key] < 0:
+            out[key] = share * largest[key]
+    return out
 
 
 @dataclass(frozen=True)
@@ -45,12 +73,14 @@ class TestStand:
     __test__ = False  # not a pytest class
 
     def __init__(self, vehicle: Vehicle, rotors: RotorSet, params: dict, rng: np.random.Generator):
-        self.v, self.rotors, self.p, self.rng = vehicle, rotors, params, rng
+        self.v, self.rotors, self.rng = vehicle, rotors, rng
+        self.p = resolve_stand_params(vehicle, params)
         self.t = 0.0
         self.speed = np.zeros(ROTORS)
         self._next_sample = 0.0
         self.settle = 5.0 * vehicle.motor_time_constant
-        self.duration = ROTORS * len(params["speeds"]) * params["dwell"]
+        self.step_time = self.settle + self.p["dwell"]    # a slow motor settles first, then is sampled
+        self.duration = ROTORS * len(self.p["speeds"]) * self.step_time
 
     @property
     def done(self) -> bool:
@@ -58,11 +88,11 @@ class TestStand:
 
     def command(self, t: float) -> tuple[int, float, float]:
         """(rotor index, commanded speed, time into the step) at time t; rotor -1 when finished."""
-        step = int(t // self.p["dwell"])
+        step = int(t // self.step_time)
         n = len(self.p["speeds"])
         if step >= ROTORS * n:
             return -1, 0.0, 0.0
-        return step // n, self.p["speeds"][step % n], t - step * self.p["dwell"]
+        return step // n, self.p["speeds"][step % n], t - step * self.step_time
 
     def advance(self, dt: float) -> list[StandSample]:
         rotor, target, into = self.command(self.t)

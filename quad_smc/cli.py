@@ -25,10 +25,11 @@ EXAMPLES = """examples:
 
 
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--vehicle", default="large", metavar="large|small|PATH",
-                   help="vehicle file: a shipped name or a path (default: large)")
-    p.add_argument("--gains", metavar="large|small|PATH",
-                   help="controller gains file (default: the one named like the vehicle)")
+    p.add_argument("--vehicle", default="large", metavar="NAME|PATH",
+                   help="vehicle file: a shipped name (large, small, micro, heavy) or a path (default: large)")
+    p.add_argument("--gains", metavar="NAME|PATH",
+                   help="controller gains file: a shipped name (large, small, default) or a path (default: the "
+                        "one named like the vehicle, else the default gains)")
     p.add_argument("--model", metavar="PATH",
                    help="rotor coefficients the controller assumes (identified YAML); default nominal")
     p.add_argument("--duration", type=float, default=30.0, help="flight time [s] (default: 30)")
@@ -85,7 +86,7 @@ def build_parser() -> argparse.ArgumentParser:
     ident.add_argument("-o", "--output", type=Path, required=True, metavar="OUT.yaml", help="identified coefficients")
     ident.add_argument("--plot", type=Path, metavar="DIR", help="write thrust and power plots (paper Figs. 4, 5)")
     ident.add_argument("--json", action="store_true", help="print the fits as one JSON object, nothing else")
-    ident.add_argument("--vehicle", default="large", metavar="large|small|PATH", help="vehicle (rotor count)")
+    ident.add_argument("--vehicle", default="large", metavar="NAME|PATH", help="vehicle (rotor count)")
     ident.add_argument("--efficiency", type=float, default=1.0,
                        help="motor+ESC efficiency when power_w is electrical power (default 1: shaft power)")
     ident.set_defaults(func=cmd_identify)
@@ -95,7 +96,7 @@ def build_parser() -> argparse.ArgumentParser:
                                        "(the simulator's test_stand mode, offline) and write the samples as a CSV "
                                        "that `quad-smc identify` reads.")
     stand.add_argument("-o", "--output", type=Path, required=True, metavar="OUT.csv")
-    stand.add_argument("--vehicle", default="large", metavar="large|small|PATH")
+    stand.add_argument("--vehicle", default="large", metavar="NAME|PATH")
     stand.add_argument("--rotors", default="nonidentical", help="rotor set to put on the stand")
     stand.add_argument("--seed", type=int, default=0)
     stand.set_defaults(func=cmd_stand)
@@ -138,6 +139,9 @@ def build_parser() -> argparse.ArgumentParser:
     chk.add_argument("--seconds", type=float, default=5.0, help="how long to listen (default 5)")
     chk.add_argument("--spin-motors", action="store_true", help="also check the command watchdog (spins motors)")
     chk.add_argument("--domain", type=int, default=None, help="ROS domain id (default: ROS_DOMAIN_ID)")
+    chk.add_argument("--vehicle", default="large", metavar="NAME|PATH",
+                     help="vehicle file: the watchdog check commands its idle speed and allows its motors "
+                          "3 time constants to spin down (default: large)")
     chk.add_argument("--json", action="store_true")
     chk.set_defaults(func=cmd_check_driver)
 
@@ -153,12 +157,12 @@ def _base_scenario(args, law: str = "smc_oc"):
     from quad_sim.sensors import load_sensor_config
     from quad_sim.vehicle import load_vehicle
 
-    from .gains import load_gains
+    from .gains import gains_file, load_gains
     from .identification import load_rotor_model
     from .simulation import Scenario
 
     vehicle = load_vehicle(args.vehicle)
-    gains = load_gains(args.gains or (vehicle.name if not Path(args.vehicle).suffix else args.vehicle))
+    gains = load_gains(args.gains or gains_file(vehicle.name))
     model = load_rotor_model(args.model) if args.model else None
     if args.duration <= 5.0 or args.duration > 3600:
         raise ConfigError(f"--duration: expected more than 5 s (the steady window starts at 5 s) and at most "

@@ -9,11 +9,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from quad_sim.config import Param, config_path, read_param_file, validate
+from quad_sim.config import Param, config_path, package_share, read_param_file, validate
 
 from .laws import CONTROLLERS
 
 NODE = "attitude_controller"
+DEFAULT_GAINS = "default"    # config/controllers/default.yaml: for a vehicle without gains of its own
 
 
 def _axes(name, description, low=0.0, high=1e4, low_open=False):
@@ -47,8 +48,25 @@ GAIN_SCHEMA = (
 )
 
 
+def gains_file(vehicle_name: str) -> Path:
+    """The shipped gains of a vehicle: ``config/controllers/<name>.yaml``, else the default gains.
+
+    The laws give axis accelerations that the controller scales by the vehicle's own mass and
+    inertias, so one set of gains flies vehicles of any size; a vehicle file without a gains file
+    of its name (any vehicle of a user's) takes ``default.yaml``. :func:`uses_default_gains` tells.
+    """
+    folder = package_share() / "config" / "controllers"
+    own = folder / f"{vehicle_name}.yaml"
+    return own if own.is_file() else folder / f"{DEFAULT_GAINS}.yaml"
+
+
+def uses_default_gains(vehicle_name: str) -> bool:
+    return gains_file(vehicle_name).stem == DEFAULT_GAINS and vehicle_name != DEFAULT_GAINS
+
+
 def load_gains(vehicle_name_or_path: str | Path, overrides: dict | None = None) -> dict:
-    """Validated gains of a vehicle (``large``, ``small`` or a path), with optional overrides."""
+    """Validated gains from a gains file (a shipped name such as ``large`` or ``default``, or a path),
+    with optional overrides."""
     pf = read_param_file(config_path("controllers", str(vehicle_name_or_path)), [NODE])
     values = {k: v for k, v in pf.values.items() if k.split(".")[0] in
               {p.name.split(".")[0] for p in GAIN_SCHEMA}}

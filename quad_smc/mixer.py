@@ -5,9 +5,13 @@ The allocation matrix maps squared rotor speeds ``u_i = w_i^2`` to
 *controller's own* model coefficients (nominal, or identified per rotor),
 never from the plant's truth.
 
-Under saturation thrust is kept first (clipped to what the rotors can give),
-then roll and pitch torque are scaled down together (keeping their direction),
-and yaw torque last. Speeds are finally clipped to ``[w_min, w_max]``.
+Under saturation roll and pitch torque come first: the collective thrust
+(clipped to what the rotors can give) moves by the least that leaves every
+rotor room for them, as PX4's mixer does; only a torque wider than the rotors'
+whole range is scaled down (roll and pitch together, keeping their direction).
+Yaw torque gets what room is left. Speeds are finally clipped to
+``[w_min, w_max]``. Thrust first would let a vehicle with little thrust margin
+(a climb asking for all of it) tip over at lift-off on its rotors' mismatch.
 """
 from __future__ import annotations
 
@@ -16,7 +20,26 @@ import math
 import numpy as np
 from numba import njit
 
+from quad_sim.config import ConfigError
 from quad_sim.vehicle import RotorSet, Vehicle
+
+
+# Above this the inverse amplifies a wrench's rounding errors past what the rotors can resolve.
+MAX_CONDITION = 1e8
+
+
+def equilibrated_condition(matrix: np.ndarray) -> float:
+    """Condition number of ``matrix`` with each row scaled to unit length.
+
+    Scale-free: the rows carry different units (N and N m) and scale with the vehicle (k, k times
+    the arm length, alpha), so neither the determinant (which goes with the fourth power of the
+    coefficients: 1e-35 for a 30 g vehicle) nor the raw condition number says whether the layout
+    is invertible. Scaling the rows removes units and size; what remains is the geometry.
+    """
+    norms = np.linalg.norm(matrix, axis=1, keepdims=True)
+    if not np.all(norms > 0) or not np.all(np.isfinite(matrix)):
+        return math.inf
+    return float(np.linalg.cond(matrix / norms))
 
 
 def allocation_matrix(positions: np.ndarray, spin: np.ndarray, k: np.ndarray, alpha: np.ndarray) -> np.ndarray:
@@ -52,13 +75,25 @@ def mix_row(w, inverse, u_min, u_max, thrust_min, thrust_max, speeds, n, scratch
         base[j] = thrust * inverse[j, 0]
         rp[j] = w[1] * inverse[j, 1] + w[2] * inverse[j, 2]
         yaw[j] = w[3] * inverse[j, 3]
+    # Roll and pitch before thrust: where a rotor would leave its range, move the collective thrust
+    # (each rotor by its share, inverse[:, 0] > 0) by the least that makes room for the torque.
+    shift_lo, shift_hi = -np.inf, np.inf
+    for j in range(4):
+        shift_lo = max(shift_lo, (u_min - base[j] - rp[j]) / inverse[j, 0])
+        shift_hi = min(shift_hi, (u_max - base[j] - rp[j]) / inverse[j, 0])
+    if shift_lo <= shift_hi:
+        shift = min(max(0.0, shift_lo), shift_hi)
+    else:                       # the torque alone spans more than the range: centre it, then scale it
+        shift = 0.5 * (shift_lo + shift_hi)
+    for j in range(4):
+        base[j] += shift * inverse[j, 0]
     s_rp = _max_scale(base, rp, u_min, u_max)
     for j in range(4):
         base[j] += s_rp * rp[j]
     s_yaw = _max_scale(base, yaw, u_min, u_max)
     for j in range(4):
         speeds[n, j] = math.sqrt(min(max(base[j] + s_yaw * yaw[j], u_min), u_max))
-    return thrust != w[0] or s_rp < 1.0 or s_yaw < 1.0
+    return thrust != w[0] or shift != 0.0 or s_rp < 1.0 or s_yaw < 1.0
 
 
 @njit(cache=True)
@@ -72,9 +107,11 @@ class Mixer:
     def __init__(self, vehicle: Vehicle, model: RotorSet | None = None):
         model = model or vehicle.nominal
         self.matrix = allocation_matrix(vehicle.positions, vehicle.spin, model.k, model.alpha)
-        if abs(np.linalg.det(self.matrix)) < 1e-30 or np.linalg.cond(self.matrix) > 1e12:
-            raise ValueError(f"vehicle '{vehicle.name}': the rotor layout cannot produce every "
-                             "thrust/torque combination (allocation matrix is singular)")
+        cond = equilibrated_condition(self.matrix)
+        if not cond < MAX_CONDITION:
+            raise ConfigError(f"vehicle '{vehicle.name}': the rotor layout cannot produce every "
+                             f"thrust/torque combination (allocation matrix singular: condition number "
+                             f"{cond:.3g} with its rows scaled to unit length, limit {MAX_CONDITION:g})")
         self.inverse = np.linalg.inv(self.matrix)
         self.spin = vehicle.spin
         self.u_min = float(vehicle.rotor_speed_min ** 2)

@@ -53,8 +53,9 @@ def resolve_executable(env: dict, executable: str) -> Path:
 def test_colcon_build_installs_manifest_and_resource_marker(colcon_install):
     assert (colcon_install / "share" / "quad_smc" / "package.xml").is_file()
     assert (colcon_install / "share" / "ament_index" / "resource_index" / "packages" / "quad_smc").is_file()
-    for name in ("large", "small"):
+    for name in ("large", "small", "micro", "heavy"):
         assert (colcon_install / "share" / "quad_smc" / "config" / "vehicles" / f"{name}.yaml").is_file()
+    for name in ("large", "small", "default"):
         assert (colcon_install / "share" / "quad_smc" / "config" / "controllers" / f"{name}.yaml").is_file()
 
 

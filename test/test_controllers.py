@@ -49,7 +49,7 @@ def test_mixer_inverts_layout_exactly(large, which):
     assert np.allclose(plant.wrench(x), wrench, rtol=1e-10, atol=1e-12)
 
 
-def test_mixer_saturation_keeps_thrust_then_roll_pitch_then_yaw(large):
+def test_mixer_saturation_keeps_roll_pitch_then_thrust_then_yaw(large):
     mixer = Mixer(large)
     hover = large.mass * large.gravity
     # A yaw demand beyond reach: thrust and roll kept exactly, yaw cut.
@@ -57,10 +57,14 @@ def test_mixer_saturation_keeps_thrust_then_roll_pitch_then_yaw(large):
     got = mixer.wrench(speeds)[0]
     assert sat[0] and got[0] == pytest.approx(hover) and got[1] == pytest.approx(0.2)
     assert 0 < got[3] < 5.0
-    # A roll/pitch demand beyond reach: thrust kept, direction of (tau_x, tau_y) kept, yaw gets what is left.
+    # Full thrust and a roll torque within reach: the whole torque, the collective gives way for it.
+    speeds, sat = mixer.mix(np.array([[mixer.thrust_max, 1.0, 0.0, 0.0]]))
+    got = mixer.wrench(speeds)[0]
+    assert sat[0] and got[1] == pytest.approx(1.0) and got[0] < mixer.thrust_max
+    # A roll/pitch demand beyond any reach: direction of (tau_x, tau_y) kept, yaw gets what is left.
     speeds, sat = mixer.mix(np.array([[hover, 30.0, 10.0, 0.1]]))
     got = mixer.wrench(speeds)[0]
-    assert sat[0] and got[0] == pytest.approx(hover)
+    assert sat[0] and mixer.thrust_min <= got[0] <= mixer.thrust_max
     assert got[1] / got[2] == pytest.approx(3.0) and got[1] < 30.0
     assert 0.0 <= got[3] < 0.1
     # Thrust beyond the rotors: clipped to the maximum, every rotor within its limits.

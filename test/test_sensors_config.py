@@ -59,7 +59,7 @@ def test_same_seed_same_run_different_seed_different_run(large):
 
 
 def test_shipped_configs_load():
-    for name in ("large", "small"):
+    for name in ("large", "small", "micro", "heavy"):
         v = load_vehicle(name)
         assert set(v.rotor_sets) >= {"identical", "nonidentical"}
         spread = v.rotor_sets["nonidentical"].k / v.nominal.k - 1

@@ -23,8 +23,13 @@ CONTRACT = {  # topic: (rate Hz, frame, child frame)
 RATE_TOLERANCE = 0.05
 STAMP_TOLERANCE_S = 0.5
 WATCHDOG_S = 0.1          # the contract's command_timeout
-SPIN_DOWN_S = 0.15        # allowance for the motors to spin down after the stop
-IDLE_SPEED = 100.0        # rad/s commanded during the watchdog check
+SPIN_DOWN_S = 0.15        # allowance for the motors to spin down after the stop, at least 3 motor time constants
+
+
+def watchdog_figures(vehicle) -> tuple[float, float]:
+    """The speed the watchdog check commands (the vehicle's idle) and the spin-down it allows [rad/s, s]:
+    from the vehicle file, so a micro vehicle's slow motor and high idle are judged as what they are."""
+    return vehicle.rotor_speed_min or 0.1 * vehicle.rotor_speed_max, max(SPIN_DOWN_S, 3.0 * vehicle.motor_time_constant)
 
 
 def _stamp(msg) -> float:
@@ -111,7 +116,8 @@ def check_driver(args) -> int:
         subs = node.count_subscribers(f"{ns}/command/motor_speed")
         check("subscribes command/motor_speed", subs > 0, f"{subs} subscriber(s)")
         if args.spin_motors:
-            results.append(_watchdog(node, executor, ns, got))
+            from quad_sim.vehicle import load_vehicle
+            results.append(_watchdog(node, executor, ns, got, *watchdog_figures(load_vehicle(args.vehicle))))
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=context)
@@ -125,12 +131,12 @@ def check_driver(args) -> int:
     return 0 if not failed else 1
 
 
-def _watchdog(node, executor, ns, got) -> dict:
+def _watchdog(node, executor, ns, got, idle_speed: float, spin_down: float) -> dict:
     from rclpy.qos import QoSProfile
     from sensor_msgs.msg import JointState
 
     pub = node.create_publisher(JointState, f"{ns}/command/motor_speed", QoSProfile(depth=1))
-    cmd = JointState(name=list(ROTOR_NAMES), velocity=[IDLE_SPEED] * 4)
+    cmd = JointState(name=list(ROTOR_NAMES), velocity=[idle_speed] * 4)
     got["motor_speeds"].clear()
     end = time.monotonic() + 1.0
     while time.monotonic() < end:
@@ -143,11 +149,11 @@ def _watchdog(node, executor, ns, got) -> dict:
     end = time.monotonic() + 1.0
     while time.monotonic() < end:
         executor.spin_once(timeout_sec=0.01)
-    low = [r for r, m in got["motor_speeds"] if max(m.velocity) < 0.1 * IDLE_SPEED]
+    low = [r for r, m in got["motor_speeds"] if max(m.velocity) < 0.1 * idle_speed]
     delay = (low[0] - stopped_at) if low else math.inf
-    limit = WATCHDOG_S + SPIN_DOWN_S
-    ok = spun > 0.5 * IDLE_SPEED and delay <= limit
+    limit = WATCHDOG_S + spin_down
+    ok = spun > 0.5 * idle_speed and delay <= limit
     figure = (f"rotors reached {spun:.0f} rad/s; below 10 % {delay:.3f} s after the last command"
               if low else f"rotors reached {spun:.0f} rad/s; still spinning 1 s after the last command")
-    return {"check": f"command watchdog: motors stop within {WATCHDOG_S:g} s (+{SPIN_DOWN_S:g} s spin-down)",
+    return {"check": f"command watchdog: motors stop within {WATCHDOG_S:g} s (+{spin_down:g} s spin-down)",
             "pass": ok, "measured": figure}

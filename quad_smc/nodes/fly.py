@@ -35,7 +35,9 @@ import yaml
 
 from quad_sim.config import ConfigError, package_share
 from quad_sim.rotation import quat_to_euler, wrap_angle
+from quad_sim.vehicle import load_vehicle
 
+from ..gains import gains_file
 from ..metrics import error_summary
 
 NODES = ("simulator", "attitude_controller", "position_tracker")
@@ -154,7 +156,7 @@ def node_commands(args, folder: Path, namespace: str) -> dict[str, list[str]]:
     cfg = package_share() / "config"
     external = args.plant == "external"
     vehicle = args.vehicle
-    controller_file = args.gains or (cfg / "controllers" / f"{Path(vehicle).stem}.yaml")
+    controller_file = args.gains or gains_file(load_vehicle(vehicle).name)
     sim = {"vehicle": vehicle, "rotor_set": args.rotors, "seed": args.seed, "lockstep": not args.real_time,
            "wait_for_subscribers": ["imu/data", "odom"]}        # time starts once controller and tracker listen
     if args.truth:
@@ -535,12 +537,14 @@ def fly(args) -> int:
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--vehicle", default="large", metavar="large|small|PATH", help="vehicle file (default: large)")
+    p.add_argument("--vehicle", default="large", metavar="NAME|PATH",
+                   help="vehicle file: large, small, micro, heavy or a path (default: large)")
     p.add_argument("--rotors", default="nonidentical", help="the simulator's rotor set (default: nonidentical)")
     p.add_argument("--truth", metavar="PATH", help="identified-coefficients YAML as the simulator's rotor truth")
     p.add_argument("--controller", default="smc_oc", choices=("pid", "smc", "adaptive_smc", "smc_oc"))
     p.add_argument("--gains", metavar="PATH",
-                   help="controller parameter file (default: config/controllers/<vehicle>.yaml)")
+                   help="controller parameter file (default: config/controllers/<vehicle name>.yaml, "
+                        "else config/controllers/default.yaml)")
     p.add_argument("--model", metavar="PATH", help="identified rotor coefficients for the controller's mixer")
     p.add_argument("--mission", default="hover", choices=("hover", "waypoints"))
     p.add_argument("--duration", type=float, default=None,

@@ -509,7 +509,7 @@ class Simulator(Node):
         power_msg.voltage, power_msg.present = float(p["test_stand.voltage"]), True
         dt = self.imu_every * self.dt_ns / 1e9
         wall0 = time.monotonic()
-        self.get_logger().info(f"test stand: {len(p['test_stand.speeds'])} speeds per rotor, "
+        self.get_logger().info(f"test stand: {len(stand.p['speeds'])} speeds per rotor, "
                                f"{stand.duration:g} s of sweep")
         announced = False
         while self.context.ok():
