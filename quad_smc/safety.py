@@ -25,7 +25,9 @@ import numpy as np
 
 from quad_sim.config import Param
 
-MAX_RATE = 35.0              # rad/s: beyond any rate this vehicle class can reach
+# Bounds of the sensor, not of a vehicle: no IMU reading can lie beyond the full scale of common MEMS
+# gyros (2000 deg/s) and accelerometers (16 g), whatever the vehicle's size. A larger reading is a fault.
+MAX_RATE = 35.0              # rad/s (2000 deg/s = 34.9 rad/s)
 MAX_SPECIFIC_FORCE = 160.0   # m/s^2 (16 g)
 
 SAFETY_SCHEMA = (
@@ -65,6 +67,7 @@ class Supervisor:
         self.p = params
         self.mode, self.reason = "disarmed", ""
         self.descent_from: tuple[float, float] | None = None   # (time, altitude) the descent started at
+        self.steered = False     # a fence failsafe: the tracker's attitude brings the vehicle back inside
 
     def arm(self) -> None:
         self.mode, self.reason, self.descent_from = "armed", "", None
@@ -78,11 +81,24 @@ class Supervisor:
         self.mode, self.reason = "emergency_stop", reason
         return first
 
-    def failsafe(self, t: float, altitude: float, reason: str) -> bool:
+    def failsafe(self, t: float, altitude: float, reason: str, steered: bool = False) -> bool:
         if self.mode != "armed":
             return False
-        self.mode, self.reason, self.descent_from = "failsafe", reason, (t, altitude)
+        self.mode, self.reason, self.descent_from, self.steered = "failsafe", reason, (t, altitude), steered
         return True
+
+    def check_fence(self, t: float, altitude: float, breach: str) -> bool:
+        """The vehicle's position against the geofence (``breach`` says how it is outside, "" inside).
+
+        Leaving it starts a failsafe steered by the tracker, which flies the vehicle back inside: the
+        altitude is held while it is outside, and the descent starts once it is back (PX4's geofence:
+        hold, then land). True when this call started the failsafe.
+        """
+        if self.mode == "failsafe" and self.steered:
+            if breach:
+                self.descent_from = (t, self.descent_from[1])      # hold the altitude until back inside
+            return False
+        return bool(breach) and self.failsafe(t, altitude, breach, steered=True)
 
     def check_tilt(self, euler: np.ndarray) -> str:
         tilt = math.degrees(max(abs(float(euler[0])), abs(float(euler[1]))))
@@ -101,6 +117,8 @@ class Supervisor:
             return reference
         t0, z0 = self.descent_from
         z = max(z0 - self.p["descent_rate"] * (t - t0), -0.5)   # aim below ground: keep settling on it
+        if self.steered and reference is not None:
+            return np.array([[reference[0, 0], reference[0, 1], reference[0, 2], z]])
         return np.array([[0.0, 0.0, yaw, z]])
 
     def landed(self, altitude: float, sonar_below_min: bool) -> bool:

@@ -18,7 +18,9 @@ from quad_sim.sensors import SensorConfig, Sensors
 from quad_sim.vehicle import RotorSet, Vehicle
 
 from .controller import FlightController
+from .geofence import Geofence
 from .metrics import FlightMetrics
+from .safety import SAFETY_SCHEMA, Supervisor
 from .tracker import PositionTracker
 
 
@@ -42,6 +44,8 @@ class Scenario:
     steady_from: float = 5.0
     tracker: dict | None = None             # position-tracker parameters: every vehicle flies the mission
     faults: tuple = ()                      # plant faults (rotor_loss, dead_rotor, gust), docs/safety.md
+    fence: dict | None = None               # geofence limits (quad_smc.geofence); with a tracker: a breach
+                                            # starts the controller's failsafe, as in the nodes
 
     def with_(self, **changes) -> "Scenario":
         return replace(self, **changes)
@@ -67,6 +71,7 @@ class Outcome:
     trace: Trace | None
     controller: FlightController
     tracker: PositionTracker | None = None
+    supervisors: list | None = None         # per vehicle, when the scenario has a fence
 
 
 def run(scn: Scenario, record: bool = False) -> Outcome:
@@ -93,6 +98,7 @@ def run(scn: Scenario, record: bool = False) -> Outcome:
     tracker = None
     if scn.tracker is not None:
         tracker = PositionTracker(scn.tracker, x[:, POS], v.gravity)
+    fence = _FenceWatch(scn, n) if scn.fence is not None and tracker is not None else None
     steps = int(round(scn.duration * scn.physics_rate))
     cmd = np.zeros((n, 4))
     rows = []
@@ -108,8 +114,12 @@ def run(scn: Scenario, record: bool = False) -> Outcome:
             if tracker is not None and i % odom_every == 0:
                 pos, q, v_body, _ = sensors.odometry(x)
                 ref[:] = tracker.update(t, pos, q, v_body)
+                if fence is not None:
+                    fence.odometry(t, pos, q, v_body, est.altitude, ref)
             est.imu_update(*sensors.imu(x, plant.accel))
-            cmd = ctrl.update(t, est, ref)
+            cmd = ctrl.update(t, est, ref if fence is None else fence.reference(t, ref, est.euler))
+            if fence is not None:
+                fence.after_command(est.altitude, cmd)
             true_euler = quat_to_euler(x[:, QUAT])
             error = ref - np.column_stack([true_euler, x[:, POS][:, 2]])
             error[:, 2] = wrap_angle(error[:, 2])
@@ -124,4 +134,47 @@ def run(scn: Scenario, record: bool = False) -> Outcome:
         t, e, z, me, c, integ, pos, refs = zip(*rows)
         trace = Trace(np.array(t), np.array(e), np.array(z), np.array(me), np.array(c),
                       None if integ[0] is None else np.array(integ), np.array(pos), np.array(refs))
-    return Outcome(metrics.results(), trace, ctrl, tracker)
+    return Outcome(metrics.results(), trace, ctrl, tracker, fence.supervisors if fence else None)
+
+
+class _FenceWatch:
+    """The controller's failsafe on a geofence breach, offline: one :class:`Supervisor` per vehicle
+    (the node's), fed the same odometry; a vehicle that left the fence flies back inside on a tracker
+    of its own (as the tracker node does in failsafe) and lands there."""
+
+    def __init__(self, scn: Scenario, n: int):
+        from quad_sim.config import validate
+
+        self.fence = Geofence(scn.fence)
+        self.tracker_params = scn.tracker
+        self.gravity = scn.vehicle.gravity
+        safety = validate(SAFETY_SCHEMA, {})
+        self.supervisors = [Supervisor(safety) for _ in range(n)]
+        for s in self.supervisors:
+            s.arm()
+        self.returns: dict[int, PositionTracker] = {}
+        self._ref = np.zeros((n, 4))
+
+    def odometry(self, t, pos, q, v_body, altitude, ref) -> None:
+        for n, sup in enumerate(self.supervisors):
+            if sup.check_fence(t, float(altitude[n]), self.fence.breach(pos[n])):
+                point = self.fence.return_point(pos[n])
+                self.returns[n] = PositionTracker({**self.tracker_params, "mission": "hover",
+                                                   "hover_position": point.tolist()}, pos[n:n + 1], self.gravity,
+                                                  check=False)
+            if n in self.returns:
+                ref[n] = self.returns[n].update(t, pos[n:n + 1], q[n:n + 1], v_body[n:n + 1])[0]
+
+    def reference(self, t, ref, euler) -> np.ndarray:
+        out = self._ref
+        out[:] = ref
+        for n, sup in enumerate(self.supervisors):
+            if sup.mode == "failsafe":
+                out[n] = sup.reference(t, ref[n:n + 1], float(euler[n, 2]))[0]
+        return out
+
+    def after_command(self, altitude, cmd) -> None:
+        for n, sup in enumerate(self.supervisors):
+            sup.landed(float(altitude[n]), False)
+            if sup.mode not in ("armed", "failsafe"):
+                cmd[n] = 0.0

@@ -27,6 +27,8 @@ from numba import njit
 from quad_sim.config import Param
 from quad_sim.rotation import _euler_to_quat, _quat_to_euler, _quat_to_matrix
 
+from .geofence import FENCE_KEYS, Geofence
+
 TRACKER_SCHEMA = (
     Param("mission", "str", "hover", "hover at hover_position, or fly the waypoints in order",
           choices=("hover", "waypoints")),
@@ -82,11 +84,21 @@ def mission_from(params: dict, start: np.ndarray) -> Mission:
 
 
 def check_waypoints(params: dict) -> None:
+    """The mission's targets are complete and each may be flown to (altitude limits, geofence)."""
     n = len(params["waypoints.names"])
     lengths = {a: len(params[f"waypoints.{a}"]) for a in "xyz"}
     if n == 0 or any(v != n for v in lengths.values()):
         raise ValueError(f"parameter 'waypoints': names, x, y and z must have the same length > 0, got "
                          f"{n} names and x/y/z lengths {lengths['x']}/{lengths['y']}/{lengths['z']}")
+    fence = Geofence({k: params[k] for k in FENCE_KEYS if k in params})
+    targets = ([("hover_position", params["hover_position"])] if params["mission"] == "hover" else
+               [(f"waypoint {name}", [params[f"waypoints.{a}"][i] for a in "xyz"])
+                for i, name in enumerate(params["waypoints.names"])])
+    for name, point in targets:
+        refusal = fence.goal_refusal(point)
+        if refusal:
+            raise ValueError(f"parameter '{'hover_position' if name == 'hover_position' else 'waypoints'}': "
+                             f"{name} at {list(point)}: {refusal}")
 
 
 @njit(cache=True)
@@ -152,8 +164,10 @@ class PositionTracker:
     """The outer loop of N vehicles: ``update(t, position, orientation, velocity) -> (N, 4)`` roll, pitch,
     yaw, z setpoints; ``setpoint_orientation`` (N, 4) holds the attitude as a quaternion."""
 
-    def __init__(self, params: dict, start: np.ndarray, gravity: float = 9.81):
-        check_waypoints(params)
+    def __init__(self, params: dict, start: np.ndarray, gravity: float = 9.81, check: bool = True):
+        """``check`` False: fly the targets unchecked (a failsafe's way back into the geofence)."""
+        if check:
+            check_waypoints(params)
         start = np.atleast_2d(np.asarray(start, float))
         n = len(start)
         self.gravity = gravity

@@ -19,6 +19,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
+from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Imu, JointState, Range
 from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
@@ -28,17 +29,19 @@ from quad_sim.rotation import quat_to_euler
 from quad_sim.vehicle import load_vehicle
 
 from ..controller import FlightController
-from ..gains import GAIN_SCHEMA, load_gains
+from ..geofence import FENCE_SCHEMA, Geofence, check_limits
+from ..gains import GAIN_SCHEMA, gains_file, load_gains, uses_default_gains
 from ..identification import asymmetry_from_integrals, load_rotor_model
 from ..safety import SAFETY_SCHEMA, Supervisor, imu_sample_valid, range_sample_valid
-from .common import (COMMAND_QOS, CPU_WAKE_LATENCY, LATCHED_QOS, ROTOR_NAMES, SENSOR_QOS, THREAD_PRIORITY,
+from .common import (COMMAND_QOS, CPU_WAKE_LATENCY, LATCHED_QOS, ROTOR_NAMES, SENSOR_BURST_QOS, SENSOR_QOS,
+                     THREAD_PRIORITY,
                      RealTimeHold, SchemaParameters, descriptor, publish_status, run_node)
 from .executor import LeanExecutor
 from .simulator import stamp_ns
-from .wire import JointStateWire, decode_imu, decode_pose_stamped
+from .wire import JointStateWire, decode_imu, decode_odometry, decode_pose_stamped
 
-VEHICLE = Param("vehicle", "str", "large", "vehicle file: shipped name (large, small) or path; "
-                "also names the default gains file config/controllers/<vehicle>.yaml")
+VEHICLE = Param("vehicle", "str", "large", "vehicle file: shipped name (large, small, micro, heavy) or path; "
+                "its name picks the default gains, config/controllers/<name>.yaml, else default.yaml")
 NODE_SCHEMA = (
     Param("model_file", "str", "", "identified rotor coefficients (model.k, model.alpha) for the mixer; "
           "empty = the vehicle's nominal coefficients"),
@@ -52,7 +55,7 @@ NODE_SCHEMA = (
     CPU_WAKE_LATENCY,
     THREAD_PRIORITY,
 )
-NODE_SCHEMA = NODE_SCHEMA + SAFETY_SCHEMA
+NODE_SCHEMA = NODE_SCHEMA + SAFETY_SCHEMA + FENCE_SCHEMA
 SCHEMA = (VEHICLE,) + GAIN_SCHEMA + NODE_SCHEMA
 STRUCTURAL = ("vehicle", "model_file", "imu_rate", "filter.enabled", "filter.order", "filter.cutoff_ratio",
               "altitude_observer_bandwidth", "diagnostics_period", "imu_poll", "cpu_wake_latency_us",
@@ -62,6 +65,7 @@ TOPICS = """topics (relative to the node's namespace, default /quad):
   subscribes imu/data            sensor_msgs/Imu        SensorDataQoS
              sonar/range         sensor_msgs/Range      SensorDataQoS
              setpoint            geometry_msgs/PoseStamped  attitude (orientation) and altitude (position.z)
+             odom                nav_msgs/Odometry      position, for the geofence only
   publishes  command/motor_speed sensor_msgs/JointState one per IMU sample, stamp = the sample's stamp
              mode                std_msgs/String        on every change (latched): disarmed, armed, failsafe,
                                                         emergency_stop
@@ -76,15 +80,18 @@ class AttitudeController(Node):
         self.declare_parameter(VEHICLE.name, VEHICLE.default, descriptor(VEHICLE, read_only=True))
         vehicle_name = VEHICLE.check(self.get_parameter(VEHICLE.name).value)
         self.vehicle = load_vehicle(vehicle_name)
-        try:   # defaults: the shipped gains named like the vehicle; a params file overrides them
-            defaults = load_gains(self.vehicle.name)
+        # Defaults: the shipped gains named like the vehicle, else the default gains; a params file overrides them.
+        gains_path = gains_file(self.vehicle.name)
+        try:
+            defaults = load_gains(gains_path)
         except ConfigError:
             defaults = {}
         self.params = SchemaParameters(self, GAIN_SCHEMA + NODE_SCHEMA, defaults=defaults, read_only=STRUCTURAL,
-                                       on_change=self._retune)
+                                       on_change=self._retune, cross_check=check_limits)
         p = self.params
         self.model = load_rotor_model(p["model_file"]) if p["model_file"] else None
         self.supervisor = Supervisor(p.values)
+        self.fence = Geofence(p.values)
         self.last_sample_t = 0.0       # stamp of the last IMU sample answered [s]
         self.setpoint_lag = self.setpoint_lag_max = math.nan    # IMU stamp - setpoint stamp [s]
         self.imu_arrived_at: float | None = None     # wall (monotonic) time of the last IMU sample
@@ -112,11 +119,15 @@ class AttitudeController(Node):
         self.create_subscription(Imu, "imu/data", self._on_imu, SENSOR_QOS, raw=True)
         self.create_subscription(Range, "sonar/range", self._on_sonar, SENSOR_QOS)
         self.create_subscription(PoseStamped, "setpoint", self._on_setpoint, 10, raw=True)
+        self.create_subscription(Odometry, "odom", self._on_odom, SENSOR_BURST_QOS, raw=True)
         self.create_service(SetBool, "arm", self._on_arm)
         self.create_service(Trigger, "emergency_stop", self._on_estop)
         self.create_timer(p["diagnostics_period"], self._publish_diagnostics)
         self.create_timer(0.01, self._watch_sensors)      # node clock: simulated time under use_sim_time
         self.real_time = RealTimeHold(self, p["cpu_wake_latency_us"], p["thread_priority"])
+        if uses_default_gains(self.vehicle.name):
+            self.get_logger().info(f"vehicle '{self.vehicle.name}' has no gains file of its name: defaults from "
+                                   f"{gains_path} (a params file's values take precedence)")
         self.get_logger().info(f"controller '{p['controller']}' for vehicle '{self.vehicle.name}', "
                                f"rotor model {'from ' + p['model_file'] if self.model else 'nominal'}; disarmed")
 
@@ -143,6 +154,7 @@ class AttitudeController(Node):
     def _retune(self, values: dict) -> None:
         self.ctrl.retune(values)
         self.supervisor.p = values
+        self.fence = Geofence(values)
         self.get_logger().info(f"gains updated (controller '{values['controller']}')")
 
     # ------------------------------------------------------------ inputs
@@ -300,6 +312,17 @@ class AttitudeController(Node):
         self.setpoint_lag = self.last_sample_t - (sec + nanosec * 1e-9)
         if self.mode == "armed" and not self.setpoint_lag <= self.setpoint_lag_max:     # also the first (nan)
             self.setpoint_lag_max = self.setpoint_lag
+
+    def _on_odom(self, raw: bytes) -> None:
+        """Odometry, for the geofence: leaving it starts the failsafe (the tracker flies the vehicle back)."""
+        if self.mode not in ("armed", "failsafe"):
+            return
+        sec, nanosec, position, _, _, _ = decode_odometry(raw)
+        if self.supervisor.check_fence(sec + nanosec * 1e-9, float(self.estimator.altitude[0]),
+                                       self.fence.breach(position)):
+            self.get_logger().error(f"FAILSAFE: {self.supervisor.reason}; back inside on the tracker's setpoints, "
+                                    "then descending")
+            self._publish_mode()
 
     # ------------------------------------------------------------ safety
     def _stop(self, reason: str) -> None:

@@ -29,12 +29,13 @@ from std_msgs.msg import String
 from quad_sim.config import ConfigError, Param
 from quad_sim.rotation import quat_to_euler
 
+from ..geofence import FENCE_SCHEMA, Geofence, check_limits
 from ..tracker import TRACKER_SCHEMA, PositionTracker, check_waypoints
 from .common import (LATCHED_QOS, SENSOR_BURST_QOS, THREAD_PRIORITY, RealTimeHold, SchemaParameters, publish_status,
                      run_node, spin_lean)
 from .wire import PoseStampedWire, decode_odometry
 
-SCHEMA = TRACKER_SCHEMA + (
+SCHEMA = TRACKER_SCHEMA + FENCE_SCHEMA + (
     Param("gravity", "float", 9.81, "gravity used to turn accelerations into tilt [m/s^2]", low=0.1, high=30.0),
     Param("odom_frame", "str", "odom", "frame of the setpoint"),
     Param("diagnostics_period", "float", 1.0, "period of the mission report (node clock) [s]", low=0.05,
@@ -49,13 +50,15 @@ SCHEMA = TRACKER_SCHEMA + (
 TOPICS = """topics (relative to the node's namespace, default /quad):
   subscribes odom        nav_msgs/Odometry          best effort, depth 100 (bursts in lockstep)
              mode        std_msgs/String            the controller's mode (latched): the mission runs while armed
-             goal        geometry_msgs/PoseStamped  new hover goal at run time
+             goal        geometry_msgs/PoseStamped  new hover goal at run time, in odom_frame, within the
+                                                    altitude limits and the geofence (else refused)
   publishes  setpoint    geometry_msgs/PoseStamped  one per odometry sample
              /diagnostics diagnostic_msgs/DiagnosticArray  mission progress"""
 
 
 def _check(values: dict) -> None:
     try:
+        check_limits(values)
         check_waypoints(values)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
@@ -71,6 +74,10 @@ class PositionTrackerNode(Node):
         self.flying = not self.params["start_on_arming"]  # the controller flies our setpoints
         self.reported = 0
         self.rejected = 0
+        self.fence = Geofence(self.params.values)
+        self.goals_refused, self.goal_refusal = 0, ""
+        self.last_position: list[float] | None = None
+        self.returning = False              # the controller's failsafe: flying back inside the fence, landing
         self.setpoint_wire = PoseStampedWire(self.params["odom_frame"])
         self.pub = self.create_publisher(PoseStamped, "setpoint", 10)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -92,6 +99,7 @@ class PositionTrackerNode(Node):
             tracker.update(t, np.zeros((1, 3)), np.array([[1.0, 0.0, 0.0, 0.0]]), np.zeros((1, 3)))
 
     def _retune(self, values: dict) -> None:
+        self.fence = Geofence(values)
         if self.tracker is not None:
             self.tracker.p = values
 
@@ -102,6 +110,7 @@ class PositionTrackerNode(Node):
         if not all(map(math.isfinite, (*position, *orientation, *linear))) or abs(norm - 1.0) > 0.01:
             self.rejected += 1
             return
+        self.last_position = position
         if not self.flying:
             # Hold: level at the vehicle's position (the carrot a mission would start from).
             half_yaw = math.radians(self.params["yaw_deg"]) / 2.0
@@ -123,6 +132,10 @@ class PositionTrackerNode(Node):
     def _on_mode(self, msg: String) -> None:
         """The controller's mode: a mission runs while it is ``armed``; it restarts on the next arming."""
         self.controller_mode = msg.data
+        if msg.data == "failsafe" and self.last_position is not None:
+            self._return_inside()
+            return
+        self.returning = False
         flying = msg.data == "armed"
         if flying == self.flying:
             return
@@ -133,6 +146,20 @@ class PositionTrackerNode(Node):
             self.tracker = None
             self.get_logger().info(f"controller {msg.data}: mission stopped, holding the vehicle where it is; "
                                    "it restarts on the next arming")
+        self._publish_progress()
+
+    def _return_inside(self) -> None:
+        """The controller fails safe: hold where the vehicle is, or fly it back inside the geofence, while the
+        controller descends (it takes these setpoints' attitude only after a fence breach)."""
+        if self.returning:
+            return
+        point = self.fence.return_point(self.last_position)
+        self.tracker = PositionTracker({**self.params.values, "mission": "hover", "hover_position": point.tolist()},
+                                       np.array([self.last_position]), self.params["gravity"], check=False)
+        self.returning = self.flying = True
+        self.reported = 0
+        self.get_logger().warning(f"controller in failsafe: holding at ({point[0]:.2f}, {point[1]:.2f}) m, inside "
+                                  "the geofence, while it lands")
         self._publish_progress()
 
     def _report_arrivals(self) -> None:
@@ -147,22 +174,25 @@ class PositionTrackerNode(Node):
         p, o = msg.pose.position, msg.pose.orientation
         pos = np.array([p.x, p.y, p.z])
         q = np.array([[o.w, o.x, o.y, o.z]])
-        if not (np.isfinite(pos).all() and np.isfinite(q).all()) or pos[2] < 0:
-            self.rejected += 1
-            self.get_logger().warning(f"goal rejected: position {pos.tolist()} must be finite with z >= 0")
+        refusal = self.fence.goal_refusal(pos, q[0], msg.header.frame_id, self.params["odom_frame"])
+        if refusal:
+            self.goals_refused += 1
+            self.goal_refusal = refusal
+            self.get_logger().warning(f"goal refused: {refusal}")
+            self._publish_progress()
             return
-        if self.tracker is None:
+        if self.tracker is None or self.returning:
             self.get_logger().warning("goal rejected: no mission running (no odometry yet, or the controller "
                                       f"is not armed: mode {self.controller_mode})")
             return
-        norm = float(np.linalg.norm(q))
-        yaw = None if norm < 0.5 else math.degrees(float(quat_to_euler(q / norm)[0, 2]))
+        yaw = math.degrees(float(quat_to_euler(q)[0, 2]))
         self.tracker.set_goal(pos, yaw)
         self.get_logger().info(f"new goal ({pos[0]:.2f}, {pos[1]:.2f}, {pos[2]:.2f}) m")
 
     def _publish_progress(self) -> None:
         values = {"mission": self.params["mission"], "rejected_odom": str(self.rejected),
-                  "controller_mode": self.controller_mode}
+                  "controller_mode": self.controller_mode, "goals_refused": str(self.goals_refused),
+                  "goal_refusal": self.goal_refusal}
         if self.tracker is None:
             message = "waiting for odometry" if self.flying else "holding: waiting for the controller to arm"
         else:

@@ -1,0 +1,155 @@
+"""Run-time inputs checked like files are: goal frames and altitude limits, and a geofence (offline and over ROS)."""
+import math
+
+import numpy as np
+import pytest
+
+from quad_sim.config import ConfigError, read_param_file, validate
+from quad_sim.faults import parse_fault
+from quad_sim.sensors import load_sensor_config
+from quad_sim.vehicle import load_vehicle
+from quad_smc.gains import load_gains
+from quad_smc.geofence import Geofence
+from quad_smc.safety import SAFETY_SCHEMA, Supervisor
+from quad_smc.simulation import Scenario, run
+from quad_smc.tracker import TRACKER_SCHEMA, check_waypoints
+from ros_harness import CONFIG, graph, probe, standard_stack, start_simulator
+
+LEVEL = (1.0, 0.0, 0.0, 0.0)
+BAD_GOALS = {   # what RViz's "2D Goal Pose" sends, and the other ways a goal can be wrong
+    "frame_id 'map' is not the odometry frame": ((0.5, 0.0, 1.0), LEVEL, "map"),
+    "below min_altitude": ((0.5, 0.0, 0.0), LEVEL, "odom"),
+    "above max_altitude": ((0.5, 0.0, 3.6), LEVEL, "odom"),
+    "outside the geofence": ((12.0, 0.0, 1.0), LEVEL, "odom"),
+    "not finite": ((math.nan, 0.0, 1.0), LEVEL, "odom"),
+    "not a unit quaternion": ((0.5, 0.0, 1.0), (0.0, 0.0, 0.0, 0.0), "odom"),
+}
+GUST_OUT = "gust start=10 duration=1.5 fx=8"     # 8 N for 1.5 s: beyond what a 15 deg tilt holds on 1.5 kg
+
+
+def tracker_params(**changes):
+    pf = read_param_file(CONFIG / "tracker.yaml", ["position_tracker"])
+    return {**validate(TRACKER_SCHEMA, pf.values, pf.where, allow_unknown=True), **changes}
+
+
+@pytest.mark.parametrize("why", BAD_GOALS)
+def test_each_bad_goal_is_refused_with_its_reason(why):
+    position, orientation, frame = BAD_GOALS[why]
+    assert why in Geofence().goal_refusal(position, orientation, frame, "odom")
+
+
+def test_a_good_goal_passes_and_the_limits_follow_the_parameters():
+    fence = Geofence()
+    assert fence.goal_refusal((0.5, 0.0, 1.2), LEVEL, "odom", "odom") == ""
+    assert fence.goal_refusal((0.5, 0.0, 1.2), LEVEL, "quad1/odom", "quad1/odom") == ""
+    small = {"fence.radius": 0.4, "fence.return_margin": 0.1}
+    assert "outside the geofence" in Geofence(small).goal_refusal((0.5, 0.0, 1.2))
+    assert Geofence({**small, "fence.enabled": False}).goal_refusal((0.5, 0.0, 1.2)) == ""
+    with pytest.raises(ConfigError, match="return_margin"):
+        Geofence({"fence.radius": 0.4})
+    with pytest.raises(ConfigError, match="min_altitude"):
+        Geofence({"min_altitude": 2.0, "max_altitude": 1.0})
+    with pytest.raises(ConfigError, match="fence.max_altitude"):
+        Geofence({"max_altitude": 5.0})
+
+
+def test_waypoints_outside_the_limits_are_refused_at_load():
+    check_waypoints(tracker_params(mission="waypoints"))          # the shipped missions fit the defaults
+    check_waypoints(tracker_params(mission="hover"))
+    with pytest.raises(ValueError, match="waypoint B .* outside the geofence"):
+        check_waypoints(tracker_params(mission="waypoints", **{"fence.radius": 1.6}))
+    with pytest.raises(ValueError, match="hover_position .* below min_altitude"):
+        check_waypoints(tracker_params(hover_position=[0.0, 0.0, 0.1]))
+
+
+def test_the_fence_failsafe_holds_the_altitude_until_back_inside():
+    sup = Supervisor(validate(SAFETY_SCHEMA, {}))
+    sup.arm()
+    assert sup.check_fence(10.0, 1.0, "geofence: out") and sup.mode == "failsafe" and sup.steered
+    steer = np.array([[0.1, -0.05, 0.0, 1.0]])
+    assert sup.check_fence(12.0, 1.0, "geofence: still out") is False
+    assert sup.reference(12.0, steer, 0.0).tolist() == [[0.1, -0.05, 0.0, 1.0]]       # steered, altitude held
+    sup.check_fence(13.0, 1.0, "")                                                     # back inside
+    assert sup.reference(14.0, steer, 0.0)[0, 3] == pytest.approx(1.0 - sup.p["descent_rate"] * 2.0)
+
+
+def offline_gust_flight():
+    v = load_vehicle("large")
+    scn = Scenario(v, load_gains("large"), "smc_oc", truth=v.rotor_set("nonidentical"), sensors=load_sensor_config(),
+                   duration=30.0, tracker=tracker_params(mission="hover"), fence={"fence.radius": 1.0},
+                   faults=(parse_fault(GUST_OUT),))
+    return run(scn, record=True)
+
+
+def test_offline_a_gust_out_of_the_fence_ends_in_a_landing_inside():
+    out = offline_gust_flight()
+    sup = out.supervisors[0]
+    assert sup.mode == "disarmed" and sup.reason.startswith("landed after failsafe: geofence"), sup.reason
+    pos = out.trace.position[:, 0]
+    assert np.hypot(pos[:, 0], pos[:, 1]).max() > 2.0                   # the gust took it well outside
+    assert np.hypot(*pos[-1, :2]) < 1.0 and pos[-1, 2] < 0.05           # landed inside
+
+
+def test_over_ros_bad_goals_are_refused_and_the_vehicle_keeps_its_hover(tmp_path):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PoseStamped
+    from nav_msgs.msg import Odometry
+    from std_srvs.srv import SetBool
+
+    seen = {"pos": [], "trk": {}}
+    with graph(tmp_path) as g:
+        standard_stack(g, trk={"mission": "hover"})
+        with probe(g.domain) as p:
+            p.node.create_subscription(Odometry, "/quad/odom", lambda m: seen["pos"].append(
+                (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.pose.pose.position)), 50)
+
+            def on_diag(m):
+                for s in m.status:
+                    if s.name.endswith("position_tracker"):
+                        seen["trk"] = {v.key: v.value for v in s.values}
+            p.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
+            assert p.spin_until(lambda: seen["pos"], 60.0), g.log("simulator")
+            assert p.call(SetBool, "/quad/arm", SetBool.Request(data=True), timeout=60.0).success
+            armed_at = seen["pos"][-1][0]
+            pub = p.node.create_publisher(PoseStamped, "/quad/goal", 10)
+            assert p.spin_until(lambda: seen["pos"][-1][0] > armed_at + 10.0, 120.0), g.log("simulator")
+            before = seen["pos"][-1][1]
+            assert abs(before.z - 1.0) < 0.05, g.log("position_tracker")
+            p.spin_until(lambda: pub.get_subscription_count() > 0, 10.0)
+            for position, orientation, frame in BAD_GOALS.values():
+                msg = PoseStamped()
+                msg.header.frame_id = frame
+                msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = position
+                o = msg.pose.orientation
+                o.w, o.x, o.y, o.z = orientation
+                pub.publish(msg)
+            t_sent = seen["pos"][-1][0]
+            assert p.spin_until(lambda: seen["trk"].get("goals_refused") == str(len(BAD_GOALS)) and
+                                seen["pos"][-1][0] > t_sent + 3.0, 60.0), (seen["trk"], g.log("position_tracker"))
+            after = seen["pos"][-1][1]
+    moved = math.dist((before.x, before.y, before.z), (after.x, after.y, after.z))
+    assert moved < 0.05, moved
+    log = g.log("position_tracker")
+    assert all(f"goal refused: {why}" in log or why in log for why in BAD_GOALS), log
+
+
+def test_over_ros_a_gust_out_of_the_fence_fails_safe_and_lands_inside(tmp_path):
+    from nav_msgs.msg import Odometry
+    from std_srvs.srv import SetBool
+
+    fence = {"fence.radius": 1.0}
+    seen = []
+    with graph(tmp_path) as g:
+        # Armed before time starts (fault times are simulated time), as the fault tests do.
+        standard_stack(g, ctl=fence, trk={"mission": "hover", **fence}, simulator=False)
+        with probe(g.domain) as p:
+            assert p.call(SetBool, "/quad/arm", SetBool.Request(data=True), timeout=60.0).success
+            start_simulator(g, {"faults": [GUST_OUT]})
+            p.node.create_subscription(Odometry, "/quad/odom", lambda m: seen.append(
+                (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.pose.pose.position)), 50)
+            assert p.spin_until(lambda: seen and seen[-1][0] > 30.0, 180.0), g.log("simulator")
+        log = g.log("attitude_controller")
+    assert "FAILSAFE: geofence" in log and "landed after failsafe: geofence" in log, log
+    far = max(math.hypot(q.x, q.y) for _, q in seen)
+    end = seen[-1][1]
+    assert far > 2.0 and math.hypot(end.x, end.y) < 1.0 and end.z < 0.05, (far, end)
