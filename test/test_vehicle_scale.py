@@ -98,8 +98,8 @@ def test_the_driver_check_takes_its_motor_figures_from_the_vehicle():
     assert idle == 879.0 and spin_down == pytest.approx(0.39)       # three 0.13 s time constants
 
 
-@pytest.mark.parametrize("name", ["micro", "heavy"])
-def test_the_new_vehicles_hover_over_ros_with_the_default_gains(name):
+@pytest.mark.parametrize("name", ["small", "micro", "heavy"])     # large: test_fly.py and most others
+def test_every_shipped_vehicle_hovers_over_ros(name):
     out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "fly", "--json", "--vehicle", name, "--duration",
                           "20", "--domain", str(next_domain())], capture_output=True, text=True, timeout=600)
     s = json.loads(out.stdout.strip().splitlines()[-1])
