@@ -68,6 +68,7 @@ class Supervisor:
         self.mode, self.reason = "disarmed", ""
         self.descent_from: tuple[float, float] | None = None   # (time, altitude) the descent started at
         self.steered = False     # a fence failsafe: the tracker's attitude brings the vehicle back inside
+        self.outside = False     # ... and the altitude is held while it is outside
 
     def arm(self) -> None:
         self.mode, self.reason, self.descent_from = "armed", "", None
@@ -95,10 +96,12 @@ class Supervisor:
         hold, then land). True when this call started the failsafe.
         """
         if self.mode == "failsafe" and self.steered:
-            if breach:
-                self.descent_from = (t, self.descent_from[1])      # hold the altitude until back inside
+            if self.outside and not breach:                     # back inside: the descent starts now
+                self.descent_from = (t, self.descent_from[1])
+            self.outside = bool(breach)
             return False
-        return bool(breach) and self.failsafe(t, altitude, breach, steered=True)
+        self.outside = bool(breach) and self.failsafe(t, altitude, breach, steered=True)
+        return self.outside
 
     def check_tilt(self, euler: np.ndarray) -> str:
         tilt = math.degrees(max(abs(float(euler[0])), abs(float(euler[1]))))
@@ -118,7 +121,7 @@ class Supervisor:
         t0, z0 = self.descent_from
         z = max(z0 - self.p["descent_rate"] * (t - t0), -0.5)   # aim below ground: keep settling on it
         if self.steered and reference is not None:
-            return np.array([[reference[0, 0], reference[0, 1], reference[0, 2], z]])
+            return np.array([[reference[0, 0], reference[0, 1], reference[0, 2], z0 if self.outside else z]])
         return np.array([[0.0, 0.0, yaw, z]])
 
     def landed(self, altitude: float, sonar_below_min: bool) -> bool:

@@ -70,7 +70,7 @@ def test_the_fence_failsafe_holds_the_altitude_until_back_inside():
     assert sup.check_fence(12.0, 1.0, "geofence: still out") is False
     assert sup.reference(12.0, steer, 0.0).tolist() == [[0.1, -0.05, 0.0, 1.0]]       # steered, altitude held
     sup.check_fence(13.0, 1.0, "")                                                     # back inside
-    assert sup.reference(14.0, steer, 0.0)[0, 3] == pytest.approx(1.0 - sup.p["descent_rate"] * 2.0)
+    assert sup.reference(14.0, steer, 0.0)[0, 3] == pytest.approx(1.0 - sup.p["descent_rate"] * 1.0)
 
 
 def offline_gust_flight():

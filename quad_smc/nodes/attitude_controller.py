@@ -19,7 +19,6 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
-from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Imu, JointState, Range
 from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
@@ -29,16 +28,15 @@ from quad_sim.rotation import quat_to_euler
 from quad_sim.vehicle import load_vehicle
 
 from ..controller import FlightController
-from ..geofence import FENCE_SCHEMA, Geofence, check_limits
+from ..geofence import FENCE_SCHEMA, check_limits
 from ..gains import GAIN_SCHEMA, gains_file, load_gains, uses_default_gains
 from ..identification import asymmetry_from_integrals, load_rotor_model
 from ..safety import SAFETY_SCHEMA, Supervisor, imu_sample_valid, range_sample_valid
-from .common import (COMMAND_QOS, CPU_WAKE_LATENCY, LATCHED_QOS, ROTOR_NAMES, SENSOR_BURST_QOS, SENSOR_QOS,
-                     THREAD_PRIORITY,
+from .common import (COMMAND_QOS, CPU_WAKE_LATENCY, LATCHED_QOS, ROTOR_NAMES, SENSOR_QOS, THREAD_PRIORITY,
                      RealTimeHold, SchemaParameters, descriptor, publish_status, run_node)
 from .executor import LeanExecutor
 from .simulator import stamp_ns
-from .wire import JointStateWire, decode_imu, decode_odometry, decode_pose_stamped
+from .wire import JointStateWire, decode_imu, decode_pose_stamped
 
 VEHICLE = Param("vehicle", "str", "large", "vehicle file: shipped name (large, small, micro, heavy) or path; "
                 "its name picks the default gains, config/controllers/<name>.yaml, else default.yaml")
@@ -65,7 +63,7 @@ TOPICS = """topics (relative to the node's namespace, default /quad):
   subscribes imu/data            sensor_msgs/Imu        SensorDataQoS
              sonar/range         sensor_msgs/Range      SensorDataQoS
              setpoint            geometry_msgs/PoseStamped  attitude (orientation) and altitude (position.z)
-             odom                nav_msgs/Odometry      position, for the geofence only
+             fence               std_msgs/String        the tracker's geofence verdict (latched): "" inside, else why
   publishes  command/motor_speed sensor_msgs/JointState one per IMU sample, stamp = the sample's stamp
              mode                std_msgs/String        on every change (latched): disarmed, armed, failsafe,
                                                         emergency_stop
@@ -91,7 +89,6 @@ class AttitudeController(Node):
         p = self.params
         self.model = load_rotor_model(p["model_file"]) if p["model_file"] else None
         self.supervisor = Supervisor(p.values)
-        self.fence = Geofence(p.values)
         self.last_sample_t = 0.0       # stamp of the last IMU sample answered [s]
         self.setpoint_lag = self.setpoint_lag_max = math.nan    # IMU stamp - setpoint stamp [s]
         self.imu_arrived_at: float | None = None     # wall (monotonic) time of the last IMU sample
@@ -119,7 +116,7 @@ class AttitudeController(Node):
         self.create_subscription(Imu, "imu/data", self._on_imu, SENSOR_QOS, raw=True)
         self.create_subscription(Range, "sonar/range", self._on_sonar, SENSOR_QOS)
         self.create_subscription(PoseStamped, "setpoint", self._on_setpoint, 10, raw=True)
-        self.create_subscription(Odometry, "odom", self._on_odom, SENSOR_BURST_QOS, raw=True)
+        self.create_subscription(String, "fence", self._on_fence, LATCHED_QOS)
         self.create_service(SetBool, "arm", self._on_arm)
         self.create_service(Trigger, "emergency_stop", self._on_estop)
         self.create_timer(p["diagnostics_period"], self._publish_diagnostics)
@@ -154,7 +151,6 @@ class AttitudeController(Node):
     def _retune(self, values: dict) -> None:
         self.ctrl.retune(values)
         self.supervisor.p = values
-        self.fence = Geofence(values)
         self.get_logger().info(f"gains updated (controller '{values['controller']}')")
 
     # ------------------------------------------------------------ inputs
@@ -313,13 +309,12 @@ class AttitudeController(Node):
         if self.mode == "armed" and not self.setpoint_lag <= self.setpoint_lag_max:     # also the first (nan)
             self.setpoint_lag_max = self.setpoint_lag
 
-    def _on_odom(self, raw: bytes) -> None:
-        """Odometry, for the geofence: leaving it starts the failsafe (the tracker flies the vehicle back)."""
+    def _on_fence(self, msg: String) -> None:
+        """The tracker's geofence verdict ("" inside, else how the vehicle is outside; it has the odometry):
+        leaving the fence starts the failsafe, and the tracker flies the vehicle back inside."""
         if self.mode not in ("armed", "failsafe"):
             return
-        sec, nanosec, position, _, _, _ = decode_odometry(raw)
-        if self.supervisor.check_fence(sec + nanosec * 1e-9, float(self.estimator.altitude[0]),
-                                       self.fence.breach(position)):
+        if self.supervisor.check_fence(self.last_sample_t, float(self.estimator.altitude[0]), msg.data):
             self.get_logger().error(f"FAILSAFE: {self.supervisor.reason}; back inside on the tracker's setpoints, "
                                     "then descending")
             self._publish_mode()

@@ -53,6 +53,7 @@ TOPICS = """topics (relative to the node's namespace, default /quad):
              goal        geometry_msgs/PoseStamped  new hover goal at run time, in odom_frame, within the
                                                     altitude limits and the geofence (else refused)
   publishes  setpoint    geometry_msgs/PoseStamped  one per odometry sample
+             fence       std_msgs/String            geofence verdict on every change (latched): "" inside, else why
              /diagnostics diagnostic_msgs/DiagnosticArray  mission progress"""
 
 
@@ -80,6 +81,8 @@ class PositionTrackerNode(Node):
         self.returning = False              # the controller's failsafe: flying back inside the fence, landing
         self.setpoint_wire = PoseStampedWire(self.params["odom_frame"])
         self.pub = self.create_publisher(PoseStamped, "setpoint", 10)
+        self.fence_pub = self.create_publisher(String, "fence", LATCHED_QOS)
+        self.breach = None                  # the last geofence verdict published ("" inside)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(Odometry, "odom", self._on_odom, SENSOR_BURST_QOS, raw=True)
         if self.params["start_on_arming"]:
@@ -111,6 +114,10 @@ class PositionTrackerNode(Node):
             self.rejected += 1
             return
         self.last_position = position
+        breach = self.fence.breach(position)
+        if breach != self.breach:           # on every change: the controller fails safe on leaving the fence
+            self.breach = breach
+            self.fence_pub.publish(String(data=breach))
         if not self.flying:
             # Hold: level at the vehicle's position (the carrot a mission would start from).
             half_yaw = math.radians(self.params["yaw_deg"]) / 2.0
