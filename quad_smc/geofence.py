@@ -1,7 +1,7 @@
 """Where the vehicle may be sent and may be: goal checks, altitude limits and a geofence.
 
-One implementation for the tracker (goals and waypoints), the controller (a breach starts its
-failsafe) and the offline simulation, so a study can include a fence breach and fly it as the
+One implementation for the tracker (goals, waypoints, and the verdict on the odometry that starts
+the controller's failsafe) and the offline simulation, so a study can include a fence breach and fly it as the
 nodes do. The fence is a vertical cylinder of ``fence.radius`` about the odom frame's origin,
 which REP-105 puts where the vehicle started (the take-off point), up to ``fence.max_altitude``.
 Goals must also lie within ``min_altitude`` .. ``max_altitude``: a goal near the ground is no way
@@ -53,23 +53,19 @@ class Geofence:
 
     def breach(self, position) -> str:
         """Why ``position`` (3,) is outside the fence, or "" (also when the fence is off)."""
+        outside = self._outside(position)
+        return f"geofence: {outside}" if outside else ""
+
+    def _outside(self, position) -> str:
         if not self.p["fence.enabled"]:
             return ""
         x, y, z = (float(v) for v in position)
         r = math.hypot(x, y)
         if r > self.p["fence.radius"]:
-            return f"geofence: {r:.2f} m from the take-off point, beyond fence.radius {self.p['fence.radius']:g} m"
+            return f"{r:.2f} m from the take-off point, beyond fence.radius {self.p['fence.radius']:g} m"
         if z > self.p["fence.max_altitude"]:
-            return f"geofence: altitude {z:.2f} m above fence.max_altitude {self.p['fence.max_altitude']:g} m"
+            return f"altitude {z:.2f} m above fence.max_altitude {self.p['fence.max_altitude']:g} m"
         return ""
-
-    def breached(self, position: np.ndarray) -> np.ndarray:
-        """(N,) True where a vehicle of the batch ``position`` (N, 3) is outside the fence."""
-        position = np.atleast_2d(position)
-        if not self.p["fence.enabled"]:
-            return np.zeros(len(position), dtype=bool)
-        return (np.hypot(position[:, 0], position[:, 1]) > self.p["fence.radius"]) | (
-            position[:, 2] > self.p["fence.max_altitude"])
 
     def return_point(self, position) -> np.ndarray:
         """Where to hold before landing: ``position`` itself when well inside, else the point
@@ -103,4 +99,5 @@ class Geofence:
             return f"altitude {z:.2f} m below min_altitude {self.p['min_altitude']:g} m (a goal is no way to land)"
         if z > self.p["max_altitude"]:
             return f"altitude {z:.2f} m above max_altitude {self.p['max_altitude']:g} m"
-        return self.breach(values[:3]).replace("geofence: ", "outside the geofence: ")
+        outside = self._outside(values[:3])
+        return f"outside the geofence: {outside}" if outside else ""

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from quad_sim.config import validate
 from quad_sim.dynamics import POS, QUAT, Plant
 from quad_sim.faults import FaultSchedule
 from quad_sim.rotation import quat_to_euler, wrap_angle
@@ -21,7 +22,7 @@ from .controller import FlightController
 from .geofence import Geofence
 from .metrics import FlightMetrics
 from .safety import SAFETY_SCHEMA, Supervisor
-from .tracker import PositionTracker
+from .tracker import PositionTracker, return_tracker
 
 
 @dataclass
@@ -143,8 +144,6 @@ class _FenceWatch:
     of its own (as the tracker node does in failsafe) and lands there."""
 
     def __init__(self, scn: Scenario, n: int):
-        from quad_sim.config import validate
-
         self.fence = Geofence(scn.fence)
         self.tracker_params = scn.tracker
         self.gravity = scn.vehicle.gravity
@@ -158,10 +157,7 @@ class _FenceWatch:
     def odometry(self, t, pos, q, v_body, altitude, ref) -> None:
         for n, sup in enumerate(self.supervisors):
             if sup.check_fence(t, float(altitude[n]), self.fence.breach(pos[n])):
-                point = self.fence.return_point(pos[n])
-                self.returns[n] = PositionTracker({**self.tracker_params, "mission": "hover",
-                                                   "hover_position": point.tolist()}, pos[n:n + 1], self.gravity,
-                                                  check=False)
+                self.returns[n] = return_tracker(self.tracker_params, self.fence, pos[n], self.gravity)
             if n in self.returns:
                 ref[n] = self.returns[n].update(t, pos[n:n + 1], q[n:n + 1], v_body[n:n + 1])[0]
 

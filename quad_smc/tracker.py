@@ -246,3 +246,11 @@ class PositionTracker:
                 self.hold_start[n] = np.nan
             else:
                 self.recorded[n] = True
+
+
+def return_tracker(params: dict, fence: Geofence, position, gravity: float) -> PositionTracker:
+    """The tracker of a failsafe: from ``position`` (3,) to a hover where the vehicle is, or, outside the
+    geofence, ``fence.return_margin`` inside it (unchecked: it may start below ``min_altitude``)."""
+    point = fence.return_point(position)
+    return PositionTracker({**params, "mission": "hover", "hover_position": point.tolist()},
+                           np.array([position], dtype=float), gravity, check=False)

@@ -141,7 +141,7 @@ def test_over_ros_a_gust_out_of_the_fence_fails_safe_and_lands_inside(tmp_path):
     seen = []
     with graph(tmp_path) as g:
         # Armed before time starts (fault times are simulated time), as the fault tests do.
-        standard_stack(g, ctl=fence, trk={"mission": "hover", **fence}, simulator=False)
+        standard_stack(g, trk={"mission": "hover", **fence}, simulator=False)
         with probe(g.domain) as p:
             assert p.call(SetBool, "/quad/arm", SetBool.Request(data=True), timeout=60.0).success
             start_simulator(g, {"faults": [GUST_OUT]})

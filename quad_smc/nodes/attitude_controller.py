@@ -28,7 +28,6 @@ from quad_sim.rotation import quat_to_euler
 from quad_sim.vehicle import load_vehicle
 
 from ..controller import FlightController
-from ..geofence import FENCE_SCHEMA, check_limits
 from ..gains import GAIN_SCHEMA, gains_file, load_gains, uses_default_gains
 from ..identification import asymmetry_from_integrals, load_rotor_model
 from ..safety import SAFETY_SCHEMA, Supervisor, imu_sample_valid, range_sample_valid
@@ -53,7 +52,7 @@ NODE_SCHEMA = (
     CPU_WAKE_LATENCY,
     THREAD_PRIORITY,
 )
-NODE_SCHEMA = NODE_SCHEMA + SAFETY_SCHEMA + FENCE_SCHEMA
+NODE_SCHEMA = NODE_SCHEMA + SAFETY_SCHEMA
 SCHEMA = (VEHICLE,) + GAIN_SCHEMA + NODE_SCHEMA
 STRUCTURAL = ("vehicle", "model_file", "imu_rate", "filter.enabled", "filter.order", "filter.cutoff_ratio",
               "altitude_observer_bandwidth", "diagnostics_period", "imu_poll", "cpu_wake_latency_us",
@@ -85,7 +84,7 @@ class AttitudeController(Node):
         except ConfigError:
             defaults = {}
         self.params = SchemaParameters(self, GAIN_SCHEMA + NODE_SCHEMA, defaults=defaults, read_only=STRUCTURAL,
-                                       on_change=self._retune, cross_check=check_limits)
+                                       on_change=self._retune)
         p = self.params
         self.model = load_rotor_model(p["model_file"]) if p["model_file"] else None
         self.supervisor = Supervisor(p.values)

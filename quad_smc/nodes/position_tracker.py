@@ -30,7 +30,7 @@ from quad_sim.config import ConfigError, Param
 from quad_sim.rotation import quat_to_euler
 
 from ..geofence import FENCE_SCHEMA, Geofence, check_limits
-from ..tracker import TRACKER_SCHEMA, PositionTracker, check_waypoints
+from ..tracker import TRACKER_SCHEMA, PositionTracker, check_waypoints, return_tracker
 from .common import (LATCHED_QOS, SENSOR_BURST_QOS, THREAD_PRIORITY, RealTimeHold, SchemaParameters, publish_status,
                      run_node, spin_lean)
 from .wire import PoseStampedWire, decode_odometry
@@ -160,9 +160,8 @@ class PositionTrackerNode(Node):
         controller descends (it takes these setpoints' attitude only after a fence breach)."""
         if self.returning:
             return
-        point = self.fence.return_point(self.last_position)
-        self.tracker = PositionTracker({**self.params.values, "mission": "hover", "hover_position": point.tolist()},
-                                       np.array([self.last_position]), self.params["gravity"], check=False)
+        self.tracker = return_tracker(self.params.values, self.fence, self.last_position, self.params["gravity"])
+        point = self.tracker.mission.points[0, -1]
         self.returning = self.flying = True
         self.reported = 0
         self.get_logger().warning(f"controller in failsafe: holding at ({point[0]:.2f}, {point[1]:.2f}) m, inside "
