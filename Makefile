@@ -11,7 +11,7 @@ SOURCES := setup.py setup.cfg package.xml $(shell find quad_sim quad_smc config 
              ! -path '*__pycache__*' ! -name '*.nb[ic]' 2>/dev/null)
 PYTEST_ARGS ?=
 
-.PHONY: install test demo bench clean
+.PHONY: install test test-fast demo bench clean
 
 install: $(PKG)
 
@@ -29,6 +29,10 @@ $(PKG): $(DEPS) $(SOURCES)
 
 test: $(PKG)
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
+
+# Everything that starts no node process (markers unit and node, test/conftest.py): the fast loop.
+test-fast: $(PKG)
+	$(BIN)/python -m pytest -m "unit or node" $(PYTEST_ARGS)
 
 demo: $(PKG)
 	$(BIN)/quad-smc fly --mission waypoints

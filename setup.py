@@ -37,6 +37,7 @@ setup(
         "console_scripts": [
             "quad-smc = quad_smc.cli:main",
             "simulator = quad_smc.nodes.simulator:main",
+            "test_stand = quad_smc.nodes.test_stand:main",
             "attitude_controller = quad_smc.nodes.attitude_controller:main",
             "position_tracker = quad_smc.nodes.position_tracker:main",
             "param_identifier = quad_smc.nodes.param_identifier:main",

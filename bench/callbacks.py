@@ -99,7 +99,7 @@ def measure(samples: int = 5000, repeats: int = 3) -> dict:
                 ctl._on_imu(raws[i])
         fly(samples)                                     # warm-up
         out["controller_imu_callback_us"] = _best_us(fly, samples, repeats)
-        out["controller_mode_after"] = ctl.mode
+        out["controller_mode_after"] = ctl.runtime.mode
 
     with _node(Simulator, "simulator.yaml", "-p", "lockstep:=true") as sim:
         for name in ("imu_pub", "sonar_pub", "odom_pub", "motor_pub", "clock_pub", "diag_pub"):

@@ -68,7 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
                                      "processes in a fresh ROS domain, arm, fly, summarise, tear down. Exits 1 "
                                      "when the flight failed (emergency stop, a failsafe, divergence, a node "
                                      "died, a waypoint missed).")
-    from .nodes.fly import add_arguments
+    from .stack import add_arguments
     add_arguments(fly)
     fly.set_defaults(func=cmd_fly)
 

@@ -117,3 +117,53 @@ class LatencyHistogram:
         return {"median_ms": self.quantile(0.5) * 1e3, "p99_ms": self.quantile(0.99) * 1e3,
                 "max_ms": self.max * 1e3, "late_share": self.late / max(self.n, 1), "samples": self.n,
                 "missing": self.missing}
+
+
+class AnswerLatency:
+    """Wall time from each IMU sample to the command answering it (matched by stamp), two ways: from the
+    sample's due time (its publication in lockstep, its place on the wall clock in real time) and from its
+    publication. A sample with no answer within the histogram's limit counts as missing (late), once the
+    controller has answered at all: samples sent before its first answer went out before it listened."""
+
+    def __init__(self):
+        self.from_due, self.from_publish = LatencyHistogram(), LatencyHistogram()
+        self.answered = 0
+        self._pending: dict[int, tuple[float, float]] = {}     # stamp -> (due, published), oldest first
+
+    def sent(self, stamp: int, due: float, published: float) -> None:
+        self._expire(published)
+        self._pending[stamp] = (due, published)
+
+    def answered_by(self, stamp: int, now: float) -> bool:
+        """A command stamped ``stamp`` arrived at ``now``; True when it answered a pending sample."""
+        sample = self._pending.pop(stamp, None)
+        if sample is None:
+            return False
+        if not self.answered:
+            for key in [k for k in self._pending if k < stamp]:
+                del self._pending[key]
+        self.answered += 1
+        self.from_due.record(now - sample[0])
+        self.from_publish.record(now - sample[1])
+        return True
+
+    def _expire(self, now: float) -> None:
+        limit = now - self.from_due.limit
+        while self._pending:
+            key = next(iter(self._pending))
+            if self._pending[key][1] > limit:
+                return
+            del self._pending[key]
+            if self.answered:
+                self.from_due.record_missing()
+                self.from_publish.record_missing()
+
+    def diagnostics(self) -> dict[str, str]:
+        if not self.from_due.n:
+            return {}
+        lat, pub = self.from_due.summary(), self.from_publish.summary()
+        return {"latency_median_ms": f"{lat['median_ms']:.4f}", "latency_p99_ms": f"{lat['p99_ms']:.4f}",
+                "latency_max_ms": f"{lat['max_ms']:.4f}", "late_command_share": f"{lat['late_share']:.6f}",
+                "latency_samples": str(lat["samples"]), "latency_missing": str(lat["missing"]),
+                "latency_from_publish_median_ms": f"{pub['median_ms']:.4f}",
+                "latency_from_publish_p99_ms": f"{pub['p99_ms']:.4f}"}

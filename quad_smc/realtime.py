@@ -2,8 +2,8 @@
 
 An idle CPU enters an idle state it takes time to leave: tens of microseconds
 on a laptop, and on a virtual machine (the haltpoll idle driver) a halted
-virtual CPU the host must reschedule, measured here at 0.3 ms of a 0.8 ms
-sensor-to-command round trip. Linux's PM QoS interface lets a process bound
+virtual CPU the host must reschedule (BENCHMARKS.md: what it costs a
+sensor-to-command round trip here). Linux's PM QoS interface lets a process bound
 that exit latency while it keeps ``/dev/cpu_dma_latency`` open with the bound
 written to it, as ``cyclictest`` does; 0 makes idle CPUs poll. The request is
 system-wide and ends when the file is closed (the process exiting included).

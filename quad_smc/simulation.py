@@ -1,9 +1,11 @@
 """Closed-loop flight in one process: plant, sensors, estimator, controller.
 
-The loop runs at the same rates as the ROS graph (physics 1 kHz, IMU and
-control 500 Hz, sonar 50 Hz) with a zero-order hold on the command, so an
-offline run and a ROS run of the same scenario agree. It is batch-first: one
-call flies N vehicles, each with its own rotor truth.
+The loop runs the runtimes the nodes wrap (``quad_sim.runtime``,
+``quad_smc.control_runtime``, ``quad_smc.tracker_runtime``) at the rates of the
+ROS graph (physics 1 kHz, IMU and control 500 Hz, sonar 50 Hz, odometry
+100 Hz) with a zero-order hold on the command, so an offline run and a ROS
+run of the same scenario agree, faults and failsafes included. It is
+batch-first: one call flies N vehicles, each with its own rotor truth.
 """
 from __future__ import annotations
 
@@ -12,17 +14,20 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from quad_sim.config import validate
-from quad_sim.dynamics import POS, QUAT, Plant
+from quad_sim.dynamics import POS, QUAT
 from quad_sim.faults import FaultSchedule
 from quad_sim.rotation import quat_to_euler, wrap_angle
-from quad_sim.sensors import SensorConfig, Sensors
+from quad_sim.runtime import SimRuntime
+from quad_sim.sensors import SensorConfig
 from quad_sim.vehicle import RotorSet, Vehicle
 
+from .control_runtime import WATCH_PERIOD_S, ControllerRuntime
 from .controller import FlightController
-from .geofence import Geofence
+from .geofence import FENCE_SCHEMA, Geofence
 from .metrics import FlightMetrics
-from .safety import SAFETY_SCHEMA, Supervisor
-from .tracker import PositionTracker, return_tracker
+from .safety import SAFETY_SCHEMA
+from .tracker import PositionTracker
+from .tracker_runtime import TrackerRuntime
 
 
 @dataclass
@@ -47,6 +52,10 @@ class Scenario:
     faults: tuple = ()                      # plant faults (rotor_loss, dead_rotor, gust), docs/safety.md
     fence: dict | None = None               # geofence limits (quad_smc.geofence); with a tracker: a breach
                                             # starts the controller's failsafe, as in the nodes
+    safety: dict | None = None              # the controller's safety parameters (quad_smc.safety): the run
+                                            # is then supervised as the node is (gating, tilt stop, failsafe);
+                                            # implied by a sensor fault or a fence. None otherwise: the law
+                                            # alone, as the paper's studies fly it
 
     def with_(self, **changes) -> "Scenario":
         return replace(self, **changes)
@@ -72,105 +81,92 @@ class Outcome:
     trace: Trace | None
     controller: FlightController
     tracker: PositionTracker | None = None
-    supervisors: list | None = None         # per vehicle, when the scenario has a fence
+    supervisors: list | None = None         # per vehicle, when the run was supervised
+    runtime: ControllerRuntime | None = None
+
+
+def supervised(scn: Scenario) -> bool:
+    """A run with the controller node's safety logic: asked for, or needed by a sensor fault or a fence."""
+    return (scn.safety is not None or scn.fence is not None
+            or any(f.args.get("sensor") for f in FaultSchedule(scn.faults).faults))
+
+
+def safety_params(scn: Scenario) -> dict:
+    """The node's safety defaults, then the scenario's; a noiseless IMU repeats itself, so no stuck test."""
+    values = validate(SAFETY_SCHEMA, {})
+    if scn.sensors.gyro_noise_deg_s == 0 and scn.sensors.accel_noise == 0:
+        values["imu_stuck_samples"] = 0
+    return {**values, **(scn.safety or {})}
 
 
 def run(scn: Scenario, record: bool = False) -> Outcome:
     v, n = scn.vehicle, scn.batch
-    rng = np.random.default_rng(scn.seed)
-    plant = Plant(v, scn.truth or v.nominal, batch=n, dt=1.0 / scn.physics_rate,
-                  k=scn.truth_k, alpha=scn.truth_alpha)
-    sensors = Sensors(scn.sensors, v.gravity, rng)
-    ctrl = FlightController(v, scn.gains, scn.law, batch=n, rate=scn.sensors.imu_rate, model=scn.model)
-    est = ctrl.new_estimator(scn.gains, scn.sensors.imu_rate, scn.sensors.sonar_min_range)
-    faults = FaultSchedule(scn.faults)
-    if any(f.args.get("sensor") for f in faults.faults):
-        raise ValueError("offline runs take plant faults only; sensor faults need the simulator node")
-    base_k, base_alpha = plant.k.copy(), plant.alpha.copy()
-    x = plant.initial_state(position=(0.0, 0.0, scn.initial_altitude), euler=scn.initial_euler)
-    est.altitude[:] = scn.initial_altitude
+    watched = supervised(scn)
+    sim = SimRuntime(v, scn.truth or v.nominal, scn.sensors, np.random.default_rng(scn.seed), scn.physics_rate,
+                     batch=n, truth_k=scn.truth_k, truth_alpha=scn.truth_alpha, faults=scn.faults,
+                     initial_position=(0.0, 0.0, scn.initial_altitude), initial_euler=scn.initial_euler,
+                     odometry=scn.tracker is not None)
+    params = {**scn.gains, **safety_params(scn)} if watched else scn.gains
+    ctl = ControllerRuntime(v, params, scn.sensors.imu_rate, batch=n, model=scn.model, law=scn.law,
+                            supervised=watched, sonar_min_range=scn.sensors.sonar_min_range)
+    ctl.estimator.altitude[:] = scn.initial_altitude
+    if watched:
+        ctl.arm(0.0)
     ref = np.broadcast_to(np.asarray(scn.setpoint, float), (n, 4)).copy()
+    ctl.set_reference(ref)
     step = scn.setpoint[3] - scn.initial_altitude
     metrics = FlightMetrics(n, scn.steady_from, settle_band=max(0.05 * abs(step), 0.02))
-
-    imu_every = int(round(scn.physics_rate / scn.sensors.imu_rate))
-    sonar_every = int(round(scn.physics_rate / scn.sensors.sonar_rate))
-    odom_every = int(round(scn.physics_rate / scn.sensors.odom_rate))
-    tracker = None
+    trk = None
     if scn.tracker is not None:
-        tracker = PositionTracker(scn.tracker, x[:, POS], v.gravity)
-    fence = _FenceWatch(scn, n) if scn.fence is not None and tracker is not None else None
+        trk = TrackerRuntime({**validate(FENCE_SCHEMA, {}), **scn.tracker, **(scn.fence or {})}, v.gravity, n)
+        if scn.fence is None:
+            trk.fence = Geofence({**trk.p, "fence.enabled": False, "min_altitude": -1e9, "max_altitude": 1e9})
+        trk.start(sim.state[:, POS])
+        trk.modes = [s.mode for s in ctl.supervisors]
+    watch_every = int(round(WATCH_PERIOD_S * 1e9 / sim.dt_ns))
     steps = int(round(scn.duration * scn.physics_rate))
-    cmd = np.zeros((n, 4))
     rows = []
-    for i in range(steps):
-        if i % imu_every == 0:
-            t = i / scn.physics_rate
-            if faults.faults:
-                scale = faults.rotor_effectiveness(t)
-                plant.k[:], plant.alpha[:] = base_k * scale, base_alpha * scale
-                plant.external_wrench[:] = faults.wrench(t)
-            if i % sonar_every == 0:
-                est.sonar_update(t, sensors.sonar(x), 1.0 / scn.sensors.sonar_rate)
-            if tracker is not None and i % odom_every == 0:
-                pos, q, v_body, _ = sensors.odometry(x)
-                ref[:] = tracker.update(t, pos, q, v_body)
-                if fence is not None:
-                    fence.odometry(t, pos, q, v_body, est.altitude, ref)
-            est.imu_update(*sensors.imu(x, plant.accel))
-            cmd = ctrl.update(t, est, ref if fence is None else fence.reference(t, ref, est.euler))
-            if fence is not None:
-                fence.after_command(est.altitude, cmd)
-            true_euler = quat_to_euler(x[:, QUAT])
-            error = ref - np.column_stack([true_euler, x[:, POS][:, 2]])
-            error[:, 2] = wrap_angle(error[:, 2])
-            metrics.update(t, error, cmd)
-            if record:
-                integ = ctrl.integral
-                rows.append((t, true_euler, x[:, 2].copy(), est.euler.copy(), cmd.copy(),
-                             None if integ is None else integ.copy(), x[:, POS].copy(), ref.copy()))
-        x = plant.step(x, cmd, out=x)
+    while sim.step < steps:
+        t_ns = sim.t_ns
+        t = sim.step / scn.physics_rate
+        x = sim.state
+        for sample in sim.samples():
+            if sample.sensor == "sonar":
+                ctl.sonar(sample.stamp_ns, t_ns, sample.values)
+            elif sample.sensor == "odom" and trk is not None:
+                pos, q, v_body, _ = sample.values
+                setpoint = trk.odometry(sample.stamp_ns / 1e9, pos, q, v_body)
+                if setpoint is not None:
+                    ref[:] = setpoint
+                if scn.fence is not None and ctl.fence(t, trk.breaches):
+                    _follow_modes(trk, ctl)
+            elif sample.sensor == "imu":
+                ctl.imu(sample.stamp_ns / 1e9, t_ns, *sample.values)
+                if trk is not None and watched:
+                    _follow_modes(trk, ctl)
+        if watched and sim.step % watch_every == 0 and ctl.watch(t_ns) and trk is not None:
+            _follow_modes(trk, ctl)
+        cmd = ctl.command
+        true_euler = quat_to_euler(x[:, QUAT])
+        error = ref - np.column_stack([true_euler, x[:, POS][:, 2]])
+        error[:, 2] = wrap_angle(error[:, 2])
+        metrics.update(t, error, cmd)
+        if record:
+            integ = ctl.ctrl.integral
+            rows.append((t, true_euler, x[:, 2].copy(), ctl.estimator.euler.copy(), cmd.copy(),
+                         None if integ is None else integ.copy(), x[:, POS].copy(), ref.copy()))
+        sim.set_command(cmd)
+        sim.advance()
     trace = None
     if record:
         t, e, z, me, c, integ, pos, refs = zip(*rows)
         trace = Trace(np.array(t), np.array(e), np.array(z), np.array(me), np.array(c),
                       None if integ[0] is None else np.array(integ), np.array(pos), np.array(refs))
-    return Outcome(metrics.results(), trace, ctrl, tracker, fence.supervisors if fence else None)
+    return Outcome(metrics.results(), trace, ctl.ctrl, trk.tracker if trk else None,
+                   ctl.supervisors if watched else None, ctl)
 
 
-class _FenceWatch:
-    """The controller's failsafe on a geofence breach, offline: one :class:`Supervisor` per vehicle
-    (the node's), fed the same odometry; a vehicle that left the fence flies back inside on a tracker
-    of its own (as the tracker node does in failsafe) and lands there."""
-
-    def __init__(self, scn: Scenario, n: int):
-        self.fence = Geofence(scn.fence)
-        self.tracker_params = scn.tracker
-        self.gravity = scn.vehicle.gravity
-        safety = validate(SAFETY_SCHEMA, {})
-        self.supervisors = [Supervisor(safety) for _ in range(n)]
-        for s in self.supervisors:
-            s.arm()
-        self.returns: dict[int, PositionTracker] = {}
-        self._ref = np.zeros((n, 4))
-
-    def odometry(self, t, pos, q, v_body, altitude, ref) -> None:
-        for n, sup in enumerate(self.supervisors):
-            if sup.check_fence(t, float(altitude[n]), self.fence.breach(pos[n])):
-                self.returns[n] = return_tracker(self.tracker_params, self.fence, pos[n], self.gravity)
-            if n in self.returns:
-                ref[n] = self.returns[n].update(t, pos[n:n + 1], q[n:n + 1], v_body[n:n + 1])[0]
-
-    def reference(self, t, ref, euler) -> np.ndarray:
-        out = self._ref
-        out[:] = ref
-        for n, sup in enumerate(self.supervisors):
-            if sup.mode == "failsafe":
-                out[n] = sup.reference(t, ref[n:n + 1], float(euler[n, 2]))[0]
-        return out
-
-    def after_command(self, altitude, cmd) -> None:
-        for n, sup in enumerate(self.supervisors):
-            sup.landed(float(altitude[n]), False)
-            if sup.mode not in ("armed", "failsafe"):
-                cmd[n] = 0.0
+def _follow_modes(trk: TrackerRuntime, ctl: ControllerRuntime) -> None:
+    """The controller's modes to the tracker, as the mode topic carries them in the graph."""
+    for n, sup in enumerate(ctl.supervisors):
+        trk.controller_mode(sup.mode, n)

@@ -82,24 +82,32 @@ class Graph:
         return codes
 
 
+def described(sim: dict | None = None, ctl: dict | None = None, trk: dict | None = None, vehicle: str = "large"):
+    """The stack description's nodes (quad_smc.stack) for ``vehicle``, with these per-node overrides."""
+    from quad_smc.stack import StackArgs, describe
+    overrides = {"simulator": sim or {}, "attitude_controller": ctl or {}, "position_tracker": trk or {}}
+    return describe(StackArgs(vehicle=vehicle, overrides=overrides))
+
+
+def start_node(graph: Graph, node) -> subprocess.Popen:
+    """One node of the description, its own parameters in a file of the graph's folder."""
+    return graph.start(node.name, node_cmd(node.executable, *node.params_files,
+                                           params_file(graph.tmp, node.name, node.params), ns=node.namespace))
+
+
 def start_simulator(graph: Graph, sim: dict | None = None, vehicle: str = "large") -> None:
     """The simulator; unless told otherwise, time starts once the controller and the tracker listen."""
-    values = {"vehicle": vehicle, "wait_for_subscribers": ["imu/data", "odom"], **(sim or {})}
-    graph.start("simulator", node_cmd("simulator", CONFIG / "simulator.yaml", params_file(graph.tmp, "sim", values)))
+    start_node(graph, next(n for n in described(sim=sim, vehicle=vehicle) if n.name == "simulator"))
 
 
 def standard_stack(graph: Graph, sim: dict | None = None, ctl: dict | None = None, trk: dict | None = None,
                    vehicle: str = "large", simulator: bool = True) -> None:
-    """The three nodes; ``simulator=False`` leaves the simulator to :func:`start_simulator` later."""
-    tmp = graph.tmp
-    if simulator:
-        start_simulator(graph, sim, vehicle)
-    graph.start("attitude_controller", node_cmd(
-        "attitude_controller", CONFIG / "controllers" / f"{vehicle}.yaml",
-        params_file(tmp, "ctl", {"vehicle": vehicle, "use_sim_time": True, **(ctl or {})})))
-    if trk is not None:
-        graph.start("position_tracker", node_cmd("position_tracker", CONFIG / "tracker.yaml",
-                                                 params_file(tmp, "trk", {"use_sim_time": True, **trk})))
+    """The described stack; no tracker unless ``trk`` is given; ``simulator=False`` leaves the simulator to
+    :func:`start_simulator` later."""
+    for node in described(sim, ctl, trk, vehicle):
+        if (node.name == "simulator" and not simulator) or (node.name == "position_tracker" and trk is None):
+            continue
+        start_node(graph, node)
 
 
 @contextmanager

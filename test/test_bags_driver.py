@@ -29,6 +29,7 @@ def recorded(tmp_path_factory):
     return json.loads(out.stdout), bag
 
 
+@pytest.mark.flight
 def test_recorded_bag_opens_with_rosbags_alone_and_counts_match_the_documented_rates(recorded):
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
@@ -53,6 +54,7 @@ def test_recorded_bag_opens_with_rosbags_alone_and_counts_match_the_documented_r
     assert "offered_qos_profiles" in meta and "sensor_msgs/msg/Imu" in meta
 
 
+@pytest.mark.flight
 def test_analyze_agrees_with_the_fly_summary(recorded, tmp_path):
     summary, bag = recorded
     out = cli("analyze", bag, "--json", "--plot", tmp_path, "--until", summary["duration_s"])  # the same span
@@ -73,6 +75,7 @@ def test_analyze_agrees_with_the_fly_summary(recorded, tmp_path):
     assert both.returncode == 0 and len(pair) == 2 and pair[0]["roll_mean_deg"] == pair[1]["roll_mean_deg"]
 
 
+@pytest.mark.flight
 def test_replay_publishes_the_same_messages_in_order_with_the_same_stamps(recorded, tmp_path):
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rosbags.highlevel import AnyReader
@@ -107,6 +110,7 @@ def test_replay_publishes_the_same_messages_in_order_with_the_same_stamps(record
     assert got == expected[first:] and first < 50
 
 
+@pytest.mark.graph
 def test_recorder_sigterm_mid_flight_leaves_a_readable_bag_with_every_message(tmp_path):
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rosbags.highlevel import AnyReader
@@ -137,6 +141,7 @@ def test_recorder_sigterm_mid_flight_leaves_a_readable_bag_with_every_message(tm
     assert recorded[-1] >= sent_before[-1] - 0.5e9
 
 
+@pytest.mark.graph
 def test_check_driver_passes_against_the_simulator_run_as_a_driver(tmp_path):
     with graph(tmp_path) as g:
         g.start("simulator", node_cmd("simulator", params_file(tmp_path, "sim", {"publish_clock": False,
@@ -147,6 +152,7 @@ def test_check_driver_passes_against_the_simulator_run_as_a_driver(tmp_path):
     assert any(c["check"].startswith("command watchdog") and c["pass"] for c in doc["checks"])
 
 
+@pytest.mark.graph
 def test_check_driver_names_the_broken_points_of_a_broken_driver(tmp_path):
     with graph(tmp_path) as g:
         g.start("broken", [sys.executable, str(Path(__file__).parent / "broken_driver.py"), "--ros-args",
@@ -160,6 +166,7 @@ def test_check_driver_names_the_broken_points_of_a_broken_driver(tmp_path):
     assert "odom: rate" not in names and failed
 
 
+@pytest.mark.flight
 def test_fly_with_an_external_plant(tmp_path):
     with graph(tmp_path) as g:
         g.start("simulator", node_cmd("simulator", params_file(tmp_path, "sim", {"publish_clock": False,
@@ -182,6 +189,7 @@ def test_fly_with_an_external_plant(tmp_path):
     assert 0.8 < s["rtf"] < 1.2                                   # the driver's wall clock sets the pace
 
 
+@pytest.mark.flight
 def test_a_recorded_flight_replayed_into_a_fresh_controller(recorded, tmp_path):
     """Testing a controller on a recorded flight: the bag's /clock, sensors and setpoints go in, commands come out."""
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -221,6 +229,7 @@ def test_a_recorded_flight_replayed_into_a_fresh_controller(recorded, tmp_path):
     assert np.all(np.isfinite(speeds)) and 400 < speeds.mean() < 600      # hover speeds of the large vehicle
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
 def test_bag_writer_storages_open_with_rosbags_alone(tmp_path, storage):
     from rosbags.highlevel import AnyReader
@@ -269,6 +278,7 @@ def _clock_bag(path, offset_ns, receive_clock=None):
     return path
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("written, offset_ns, expected", [
     ("simulated", 0, "simulated"), ("system", 1_765_000_000 * 10**9, "system"),
     ("system", 0, "system"),                      # the recorder's word beats the guess
@@ -283,6 +293,7 @@ def test_a_bag_says_on_which_clock_it_was_received(tmp_path, written, offset_ns,
         assert _receive_clock(reader, _custom_data(bag)) == expected
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("receive_clock", ["system", "simulated"])
 def test_analyze_gives_command_latency_only_on_system_receive_times(receive_clock):
     from quad_smc.bags import FlightData, analyze

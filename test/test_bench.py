@@ -11,6 +11,7 @@ from ros_harness import next_domain, ros_env
 BENCH = Path(__file__).resolve().parents[1] / "bench"
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("script", ["run", "plant_speed", "closed_loop", "callbacks", "pingpong"])
 def test_each_benchmark_explains_itself(script):
     out = subprocess.run([sys.executable, str(BENCH / f"{script}.py"), "--help"], capture_output=True, text=True,
@@ -18,6 +19,7 @@ def test_each_benchmark_explains_itself(script):
     assert out.returncode == 0 and "--json" in out.stdout and "python bench/" in out.stdout, out.stderr
 
 
+@pytest.mark.graph
 def test_the_callback_benchmark_flies_the_controller_armed():
     out = subprocess.run([sys.executable, str(BENCH / "callbacks.py"), "--samples", "300", "--json"],
                          capture_output=True, text=True, timeout=300, env=ros_env(next_domain()))
@@ -27,6 +29,7 @@ def test_the_callback_benchmark_flies_the_controller_armed():
     assert r["controller_imu_callback_us"] > 0 and r["simulator_sample_step_us"] > 0
 
 
+@pytest.mark.unit
 def test_the_benchmarks_measure_this_checkout_not_an_installed_copy(tmp_path):
     code = f"import sys; sys.path.insert(0, {str(BENCH)!r}); import report, quad_smc; print(quad_smc.__file__)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=tmp_path)
@@ -34,6 +37,7 @@ def test_the_benchmarks_measure_this_checkout_not_an_installed_copy(tmp_path):
         out.stdout + out.stderr
 
 
+@pytest.mark.unit
 def test_the_suite_reads_how_much_one_busy_cpu_slows_the_other():
     # In a process of its own: importing bench/run.py puts the checkout first on sys.path.
     code = f"import json, sys; sys.path.insert(0, {str(BENCH)!r}); import run; print(json.dumps(run.cpu_sharing(1)))"

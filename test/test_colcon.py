@@ -50,6 +50,7 @@ def resolve_executable(env: dict, executable: str) -> Path:
     return path
 
 
+@pytest.mark.unit
 def test_colcon_build_installs_manifest_and_resource_marker(colcon_install):
     assert (colcon_install / "share" / "quad_smc" / "package.xml").is_file()
     assert (colcon_install / "share" / "ament_index" / "resource_index" / "packages" / "quad_smc").is_file()
@@ -59,6 +60,7 @@ def test_colcon_build_installs_manifest_and_resource_marker(colcon_install):
         assert (colcon_install / "share" / "quad_smc" / "config" / "controllers" / f"{name}.yaml").is_file()
 
 
+@pytest.mark.unit
 def test_installed_cli_resolves_and_finds_its_config_through_the_ament_index(colcon_install):
     env = ros2_run_env(colcon_install)
     exe = resolve_executable(env, "quad-smc")
@@ -73,11 +75,13 @@ def test_installed_cli_resolves_and_finds_its_config_through_the_ament_index(col
 
 @pytest.mark.parametrize("executable,params", [
     ("simulator", "simulator.yaml"),
+    ("test_stand", "simulator.yaml"),         # any file: the node takes the parameters meant for it only
     ("attitude_controller", "controllers/large.yaml"),
     ("position_tracker", "tracker.yaml"),
     ("param_identifier", "tracker.yaml"),     # any file: the node takes the parameters meant for it only
     ("recorder", "tracker.yaml"),
 ])
+@pytest.mark.graph
 def test_ros2_run_resolves_each_node_which_starts_with_a_params_file_and_stops_on_sigint(
         colcon_install, tmp_path, executable, params):
     import signal
@@ -107,12 +111,12 @@ def test_ros2_run_resolves_each_node_which_starts_with_a_params_file_and_stops_o
             proc.wait()
 
 
-def test_launch_file_is_installed_and_names_the_shipped_executables(colcon_install):
-    import ast
+@pytest.mark.unit
+def test_launch_file_is_installed_and_starts_the_shipped_executables(colcon_install):
+    import launch_stub
     path = colcon_install / "share" / "quad_smc" / "launch" / "flight.launch.py"
-    tree = ast.parse(path.read_text())                 # launch itself is not on PyPI: check the file's shape
-    executables = {kw.value.value for node in ast.walk(tree) if isinstance(node, ast.Call)
-                   for kw in node.keywords if kw.arg == "executable"}
+    # launch itself is not on PyPI: the file runs on stand-ins that record the nodes it asks for
+    executables = {node["executable"] for node in launch_stub.nodes(path)}
     assert executables == {"simulator", "attitude_controller", "position_tracker"}
     lib = colcon_install / "lib" / "quad_smc"
-    assert all((lib / name).is_file() for name in executables)
+    assert all((lib / name).is_file() for name in executables | {"test_stand", "recorder"})

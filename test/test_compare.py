@@ -15,6 +15,8 @@ from quad_smc import compare
 from quad_smc.gains import gains_file, load_gains
 from quad_smc.simulation import Scenario
 
+pytestmark = pytest.mark.unit
+
 VEHICLES = ("large", "small", "micro", "heavy")
 
 

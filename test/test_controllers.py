@@ -17,6 +17,8 @@ from quad_smc.simulation import Scenario, run
 from quad_smc.tracker import TRACKER_SCHEMA, PositionTracker
 
 
+pytestmark = pytest.mark.unit
+
 @pytest.fixture(scope="module")
 def large():
     return load_vehicle("large")

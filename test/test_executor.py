@@ -42,6 +42,7 @@ def spin_both(lean, plain, until, seconds=10.0):
     return until()
 
 
+@pytest.mark.node
 def test_messages_timers_services_and_parameters(pair):
     served, other, lean, plain = pair
     got, ticks = [], []
@@ -69,6 +70,7 @@ def test_messages_timers_services_and_parameters(pair):
     assert served.get_parameter("gain").value == 2.5
 
 
+@pytest.mark.node
 def test_poll_takes_in_order_until_told(pair):
     served, other, lean, plain = pair
     got = []
@@ -87,6 +89,7 @@ def test_poll_takes_in_order_until_told(pair):
     assert SLOW_PERIOD_S <= 0.01
 
 
+@pytest.mark.node
 def test_latency_histogram_summary():
     h = LatencyHistogram(resolution=1e-5, limit=0.1, late_after=0.002)
     for ms in [0.3] * 90 + [1.0] * 9 + [5.0, 250.0]:
@@ -97,6 +100,7 @@ def test_latency_histogram_summary():
     assert s["max_ms"] == pytest.approx(250.0) and s["late_share"] == pytest.approx(2 / 101)
 
 
+@pytest.mark.node
 def test_qos_events_are_served(pair):
     """An incompatible-QoS event (a reliable reader, a best-effort writer) reaches its callback."""
     from rclpy.event_handler import SubscriptionEventCallbacks
@@ -110,6 +114,7 @@ def test_qos_events_are_served(pair):
     assert events[0].total_count >= 1
 
 
+@pytest.mark.node
 def test_latency_histogram_counts_missing_answers_as_late():
     h = LatencyHistogram(resolution=1e-5, limit=0.1, late_after=0.002)
     for _ in range(98):
@@ -122,6 +127,7 @@ def test_latency_histogram_counts_missing_answers_as_late():
     assert s["max_ms"] == pytest.approx(0.3)         # of the answers that came
 
 
+@pytest.mark.node
 def test_lazy_subscriptions_are_not_waited_on_and_are_taken_first(pair):
     served, other, lean_unused, plain = pair
     lean = LeanExecutor(served, lazy_topics=("/lazy",))
@@ -143,6 +149,7 @@ def test_lazy_subscriptions_are_not_waited_on_and_are_taken_first(pair):
     lean.shutdown()
 
 
+@pytest.mark.graph
 def test_an_executor_made_after_a_signal_stops_cleanly_and_quietly():
     """Ctrl-C during a node's start-up: rclpy has shut the context down before the executor exists."""
     import subprocess
@@ -167,6 +174,7 @@ except ExternalShutdownException:
     assert "Traceback" not in out.stderr and "Exception ignored" not in out.stderr, out.stderr
 
 
+@pytest.mark.node
 def test_a_shut_down_executor_keeps_its_signal_guard_registered_until_exit():
     """rclpy's signal thread walks its guard list without a lock; unregistering frees that list. So
     ``shutdown`` retires the guard (still registered, still alive) and exit releases it."""

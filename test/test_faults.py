@@ -30,6 +30,7 @@ def window_mean(t, e, a, b):
     return e[m].mean(axis=0)
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("vehicle", ["large", "small"])
 def test_rotor_2_at_minus_20_percent_smc_oc_recovers_within_5_s_smc_keeps_an_offset(vehicle):
     fault = ["rotor_loss start=10 rotor=2 effectiveness=0.8"]
@@ -40,11 +41,13 @@ def test_rotor_2_at_minus_20_percent_smc_oc_recovers_within_5_s_smc_keeps_an_off
     assert np.abs(window_mean(t, e, 15.0, 25.0)[:2]).max() >= 1.0
 
 
+@pytest.mark.unit
 def test_dead_rotor_cannot_be_flown_and_is_reported_unstable():
     _, e, out = faulty("large", "smc_oc", ["dead_rotor start=5 rotor=1"], duration=10.0)
     assert not out.results[0]["stable"]
 
 
+@pytest.mark.unit
 def test_gust_force_and_torque_are_rejected():
     t, e, out = faulty("large", "smc_oc", ["gust start=8 duration=1 fx=3 tx=0.05"], duration=20.0)
     assert np.abs(e[(t > 8) & (t < 9), 0]).max() > 1.0               # the torque gust tilts it
@@ -62,12 +65,14 @@ def test_gust_force_and_torque_are_rejected():
     ("delay start=x sensor=imu delay=0.1", "start=x is not a number"),
     ("nan start=1 sensor=imu colour=red", "unknown key(s) ['colour']"),
 ])
+@pytest.mark.unit
 def test_bad_fault_lines_say_what_is_wrong(line, needle):
     with pytest.raises(ConfigError) as err:
         parse_fault(line)
     assert needle in str(err.value)
 
 
+@pytest.mark.unit
 def test_schedule_windows():
     s = FaultSchedule(["rotor_loss start=1 duration=2 rotor=2 effectiveness=0.8", "dead_rotor start=2 rotor=4",
                        "gust start=0 duration=1 fz=-2"])
@@ -128,15 +133,47 @@ def fly_with_faults(tmp_path, faults, seconds, ctl=None, kill_controller_at=None
     return seen
 
 
-def test_imu_dropout_200_ms_triggers_the_failsafe_and_never_exceeds_the_tilt_limit(tmp_path):
-    seen = fly_with_faults(tmp_path, ["dropout start=8 duration=0.2 sensor=imu"], 16.0)
+def offline_with_faults(faults, seconds):
+    """The hover mission offline, with the simulator's fault schedule: the runtimes the nodes run."""
+    from quad_sim.config import package_share, read_param_file, validate
+    from quad_smc.tracker import TRACKER_SCHEMA
+    v = load_vehicle("large")
+    pf = read_param_file(package_share() / "config" / "tracker.yaml", ["position_tracker"])
+    mission = validate(TRACKER_SCHEMA, {**pf.values, "mission": "hover"}, pf.where, allow_unknown=True)
+    scn = Scenario(v, load_gains("large"), "smc_oc", truth=v.rotor_set("nonidentical"), sensors=load_sensor_config(),
+                   duration=seconds, tracker=mission, faults=tuple(faults))
+    return run(scn, record=True)
+
+
+@pytest.mark.unit
+def test_offline_an_imu_dropout_of_200_ms_fails_safe_and_lands():
+    out = offline_with_faults(["dropout start=8 duration=0.2 sensor=imu"], 16.0)
+    diag = out.runtime.diagnostics(16e9)
+    assert diag["mode"] == "disarmed" and diag["reason"] == "landed after failsafe: IMU silent for 0.062 s"
+    # The last sample at 7.998 s; on the 10 ms watch the silence shows at 8.05 s, confirmed at 8.06 s.
+    assert float(diag["failsafe_at_s"]) == pytest.approx(8.06)
+    assert 9.0 < float(diag["landed_at_s"]) < 16.0 and np.degrees(np.abs(out.trace.euler[:, 0, :2])).max() < 35.0
+    with pytest.raises(ValueError):          # a Scenario takes no fault it cannot fly
+        offline_with_faults(["dropout start=8 sensor=gps"], 1.0)
+
+
+@pytest.mark.flight
+def test_imu_dropout_200_ms_triggers_the_failsafe_and_lands_as_offline(tmp_path):
+    faults = ["dropout start=8 duration=0.2 sensor=imu"]
+    seen = fly_with_faults(tmp_path, faults, 16.0)
     assert "failsafe" in seen["modes"]
     assert "FAILSAFE: IMU silent" in seen["logs"]["attitude_controller"]
     assert max(tilt for _, tilt in seen["tilt"]) < 35.0              # max_tilt_deg
     z_end = seen["z"][-1][1]
     assert z_end < 0.1 and "landed after failsafe" in seen["logs"]["attitude_controller"]
+    # The same fault and seed offline: the same failsafe, within one IMU period, landed within 0.1 s.
+    ros, offline = seen["ctl"], offline_with_faults(faults, 16.0).runtime.diagnostics(16e9)
+    assert ros["reason"] == offline["reason"], (ros, offline)
+    assert abs(float(ros["failsafe_at_s"]) - float(offline["failsafe_at_s"])) <= 0.002 + 1e-9, (ros, offline)
+    assert abs(float(ros["landed_at_s"]) - float(offline["landed_at_s"])) <= 0.1, (ros, offline)
 
 
+@pytest.mark.flight
 def test_nan_bursts_are_rejected_without_a_crash_or_a_nan_command(tmp_path):
     # Bursts shorter than sensor_timeout (50 ms): rejected, and the flight goes on. (Longer ones are a
     # silent IMU: the failsafe, as test_imu_dropout shows.)
@@ -148,6 +185,7 @@ def test_nan_bursts_are_rejected_without_a_crash_or_a_nan_command(tmp_path):
     assert abs(seen["z"][-1][1] - 1.0) < 0.1 and max(t for _, t in seen["tilt"] if _ > 5) < 10.0
 
 
+@pytest.mark.flight
 def test_sonar_silent_carries_on_then_descends(tmp_path):
     seen = fly_with_faults(tmp_path, ["dropout start=8 sensor=sonar"], 16.0)
     assert "failsafe" in seen["modes"] and "no valid sonar echo" in seen["logs"]["attitude_controller"], (
@@ -157,6 +195,7 @@ def test_sonar_silent_carries_on_then_descends(tmp_path):
     assert seen["z"][-1][1] < 0.5                                       # then came down
 
 
+@pytest.mark.flight
 def test_stuck_imu_is_treated_as_silent(tmp_path):
     seen = fly_with_faults(tmp_path, ["stuck start=8 duration=0.3 sensor=imu"], 12.0)
     assert int(seen["ctl"]["rejected_imu_stuck"]) >= 100 and "failsafe" in seen["modes"], \
@@ -164,6 +203,7 @@ def test_stuck_imu_is_treated_as_silent(tmp_path):
     assert max(tilt for _, tilt in seen["tilt"]) < 35.0
 
 
+@pytest.mark.flight
 def test_delayed_and_noisy_imu_and_an_odometry_gap_are_flown_through(tmp_path):
     seen = fly_with_faults(tmp_path, ["delay start=7 duration=1 sensor=imu delay=0.02",
                                       "noise_burst start=10 duration=1 sensor=imu scale=10",
@@ -172,6 +212,7 @@ def test_delayed_and_noisy_imu_and_an_odometry_gap_are_flown_through(tmp_path):
     assert max(t for s, t in seen["tilt"] if s > 6) < 10.0 and abs(seen["z"][-1][1] - 1.0) < 0.1
 
 
+@pytest.mark.flight
 def test_killing_the_controller_stops_the_motors_within_the_command_timeout(tmp_path):
     seen = fly_with_faults(tmp_path, [], 12.0, kill_controller_at=8.0)
     sim = seen["sim"]

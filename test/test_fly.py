@@ -9,7 +9,7 @@ from quad_sim.config import read_param_file, validate
 from quad_sim.sensors import load_sensor_config
 from quad_sim.vehicle import load_vehicle
 from quad_smc.gains import load_gains
-from quad_smc.nodes.fly import FlightLog, _armed_at, waiting_for
+from quad_smc.flight_log import FlightLog, waiting_for
 from quad_smc.simulation import Scenario, run
 from quad_smc.tracker import TRACKER_SCHEMA
 from ros_harness import CONFIG, next_domain
@@ -23,6 +23,7 @@ def fly(*args):
     return out.returncode, json.loads(lines[0])
 
 
+@pytest.mark.flight
 def test_waypoints_with_offset_cancellation():
     code, s = fly("--vehicle", "large", "--rotors", "nonidentical", "--controller", "smc_oc",
                   "--mission", "waypoints")
@@ -48,6 +49,7 @@ def offline_hover(law):
     return run(scn).results[0]
 
 
+@pytest.mark.flight
 def test_ros_run_agrees_with_the_offline_core():
     code, ros = fly("--controller", "smc", "--mission", "hover", "--duration", "30")
     offline = offline_hover("smc")
@@ -57,6 +59,7 @@ def test_ros_run_agrees_with_the_offline_core():
     assert code == 1 and not ros["ok"]            # offset too large to hold the hover point within 0.15 m
 
 
+@pytest.mark.unit
 def test_bad_input_fails_before_starting_anything():
     out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "fly", "--rotors", "bent"], capture_output=True,
                          text=True, timeout=60)
@@ -66,6 +69,7 @@ def test_bad_input_fails_before_starting_anything():
     assert out.returncode == 2 and "--monitor diagnostics" in out.stderr and "Traceback" not in out.stderr
 
 
+@pytest.mark.flight
 def test_a_monitor_on_diagnostics_only_still_judges_the_flight():
     code, s = fly("--mission", "hover", "--duration", "12", "--monitor", "diagnostics")
     assert code == 0 and s["ok"] and s["monitor"] == "diagnostics", s
@@ -75,9 +79,8 @@ def test_a_monitor_on_diagnostics_only_still_judges_the_flight():
     assert 0.2 < s["rtf"] < 100.0          # from the simulator's reports, dated on arrival
 
 
-def test_without_odometry_the_monitor_reads_arming_and_tilt_from_the_controller():
-    assert _armed_at("armed after the IMU sample at t = 12.340 s", 11.0) == 12.34
-    assert _armed_at("armed", 11.0) == 11.0
+@pytest.mark.unit
+def test_without_odometry_the_monitor_reads_the_tilt_from_the_controller():
     log = FlightLog(steady_from=5.0)
     log.check_tilt({"roll_deg": "-12.0", "pitch_deg": "3.0"})
     assert not log.diverged
@@ -88,6 +91,7 @@ def test_without_odometry_the_monitor_reads_arming_and_tilt_from_the_controller(
     assert log.diverged
 
 
+@pytest.mark.flight
 def test_conventional_smc_flies_level_with_identified_rotor_coefficients(tmp_path):
     csv, model = tmp_path / "stand.csv", tmp_path / "rotors.yaml"
     for cmd in (["stand", "-o", str(csv)], ["identify", str(csv), "-o", str(model)]):
@@ -98,6 +102,7 @@ def test_conventional_smc_flies_level_with_identified_rotor_coefficients(tmp_pat
     assert abs(s["roll_mean_deg"]) <= 0.2 and abs(s["pitch_mean_deg"]) <= 0.2
 
 
+@pytest.mark.unit
 def test_a_flight_is_armed_once_the_stack_has_settled():
     ready = dict(service_ready=True, sim_time=0.5, tracker_up=True, lockstep=True, stepping_in_lockstep=True)
     assert waiting_for(**ready) == []
@@ -109,6 +114,7 @@ def test_a_flight_is_armed_once_the_stack_has_settled():
     assert len(waiting_for(False, 0.0, False, True, False)) == 4
 
 
+@pytest.mark.flight
 def test_a_failsafe_fails_the_flight_and_says_why():
     # The sonar silent from t = 15 s on: a failsafe 0.5 s later, or 0.5 s after arming when the stack armed later
     # (fault times are simulated time from the simulator's start, arming is when the stack is up). Armed

@@ -32,12 +32,14 @@ def tracker_params(**changes):
     return {**validate(TRACKER_SCHEMA, pf.values, pf.where, allow_unknown=True), **changes}
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("why", BAD_GOALS)
 def test_each_bad_goal_is_refused_with_its_reason(why):
     position, orientation, frame = BAD_GOALS[why]
     assert why in Geofence().goal_refusal(position, orientation, frame, "odom")
 
 
+@pytest.mark.unit
 def test_a_good_goal_passes_and_the_limits_follow_the_parameters():
     fence = Geofence()
     assert fence.goal_refusal((0.5, 0.0, 1.2), LEVEL, "odom", "odom") == ""
@@ -53,6 +55,7 @@ def test_a_good_goal_passes_and_the_limits_follow_the_parameters():
         Geofence({"max_altitude": 5.0})
 
 
+@pytest.mark.unit
 def test_waypoints_outside_the_limits_are_refused_at_load():
     check_waypoints(tracker_params(mission="waypoints"))          # the shipped missions fit the defaults
     check_waypoints(tracker_params(mission="hover"))
@@ -62,6 +65,7 @@ def test_waypoints_outside_the_limits_are_refused_at_load():
         check_waypoints(tracker_params(hover_position=[0.0, 0.0, 0.1]))
 
 
+@pytest.mark.unit
 def test_the_fence_failsafe_holds_the_altitude_until_back_inside():
     sup = Supervisor(validate(SAFETY_SCHEMA, {}))
     sup.arm()
@@ -81,6 +85,7 @@ def offline_gust_flight():
     return run(scn, record=True)
 
 
+@pytest.mark.unit
 def test_offline_a_gust_out_of_the_fence_ends_in_a_landing_inside():
     out = offline_gust_flight()
     sup = out.supervisors[0]
@@ -90,6 +95,7 @@ def test_offline_a_gust_out_of_the_fence_ends_in_a_landing_inside():
     assert np.hypot(*pos[-1, :2]) < 1.0 and pos[-1, 2] < 0.05           # landed inside
 
 
+@pytest.mark.flight
 def test_over_ros_bad_goals_are_refused_and_the_vehicle_keeps_its_hover(tmp_path):
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseStamped
@@ -133,6 +139,7 @@ def test_over_ros_bad_goals_are_refused_and_the_vehicle_keeps_its_hover(tmp_path
     assert all(f"goal refused: {why}" in log or why in log for why in BAD_GOALS), log
 
 
+@pytest.mark.flight
 def test_over_ros_a_gust_out_of_the_fence_fails_safe_and_lands_inside(tmp_path):
     from nav_msgs.msg import Odometry
     from std_srvs.srv import SetBool

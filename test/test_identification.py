@@ -37,6 +37,7 @@ def identify(*args):
                           text=True, timeout=120)
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("speed_col,thrust_col", [("speed_rad_s", "thrust_n"), ("speed_rpm", "thrust_kgf"),
                                                   ("speed_rpm", "thrust_g")])
 def test_csv_with_one_percent_noise_identifies_within_one_percent(tmp_path, speed_col, thrust_col):
@@ -68,6 +69,7 @@ BAD = {
 }
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("case", list(BAD))
 def test_bad_csv_names_file_line_and_problem_and_writes_nothing(tmp_path, case):
     text, needle = BAD[case]
@@ -91,17 +93,18 @@ def test_bad_csv_names_file_line_and_problem_and_writes_nothing(tmp_path, case):
     assert not (tmp_path / "out.yaml").exists()
 
 
-def test_simulator_test_stand_and_param_identifier_within_one_percent(tmp_path):
+@pytest.mark.graph
+def test_test_stand_and_param_identifier_within_one_percent(tmp_path):
     out_file = tmp_path / "identified.yaml"
     with graph(tmp_path) as g:
-        g.start("simulator", node_cmd("simulator", params_file(tmp_path, "sim", {
-            "mode": "test_stand", "real_time_factor": 10.0, "rotor_set": "nonidentical"})))
+        g.start("test_stand", node_cmd("test_stand", params_file(tmp_path, "stand", {
+            "real_time_factor": 10.0, "rotor_set": "nonidentical"})))
         g.start("param_identifier", node_cmd("param_identifier", params_file(tmp_path, "pid", {
             "use_sim_time": True, "output_file": str(out_file), "plot_dir": str(tmp_path / "plots")})))
         deadline = time.monotonic() + 120
         while not out_file.exists() and time.monotonic() < deadline:
             time.sleep(0.5)
-        assert out_file.exists(), g.log("param_identifier") + g.log("simulator")
+        assert out_file.exists(), g.log("param_identifier") + g.log("test_stand")
     model = load_rotor_model(out_file)
     assert np.allclose(model.k, TRUTH.k, rtol=0.01)
     assert np.allclose(model.alpha, TRUTH.alpha, rtol=0.01)
@@ -123,11 +126,13 @@ def stand_identified(tmp_path):
     return tmp_path / "rotors.yaml"
 
 
+@pytest.mark.unit
 def test_offline_stand_log_identifies_within_one_percent(tmp_path):
     model = load_rotor_model(stand_identified(tmp_path))
     assert np.allclose(model.k, TRUTH.k, rtol=0.01) and np.allclose(model.alpha, TRUTH.alpha, rtol=0.01)
 
 
+@pytest.mark.unit
 def test_conventional_smc_with_the_identified_model_has_no_offset(tmp_path):
     model_file = stand_identified(tmp_path)
     plain = run(scenario("smc")).results[0]
@@ -140,6 +145,7 @@ def test_conventional_smc_with_the_identified_model_has_no_offset(tmp_path):
     assert abs(rows["nonidentical"]["roll_mean_deg"]) <= 0.2
 
 
+@pytest.mark.unit
 def test_in_flight_asymmetry_estimate_within_15_percent_offline():
     v = load_vehicle("large")
     out = run(scenario("smc_oc", initial_altitude=1.0), record=True)

@@ -1,7 +1,10 @@
 """The code passes `ruff check` with the project's rules (ruff.toml): no unused names, no lines over 120."""
+import pytest
 import subprocess
 import sys
 from pathlib import Path
+
+pytestmark = pytest.mark.unit
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -9,6 +9,8 @@ from quad_sim.rotation import quat_to_matrix
 from quad_sim.vehicle import RotorSet, load_vehicle
 
 
+pytestmark = pytest.mark.unit
+
 @pytest.fixture(scope="module")
 def large():
     return load_vehicle("large")

@@ -11,6 +11,8 @@ from quad_smc import realtime
 from quad_smc.realtime import CpuLatencyRequest, set_fifo_priority
 
 
+pytestmark = pytest.mark.unit
+
 def test_cpu_latency_request_writes_the_bound_and_releases_it(tmp_path):
     device = tmp_path / "cpu_dma_latency"
     device.write_bytes(b"")
@@ -73,7 +75,7 @@ print(policies == {os.SCHED_FIFO} and later == [os.SCHED_FIFO])
 
 
 def test_fly_param_overrides_are_parsed_and_checked():
-    from quad_smc.nodes.fly import parse_overrides
+    from quad_smc.stack import parse_overrides
     out = parse_overrides(["simulator:command_poll=0", "attitude_controller:controller=smc",
                            "position_tracker:hover_position=[0, 0, 2]"])
     assert out["simulator"]["command_poll"] == 0.0 and isinstance(out["simulator"]["command_poll"], float)

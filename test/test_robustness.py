@@ -10,6 +10,8 @@ from hypothesis import strategies as st
 
 from ros_harness import next_domain, ros_env
 
+pytestmark = pytest.mark.node
+
 rclpy = pytest.importorskip("rclpy")
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 
@@ -100,7 +102,7 @@ def test_controller_sonar_and_setpoint_callbacks(controller, r, stamp, q, z):
     sp.pose.orientation.w, sp.pose.orientation.x, sp.pose.orientation.y, sp.pose.orientation.z = q
     sp.pose.position.z = z
     controller._on_setpoint(serialize_message(sp))
-    assert controller.reference is None or np.all(np.isfinite(controller.reference))
+    assert controller.runtime.reference is None or np.all(np.isfinite(controller.runtime.reference))
     sent = capture(controller.command_pub)
     imu = Imu()
     imu.orientation.w = 1.0
@@ -108,7 +110,7 @@ def test_controller_sonar_and_setpoint_callbacks(controller, r, stamp, q, z):
     imu.angular_velocity.x = float(np.random.default_rng(stamp[1]).normal(0, 0.01))   # not a stuck repeat
     controller._on_imu(serialize_message(imu))
     check_commands(sent, controller.vehicle.rotor_speed_max)
-    assert np.all(np.isfinite(controller.estimator.altitude))
+    assert np.all(np.isfinite(controller.runtime.estimator.altitude))
 
 
 @pytest.fixture(scope="module")
@@ -126,10 +128,10 @@ def test_simulator_command_callback(simulator, vel, names, stamp):
     set_stamp(msg, stamp)
     msg.name, msg.velocity = names, vel
     simulator._on_command(serialize_message(msg))
-    c = simulator.command[0]
+    c = simulator.sim.command[0]
     assert np.all(np.isfinite(c)) and np.all(c >= 0) and np.all(c <= simulator.vehicle.rotor_speed_max)
     simulator.integrate()
-    assert np.all(np.isfinite(simulator.state))
+    assert np.all(np.isfinite(simulator.sim.state))
 
 
 @pytest.fixture(scope="module")
@@ -203,7 +205,7 @@ def test_invalid_run_time_set_is_refused_with_the_reason_and_the_old_value_stays
     assert list(controller.get_parameter("gains.smc.M").value) == before
     ok = controller.set_parameters([Parameter("gains.smc.M", Parameter.Type.DOUBLE_ARRAY, [12.0, 12.0, 2.0, 4.0])])
     assert ok[0].successful and controller.params["gains.smc.M"] == [12.0, 12.0, 2.0, 4.0]
-    assert np.allclose(controller.ctrl.law.M[0], [12.0, 12.0, 2.0, 4.0])   # and the law flies with it
+    assert np.allclose(controller.runtime.ctrl.law.M[0], [12.0, 12.0, 2.0, 4.0])   # and the law flies with it
 
 
 @pytest.mark.parametrize("node", ["simulator", "attitude_controller", "position_tracker", "param_identifier"])
@@ -218,13 +220,13 @@ def test_malformed_params_file_names_path_and_line(tmp_path, node):
 
 def test_faults_can_be_injected_at_run_time_and_bad_lines_are_refused(simulator):
     from std_msgs.msg import String
-    before = len(simulator.faults.faults)
+    sim = simulator.sim
+    before, k = len(sim.faults.faults), sim.plant.k[0, 1]
     simulator._on_fault(String(data="rotor_loss start=0 rotor=2 effectiveness=0.5"))
-    assert len(simulator.faults.faults) == before + 1
-    simulator._apply_plant_faults(1.0)
-    assert simulator.plant.k[0, 1] == pytest.approx(0.5 * simulator.plant_rotors.k[1])
+    assert len(sim.faults.faults) == before + 1
+    sim.samples()
+    assert sim.plant.k[0, 1] == pytest.approx(0.5 * k)
     simulator._on_fault(String(data="rotor_loss start=0 rotor=9"))        # refused, logged
-    assert len(simulator.faults.faults) == before + 1
+    assert len(sim.faults.faults) == before + 1
     simulator._on_fault(String(data="clear"))
-    simulator._apply_plant_faults(1.0)
-    assert not simulator.faults.faults and simulator.plant.k[0, 1] == simulator.plant_rotors.k[1]
+    assert not sim.faults.faults and sim.plant.k[0, 1] == k

@@ -1,5 +1,4 @@
 """The nodes over real DDS: the documented contract, stamps, arming and the emergency stop."""
-import math
 import os
 import re
 from pathlib import Path
@@ -7,8 +6,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from quad_smc.nodes.fly import _armed_at
 from ros_harness import graph, may_raise_priority, probe, standard_stack
+
+pytestmark = pytest.mark.graph
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "interfaces.md"
 
@@ -115,7 +115,7 @@ def test_each_command_answers_an_imu_sample_with_its_stamp(tmp_path):
     from sensor_msgs.msg import Imu, JointState
     from std_srvs.srv import SetBool
 
-    from quad_smc.nodes.simulator import stamp_ns
+    from quad_smc.nodes.messages import stamp_ns
 
     with graph(tmp_path) as g:
         with probe(g.domain) as p:
@@ -167,6 +167,7 @@ def test_each_command_answers_an_imu_sample_with_its_stamp(tmp_path):
 
 def test_arm_disarm_and_emergency_stop_cut_the_motors_within_one_period(tmp_path):
     """... and the tracker flies its mission only while armed (the controller's latched `mode`)."""
+    from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseStamped
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
@@ -187,6 +188,9 @@ def test_arm_disarm_and_emergency_stop_cut_the_motors_within_one_period(tmp_path
                                        lambda m: setpoints.append((stamp_s(m), m.pose.position.z, level(m))), qos)
             p.node.create_subscription(String, "/quad/mode", lambda m: modes.append(m.data),
                                        QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+            diag = {}
+            p.node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: diag.update(
+                *({v.key: v.value for v in s.values} for s in m.status if s.name.endswith("attitude_controller"))), 10)
             assert p.spin_until(lambda: cmd and cmd[-1][0] > 0.5 and setpoints and modes, 60.0)
             assert all(v == 0.0 for _, v in cmd)                          # starts disarmed
             assert modes == ["disarmed"]                                  # latched: published before we joined
@@ -196,10 +200,10 @@ def test_arm_disarm_and_emergency_stop_cut_the_motors_within_one_period(tmp_path
                                                     (SetBool.Request(data=True), SetBool, True, "armed"),
                                                     (Trigger.Request(), Trigger, False, "emergency_stop")):
                 name = "/quad/arm" if srv is SetBool else "/quad/emergency_stop"
-                answer = p.call(srv, name, request)
-                assert answer.success
-                # The controller says after which sample it acted; the next one must obey.
-                t_answer = _armed_at(answer.message, math.nan)       # its sample's time, for any of the answers
+                assert p.call(srv, name, request).success
+                # The controller says after which sample it acted (/diagnostics); the next one must obey.
+                assert p.spin_until(lambda: diag.get("mode") == mode, 60.0), (mode, diag)  # noqa: B023
+                t_answer = float(diag["mode_after_sample_s"])
                 assert p.spin_until(lambda: cmd[-1][0] > t_answer + 1.0 and setpoints[-1][0] > t_answer + 1.0,  # noqa: B023
                                     60.0)
                 after = [v for t, v in cmd if t > t_answer + 0.002 + 1e-9]     # one control period
@@ -227,19 +231,25 @@ def test_tilt_beyond_limit_latches_the_emergency_stop(tmp_path):
         standard_stack(g, ctl={"controller": "smc", "max_tilt_deg": 2.0}, trk={"mission": "hover"})
         with probe(g.domain) as p:
             modes, cmd = [], []
-            p.node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: modes.extend(
-                {v.key: v.value for v in s.values}.get("mode") for s in m.status
-                if s.name.endswith("attitude_controller")), 10)
+            armed = []
+
+            def on_diag(m):
+                for s in m.status:
+                    if s.name.endswith("attitude_controller"):
+                        kv = {v.key: v.value for v in s.values}
+                        modes.append(kv["mode"])
+                        if kv["armed_at_s"] and not armed:
+                            armed.append(kv["armed_at_s"])
+            p.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
             p.node.create_subscription(JointState, "/quad/command/motor_speed",
                                        lambda m: cmd.append((stamp_s(m), max(m.velocity))),
                                        QoSProfile(depth=200, reliability=ReliabilityPolicy.BEST_EFFORT))
             # Take the commands (zeros while disarmed) before arming: the stop may latch a few ms of wall
             # time after arming, before a probe matched late would see a spinning command.
             assert p.spin_until(lambda: cmd, 30.0), g.log("attitude_controller")
-            answer = p.call(SetBool, "/quad/arm", SetBool.Request(data=True))
-            assert answer.success
-            armed_t = _armed_at(answer.message, math.nan)
-            assert p.spin_until(lambda: "emergency_stop" in modes, 120.0)
+            assert p.call(SetBool, "/quad/arm", SetBool.Request(data=True)).success
+            assert p.spin_until(lambda: "emergency_stop" in modes and armed, 120.0)
+            armed_t = float(armed[0])
 
             def stopped_for() -> float:
                 """Simulated time of zero commands after the last spinning one (or after arming, when the

@@ -9,6 +9,8 @@ from quad_sim.sensors import SensorConfig, Sensors, load_sensor_config
 from quad_sim.vehicle import load_vehicle
 
 
+pytestmark = pytest.mark.unit
+
 @pytest.fixture(scope="module")
 def large():
     return load_vehicle("large")

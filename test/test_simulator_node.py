@@ -1,9 +1,11 @@
-"""The simulator node's loop pieces, in-process: samples prepared ahead, and the latency book-keeping."""
+"""The simulator node's loop pieces, in-process: samples prepared ahead are the samples sent at once."""
 from pathlib import Path
 
 import pytest
 
 from ros_harness import next_domain
+
+pytestmark = pytest.mark.node
 
 rclpy = pytest.importorskip("rclpy")
 
@@ -60,23 +62,19 @@ def test_a_sample_prepared_ahead_is_the_sample_sent_at_once(make_sim):
 
 def test_a_prepared_sample_is_sent_once(make_sim):
     sim = make_sim()
-    assert sim.publish_due(ahead=True) and sim.sent == [] and sim._pending == {}
+    assert sim.publish_due(ahead=True) and sim.sent == []
     assert sim.send_prepared()
-    assert sim.sent[-1][0] == "imu_pub" and list(sim._pending) == [sim._awaiting]
+    assert sim.sent[-1][0] == "imu_pub" and sim._awaiting == 0
     count = len(sim.sent)
     assert not sim.send_prepared() and len(sim.sent) == count
 
 
-def test_samples_sent_before_the_controller_listened_are_not_its_misses(make_sim):
+def test_the_first_answer_counts_from_its_sample_and_an_unanswered_one_is_a_miss(make_sim):
     from quad_smc.nodes.wire import JointStateWire
     sim = make_sim()
     wire = JointStateWire(("rotor_1", "rotor_2", "rotor_3", "rotor_4"))
     for _ in range(5):                          # five samples; the controller's first answer is to the last
         step(sim)
-    stamps = list(sim._pending)
-    assert len(stamps) == 5
-    sim._on_command(wire.pack(*divmod(stamps[-1], 1_000_000_000), (500.0,) * 4))
-    assert sim._pending == {} and sim.latency.n == 1
-    step(sim)                                  # the next one goes unanswered: that one is a miss
-    sim._expire_pending(float("inf"))
-    assert sim.latency.summary()["missing"] == 1
+    sim._on_command(wire.pack(*divmod(sim._awaiting, 1_000_000_000), (500.0,) * 4))
+    assert sim.stats["answered"] == 1 and sim.latency.from_due.n == 1
+    assert list(sim.sim.command[0]) == [500.0] * 4

@@ -32,6 +32,7 @@ def crazyflie(k=1.986e-8, alpha=1.398e-10, frame="x", angles=()) -> Vehicle:
                    nominal=rotors)
 
 
+@pytest.mark.unit
 def test_the_mixer_takes_a_micro_vehicle_whose_determinant_is_tiny():
     v = crazyflie()
     mixer = Mixer(v)                         # refused before: |det| = 1.85e-35 < 1e-30
@@ -44,6 +45,7 @@ def test_the_mixer_takes_a_micro_vehicle_whose_determinant_is_tiny():
     assert speeds[0] == pytest.approx(np.full(4, v.hover_speed()), rel=0.05)
 
 
+@pytest.mark.unit
 def test_the_singularity_check_ignores_units_and_size():
     for scale in (1e-6, 1.0, 1e6):
         Mixer(crazyflie(k=1.986e-8 * scale, alpha=1.398e-10 * scale))    # accepted at every scale
@@ -54,6 +56,7 @@ def test_the_singularity_check_ignores_units_and_size():
     assert equilibrated_condition(np.eye(4) * 1e-20) == pytest.approx(1.0)
 
 
+@pytest.mark.unit
 def test_roll_and_pitch_keep_priority_over_thrust_when_the_rotors_saturate():
     v = crazyflie()
     mixer = Mixer(v)
@@ -66,6 +69,7 @@ def test_roll_and_pitch_keep_priority_over_thrust_when_the_rotors_saturate():
     assert np.all(speeds <= v.rotor_speed_max + 1e-9)
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("name", SHIPPED)
 def test_every_shipped_vehicle_loads_with_gains_and_an_invertible_layout(name):
     v = load_vehicle(name)
@@ -78,6 +82,7 @@ def test_every_shipped_vehicle_loads_with_gains_and_an_invertible_layout(name):
     assert load_vehicle("micro").mass < 0.05 and load_vehicle("heavy").mass >= 10.0
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("name", SHIPPED)
 def test_the_thrust_stand_sweeps_each_vehicle_over_its_own_range(name, tmp_path):
     v = load_vehicle(name)
@@ -92,12 +97,14 @@ def test_the_thrust_stand_sweeps_each_vehicle_over_its_own_range(name, tmp_path)
     assert [f.alpha.coefficient for f in fits] == pytest.approx(list(truth.alpha), rel=0.005)
 
 
+@pytest.mark.unit
 def test_the_driver_check_takes_its_motor_figures_from_the_vehicle():
     assert watchdog_figures(load_vehicle("large")) == (80.0, 0.15)
     idle, spin_down = watchdog_figures(load_vehicle("micro"))
     assert idle == 879.0 and spin_down == pytest.approx(0.39)       # three 0.13 s time constants
 
 
+@pytest.mark.flight
 @pytest.mark.parametrize("name", ["small", "micro", "heavy"])     # large: test_fly.py and most others
 def test_every_shipped_vehicle_hovers_over_ros(name):
     out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "fly", "--json", "--vehicle", name, "--duration",

@@ -19,6 +19,8 @@ vec = st.tuples(anything, anything, anything)
 quat = st.tuples(anything, anything, anything, anything)
 cov9 = st.lists(finite, min_size=9, max_size=9)
 cov36 = st.lists(finite, min_size=36, max_size=36)
+pytestmark = pytest.mark.unit
+
 SETTINGS = settings(max_examples=150, deadline=None)
 
 

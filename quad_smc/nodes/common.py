@@ -24,6 +24,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profi
 
 from quad_sim.config import ConfigError, Param, check_yaml
 
+from ..node_params import CPU_WAKE_LATENCY, THREAD_PRIORITY  # noqa: F401 - where the nodes took them from
 from ..realtime import CpuLatencyRequest, set_fifo_priority
 
 SENSOR_QOS = qos_profile_sensor_data                      # best effort: also takes best-effort drivers
@@ -35,15 +36,6 @@ COMMAND_QOS = QoSProfile(depth=1)                          # reliable, latest on
 LATCHED_QOS = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)  # what rclpy's TimeSource expects
 ROTOR_NAMES = ("rotor_1", "rotor_2", "rotor_3", "rotor_4")
-CPU_WAKE_LATENCY = Param(
-    "cpu_wake_latency_us", "int", 0, "bound on how long an idle CPU takes to wake, held while the node runs "
-    "(PM QoS, /dev/cpu_dma_latency, as cyclictest does; system-wide; needs write access to it): 0 = idle CPUs "
-    "poll, the lowest latency and the most power; -1 = leave the system's setting [us]", low=-1, high=1_000_000)
-THREAD_PRIORITY = Param(
-    "thread_priority", "int", 0, "run every thread of the node (its middleware threads too) at this SCHED_FIFO "
-    "priority once started, ahead of every ordinary process (on a small computer they may then lag: a recorder, "
-    "a viewer); needs CAP_SYS_NICE or an rtprio limit (docs/hardware.md); 0 = ordinary scheduling", low=0, high=99)
-
 _TYPES = {"float": ParameterType.PARAMETER_DOUBLE, "int": ParameterType.PARAMETER_INTEGER,
           "bool": ParameterType.PARAMETER_BOOL, "str": ParameterType.PARAMETER_STRING,
           "float[]": ParameterType.PARAMETER_DOUBLE_ARRAY, "int[]": ParameterType.PARAMETER_INTEGER_ARRAY,
@@ -162,6 +154,20 @@ class RealTimeHold:
 
     def close(self) -> None:
         self.cpu_latency.close()
+
+
+def log_events(node: Node, events: list[tuple[str, str]]) -> None:
+    """A runtime's events (level, text) into the node's log, and the list emptied. (rclpy's logger wants
+    one severity per call site: one call each.)"""
+    log = node.get_logger()
+    for level, text in events:
+        if level == "error":
+            log.error(text)
+        elif level == "warning":
+            log.warning(text)
+        else:
+            log.info(text)
+    events.clear()
 
 
 def publish_status(node: Node, publisher, level: int, message: str, values: dict, hardware_id: str = "",

@@ -5,27 +5,22 @@ per entity and wraps every callback in a coroutine task on each ``spin_once``;
 with a timeout it also creates and destroys a timer. At 500 Hz that is most of
 a control node's CPU. This executor gathers the node's entities once (again
 when their number changes), keeps its ``rcl`` wait sets, and calls callbacks
-directly.
+directly. It reaches past rclpy's public API (``rclpy.impl``, ``_rclpy``
+wait sets, guard conditions): BENCHMARKS.md has what that buys.
 
 ``spin_once`` blocks on one wait set: subscriptions, timers, clients, guard
-conditions. The middleware's wait costs time per entity it watches, and even
-with nothing to wait for it puts the thread to sleep for a moment (a wait of 0
-costs ~30 us here, ~100 us with the default timer slack). So the rest is
-polled: services are taken directly (no wait) once per ``SLOW_PERIOD_S`` of
-wall time, so a request waits at most that much longer; waitables (the QoS
-event handlers: incompatible-QoS warnings) go through a wait of 0 once per
-``EVENTS_PERIOD_S``. A node has six parameter services besides its own and an
-event handler per publisher and subscription: on the per-message wait they
-had cost a ping-pong 25 %, in a wait of 0 every 10 ms about 1 ms each time,
-cold, under load. ROS-time timers work under ``use_sim_time`` (rcl wakes the
-wait on a ``/clock`` jump). Callbacks must be plain functions (no
-coroutines); one node per executor.
+conditions; the middleware's wait costs time per entity it watches. So the
+rest is polled: services are taken directly (no wait) once per
+``SLOW_PERIOD_S`` of wall time, so a request waits at most that much longer;
+waitables (the QoS event handlers: incompatible-QoS warnings) go through a wait
+of 0 once per ``EVENTS_PERIOD_S``. ROS-time timers work under ``use_sim_time``
+(rcl wakes the wait on a ``/clock`` jump). Callbacks must be plain functions
+(no coroutines); one node per executor.
 
 ``lazy_topics`` names subscriptions that are not waited on but drained,
 before anything else, whenever the executor wakes (a message, a timer, or the
 service period): the position tracker takes ``/clock`` so, as its node clock
-only needs to be current when odometry comes; woken for each ``/clock`` at 500
-Hz of simulated time it had cost the lockstep stack 15 % of its speed.
+only needs to be current when odometry comes.
 
     executor = LeanExecutor(node)      # LeanExecutor(node, lazy_topics=("/clock",))
     executor.spin()                    # until the context shuts down
@@ -33,10 +28,8 @@ Hz of simulated time it had cost the lockstep stack 15 % of its speed.
 
 Its SIGINT guard condition outlives ``shutdown``: rclpy's signal thread walks
 the list of registered guards without a lock, and unregistering one frees that
-list. A signal reaches the main thread as ``KeyboardInterrupt`` before that
-thread has run, so a node that stops on it and unregisters at once could free
-the list under it (a recorder closing its bag after Ctrl-C crashed so, 3 to 4
-times in 40). The guards of shut-down executors are released at exit, after
+list, so a node that stops on a signal and unregisters at once could free the
+list under it. The guards of shut-down executors are released at exit, after
 rclpy's signal thread has been stopped.
 """
 from __future__ import annotations

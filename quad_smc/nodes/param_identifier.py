@@ -25,7 +25,7 @@ from quad_sim.vehicle import ROTORS
 
 from ..identification import MIN_SAMPLES, identify, model_yaml, plot_fits
 from .common import SchemaParameters, run_node
-from .simulator import stamp_ns
+from .messages import stamp_ns
 
 SCHEMA = (
     Param("output_file", "str", "identified_rotors.yaml", "where to write the identified coefficients"),

@@ -19,7 +19,7 @@ from rosgraph_msgs.msg import Clock
 from quad_sim.config import ConfigError, Param
 
 from .common import CLOCK_QOS, SchemaParameters, run_node
-from .recorder import _message_class
+from .messages import message_class
 
 SCHEMA = (
     Param("bag", "str", "", "the bag folder (or file) to play"),
@@ -82,7 +82,7 @@ class Player(Node):
                 name = self.remap.get(c.topic, c.topic)
                 qos = (CLOCK_QOS if c.topic == "/clock"
                        else QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
-                pubs[c.id] = self.create_publisher(_message_class(c.msgtype), name, qos)
+                pubs[c.id] = self.create_publisher(message_class(c.msgtype), name, qos)
             synth_clock = p["clock"] and not any(c.topic == "/clock" for c in conns)
             clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS) if synth_clock else None
             deadline = time.monotonic() + p["wait_for_subscribers"]

@@ -19,6 +19,7 @@ from quad_sim.config import ConfigError, Param
 
 from ..bags import STORAGES, BagWriter, rclpy_qos_to_rosbags
 from .common import SchemaParameters, run_node
+from .messages import message_class
 
 SCHEMA = (
     Param("output", "str", "flight_bag", "bag folder to create (must not exist)"),
@@ -77,7 +78,7 @@ class Recorder(Node):
                              else DurabilityPolicy.VOLATILE)
             try:
                 self.bag.add(topic, msgtype, [rclpy_qos_to_rosbags(q) for q in offered])
-                cls = _message_class(msgtype)
+                cls = message_class(msgtype)
             except (ConfigError, ImportError, AttributeError) as exc:
                 self.get_logger().warning(f"not recording {topic}: {exc}")
                 self.subs[topic] = None
@@ -95,12 +96,6 @@ class Recorder(Node):
         self.bag.close()
         total = sum(self.bag.counts.values())
         self.get_logger().info(f"bag {self.params['output']} closed: {total} messages on {len(self.bag.counts)} topics")
-
-
-def _message_class(msgtype: str):
-    import importlib
-    package, kind, name = msgtype.split("/")
-    return getattr(importlib.import_module(f"{package}.{kind}"), name)
 
 
 def _spin(node: Recorder) -> None:

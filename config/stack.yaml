@@ -1,0 +1,28 @@
+# The flight stack, described once. `quad-smc fly`, launch/flight.launch.py and
+# the tests start it from here (quad_smc/stack.py turns it and the arguments
+# into nodes). Per node: its executable, its parameter files (config/-relative;
+# "{gains}" is the controller's gains file, resolved from the vehicle), the
+# parameters it always gets, whether it runs on simulated time, and which
+# plant it belongs with (sim: only when the simulator is the plant).
+namespace: /quad
+nodes:
+  simulator:
+    executable: simulator
+    plant: sim
+    params_files: [simulator.yaml]
+    params:
+      # simulated time starts once the controller and the tracker listen
+      wait_for_subscribers: [imu/data, odom]
+  attitude_controller:
+    executable: attitude_controller
+    params_files: ["{gains}"]
+    sim_time: true
+  position_tracker:
+    executable: position_tracker
+    params_files: [tracker.yaml]
+    sim_time: true
+  recorder:
+    executable: recorder
+    optional: true          # only with --record (launch: record:=DIR)
+    params_files: []
+    sim_time: true

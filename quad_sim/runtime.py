@@ -1,0 +1,231 @@
+"""The simulated vehicle between two IMU samples, with no ROS in it.
+
+:class:`SimRuntime` owns the plant, the sensor models, the fault schedule and
+the rate schedule of the samples (IMU, sonar, odometry, motor telemetry). The
+``simulator`` node and the offline simulation (``quad_smc.simulation``) both
+step it::
+
+    for sample in sim.samples():   # what falls due now, through the active faults
+        ...                        # publish it, or hand it to the controller
+    sim.set_command(speeds)        # rotor speeds [rad/s], (N, 4)
+    sim.advance()                  # integrate one IMU period (RK4 at physics_rate)
+
+It is batch-first: N vehicles, each with its own rotor truth, one fault
+schedule for all of them.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from typing import NamedTuple
+
+import numpy as np
+
+from .config import ConfigError, Param
+from .dynamics import ROTOR, Plant
+from .faults import FaultSchedule
+from .sensors import SENSOR_SCHEMA, SensorConfig, Sensors
+from .test_stand import STAND_SCHEMA
+from .vehicle import RotorSet, Vehicle
+
+PLANT_SCHEMA = (
+    Param("vehicle", "str", "large", "vehicle file: shipped name (large, small, micro, heavy) or path"),
+    Param("rotor_set", "str", "nonidentical", "the plant's rotor truth: a rotor set of the vehicle file"),
+    Param("truth_file", "str", "", "identified-coefficients YAML to use as the truth instead of rotor_set"),
+    Param("seed", "int", 0, "seed of the one random generator (same seed, same run)", low=0, high=2**31 - 1),
+    Param("physics_rate", "float", 1000.0, "RK4 integration rate [Hz]", low=100.0, high=10000.0),
+    Param("command_timeout", "float", 0.1, "no command for this long (sim time) stops the motors [s]",
+          low=0.001, high=10.0),
+    Param("initial_position", "float[]", [0.0, 0.0, 0.0], "start position in odom [m] (z = 0: on the ground)",
+          low=-1e4, high=1e4, length=3),
+    Param("initial_yaw_deg", "float", 0.0, "start heading [deg]", low=-180.0, high=180.0),
+    Param("faults", "str[]", [], "fault schedule, one 'KIND start=S [duration=D] key=value' per entry "
+          "(docs/safety.md); more at run time on faults/inject"),
+) + tuple(replace(p, name="sensors." + p.name) for p in SENSOR_SCHEMA)
+TEST_STAND_SCHEMA = tuple(replace(p, name="test_stand." + p.name) for p in STAND_SCHEMA)
+
+
+def check_plant_params(v: dict, rates: tuple[str, ...] = ()) -> None:
+    """What no single parameter's range says: fault lines parse, every rate divides the physics rate."""
+    for i, line in enumerate(v.get("faults", ())):
+        try:
+            FaultSchedule([line])
+        except ConfigError as exc:
+            raise ConfigError(f"parameter 'faults' entry {i}: {exc}") from None
+    rate = v["physics_rate"]
+    for key in ("sensors.imu_rate", "sensors.sonar_rate", "sensors.odom_rate") + rates:
+        ratio = rate / v[key]
+        if abs(ratio - round(ratio)) > 1e-9:
+            raise ConfigError(f"parameter '{key}': {v[key]:g} Hz must divide physics_rate ({rate:g} Hz)")
+    if v["sensors.sonar_min_range"] >= v["sensors.sonar_max_range"]:
+        raise ConfigError("parameter 'sensors.sonar_min_range' must be below sensors.sonar_max_range")
+
+
+def sensor_config(values: dict) -> SensorConfig:
+    """The ``sensors.*`` entries of validated parameters as a :class:`SensorConfig`."""
+    return SensorConfig.from_values({k[len("sensors."):]: v for k, v in values.items() if k.startswith("sensors.")})
+
+
+class Sample(NamedTuple):
+    """One sensor's reading of every vehicle: ``sensor`` imu, sonar, odom or motors; ``stamp_ns`` the
+    simulated time it was taken; ``values`` sonar (N,) [m]; imu (q (N,4), rates (N,3), specific force
+    (N,3)); odom (position (N,3), q (N,4), body velocity (N,3), body rates (N,3)); motors (N,4) [rad/s]."""
+
+    sensor: str
+    stamp_ns: int
+    values: object
+
+
+def _blank(sensor: str, values, v: float):
+    """The sample with its readings replaced by ``v`` (the NaN and Inf faults)."""
+    if sensor == "sonar":
+        return np.full_like(values, v)
+    if sensor == "imu":
+        q, rates, f = values
+        return q, np.full_like(rates, v), np.full_like(f, v)
+    pos, *rest = values
+    return (np.full_like(pos, v), *rest)
+
+
+class SimRuntime:
+    def __init__(self, vehicle: Vehicle, truth: RotorSet, config: SensorConfig, rng: np.random.Generator,
+                 physics_rate: float = 1000.0, batch: int = 1, truth_k: np.ndarray | None = None,
+                 truth_alpha: np.ndarray | None = None, faults=(), command_timeout: float = math.inf,
+                 initial_position=(0.0, 0.0, 0.0), initial_euler=(0.0, 0.0, 0.0), odometry: bool = True):
+        """``odometry`` False: draw no odometry (a run without a position loop keeps its noise stream)."""
+        self.vehicle, self.config, self.batch = vehicle, config, batch
+        self.plant = Plant(vehicle, truth, batch=batch, dt=1.0 / physics_rate, k=truth_k, alpha=truth_alpha)
+        self.sensors = Sensors(config, vehicle.gravity, rng)
+        self.faults = FaultSchedule(faults)
+        self._base_k, self._base_alpha = self.plant.k.copy(), self.plant.alpha.copy()
+        self.state = self.plant.initial_state(position=initial_position, euler=initial_euler)
+        self.imu_every = int(round(physics_rate / config.imu_rate))
+        self.sonar_every = int(round(physics_rate / config.sonar_rate))
+        self.odom_every = int(round(physics_rate / config.odom_rate))
+        self.dt_ns = int(round(1e9 / physics_rate))
+        self.odometry, self.command_timeout = odometry, command_timeout
+        self.step = 0
+        self.command = np.zeros((batch, 4))
+        self.last_command_ns = -10**18
+        self.watchdog_tripped = False
+        self._stuck: dict[str, object] = {}
+        self._delayed: list[tuple[int, Sample]] = []      # (due ns, sample), in the order they were taken
+
+    def warm_up(self) -> None:
+        """Compile the sensor kernels now (a throw-away generator: the run's noise stream is untouched)."""
+        sensors = Sensors(self.config, self.vehicle.gravity, np.random.default_rng(0))
+        x = self.state.copy()
+        sensors.imu(x, self.plant.accel)
+        sensors.odometry(x)
+        sensors.sonar(x)
+
+    @property
+    def t_ns(self) -> int:
+        return self.step * self.dt_ns
+
+    def add_fault(self, text: str):
+        return self.faults.add(text)
+
+    def clear_faults(self) -> None:
+        self.faults.faults.clear()
+        self._apply_plant_faults(self.t_ns / 1e9)          # the plant's own rotors again
+
+    def _apply_plant_faults(self, t: float) -> None:
+        scale = self.faults.rotor_effectiveness(t)
+        self.plant.k[:], self.plant.alpha[:] = self._base_k * scale, self._base_alpha * scale
+        self.plant.external_wrench[:] = self.faults.wrench(t)
+
+    def samples(self) -> list[Sample]:
+        """What falls due at the current step (an IMU step), through the active faults.
+
+        In publication order: delayed samples now due, sonar, odometry and motor speeds, IMU. The
+        noise is drawn in a fixed order (sonar, odometry, IMU), so one seed gives one run.
+        """
+        t_ns, x, faulty = self.t_ns, self.state, bool(self.faults.faults)
+        t = t_ns / 1e9
+        out = []
+        if faulty:
+            self._apply_plant_faults(t)
+        if self._delayed:
+            out += [s for due, s in self._delayed if due <= t_ns]
+            self._delayed = [d for d in self._delayed if d[0] > t_ns]
+        if self.step % self.sonar_every == 0:
+            distance = self.sensors.sonar(x)
+            burst = self._noise_scale("sonar", t) if faulty else 1.0
+            if burst != 1.0:
+                distance = distance + (burst - 1.0) * self.config.sonar_noise * \
+                    self.sensors.rng.standard_normal(self.batch)
+            self._add(out, "sonar", t_ns, distance)
+        if self.odometry and self.step % self.odom_every == 0:
+            self._add(out, "odom", t_ns, self.sensors.odometry(x))
+            out.append(Sample("motors", t_ns, x[:, ROTOR].copy()))
+        q, rates, f = self.sensors.imu(x, self.plant.accel)
+        burst = self._noise_scale("imu", t) if faulty else 1.0
+        if burst != 1.0:
+            c, rng = self.config, self.sensors.rng
+            rates = rates + (burst - 1.0) * np.radians(c.gyro_noise_deg_s) * rng.standard_normal((self.batch, 3))
+            f = f + (burst - 1.0) * c.accel_noise * rng.standard_normal((self.batch, 3))
+        self._add(out, "imu", t_ns, (q, rates, f))
+        return out
+
+    def _noise_scale(self, sensor: str, t: float) -> float:
+        bursts = [f.args["scale"] for f in self.faults.sensor(sensor, t) if f.kind == "noise_burst"]
+        return max(bursts) if bursts else 1.0
+
+    def _add(self, out: list, sensor: str, t_ns: int, values) -> None:
+        """A reading through the faults on its sensor: dropped, stuck, blanked, delayed or as taken."""
+        if not self.faults.faults:
+            out.append(Sample(sensor, t_ns, values))
+            return
+        kinds = {f.kind: f for f in self.faults.sensor(sensor, t_ns / 1e9)}
+        if "dropout" in kinds:
+            return
+        if "stuck" in kinds:
+            values = self._stuck.setdefault(sensor, values)      # the reading at the start, restamped
+        else:
+            self._stuck.pop(sensor, None)
+            if "nan" in kinds or "inf" in kinds:
+                values = _blank(sensor, values, math.nan if "nan" in kinds else math.inf)
+        if "delay" in kinds:
+            self._delayed.append((t_ns + int(kinds["delay"].args["delay"] * 1e9), Sample(sensor, t_ns, values)))
+            return
+        out.append(Sample(sensor, t_ns, values))
+
+    def set_command(self, speeds) -> None:
+        """Rotor speeds (N, 4) [rad/s] from now on (zero-order hold); feeds the command watchdog."""
+        self.command[:] = speeds
+        self.last_command_ns = self.t_ns
+
+    def advance(self) -> bool:
+        """Integrate one IMU period; True when the command watchdog stopped the motors at this step
+        (no command for ``command_timeout`` of simulated time: the motors stay off until one comes)."""
+        stopped = False
+        if self.t_ns - self.last_command_ns > self.command_timeout * 1e9:
+            self.command[:] = 0.0
+            stopped = not self.watchdog_tripped and self.last_command_ns > 0
+            self.watchdog_tripped = True
+        else:
+            self.watchdog_tripped = False
+        plant, x, cmd = self.plant, self.state, self.command
+        for _ in range(self.imu_every):
+            x = plant.step(x, cmd, out=x)
+        self.step += self.imu_every
+        return stopped
+
+
+ROTOR_NAMES = ("rotor_1", "rotor_2", "rotor_3", "rotor_4")
+_ROTOR_NAMES = list(ROTOR_NAMES)
+
+
+def parse_command(names: list[str], speeds: list[float], top: float) -> list[float] | None:
+    """A rotor-speed command in rotor order, capped at ``top``, or None: four finite speeds >= 0, named
+    rotor_1..4 (any order) or unnamed."""
+    if len(speeds) != 4:
+        return None
+    if names and names != _ROTOR_NAMES:
+        if len(names) != 4 or set(names) != set(ROTOR_NAMES):
+            return None
+        speeds = [speeds[names.index(n)] for n in ROTOR_NAMES]
+    if not all(0.0 <= v < math.inf for v in speeds):       # NaN fails too
+        return None
+    return [min(v, top) for v in speeds]

@@ -1,0 +1,385 @@
+"""The attitude controller between two samples, with no ROS in it.
+
+:class:`ControllerRuntime` holds the estimator, the law and mixer
+(:class:`~quad_smc.controller.FlightController`), one
+:class:`~quad_smc.safety.Supervisor` per vehicle, and the gating of the
+samples (NaN or impossible values, a stuck IMU, bad setpoints). The
+``attitude_controller`` node and the offline simulation both call it::
+
+    runtime.sonar(stamp_ns, seen_ns, ranges)      # (N,) [m], REP-117
+    runtime.set_reference(reference)              # (N, 4) roll, pitch, yaw [rad], altitude [m]
+    speeds = runtime.imu(t, seen_ns, q, w, f)     # one command per IMU sample
+    runtime.watch(now_ns)                         # every 10 ms: a silent IMU starts the failsafe
+
+Times: ``t`` is a sample's stamp [s]; ``*_ns`` are when a sample counts as
+seen and the clock's now, both on the node's clock [ns] (offline: simulated
+time). What a node logs comes out in ``events`` (level, text).
+
+``supervised=False`` (offline studies only) flies the law as the paper's
+studies do: no gating, no tilt stop and no failsafe.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from quad_sim.rotation import quat_to_euler
+from quad_sim.vehicle import RotorSet, Vehicle
+
+from .controller import FlightController
+from .identification import asymmetry_from_integrals
+from .safety import MAX_RATE, MAX_SPECIFIC_FORCE, Supervisor
+
+FLYING = ("armed", "failsafe")
+WATCH_PERIOD_S = 0.01        # how often ``watch`` runs in the node (a timer on its clock) and offline
+
+
+def seen_at(now_ns: int, stamp_ns: int, sensor_timeout: float, sim_time: bool) -> int:
+    """When a sample stamped ``stamp_ns`` counts as seen, arriving at ``now_ns`` on the node's clock.
+
+    Under simulated time that clock advances in /clock steps and lags the samples by a step or two, so
+    an age read from it could exceed the true silence. The simulator stamps samples on the timeline of
+    /clock, so a stamp newer than the clock is taken instead (a delayed sample still counts from its
+    arrival): a silence is then caught at most the clock's lag late, never early. A stamp further ahead
+    than ``sensor_timeout`` is another timeline (a driver stamping the system clock in a graph on
+    simulated time), and on the wall clock a driver's stamps need not share the node's clock: arrival
+    alone counts then.
+    """
+    if sim_time and now_ns < stamp_ns <= now_ns + sensor_timeout * 1e9:
+        return stamp_ns
+    return now_ns
+
+
+def _row_arrays(obj, batch: int, seen=None) -> list[np.ndarray]:
+    """Every array with one row per vehicle that ``obj`` (an estimator, a law) keeps as state."""
+    seen = set() if seen is None else seen
+    if id(obj) in seen or not hasattr(obj, "__dict__"):
+        return []
+    seen.add(id(obj))
+    out = []
+    for value in vars(obj).values():
+        if isinstance(value, np.ndarray) and value.ndim and value.shape[0] == batch and value.dtype != object:
+            out.append(value)
+        elif hasattr(value, "__dict__") and type(value).__module__.startswith("quad_smc"):
+            out += _row_arrays(value, batch, seen)
+    return out
+
+
+@njit(cache=True)
+def _gate(q, w, f, previous, repeats, stuck_limit, accepted, q_unit):
+    """Per vehicle: accept an IMU sample that is finite, has a unit quaternion and rates and specific force a
+    sensor can give (:func:`quad_smc.safety.imu_sample_valid`), and is not the ``stuck_limit``-th exact
+    repeat in a row (0: no such test). Writes ``accepted`` and the unit quaternions; returns the numbers
+    of invalid and of stuck samples."""
+    invalid = stuck = 0
+    for n in range(q.shape[0]):
+        norm = math.sqrt(q[n, 0] ** 2 + q[n, 1] ** 2 + q[n, 2] ** 2 + q[n, 3] ** 2)
+        ok = abs(norm - 1.0) < 0.01
+        for j in range(3):
+            ok = ok and abs(w[n, j]) < MAX_RATE and abs(f[n, j]) < MAX_SPECIFIC_FORCE
+        accepted[n] = ok
+        if not ok:
+            invalid += 1
+            continue
+        same = True
+        for j in range(4):
+            same = same and q[n, j] == previous[n, j]
+        for j in range(3):
+            same = same and w[n, j] == previous[n, 4 + j] and f[n, j] == previous[n, 7 + j]
+        repeats[n] = repeats[n] + 1 if same else 0
+        for j in range(4):
+            previous[n, j] = q[n, j]
+            q_unit[n, j] = q[n, j] / norm
+        for j in range(3):
+            previous[n, 4 + j], previous[n, 7 + j] = w[n, j], f[n, j]
+        if 0 < stuck_limit <= repeats[n]:
+            accepted[n] = False
+            stuck += 1
+    return invalid, stuck
+
+
+class ControllerRuntime:
+    def __init__(self, vehicle: Vehicle, params: dict, imu_rate: float, batch: int = 1,
+                 model: RotorSet | None = None, law: str | None = None, supervised: bool = True,
+                 sonar_min_range: float = 0.02):
+        self.vehicle, self.p, self.batch, self.model, self.law = vehicle, params, batch, model, law
+        self.imu_rate, self.supervised = imu_rate, supervised
+        self.ctrl = self._controller()
+        self.estimator = self.ctrl.new_estimator(params, imu_rate, sonar_min_range)
+        self.supervisors = [Supervisor(params) for _ in range(batch)]
+        self.reference: np.ndarray | None = None
+        self.command = np.zeros((batch, 4))            # rotor speeds last commanded [rad/s]
+        self.events: list[tuple[str, str]] = []        # (level: info, warning, error; text) for the node's log
+        self.rejected = {"imu": 0, "imu_stuck": 0, "sonar": 0, "setpoint": 0}
+        self.saturated_count = self.command_count = 0
+        self.last_sample_t = 0.0                       # stamp of the last IMU sample answered [s]
+        self.setpoint_lag = self.setpoint_lag_max = math.nan    # IMU stamp - setpoint stamp [s]
+        never = np.full(batch, np.nan)
+        self.last_imu, self.last_echo, self.last_sonar = never.copy(), never.copy(), never.copy()   # seen [ns]
+        self.last_setpoint = math.nan
+        self.sonar_below_min = np.zeros(batch, dtype=bool)
+        self._last_sonar_stamp: int | None = None
+        self._previous = np.full((batch, 10), np.nan)  # the last valid IMU sample, for the stuck test
+        self._repeats = np.zeros(batch, dtype=np.int64)
+        self._accepted = np.zeros(batch, dtype=np.bool_)
+        self._steered = np.zeros(batch, dtype=np.bool_)
+        self._q_unit = np.zeros((batch, 4))
+        self._silence_suspected = np.zeros(batch, dtype=bool)
+        self.armed_at_ns: float | None = None          # when the vehicle was armed, on the node's clock [ns]
+        self.armed_at_wall: float | None = None        # ... and on the wall clock (UNIX time) [s]
+        self.failsafe_at = np.full(batch, np.nan)      # when each vehicle went to failsafe [s]
+        self.landed_at = np.full(batch, np.nan)        # when each landed after a failsafe [s]
+
+    def _controller(self) -> FlightController:
+        return FlightController(self.vehicle, self.p, self.law, batch=self.batch, rate=self.imu_rate,
+                                model=self.model)
+
+    # ------------------------------------------------------------ modes
+    @property
+    def mode(self) -> str:
+        """Vehicle 0's mode (the node flies one)."""
+        return self.supervisors[0].mode
+
+    @property
+    def reason(self) -> str:
+        return self.supervisors[0].reason
+
+    def _say(self, n: int, level: str, text: str) -> None:
+        self.events.append((level, text if self.batch == 1 else f"vehicle {n}: {text}"))
+
+    def retune(self, params: dict) -> None:
+        self.ctrl.retune(params, self.law)
+        self.p = params
+        for s in self.supervisors:
+            s.p = params
+
+    def arm(self, now_ns: float, wall: float | None = None) -> None:
+        """Arm every vehicle with fresh integrators; the sonar's silence counts from the newest IMU sample
+        (armed before any, this node's clock may not run yet: then from the first one)."""
+        self.ctrl = self._controller()
+        self.setpoint_lag_max = math.nan
+        for s in self.supervisors:
+            s.arm()
+        last = np.nanmax(self.last_imu) if not np.isnan(self.last_imu).all() else None
+        now = now_ns if last is None else max(now_ns, last)
+        self.armed_at_ns = now if last is not None and now > 0 else None
+        self.armed_at_wall = wall
+        self.failsafe_at[:] = self.landed_at[:] = np.nan
+
+    def disarm(self) -> None:
+        for s in self.supervisors:
+            s.disarm()
+
+    def stop(self, reason: str, rows=None) -> None:
+        """Latch the emergency stop (motors at zero until re-armed)."""
+        for n in range(self.batch) if rows is None else rows:
+            if self.supervisors[n].stop(reason):
+                self._say(n, "error", f"EMERGENCY STOP: {reason}; motors off until re-armed")
+
+    # ------------------------------------------------------------ samples
+    def set_reference(self, reference: np.ndarray) -> None:
+        self.reference = reference
+
+    def setpoint(self, stamp_s: float, seen_ns: float, z: float, orientation) -> bool:
+        """A pose setpoint: attitude (quaternion w, x, y, z) and altitude; False when refused (not finite,
+        not a unit quaternion). Its lag behind the IMU is the outer loop's delay."""
+        norm = math.hypot(*orientation)
+        if not (all(map(math.isfinite, orientation)) and math.isfinite(z)) or abs(norm - 1.0) > 0.01:
+            self.rejected["setpoint"] += 1
+            return False
+        euler = quat_to_euler(np.array([orientation]) / norm)[0]
+        self.reference = np.broadcast_to([euler[0], euler[1], euler[2], z], (self.batch, 4)).copy()
+        self.last_setpoint = seen_ns
+        self.setpoint_lag = self.last_sample_t - stamp_s
+        if self.mode == "armed" and not self.setpoint_lag <= self.setpoint_lag_max:     # also the first (nan)
+            self.setpoint_lag_max = self.setpoint_lag
+        return True
+
+    def sonar(self, stamp_ns: int, seen_ns: float, ranges: np.ndarray) -> None:
+        """Sonar ranges (N,) [m]: +inf no echo, -inf closer than the minimum range (REP-117)."""
+        ranges = np.asarray(ranges, float)
+        if self.supervised:
+            with np.errstate(invalid="ignore"):
+                valid = ~np.isnan(ranges) & (np.isinf(ranges) | ((ranges >= 0.0) & (ranges <= 1e3)))   # REP-117
+        else:
+            valid = np.ones(self.batch, dtype=bool)
+        if not valid.any():
+            self.rejected["sonar"] += self.batch
+            return
+        self.rejected["sonar"] += int((~valid).sum())
+        last = self._last_sonar_stamp
+        period = 0.02 if last is None else min(max((stamp_ns - last) / 1e9, 0.001), 0.1)
+        self._last_sonar_stamp = stamp_ns
+        self.last_sonar[valid] = seen_ns
+        self.sonar_below_min = np.where(valid, ranges == -math.inf, self.sonar_below_min)
+        self.last_echo[valid & (ranges != math.inf)] = seen_ns
+        self.estimator.sonar_update(stamp_ns / 1e9, np.where(valid, ranges, np.nan), period)
+
+    def imu(self, t: float, seen_ns: float, q: np.ndarray, w: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """One IMU sample of every vehicle in, the rotor speeds (N, 4) to command out.
+
+        A rejected sample (not valid, or ``imu_stuck_samples`` exact repeats: a noisy sensor never repeats
+        itself) changes nothing: the vehicle keeps its last command.
+        """
+        est = self.estimator
+        if not self.supervised:
+            est.imu_update(q, w, f)
+            self.command[:] = self.ctrl.update(t, est, self._reference())
+            self.last_sample_t = t
+            return self.command
+        accepted, q_unit = self._accepted, self._q_unit
+        invalid, stuck = _gate(np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(w, dtype=float),
+                               np.ascontiguousarray(f, dtype=float), self._previous, self._repeats,
+                               self.p["imu_stuck_samples"], accepted, q_unit)
+        if invalid or stuck:
+            self.rejected["imu"] += invalid
+            self.rejected["imu_stuck"] += stuck
+            if invalid + stuck == self.batch:
+                return self._held()
+            held = [(a, a[~accepted].copy()) for a in _row_arrays(est, self.batch)]
+        else:
+            held = None
+        self.last_imu[accepted] = seen_ns
+        est.imu_update(q_unit, w, f)
+        self.last_sample_t = t
+        sups, steered, flying = self.supervisors, self._steered, []
+        for n, sup in enumerate(sups):
+            steered[n] = False
+            if not accepted[n]:
+                continue
+            if sup.mode == "armed":
+                if self.armed_at_ns is None and seen_ns > 0:   # a time to count from (a /clock came, or a stamp)
+                    self.armed_at_ns = seen_ns
+                since = self.last_echo[n] if not math.isnan(self.last_echo[n]) else self.armed_at_ns
+                age = (seen_ns - since) / 1e9 if since is not None else 0.0
+                if sup.check_sonar(t, age, float(est.altitude[n])):
+                    self._failsafe_started(n, t, "descending level")
+            if sup.mode in FLYING:
+                flying.append(n)
+                if sup.mode == "armed" and self.reference is None:
+                    self.command[n] = self.vehicle.rotor_speed_min   # armed without a setpoint: idle, the law waits
+                else:
+                    steered[n] = True
+        if flying:
+            if steered.any():
+                law_state = None if steered.all() else [(a, a[~steered].copy()) for a in _row_arrays(self.ctrl,
+                                                                                                      self.batch)]
+                speeds = self.ctrl.update(t, est, self._reference())
+                for n in np.flatnonzero(steered) if law_state else range(self.batch):
+                    self.command[n] = speeds[n]
+                    self.saturated_count += int(self.ctrl.saturated[n])
+                self.command_count += int(steered.sum())
+                for array, rows in law_state or ():
+                    array[~steered] = rows
+            for n in flying:
+                sup = sups[n]
+                tilt = sup.check_tilt(est.euler[n])
+                if tilt:
+                    self.stop(tilt, [n])
+                elif sup.landed(float(est.altitude[n]), bool(self.sonar_below_min[n])):
+                    self.landed_at[n] = t
+                    self._say(n, "info", f"{sup.reason}; motors off")
+        for array, rows in held or ():
+            array[~accepted] = rows
+        return self._held()
+
+    def _reference(self) -> np.ndarray:
+        """The setpoint each vehicle flies: the tracker's while armed, the supervisor's in failsafe."""
+        ref = np.zeros((self.batch, 4)) if self.reference is None else self.reference
+        if not self.supervised:
+            return ref
+        out = None
+        for n, sup in enumerate(self.supervisors):
+            if sup.mode == "failsafe":
+                out = ref.copy() if out is None else out
+                mine = None if self.reference is None else ref[n:n + 1]
+                out[n] = sup.reference(self.last_sample_t, mine, float(self.estimator.euler[n, 2]))[0]
+        return ref if out is None else out
+
+    def _held(self) -> np.ndarray:
+        """The command out: zero for a vehicle that is not flying."""
+        for n, sup in enumerate(self.supervisors):
+            if sup.mode not in FLYING:
+                self.command[n] = 0.0
+        return self.command
+
+    def _failsafe_started(self, n: int, t: float, then: str) -> None:
+        self.failsafe_at[n] = t
+        self._say(n, "error", f"FAILSAFE: {self.supervisors[n].reason}; {then}")
+
+    def fence(self, t: float, breaches: list[str]) -> bool:
+        """The tracker's geofence verdicts ("" inside, else how the vehicle is outside): leaving the fence
+        starts a failsafe on the tracker's attitude; True when one started."""
+        started = False
+        for n, breach in enumerate(breaches):
+            sup = self.supervisors[n]
+            if sup.mode in FLYING and sup.check_fence(t, float(self.estimator.altitude[n]), breach):
+                self._failsafe_started(n, t, "back inside on the tracker's setpoints, then descending")
+                started = True
+        return started
+
+    def watch(self, now_ns: float) -> bool:
+        """The IMU's silence (run every WATCH_PERIOD_S): failsafe after ``sensor_timeout``, motors off after
+        ``imu_loss_timeout``. True when the node must send the held command (to feed the motors' watchdog)."""
+        send = False
+        for n, sup in enumerate(self.supervisors):
+            if sup.mode not in FLYING or math.isnan(self.last_imu[n]):
+                continue
+            age = max(now_ns - self.last_imu[n], 0) / 1e9     # < 0: the clock behind the newest stamp
+            if age <= self.p["sensor_timeout"]:
+                self._silence_suspected[n] = False
+                continue
+            if not self._silence_suspected[n]:
+                # After a stall of the process a node's executor may run this before the samples that
+                # queued meanwhile: confirm on the next call, once they had their turn.
+                self._silence_suspected[n] = True
+                continue
+            if sup.failsafe(now_ns / 1e9, float(self.estimator.altitude[n]), f"IMU silent for {age:.3f} s"):
+                self._failsafe_started(n, now_ns / 1e9, "holding the rotors, then descending level")
+            if age > self.p["imu_loss_timeout"]:
+                self.stop(f"IMU silent for {age:.2f} s", [n])
+            send = True
+        self._held()
+        return send
+
+    # ------------------------------------------------------------ reports
+    def diagnostics(self, now_ns: float) -> dict[str, str]:
+        """Vehicle 0's state as /diagnostics key-values: what a program reads (docs/interfaces.md)."""
+        def age(t):
+            return "never" if math.isnan(t) else f"{max(now_ns - t, 0) / 1e9:.3f}"
+
+        def when(t):
+            return "" if t is None or math.isnan(t) else f"{t:.3f}"
+        est, sup = self.estimator, self.supervisors[0]
+        values = {
+            "mode": sup.mode, "reason": sup.reason, "controller": self.law or self.p["controller"],
+            "armed_at_s": when(None if self.armed_at_ns is None else self.armed_at_ns / 1e9),
+            "armed_at_wall": when(self.armed_at_wall),
+            "failsafe_at_s": when(self.failsafe_at[0]), "landed_at_s": when(self.landed_at[0]),
+            "saturation_share": f"{self.saturated_count / max(self.command_count, 1):.4f}",
+            "imu_age_s": age(self.last_imu[0]), "sonar_age_s": age(self.last_sonar[0]),
+            "setpoint_age_s": age(self.last_setpoint),
+            "rejected_imu": str(self.rejected["imu"]), "rejected_imu_stuck": str(self.rejected["imu_stuck"]),
+            "rejected_sonar": str(self.rejected["sonar"]), "rejected_setpoint": str(self.rejected["setpoint"]),
+            "setpoint_lag_s": f"{self.setpoint_lag:.4f}", "setpoint_lag_max_s": f"{self.setpoint_lag_max:.4f}",
+            "roll_deg": f"{np.degrees(est.euler[0, 0]):.3f}", "pitch_deg": f"{np.degrees(est.euler[0, 1]):.3f}",
+            "altitude_m": f"{est.altitude[0]:.3f}",
+        }
+        integ = self.ctrl.integral
+        if integ is not None:
+            for axis, v in zip(("roll", "pitch", "yaw", "altitude"), integ[0]):
+                values[f"oc_integral_{axis}"] = f"{v:.5f}"
+            # In hover the integral cancels the rotors' unknown torque: an estimate of their asymmetry.
+            est_asym = asymmetry_from_integrals(self.vehicle, integ[0])
+            values["lift_asymmetry_roll"], values["lift_asymmetry_pitch"] = f"{est_asym[0]:.5f}", f"{est_asym[1]:.5f}"
+        return values
+
+    def warm_up(self) -> None:
+        """Run the control path once, so the first real sample does not pay for first calls (compiling)."""
+        est = self.ctrl.new_estimator(self.p, self.imu_rate)
+        est.imu_update(np.array([[1.0, 0.0, 0.0, 0.0]]), np.zeros((1, 3)), np.array([[0.0, 0.0, 9.81]]))
+        est.sonar_update(0.0, np.array([1.0]), 0.02)
+        FlightController(self.vehicle, self.p, self.law, 1, self.imu_rate, self.model).update(
+            0.0, est, np.array([[0.0, 0.0, 0.0, 1.0]]))

@@ -1,0 +1,62 @@
+"""Messages the nodes share: stamps, message classes by name, and the sensor messages' templates."""
+from __future__ import annotations
+
+import importlib
+
+import numpy as np
+
+
+def stamp(ns: int, msg=None):
+    """A builtin_interfaces/Time of ``ns`` nanoseconds (into ``msg`` when given)."""
+    if msg is None:
+        from builtin_interfaces.msg import Time
+        msg = Time()
+    msg.sec, msg.nanosec = divmod(int(ns), 1_000_000_000)
+    return msg
+
+
+def stamp_ns(t) -> int:
+    """A builtin_interfaces/Time in nanoseconds."""
+    return int(t.sec) * 1_000_000_000 + int(t.nanosec)
+
+
+def message_class(msgtype: str):
+    """The rclpy message class of a type name such as ``sensor_msgs/msg/Imu``."""
+    package, kind, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{package}.{kind}"), name)
+
+
+def sensor_templates(c, base_frame: str, odom_frame: str, sonar_frame: str):
+    """The simulator's Imu, Range and Odometry with their frames and covariances (from the sensor config
+    ``c``, a :class:`quad_sim.sensors.SensorConfig`), filled in once; samples change only their readings."""
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import Imu, Range
+    imu = Imu()
+    imu.header.frame_id = base_frame
+    imu.orientation_covariance = list(np.diag([np.radians(c.angle_noise_deg) ** 2] * 3).ravel())
+    imu.angular_velocity_covariance = list(np.diag([np.radians(c.gyro_noise_deg_s) ** 2] * 3).ravel())
+    imu.linear_acceleration_covariance = list(np.diag([c.accel_noise ** 2] * 3).ravel())
+    sonar = Range()
+    sonar.header.frame_id = sonar_frame
+    sonar.radiation_type = Range.ULTRASOUND
+    sonar.field_of_view = float(np.radians(c.sonar_field_of_view_deg))
+    sonar.min_range, sonar.max_range = float(c.sonar_min_range), float(c.sonar_max_range)
+    odom = Odometry()
+    odom.header.frame_id = odom_frame
+    odom.child_frame_id = base_frame
+    pos_var, ang_var = c.odom_position_noise ** 2, np.radians(c.odom_angle_noise_deg) ** 2
+    odom.pose.covariance = list(np.diag([pos_var] * 3 + [ang_var] * 3).ravel())
+    vel_var, rate_var = c.odom_velocity_noise ** 2, np.radians(c.odom_rate_noise_deg_s) ** 2
+    odom.twist.covariance = list(np.diag([vel_var] * 3 + [rate_var] * 3).ravel())
+    return imu, sonar, odom
+
+
+def range_sample(template, distance: float, ns: int):
+    """A new Range like ``template`` with one reading, stamped ``ns`` (a new one: a delayed sample and the
+    current one may go out together)."""
+    from sensor_msgs.msg import Range
+    msg = Range(radiation_type=template.radiation_type, field_of_view=template.field_of_view,
+                min_range=template.min_range, max_range=template.max_range, range=distance)
+    msg.header.frame_id = template.header.frame_id
+    stamp(ns, msg.header.stamp)
+    return msg

@@ -1,0 +1,96 @@
+"""How the simulator steps: in lockstep with the controller, or on the wall clock.
+
+In lockstep it publishes an IMU sample and waits for the command answering it
+(matched by stamp); on the wall clock it prepares each sample ahead and sends
+it at its time (BENCHMARKS.md has the measurements behind the waits).
+"""
+from __future__ import annotations
+
+import time
+
+from quad_sim.config import ConfigError
+
+# In real time, the next sample is prepared (plant step, sensor models, encoding: ~0.1 ms) this long
+# before it is due, so that at its time it only has to be sent.
+PREPARE_LEAD_S = 0.0003
+
+
+def wait_for_subscribers(node, executor) -> None:
+    """Spin until every topic of ``wait_for_subscribers`` has a subscriber: simulated time starts then."""
+    publishers = {pub.topic_name: pub for pub in node.publishers}
+    wanted = []
+    for topic in node.params["wait_for_subscribers"]:
+        name = topic if topic.startswith("/") else f"{node.get_namespace().rstrip('/')}/{topic}"
+        if name not in publishers:
+            raise ConfigError(f"parameter 'wait_for_subscribers': '{topic}' is not a topic this node "
+                              f"publishes (expected one of {', '.join(sorted(publishers))})")
+        wanted.append(publishers[name])
+    if wanted:
+        node.get_logger().info(f"waiting for subscribers on {', '.join(p.topic_name for p in wanted)}")
+    while node.context.ok() and not all(p.get_subscription_count() for p in wanted):
+        executor.spin_once(0.05)
+
+
+def poll_command(node, executor, end: float) -> None:
+    """Busy-take the command answering the IMU sample just sent, until ``end`` (monotonic) at most.
+
+    The answer comes within a fraction of a millisecond; taking it in a loop (yielding the CPU
+    between tries) beats a wait that puts this thread to sleep and has the middleware wake it.
+    """
+    executor.poll(lambda: node.last_command_stamp == node._awaiting, end, [node.command_sub])
+
+
+def spin_flight(node, executor) -> None:
+    """The simulator node's loop until shutdown: lockstep while the controller answers, else real time."""
+    p = node.params
+    wait_for_subscribers(node, executor)
+    period = node.sim.imu_every * node.sim.dt_ns / 1e9
+    wall0 = time.monotonic()
+    sim0 = 0.0
+    while node.context.ok():
+        t_ns = node.sim.t_ns
+        sent = node.send_prepared() if node._outbox is not None else node.publish_due()
+        if p["lockstep"] and node.in_lockstep:
+            node.publish_after()          # while the controller computes
+        if p["lockstep"] and node.in_lockstep and sent:
+            deadline = time.monotonic() + p["lockstep_timeout"]
+            poll_command(node, executor, time.monotonic() + p["command_poll"])
+            while node.last_command_stamp != node._awaiting and node.context.ok():
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    node.get_logger().warning(
+                        f"no command answered the IMU sample at t = {t_ns / 1e9:.3f} s within "
+                        f"{p['lockstep_timeout']:g} s: holding the last command, stepping in real time")
+                    node.in_lockstep = False
+                    node.stats["lockstep_timeouts"] += 1
+                    wall0, sim0 = time.monotonic(), t_ns / 1e9
+                    break
+                executor.spin_once(timeout_sec=remaining)
+            if node.in_lockstep:
+                wall0, sim0 = time.monotonic(), (t_ns / 1e9) + period
+            node._due_at = None
+            node.integrate()
+            continue
+        # Real time. The answer is waited for until shortly before the next sample is due; then
+        # the plant steps and the next sample is prepared, so at its time it only has to be sent.
+        # (An answer later than that acts from the next step on, as a late command would.)
+        target = wall0 + ((t_ns / 1e9) + period - sim0) / p["real_time_factor"]
+        prepare_by = target - p["real_time_spin"] - PREPARE_LEAD_S
+        if sent:
+            if node._answering:
+                poll_command(node, executor, min(time.monotonic() + p["command_poll"], prepare_by))
+            while (node.last_command_stamp != node._awaiting and node.context.ok()
+                   and (left := prepare_by - time.monotonic()) > 0):
+                executor.spin_once(timeout_sec=left)
+        node.publish_after()            # once answered: not competing with the controller
+        node.integrate()
+        node.publish_due(ahead=True)
+        node._due_at = target           # the next sample's place on the wall clock
+        served, spin = False, p["real_time_spin"]
+        while node.context.ok() and (left := target - time.monotonic()) > spin:
+            executor.spin_once(timeout_sec=left - spin)
+            served = True
+        if not served:                  # already late: still take what arrived
+            executor.spin_once(timeout_sec=0.0)
+        while time.monotonic() < target:
+            pass

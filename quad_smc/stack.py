@@ -1,0 +1,187 @@
+"""The flight stack described once: which nodes, with which parameter files and parameters.
+
+``config/stack.yaml`` lists the nodes; :func:`describe` adds what the
+arguments say (vehicle, rotors or truth file, controller, gains, model,
+mission, seed, plant, namespace, recording, per-node overrides) and returns
+one :class:`NodeLaunch` per node to start. ``quad-smc fly`` turns them into
+processes, ``launch/flight.launch.py`` into launch_ros ``Node`` actions, the
+tests into processes of their own: the same nodes with the same parameters
+for the same arguments. No ROS in here.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from quad_sim.config import ConfigError, package_share
+from quad_sim.vehicle import load_vehicle
+
+from .gains import gains_file
+
+# The arguments of the stack: `fly` options and launch arguments alike (name, default, help).
+ARGUMENTS = (
+    ("vehicle", "large", "vehicle file: large, small, micro, heavy or a path"),
+    ("rotors", "nonidentical", "the simulator's rotor set (of the vehicle file)"),
+    ("truth", "", "identified-coefficients YAML as the simulator's rotor truth (instead of rotors)"),
+    ("controller", "smc_oc", "pid, smc, adaptive_smc or smc_oc"),
+    ("gains", "", "controller parameter file (default: config/controllers/<vehicle name>.yaml, else "
+                  "config/controllers/default.yaml)"),
+    ("model", "", "identified rotor coefficients for the controller's mixer"),
+    ("mission", "hover", "hover or waypoints"),
+    ("seed", "0", "the simulator's seed (same seed, same flight)"),
+    ("plant", "sim", "sim: start the simulator; external: a driver started on its own (docs/hardware.md), "
+                     "use_sim_time off"),
+    ("real_time", "false", "the simulator steps on the wall clock instead of in lockstep"),
+    ("namespace", "/quad", "namespace of the vehicle's nodes"),
+    ("record", "", "record the flight into this rosbag2 folder (MCAP)"),
+)
+
+
+@dataclass
+class StackArgs:
+    vehicle: str = "large"
+    rotors: str = "nonidentical"
+    truth: str | None = None
+    controller: str = "smc_oc"
+    gains: str | None = None
+    model: str | None = None
+    mission: str = "hover"
+    seed: int = 0
+    plant: str = "sim"
+    real_time: bool = False
+    namespace: str = "/quad"
+    record: str | None = None
+    overrides: dict = field(default_factory=dict)     # {node: {parameter: value}}, applied last
+
+    @classmethod
+    def from_strings(cls, values: dict[str, str]) -> "StackArgs":
+        """From launch arguments (strings; "" for none)."""
+        v = {k: (x if x != "" else None) for k, x in values.items()}
+        try:
+            seed = int(v.get("seed") or 0)
+        except ValueError:
+            raise ConfigError(f"seed: expected an integer, got {v['seed']!r}") from None
+        real_time = str(v.get("real_time") or "false").lower()
+        if real_time not in ("true", "false"):
+            raise ConfigError(f"real_time: expected true or false, got {v['real_time']!r}")
+        return cls(**{**{k: x for k, x in v.items() if k in cls.__dataclass_fields__ and x is not None},
+                      "seed": seed, "real_time": real_time == "true"})
+
+
+@dataclass
+class NodeLaunch:
+    """One node to start: ``python -m module`` or ``ros2 run quad_smc executable``, in ``namespace``,
+    with ``params_files`` in order and then ``params``."""
+
+    name: str
+    executable: str
+    namespace: str
+    params_files: list[Path]
+    params: dict
+
+    @property
+    def module(self) -> str:
+        return f"quad_smc.nodes.{self.executable}"
+
+
+def stack_file() -> dict:
+    path = package_share() / "config" / "stack.yaml"
+    with open(path) as f:
+        return yaml.safe_load(f)
+
+
+def _path(value: str | None) -> str | None:
+    """A file argument as an absolute path (the nodes may run elsewhere)."""
+    return str(Path(value).resolve()) if value else None
+
+
+def _vehicle(value: str) -> str:
+    """A vehicle given as a path, made absolute; a shipped name as it is."""
+    path = Path(value)
+    return str(path.resolve()) if path.suffix in (".yaml", ".yml") or path.exists() else value
+
+
+def describe(args: StackArgs) -> list[NodeLaunch]:
+    """The nodes the arguments ask for, in start order."""
+    stack, cfg = stack_file(), package_share() / "config"
+    vehicle = _vehicle(args.vehicle)
+    gains = _path(args.gains) or str(gains_file(load_vehicle(vehicle).name))
+    sim_time = args.plant == "sim"
+    own = {
+        "simulator": {"vehicle": vehicle, "rotor_set": args.rotors, "seed": args.seed,
+                      "lockstep": not args.real_time, **({"truth_file": _path(args.truth)} if args.truth else {})},
+        "attitude_controller": {"vehicle": vehicle, "controller": args.controller,
+                                **({"model_file": _path(args.model)} if args.model else {})},
+        "position_tracker": {"mission": args.mission},
+        "recorder": {"output": _path(args.record)} if args.record else {},
+    }
+    out = []
+    for name, node in stack["nodes"].items():
+        if node.get("plant", args.plant) != args.plant or (node.get("optional") and not own.get(name)):
+            continue
+        params = {**node.get("params", {}), **own.get(name, {})}
+        if node.get("sim_time"):
+            params["use_sim_time"] = sim_time
+        params.update(args.overrides.get(name, {}))
+        files = [Path(gains) if f == "{gains}" else cfg / f for f in node.get("params_files", [])]
+        out.append(NodeLaunch(name, node["executable"], args.namespace, files, params))
+    return out
+
+
+def parse_overrides(items: list[str]) -> dict[str, dict]:
+    """``NODE:NAME=VALUE`` items (VALUE read as YAML) as {node: {name: value}}; the node validates the value."""
+    out: dict[str, dict] = {}
+    if not items:
+        return out
+    from .node_params import CONTROLLER_SCHEMA, SIMULATOR_SCHEMA, TRACKER_NODE_SCHEMA
+    schemas = {"simulator": SIMULATOR_SCHEMA, "attitude_controller": CONTROLLER_SCHEMA,
+               "position_tracker": TRACKER_NODE_SCHEMA}
+    floats = {node: {p.name for p in schema if p.kind == "float"} for node, schema in schemas.items()}
+    for item in items:
+        node, sep, rest = item.partition(":")
+        name, eq, value = rest.partition("=")
+        if not (sep and eq and name) or node not in schemas:
+            raise ConfigError(f"--param '{item}': expected NODE:NAME=VALUE with NODE one of {', '.join(schemas)}")
+        try:
+            value = yaml.safe_load(value)
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"--param '{item}': the value is not YAML ({exc.problem})") from None
+        if name in floats[node] and type(value) is int:
+            value = float(value)             # YAML reads 0 as an integer; the parameter is a double
+        out.setdefault(node, {})[name] = value
+    return out
+
+
+def add_arguments(p) -> None:
+    """`quad-smc fly`'s options: the stack's arguments (ARGUMENTS) and how the flight is watched."""
+    p.add_argument("--vehicle", default="large", metavar="NAME|PATH",
+                   help="vehicle file: large, small, micro, heavy or a path (default: large)")
+    p.add_argument("--rotors", default="nonidentical", help="the simulator's rotor set (default: nonidentical)")
+    p.add_argument("--truth", metavar="PATH", help="identified-coefficients YAML as the simulator's rotor truth")
+    p.add_argument("--controller", default="smc_oc", choices=("pid", "smc", "adaptive_smc", "smc_oc"))
+    p.add_argument("--gains", metavar="PATH",
+                   help="controller parameter file (default: config/controllers/<vehicle name>.yaml, "
+                        "else config/controllers/default.yaml)")
+    p.add_argument("--model", metavar="PATH", help="identified rotor coefficients for the controller's mixer")
+    p.add_argument("--mission", default="hover", choices=("hover", "waypoints"))
+    p.add_argument("--duration", type=float, default=None,
+                   help="simulated flight time after arming [s] (default: 30 hover, 40 waypoints)")
+    p.add_argument("--steady-from", type=float, default=5.0, help="steady window starts this long after arming [s]")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--real-time", action="store_true", help="step on the wall clock instead of lockstep")
+    p.add_argument("--namespace", default="/quad", help="namespace of the vehicle's nodes (default: /quad)")
+    p.add_argument("--domain", type=int, default=None, help="ROS domain id (default: a random one)")
+    p.add_argument("--plant", default="sim", choices=("sim", "external"),
+                   help="sim: start the simulator; external: a driver started on its own (docs/hardware.md), "
+                        "use_sim_time off")
+    p.add_argument("--record", metavar="DIR", help="record the flight into this rosbag2 folder (MCAP)")
+    p.add_argument("--param", action="append", default=[], metavar="NODE:NAME=VALUE",
+                   help="override one node parameter (VALUE as YAML), e.g. simulator:command_poll=0.001; "
+                        "repeatable; applied after the parameter files")
+    p.add_argument("--monitor", default="streams", choices=("streams", "diagnostics"),
+                   help="streams: take odometry and setpoints for the error summary (default); diagnostics: "
+                        "/diagnostics only, no error summary, the stack without an observer on its 100 Hz "
+                        "streams (how bench/run.py measures lockstep speed); not with --plant external")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object, nothing else")

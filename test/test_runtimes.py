@@ -1,0 +1,281 @@
+"""The runtimes the nodes wrap, without ROS: sample gating, silence on a lagging clock, modes, the mission."""
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from quad_sim.config import validate
+from quad_sim.runtime import SimRuntime, parse_command
+from quad_sim.sensors import load_sensor_config
+from quad_sim.vehicle import load_vehicle
+from quad_smc.control_runtime import ControllerRuntime, seen_at
+from quad_smc.gains import load_gains
+from quad_smc.geofence import FENCE_SCHEMA
+from quad_smc.metrics import AnswerLatency
+from quad_smc.safety import SAFETY_SCHEMA
+from quad_smc.tracker import TRACKER_SCHEMA
+from quad_smc.tracker_runtime import TrackerRuntime
+
+pytestmark = pytest.mark.unit
+
+VEHICLE = load_vehicle("large")
+PARAMS = {**load_gains("large"), **validate(SAFETY_SCHEMA, {})}
+CLOCK_STEP_NS = 10_000_000          # /clock at 100 Hz
+SAMPLE_NS = 2_000_000               # IMU at 500 Hz
+floats = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-1e6, 1e6),
+                   st.sampled_from([0.0, -0.0, 1e308, -1e308, math.nan, math.inf, -math.inf]))
+SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+
+
+def armed(**params) -> ControllerRuntime:
+    rt = ControllerRuntime(VEHICLE, {**PARAMS, **params}, 500.0)
+    rt.arm(0)
+    return rt
+
+
+# ------------------------------------------------------------------ the controller's runtime
+
+def fly(rt, until_ns: int, silent: range = range(0), lag_steps=lambda stamp: 1, stamp_offset_ns: int = 0) -> list:
+    """IMU samples every 2 ms, except those stamped in ``silent``; the node's clock steps at 100 Hz and runs
+    ``lag_steps(stamp)`` steps behind them (/clock goes out after the sample it belongs to), and the watch
+    runs on every clock step, as the node's timer does. Returns (clock, silence by the clock, imu_age_s,
+    mode) per tick."""
+    ticks, clock_ns, last_ns = [], None, None
+    q, f = np.array([[1.0, 0.0, 0.0, 0.0]]), np.array([[0.0, 0.0, 9.81]])
+    for stamp in range(SAMPLE_NS, until_ns, SAMPLE_NS):
+        lagged = max(stamp // CLOCK_STEP_NS - lag_steps(stamp), 0) * CLOCK_STEP_NS
+        if lagged != clock_ns:
+            clock_ns = lagged
+            rt.watch(clock_ns)
+            if last_ns is not None:
+                ticks.append((clock_ns, (clock_ns - last_ns) / 1e9, float(rt.diagnostics(clock_ns)["imu_age_s"]),
+                              rt.mode))
+        if stamp not in silent:
+            w = np.array([[stamp * 1e-12, 0.0, 0.0]])         # a live sensor: never the same sample twice
+            stamped = stamp + stamp_offset_ns
+            rt.imu(stamped * 1e-9, seen_at(clock_ns, stamped, rt.p["sensor_timeout"], True), q, w, f)
+            last_ns = stamp
+    return ticks
+
+
+def test_imu_age_on_a_lagging_clock_never_exceeds_the_true_silence():
+    ticks = fly(armed(), 300_000_000, lag_steps=lambda stamp: 1 + stamp // 50_000_000 % 3)
+    assert len(ticks) > 20
+    for clock_ns, silence, age, _ in ticks:
+        assert age <= max(silence, 0.0) + 1e-9, (clock_ns, silence, age)
+    assert all(mode == "armed" for *_, mode in ticks)
+
+
+def test_a_gap_shorter_than_sensor_timeout_is_not_silence_on_a_lagging_clock():
+    # 48 ms without a sample (the timeout is 50 ms); the last one before the gap arrived on a clock three
+    # steps behind, which then caught up (/clock held up): counted from that arrival, the gap would
+    # read 80-90 ms on two ticks.
+    ticks = fly(armed(), 400_000_000, silent=range(100_000_000, 150_000_000),
+                lag_steps=lambda stamp: 3 if stamp < 100_000_000 else 0)
+    assert all(mode == "armed" for *_, mode in ticks), ticks
+
+
+def test_a_long_gap_is_caught_once_the_clock_shows_it():
+    rt = armed()
+    ticks = fly(rt, 400_000_000, silent=range(100_000_000, 400_000_000))
+    failed = [(clock_ns, silence) for clock_ns, silence, _, mode in ticks if mode == "failsafe"]
+    assert failed, ticks
+    clock_ns, silence = failed[0]
+    # Never before the timeout (50 ms) has passed on the clock; at the latest on the tick after the
+    # first that shows it (the confirming one).
+    assert 0.05 < silence <= 0.05 + 2 * CLOCK_STEP_NS / 1e9 + 1e-9, failed[0]
+    diag = rt.diagnostics(clock_ns)
+    assert float(diag["failsafe_at_s"]) == pytest.approx(clock_ns / 1e9)
+    assert diag["reason"].startswith("IMU silent for") and ("error", f"FAILSAFE: {diag['reason']}; holding the "
+                                                            "rotors, then descending level") in rt.events
+
+
+def test_stamps_on_another_timeline_do_not_hide_a_silence():
+    # A driver stamping the system clock in a graph on simulated time: its stamps are years ahead of
+    # the clock. Were they taken as the samples' times, no silence would ever show.
+    ticks = fly(armed(), 400_000_000, silent=range(100_000_000, 400_000_000), stamp_offset_ns=1_765_000_000 * 10**9)
+    assert any(mode == "failsafe" for *_, mode in ticks), ticks
+
+
+def test_a_silence_longer_than_imu_loss_timeout_stops_the_motors():
+    rt = armed()
+    fly(rt, 1_500_000_000, silent=range(100_000_000, 1_500_000_000))
+    assert rt.mode == "emergency_stop" and rt.reason.startswith("IMU silent") and not rt.command.any()
+
+
+def test_a_stuck_imu_is_rejected_and_keeps_the_last_command():
+    rt = armed()
+    rt.set_reference(np.array([[0.0, 0.0, 0.0, 1.0]]))
+    q, w, f = np.array([[1.0, 0.0, 0.0, 0.0]]), np.array([[0.01, 0.0, 0.0]]), np.array([[0.0, 0.0, 9.81]])
+    for i in range(1, 11):
+        rt.imu(i * 0.002, i * SAMPLE_NS, q, w, f)
+        if i == 5:
+            held = rt.command.copy()
+    assert rt.rejected["imu_stuck"] == 5 and np.array_equal(rt.command, held)     # the 6th to the 10th
+
+
+def test_armed_without_a_setpoint_the_rotors_idle_and_the_law_waits():
+    rt = armed()
+    q, f = np.array([[1.0, 0.0, 0.0, 0.0]]), np.array([[0.0, 0.0, 9.81]])
+    for i in range(1, 50):
+        rt.imu(i * 0.002, i * SAMPLE_NS, q, np.array([[i * 1e-6, 0.0, 0.0]]), f)
+    assert np.all(rt.command == VEHICLE.rotor_speed_min) and not rt.ctrl.law.integrator.value.any()
+    assert rt.diagnostics(0)["armed_at_s"] == "0.002"         # the first sample's time: the clock ran from it
+
+
+def test_disarmed_the_command_is_zero_and_arming_records_both_clocks():
+    rt = ControllerRuntime(VEHICLE, PARAMS, 500.0)
+    q, f = np.array([[1.0, 0.0, 0.0, 0.0]]), np.array([[0.0, 0.0, 9.81]])
+    rt.imu(0.002, SAMPLE_NS, q, np.array([[0.001, 0.0, 0.0]]), f)
+    assert rt.mode == "disarmed" and not rt.command.any()
+    rt.arm(5_000_000_000, wall=1_765_000_000.25)
+    diag = rt.diagnostics(5_000_000_000)
+    assert (diag["mode"], diag["armed_at_s"], diag["armed_at_wall"]) == ("armed", "5.000", "1765000000.250")
+
+
+@SETTINGS
+@given(q=st.lists(floats, min_size=4, max_size=4), w=st.lists(floats, min_size=3, max_size=3),
+       a=st.lists(floats, min_size=3, max_size=3), r=floats, z=floats, sq=st.lists(floats, min_size=4, max_size=4))
+def test_any_sample_gives_a_finite_command_within_the_rotors_range(q, w, a, r, z, sq):
+    rt = armed()
+    rt.sonar(SAMPLE_NS, SAMPLE_NS, np.array([r]))
+    rt.setpoint(0.0, SAMPLE_NS, z, sq)
+    assert rt.reference is None or np.all(np.isfinite(rt.reference))
+    cmd = rt.imu(0.004, 2 * SAMPLE_NS, np.array([q]), np.array([w]), np.array([a]))
+    assert cmd.shape == (1, 4) and np.all(np.isfinite(cmd)) and np.all((cmd >= 0) & (cmd <= VEHICLE.rotor_speed_max))
+    assert np.all(np.isfinite(rt.estimator.altitude))
+
+
+def test_a_batch_rejects_a_sample_per_vehicle_and_holds_only_that_vehicles_state():
+    rt = ControllerRuntime(VEHICLE, PARAMS, 500.0, batch=2)
+    rt.arm(0)
+    rt.set_reference(np.array([[0.0, 0.0, 0.0, 1.0]] * 2))
+    q, f = np.array([[1.0, 0.0, 0.0, 0.0]] * 2), np.array([[0.0, 0.0, 9.81]] * 2)
+    rt.imu(0.002, SAMPLE_NS, q, np.array([[0.01, 0.0, 0.0]] * 2), f)
+    before = rt.command.copy(), rt.ctrl.law.integrator.value.copy(), rt.estimator.euler_rate.copy()
+    rt.imu(0.004, 2 * SAMPLE_NS, q, np.array([[0.02, 0.0, 0.0], [math.nan, 0.0, 0.0]]), f)
+    assert rt.rejected["imu"] == 1
+    assert np.array_equal(rt.command[1], before[0][1]) and not np.array_equal(rt.command[0], before[0][0])
+    assert np.array_equal(rt.ctrl.law.integrator.value[1], before[1][1])
+    assert np.array_equal(rt.estimator.euler_rate[1], before[2][1]) and rt.estimator.euler_rate[0, 0] > before[2][0, 0]
+
+
+# ------------------------------------------------------------------ the tracker's runtime
+
+def tracker_params(**extra) -> dict:
+    return {**validate(TRACKER_SCHEMA, {}), **validate(FENCE_SCHEMA, {}), **extra}
+
+
+@pytest.mark.parametrize("start_on_arming", [True, False])
+def test_the_tracker_runs_its_mission_only_while_the_controller_is_armed(start_on_arming):
+    """Odometry at rest on the ground: a setpoint holding the vehicle until the mode says armed (or at once
+    with ``start_on_arming`` off); a mission from the first sample after, restarted on re-arming."""
+    rt = TrackerRuntime(tracker_params(), 9.81, start_on_arming=start_on_arming)
+    tick = iter(range(1, 10_000))
+
+    def feed(count: int) -> list:
+        return [float(rt.odometry(next(tick) * 0.01, [[0.0, 0.0, 0.0]], [[1.0, 0.0, 0.0, 0.0]], [[0.0] * 3])[0, 3])
+                for _ in range(count)]
+    before = feed(200)                                 # 2 s on the ground, no mode yet
+    if not start_on_arming:
+        assert rt.tracker is not None and before[0] < 0.01 and before[-1] > 0.6
+        return
+    assert before == [0.0] * 200 and rt.tracker is None
+    rt.controller_mode("disarmed")
+    assert feed(100) == [0.0] * 100
+    rt.controller_mode("armed")
+    climb = feed(100)
+    assert rt.tracker is not None and climb[0] < 0.01 and 0.3 < climb[-1] < 0.6     # from the ground
+    rt.controller_mode("emergency_stop")
+    assert rt.tracker is None and feed(50) == [0.0] * 50
+    rt.controller_mode("armed")
+    assert feed(1)[0] < 0.01                           # restarted from the ground (was at 0.4 m)
+
+
+def test_a_failsafe_outside_the_fence_flies_back_inside():
+    rt = TrackerRuntime(tracker_params(**{"fence.radius": 2.0}), 9.81)
+    rt.controller_mode("armed")
+    rt.odometry(0.01, [[3.0, 0.0, 1.0]], [[1.0, 0.0, 0.0, 0.0]], [[0.0] * 3])
+    assert rt.breaches[0].startswith("geofence: 3.00 m from the take-off point")
+    rt.controller_mode("failsafe")
+    assert rt.returning and rt.returns[0].mission.points[0, -1, 0] == pytest.approx(1.5)
+    message, values = rt.progress()
+    assert values["controller_mode"] == "failsafe" and message.startswith("target takeoff")
+
+
+@settings(max_examples=150, deadline=None)
+@given(p=st.lists(floats, min_size=3, max_size=3), q=st.lists(floats, min_size=4, max_size=4),
+       v=st.lists(floats, min_size=3, max_size=3), goal=st.lists(floats, min_size=3, max_size=3))
+def test_any_odometry_or_goal_gives_a_finite_setpoint_or_none(p, q, v, goal):
+    rt = TrackerRuntime(tracker_params(mission="waypoints"), 9.81)
+    rt.controller_mode("armed")
+    out = rt.odometry(0.01, [p], [q], [v])
+    assert out is None or (np.all(np.isfinite(out)) and np.all(np.isfinite(rt.position))
+                           and np.all(np.isfinite(rt.orientation)))
+    refusal = rt.goal(goal, [1.0, 0.0, 0.0, 0.0], "odom", "odom")
+    assert isinstance(refusal, str)
+
+
+# ------------------------------------------------------------------ the simulator's runtime
+
+names = st.lists(st.sampled_from(["rotor_1", "rotor_2", "rotor_3", "rotor_4", "", "rotor_9", "x"]), max_size=6)
+
+
+@settings(max_examples=300, deadline=None)
+@given(vel=st.lists(floats, max_size=6), names=names)
+def test_a_command_is_four_finite_speeds_capped_or_refused(vel, names):
+    out = parse_command(names, vel, 1000.0)
+    assert out is None or (len(out) == 4 and all(0.0 <= v <= 1000.0 for v in out))
+
+
+def sim_runtime(**kw) -> SimRuntime:
+    return SimRuntime(VEHICLE, VEHICLE.rotor_set("nonidentical"), load_sensor_config(), np.random.default_rng(0),
+                      **kw)
+
+
+def test_faults_injected_at_run_time_change_the_plant_and_clear_restores_it():
+    sim = sim_runtime()
+    k = sim.plant.k[0, 1]
+    sim.add_fault("rotor_loss start=0 rotor=2 effectiveness=0.5")
+    sim.samples()
+    assert sim.plant.k[0, 1] == pytest.approx(0.5 * k)
+    sim.clear_faults()
+    assert not sim.faults.faults and sim.plant.k[0, 1] == k
+
+
+def test_sensor_faults_drop_blank_hold_and_delay_samples():
+    sim = sim_runtime(faults=("dropout start=0.01 duration=0.01 sensor=imu", "nan start=0 duration=0.004 sensor=sonar",
+                              "stuck start=0.02 duration=0.01 sensor=imu", "delay start=0.04 duration=0.01 "
+                              "sensor=odom delay=0.02"))
+    seen = []
+    while sim.t_ns < 100_000_000:
+        seen += [(sim.t_ns, s.sensor, s.stamp_ns, s.values) for s in sim.samples()]
+        sim.advance()
+    imu = [(t, v) for t, kind, _, v in seen if kind == "imu"]
+    assert not [t for t, _ in imu if 10_000_000 <= t < 20_000_000]                       # dropped
+    stuck = [v for t, v in imu if 20_000_000 <= t < 30_000_000]
+    assert len(stuck) == 5 and all(np.array_equal(v[1], stuck[0][1]) for v in stuck)     # held, restamped
+    assert math.isnan([v for t, kind, _, v in seen if kind == "sonar"][0][0])            # blanked
+    late = [(t, stamp) for t, kind, stamp, _ in seen if kind == "odom" and stamp == 40_000_000]
+    assert late == [(60_000_000, 40_000_000)]                                            # out 20 ms late
+
+
+def test_the_watchdog_stops_the_motors_once_after_the_command_timeout():
+    sim = sim_runtime(command_timeout=0.1)
+    sim.advance()
+    sim.set_command([[500.0] * 4])                   # at 2 ms
+    stops = [sim.advance() for _ in range(100)]
+    # The first step more than 0.1 s after the command: at 104 ms, the 52nd advance.
+    assert stops.count(True) == 1 and stops.index(True) == 51 and not sim.command.any()
+
+
+def test_samples_sent_before_the_controller_listened_are_not_its_misses():
+    latency = AnswerLatency()
+    for i in range(5):                          # five samples; the controller's first answer is to the last
+        latency.sent(i, float(i), float(i))
+    assert latency.answered_by(4, 4.001) and latency.from_due.n == 1
+    latency.sent(5, 5.0, 5.0)                   # the next one goes unanswered: that one is a miss
+    latency.sent(6, 10.0, 10.0)
+    assert latency.from_due.summary()["missing"] == 1

@@ -1,0 +1,111 @@
+"""The stack described once: `fly`, the launch file and the test harness start the same nodes, the same way."""
+import argparse
+from pathlib import Path
+
+import pytest
+import yaml
+
+import launch_stub
+from quad_smc.nodes.fly import node_commands
+from quad_smc.stack import add_arguments
+from quad_smc.stack import ARGUMENTS, StackArgs, describe, parse_overrides
+
+pytestmark = pytest.mark.unit
+
+ROOT = Path(__file__).resolve().parents[1]
+LAUNCH = ROOT / "launch" / "flight.launch.py"
+
+
+def fly_nodes(tmp_path, argv: list[str]) -> dict[str, dict]:
+    """What `quad-smc fly ARGV` would start: {node: executable, namespace, parameter files, parameters}."""
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    args.overrides = parse_overrides(args.param)
+    out = {}
+    for name, cmd in node_commands(args, tmp_path).items():
+        files = [cmd[i + 1] for i, word in enumerate(cmd) if word == "--params-file"]
+        out[name] = {"executable": cmd[cmd.index("-m") + 1].rsplit(".", 1)[1],
+                     "namespace": cmd[cmd.index("-r") + 1].split(":=", 1)[1], "files": files[:-1],
+                     "params": yaml.safe_load(Path(files[-1]).read_text())["/**"]["ros__parameters"]}
+    return out
+
+
+def launch_nodes(**arguments) -> dict[str, dict]:
+    out = {}
+    for node in launch_stub.nodes(LAUNCH, **arguments):
+        *files, params = node["parameters"]
+        out[node["name"]] = {"executable": node["executable"], "namespace": node["namespace"], "files": files,
+                             "params": params}
+    return out
+
+
+@pytest.fixture()
+def own_files(tmp_path):
+    vehicle = tmp_path / "my_vehicle.yaml"
+    vehicle.write_text((ROOT / "config" / "vehicles" / "small.yaml").read_text())
+    model = tmp_path / "model.yaml"
+    model.write_text("model:\n  k: [1.0e-5, 1.0e-5, 1.0e-5, 1.0e-5]\n  alpha: [1.0e-7, 1.0e-7, 1.0e-7, 1.0e-7]\n")
+    return vehicle, model
+
+
+CASES = {
+    "defaults": ([], {}),
+    "waypoints, smc, seed": (["--mission", "waypoints", "--controller", "smc", "--seed", "7"],
+                             {"mission": "waypoints", "controller": "smc", "seed": 7}),
+    "external plant, real time, namespace": (["--plant", "external", "--real-time", "--namespace", "/uav2"],
+                                             {"plant": "external", "real_time": "true", "namespace": "/uav2"}),
+    "a vehicle given as a path, gains, model and truth files": ("own", "own"),
+    "recording": (["--record", "BAG"], {"record": "BAG"}),
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_fly_and_the_launch_file_start_the_same_nodes_with_the_same_parameters(tmp_path, own_files, case,
+                                                                              monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    argv, arguments = CASES[case]
+    if argv == "own":
+        vehicle, model = own_files
+        gains = ROOT / "config" / "controllers" / "large.yaml"
+        argv = ["--vehicle", "my_vehicle.yaml", "--gains", str(gains), "--model", "model.yaml",
+                "--truth", "model.yaml"]
+        arguments = {"vehicle": "my_vehicle.yaml", "gains": str(gains), "model": "model.yaml", "truth": "model.yaml"}
+    if "--record" in argv:
+        argv[argv.index("BAG")] = arguments["record"] = str(tmp_path / "bag")
+    (tmp_path / "fly").mkdir()
+    fly, launch = fly_nodes(tmp_path / "fly", argv), launch_nodes(**arguments)
+    assert fly == launch
+    if case.startswith("a vehicle given as a path"):
+        ctl, sim = fly["attitude_controller"]["params"], fly["simulator"]["params"]
+        assert ctl["vehicle"] == sim["vehicle"] == str(own_files[0])          # absolute: nodes may run elsewhere
+        assert fly["attitude_controller"]["files"] == [str(ROOT / "config" / "controllers" / "large.yaml")]
+        assert ctl["model_file"] == sim["truth_file"] == str(own_files[1])
+    if case.startswith("external"):
+        assert "simulator" not in fly and fly["attitude_controller"]["params"]["use_sim_time"] is False
+    if case == "recording":
+        assert fly["recorder"]["params"]["output"] == str(tmp_path / "bag")
+
+
+def test_a_vehicle_file_of_its_own_gets_the_default_gains_whatever_its_file_is_called(tmp_path, own_files):
+    nodes = {n.name: n for n in describe(StackArgs(vehicle=str(own_files[0])))}
+    assert nodes["attitude_controller"].params_files == [ROOT / "config" / "controllers" / "small.yaml"]
+    assert list(nodes) == ["simulator", "attitude_controller", "position_tracker"]
+
+
+def test_every_argument_of_the_stack_is_a_fly_option_and_a_launch_argument():
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    options = {a.dest for a in parser._actions}
+    assert {name for name, _, _ in ARGUMENTS} <= options
+    declared = [a for a in launch_stub.load(LAUNCH).generate_launch_description()
+                if type(a).__name__ == "DeclareLaunchArgument"]
+    assert [a.args[0] for a in declared] == [name for name, _, _ in ARGUMENTS]
+
+
+def test_the_harness_starts_the_described_stack():
+    import ros_harness
+    nodes = {n.name: n for n in ros_harness.described(vehicle="small", trk={"mission": "waypoints"})}
+    assert nodes["attitude_controller"].params_files == [ROOT / "config" / "controllers" / "small.yaml"]
+    assert nodes["position_tracker"].params["mission"] == "waypoints"
+    assert nodes["simulator"].params["wait_for_subscribers"] == ["imu/data", "odom"]
