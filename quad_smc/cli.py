@@ -93,7 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     stand = sub.add_parser("stand", help="log the simulator's thrust stand to a CSV, as a real stand would",
                            description="Sweep each rotor of the vehicle's rotor set on the simulated thrust stand "
-                                       "(the simulator's test_stand mode, offline) and write the samples as a CSV "
+                                       "(the test_stand node's stand, offline) and write the samples as a CSV "
                                        "that `quad-smc identify` reads.")
     stand.add_argument("-o", "--output", type=Path, required=True, metavar="OUT.csv")
     stand.add_argument("--vehicle", default="large", metavar="NAME|PATH")
@@ -149,6 +149,10 @@ def build_parser() -> argparse.ArgumentParser:
     _common(demo)
     demo.add_argument("--controller", default="smc_oc", choices=("pid", "smc", "adaptive_smc", "smc_oc"))
     demo.add_argument("--rotors", default="nonidentical", help="rotor set of the vehicle file (default: nonidentical)")
+    demo.add_argument("--fault", action="append", default=[], metavar="LINE",
+                      help="a fault as the simulator node takes it, e.g. 'dropout start=8 duration=0.2 sensor=imu' "
+                           "(docs/safety.md); repeatable. A sensor fault flies the controller node's safety logic "
+                           "too (failsafe, landing), as over ROS")
     demo.set_defaults(func=cmd_demo)
     return parser
 
@@ -318,25 +322,38 @@ def cmd_fly(args) -> int:
 
 
 def cmd_demo(args) -> int:
-    from .simulation import run
+    from quad_sim.faults import FaultSchedule
 
+    from .simulation import run, supervised
+
+    FaultSchedule(args.fault)                  # a bad line: one clear error, before flying
     scn = _base_scenario(args, args.controller)
-    scn = scn.with_(truth=scn.vehicle.rotor_set(args.rotors))
+    scn = scn.with_(truth=scn.vehicle.rotor_set(args.rotors), faults=tuple(args.fault))
     started = time.perf_counter()
-    r = run(scn).results[0]
+    out = run(scn)
+    r = out.results[0]
     wall = time.perf_counter() - started
     summary = {"vehicle": scn.vehicle.name, "controller": args.controller, "rotors": args.rotors,
-               "duration_s": args.duration, "real_time_factor": args.duration / wall, **r}
+               "duration_s": args.duration, "faults": args.fault, "real_time_factor": args.duration / wall, **r}
+    if supervised(scn):
+        diag = out.runtime.diagnostics(args.duration * 1e9)
+        summary["controller_state"] = {k: diag[k] for k in ("mode", "reason", "failsafe_at_s", "landed_at_s")}
     if args.json:
         print(json.dumps(summary))
         return 0 if r["stable"] else 1
     print(f"Offline flight: {scn.vehicle.name} quadrotor, {args.rotors} rotors, controller {args.controller}, "
-          f"hover at 1.0 m for {args.duration:g} s (seed {args.seed})")
+          f"hover at 1.0 m for {args.duration:g} s (seed {args.seed})" +
+          (f", faults: {'; '.join(args.fault)}" if args.fault else ""))
     print(f"  steady-state mean error  roll {r['roll_mean_deg']:+.3f} deg   pitch {r['pitch_mean_deg']:+.3f} deg"
           f"   yaw {r['yaw_mean_deg']:+.3f} deg   altitude {r['alt_mean_m']:+.4f} m")
     print(f"  RMS error                roll {r['roll_rms_deg']:.3f} deg   pitch {r['pitch_rms_deg']:.3f} deg")
     print(f"  altitude settled after {r['settling_s']:.2f} s; chattering {r['chattering']:.3f} rad/s per step;"
           f" {'stable' if r['stable'] else 'UNSTABLE'}; {summary['real_time_factor']:.1f}x real time")
+    if "controller_state" in summary:
+        c = summary["controller_state"]
+        print(f"  controller: {c['mode']}" + (f" ({c['reason']})" if c["reason"] else "") +
+              (f"; failsafe at {c['failsafe_at_s']} s" if c["failsafe_at_s"] else "") +
+              (f", landed at {c['landed_at_s']} s" if c["landed_at_s"] else ""))
     return 0 if r["stable"] else 1
 
 

@@ -241,14 +241,15 @@ class ControllerRuntime:
             held = [(a, a[~accepted].copy()) for a in _row_arrays(est, self.batch)]
         else:
             held = None
-        self.last_imu[accepted] = seen_ns
         est.imu_update(q_unit, w, f)
         self.last_sample_t = t
-        sups, steered, flying = self.supervisors, self._steered, []
-        for n, sup in enumerate(sups):
+        sups, steered, flying, n_steered = self.supervisors, self._steered, [], 0
+        for n in range(self.batch):
             steered[n] = False
             if not accepted[n]:
                 continue
+            self.last_imu[n] = seen_ns
+            sup = sups[n]
             if sup.mode == "armed":
                 if self.armed_at_ns is None and seen_ns > 0:   # a time to count from (a /clock came, or a stamp)
                     self.armed_at_ns = seen_ns
@@ -262,25 +263,27 @@ class ControllerRuntime:
                     self.command[n] = self.vehicle.rotor_speed_min   # armed without a setpoint: idle, the law waits
                 else:
                     steered[n] = True
-        if flying:
-            if steered.any():
-                law_state = None if steered.all() else [(a, a[~steered].copy()) for a in _row_arrays(self.ctrl,
-                                                                                                      self.batch)]
-                speeds = self.ctrl.update(t, est, self._reference())
-                for n in np.flatnonzero(steered) if law_state else range(self.batch):
-                    self.command[n] = speeds[n]
-                    self.saturated_count += int(self.ctrl.saturated[n])
-                self.command_count += int(steered.sum())
-                for array, rows in law_state or ():
-                    array[~steered] = rows
+                    n_steered += 1
+        if n_steered:
+            partial = n_steered < self.batch
+            law_state = [(a, a[~steered].copy()) for a in _row_arrays(self.ctrl, self.batch)] if partial else ()
+            speeds = self.ctrl.update(t, est, self._reference())
+            saturated = self.ctrl.saturated
             for n in flying:
-                sup = sups[n]
-                tilt = sup.check_tilt(est.euler[n])
-                if tilt:
-                    self.stop(tilt, [n])
-                elif sup.landed(float(est.altitude[n]), bool(self.sonar_below_min[n])):
-                    self.landed_at[n] = t
-                    self._say(n, "info", f"{sup.reason}; motors off")
+                if steered[n]:
+                    self.command[n] = speeds[n]
+                    self.saturated_count += bool(saturated[n])
+            self.command_count += n_steered
+            for array, rows in law_state:
+                array[~steered] = rows
+        for n in flying:
+            sup = sups[n]
+            tilt = sup.check_tilt(est.euler[n])
+            if tilt:
+                self.stop(tilt, [n])
+            elif sup.landed(float(est.altitude[n]), bool(self.sonar_below_min[n])):
+                self.landed_at[n] = t
+                self._say(n, "info", f"{sup.reason}; motors off")
         for array, rows in held or ():
             array[~accepted] = rows
         return self._held()

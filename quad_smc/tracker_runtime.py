@@ -16,9 +16,26 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from .geofence import Geofence
 from .tracker import PositionTracker, return_tracker
+
+
+@njit(cache=True)
+def _unit(position, orientation, velocity, q_unit) -> bool:
+    """Every value finite and every quaternion a unit one (within 1 %): then ``q_unit`` holds them normalised."""
+    for n in range(position.shape[0]):
+        norm = math.sqrt(orientation[n, 0] ** 2 + orientation[n, 1] ** 2 + orientation[n, 2] ** 2
+                         + orientation[n, 3] ** 2)
+        if not abs(norm - 1.0) <= 0.01:
+            return False
+        for j in range(3):
+            if not (math.isfinite(position[n, j]) and math.isfinite(velocity[n, j])):
+                return False
+        for j in range(4):
+            q_unit[n, j] = orientation[n, j] / norm
+    return True
 
 
 class TrackerRuntime:
@@ -34,10 +51,12 @@ class TrackerRuntime:
         self.goals_refused, self.goal_refusal = 0, ""
         self.last_position: np.ndarray | None = None
         self.reported = 0                                 # arrivals reported so far (vehicle 0)
+        self.missions_started = 0
         self.events: list[tuple[str, str]] = []
         self.position = np.zeros((batch, 3))              # the setpoint's reference point [m]
         self.orientation = np.tile([1.0, 0.0, 0.0, 0.0], (batch, 1))    # ... and its attitude (w, x, y, z)
         self._setpoint = np.zeros((batch, 4))
+        self._q_unit = np.zeros((batch, 4))
 
     def start(self, position) -> None:
         """Start the mission now from ``position`` (N, 3), without waiting for arming or odometry."""
@@ -84,20 +103,19 @@ class TrackerRuntime:
     def _say(self, n: int, level: str, text: str) -> None:
         self.events.append((level, text if self.batch == 1 else f"vehicle {n}: {text}"))
 
-    def odometry(self, t: float, position, orientation, velocity) -> np.ndarray | None:
+    def odometry(self, t: float, position, orientation_in, velocity) -> np.ndarray | None:
         """Odometry of every vehicle (position (N,3), orientation (N,4) w first, body velocity (N,3)) in,
         the setpoints (N, 4) out; None when refused (not finite, not a unit quaternion)."""
-        position, orientation = np.asarray(position, float), np.asarray(orientation, float)
-        velocity = np.asarray(velocity, float)
-        with np.errstate(over="ignore", invalid="ignore"):
-            norm = np.sqrt((orientation * orientation).sum(axis=1))
-        if not (np.isfinite(position).all() and np.isfinite(orientation).all() and np.isfinite(velocity).all()
-                and (np.abs(norm - 1.0) <= 0.01).all()):
+        position, velocity = np.asarray(position, dtype=float), np.asarray(velocity, dtype=float)
+        orientation = self._q_unit
+        if not _unit(position, np.asarray(orientation_in, dtype=float), velocity, orientation):
             self.rejected += 1
             return None
-        orientation = orientation / norm[:, None]
         self.last_position = position.copy()
-        self.breaches = [self.fence.breach(p) for p in position]
+        if self.fence.p["fence.enabled"]:
+            self.breaches = [self.fence.breach(p) for p in position]
+        elif self.breaches[0] != "":
+            self.breaches = [""] * self.batch
         out = self._setpoint
         if not self.flying and not self.returns:
             # Hold: level at the vehicle's position (the carrot a mission would start from).
@@ -109,6 +127,7 @@ class TrackerRuntime:
         if self.flying and self.tracker is None:
             self.tracker = PositionTracker(self.p, position, self.gravity)
             self.reported = 0
+            self.missions_started += 1
             self._say(0, "info", f"mission '{self.p['mission']}' starts at ({position[0, 0]:.2f}, "
                       f"{position[0, 1]:.2f}, {position[0, 2]:.2f}) m, t = {t:.3f} s")
         if self.tracker is not None:
@@ -147,7 +166,8 @@ class TrackerRuntime:
     def progress(self) -> tuple[str, dict]:
         """Vehicle 0's mission report: a message and /diagnostics key-values."""
         values = {"mission": self.p["mission"], "rejected_odom": str(self.rejected),
-                  "controller_mode": self.modes[0], "goals_refused": str(self.goals_refused),
+                  "controller_mode": self.modes[0], "missions_started": str(self.missions_started),
+                  "goals_refused": str(self.goals_refused),
                   "goal_refusal": self.goal_refusal}
         trk = self.returns.get(0) or self.tracker
         if trk is None:

@@ -186,7 +186,8 @@ def test_fly_with_an_external_plant(tmp_path):
     controller_log = (Path(s["logs"]) / "attitude_controller.log").read_text()[-2000:]
     assert out.returncode == 0 and s["ok"], (s, controller_log)
     assert s["rotors"] == "external" and abs(s["roll_mean_deg"]) <= 0.3
-    assert 0.8 < s["rtf"] < 1.2                                   # the driver's wall clock sets the pace
+    # The driver's clock sets the time: the stack armed on the system clock its stamps carry (use_sim_time off).
+    assert abs(s["armed_at_s"] - s["armed_at_wall"]) < 1.0, s
 
 
 @pytest.mark.flight

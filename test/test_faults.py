@@ -220,3 +220,17 @@ def test_killing_the_controller_stops_the_motors_within_the_command_timeout(tmp_
     gap = float(sim["watchdog_stop_at_s"]) - float(sim["last_command_at_s"])
     assert gap <= 0.1 + 0.002 + 1e-9                                 # command_timeout plus one step
     assert seen["motor"][-1][1] < 1.0                                  # rotors spun down
+
+
+@pytest.mark.unit
+def test_the_offline_cli_takes_a_sensor_fault_and_reports_the_failsafe():
+    import json
+    import subprocess
+    import sys
+    out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "demo", "--json", "--duration", "14", "--fault",
+                          "dropout start=8 duration=0.2 sensor=imu"], capture_output=True, text=True, timeout=300)
+    state = json.loads(out.stdout)["controller_state"]
+    assert state["reason"] == "landed after failsafe: IMU silent for 0.062 s" and state["failsafe_at_s"] == "8.060"
+    bad = subprocess.run([sys.executable, "-m", "quad_smc.cli", "demo", "--fault", "dropout start=8 sensor=gps"],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "sensor=gps" in bad.stderr and "Traceback" not in bad.stderr

@@ -188,9 +188,13 @@ def test_arm_disarm_and_emergency_stop_cut_the_motors_within_one_period(tmp_path
                                        lambda m: setpoints.append((stamp_s(m), m.pose.position.z, level(m))), qos)
             p.node.create_subscription(String, "/quad/mode", lambda m: modes.append(m.data),
                                        QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL))
-            diag = {}
-            p.node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: diag.update(
-                *({v.key: v.value for v in s.values} for s in m.status if s.name.endswith("attitude_controller"))), 10)
+            diag, tracker = {}, {}
+
+            def on_diag(m):
+                for s in m.status:
+                    kv = {v.key: v.value for v in s.values}
+                    (diag if s.name.endswith("attitude_controller") else tracker).update(kv)
+            p.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
             assert p.spin_until(lambda: cmd and cmd[-1][0] > 0.5 and setpoints and modes, 60.0)
             assert all(v == 0.0 for _, v in cmd)                          # starts disarmed
             assert modes == ["disarmed"]                                  # latched: published before we joined
@@ -215,9 +219,9 @@ def test_arm_disarm_and_emergency_stop_cut_the_motors_within_one_period(tmp_path
                     assert late[-1][0] > 0.2 and not all(flat for _, flat in late), request
                 else:
                     assert all(flat for _, flat in late), request
-            assert p.spin_until(lambda: cmd[-1][0] > t_answer + 2.0, 60.0)
+            assert p.spin_until(lambda: cmd[-1][0] > t_answer + 2.0 and "missions_started" in tracker, 60.0)
             assert all(v == 0.0 for t, v in cmd if t > t_answer + 0.002)  # latched
-    assert g.log("position_tracker").count("mission 'hover' starts at") == 2      # restarted on re-arming
+            assert tracker["missions_started"] == "2"                      # restarted on re-arming
 
 
 def test_tilt_beyond_limit_latches_the_emergency_stop(tmp_path):

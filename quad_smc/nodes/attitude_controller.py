@@ -67,6 +67,7 @@ class AttitudeController(Node):
         model = load_rotor_model(p["model_file"]) if p["model_file"] else None
         self.runtime = ControllerRuntime(self.vehicle, p.values, p["imu_rate"], model=model)
         self.runtime.warm_up()
+        self._sample = (np.zeros((1, 4)), np.zeros((1, 3)), np.zeros((1, 3)))   # the IMU sample, reused
         self.imu_arrived_at: float | None = None     # wall (monotonic) time of the last IMU sample
         self.imu_interval = 0.0                      # wall time between the last two IMU samples [s]
         self.command_wire = JointStateWire(ROTOR_NAMES)
@@ -112,8 +113,9 @@ class AttitudeController(Node):
             self.imu_interval = arrived - self.imu_arrived_at
         self.imu_arrived_at = arrived
         sec, nanosec, q, w, a = decode_imu(raw)
-        self.runtime.imu(sec + nanosec * 1e-9, self._seen_at(sec * 1_000_000_000 + nanosec), np.array([q]),
-                         np.array([w]), np.array([a]))
+        buf_q, buf_w, buf_a = self._sample
+        buf_q[0], buf_w[0], buf_a[0] = q, w, a
+        self.runtime.imu(sec + nanosec * 1e-9, self._seen_at(sec * 1_000_000_000 + nanosec), buf_q, buf_w, buf_a)
         self._publish_command(sec, nanosec)
 
     def _on_sonar(self, msg: Range) -> None:

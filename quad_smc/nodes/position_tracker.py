@@ -49,6 +49,7 @@ class PositionTrackerNode(Node):
         self.params = p = SchemaParameters(self, SCHEMA, read_only=("mission", "thread_priority", "start_on_arming"),
                                            cross_check=check_tracker, on_change=self._retune)
         self.runtime = TrackerRuntime(p.values, p["gravity"], start_on_arming=p["start_on_arming"])
+        self._sample = (np.zeros((1, 3)), np.zeros((1, 4)), np.zeros((1, 3)))   # the odometry sample, reused
         self.setpoint_wire = PoseStampedWire(p["odom_frame"])
         self.pub = self.create_publisher(PoseStamped, "setpoint", 10)
         self.fence_pub = self.create_publisher(String, "fence", LATCHED_QOS)
@@ -84,8 +85,9 @@ class PositionTrackerNode(Node):
     def _on_odom(self, raw: bytes) -> None:
         """An odometry sample (CDR bytes, see wire.py) in, a setpoint out with its stamp."""
         sec, nanosec, position, orientation, linear, _ = decode_odometry(raw)
-        rt = self.runtime
-        if rt.odometry(sec + nanosec * 1e-9, [position], [orientation], [linear]) is None:
+        rt, (buf_p, buf_q, buf_v) = self.runtime, self._sample
+        buf_p[0], buf_q[0], buf_v[0] = position, orientation, linear
+        if rt.odometry(sec + nanosec * 1e-9, buf_p, buf_q, buf_v) is None:
             return
         if rt.breaches[0] != self.breach:     # on every change: the controller fails safe on leaving the fence
             self.breach = rt.breaches[0]
