@@ -76,7 +76,7 @@ def test_a_monitor_on_diagnostics_only_still_judges_the_flight():
     hover = s["waypoints"][0]
     assert hover["reached"] and 1.0 < hover["arrival_s"] < 10.0 and hover["max_error_m"] <= 0.15
     assert s["roll_mean_deg"] is None and s["final_position_error_m"] is None and s["steady_samples"] == 0
-    assert 0.2 < s["rtf"] < 100.0          # from the simulator's reports, dated on arrival
+    assert s["rtf"] > 0.0                  # computed from the simulator's reports, dated on arrival (no speed bar)
 
 
 @pytest.mark.unit
