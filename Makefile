@@ -1,7 +1,9 @@
-# Two commands on a machine with only Python 3.11:  make test  /  make demo
+# Two commands on a machine with nothing but Python 3.11, 3.12 or 3.13:  make test  /  make demo
 # Both create .venv when it is missing, install the pinned dependencies, and
 # (re)install this package whenever its sources or config change.
-PYTHON ?= $(shell command -v python3.11 2>/dev/null || command -v python3)
+# PYTHON=python3.12 chooses the interpreter; by default the first of 3.11, 3.12, 3.13 found, else python3.
+SUPPORTED_PYTHONS := 3.11 3.12 3.13
+PYTHON ?= $(firstword $(shell for v in $(SUPPORTED_PYTHONS); do if python$$v -c "" 2>/dev/null; then echo python$$v; fi; done) python3)
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 PIP    := $(BIN)/python -m pip --disable-pip-version-check
@@ -11,14 +13,26 @@ SOURCES := setup.py setup.cfg package.xml $(shell find quad_sim quad_smc config 
              ! -path '*__pycache__*' ! -name '*.nb[ic]' 2>/dev/null)
 PYTEST_ARGS ?=
 
-.PHONY: install test test-fast demo bench clean
+.PHONY: install check-python test test-fast test-pythons demo bench clean
 
 install: $(PKG)
 
-$(DEPS): requirements.txt
+$(DEPS): requirements.txt | check-python
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(PIP) install --quiet -r requirements.txt
 	@touch $@
+
+VERSION_OF = -c 'import sys; print("%d.%d" % sys.version_info[:2])'
+# The interpreter exists and is supported; one asked for by name is the one .venv holds.
+check-python:
+	@command -v $(PYTHON) >/dev/null || { echo "make: no interpreter '$(PYTHON)': install Python 3.11, 3.12 or 3.13, or set PYTHON=" >&2; exit 1; }
+	@v=$$($(PYTHON) $(VERSION_OF) 2>/dev/null) || { echo "make: '$(PYTHON)' does not run (a pyenv shim of an inactive version?)" >&2; exit 1; }; \
+	    case " $(SUPPORTED_PYTHONS) " in *" $$v "*) ;; \
+	    *) echo "make: Python $$v ($(PYTHON)) is not supported: use 3.11, 3.12 or 3.13 (e.g. PYTHON=python3.12)" >&2; exit 1;; esac
+ifneq ($(filter command line environment,$(origin PYTHON)),)
+	@if test -x $(BIN)/python && [ "$$($(BIN)/python $(VERSION_OF))" != "$$($(PYTHON) $(VERSION_OF))" ]; then \
+	    echo "make: $(VENV) holds Python $$($(BIN)/python $(VERSION_OF)), not $(PYTHON): make clean first, or set VENV=" >&2; exit 1; fi
+endif
 
 # A regular (not editable) install: pip then puts the console scripts on the
 # venv's PATH, while colcon honours setup.cfg and puts them in lib/quad_smc.
@@ -33,6 +47,10 @@ test: $(PKG)
 # Everything that starts no node process (markers unit and node, test/conftest.py): the fast loop.
 test-fast: $(PKG)
 	$(BIN)/python -m pytest -m "unit or node" $(PYTEST_ARGS)
+
+# The other supported interpreters on this machine: a fresh venv each, the fast suite, one short flight.
+test-pythons: $(PKG)
+	$(BIN)/python .ci/pythons.py
 
 demo: $(PKG)
 	$(BIN)/quad-smc fly --mission waypoints
