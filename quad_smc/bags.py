@@ -9,6 +9,8 @@ steady-state figures as ``quad-smc fly``: errors are setpoint - odometry after
 from __future__ import annotations
 
 import math
+import os
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -28,14 +30,33 @@ def typestore():
 
 
 RECEIVE_CLOCK_KEY = "quad_smc.receive_clock"
+# Bounded chunks close rosbags' pending MCAP chunk early (McapWriter.close_chunk, not public API): only on the
+# rosbags versions that were tested with it; others keep rosbags' own chunks of 1 MiB.
+CHUNKING_ROSBAGS = ("0.11.",)
+
+
+def _chunk_control(writer):
+    """rosbags' MCAP storage, if the bounded chunks may reach into it; else (None, why not)."""
+    from importlib.metadata import version
+    found = version("rosbags")
+    storage = getattr(writer, "storage", None)
+    if not found.startswith(CHUNKING_ROSBAGS) or not all(hasattr(storage, a) for a in ("close_chunk", "chunk", "bio")):
+        return None, (f"bounded chunks need rosbags {' or '.join(v + 'x' for v in CHUNKING_ROSBAGS)} (found {found}): "
+                      "rosbags' own chunks of 1 MiB, so a recorder that dies loses up to the last MiB")
+    return storage, ""
 
 
 class BagWriter:
     """A rosbag2 writer that never leaves a bag unreadable: errors close it and say so."""
 
-    def __init__(self, path: str | Path, storage: str = "mcap", receive_clock: str = "system"):
+    def __init__(self, path: str | Path, storage: str = "mcap", receive_clock: str = "system",
+                 chunk_duration: float = 1.0, chunk_size: int = 2**20):
         """``receive_clock``: the clock of the receive times written, "system" or "simulated" (a
-        recorder on use_sim_time); kept in the bag's custom metadata for :func:`read_flight`."""
+        recorder on use_sim_time); kept in the bag's custom metadata for :func:`read_flight`.
+
+        MCAP: a chunk is written out (and synced to the disk) once it spans ``chunk_duration`` of bag
+        time, holds ``chunk_size`` bytes, or has waited ``chunk_duration`` of wall time: a recorder that
+        dies loses at most that chunk (``quad-smc bag recover`` reads the rest). 0: rosbags' own chunks."""
         from rosbags.rosbag2 import StoragePlugin, Writer
         if storage not in STORAGES:
             raise ConfigError(f"storage '{storage}': expected one of {', '.join(STORAGES)}")
@@ -57,6 +78,10 @@ class BagWriter:
         self.connections: dict[str, object] = {}
         self.counts: dict[str, int] = {}
         self.error = ""
+        self.chunk_duration, self.chunk_size = chunk_duration, chunk_size
+        self._mcap, self.chunking = (None, "off") if storage != "mcap" or chunk_duration <= 0 else \
+            _chunk_control(self.writer)
+        self._pending_since: float | None = None      # wall time the pending chunk got its first message
 
     def add(self, topic: str, msgtype: str, qos_profiles=()) -> None:
         if msgtype not in self.store.types:
@@ -70,12 +95,31 @@ class BagWriter:
             return False
         try:
             self.writer.write(self.connections[topic], int(timestamp_ns), data)
+            if self._mcap is not None:
+                self.bound_chunk(int(timestamp_ns))
         except OSError as exc:
             self.error = f"{self.path}: write failed ({exc.strerror}); bag closed with what was written"
             self.close()
             return False
         self.counts[topic] += 1
         return True
+
+    def bound_chunk(self, timestamp_ns: int | None = None) -> None:
+        """Write the pending chunk out when it is due (size, bag-time span, or wall-time age); call it on
+        every message and now and then without one."""
+        store = self._mcap
+        if store is None or self.writer is None or not store.chunk.bio.tell():
+            return
+        now = time.monotonic()
+        if self._pending_since is None:
+            self._pending_since = now
+        span = (timestamp_ns - store.chunk.message_start_time) / 1e9 if timestamp_ns is not None else 0.0
+        if (store.chunk.bio.tell() >= self.chunk_size or span >= self.chunk_duration
+                or now - self._pending_since >= self.chunk_duration):
+            store.close_chunk()
+            store.bio.flush()
+            os.fsync(store.bio.fileno())
+            self._pending_since = None
 
     def close(self) -> None:
         if self.writer is not None:
@@ -122,24 +166,38 @@ def _stamp(h) -> float:
     return h.stamp.sec + h.stamp.nanosec * 1e-9
 
 
-def read_flight(path: str | Path, namespace: str = "/quad") -> FlightData:
+def open_bag(path: Path, salvage: bool = False):
+    """rosbags' reader on a bag folder, opened; ``salvage``: what a damaged MCAP file still holds, read directly
+    (:class:`quad_smc.bag_recovery.SalvageReader`). A damaged bag is refused with the recover command named."""
     from rosbags.highlevel import AnyReader
 
-    path, ns = Path(path), namespace.rstrip("/")
     if not path.exists():
         raise ConfigError(f"{path}: no such bag")
-    data = FlightData()
+    if salvage:
+        from .bag_recovery import SalvageReader
+        return SalvageReader(path)
     try:
-        reader_cm = AnyReader([path], default_typestore=typestore())
-        reader_cm.open()
+        reader = AnyReader([path], default_typestore=typestore())
+        reader.open()
+        return reader
     except Exception as exc:  # noqa: BLE001 - rosbags raises its own types for a broken bag
-        raise ConfigError(f"{path}: not a readable rosbag2 bag ({exc})") from None
+        hint = ""
+        if path.is_dir() and any(path.glob("*.mcap")):
+            hint = (f"; if its recorder died, `quad-smc bag recover {path}` rebuilds a readable bag "
+                    "(`quad-smc analyze --salvage` reads it as it is)")
+        raise ConfigError(f"{path}: not a readable rosbag2 bag ({exc}){hint}") from None
+
+
+def read_flight(path: str | Path, namespace: str = "/quad", salvage: bool = False) -> FlightData:
+    path, ns = Path(path), namespace.rstrip("/")
+    data = FlightData()
+    reader_cm = open_bag(path, salvage)
     try:
         wanted = {f"{ns}/odom", f"{ns}/setpoint", f"{ns}/command/motor_speed", "/diagnostics"}
         data.counts = {c.topic: c.msgcount for c in reader_cm.connections}
         data.receive_clock = _receive_clock(reader_cm, _custom_data(path))
         conns = [c for c in reader_cm.connections if c.topic in wanted]
-        for conn, t_ns, raw in reader_cm.messages(connections=conns):
+        for conn, t_ns, raw in reader_cm.messages(connections=conns) if conns else ():   # [] would read all
             msg = reader_cm.deserialize(raw, conn.msgtype)
             if conn.topic.endswith("/odom"):
                 p, o = msg.pose.pose.position, msg.pose.pose.orientation

@@ -128,7 +128,24 @@ def build_parser() -> argparse.ArgumentParser:
     ana.add_argument("--until", type=float, default=None,
                      help="the window ends this long after arming [s] (default: the end of the bag); "
                           "`fly --duration` for the span its summary covers")
+    ana.add_argument("--salvage", action="store_true",
+                     help="read a bag whose recorder died as it is (every message of its complete chunks), "
+                          "without rewriting it (`quad-smc bag recover` rewrites it)")
     ana.set_defaults(func=cmd_analyze)
+
+    bag = sub.add_parser("bag", help="bag tools: recover a bag whose recorder died",
+                         description="Bag tools. `recover` rebuilds a readable rosbag2 bag from what a recorder "
+                                     "that died left (an MCAP file without summary or footer, a last chunk cut "
+                                     "short, no metadata.yaml): every message of every complete chunk kept, index "
+                                     "and metadata.yaml rewritten. The original stays untouched unless --in-place.")
+    bag_sub = bag.add_subparsers(dest="bag_command", required=True, metavar="COMMAND")
+    rec = bag_sub.add_parser("recover", help="rebuild a readable bag from a damaged one")
+    rec.add_argument("bag", type=Path, metavar="DIR", help="the damaged bag folder (or its .mcap file)")
+    rec.add_argument("-o", "--output", type=Path, metavar="OUT", help="the recovered bag (default: DIR.recovered)")
+    rec.add_argument("--in-place", action="store_true",
+                     help="rewrite DIR itself; the damaged file stays beside it as *.mcap.damaged")
+    rec.add_argument("--json", action="store_true", help="print what was recovered as one JSON object")
+    rec.set_defaults(func=cmd_bag_recover)
 
     chk = sub.add_parser("check-driver", help="check a live driver against the hardware contract (docs/hardware.md)",
                          description="Listen to a running driver (the simulator or your hardware) and report pass or "
@@ -282,7 +299,7 @@ def cmd_analyze(args) -> int:
         raise ConfigError(f"analyze takes one bag or two to compare, got {len(args.bags)}")
     labels = [str(b) for b in args.bags] if len(set(map(str, args.bags))) == len(args.bags) else \
         [f"{i + 1}: {b}" for i, b in enumerate(args.bags)]
-    flights = {label: bags.read_flight(b, args.namespace) for label, b in zip(labels, args.bags)}
+    flights = {label: bags.read_flight(b, args.namespace, salvage=args.salvage) for label, b in zip(labels, args.bags)}
     if args.until is not None and args.until <= args.steady_from:
         raise ConfigError(f"--until: expected more than --steady-from ({args.steady_from:g} s), got {args.until:g}")
     results = {name: bags.analyze(d, args.steady_from, args.until) for name, d in flights.items()}
@@ -308,6 +325,25 @@ def cmd_analyze(args) -> int:
             print(f"  {n}: received on simulated time: no command latency (the recorder's clock moves in /clock steps)")
     for p in plots:
         print(f"plot: {p}")
+    return 0
+
+
+def cmd_bag_recover(args) -> int:
+    from .bag_recovery import recover
+    if args.in_place and args.output:
+        raise ConfigError("--in-place and --output: one or the other")
+    r = recover(args.bag, args.output, args.in_place)
+    if args.json:
+        print(json.dumps(r))
+        return 0
+    span = "" if r["start_s"] is None else f", {r['start_s']:.3f} to {r['end_s']:.3f} s"
+    print(f"{r['bag']}: {r['messages']} messages recovered from {r['source']} ({r['chunks']} complete chunks{span})")
+    for topic, n in sorted(r["topics"].items()):
+        print(f"  {topic:<32} {n}")
+    if r["was_whole"]:
+        print("  the file was whole: nothing dropped")
+    else:
+        print(f"  dropped: {r['dropped_bytes']} bytes at the end ({r['problem']})")
     return 0
 
 

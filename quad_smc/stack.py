@@ -10,6 +10,7 @@ for the same arguments. No ROS in here.
 """
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -128,6 +129,31 @@ def describe(args: StackArgs) -> list[NodeLaunch]:
         files = [Path(gains) if f == "{gains}" else cfg / f for f in node.get("params_files", [])]
         out.append(NodeLaunch(name, node["executable"], args.namespace, files, params))
     return out
+
+
+def _write_params(folder: Path, name: str, values: dict) -> Path:
+    path = folder / f"{name}.yaml"
+    path.write_text(yaml.safe_dump({"/**": {"ros__parameters": values}}))   # one file per node
+    return path
+
+
+def node_commands(args, folder: Path) -> dict[str, list[str]]:
+    """`fly`'s arguments as the stack description's nodes, as commands (``python -m``), each node's own
+    parameters in a file of ``folder``."""
+    cmds = {}
+    for node in describe(stack_args(args)):
+        cmd = [sys.executable, "-m", node.module, "--ros-args", "-r", f"__ns:={node.namespace}"]
+        for path in node.params_files + [_write_params(folder, node.name, node.params)]:
+            cmd += ["--params-file", str(path)]
+        cmds[node.name] = cmd
+    return cmds
+
+
+def stack_args(args) -> StackArgs:
+    return StackArgs(vehicle=args.vehicle, rotors=args.rotors, truth=args.truth, controller=args.controller,
+                     gains=args.gains, model=args.model, mission=args.mission, seed=args.seed, plant=args.plant,
+                     real_time=args.real_time, namespace=args.namespace, record=args.record,
+                     overrides=args.overrides)
 
 
 def parse_overrides(items: list[str]) -> dict[str, dict]:

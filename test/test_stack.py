@@ -6,9 +6,7 @@ import pytest
 import yaml
 
 import launch_stub
-from quad_smc.nodes.fly import node_commands
-from quad_smc.stack import add_arguments
-from quad_smc.stack import ARGUMENTS, StackArgs, describe, parse_overrides
+from quad_smc.stack import ARGUMENTS, StackArgs, add_arguments, describe, node_commands, parse_overrides
 
 pytestmark = pytest.mark.unit
 

@@ -28,41 +28,16 @@ import time
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from quad_sim.config import ConfigError
 from quad_sim.rotation import quat_to_euler
 
 from ..flight_log import FlightLog, flight_summary, number, print_summary, waiting_for
-from ..stack import StackArgs, describe, parse_overrides
+from ..stack import node_commands, parse_overrides
 
 MONITOR_PERIOD_S = 0.01          # the monitor takes odometry and setpoints this often [s, wall]
 HOLD_SAMPLES = 50                # odometry samples it holds at most for their setpoints
 ARM_RESEND_S = 5.0               # ask the controller to arm again after this long without an answer [s]
-
-
-def _write_params(folder: Path, name: str, values: dict) -> Path:
-    path = folder / f"{name}.yaml"
-    path.write_text(yaml.safe_dump({"/**": {"ros__parameters": values}}))   # one file per node
-    return path
-
-
-def node_commands(args, folder: Path) -> dict[str, list[str]]:
-    """The stack description's nodes as commands, each node's own parameters in a file of ``folder``."""
-    cmds = {}
-    for node in describe(stack_args(args)):
-        cmd = [sys.executable, "-m", node.module, "--ros-args", "-r", f"__ns:={node.namespace}"]
-        for path in node.params_files + [_write_params(folder, node.name, node.params)]:
-            cmd += ["--params-file", str(path)]
-        cmds[node.name] = cmd
-    return cmds
-
-
-def stack_args(args) -> StackArgs:
-    return StackArgs(vehicle=args.vehicle, rotors=args.rotors, truth=args.truth, controller=args.controller,
-                     gains=args.gains, model=args.model, mission=args.mission, seed=args.seed, plant=args.plant,
-                     real_time=args.real_time, namespace=args.namespace, record=args.record,
-                     overrides=args.overrides)
 
 
 class Flight:
@@ -80,11 +55,20 @@ class Flight:
             self.procs[node] = subprocess.Popen(cmd, env=self.env, stdout=out, stderr=subprocess.STDOUT,
                                                 start_new_session=True)
 
+    recorder_died = ""
+
     def dead(self) -> str:
+        """Why the flight cannot go on: a node of the stack that exited. A recorder that dies does not stop
+        the flight (what it wrote stays recoverable: `quad-smc bag recover`); the summary says so."""
         for node, proc in self.procs.items():
             if proc.poll() is not None:
                 tail = (self.folder / f"{node}.log").read_text().strip().splitlines()[-3:]
-                return f"node {node} exited with status {proc.returncode}: " + " | ".join(tail)
+                why = f"node {node} exited with status {proc.returncode}: " + " | ".join(tail)
+                if node != "recorder":
+                    return why
+                if not self.recorder_died:
+                    self.recorder_died = why
+                    print(f"fly: {why}; flying on (`quad-smc bag recover` reads what it wrote)", file=sys.stderr)
         return ""
 
     def cpu_seconds(self) -> dict[str, float]:
@@ -253,6 +237,8 @@ class Flight:
             rtf = (seen[-1][0] - seen[0][0]) / max(seen[-1][1] - seen[0][1], 1e-9) if len(seen) > 1 else 0.0
         summary = flight_summary(self.log, self.args, failure, rtf, self.domain, self.folder)
         summary["cpu_s"] = cpu
+        if self.recorder_died:
+            summary["recorder"] = self.recorder_died
         summary["wall_s"] = wall
         latency = {k: float(v) for k, v in log.simulator_diag.items() if k.startswith(("latency", "late"))}
         if latency:

@@ -63,15 +63,9 @@ class Player(Node):
         self.published = 0
 
     def play(self) -> None:
-        from rosbags.highlevel import AnyReader
-
-        from ..bags import typestore
+        from ..bags import open_bag
         p = self.params
-        try:
-            reader = AnyReader([self.path], default_typestore=typestore())
-            reader.open()
-        except Exception as exc:  # noqa: BLE001
-            raise ConfigError(f"{self.path}: not a readable rosbag2 bag ({exc})") from None
+        reader = open_bag(self.path)          # a damaged bag: the error names `quad-smc bag recover`
         try:
             conns = [c for c in reader.connections if not p["topics"] or c.topic in p["topics"]]
             missing = set(p["topics"]) - {c.topic for c in reader.connections}

@@ -5,7 +5,10 @@ deserialise and serialise again), with each topic's publishers' reliability,
 and stores the offered QoS profiles and message types in the bag's metadata.
 Topics are discovered as they appear. The bag is closed cleanly on SIGINT and
 SIGTERM with every received message in it; a write error (full or unwritable
-disk) closes it with what was written, says so, and exits 1.
+disk) closes it with what was written, says so, and exits 1. MCAP chunks are
+written out every ``chunk_duration`` (1 s): killed or unpowered, the
+recorder loses at most that, and ``quad-smc bag recover`` makes the rest a
+readable bag again.
 """
 from __future__ import annotations
 
@@ -28,6 +31,10 @@ SCHEMA = (
           "topics to record; an entry ending in / records everything below it; {namespace} is this node's"),
     Param("all_topics", "bool", False, "record every topic discovered (same as an empty topics list)"),
     Param("discovery_period", "float", 0.2, "how often to look for new topics (wall time) [s]", low=0.01, high=10.0),
+    Param("chunk_duration", "float", 1.0, "MCAP: write a chunk out (and sync it to the disk) once it spans this "
+          "long (bag time, or wall time without messages): a recorder that dies loses at most that; 0: rosbags' "
+          "own chunks of 1 MiB [s]", low=0.0, high=600.0),
+    Param("chunk_size", "int", 2**20, "MCAP: ... or once it holds this many bytes", low=4096, high=2**30),
 )
 
 TOPICS = """subscribes (raw) every matching topic; publishes nothing."""
@@ -45,13 +52,18 @@ class Recorder(Node):
         self.patterns = [t.replace("{namespace}", ns) for t in self.params["topics"]]
         self.everything = self.params["all_topics"] or not self.patterns
         sim_time = bool(self.get_parameter("use_sim_time").value)
-        self.bag = BagWriter(self.params["output"], self.params["storage"],
-                             receive_clock="simulated" if sim_time else "system")
+        p = self.params
+        self.bag = BagWriter(p["output"], p["storage"], receive_clock="simulated" if sim_time else "system",
+                             chunk_duration=p["chunk_duration"], chunk_size=p["chunk_size"])
+        if self.bag.chunking not in ("", "off"):
+            self.get_logger().warning(self.bag.chunking)
         self.subs = {}
         self.failed = ""
         # Discovery runs on a steady clock: under use_sim_time there may be no /clock yet.
-        self.create_timer(self.params["discovery_period"], self._discover,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(self.params["discovery_period"], self._discover, clock=steady)
+        if p["chunk_duration"] > 0:          # a chunk waiting for messages that do not come is written out too
+            self.create_timer(min(p["chunk_duration"] / 4, 1.0), self._bound_chunk, clock=steady)
         self.get_logger().info(f"recording {'all topics' if self.everything else ', '.join(self.patterns)} "
                                f"into {self.params['output']} ({self.params['storage']})")
         self._discover()
@@ -86,6 +98,13 @@ class Recorder(Node):
             self.subs[topic] = self.create_subscription(cls, topic, lambda data, t=topic: self._on_message(t, data),
                                                         qos, raw=True)
             self.get_logger().info(f"recording {topic} [{msgtype}]")
+
+    def _bound_chunk(self) -> None:
+        try:
+            self.bag.bound_chunk()
+        except OSError as exc:
+            self.failed = self.bag.error = f"{self.params['output']}: write failed ({exc.strerror})"
+            raise WriteFailed(self.failed) from None
 
     def _on_message(self, topic: str, data: bytes) -> None:
         if not self.bag.write(topic, self.get_clock().now().nanoseconds, data) and not self.failed:
