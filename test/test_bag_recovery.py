@@ -146,9 +146,13 @@ def test_a_recorder_killed_mid_flight_leaves_a_bag_recovered_to_the_second_befor
             os.kill(pid, signal.SIGKILL)
         out, err = fly.communicate(timeout=300)
     finally:
-        if fly.poll() is None:
-            os.killpg(fly.pid, signal.SIGKILL)
-            fly.wait()
+        if fly.poll() is None:          # Ctrl-C: fly stops its nodes (each in a session of its own) first
+            fly.send_signal(signal.SIGINT)
+            try:
+                fly.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                os.killpg(fly.pid, signal.SIGKILL)
+                fly.wait()
     summary = json.loads(out.strip().splitlines()[-1])
     assert summary["ok"] and "recorder" in summary and "exited with status -9" in summary["recorder"], (summary, err)
     report = json.loads(cli("bag", "recover", bag, "--json").stdout)
