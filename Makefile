@@ -8,6 +8,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 PIP    := $(BIN)/python -m pip --disable-pip-version-check
 DEPS   := $(VENV)/.deps-stamp
+IFACES := $(VENV)/.interfaces-stamp
 PKG    := $(VENV)/.package-stamp
 SOURCES := setup.py setup.cfg package.xml $(shell find quad_sim quad_smc config launch resource -type f \
              ! -path '*__pycache__*' ! -name '*.nb[ic]' 2>/dev/null)
@@ -34,9 +35,16 @@ ifneq ($(filter command line environment,$(origin PYTHON)),)
 	    echo "make: $(VENV) holds Python $$($(BIN)/python $(VERSION_OF)), not $(PYTHON): make clean first, or set VENV=" >&2; exit 1; fi
 endif
 
+# The interfaces the wheels lack (tf2_msgs for /tf), built into the venv unless an install provides them.
+$(IFACES): $(DEPS) interfaces/requirements.txt $(shell find interfaces -type f ! -path '*__pycache__*')
+	@$(BIN)/python -c 'import tf2_msgs.msg' 2>/dev/null || { \
+	    $(PIP) install --quiet -r interfaces/requirements.txt && $(BIN)/python interfaces/build.py $(VENV) \
+	    || test $$? -eq 3; }       # 3: no compiler here; said once, and the stack flies without /tf
+	@touch $@
+
 # A regular (not editable) install: pip then puts the console scripts on the
 # venv's PATH, while colcon honours setup.cfg and puts them in lib/quad_smc.
-$(PKG): $(DEPS) $(SOURCES)
+$(PKG): $(DEPS) $(IFACES) $(SOURCES)
 	$(PIP) install --quiet --no-deps --no-build-isolation --force-reinstall .
 	@rm -rf build quad_smc.egg-info
 	@touch $@

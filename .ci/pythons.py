@@ -1,5 +1,6 @@
 """The other supported Pythons: for each one on this machine, a fresh venv from the pinned requirements, the
-package installed, the fast suite (`make test-fast`'s markers) and one short lockstep flight.
+package and the interfaces installed as `make` installs them, the fast suite (`make test-fast`'s markers) and
+one short lockstep flight.
 
     python .ci/pythons.py            # every supported version but the one running this
     python .ci/pythons.py 3.13       # just these
@@ -56,6 +57,11 @@ def check(version: str, exe: str) -> dict:
             for name, cmd in steps:
                 if run(cmd, log, cwd=tmp) != 0:
                     return {**out, "ok": False, "failed": name, "log": logfile.read_text()[-3000:]}
+            if run([str(py), "-c", "import tf2_msgs.msg"], log) != 0:           # as make does: build what lacks
+                for name, cmd in (("interface wheels", pip + ["-r", str(ROOT / "interfaces" / "requirements.txt")]),
+                                  ("interfaces", [str(py), str(ROOT / "interfaces" / "build.py"), str(venv)])):
+                    if run(cmd, log, cwd=tmp) != 0:
+                        return {**out, "ok": False, "failed": name, "log": logfile.read_text()[-3000:]}
             shutil.rmtree(ROOT / "build", ignore_errors=True)
             for info in ROOT.glob("*.egg-info"):
                 shutil.rmtree(info, ignore_errors=True)

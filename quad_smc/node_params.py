@@ -37,6 +37,8 @@ SIMULATOR_SCHEMA = PLANT_SCHEMA + (
     Param("real_time_spin", "float", 0.0003, "when not in lockstep, busy-wait this long before each IMU sample "
           "instead of sleeping to it: a sleeping (virtual) CPU wakes late [s]", low=0.0, high=0.002),
     Param("publish_clock", "bool", True, "publish /clock (the simulator is the only source)"),
+    Param("publish_tf", "bool", True, "publish odom -> base_link on /tf with each odometry sample, and "
+          "base_link -> sonar_link on /tf_static (needs tf2_msgs: make builds it where ROS lacks it)"),
     Param("clock_rate", "float", 100.0, "rate of /clock [Hz]: node clocks (timers) advance in these steps; "
           "message stamps stay exact (the controller dates its samples by them)", low=1.0, high=10000.0),
     Param("wait_for_subscribers", "str[]", [], "topics (of this node's publishers, e.g. imu/data, odom) that "

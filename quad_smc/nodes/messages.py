@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import importlib
+import math
 
 import numpy as np
 
@@ -49,6 +50,29 @@ def sensor_templates(c, base_frame: str, odom_frame: str, sonar_frame: str):
     vel_var, rate_var = c.odom_velocity_noise ** 2, np.radians(c.odom_rate_noise_deg_s) ** 2
     odom.twist.covariance = list(np.diag([vel_var] * 3 + [rate_var] * 3).ravel())
     return imu, sonar, odom
+
+
+def tf_publishers(node, base_frame: str, odom_frame: str, sonar_frame: str):
+    """The simulator's /tf publisher and its one-transform message (odom -> base_link), having sent
+    base_link -> sonar_link (the beam along the body's -z: REP-117's x along the beam) on /tf_static,
+    latched as tf2's static broadcaster does; (None, None) without tf2_msgs."""
+    try:
+        from tf2_msgs.msg import TFMessage
+    except ImportError:
+        node.get_logger().warning("tf2_msgs not found: no /tf (make builds it: interfaces/build.py)")
+        return None, None
+    from geometry_msgs.msg import TransformStamped
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+    static = node.create_publisher(TFMessage, "/tf_static", QoSProfile(depth=1,
+                                                                      durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    sonar = TransformStamped()
+    sonar.header.frame_id, sonar.child_frame_id = base_frame, sonar_frame
+    sonar.header.stamp = node.get_clock().now().to_msg()
+    sonar.transform.rotation.w = sonar.transform.rotation.y = math.sqrt(0.5)    # 90 deg about y: x down
+    static.publish(TFMessage(transforms=[sonar]))
+    body = TransformStamped()
+    body.header.frame_id, body.child_frame_id = odom_frame, base_frame
+    return node.create_publisher(TFMessage, "/tf", 100), TFMessage(transforms=[body])
 
 
 def range_sample(template, distance: float, ns: int):

@@ -34,7 +34,7 @@ from ..node_params import SIMULATOR_SCHEMA, check_simulator
 from .common import (CLOCK_QOS, ROTOR_NAMES, SENSOR_QOS, RealTimeHold,
                      SchemaParameters, publish_status, run_node)
 from .executor import LeanExecutor
-from .messages import range_sample, sensor_templates, stamp
+from .messages import range_sample, sensor_templates, stamp, tf_publishers
 from .pacing import spin_flight
 from .wire import ImuWire, JointStateWire, OdometryWire, decode_joint_state
 
@@ -82,6 +82,8 @@ class Simulator(Node):
         # Without /clock the simulator stamps like a hardware driver: system time (ROS time).
         self.stamp_offset_ns = 0 if p["publish_clock"] else time.time_ns()
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.tf_pub, self.tf_msg = tf_publishers(self, p["base_frame"], p["odom_frame"], p["sonar_frame"]) \
+            if p["publish_tf"] else (None, None)
         self._wall_start = time.monotonic()
         self.command_sub = self.create_subscription(JointState, "command/motor_speed", self._on_command,
                                                     SENSOR_QOS, raw=True)
@@ -191,6 +193,8 @@ class Simulator(Node):
             sec, nanosec = divmod(ns, 1_000_000_000)
             if sample.sensor == "odom":
                 self.odom_pub.publish(self.odom_wire.pack(sec, nanosec, *(v[0].tolist() for v in sample.values)))
+                if self.tf_pub is not None:
+                    self._publish_tf(sec, nanosec, sample.values)
             elif sample.sensor == "motors":
                 self.motor_pub.publish(self.motor_wire.pack(sec, nanosec, sample.values[0].tolist()))
         t_ns = self.sim.t_ns
@@ -199,6 +203,14 @@ class Simulator(Node):
             self.clock_pub.publish(self.clock_msg)
         if t_ns % 1_000_000_000 == 0:
             self._publish_diagnostics(t_ns)
+
+    def _publish_tf(self, sec: int, nanosec: int, odom) -> None:
+        """odom -> base_link: the odometry sample's pose, with its stamp."""
+        tf = self.tf_msg.transforms[0]
+        tf.header.stamp.sec, tf.header.stamp.nanosec = sec, nanosec
+        t, r = tf.transform.translation, tf.transform.rotation
+        (t.x, t.y, t.z), (r.w, r.x, r.y, r.z) = odom[0][0].tolist(), odom[1][0].tolist()
+        self.tf_pub.publish(self.tf_msg)
 
     def _publish_diagnostics(self, t_ns: int) -> None:
         values = {"mode": "lockstep" if self.in_lockstep else "real time", "sim_time_s": f"{t_ns / 1e9:.3f}",
