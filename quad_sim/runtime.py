@@ -15,6 +15,7 @@ schedule for all of them.
 """
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import replace
 from typing import NamedTuple
@@ -112,12 +113,14 @@ class SimRuntime:
         self._delayed: list[tuple[int, Sample]] = []      # (due ns, sample), in the order they were taken
 
     def warm_up(self) -> None:
-        """Compile the sensor kernels now (a throw-away generator: the run's noise stream is untouched)."""
+        """Compile the plant's and the sensors' kernels now, on throw-away copies (the run's state and noise
+        stream are untouched): a node then does no compiling once it has said it is up."""
         sensors = Sensors(self.config, self.vehicle.gravity, np.random.default_rng(0))
         x = self.state.copy()
         sensors.imu(x, self.plant.accel)
         sensors.odometry(x)
         sensors.sonar(x)
+        copy.deepcopy(self.plant).step(x, np.zeros_like(self.command), out=x)
 
     @property
     def t_ns(self) -> int:

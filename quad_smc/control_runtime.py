@@ -386,3 +386,5 @@ class ControllerRuntime:
         est.sonar_update(0.0, np.array([1.0]), 0.02)
         FlightController(self.vehicle, self.p, self.law, 1, self.imu_rate, self.model).update(
             0.0, est, np.array([[0.0, 0.0, 0.0, 1.0]]))
+        _gate(np.array([[1.0, 0.0, 0.0, 0.0]]), np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 10)),
+              np.zeros(1, dtype=np.int64), 0, np.zeros(1, dtype=np.bool_), np.zeros((1, 4)))

@@ -70,8 +70,8 @@ def test_truncated_bags_are_recovered_to_their_last_complete_chunk_or_refused(fi
     whole = (finished / "whole.mcap").read_bytes()
     ends = chunk_ends(finished / "whole.mcap")
     rng = random.Random(7)
-    # Ten cuts: inside chunks (random), inside the summary and inside the footer (the last bytes).
-    cuts = sorted(rng.sample(range(100, ends[-1][0]), 8)) + [ends[-1][0] + 200, len(whole) - 10]
+    # Ten random cuts, then one inside the summary and one inside the footer (the last bytes).
+    cuts = sorted(rng.sample(range(100, len(whole)), 10)) + [ends[-1][0] + 200, len(whole) - 10]
     for n, cut in enumerate(cuts):
         bag = tmp_path / f"cut{n}"
         bag.mkdir()
@@ -156,6 +156,9 @@ def test_a_recorder_killed_mid_flight_leaves_a_bag_recovered_to_the_second_befor
     summary = json.loads(out.strip().splitlines()[-1])
     assert summary["ok"] and "recorder" in summary and "exited with status -9" in summary["recorder"], (summary, err)
     report = json.loads(cli("bag", "recover", bag, "--json").stdout)
+    from mcap.reader import make_reader
+    with open(next(Path(report["bag"]).glob("*.mcap")), "rb") as f:      # a second reader reads it whole too
+        assert sum(1 for _ in make_reader(f).iter_messages()) == report["messages"]
     with AnyReader([Path(report["bag"])], default_typestore=STORE) as reader:
         imu = [c for c in reader.connections if c.topic == "/quad/imu/data"]
         stamps = [reader.deserialize(raw, c.msgtype).header.stamp for c, _, raw in reader.messages(connections=imu)]

@@ -75,6 +75,8 @@ class PositionTrackerNode(Node):
         tracker = PositionTracker(self.params.values, np.zeros((1, 3)), self.params["gravity"])
         for t in (0.0, 0.01):
             tracker.update(t, np.zeros((1, 3)), np.array([[1.0, 0.0, 0.0, 0.0]]), np.zeros((1, 3)))
+        TrackerRuntime(self.params.values, self.params["gravity"]).odometry(
+            0.0, np.zeros((1, 3)), np.array([[1.0, 0.0, 0.0, 0.0]]), np.zeros((1, 3)))
 
     def _retune(self, values: dict) -> None:
         self.runtime.retune(values)
