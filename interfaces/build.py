@@ -84,8 +84,10 @@ def build(venv: Path) -> int:
                str(venv), "--cmake-args", f"-DPython3_EXECUTABLE={python}", "-DBUILD_TESTING=OFF"]
         out = subprocess.run(cmd, cwd=tmp, env=env, capture_output=True, text=True)
         if out.returncode != 0:
-            logs = "\n".join(p.read_text()[-3000:] for p in Path(tmp).glob("log/latest_build/*/stderr.log"))
-            print(f"interfaces: building {', '.join(missing)} failed:\n{logs or out.stdout[-3000:]}", file=sys.stderr)
+            text = out.stdout + out.stderr
+            first = text.find("CMake Error")           # where it went wrong, not the configuring before it
+            print(f"interfaces: building {', '.join(missing)} failed:\n"
+                  f"{text[first:first + 3000] if first >= 0 else text[-3000:]}", file=sys.stderr)
             return 1
     if not all(present(python, p) for p in missing):
         print(f"interfaces: {', '.join(missing)} built but not importable from {python}", file=sys.stderr)
