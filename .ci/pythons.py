@@ -22,6 +22,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 SUPPORTED = ("3.11", "3.12", "3.13")
+# The ROS wheels' start-up hook re-runs Python once with LD_LIBRARY_PATH set to its venv's libraries, and marks
+# the environment done: another venv's Python must not inherit either, or it loads this venv's libraries.
+CLEAN_ENV = {k: v for k, v in os.environ.items() if k not in ("_ROS_WHEELS_BOOTSTRAP_COMPLETE", "LD_LIBRARY_PATH")}
 
 
 def find(version: str) -> str | None:
@@ -31,7 +34,7 @@ def find(version: str) -> str | None:
     candidates += sorted(glob.glob(str(root / "versions" / f"{version}.*" / "bin" / f"python{version}")))
     for exe in filter(None, candidates):
         out = subprocess.run([exe, "-c", "import sys; print('%d.%d' % sys.version_info[:2])"], capture_output=True,
-                             text=True)
+                             text=True, env=CLEAN_ENV)
         if out.returncode == 0 and out.stdout.strip() == version:
             return exe
     return None
@@ -40,7 +43,7 @@ def find(version: str) -> str | None:
 def run(cmd: list[str], log, **kw) -> int:
     log.write(f"$ {' '.join(map(str, cmd))}\n")
     log.flush()
-    return subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, **kw).returncode
+    return subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, env=CLEAN_ENV, **kw).returncode
 
 
 def check(version: str, exe: str) -> dict:
@@ -67,14 +70,14 @@ def check(version: str, exe: str) -> dict:
                 shutil.rmtree(info, ignore_errors=True)
             t = time.monotonic()
             suite = subprocess.run([str(py), "-m", "pytest", "-q", "-m", "unit or node", "-p", "no:cacheprovider"],
-                                   cwd=ROOT, capture_output=True, text=True)
+                                   cwd=ROOT, capture_output=True, text=True, env=CLEAN_ENV)
             out["fast_suite"] = suite.stdout.strip().splitlines()[-1] if suite.stdout.strip() else suite.stderr[-500:]
             out["fast_suite_s"] = round(time.monotonic() - t, 1)
             if suite.returncode != 0:
-                return {**out, "ok": False, "failed": "fast suite", "log": suite.stdout[-3000:]}
+                return {**out, "ok": False, "failed": "fast suite", "log": (suite.stdout + suite.stderr)[-3000:]}
             t = time.monotonic()
             fly = subprocess.run([str(venv / "bin" / "quad-smc"), "fly", "--mission", "hover", "--duration", "12",
-                                  "--json"], cwd=tmp, capture_output=True, text=True, timeout=600)
+                                  "--json"], cwd=tmp, capture_output=True, text=True, timeout=600, env=CLEAN_ENV)
             out["flight_s"] = round(time.monotonic() - t, 1)
             try:
                 summary = json.loads(fly.stdout.strip().splitlines()[-1])
