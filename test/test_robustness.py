@@ -230,3 +230,15 @@ def test_faults_can_be_injected_at_run_time_and_bad_lines_are_refused(simulator)
     assert len(sim.faults.faults) == before + 1
     simulator._on_fault(String(data="clear"))
     assert not sim.faults.faults and sim.plant.k[0, 1] == k
+
+
+def test_ctrl_c_landing_in_a_finalizer_is_not_reported_other_errors_are():
+    """A SIGINT that arrives while numba's type cache runs a weakref callback is unraisable there; the node
+    stops anyway, so it is not printed as an ignored exception (seen on Python 3.13); anything else is."""
+    import types
+
+    from quad_smc.nodes.common import _stopping_is_not_an_error
+    reported = []
+    for exc in (KeyboardInterrupt(), ValueError("a real one")):
+        _stopping_is_not_an_error(types.SimpleNamespace(exc_value=exc), _default=reported.append)
+    assert [type(u.exc_value) for u in reported] == [ValueError]

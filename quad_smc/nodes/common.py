@@ -221,6 +221,14 @@ def settle_for_real_time() -> None:
             pass
 
 
+def _stopping_is_not_an_error(unraisable, _default=sys.unraisablehook) -> None:
+    """Ctrl-C that lands in a finalizer or a weakref callback (numba's type cache has them) cannot be raised
+    there, and Python would print it as an ignored exception: the node is stopping anyway (rclpy shuts its
+    context down on the signal), so only other unraisable exceptions are reported."""
+    if not isinstance(unraisable.exc_value, KeyboardInterrupt):
+        _default(unraisable)
+
+
 def run_node(name: str, make_node: Callable[[], Node], help_text: tuple[str, Iterable[Param], str],
              spin: Callable[[Node], None] | None = None, argv: list[str] | None = None) -> int:
     """init / create / spin / finally shutdown, with user errors as one line and exit status 2."""
@@ -241,6 +249,7 @@ def run_node(name: str, make_node: Callable[[], Node], help_text: tuple[str, Ite
         print(f"{name}: error: {exc}", file=sys.stderr)
         return 2
     rclpy.init(args=argv)
+    sys.unraisablehook = _stopping_is_not_an_error
     profile_dir = os.environ.get("QUAD_SMC_PROFILE")     # a directory: write <node>.prof (cProfile) at exit
     profiler = cProfile.Profile() if profile_dir else None
     try:
