@@ -195,6 +195,9 @@ def add_arguments(p) -> None:
     p.add_argument("--duration", type=float, default=None,
                    help="simulated flight time after arming [s] (default: 30 hover, 40 waypoints)")
     p.add_argument("--steady-from", type=float, default=5.0, help="steady window starts this long after arming [s]")
+    p.add_argument("--steady-until", type=float, default=None, metavar="S",
+                   help="steady window ends this long after arming [s] (default: --duration; "
+                        "`quad-smc analyze --until` takes the same window from a bag)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--real-time", action="store_true", help="step on the wall clock instead of lockstep")
     p.add_argument("--namespace", default="/quad", help="namespace of the vehicle's nodes (default: /quad)")

@@ -126,20 +126,30 @@ def recorder_of(domain: int) -> int:
 
 @pytest.mark.flight
 def test_a_recorder_killed_mid_flight_leaves_a_bag_recovered_to_the_second_before(tmp_path):
+    from diagnostic_msgs.msg import DiagnosticArray
     from rosbags.highlevel import AnyReader
     from rosgraph_msgs.msg import Clock
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     domain, bag = next_domain(), tmp_path / "flight"
-    fly = subprocess.Popen([sys.executable, "-m", "quad_smc.cli", "fly", "--duration", "30", "--json", "--record",
-                            str(bag), "--domain", str(domain)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                           text=True, start_new_session=True)
+    # The flight's own figures over 5-18 s after arming: a window the recovered bag still holds whole.
+    fly = subprocess.Popen([sys.executable, "-m", "quad_smc.cli", "fly", "--duration", "30", "--steady-until", "18",
+                            "--json", "--record", str(bag), "--domain", str(domain)], stdout=subprocess.PIPE,
+                           stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
-        clock = []
+        clock, armed = [], []
+
+        def on_diag(m):
+            for s in m.status:
+                value = {v.key: v.value for v in s.values}.get("armed_at_s")
+                if s.name.endswith("attitude_controller") and value and not armed:
+                    armed.append(float(value))
         with probe(domain) as p:
             p.node.create_subscription(Clock, "/clock", lambda m: clock.append(m.clock.sec + m.clock.nanosec * 1e-9),
                                        QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
-            assert p.spin_until(lambda: clock and clock[-1] > 20.0, 180.0), "the flight did not reach t = 20 s"
+            p.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
+            # Killed 20.5 s after arming: 10 s before the flight ends, 1.5 s after the window it is judged on.
+            assert p.spin_until(lambda: armed and clock and clock[-1] > armed[0] + 20.5, 180.0), (armed, clock[-1:])
             pid = recorder_of(domain)
             p.spin_until(lambda: False, 0.05)
             killed_at = clock[-1]
@@ -165,9 +175,9 @@ def test_a_recorder_killed_mid_flight_leaves_a_bag_recovered_to_the_second_befor
     t = np.array([s.sec + s.nanosec * 1e-9 for s in stamps])
     assert t[-1] >= killed_at - 1.0, (t[-1], killed_at)                  # at most 1 s lost (chunk_duration)
     assert np.allclose(np.diff(t[t > 2.0]), 0.002, atol=1e-6)            # every sample before it kept
-    # The flight's own figures over its window, and the recovered bag's over what it holds: the same hover.
-    until = killed_at - 1.0 - summary["armed_at_s"]
-    figures = json.loads(cli("analyze", report["bag"], "--json", "--until", f"{until:.3f}").stdout)
+    # The flight's own figures and the recovered bag's over the same window: the bag holds it whole.
+    assert summary["armed_at_s"] == armed[0] and t[-1] - armed[0] > 18.0, (t[-1], armed)
+    figures = json.loads(cli("analyze", report["bag"], "--json", "--until", "18").stdout)
     print(f"killed at {killed_at:.3f} s; recovered up to {t[-1]:.3f} s, {report['messages']} messages; "
           + ", ".join(f"{k} {figures[k]:+.4f} (flight {summary[k]:+.4f})" for k in ("roll_mean_deg", "pitch_mean_deg")))
     for key in ("roll_mean_deg", "pitch_mean_deg"):

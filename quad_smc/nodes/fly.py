@@ -47,7 +47,7 @@ class Flight:
         self.env = {**os.environ, "ROS_DOMAIN_ID": str(self.domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
         self.folder = Path(tempfile.mkdtemp(prefix="quad-smc-fly-"))
         self.procs: dict[str, subprocess.Popen] = {}
-        self.log = FlightLog(steady_from=args.steady_from, until=args.duration)
+        self.log = FlightLog(steady_from=args.steady_from, until=args.steady_until or args.duration)
 
     def start(self) -> None:
         for node, cmd in node_commands(self.args, self.folder).items():
@@ -257,6 +257,9 @@ def fly(args) -> int:
         args.duration = 40.0 if args.mission == "waypoints" else 30.0
     if not 6.0 <= args.duration <= 3600.0:
         raise ConfigError(f"--duration: expected 6 to 3600 s, got {args.duration:g}")
+    if args.steady_until is not None and not args.steady_from < args.steady_until <= args.duration:
+        raise ConfigError(f"--steady-until: expected more than --steady-from ({args.steady_from:g} s) and at most "
+                          f"--duration ({args.duration:g} s), got {args.steady_until:g}")
     if args.domain is not None and not 0 <= args.domain <= 232:
         raise ConfigError(f"--domain: expected a ROS domain id from 0 to 232, got {args.domain}")
     from quad_sim.vehicle import load_vehicle
