@@ -122,7 +122,7 @@ def number(text: str | None) -> float | None:
 
 
 def flight_summary(log: FlightLog, args, failure: str, rtf: float, domain: int, folder) -> dict:
-    """The summary `fly` prints (docs/interfaces.md lists its keys)."""
+    """The summary `fly` prints (`--json`: this dict)."""
     names = list(_mission_names(args.mission))
     waypoints = []
     for name in names:
