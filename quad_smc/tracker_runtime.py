@@ -74,15 +74,16 @@ class TrackerRuntime:
 
     def controller_mode(self, mode: str, row: int | None = None) -> bool:
         """The controller's mode (of every vehicle, or of ``row``): the mission runs while armed, stops
-        otherwise, and a failsafe flies the vehicle back inside the fence. True when something changed."""
+        otherwise, and a failsafe flies the vehicle back inside the fence. True when the mission started,
+        stopped or turned back (what the node reports at once)."""
         rows = range(self.batch) if row is None else [row]
         changed = False
         for n in rows:
             if self.modes[n] == mode:
                 continue
             self.modes[n] = mode
-            changed = True
             if mode == "failsafe" and self.last_position is not None and n not in self.returns:
+                changed = True
                 self.returns[n] = return_tracker(self.p, self.fence, self.last_position[n], self.gravity)
                 point = self.returns[n].mission.points[0, -1]
                 self._say(n, "warning", f"controller in failsafe: holding at ({point[0]:.2f}, {point[1]:.2f}) m, "
@@ -91,6 +92,7 @@ class TrackerRuntime:
                 self.returns.pop(n, None)
         armed = any(m == "armed" for m in self.modes)
         if armed != self.flying:
+            changed = True
             self.flying = armed
             if armed:
                 self._say(0, "info", "controller armed: the mission starts at the next odometry sample")
