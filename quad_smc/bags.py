@@ -50,7 +50,7 @@ class BagWriter:
     """A rosbag2 writer that never leaves a bag unreadable: errors close it and say so."""
 
     def __init__(self, path: str | Path, storage: str = "mcap", receive_clock: str = "system",
-                 chunk_duration: float = 1.0, chunk_size: int = 2**20):
+                 chunk_duration: float = 0.5, chunk_size: int = 2**20):
         """``receive_clock``: the clock of the receive times written, "system" or "simulated" (a
         recorder on use_sim_time); kept in the bag's custom metadata for :func:`read_flight`.
 

@@ -6,7 +6,7 @@ and stores the offered QoS profiles and message types in the bag's metadata.
 Topics are discovered as they appear. The bag is closed cleanly on SIGINT and
 SIGTERM with every received message in it; a write error (full or unwritable
 disk) closes it with what was written, says so, and exits 1. MCAP chunks are
-written out every ``chunk_duration`` (1 s): killed or unpowered, the
+written out every ``chunk_duration`` (0.5 s): killed or unpowered, the
 recorder loses at most that, and ``quad-smc bag recover`` makes the rest a
 readable bag again.
 """
@@ -31,7 +31,7 @@ SCHEMA = (
           "topics to record; an entry ending in / records everything below it; {namespace} is this node's"),
     Param("all_topics", "bool", False, "record every topic discovered (same as an empty topics list)"),
     Param("discovery_period", "float", 0.2, "how often to look for new topics (wall time) [s]", low=0.01, high=10.0),
-    Param("chunk_duration", "float", 1.0, "MCAP: write a chunk out (and sync it to the disk) once it spans this "
+    Param("chunk_duration", "float", 0.5, "MCAP: write a chunk out (and sync it to the disk) once it spans this "
           "long (bag time, or wall time without messages): a recorder that dies loses at most that; 0: rosbags' "
           "own chunks of 1 MiB [s]", low=0.0, high=600.0),
     Param("chunk_size", "int", 2**20, "MCAP: ... or once it holds this many bytes", low=4096, high=2**30),
