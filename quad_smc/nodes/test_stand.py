@@ -9,6 +9,7 @@ speed, its thrust and reaction torque, and the electrical power. Paced at
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 from geometry_msgs.msg import WrenchStamped
@@ -17,7 +18,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState, JointState
 
 from quad_sim.config import Param
-from quad_sim.runtime import TEST_STAND_SCHEMA
+from quad_sim.runtime import PLANT_SCHEMA, TEST_STAND_SCHEMA
 from quad_sim.test_stand import TestStand
 from quad_sim.vehicle import load_vehicle
 
@@ -26,11 +27,13 @@ from .common import CLOCK_QOS, SchemaParameters, run_node
 from .executor import LeanExecutor
 from .messages import stamp
 
+# The simulator's vehicle, rotor and seed parameters (one definition of their types and ranges), said of a stand.
+_PLANT = {p.name: p for p in PLANT_SCHEMA}
 SCHEMA = (
-    Param("vehicle", "str", "large", "vehicle file: shipped name (large, small, micro, heavy) or path"),
-    Param("rotor_set", "str", "nonidentical", "the rotors on the stand: a rotor set of the vehicle file"),
-    Param("truth_file", "str", "", "identified-coefficients YAML to put on the stand instead of rotor_set"),
-    Param("seed", "int", 0, "seed of the instruments' noise (same seed, same log)", low=0, high=2**31 - 1),
+    _PLANT["vehicle"],
+    replace(_PLANT["rotor_set"], description="the rotors on the stand: a rotor set of the vehicle file"),
+    replace(_PLANT["truth_file"], description="identified-coefficients YAML to put on the stand instead of rotor_set"),
+    replace(_PLANT["seed"], description="seed of the instruments' noise (same seed, same log)"),
     Param("sample_period", "float", 0.002, "step of the stand's time [s]", low=0.0001, high=0.1),
     Param("real_time_factor", "float", 1.0, "pace on the wall clock (1 = real time)", low=0.01, high=100.0),
     Param("publish_clock", "bool", True, "publish /clock (the stand's time)"),
