@@ -148,20 +148,16 @@ def test_each_command_answers_an_imu_sample_with_its_stamp(tmp_path):
     samples = int(last["imu_samples"]) - int(first["imu_samples"])
     assert answered >= samples - 1 and samples >= 500 * (float(last["sim_time_s"]) - float(first["sim_time_s"])), \
         (first, last)
-    # What the probe saw: every command carries the stamp of an IMU sample (2 ms grid, 0.5 ms into nothing).
-    stamps = [stamp_s(m) for m in cmd]
-    assert stamps and all(abs(t * 500 - round(t * 500)) < 1e-6 for t in stamps)
-    # Where the probe saw the IMU stream whole (a sample each side of the command's stamp: its reader
-    # falls behind on a busy machine and loses samples in bursts, and discovery may match its two
-    # subscriptions seconds of simulated time apart), the commands carry the stamps of samples it saw.
-    assert len(imu) > 100
-    period = 2_000_000
-    covered = [t for t in (stamp_ns(m.header.stamp) for m in cmd) if t - period in imu and t + period in imu]
-    matched = [t for t in covered if t in imu]
-    assert len(covered) > 100 and len(matched) > 0.9 * len(covered), (
-        f"{len(cmd)} commands stamped {min(stamps):.3f}..{max(stamps):.3f} s, {len(imu)} IMU samples "
-        f"{min(imu) / 1e9:.3f}..{max(imu) / 1e9:.3f} s, {len(covered)} commands where the probe saw both "
-        f"neighbours, {len(matched)} of them on a sample it saw")
+    # What the probe saw: every command carries the stamp of an IMU sample. The IMU stamps it saw lie on the
+    # 2 ms grid of the 500 Hz schedule, and so do the commands' (the physics steps 0.5 ms: a command stamped
+    # with the clock rather than its sample would fall between). Each stamp is answered once. Which samples the
+    # probe itself received is not asked: its reader loses samples under load, isolated ones as well as bursts
+    # (seen in CI: a quarter of them while the stack ran at lockstep speed).
+    on_grid = lambda t_ns: t_ns % 2_000_000 == 0  # noqa: E731
+    stamps = [stamp_ns(m.header.stamp) for m in cmd]
+    assert len(imu) > 100 and all(on_grid(t) for t in imu), sorted(t for t in imu if not on_grid(t))[:5]
+    assert stamps and all(on_grid(t) for t in stamps), [t for t in stamps if not on_grid(t)][:5]
+    assert len(set(stamps)) == len(stamps), f"{len(stamps) - len(set(stamps))} samples answered twice"
     assert all(list(m.name) == ["rotor_1", "rotor_2", "rotor_3", "rotor_4"] for m in cmd)
 
 
