@@ -43,6 +43,7 @@ setup(
             "param_identifier = quad_smc.nodes.param_identifier:main",
             "recorder = quad_smc.nodes.recorder:main",
             "player = quad_smc.nodes.player:main",
+            "visualizer = quad_smc.nodes.visualizer:main",
         ],
     },
 )

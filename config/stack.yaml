@@ -26,3 +26,7 @@ nodes:
     optional: true          # only with --record (launch: record:=DIR)
     params_files: []
     sim_time: true
+  visualizer:
+    executable: visualizer
+    optional: true          # only with --visualize (launch: visualize:=true)
+    params_files: []        # the vehicle, and the mission's targets from the tracker's parameters

@@ -101,3 +101,13 @@ def check_tracker(values: dict) -> None:
         check_waypoints(values)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
+
+
+# ------------------------------------------------------------------ visualizer
+VISUALIZER_SCHEMA = (
+    Param("vehicle", "str", "large", "vehicle file (its geometry and nominal lift): a shipped name or a path"),
+    Param("rate", "float", 20.0, "marker rate, wall time [Hz]", low=0.5, high=100.0),
+    Param("path_points", "int", 2000, "points of the path kept (oldest dropped)", low=2, high=100000),
+    Param("path_spacing", "float", 0.01, "a path point every this far [m]", low=0.0, high=10.0),
+    *(p for p in TRACKER_SCHEMA if p.name in ("mission", "hover_position") or p.name.startswith("waypoints.")),
+)

@@ -37,6 +37,7 @@ ARGUMENTS = (
     ("real_time", "false", "the simulator steps on the wall clock instead of in lockstep"),
     ("namespace", "/quad", "namespace of the vehicle's nodes"),
     ("record", "", "record the flight into this rosbag2 folder (MCAP)"),
+    ("visualize", "false", "also start the visualizer: markers for RViz and Foxglove on `visualization`"),
 )
 
 
@@ -54,6 +55,7 @@ class StackArgs:
     real_time: bool = False
     namespace: str = "/quad"
     record: str | None = None
+    visualize: bool = False
     overrides: dict = field(default_factory=dict)     # {node: {parameter: value}}, applied last
 
     @classmethod
@@ -64,11 +66,13 @@ class StackArgs:
             seed = int(v.get("seed") or 0)
         except ValueError:
             raise ConfigError(f"seed: expected an integer, got {v['seed']!r}") from None
-        real_time = str(v.get("real_time") or "false").lower()
-        if real_time not in ("true", "false"):
-            raise ConfigError(f"real_time: expected true or false, got {v['real_time']!r}")
+        flags = {}
+        for name in ("real_time", "visualize"):
+            flags[name] = str(v.get(name) or "false").lower()
+            if flags[name] not in ("true", "false"):
+                raise ConfigError(f"{name}: expected true or false, got {v[name]!r}")
         return cls(**{**{k: x for k, x in v.items() if k in cls.__dataclass_fields__ and x is not None},
-                      "seed": seed, "real_time": real_time == "true"})
+                      "seed": seed, **{k: f == "true" for k, f in flags.items()}})
 
 
 @dataclass
@@ -117,6 +121,7 @@ def describe(args: StackArgs) -> list[NodeLaunch]:
                                 **({"model_file": _path(args.model)} if args.model else {})},
         "position_tracker": {"mission": args.mission},
         "recorder": {"output": _path(args.record)} if args.record else {},
+        "visualizer": _visualizer(stack, cfg, vehicle, args) if args.visualize else {},
     }
     out = []
     for name, node in stack["nodes"].items():
@@ -129,6 +134,19 @@ def describe(args: StackArgs) -> list[NodeLaunch]:
         files = [Path(gains) if f == "{gains}" else cfg / f for f in node.get("params_files", [])]
         out.append(NodeLaunch(name, node["executable"], args.namespace, files, params))
     return out
+
+
+def _visualizer(stack: dict, cfg: Path, vehicle: str, args: StackArgs) -> dict:
+    """The visualizer's parameters: the vehicle, and the mission's targets as the tracker will have them
+    (its parameter files, then its overrides), so the targets are described once."""
+    from quad_sim.config import read_param_file
+    tracker = stack["nodes"]["position_tracker"]
+    values: dict = {}
+    for f in tracker.get("params_files", []):
+        values.update(read_param_file(cfg / f, ["position_tracker"]).values)
+    values.update({"mission": args.mission, **args.overrides.get("position_tracker", {})})
+    keys = ("mission", "hover_position", "waypoints.names", "waypoints.x", "waypoints.y", "waypoints.z")
+    return {"vehicle": vehicle, **{k: values[k] for k in keys if k in values}}
 
 
 def _write_params(folder: Path, name: str, values: dict) -> Path:
@@ -153,7 +171,7 @@ def stack_args(args) -> StackArgs:
     return StackArgs(vehicle=args.vehicle, rotors=args.rotors, truth=args.truth, controller=args.controller,
                      gains=args.gains, model=args.model, mission=args.mission, seed=args.seed, plant=args.plant,
                      real_time=args.real_time, namespace=args.namespace, record=args.record,
-                     overrides=args.overrides)
+                     visualize=getattr(args, "visualize", False), overrides=args.overrides)
 
 
 def parse_overrides(items: list[str]) -> dict[str, dict]:
@@ -161,9 +179,9 @@ def parse_overrides(items: list[str]) -> dict[str, dict]:
     out: dict[str, dict] = {}
     if not items:
         return out
-    from .node_params import CONTROLLER_SCHEMA, SIMULATOR_SCHEMA, TRACKER_NODE_SCHEMA
+    from .node_params import CONTROLLER_SCHEMA, SIMULATOR_SCHEMA, TRACKER_NODE_SCHEMA, VISUALIZER_SCHEMA
     schemas = {"simulator": SIMULATOR_SCHEMA, "attitude_controller": CONTROLLER_SCHEMA,
-               "position_tracker": TRACKER_NODE_SCHEMA}
+               "position_tracker": TRACKER_NODE_SCHEMA, "visualizer": VISUALIZER_SCHEMA}
     floats = {node: {p.name for p in schema if p.kind == "float"} for node, schema in schemas.items()}
     for item in items:
         node, sep, rest = item.partition(":")
@@ -206,6 +224,9 @@ def add_arguments(p) -> None:
                    help="sim: start the simulator; external: a driver started on its own (docs/hardware.md), "
                         "use_sim_time off")
     p.add_argument("--record", metavar="DIR", help="record the flight into this rosbag2 folder (MCAP)")
+    p.add_argument("--visualize", action="store_true",
+                   help="also start the visualizer: markers for RViz and Foxglove on <namespace>/visualization "
+                        "(docs/visualization.md)")
     p.add_argument("--param", action="append", default=[], metavar="NODE:NAME=VALUE",
                    help="override one node parameter (VALUE as YAML), e.g. simulator:command_poll=0.001; "
                         "repeatable; applied after the parameter files")

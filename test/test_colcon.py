@@ -79,6 +79,7 @@ def test_installed_cli_resolves_and_finds_its_config_through_the_ament_index(col
     ("attitude_controller", "controllers/large.yaml"),
     ("position_tracker", "tracker.yaml"),
     ("param_identifier", "tracker.yaml"),     # any file: the node takes the parameters meant for it only
+    ("visualizer", "tracker.yaml"),
     ("recorder", "tracker.yaml"),
 ])
 @pytest.mark.graph

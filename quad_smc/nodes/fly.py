@@ -37,6 +37,7 @@ from ..stack import node_commands, parse_overrides
 
 MONITOR_PERIOD_S = 0.01          # the monitor takes odometry and setpoints this often [s, wall]
 HOLD_SAMPLES = 50                # odometry samples it holds at most for their setpoints
+OBSERVERS = ("recorder", "visualizer")  # nodes whose exit does not stop the flight
 ARM_RESEND_S = 5.0               # ask the controller to arm again after this long without an answer [s]
 
 
@@ -47,6 +48,7 @@ class Flight:
         self.env = {**os.environ, "ROS_DOMAIN_ID": str(self.domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
         self.folder = Path(tempfile.mkdtemp(prefix="quad-smc-fly-"))
         self.procs: dict[str, subprocess.Popen] = {}
+        self.observer_died: dict[str, str] = {}     # observer -> why it exited
         self.log = FlightLog(steady_from=args.steady_from, until=args.steady_until or args.duration)
 
     def start(self) -> None:
@@ -55,20 +57,20 @@ class Flight:
             self.procs[node] = subprocess.Popen(cmd, env=self.env, stdout=out, stderr=subprocess.STDOUT,
                                                 start_new_session=True)
 
-    recorder_died = ""
-
     def dead(self) -> str:
-        """Why the flight cannot go on: a node of the stack that exited. A recorder that dies does not stop
-        the flight (what it wrote stays recoverable: `quad-smc bag recover`); the summary says so."""
+        """Why the flight cannot go on: a node of the stack that exited. An observer that dies (the recorder,
+        the visualizer) does not stop the flight (what the recorder wrote stays recoverable: `quad-smc bag
+        recover`); the summary says so."""
         for node, proc in self.procs.items():
             if proc.poll() is not None:
                 tail = (self.folder / f"{node}.log").read_text().strip().splitlines()[-3:]
                 why = f"node {node} exited with status {proc.returncode}: " + " | ".join(tail)
-                if node != "recorder":
+                if node not in OBSERVERS:
                     return why
-                if not self.recorder_died:
-                    self.recorder_died = why
-                    print(f"fly: {why}; flying on (`quad-smc bag recover` reads what it wrote)", file=sys.stderr)
+                if node not in self.observer_died:
+                    self.observer_died[node] = why
+                    hint = " (`quad-smc bag recover` reads what it wrote)" if node == "recorder" else ""
+                    print(f"fly: {why}; flying on{hint}", file=sys.stderr)
         return ""
 
     def cpu_seconds(self) -> dict[str, float]:
@@ -237,8 +239,7 @@ class Flight:
             rtf = (seen[-1][0] - seen[0][0]) / max(seen[-1][1] - seen[0][1], 1e-9) if len(seen) > 1 else 0.0
         summary = flight_summary(self.log, self.args, failure, rtf, self.domain, self.folder)
         summary["cpu_s"] = cpu
-        if self.recorder_died:
-            summary["recorder"] = self.recorder_died
+        summary.update(self.observer_died)
         summary["wall_s"] = wall
         latency = {k: float(v) for k, v in log.simulator_diag.items() if k.startswith(("latency", "late"))}
         if latency:
