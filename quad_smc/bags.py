@@ -158,6 +158,10 @@ class FlightData:
     command: list = field(default_factory=list)
     command_latency: list = field(default_factory=list)   # bag time - command stamp [s]
     receive_clock: str = "system"                         # bag times: "system" or "simulated"
+    measured_t: list = field(default_factory=list)
+    measured: list = field(default_factory=list)          # motor_speeds: the rotors' speeds [rad/s]
+    controller_t: list = field(default_factory=list)
+    controller: list = field(default_factory=list)        # the controller's /diagnostics key-values
     waypoints: dict = field(default_factory=dict)
     counts: dict = field(default_factory=dict)
 
@@ -193,7 +197,7 @@ def read_flight(path: str | Path, namespace: str = "/quad", salvage: bool = Fals
     data = FlightData()
     reader_cm = open_bag(path, salvage)
     try:
-        wanted = {f"{ns}/odom", f"{ns}/setpoint", f"{ns}/command/motor_speed", "/diagnostics"}
+        wanted = {f"{ns}/odom", f"{ns}/setpoint", f"{ns}/command/motor_speed", f"{ns}/motor_speeds", "/diagnostics"}
         data.counts = {c.topic: c.msgcount for c in reader_cm.connections}
         data.receive_clock = _receive_clock(reader_cm, _custom_data(path))
         conns = [c for c in reader_cm.connections if c.topic in wanted]
@@ -214,8 +218,14 @@ def read_flight(path: str | Path, namespace: str = "/quad", salvage: bool = Fals
                 data.command_t.append(_stamp(msg.header))
                 data.command.append(list(msg.velocity))
                 data.command_latency.append(t_ns / 1e9 - _stamp(msg.header))
+            elif conn.topic.endswith("/motor_speeds"):
+                data.measured_t.append(_stamp(msg.header))
+                data.measured.append(list(msg.velocity))
             else:
                 for s in msg.status:
+                    if s.name.endswith("attitude_controller"):
+                        data.controller_t.append(_stamp(msg.header))
+                        data.controller.append({kv.key: kv.value for kv in s.values})
                     if s.name.endswith("position_tracker"):
                         for kv in s.values:
                             if kv.key.startswith("waypoint "):
@@ -284,6 +294,7 @@ def analyze(data: FlightData, steady_from: float = 5.0, until: float | None = No
     else:
         out["latency_median_ms"] = out["latency_p99_ms"] = None
     out["armed_at_s"], out["duration_s"], out["steady_samples"] = armed_at, float(t[-1] - armed_at), int(ok.sum())
+    out["steady_from_s"] = steady_from
     out["waypoints"] = [{"name": n, "arrival_s": float(w["arrival_s"]) - armed_at, "error_m": float(w["error_m"])}
                         for n, w in data.waypoints.items()]
     out["message_counts"] = data.counts

@@ -1,7 +1,8 @@
 """``quad-smc``: the command-line front end of the offline tools.
 
-Subcommands: ``compare`` (the paper's simulation studies) and ``demo`` (one
-offline closed-loop flight with a printed summary). User errors (a bad file,
+Subcommands: ``compare`` (the paper's simulation studies), ``simulate`` (one
+offline closed-loop flight with a printed summary), ``fly`` (the ROS 2 stack) and the bag,
+identification and driver tools. User errors (a bad file,
 a value out of range) print one line naming the problem and exit with 2.
 """
 from __future__ import annotations
@@ -20,7 +21,8 @@ EXAMPLES = """examples:
   quad-smc compare montecarlo --draws 200 --json
   quad-smc fly --mission waypoints             # the full ROS 2 stack through A, B, C, D
   quad-smc identify stand.csv -o rotors.yaml --plot plots/
-  quad-smc demo --controller smc               # one offline flight, summary printed
+  quad-smc simulate --controller smc           # one offline flight, summary printed
+  quad-smc arm                                 # arm the running controller (/quad/arm)
 """
 
 
@@ -128,6 +130,10 @@ def build_parser() -> argparse.ArgumentParser:
     ana.add_argument("--until", type=float, default=None,
                      help="the window ends this long after arming [s] (default: the end of the bag); "
                           "`fly --duration` for the span its summary covers")
+    ana.add_argument("--html", type=Path, metavar="FILE",
+                     help="also write a flight report: one self-contained page (summary, every axis against "
+                          "its setpoint, the path, rotor speeds, offset-cancellation integrals, mode timeline) "
+                          "that opens without network; one bag")
     ana.add_argument("--salvage", action="store_true",
                      help="read a bag whose recorder died as it is (every message of its complete chunks), "
                           "without rewriting it (`quad-smc bag recover` rewrites it)")
@@ -162,15 +168,26 @@ def build_parser() -> argparse.ArgumentParser:
     chk.add_argument("--json", action="store_true")
     chk.set_defaults(func=cmd_check_driver)
 
-    demo = sub.add_parser("demo", help="fly once offline and print a summary")
-    _common(demo)
-    demo.add_argument("--controller", default="smc_oc", choices=("pid", "smc", "adaptive_smc", "smc_oc"))
-    demo.add_argument("--rotors", default="nonidentical", help="rotor set of the vehicle file (default: nonidentical)")
-    demo.add_argument("--fault", action="append", default=[], metavar="LINE",
+    for action, text in (("arm", "arm the attitude_controller (its `arm` service, true)"),
+                         ("disarm", "disarm it: motors at zero from the next IMU sample (`arm`, false)"),
+                         ("estop", "emergency stop: motors at zero, latched until re-armed (`emergency_stop`)")):
+        call = sub.add_parser(action, help=text, description=text[0].upper() + text[1:] + ". What `ros2 service "
+                              "call` does on a ROS install; the domain comes from ROS_DOMAIN_ID unless --domain.")
+        call.add_argument("--namespace", default="/quad", help="the controller's namespace (default: /quad)")
+        call.add_argument("--domain", type=int, default=None, help="ROS domain id (default: ROS_DOMAIN_ID)")
+        call.add_argument("--timeout", type=float, default=10.0,
+                          help="seconds to wait for the service and for its answer (default: 10)")
+        call.set_defaults(func=cmd_call, action=action)
+
+    sim = sub.add_parser("simulate", help="fly once offline (no ROS) and print a summary")
+    _common(sim)
+    sim.add_argument("--controller", default="smc_oc", choices=("pid", "smc", "adaptive_smc", "smc_oc"))
+    sim.add_argument("--rotors", default="nonidentical", help="rotor set of the vehicle file (default: nonidentical)")
+    sim.add_argument("--fault", action="append", default=[], metavar="LINE",
                       help="a fault as the simulator node takes it, e.g. 'dropout start=8 duration=0.2 sensor=imu' "
                            "(docs/safety.md); repeatable. A sensor fault flies the controller node's safety logic "
                            "too (failsafe, landing), as over ROS")
-    demo.set_defaults(func=cmd_demo)
+    sim.set_defaults(func=cmd_simulate)
     return parser
 
 
@@ -304,6 +321,17 @@ def cmd_analyze(args) -> int:
         raise ConfigError(f"--until: expected more than --steady-from ({args.steady_from:g} s), got {args.until:g}")
     results = {name: bags.analyze(d, args.steady_from, args.until) for name, d in flights.items()}
     plots = [str(p) for p in bags.plot_flights(flights, args.plot)] if args.plot else []
+    if args.html:
+        if len(flights) != 1:
+            raise ConfigError(f"--html: a report is of one bag, got {len(flights)}")
+        from .report import html_report
+        label = labels[0]
+        try:
+            args.html.parent.mkdir(parents=True, exist_ok=True)
+            args.html.write_text(html_report(flights[label], results[label], f"Flight report: {label}"))
+        except OSError as exc:
+            raise ConfigError(f"--html {args.html}: cannot write: {exc.strerror}") from None
+        plots.append(str(args.html))
     if args.json:
         if len(results) == 1:
             doc = {**next(iter(results.values())), "bag": str(args.bags[0])}
@@ -357,7 +385,14 @@ def cmd_fly(args) -> int:
     return fly(args)
 
 
-def cmd_demo(args) -> int:
+def cmd_call(args) -> int:
+    from .nodes.calls import call
+    ok, message = call(args.action, args.namespace, args.domain, args.timeout)
+    print(f"{args.action}: {'accepted' if ok else 'refused'}" + (f": {message}" if message else ""))
+    return 0 if ok else 1
+
+
+def cmd_simulate(args) -> int:
     from quad_sim.faults import FaultSchedule
 
     from .simulation import run, supervised

@@ -76,6 +76,38 @@ def test_analyze_agrees_with_the_fly_summary(recorded, tmp_path):
 
 
 @pytest.mark.flight
+def test_analyze_html_writes_one_page_that_shows_every_plot_offline(recorded, tmp_path):
+    import re
+
+    import matplotlib.image
+
+    import browser
+    from quad_smc.report import PLOTS
+    _, bag = recorded
+    page = tmp_path / "report" / "flight.html"
+    out = cli("analyze", bag, "--html", page, "--json")
+    assert out.returncode == 0, out.stderr
+    assert str(page) in json.loads(out.stdout)["plots"]
+    text = page.read_text()
+    # Self-contained: nothing fetched from anywhere (each plot a data URI, the style inline).
+    assert not re.findall(r'(?:src|href)="(?!data:)', text), re.findall(r'(?:src|href)="[^"]{0,60}', text)
+    assert "roll_mean_deg" not in text and "mean roll error [deg]" in text and "waypoint D" in text
+    chrome = browser.chromium()
+    boxes = browser.image_boxes(chrome, page, 1100, tmp_path)
+    assert [b["id"] for b in boxes] == [f"plot-{i}" for i in range(len(PLOTS))]
+    assert all(b["decoded"] and b["height"] > 150 and b["width"] > 500 for b in boxes), boxes
+    shot = browser.screenshot(chrome, page, 1100, int(max(b["top"] + b["height"] for b in boxes)) + 40, tmp_path)
+    pixels = matplotlib.image.imread(shot)[:, :, :3]
+    for b in boxes:
+        region = pixels[int(b["top"]) + 2:int(b["top"] + b["height"]) - 2, int(b["left"]) + 2:
+                        int(b["left"] + b["width"]) - 2]
+        inked = (region.min(axis=2) < 0.85).mean()        # share of pixels that are not white or near it
+        assert region.size and inked > 0.01 and region.std() > 0.05, (b, inked, region.std())
+    bad = cli("analyze", bag, bag, "--html", page)
+    assert bad.returncode == 2 and "one bag" in bad.stderr and "Traceback" not in bad.stderr
+
+
+@pytest.mark.flight
 def test_replay_publishes_the_same_messages_in_order_with_the_same_stamps(recorded, tmp_path):
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rosbags.highlevel import AnyReader

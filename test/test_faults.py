@@ -227,10 +227,10 @@ def test_the_offline_cli_takes_a_sensor_fault_and_reports_the_failsafe():
     import json
     import subprocess
     import sys
-    out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "demo", "--json", "--duration", "14", "--fault",
+    out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "simulate", "--json", "--duration", "14", "--fault",
                           "dropout start=8 duration=0.2 sensor=imu"], capture_output=True, text=True, timeout=300)
     state = json.loads(out.stdout)["controller_state"]
     assert state["reason"] == "landed after failsafe: IMU silent for 0.062 s" and state["failsafe_at_s"] == "8.060"
-    bad = subprocess.run([sys.executable, "-m", "quad_smc.cli", "demo", "--fault", "dropout start=8 sensor=gps"],
+    bad = subprocess.run([sys.executable, "-m", "quad_smc.cli", "simulate", "--fault", "dropout start=8 sensor=gps"],
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "sensor=gps" in bad.stderr and "Traceback" not in bad.stderr

@@ -1,0 +1,63 @@
+"""`quad-smc arm | disarm | estop`: the controller's services from a shell.
+
+On a ROS install `ros2 service call /quad/arm std_srvs/srv/SetBool "{data: true}"` does this; the PyPI
+wheels have no `ros2` CLI, so the package ships the calls it documents. The domain and discovery range
+come from the environment (`ROS_DOMAIN_ID`, `ROS_AUTOMATIC_DISCOVERY_RANGE`) as for any ROS program, or
+from `--domain`.
+"""
+from __future__ import annotations
+
+import os
+import time
+
+from quad_sim.config import ConfigError
+
+RESEND_S = 2.0
+
+# action -> (service below the namespace, request field data or None for a Trigger)
+ACTIONS = {
+    "arm": ("arm", True),
+    "disarm": ("arm", False),
+    "estop": ("emergency_stop", None),
+}
+
+
+def call(action: str, namespace: str = "/quad", domain: int | None = None, timeout: float = 10.0) -> tuple[bool, str]:
+    """Call the controller's service for ``action``; (success, message) of its answer.
+
+    No service within ``timeout`` s, or no answer, is a :class:`ConfigError` naming the service and domain."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from std_srvs.srv import SetBool, Trigger
+
+    if action not in ACTIONS:
+        raise ConfigError(f"unknown action {action!r}: expected one of {', '.join(ACTIONS)}")
+    if domain is not None and not 0 <= domain <= 232:
+        raise ConfigError(f"--domain: expected a ROS domain id from 0 to 232, got {domain}")
+    service, data = ACTIONS[action]
+    name = f"{namespace.rstrip('/')}/{service}"
+    where = f"ROS domain {domain if domain is not None else os.environ.get('ROS_DOMAIN_ID', '0')}"
+    srv_type, request = (Trigger, Trigger.Request()) if data is None else (SetBool, SetBool.Request(data=data))
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain)
+    try:
+        node = rclpy.create_node(f"quad_smc_{action}_{os.getpid()}", context=context)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        client = node.create_client(srv_type, name)
+        if not client.wait_for_service(timeout_sec=timeout):
+            raise ConfigError(f"no service {name} in {where} within {timeout:g} s: is the attitude_controller "
+                              "running there (same ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE)?")
+        # Asked again every RESEND_S without an answer: a client that sees the service may not yet be
+        # matched on the service's side, and the answer is then lost (seen under load).
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            future = client.call_async(request)
+            executor.spin_until_future_complete(future, timeout_sec=min(RESEND_S, deadline - time.monotonic()))
+            if future.done() and future.result() is not None:
+                answer = future.result()
+                return bool(answer.success), answer.message
+            client.remove_pending_request(future)
+        raise ConfigError(f"{name} in {where} did not answer within {timeout:g} s")
+    finally:
+        context.try_shutdown()
