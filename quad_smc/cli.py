@@ -179,6 +179,18 @@ def build_parser() -> argparse.ArgumentParser:
                           help="seconds to wait for the service and for its answer (default: 10)")
         call.set_defaults(func=cmd_call, action=action)
 
+    veh = sub.add_parser("vehicle", help="check a vehicle file and print what a builder wants to know",
+                         description="Load and check a vehicle file (a shipped name or a path), then print per "
+                                     "rotor set the hover speed per rotor, thrust-to-weight and hover power, the "
+                                     "control authority per axis at hover, and the attitude offset a "
+                                     "conventional SMC settles to (a 20 s offline hover, beside smc_oc's).")
+    veh.add_argument("file", metavar="NAME|PATH", help="the vehicle file")
+    veh.add_argument("--gains", metavar="NAME|PATH",
+                     help="gains for the offline hovers (default: named like the vehicle, else the default gains)")
+    veh.add_argument("--no-flight", action="store_true", help="skip the offline hovers (no offsets)")
+    veh.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    veh.set_defaults(func=cmd_vehicle)
+
     sim = sub.add_parser("simulate", help="fly once offline (no ROS) and print a summary")
     _common(sim)
     sim.add_argument("--controller", default="smc_oc", choices=("pid", "smc", "adaptive_smc", "smc_oc"))
@@ -383,6 +395,20 @@ def cmd_check_driver(args) -> int:
 def cmd_fly(args) -> int:
     from .nodes.fly import fly
     return fly(args)
+
+
+def cmd_vehicle(args) -> int:
+    from quad_sim.vehicle import load_vehicle
+
+    from .gains import gains_file, load_gains
+    from .vehicle_report import print_report, report
+    vehicle = load_vehicle(args.file)
+    r = report(vehicle, load_gains(args.gains or gains_file(vehicle.name)), fly=not args.no_flight)
+    if args.json:
+        print(json.dumps(r))
+    else:
+        print_report(r)
+    return 0
 
 
 def cmd_call(args) -> int:

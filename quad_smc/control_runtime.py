@@ -30,9 +30,9 @@ from quad_sim.vehicle import RotorSet, Vehicle
 
 from .controller import FlightController
 from .identification import asymmetry_from_integrals
-from .safety import MAX_RATE, MAX_SPECIFIC_FORCE, Supervisor
+from .safety import MAX_RATE, MAX_SPECIFIC_FORCE, Supervisor, arm_refusal
 
-FLYING = ("armed", "failsafe")
+FLYING = ("armed", "landing", "failsafe")
 WATCH_PERIOD_S = 0.01        # how often ``watch`` runs in the node (a timer on its clock) and offline
 
 
@@ -130,7 +130,7 @@ class ControllerRuntime:
         self.armed_at_ns: float | None = None          # when the vehicle was armed, on the node's clock [ns]
         self.armed_at_wall: float | None = None        # ... and on the wall clock (UNIX time) [s]
         self.failsafe_at = np.full(batch, np.nan)      # when each vehicle went to failsafe [s]
-        self.landed_at = np.full(batch, np.nan)        # when each landed after a failsafe [s]
+        self.landed_at = np.full(batch, np.nan)        # when each landed after a landing or a failsafe [s]
 
     def _controller(self) -> FlightController:
         return FlightController(self.vehicle, self.p, self.law, batch=self.batch, rate=self.imu_rate,
@@ -171,6 +171,24 @@ class ControllerRuntime:
     def disarm(self) -> None:
         for s in self.supervisors:
             s.disarm()
+
+    def arm_refusal(self, now_ns: float) -> str:
+        """Why arming vehicle 0 is refused now: the pre-arm checks (safety.arm_refusal); "" when it may."""
+        def age(seen):
+            return math.inf if math.isnan(seen) else max(now_ns - seen, 0.0) / 1e9
+        return arm_refusal(self.p, age(self.last_imu[0]), age(self.last_sonar[0]), age(self.last_setpoint),
+                           self.estimator.euler[0])
+
+    def land(self) -> bool:
+        """Every vehicle that is armed descends at ``descent_rate`` on the tracker's attitude, and disarms on
+        touchdown; True when vehicle 0 started to land."""
+        started = False
+        for n, sup in enumerate(self.supervisors):
+            if sup.land(self.last_sample_t, float(self.estimator.altitude[n])):
+                started |= n == 0
+                self._say(n, "info", f"LANDING from {self.estimator.altitude[n]:.2f} m at "
+                          f"{self.p['descent_rate']:g} m/s; motors off on touchdown")
+        return started
 
     def stop(self, reason: str, rows=None) -> None:
         """Latch the emergency stop (motors at zero until re-armed)."""
@@ -289,13 +307,14 @@ class ControllerRuntime:
         return self._held()
 
     def _reference(self) -> np.ndarray:
-        """The setpoint each vehicle flies: the tracker's while armed, the supervisor's in failsafe."""
+        """The setpoint each vehicle flies: the tracker's while armed, the supervisor's while landing and in
+        failsafe."""
         ref = np.zeros((self.batch, 4)) if self.reference is None else self.reference
         if not self.supervised:
             return ref
         out = None
         for n, sup in enumerate(self.supervisors):
-            if sup.mode == "failsafe":
+            if sup.mode in ("failsafe", "landing"):
                 out = ref.copy() if out is None else out
                 mine = None if self.reference is None else ref[n:n + 1]
                 out[n] = sup.reference(self.last_sample_t, mine, float(self.estimator.euler[n, 2]))[0]

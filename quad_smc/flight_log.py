@@ -29,6 +29,7 @@ class FlightLog:
     squares: np.ndarray = field(default_factory=lambda: np.zeros(4))
     last_t: float = 0.0
     last_position: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    window_position: np.ndarray = field(default_factory=lambda: np.zeros(3))   # the last one in the window
     last_target: np.ndarray = field(default_factory=lambda: np.zeros(3))
     diverged: str = ""
     estop: str = ""
@@ -37,12 +38,46 @@ class FlightLog:
     waypoints: dict = field(default_factory=dict)
     controller_diag: dict = field(default_factory=dict)
     simulator_diag: dict = field(default_factory=dict)
+    # Odometry and setpoints as they come, paired in apply_queued: stamps [ns], newest of each.
+    queued: list = field(default_factory=list)
+    newest_setpoint: int = -1
+    newest_odom: int = 0
+
+    def queue(self, stamp_ns: int, is_odom: bool, position, orientation) -> None:
+        """An odometry sample or a setpoint (position, orientation w x y z), to pair in :meth:`apply_queued`."""
+        if is_odom:
+            self.newest_odom = max(self.newest_odom, stamp_ns)
+        else:
+            self.newest_setpoint = max(self.newest_setpoint, stamp_ns)
+        self.queued.append((stamp_ns, int(is_odom), position, orientation))   # a setpoint first at one stamp
+
+    def apply_queued(self, hold_samples: int) -> None:
+        """Pair as `quad-smc analyze` pairs them in a bag: each odometry sample with the latest setpoint
+        stamped no later than it. A sample waits until a setpoint that new has come (the tracker answers
+        each odometry sample with one of the same stamp), or, without a tracker answering, until
+        ``hold_samples`` wait."""
+        self.queued.sort(key=lambda s: s[:2])
+        waiting = sum(kind for _, kind, _, _ in self.queued)
+        done = 0
+        for stamp_ns, kind, p, q in self.queued:
+            if kind == 1:
+                if stamp_ns > self.newest_setpoint and waiting <= hold_samples:
+                    break                            # its setpoint may still be on its way
+                self.on_odom(stamp_ns * 1e-9, np.array(p), np.array(q))
+                waiting -= 1
+            else:
+                e = quat_to_euler(np.array([q]))[0]
+                self.setpoint = np.array([e[0], e[1], e[2], p[2]])
+            done += 1
+        del self.queued[:done]
 
     def on_odom(self, t: float, pos: np.ndarray, q: np.ndarray) -> None:
         self.last_t, self.last_position = t, pos
         euler = quat_to_euler(q[None])[0]
         if not np.isfinite(pos).all() or np.degrees(np.abs(euler[:2])).max() > DIVERGED_TILT_DEG:
             self.diverged = f"attitude or position diverged at t = {t:.2f} s"
+        if self.armed_at is not None and t <= self.armed_at + self.until:
+            self.window_position = pos
         if self.armed_at is None or self.setpoint is None or not \
                 self.armed_at + self.steady_from <= t <= self.armed_at + self.until:
             return
@@ -86,8 +121,11 @@ class FlightLog:
         if not watched:
             out = dict.fromkeys(out)
         out["steady_samples"] = self.n
-        out["final_position_error_m"] = (float(np.linalg.norm(self.last_position - self.last_target)) if watched
+        # At the end of the window (before the landing), and the altitude where the flight ended.
+        out["final_position_error_m"] = (float(np.linalg.norm(self.window_position - self.last_target)) if watched
                                          else None)
+        out["final_altitude_m"] = float(self.last_position[2]) if watched else number(
+            self.controller_diag.get("altitude_m"))
         return out
 
 
@@ -194,6 +232,11 @@ def print_summary(s: dict) -> None:
                   f"hold {w['error_m']:.3f} m (max {w['max_error_m']:.3f} m)")
         else:
             print(f"  {w['name']:<6} not reached")
+    if "landed" in s:
+        alt = s.get("final_altitude_m")
+        print(f"  {'landed' if s['landed'] else 'NOT landed'}" + (
+            "" if alt is None else f", final altitude {alt:.3f} m") + (" (interrupted: Ctrl-C)" if s.get("interrupted")
+                                                                       else ""))
     if s["roll_mean_deg"] is None:
         print("  steady-state error and final position not watched (--monitor diagnostics); "
               f"real-time factor {s['rtf']:.2f}; node logs in {s['logs']}")

@@ -1,9 +1,14 @@
 """Safety logic of the attitude controller: sample checks, timeouts, failsafe descent.
 
-Modes: ``disarmed`` (motors at zero), ``armed``, ``failsafe`` (a sensor went
-silent: level attitude and a controlled descent, then motors off on the
-ground), ``emergency_stop`` (motors at zero, latched). Only ``arm`` leaves
-``failsafe`` and ``emergency_stop``.
+Modes: ``disarmed`` (motors at zero), ``armed``, ``landing`` (asked to land:
+a descent at ``descent_rate`` holding the tracker's position, then motors off
+on the ground), ``failsafe`` (a sensor went silent: level attitude and a
+controlled descent, then motors off on the ground), ``emergency_stop``
+(motors at zero, latched). Only ``arm`` leaves ``failsafe`` and
+``emergency_stop``.
+
+Arming is refused (:func:`arm_refusal`) without a fresh IMU sample, a valid
+range sample, a level attitude and a setpoint: the pre-arm checks.
 
 - IMU silent for more than ``sensor_timeout``: the rotors hold their last
   speeds (the best open-loop guess for a short gap) while the silence lasts;
@@ -42,7 +47,31 @@ SAFETY_SCHEMA = (
     Param("descent_rate", "float", 0.3, "failsafe descent speed [m/s]", low=0.05, high=3.0),
     Param("landed_altitude", "float", 0.05, "below this estimated altitude the vehicle counts as landed [m]",
           low=0.0, high=1.0),
+    Param("arm_max_tilt_deg", "float", 15.0, "pre-arm check: roll and pitch within this of level [deg]",
+          low=1.0, high=90.0),
+    Param("arm_setpoint_age", "float", 1.0, "pre-arm check: a setpoint received within this long [s] (node "
+          "clock)", low=0.01, high=600.0),
 )
+
+
+def arm_refusal(p: dict, imu_age: float, range_age: float, setpoint_age: float, euler) -> str:
+    """Why arming is refused ("" when every pre-arm check passes). Ages in s on the node's clock (inf:
+    never); ``euler`` the estimated attitude (rad). A range sample is valid when it is a range or one of
+    REP-117's out-of-range values (on the ground: closer than the minimum)."""
+    if not imu_age <= p["sensor_timeout"]:
+        return ("no IMU sample yet" if math.isinf(imu_age) else f"the last IMU sample is {imu_age:.3f} s old") + \
+            f" (pre-arm check: one within sensor_timeout {p['sensor_timeout']:g} s)"
+    if not range_age <= p["sonar_timeout"]:
+        return ("no valid range sample yet" if math.isinf(range_age) else
+                f"the last valid range sample is {range_age:.3f} s old") + \
+            f" (pre-arm check: one within sonar_timeout {p['sonar_timeout']:g} s)"
+    tilt = math.degrees(max(abs(float(euler[0])), abs(float(euler[1]))))
+    if not tilt <= p["arm_max_tilt_deg"]:
+        return f"tilted {tilt:.1f} deg (pre-arm check: within arm_max_tilt_deg {p['arm_max_tilt_deg']:g} of level)"
+    if not setpoint_age <= p["arm_setpoint_age"]:
+        return ("no setpoint yet" if math.isinf(setpoint_age) else f"the last setpoint is {setpoint_age:.2f} s old") \
+            + f" (pre-arm check: a setpoint source, one within arm_setpoint_age {p['arm_setpoint_age']:g} s)"
+    return ""
 
 
 def imu_sample_valid(q, rates, force) -> bool:
@@ -82,8 +111,17 @@ class Supervisor:
         self.mode, self.reason = "emergency_stop", reason
         return first
 
-    def failsafe(self, t: float, altitude: float, reason: str, steered: bool = False) -> bool:
+    def land(self, t: float, altitude: float) -> bool:
+        """Descend at ``descent_rate`` from here, on the tracker's attitude (it holds the position), and
+        disarm on touchdown. Only while armed; True when the landing started."""
         if self.mode != "armed":
+            return False
+        self.mode, self.reason, self.descent_from = "landing", "landing requested", (t, altitude)
+        self.steered, self.outside = True, False
+        return True
+
+    def failsafe(self, t: float, altitude: float, reason: str, steered: bool = False) -> bool:
+        if self.mode not in ("armed", "landing"):
             return False
         self.mode, self.reason, self.descent_from, self.steered = "failsafe", reason, (t, altitude), steered
         return True
@@ -115,8 +153,8 @@ class Supervisor:
         return False
 
     def reference(self, t: float, reference: np.ndarray | None, yaw: float) -> np.ndarray | None:
-        """The setpoint to fly: the tracker's while armed, a level descent in failsafe."""
-        if self.mode != "failsafe":
+        """The setpoint to fly: the tracker's while armed, a descent while landing and in failsafe."""
+        if self.mode not in ("failsafe", "landing"):
             return reference
         t0, z0 = self.descent_from
         z = max(z0 - self.p["descent_rate"] * (t - t0), -0.5)   # aim below ground: keep settling on it
@@ -125,8 +163,9 @@ class Supervisor:
         return np.array([[0.0, 0.0, yaw, z]])
 
     def landed(self, altitude: float, sonar_below_min: bool) -> bool:
-        if self.mode == "failsafe" and self.descent_from is not None and (
+        if self.mode in ("failsafe", "landing") and self.descent_from is not None and (
                 sonar_below_min or altitude < self.p["landed_altitude"]):
-            self.mode, self.reason = "disarmed", "landed after failsafe: " + self.reason
+            self.mode, self.reason = "disarmed", ("landed after failsafe: " + self.reason if self.mode == "failsafe"
+                                                  else "landed")
             return True
         return False

@@ -82,13 +82,14 @@ class TrackerRuntime:
             if self.modes[n] == mode:
                 continue
             self.modes[n] = mode
-            if mode == "failsafe" and self.last_position is not None and n not in self.returns:
+            if mode in ("failsafe", "landing") and self.last_position is not None and n not in self.returns:
                 changed = True
                 self.returns[n] = return_tracker(self.p, self.fence, self.last_position[n], self.gravity)
                 point = self.returns[n].mission.points[0, -1]
-                self._say(n, "warning", f"controller in failsafe: holding at ({point[0]:.2f}, {point[1]:.2f}) m, "
-                          "inside the geofence, while it lands")
-            elif mode != "failsafe":
+                self._say(n, "warning" if mode == "failsafe" else "info",
+                          f"controller {mode}: holding at ({point[0]:.2f}, {point[1]:.2f}) m, inside the geofence, "
+                          "while it lands")
+            elif mode not in ("failsafe", "landing"):
                 self.returns.pop(n, None)
         armed = any(m == "armed" for m in self.modes)
         if armed != self.flying:

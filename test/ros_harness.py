@@ -154,6 +154,18 @@ class Probe:
             client.remove_pending_request(future)
         raise AssertionError(f"service {name} did not answer")
 
+    def arm(self, name: str = "/quad/arm", timeout: float = 60.0):
+        """Arm once the pre-arm checks pass (a fresh IMU sample, a range sample, level, a setpoint): a
+        refusal, with its reason, is asked again until ``timeout``; the accepted answer."""
+        from std_srvs.srv import SetBool
+        end = time.monotonic() + timeout
+        while True:
+            answer = self.call(SetBool, name, SetBool.Request(data=True), timeout=max(end - time.monotonic(), 1.0))
+            if answer.success or time.monotonic() > end:
+                assert answer.success, f"arming refused for {timeout:g} s: {answer.message}"
+                return answer
+            self.spin_until(lambda: False, 0.2)
+
     def close(self) -> None:
         self.node.destroy_node()
         self.rclpy.try_shutdown(context=self.context)

@@ -147,7 +147,6 @@ def test_recorder_sigterm_mid_flight_leaves_a_readable_bag_with_every_message(tm
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
-    from std_srvs.srv import SetBool
     bag = tmp_path / "bag"
     with graph(tmp_path) as g:
         standard_stack(g, trk={"mission": "hover"})
@@ -159,7 +158,7 @@ def test_recorder_sigterm_mid_flight_leaves_a_readable_bag_with_every_message(tm
             p.node.create_subscription(Odometry, "/quad/odom", lambda m: seen.append(m.header.stamp.sec * 10**9 +
                                                                                        m.header.stamp.nanosec),
                                        QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
-            assert p.call(SetBool, "/quad/arm", SetBool.Request(data=True)).success
+            assert p.arm("/quad/arm").success
             assert p.spin_until(lambda: seen and seen[-1] > 6e9, 120.0)
             codes = g.stop("recorder", sig=signal.SIGTERM)
             sent_before = [t for t in seen]
@@ -220,6 +219,9 @@ def test_fly_with_an_external_plant(tmp_path):
     assert s["rotors"] == "external" and abs(s["roll_mean_deg"]) <= 0.3
     # The driver's clock sets the time: the stack armed on the system clock its stamps carry (use_sim_time off).
     assert abs(s["armed_at_s"] - s["armed_at_wall"]) < 1.0, s
+    # The flight ends on the ground: landed by the controller before fly stopped it (the driver's watchdog
+    # would otherwise have cut the motors in the air).
+    assert s["landed"] and s["final_altitude_m"] <= 0.05 and s["stack"]["controller_reason"] == "landed", s
 
 
 @pytest.mark.flight
@@ -227,7 +229,6 @@ def test_a_recorded_flight_replayed_into_a_fresh_controller(recorded, tmp_path):
     """Testing a controller on a recorded flight: the bag's /clock, sensors and setpoints go in, commands come out."""
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
-    from std_srvs.srv import SetBool
     from rosbags.highlevel import AnyReader
     summary, bag = recorded
     with AnyReader([bag]) as reader:
@@ -251,7 +252,7 @@ def test_a_recorded_flight_replayed_into_a_fresh_controller(recorded, tmp_path):
             try:
                 # Arm once the replayed samples flow and the altitude estimate has caught up with them.
                 assert p.spin_until(lambda: len(cmds) > 500, 60.0)
-                assert p.call(SetBool, "/replay/arm", SetBool.Request(data=True)).success
+                assert p.arm("/replay/arm").success
                 p.spin_until(lambda: len(cmds) > 3500, 60.0)
             finally:
                 player.terminate()

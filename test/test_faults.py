@@ -89,7 +89,6 @@ def fly_with_faults(tmp_path, faults, seconds, ctl=None, kill_controller_at=None
     from nav_msgs.msg import Odometry
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
-    from std_srvs.srv import SetBool
 
     seen = {"tilt": [], "z": [], "cmd": [], "modes": [], "ctl": {}, "sim": {}, "motor": []}
     qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
@@ -115,7 +114,7 @@ def fly_with_faults(tmp_path, faults, seconds, ctl=None, kill_controller_at=None
         # are simulated: so the controller is armed before the simulator (and time) starts.
         standard_stack(g, ctl=ctl or {}, trk={"mission": "hover"}, simulator=False)
         with probe(g.domain) as p:
-            assert p.call(SetBool, "/quad/arm", SetBool.Request(data=True), timeout=60.0).success, \
+            assert p.arm("/quad/arm").success, \
                 g.log("attitude_controller")
             start_simulator(g, {"faults": faults} if faults else {})
             p.node.create_subscription(Odometry, "/quad/odom", on_odom, qos)

@@ -3,6 +3,8 @@ import json
 import subprocess
 import sys
 
+import numpy as np
+
 import pytest
 
 from quad_sim.config import read_param_file, validate
@@ -124,3 +126,52 @@ def test_a_failsafe_fails_the_flight_and_says_why():
     assert code == 1 and not s["ok"], s
     assert s["failure"].startswith("the controller went to failsafe") and "no valid sonar echo" in s["failure"], s
     assert "failsafe" in s["stack"]["controller_reason"] or s["stack"]["controller_mode"] == "failsafe", s
+
+
+def first_zero_command_altitude(bag, armed_at: float) -> float:
+    """The odometry's altitude when the motors were first commanded to zero after arming."""
+    from quad_smc.bags import read_flight
+    d = read_flight(bag)
+    t_cmd, cmd = np.array(d.command_t), np.array(d.command)
+    stopped = t_cmd[(t_cmd > armed_at + 1.0) & (cmd.max(axis=1) == 0.0)]
+    assert stopped.size, "the motors were never commanded to zero"
+    t, z = np.array(d.odom_t), np.array(d.position)[:, 2]
+    return float(z[np.searchsorted(t, stopped[0]) - 1])
+
+
+@pytest.mark.flight
+def test_a_flight_ends_landed_with_the_motors_stopped_only_on_the_ground(tmp_path):
+    code, s = fly("--duration", "8", "--record", str(tmp_path / "bag"))
+    assert code == 0 and s["ok"] and s["landed"] and not s["interrupted"], s
+    assert s["final_altitude_m"] <= 0.05 and s["stack"]["controller_mode"] == "disarmed", s
+    assert first_zero_command_altitude(tmp_path / "bag", s["armed_at_s"]) <= 0.06
+    assert abs(s["roll_mean_deg"]) < 0.2 and s["final_position_error_m"] < 0.1    # the window ends before landing
+
+
+@pytest.mark.flight
+def test_the_first_ctrl_c_lands_mid_mission_then_stops(tmp_path):
+    import signal
+
+    from diagnostic_msgs.msg import DiagnosticArray
+    from ros_harness import probe
+    domain, ctl = next_domain(), {}
+    with probe(domain) as p:
+        p.node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: ctl.update(
+            *({v.key: v.value for v in s.values} for s in m.status if s.name.endswith("attitude_controller"))), 10)
+        proc = subprocess.Popen([sys.executable, "-m", "quad_smc.cli", "fly", "--json", "--mission", "waypoints",
+                                 "--domain", str(domain), "--record", str(tmp_path / "bag")],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            # Mid-mission: armed, in the air (the controller's estimate above 0.8 m) on the way to A.
+            assert p.spin_until(lambda: ctl.get("armed_at_s") and float(ctl["altitude_m"]) > 0.8, 120.0), ctl
+            proc.send_signal(signal.SIGINT)
+            out, err = proc.communicate(timeout=120)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    s = json.loads(out.strip().splitlines()[-1])
+    assert proc.returncode == 130 and s["interrupted"] and s["landed"], (s, err[-1500:])
+    assert s["final_altitude_m"] <= 0.05 and "Ctrl-C: landing" in err, s
+    assert first_zero_command_altitude(tmp_path / "bag", s["armed_at_s"]) <= 0.06
+    assert not all(w["reached"] for w in s["waypoints"])          # stopped mid-mission

@@ -100,7 +100,6 @@ def test_over_ros_bad_goals_are_refused_and_the_vehicle_keeps_its_hover(tmp_path
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseStamped
     from nav_msgs.msg import Odometry
-    from std_srvs.srv import SetBool
 
     seen = {"pos": [], "trk": {}}
     with graph(tmp_path) as g:
@@ -115,7 +114,7 @@ def test_over_ros_bad_goals_are_refused_and_the_vehicle_keeps_its_hover(tmp_path
                         seen["trk"] = {v.key: v.value for v in s.values}
             p.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
             assert p.spin_until(lambda: seen["pos"], 60.0), g.log("simulator")
-            assert p.call(SetBool, "/quad/arm", SetBool.Request(data=True), timeout=60.0).success
+            assert p.arm("/quad/arm").success
             armed_at = seen["pos"][-1][0]
             pub = p.node.create_publisher(PoseStamped, "/quad/goal", 10)
             assert p.spin_until(lambda: seen["pos"][-1][0] > armed_at + 10.0, 120.0), g.log("simulator")
@@ -142,7 +141,6 @@ def test_over_ros_bad_goals_are_refused_and_the_vehicle_keeps_its_hover(tmp_path
 @pytest.mark.flight
 def test_over_ros_a_gust_out_of_the_fence_fails_safe_and_lands_inside(tmp_path):
     from nav_msgs.msg import Odometry
-    from std_srvs.srv import SetBool
 
     fence = {"fence.radius": 1.0}
     seen = []
@@ -150,7 +148,7 @@ def test_over_ros_a_gust_out_of_the_fence_fails_safe_and_lands_inside(tmp_path):
         # Armed before time starts (fault times are simulated time), as the fault tests do.
         standard_stack(g, trk={"mission": "hover", **fence}, simulator=False)
         with probe(g.domain) as p:
-            assert p.call(SetBool, "/quad/arm", SetBool.Request(data=True), timeout=60.0).success
+            assert p.arm("/quad/arm").success
             start_simulator(g, {"faults": [GUST_OUT]})
             p.node.create_subscription(Odometry, "/quad/odom", lambda m: seen.append(
                 (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.pose.pose.position)), 50)

@@ -58,9 +58,8 @@ def set_stamp(msg, stamp):
 
 @pytest.fixture(scope="module")
 def controller(context):
-    from std_srvs.srv import SetBool
     node = make(context, "attitude_controller", "AttitudeController")
-    node._on_arm(SetBool.Request(data=True), SetBool.Response())
+    node.runtime.arm(node._now())          # armed without the pre-arm checks: every callback's armed path
     yield node
     node.destroy_node()
 
@@ -242,3 +241,38 @@ def test_ctrl_c_landing_in_a_finalizer_is_not_reported_other_errors_are():
     for exc in (KeyboardInterrupt(), ValueError("a real one")):
         _stopping_is_not_an_error(types.SimpleNamespace(exc_value=exc), _default=reported.append)
     assert [type(u.exc_value) for u in reported] == [ValueError]
+
+
+def test_the_arm_service_refuses_with_the_failing_pre_arm_check_and_land_answers(context):
+    from std_srvs.srv import SetBool, Trigger
+    node = make(context, "attitude_controller", "AttitudeController")
+    try:
+        answer = node._on_arm(SetBool.Request(data=True), SetBool.Response())
+        assert not answer.success and answer.message.startswith("arming refused: no IMU sample yet"), answer
+        assert node.runtime.mode == "disarmed"
+        assert node._on_arm(SetBool.Request(data=False), SetBool.Response()).success     # disarming: always
+        landing = node._on_land(Trigger.Request(), Trigger.Response())
+        assert landing.success and landing.message == "disarmed: motors off"
+    finally:
+        node.destroy_node()
+
+
+def test_a_parameter_without_default_takes_the_params_file_value_and_else_names_itself(context):
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from quad_sim.config import ConfigError, Param
+    from quad_smc.nodes.common import SchemaParameters
+    schema = (Param("gains.k", "float[]", None, "a gain without default", low=0.0, high=10.0),
+              Param("name", "str", "x", "one with a default"))
+    given = rclpy.create_node("given", context=context,
+                              parameter_overrides=[Parameter("gains.k", value=[1.0, 2.0])])
+    missing = rclpy.create_node("missing", context=context)
+    try:
+        assert SchemaParameters(given, schema).values == {"gains.k": [1.0, 2.0], "name": "x"}
+        with pytest.raises(ConfigError, match=r"parameter 'gains.k' has no default and was not given \(a params "
+                                              r"file or -p gains.k:=VALUE\): expected"):
+            SchemaParameters(missing, schema)
+    finally:
+        given.destroy_node()
+        missing.destroy_node()

@@ -43,7 +43,6 @@ def test_topics_types_frames_and_rates_match_the_doc(tmp_path):
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import Imu, JointState, Range
     from std_msgs.msg import String
-    from std_srvs.srv import SetBool
 
     doc = documented_topics()
     assert {"/clock", "imu/data", "sonar/range", "odom", "motor_speeds", "command/motor_speed", "setpoint",
@@ -65,7 +64,7 @@ def test_topics_types_frames_and_rates_match_the_doc(tmp_path):
                                  else ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
                                  if "transient local" in doc[name][4] else DurabilityPolicy.VOLATILE)
                 p.node.create_subscription(cls, topic, lambda m, n=name: seen[n].append(m), qos)
-            assert p.call(SetBool, "/quad/arm", SetBool.Request(data=True)).success
+            assert p.arm("/quad/arm").success
             assert p.spin_until(lambda: len(seen["/clock"]) and stamp_s(seen["/clock"][-1]) > 6.0, 120.0)
             graph_types = dict(p.node.get_topic_names_and_types())
             # By default no node takes a real-time priority (thread_priority 0): they share the CPU.
@@ -113,7 +112,6 @@ def test_each_command_answers_an_imu_sample_with_its_stamp(tmp_path):
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Imu, JointState
-    from std_srvs.srv import SetBool
 
     from quad_smc.nodes.messages import stamp_ns
 
@@ -130,7 +128,7 @@ def test_each_command_answers_an_imu_sample_with_its_stamp(tmp_path):
             # Raised priorities asked of all: a lockstep simulator declines (it busy-waits on each answer).
             standard_stack(g, sim={"thread_priority": 50}, ctl={"thread_priority": 50},
                            trk={"mission": "hover", "thread_priority": 40})
-            assert p.call(SetBool, "/quad/arm", SetBool.Request(data=True)).success
+            assert p.arm("/quad/arm").success
             # Until 8 s of simulated time and 2 s of both streams seen by the probe: its subscriptions may be
             # matched seconds of simulated time late when the machine is busy (a fresh clone compiling; the
             # controller and tracker at SCHED_FIFO here), each at its own moment (seen: the command one 9 s
@@ -224,7 +222,6 @@ def test_tilt_beyond_limit_latches_the_emergency_stop(tmp_path):
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
-    from std_srvs.srv import SetBool
 
     with graph(tmp_path) as g:
         # conventional SMC on nonidentical rotors settles ~4 deg off level: beyond a 2 deg limit
@@ -247,7 +244,7 @@ def test_tilt_beyond_limit_latches_the_emergency_stop(tmp_path):
             # Take the commands (zeros while disarmed) before arming: the stop may latch a few ms of wall
             # time after arming, before a probe matched late would see a spinning command.
             assert p.spin_until(lambda: cmd, 30.0), g.log("attitude_controller")
-            assert p.call(SetBool, "/quad/arm", SetBool.Request(data=True)).success
+            assert p.arm("/quad/arm").success
             assert p.spin_until(lambda: "emergency_stop" in modes and armed, 120.0)
             armed_t = float(armed[0])
 

@@ -279,3 +279,51 @@ def test_samples_sent_before_the_controller_listened_are_not_its_misses():
     latency.sent(5, 5.0, 5.0)                   # the next one goes unanswered: that one is a miss
     latency.sent(6, 10.0, 10.0)
     assert latency.from_due.summary()["missing"] == 1
+
+
+# ------------------------------------------------------------------ pre-arm checks and landing
+
+def ready(rt, now_ns: int, roll_deg: float = 0.0, imu=True, sonar=True, setpoint=True) -> None:
+    """Feed what the pre-arm checks look at, seen at ``now_ns``: an IMU sample (tilted by ``roll_deg``), a
+    range sample (on the ground: closer than the minimum) and a setpoint."""
+    half = math.radians(roll_deg) / 2
+    q = np.array([[math.cos(half), math.sin(half), 0.0, 0.0]])
+    f = 9.81 * np.array([[0.0, math.sin(2 * half), math.cos(2 * half)]])
+    if imu:
+        for k in range(400):               # the estimator's attitude settles on the tilt
+            rt.imu(now_ns * 1e-9, now_ns, q, np.array([[1e-9 * k, 0.0, 0.0]]), f)
+    if sonar:
+        rt.sonar(now_ns, now_ns, np.array([-math.inf]))
+    if setpoint:
+        rt.setpoint(now_ns * 1e-9, now_ns, 0.0, (1.0, 0.0, 0.0, 0.0))
+
+
+@pytest.mark.parametrize("missing,reason", [
+    ({"imu": False}, "no IMU sample yet"),
+    ({"sonar": False}, "no valid range sample yet"),
+    ({"roll_deg": 20.0}, "tilted 20.0 deg (pre-arm check: within arm_max_tilt_deg 15 of level)"),
+    ({"setpoint": False}, "no setpoint yet"),
+])
+def test_arming_is_refused_without_each_pre_arm_condition_naming_it(missing, reason):
+    rt = ControllerRuntime(VEHICLE, PARAMS, 500.0)
+    now = 1_000_000_000
+    ready(rt, now, **missing)
+    assert rt.arm_refusal(now).startswith(reason), rt.arm_refusal(now)
+    ok = ControllerRuntime(VEHICLE, PARAMS, 500.0)
+    ready(ok, now)
+    assert ok.arm_refusal(now) == ""
+    # Old samples do not count: 0.1 s after the last IMU sample (sensor_timeout 0.05 s).
+    assert ok.arm_refusal(now + 100_000_000).startswith("the last IMU sample is 0.100 s old")
+
+
+def test_land_descends_at_the_descent_rate_and_disarms_on_touchdown():
+    rt = armed()
+    rt.set_reference(np.array([[0.0, 0.0, 0.0, 1.0]]))
+    rt.estimator.altitude[:] = 1.0                  # in the air, as the estimate has it
+    assert rt.land() and rt.mode == "landing"
+    assert not rt.land()                            # once
+    t0 = rt.last_sample_t
+    ref = [rt._reference()[0, 3] for rt.last_sample_t in (t0, t0 + 1.0, t0 + 2.0)]
+    assert ref == pytest.approx([1.0, 1.0 - PARAMS["descent_rate"], 1.0 - 2 * PARAMS["descent_rate"]])
+    assert rt.supervisors[0].landed(0.03, False) and rt.mode == "disarmed" and rt.reason == "landed"
+    assert not armed().supervisors[0].landed(0.03, False)      # armed, not landing: no touchdown to see

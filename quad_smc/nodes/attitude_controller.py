@@ -44,10 +44,11 @@ TOPICS = """topics (relative to the node's namespace, default /quad):
              setpoint            geometry_msgs/PoseStamped  attitude (orientation) and altitude (position.z)
              fence               std_msgs/String        the tracker's geofence verdict (latched): "" inside, else why
   publishes  command/motor_speed sensor_msgs/JointState one per IMU sample, stamp = the sample's stamp
-             mode                std_msgs/String        on every change (latched): disarmed, armed, failsafe,
-                                                        emergency_stop
+             mode                std_msgs/String        on every change (latched): disarmed, armed, landing,
+                                                        failsafe, emergency_stop
              /diagnostics        diagnostic_msgs/DiagnosticArray
-  services   arm                 std_srvs/SetBool
+  services   arm                 std_srvs/SetBool       true: arm (after the pre-arm checks), false: disarm
+             land                std_srvs/Trigger       descend at descent_rate, disarm on touchdown
              emergency_stop      std_srvs/Trigger"""
 
 
@@ -81,6 +82,7 @@ class AttitudeController(Node):
         self.create_subscription(PoseStamped, "setpoint", self._on_setpoint, 10, raw=True)
         self.create_subscription(String, "fence", self._on_fence, LATCHED_QOS)
         self.create_service(SetBool, "arm", self._on_arm)
+        self.create_service(Trigger, "land", self._on_land)
         self.create_service(Trigger, "emergency_stop", self._on_estop)
         self.create_timer(p["diagnostics_period"], self._publish_diagnostics)
         self.create_timer(WATCH_PERIOD_S, self._watch_sensors)   # node clock: simulated time under use_sim_time
@@ -158,8 +160,18 @@ class AttitudeController(Node):
         self._mode_sent = self.runtime.mode
         self.mode_pub.publish(String(data=self._mode_sent))
 
+    _refused = ""
+
     def _on_arm(self, request: SetBool.Request, response: SetBool.Response):
         rt = self.runtime
+        refusal = rt.arm_refusal(self._now()) if request.data else ""
+        if refusal:
+            response.success, response.message = False, f"arming refused: {refusal}"
+            if response.message != self._refused:          # asked again and again: said once per reason
+                self.get_logger().warning(response.message)
+            self._refused = response.message
+            return response
+        self._refused = ""
         if request.data:
             rt.arm(self._now(), time.time())
             response.message = "armed" + ("" if rt.reference is not None else "; idling until a setpoint arrives")
@@ -170,6 +182,18 @@ class AttitudeController(Node):
         self._publish_mode()
         self.get_logger().info(response.message)
         response.success = True
+        return response
+
+    def _on_land(self, request: Trigger.Request, response: Trigger.Response):
+        """Success: the vehicle lands (or is down) with its motors off at the end; not in an emergency stop."""
+        rt = self.runtime
+        started = rt.land()
+        self._log_events()
+        self._publish_mode()
+        response.success = rt.mode != "emergency_stop"
+        response.message = (f"landing after the IMU sample at t = {rt.last_sample_t:.3f} s" if started else
+                            {"landing": "already landing", "failsafe": "already descending in failsafe",
+                             "disarmed": "disarmed: motors off"}.get(rt.mode, f"{rt.mode}: motors off"))
         return response
 
     def _on_estop(self, request: Trigger.Request, response: Trigger.Response):
@@ -184,7 +208,7 @@ class AttitudeController(Node):
     def _publish_diagnostics(self) -> None:
         mode, reason = self.runtime.mode, self.runtime.reason
         level = {"armed": DiagnosticStatus.OK, "disarmed": DiagnosticStatus.OK,
-                 "failsafe": DiagnosticStatus.WARN}.get(mode, DiagnosticStatus.ERROR)
+                 "landing": DiagnosticStatus.OK, "failsafe": DiagnosticStatus.WARN}.get(mode, DiagnosticStatus.ERROR)
         values = {**self.runtime.diagnostics(self._now()), "mode_after_sample_s": self._mode_after_sample}
         publish_status(self, self.diag_pub, level, mode + (f": {reason}" if reason else ""), values,
                        self.vehicle.name)

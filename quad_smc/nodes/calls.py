@@ -61,3 +61,21 @@ def call(action: str, namespace: str = "/quad", domain: int | None = None, timeo
         raise ConfigError(f"{name} in {where} did not answer within {timeout:g} s")
     finally:
         context.try_shutdown()
+
+
+def answer(client, request, spin, deadline: float, dead=lambda: "", resend_s: float = 5.0):
+    """The answer of ``client``'s service to ``request``, spinning with ``spin(seconds)`` meanwhile; asked
+    again every ``resend_s`` without an answer (see :func:`call`). RuntimeError when ``dead()`` names a
+    reason to give up, or at ``deadline`` (time.monotonic)."""
+    future, asked = client.call_async(request), time.monotonic()
+    while not future.done():
+        spin(0.1)
+        why = dead()
+        if why:
+            raise RuntimeError(why)
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"{client.srv_name} did not answer in time")
+        if time.monotonic() - asked > resend_s:
+            client.remove_pending_request(future)
+            future, asked = client.call_async(request), time.monotonic()
+    return future.result()

@@ -72,12 +72,11 @@ class SchemaParameters:
         defaults = defaults or {}
         for p in self.schema.values():
             default = defaults.get(p.name, p.default)
-            if default is None:
-                raise ConfigError(f"parameter '{p.name}' has no default and was not given: "
-                                  f"expected {p.expected()}")
             try:
-                value = _ros_value(p, default)
-                if value == []:     # an empty list says nothing of its type: declare the type instead
+                # No default, or an empty list (which says nothing of its type): declared by type, so a
+                # value from a params file or `-p` is taken; still none is an error below.
+                value = None if default is None else _ros_value(p, default)
+                if value is None or value == []:
                     value = Parameter.Type(_TYPES[p.kind])
                 node.declare_parameter(p.name, value, descriptor(p, p.name in read_only))
             except Exception as exc:  # noqa: BLE001 - rclpy raises several types for a bad override
@@ -89,7 +88,10 @@ class SchemaParameters:
             except ParameterUninitializedException:     # declared by type only (an empty-list default)
                 value = None
             if value is None:
-                value = self.schema[name].default
+                value = defaults.get(name, self.schema[name].default)
+            if value is None:
+                raise ConfigError(f"parameter '{name}' has no default and was not given (a params file or "
+                                  f"-p {name}:=VALUE): expected {p.expected()}")
             try:
                 self.values[name] = p.check(list(value) if isinstance(value, (list, tuple)) or
                                             type(value).__name__ == "array" else value)

@@ -2,8 +2,10 @@
 
 Starts ``simulator``, ``attitude_controller`` and ``position_tracker`` in a
 fresh ROS domain (localhost discovery), each with its parameter files, arms
-the controller, watches the flight from a monitor node, prints a summary and
-tears everything down at the end, on Ctrl-C, or when something fails.
+the controller once its pre-arm checks pass, watches the flight from a monitor
+node, lands the vehicle at the end of ``--duration`` or on the first Ctrl-C
+(the controller's ``land`` service), then prints a summary and tears
+everything down; at once on a second Ctrl-C or when something fails.
 
 The monitor takes odometry and setpoints (100 Hz each) for the attitude-error
 summary; ``--monitor diagnostics`` watches /diagnostics only (1 Hz): no error
@@ -27,10 +29,8 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
 
 from quad_sim.config import ConfigError
-from quad_sim.rotation import quat_to_euler
 
 from ..flight_log import FlightLog, flight_summary, number, print_summary, waiting_for
 from ..stack import node_commands, parse_overrides
@@ -38,7 +38,7 @@ from ..stack import node_commands, parse_overrides
 MONITOR_PERIOD_S = 0.01          # the monitor takes odometry and setpoints this often [s, wall]
 HOLD_SAMPLES = 50                # odometry samples it holds at most for their setpoints
 OBSERVERS = ("recorder", "visualizer")  # nodes whose exit does not stop the flight
-ARM_RESEND_S = 5.0               # ask the controller to arm again after this long without an answer [s]
+LANDING_ALTITUDE_LIMIT_M = 10.0  # the landing's wait allows a descent from this high [m]
 
 
 class Flight:
@@ -102,8 +102,10 @@ class Flight:
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PoseStamped
         from nav_msgs.msg import Odometry
-        from std_srvs.srv import SetBool
+        from rclpy.signals import SignalHandlerOptions
+        from std_srvs.srv import SetBool, Trigger
 
+        from .calls import answer
         from .common import SENSOR_BURST_QOS
         from .executor import LeanExecutor
         from .wire import decode_odometry, decode_pose_stamped
@@ -112,45 +114,22 @@ class Flight:
         streams_watched = args.monitor == "streams"
         ns = args.namespace.rstrip("/")
         context = rclpy.Context()
-        rclpy.init(context=context, domain_id=self.domain)
+        # Ctrl-C is this process's to handle (the first lands, the second stops): rclpy's handler would
+        # shut the context down, and with it the service calls the landing needs.
+        rclpy.init(context=context, domain_id=self.domain, signal_handler_options=SignalHandlerOptions.NO)
         node = rclpy.create_node("flight_monitor", context=context)
-
         # Odometry and setpoints are taken in batches (every MONITOR_PERIOD_S, everything queued) and
-        # paired as `quad-smc analyze` pairs them in a bag: each odometry sample with the latest setpoint
-        # stamped no later than it. A sample waits until a setpoint that new has come (the tracker
-        # answers each odometry sample with one of the same stamp), or, without a tracker answering,
-        # until HOLD_SAMPLES wait. Woken for each sample, this monitor had used a third more CPU beside
-        # the three nodes it measures.
-        pending, newest_setpoint, newest_odom = [], [-1], [0]     # stamps [ns]
+        # paired by the log. Woken for each sample, this monitor had used a third more CPU beside the three
+        # nodes it measures.
         sim_clock = []            # (simulated s, monotonic s) of each simulator report: the time without odometry
 
         def on_odom(raw):
             sec, nanosec, p, q, _, _ = decode_odometry(raw)
-            stamp_ns = sec * 1_000_000_000 + nanosec
-            newest_odom[0] = max(newest_odom[0], stamp_ns)      # simulated time now, held samples or not
-            pending.append((stamp_ns, 1, p, q))
+            log.queue(sec * 1_000_000_000 + nanosec, True, p, q)
 
         def on_setpoint(raw):
             sec, nanosec, p, q = decode_pose_stamped(raw)
-            stamp_ns = sec * 1_000_000_000 + nanosec
-            newest_setpoint[0] = max(newest_setpoint[0], stamp_ns)
-            pending.append((stamp_ns, 0, p, q))          # before an odometry sample of the same stamp
-
-        def apply_samples():
-            pending.sort(key=lambda s: s[:2])
-            waiting = sum(kind for _, kind, _, _ in pending)
-            done = 0
-            for stamp_ns, kind, p, q in pending:
-                if kind == 1:
-                    if stamp_ns > newest_setpoint[0] and waiting <= HOLD_SAMPLES:
-                        break                            # its setpoint may still be on its way
-                    log.on_odom(stamp_ns * 1e-9, np.array(p), np.array(q))
-                    waiting -= 1
-                else:
-                    e = quat_to_euler(np.array([q]))[0]
-                    log.setpoint = np.array([e[0], e[1], e[2], p[2]])
-                done += 1
-            del pending[:done]
+            log.queue(sec * 1_000_000_000 + nanosec, False, p, q)
 
         def on_diag(m):
             for s in m.status:
@@ -163,44 +142,38 @@ class Flight:
                    node.create_subscription(PoseStamped, f"{ns}/setpoint", on_setpoint, SENSOR_BURST_QOS,
                                             raw=True)] if streams_watched else []   # every sample, in bursts
         node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
-        arm = node.create_client(SetBool, f"{ns}/arm")
+        arm, land = node.create_client(SetBool, f"{ns}/arm"), node.create_client(Trigger, f"{ns}/land")
         executor = LeanExecutor(node, lazy_topics=tuple(s.topic_name for s in streams))
 
         def watch(seconds: float) -> None:
             """Wait up to ``seconds`` for diagnostics and service answers; then take the streams."""
             executor.spin_once(timeout_sec=min(seconds, MONITOR_PERIOD_S))
-            apply_samples()
+            log.apply_queued(HOLD_SAMPLES)
 
         def sim_now() -> float:
             if streams_watched:
-                return newest_odom[0] * 1e-9
+                return log.newest_odom * 1e-9
             return sim_clock[-1][0] if sim_clock else 0.0
 
-        failure, wall_start, sim_start, cpu_start = "", time.monotonic(), 0.0, {}
+        failure, wall_start, sim_start, cpu_start, landed = "", time.monotonic(), 0.0, {}, False
+        previous_sigint = signal.signal(signal.SIGINT, self._on_sigint)
         try:
             deadline = time.monotonic() + 60.0
             lockstep = args.plant == "sim" and args.overrides.get("simulator", {}).get("lockstep", not args.real_time)
             while missing := waiting_for(arm.service_is_ready(), sim_now(),
-                                         newest_setpoint[0] >= 0 if streams_watched else log.tracker_seen,
+                                         log.newest_setpoint >= 0 if streams_watched else log.tracker_seen,
                                          lockstep, log.simulator_diag.get("mode") == "lockstep"):
                 watch(0.1)
-                failure = self.dead() or (" and ".join(missing) + " did not appear within 60 s"
-                                          if time.monotonic() > deadline else "")
+                failure = self.dead() or ("interrupted before arming" if self.interrupted else "") or (
+                    " and ".join(missing) + " did not appear within 60 s" if time.monotonic() > deadline else "")
                 if failure:
                     raise RuntimeError(failure)
-            # Asked again without an answer: a client that sees the service may not be matched on the
-            # service's side yet, and the answer is then lost (seen under load, here and by others with
-            # rclcpp clients; asked again, the service answers).
-            future, asked = arm.call_async(SetBool.Request(data=True)), time.monotonic()
-            while not future.done():
-                watch(0.1)
-                if self.dead():
-                    raise RuntimeError(self.dead())
-                if time.monotonic() > deadline:
-                    raise RuntimeError("the controller's arm service did not answer within 60 s")
-                if time.monotonic() - asked > ARM_RESEND_S:
-                    arm.remove_pending_request(future)
-                    future, asked = arm.call_async(SetBool.Request(data=True)), time.monotonic()
+            # Refused while a pre-arm check fails (docs/safety.md): asked again until the deadline.
+            while not (reply := answer(arm, SetBool.Request(data=True), watch, deadline, self.dead)).success:
+                if time.monotonic() > deadline or self.interrupted:
+                    raise RuntimeError(reply.message)
+                for _ in range(20):
+                    watch(0.01)
             # When it armed, on the simulated and the wall clock: the controller's report says (armed_at_s).
             while not log.controller_diag.get("armed_at_s"):
                 watch(0.1)
@@ -213,20 +186,21 @@ class Flight:
                 print(f"armed at t = {log.armed_at:.2f} s (domain {self.domain}); flying {args.mission} "
                       f"for {args.duration:g} s of simulated time", file=sys.stderr)
             wall_limit = time.monotonic() + args.duration / 0.2 + 30.0
-            while sim_now() < log.armed_at + args.duration:
+            while sim_now() < log.armed_at + args.duration and not self.interrupted:
                 watch(0.1)
                 failure = self.dead() or log.diverged or (f"emergency stop: {log.estop}" if log.estop else "")
                 if not failure and time.monotonic() > wall_limit:
                     failure = "the flight ran slower than 0.2x real time; stopped"
                 if failure:
                     break
-            # A last spin for the diagnostics that report the final arrivals.
-            end = time.monotonic() + 0.3
-            while time.monotonic() < end:
-                watch(0.05)
+            log.until = min(log.until, sim_now() - log.armed_at)    # the landing is not in the window
+            if not log.estop and not self.dead():
+                landed, why = self.land(land, watch, sim_now, answer, Trigger)
+                failure = failure or why
         except RuntimeError as exc:
             failure = str(exc)
         finally:
+            signal.signal(signal.SIGINT, previous_sigint)
             wall = time.monotonic() - wall_start
             cpu = {k: v - cpu_start.get(k, 0.0) for k, v in self.cpu_seconds().items()}   # the flight's, not start-up's
             executor.shutdown()
@@ -238,9 +212,7 @@ class Flight:
             seen = [c for c in sim_clock if c[0] >= sim_start]
             rtf = (seen[-1][0] - seen[0][0]) / max(seen[-1][1] - seen[0][1], 1e-9) if len(seen) > 1 else 0.0
         summary = flight_summary(self.log, self.args, failure, rtf, self.domain, self.folder)
-        summary["cpu_s"] = cpu
-        summary.update(self.observer_died)
-        summary["wall_s"] = wall
+        summary.update(cpu_s=cpu, **self.observer_died, wall_s=wall, landed=landed, interrupted=self.interrupted)
         latency = {k: float(v) for k, v in log.simulator_diag.items() if k.startswith(("latency", "late"))}
         if latency:
             summary["latency"] = latency
@@ -251,6 +223,36 @@ class Flight:
                             "lockstep_timeouts": number(sim.get("lockstep_timeouts")),
                             "watchdog_stops": number(sim.get("watchdog_stops"))}
         return summary
+
+    interrupted = False
+
+    def _on_sigint(self, signum, frame) -> None:
+        """The first Ctrl-C lands the vehicle, the second stops everything at once."""
+        if self.interrupted:
+            raise KeyboardInterrupt
+        self.interrupted = True
+        print("fly: Ctrl-C: landing, then stopping the nodes (Ctrl-C again: stop at once)", file=sys.stderr)
+
+    def land(self, client, watch, sim_now, answer, trigger) -> tuple[bool, str]:
+        """Ask the controller to land and wait until it reports the vehicle down, motors off: (landed, why
+        not). The wait allows the descent from the highest altitude the stack may fly, at its rate."""
+        log = self.log
+        reply = answer(client, trigger.Request(), watch, time.monotonic() + 30.0, self.dead)
+        if not reply.success:
+            return False, f"landing refused: {reply.message}"
+        rate = float(self.args.overrides.get("attitude_controller", {}).get("descent_rate", 0.3))
+        limit = sim_now() + LANDING_ALTITUDE_LIMIT_M / rate + 10.0
+        wall_limit = time.monotonic() + 120.0
+        while log.controller_diag.get("mode") != "disarmed" or not log.controller_diag.get("landed_at_s"):
+            watch(0.1)
+            if self.dead() or log.estop or sim_now() > limit or time.monotonic() > wall_limit:
+                return False, self.dead() or (f"emergency stop while landing: {log.estop}" if log.estop
+                                              else "the vehicle did not land in time")
+        end = time.monotonic() + 0.3            # the odometry of the touchdown
+        while time.monotonic() < end:
+            watch(0.05)
+        return True, ""
+
 
 def fly(args) -> int:
     args.overrides = parse_overrides(args.param)
@@ -271,19 +273,18 @@ def fly(args) -> int:
     if args.record and Path(args.record).exists():
         raise ConfigError(f"--record: {args.record} already exists (a bag is a new folder)")
     flight = Flight(args)
-    interrupted = False
     try:
         flight.start()
         summary = flight.run()
-    except KeyboardInterrupt:
-        interrupted = True
-        summary = flight_summary(flight.log, args, "interrupted", 0.0, flight.domain, flight.folder)
+    except KeyboardInterrupt:                    # the second Ctrl-C: no landing
+        summary = {**flight_summary(flight.log, args, "interrupted", 0.0, flight.domain, flight.folder),
+                   "landed": False, "interrupted": True}
     finally:
         flight.stop()
     if args.json:
         print(json.dumps(summary))
     else:
         print_summary(summary)
-    if interrupted:
+    if flight.interrupted:
         return 130
     return 0 if summary["ok"] else 1
