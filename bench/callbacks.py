@@ -82,10 +82,9 @@ def measure(samples: int = 5000, repeats: int = 3) -> dict:
         setpoint = PoseStamped()
         setpoint.pose.orientation.w, setpoint.pose.position.z = 1.0, 1.0
         ctl._on_setpoint(serialize_message(setpoint))
-        ctl._on_arm(SetBool.Request(data=True), SetBool.Response())
         imu, sonar = Imu(), Range()
         imu.orientation.w, imu.linear_acceleration.z, sonar.range = 1.0, 9.81, 1.0
-        total = samples * (repeats + 1)
+        total = samples * (repeats + 1) + 20
         # 500 Hz; a live sensor never repeats a sample exactly
         raws = _stamped(imu, total, 2_000_000, lambda m, i: setattr(m.angular_velocity, "x", i * 1e-9))
         fed = iter(range(total))
@@ -97,6 +96,9 @@ def measure(samples: int = 5000, repeats: int = 3) -> dict:
                     sonar.header.stamp.sec, sonar.header.stamp.nanosec = divmod(i * 2_000_000, 1_000_000_000)
                     ctl._on_sonar(sonar)
                 ctl._on_imu(raws[i])
+        fly(20)                                          # the pre-arm checks' samples: IMU, range, setpoint
+        answer = ctl._on_arm(SetBool.Request(data=True), SetBool.Response())
+        assert answer.success, answer.message
         fly(samples)                                     # warm-up
         out["controller_imu_callback_us"] = _best_us(fly, samples, repeats)
         out["controller_mode_after"] = ctl.runtime.mode
@@ -119,7 +121,7 @@ def measure(samples: int = 5000, repeats: int = 3) -> dict:
         odom = Odometry()
         odom.pose.pose.orientation.w = 1.0
         odom.twist.twist.linear.x = 0.1
-        total = samples * (repeats + 1)
+        total = samples * (repeats + 1) + 20
 
         def on_its_way(m, i: int) -> None:          # the distance to the target moves
             m.pose.pose.position.x = m.pose.pose.position.z = (i % 1000) * 1e-3
