@@ -26,6 +26,9 @@ EXAMPLES = """examples:
 """
 
 
+DISCOVERY_RANGES = ("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT", "OFF")
+
+
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--vehicle", default="large", metavar="NAME|PATH",
                    help="vehicle file: a shipped name (large, small, micro, heavy) or a path (default: large)")
@@ -165,6 +168,14 @@ def build_parser() -> argparse.ArgumentParser:
     chk.add_argument("--vehicle", default="large", metavar="NAME|PATH",
                      help="vehicle file: the watchdog check commands its idle speed and allows its motors "
                           "3 time constants to spin down (default: large)")
+    chk.add_argument("--gains", metavar="NAME|PATH",
+                     help="the controller's parameter file the stack will fly with: the IMU rate it expects "
+                          "(imu_rate) and the range rate its sonar_timeout needs (default: the vehicle's gains)")
+    chk.add_argument("--base-frame", default="base_link", help="the body frame id (default: base_link)")
+    chk.add_argument("--odom-frame", default="odom", help="the odometry frame id (default: odom)")
+    chk.add_argument("--range-frame", default="sonar_link", help="the range sensor's frame id (default: sonar_link)")
+    chk.add_argument("--discovery-range", choices=DISCOVERY_RANGES, default=None,
+                     help="ROS_AUTOMATIC_DISCOVERY_RANGE for this check (default: the environment's)")
     chk.add_argument("--json", action="store_true")
     chk.set_defaults(func=cmd_check_driver)
 
@@ -284,9 +295,12 @@ def cmd_identify(args) -> int:
     load_vehicle(args.vehicle)
     if not 0.05 <= args.efficiency <= 1.0:
         raise ConfigError(f"--efficiency: expected 0.05 to 1, got {args.efficiency:g}")
+    from .throttle import fit_curve, read_throttle
     fits = identify(read_stand_csv(args.input, ROTORS), args.efficiency)
+    throttle = read_throttle(args.input)
+    curves = [fit_curve(*throttle[f.rotor]) for f in fits] if throttle else None
     text = model_yaml(fits, str(args.input), "shaft" if args.efficiency == 1.0 else
-                      f"electrical power x efficiency {args.efficiency:g}")
+                      f"electrical power x efficiency {args.efficiency:g}", curves)
     try:
         args.output.parent.mkdir(parents=True, exist_ok=True)
         args.output.write_text(text)
@@ -295,6 +309,7 @@ def cmd_identify(args) -> int:
     plots = plot_fits(fits, args.plot, args.input.name) if args.plot else []
     if args.json:
         print(json.dumps({"rotors": [f.as_dict() for f in fits], "output": str(args.output),
+                          "throttle_curves": None if curves is None else [c.tolist() for c in curves],
                           "plots": [str(p) for p in plots]}))
         return 0
     print(f"identified {len(fits)} rotors from {args.input} -> {args.output}")
@@ -302,6 +317,8 @@ def cmd_identify(args) -> int:
         d = f.as_dict()
         print(f"  rotor {d['rotor']}: k = {d['k']:.5e} +- {d['k_stderr']:.1e} (R^2 {d['k_r2']:.5f})   "
               f"alpha = {d['alpha']:.5e} +- {d['alpha_stderr']:.1e} (R^2 {d['alpha_r2']:.5f})   {d['samples']} samples")
+    for i, c in enumerate(curves or []):
+        print(f"  rotor {i + 1}: speed = {c[0]:.4g} + {c[1]:.4g} u + {c[2]:.4g} u^2 rad/s (u: throttle 0..1)")
     for p in plots:
         print(f"  plot: {p}")
     return 0

@@ -21,6 +21,8 @@ MODEL_SCHEMA = (
           low=0.0, high=1.0, length=ROTORS, low_open=True),
     Param("model.alpha", "float[]", None, "identified drag-torque coefficient per rotor [N m s^2/rad^2]",
           low=0.0, high=1.0, length=ROTORS, low_open=True),
+    Param("model.throttle_curve", "float[]", [], "speed vs throttle per rotor, c0 c1 c2 of w = c0 + c1 u + "
+          "c2 u^2 for each (quad_smc.throttle); empty: none identified", low=-1e6, high=1e6),
 )
 
 
@@ -151,8 +153,9 @@ def identify(samples: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]], effi
     return out
 
 
-def model_yaml(fits: list[RotorFit], source: str, power: str = "shaft") -> str:
-    """The identified coefficients as a ROS parameter file the controller (and the simulator) load."""
+def model_yaml(fits: list[RotorFit], source: str, power: str = "shaft", throttle_curves=None) -> str:
+    """The identified coefficients as a ROS parameter file the controller (and the simulator) load; with
+    ``throttle_curves`` ((4, 3), from a stand log with a throttle column) each rotor's speed-vs-throttle."""
     import yaml
 
     lines = [f"# Rotor coefficients identified by quad_smc from {source}",
@@ -163,8 +166,11 @@ def model_yaml(fits: list[RotorFit], source: str, power: str = "shaft") -> str:
         lines.append(f"# rotor {f.rotor}: k = {f.k.coefficient:.6e} +- {f.k.stderr:.1e} (R^2 {f.k.r2:.5f}), "
                      f"alpha = {f.alpha.coefficient:.6e} +- {f.alpha.stderr:.1e} (R^2 {f.alpha.r2:.5f}), "
                      f"{f.k.samples} samples")
-    body = {"/**": {"ros__parameters": {"model": {"k": [f.k.coefficient for f in fits],
-                                                   "alpha": [f.alpha.coefficient for f in fits]}}}}
+    model = {"k": [f.k.coefficient for f in fits], "alpha": [f.alpha.coefficient for f in fits]}
+    if throttle_curves is not None:
+        lines.append("# throttle_curve: w = c0 + c1 u + c2 u^2 per rotor (c0, c1, c2 each), u the ESC throttle 0..1")
+        model["throttle_curve"] = [float(c) for row in throttle_curves for c in row]
+    body = {"/**": {"ros__parameters": {"model": model}}}
     return "\n".join(lines) + "\n" + yaml.safe_dump(body)
 
 

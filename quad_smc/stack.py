@@ -219,7 +219,11 @@ def add_arguments(p) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--real-time", action="store_true", help="step on the wall clock instead of lockstep")
     p.add_argument("--namespace", default="/quad", help="namespace of the vehicle's nodes (default: /quad)")
-    p.add_argument("--domain", type=int, default=None, help="ROS domain id (default: a random one)")
+    p.add_argument("--domain", type=int, default=None,
+                   help="ROS domain id (default: a random one; with --plant external, your driver's)")
+    p.add_argument("--discovery-range", choices=("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT", "OFF"),
+                   default="LOCALHOST", help="ROS_AUTOMATIC_DISCOVERY_RANGE of the nodes and the monitor "
+                                             "(default: LOCALHOST; SUBNET for a driver on another computer)")
     p.add_argument("--plant", default="sim", choices=("sim", "external"),
                    help="sim: start the simulator; external: a driver started on its own (docs/hardware.md), "
                         "use_sim_time off")

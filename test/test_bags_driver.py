@@ -197,6 +197,33 @@ def test_check_driver_names_the_broken_points_of_a_broken_driver(tmp_path):
     assert "odom: rate" not in names and failed
 
 
+@pytest.mark.graph
+def test_check_driver_fits_a_real_platform_by_the_controllers_parameters_and_frame_options(tmp_path):
+    """250 Hz IMU with the controller's imu_rate at 250, INFRARED ranges, prefixed frames, no motor telemetry:
+    passes, saying what it could not verify."""
+    import yaml
+    gains = yaml.safe_load((Path(__file__).parents[1] / "config" / "controllers" / "large.yaml").read_text())
+    next(iter(gains.values()))["ros__parameters"]["imu_rate"] = 250.0
+    (tmp_path / "gains.yaml").write_text(yaml.safe_dump(gains))
+    with graph(tmp_path) as g:
+        g.start("driver", [sys.executable, str(Path(__file__).parent / "platform_driver.py"), "--ros-args",
+                           "-r", "__ns:=/quad1"])
+        out = cli("check-driver", "--namespace", "/quad1", "--seconds", "3", "--spin-motors", "--json",
+                  "--gains", tmp_path / "gains.yaml", "--base-frame", "quad1/base_link", "--odom-frame",
+                  "quad1/odom", "--range-frame", "quad1/range_link", "--domain", g.domain, timeout=120)
+        at_500 = cli("check-driver", "--namespace", "/quad1", "--seconds", "2", "--json", "--base-frame",
+                     "quad1/base_link", "--odom-frame", "quad1/odom", "--range-frame", "quad1/range_link",
+                     "--domain", g.domain, timeout=120)
+    doc = json.loads(out.stdout)
+    assert out.returncode == 0 and doc["pass"], json.dumps([c for c in doc["checks"] if not c["pass"]])
+    skipped = {c["check"].split(":")[0] for c in doc["checks"] if c.get("skipped")}
+    assert skipped == {"motor_speeds", "command watchdog"}, doc["checks"]
+    assert any("INFRARED" in c["measured"] for c in doc["checks"])
+    # The same driver against the default controller (imu_rate 500): the IMU rate fails, nothing else.
+    failed = [c["check"] for c in json.loads(at_500.stdout)["checks"] if not c["pass"]]
+    assert at_500.returncode == 1 and failed == ["imu/data: rate 500 Hz +-5%"], failed
+
+
 @pytest.mark.flight
 def test_fly_with_an_external_plant(tmp_path):
     with graph(tmp_path) as g:

@@ -6,6 +6,7 @@ import time
 
 import numpy as np
 import pytest
+import yaml
 
 from quad_sim.sensors import load_sensor_config
 from quad_sim.vehicle import load_vehicle
@@ -152,3 +153,59 @@ def test_in_flight_asymmetry_estimate_within_15_percent_offline():
     tail = out.trace.t > 20.0
     estimate = asymmetry_from_integrals(v, out.trace.integral[tail, 0].mean(axis=0))
     assert np.allclose(estimate, asymmetry(v, TRUTH.k), rtol=0.15)
+
+
+# ------------------------------------------------------------------ ESC throttle
+
+CURVES = np.array([[60.0, 900.0, -250.0], [55.0, 880.0, -230.0], [65.0, 910.0, -260.0], [58.0, 895.0, -245.0]])
+
+
+def throttle_stand_csv(path, noise=0.01, seed=1):
+    """A stand log with a throttle column: speeds on known curves with 1 % noise, thrust and power from them."""
+    rng = np.random.default_rng(seed)
+    lines = ["rotor,throttle,speed_rad_s,thrust_n,power_w"]
+    for r, curve in enumerate(CURVES, start=1):
+        for u in np.linspace(0.1, 1.0, 19):
+            for _ in range(5):
+                w = (curve[0] + curve[1] * u + curve[2] * u * u) * (1 + noise * rng.standard_normal())
+                lines.append(f"{r},{u:.4f},{w:.3f},{1.47e-5 * w * w:.5f},{2.4e-7 * w ** 3:.4f}")
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+@pytest.mark.unit
+def test_identify_fits_each_rotors_speed_against_throttle_within_two_percent(tmp_path):
+    from quad_smc.throttle import load_curves, speed_for_throttle, throttle_for_speed
+    csv_path = throttle_stand_csv(tmp_path / "stand.csv")
+    out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "identify", str(csv_path), "-o",
+                          str(tmp_path / "rotors.yaml"), "--json"], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    fitted = np.array(json.loads(out.stdout)["throttle_curves"])
+    u = np.linspace(0.1, 1.0, 50)
+    for truth, got in zip(CURVES, fitted):
+        error = np.abs(speed_for_throttle(u, got) / speed_for_throttle(u, truth) - 1)
+        assert error.max() < 0.02, error.max()
+    # In the model file the controller loads (k and alpha as before), and inverted for a driver.
+    model = yaml.safe_load((tmp_path / "rotors.yaml").read_text())["/**"]["ros__parameters"]["model"]
+    curves = load_curves({"model.throttle_curve": model["throttle_curve"]})
+    np.testing.assert_allclose(curves, fitted)
+    load_rotor_model(tmp_path / "rotors.yaml")
+    speeds = np.array([[speed_for_throttle(0.6, c) for c in curves]])
+    np.testing.assert_allclose(throttle_for_speed(speeds, curves), 0.6, atol=1e-3)
+    assert throttle_for_speed(np.array([0.0, 1e4, 0.0, 1e4]), curves).tolist() == [0.0, 1.0, 0.0, 1.0]   # clamped
+
+
+@pytest.mark.unit
+def test_a_throttle_outside_zero_to_one_names_its_line_and_outputs_follow_the_order(tmp_path):
+    from quad_sim.config import ConfigError
+    from quad_smc.throttle import to_outputs
+    bad = throttle_stand_csv(tmp_path / "stand.csv")
+    lines = bad.read_text().splitlines()
+    lines[7] = lines[7].replace(lines[7].split(",")[1], "1.7", 1)
+    bad.write_text("\n".join(lines) + "\n")
+    out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "identify", str(bad), "-o", str(tmp_path / "m.yaml")],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and f"{bad}:8: throttle 1.7 is outside 0..1" in out.stderr, out.stderr
+    assert to_outputs([10.0, 20.0, 30.0, 40.0], [4, 2, 1, 3]).tolist() == [40.0, 20.0, 10.0, 30.0]   # PX4 quad-x
+    with pytest.raises(ConfigError, match="expected each rotor number 1..4 once"):
+        to_outputs([1.0] * 4, [1, 1, 2, 3])

@@ -45,7 +45,9 @@ class Flight:
     def __init__(self, args):
         self.args = args
         self.domain = args.domain if args.domain is not None else random.randint(1, 200)
-        self.env = {**os.environ, "ROS_DOMAIN_ID": str(self.domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+        self.env = {**os.environ, "ROS_DOMAIN_ID": str(self.domain),
+                    "ROS_AUTOMATIC_DISCOVERY_RANGE": getattr(args, "discovery_range", "LOCALHOST")}
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = self.env["ROS_AUTOMATIC_DISCOVERY_RANGE"]   # the monitor too
         self.folder = Path(tempfile.mkdtemp(prefix="quad-smc-fly-"))
         self.procs: dict[str, subprocess.Popen] = {}
         self.observer_died: dict[str, str] = {}     # observer -> why it exited
