@@ -118,9 +118,12 @@ class ControllerRuntime:
         self.setpoint_lag = self.setpoint_lag_max = math.nan    # IMU stamp - setpoint stamp [s]
         never = np.full(batch, np.nan)
         self.last_imu, self.last_echo, self.last_sonar = never.copy(), never.copy(), never.copy()   # seen [ns]
+        self.last_odom = never.copy()                  # odometry's altitude, when it is a source [ns]
+        self.altitude_source = params.get("altitude_source", "sonar")
         self.last_setpoint = math.nan
         self.sonar_below_min = np.zeros(batch, dtype=bool)
         self._last_sonar_stamp: int | None = None
+        self._last_odom_stamp: int | None = None
         self._previous = np.full((batch, 10), np.nan)  # the last valid IMU sample, for the stuck test
         self._repeats = np.zeros(batch, dtype=np.int64)
         self._accepted = np.zeros(batch, dtype=np.bool_)
@@ -176,8 +179,10 @@ class ControllerRuntime:
         """Why arming vehicle 0 is refused now: the pre-arm checks (safety.arm_refusal); "" when it may."""
         def age(seen):
             return math.inf if math.isnan(seen) else max(now_ns - seen, 0.0) / 1e9
-        return arm_refusal(self.p, age(self.last_imu[0]), age(self.last_sonar[0]), age(self.last_setpoint),
-                           self.estimator.euler[0])
+        source = {"sonar": age(self.last_sonar[0]), "odometry": age(self.last_odom[0]),
+                  "fused": min(age(self.last_sonar[0]), age(self.last_odom[0]))}[self.altitude_source]
+        return arm_refusal(self.p, age(self.last_imu[0]), source, age(self.last_setpoint), self.estimator.euler[0],
+                           self.altitude_source)
 
     def land(self) -> bool:
         """Every vehicle that is armed descends at ``descent_rate`` on the tracker's attitude, and disarms on
@@ -232,8 +237,25 @@ class ControllerRuntime:
         self._last_sonar_stamp = stamp_ns
         self.last_sonar[valid] = seen_ns
         self.sonar_below_min = np.where(valid, ranges == -math.inf, self.sonar_below_min)
+        if self.altitude_source == "odometry":
+            return                                     # seen and counted, not the altitude's source
         self.last_echo[valid & (ranges != math.inf)] = seen_ns
         self.estimator.sonar_update(stamp_ns / 1e9, np.where(valid, ranges, np.nan), period)
+
+    def odometry(self, stamp_ns: int, seen_ns: float, z: np.ndarray) -> None:
+        """Odometry's altitude (N,) [m] above the take-off point: the observer's correction when
+        ``altitude_source`` is odometry or fused (ignored with sonar)."""
+        if self.altitude_source == "sonar":
+            return
+        z = np.asarray(z, float)
+        valid = np.isfinite(z) & (np.abs(z) < 1e4)
+        if not valid.any():
+            return
+        last = self._last_odom_stamp
+        period = 0.01 if last is None else min(max((stamp_ns - last) / 1e9, 0.001), 0.1)
+        self._last_odom_stamp = stamp_ns
+        self.last_odom[valid] = self.last_echo[valid] = seen_ns
+        self.estimator.altitude_update(stamp_ns / 1e9, np.where(valid, z, np.nan), period)
 
     def imu(self, t: float, seen_ns: float, q: np.ndarray, w: np.ndarray, f: np.ndarray) -> np.ndarray:
         """One IMU sample of every vehicle in, the rotor speeds (N, 4) to command out.
@@ -273,7 +295,7 @@ class ControllerRuntime:
                     self.armed_at_ns = seen_ns
                 since = self.last_echo[n] if not math.isnan(self.last_echo[n]) else self.armed_at_ns
                 age = (seen_ns - since) / 1e9 if since is not None else 0.0
-                if sup.check_sonar(t, age, float(est.altitude[n])):
+                if sup.check_sonar(t, age, float(est.altitude[n]), self.altitude_source):
                     self._failsafe_started(n, t, "descending level")
             if sup.mode in FLYING:
                 flying.append(n)

@@ -115,6 +115,15 @@ class Estimator:
         too_close = np.isneginf(distance)
         valid = np.isfinite(distance) | too_close
         z = np.where(too_close, 0.0, np.where(valid, distance, 0.0) * self._cos_tilt)
+        self._correct(t, z, valid, period)
+
+    def altitude_update(self, t: float, z: np.ndarray, period: float) -> None:
+        """Correct the altitude with a measured height above the take-off point (odometry's z) [m]."""
+        z = np.asarray(z, float)
+        valid = np.isfinite(z)
+        self._correct(t, np.where(valid, z, 0.0), valid, period)
+
+    def _correct(self, t: float, z: np.ndarray, valid: np.ndarray, period: float) -> None:
         innovation = np.where(valid, z - self.altitude, 0.0)
         self.altitude += self.l1 * period * innovation
         self.climb_rate += self.l2 * period * innovation

@@ -45,6 +45,9 @@ GAIN_SCHEMA = (
           low=0.001, high=0.45),
     Param("altitude_observer_bandwidth", "float", 6.0,
           "bandwidth of the sonar/accelerometer altitude observer [rad/s]", low=0.1, high=50.0),
+    Param("altitude_source", "str", "sonar", "what corrects the altitude observer: sonar (the paper's), "
+          "odometry (its z: above a ranger's reach, or without one), or fused (both)",
+          choices=("sonar", "odometry", "fused")),
 )
 
 

@@ -78,7 +78,8 @@ CONTROLLER_NODE_SCHEMA = (
 CONTROLLER_NODE_SCHEMA = CONTROLLER_NODE_SCHEMA + SAFETY_SCHEMA
 CONTROLLER_SCHEMA = (CONTROLLER_VEHICLE,) + GAIN_SCHEMA + CONTROLLER_NODE_SCHEMA
 CONTROLLER_STRUCTURAL = ("vehicle", "model_file", "imu_rate", "filter.enabled", "filter.order",
-                         "filter.cutoff_ratio", "altitude_observer_bandwidth", "diagnostics_period", "imu_poll",
+                         "filter.cutoff_ratio", "altitude_observer_bandwidth", "altitude_source", "diagnostics_period",
+                         "imu_poll",
                          "cpu_wake_latency_us", "thread_priority")   # changing any of them needs a restart
 
 # ------------------------------------------------------------------ position_tracker

@@ -54,17 +54,19 @@ SAFETY_SCHEMA = (
 )
 
 
-def arm_refusal(p: dict, imu_age: float, range_age: float, setpoint_age: float, euler) -> str:
+def arm_refusal(p: dict, imu_age: float, range_age: float, setpoint_age: float, euler,
+                source: str = "sonar") -> str:
     """Why arming is refused ("" when every pre-arm check passes). Ages in s on the node's clock (inf:
     never); ``euler`` the estimated attitude (rad). A range sample is valid when it is a range or one of
-    REP-117's out-of-range values (on the ground: closer than the minimum)."""
+    REP-117's out-of-range values (on the ground: closer than the minimum); ``range_age`` is that of the
+    altitude's source (``source``: sonar, odometry, or fused: the younger of the two)."""
     if not imu_age <= p["sensor_timeout"]:
         return ("no IMU sample yet" if math.isinf(imu_age) else f"the last IMU sample is {imu_age:.3f} s old") + \
             f" (pre-arm check: one within sensor_timeout {p['sensor_timeout']:g} s)"
     if not range_age <= p["sonar_timeout"]:
-        return ("no valid range sample yet" if math.isinf(range_age) else
-                f"the last valid range sample is {range_age:.3f} s old") + \
-            f" (pre-arm check: one within sonar_timeout {p['sonar_timeout']:g} s)"
+        what = {"sonar": "valid range sample", "odometry": "odometry sample"}.get(source, "range or odometry sample")
+        return (f"no {what} yet" if math.isinf(range_age) else f"the last {what} is {range_age:.3f} s old") + \
+            f" (pre-arm check: one within sonar_timeout {p['sonar_timeout']:g} s; altitude_source {source})"
     tilt = math.degrees(max(abs(float(euler[0])), abs(float(euler[1]))))
     if not tilt <= p["arm_max_tilt_deg"]:
         return f"tilted {tilt:.1f} deg (pre-arm check: within arm_max_tilt_deg {p['arm_max_tilt_deg']:g} of level)"
@@ -147,9 +149,12 @@ class Supervisor:
             return f"tilt {tilt:.1f} deg beyond max_tilt_deg {self.p['max_tilt_deg']:g}"
         return ""
 
-    def check_sonar(self, t: float, sonar_age: float, altitude: float) -> bool:
+    def check_sonar(self, t: float, sonar_age: float, altitude: float, source: str = "sonar") -> bool:
+        """The altitude's measurement (a sonar echo, or odometry: ``source``) older than sonar_timeout."""
         if sonar_age > self.p["sonar_timeout"]:
-            return self.failsafe(t, altitude, f"no valid sonar echo for {sonar_age:.2f} s")
+            what = "valid sonar echo" if source == "sonar" else "altitude from odometry" if source == "odometry" \
+                else "valid sonar echo nor altitude from odometry"
+            return self.failsafe(t, altitude, f"no {what} for {sonar_age:.2f} s")
         return False
 
     def reference(self, t: float, reference: np.ndarray | None, yaw: float) -> np.ndarray | None:

@@ -105,7 +105,7 @@ def run(scn: Scenario, record: bool = False) -> Outcome:
     sim = SimRuntime(v, scn.truth or v.nominal, scn.sensors, np.random.default_rng(scn.seed), scn.physics_rate,
                      batch=n, truth_k=scn.truth_k, truth_alpha=scn.truth_alpha, faults=scn.faults,
                      initial_position=(0.0, 0.0, scn.initial_altitude), initial_euler=scn.initial_euler,
-                     odometry=scn.tracker is not None)
+                     odometry=scn.tracker is not None or scn.gains.get("altitude_source", "sonar") != "sonar")
     params = {**scn.gains, **safety_params(scn)} if watched else scn.gains
     ctl = ControllerRuntime(v, params, scn.sensors.imu_rate, batch=n, model=scn.model, law=scn.law,
                             supervised=watched, sonar_min_range=scn.sensors.sonar_min_range)
@@ -133,8 +133,11 @@ def run(scn: Scenario, record: bool = False) -> Outcome:
         for sample in sim.samples():
             if sample.sensor == "sonar":
                 ctl.sonar(sample.stamp_ns, t_ns, sample.values)
-            elif sample.sensor == "odom" and trk is not None:
+            elif sample.sensor == "odom":
                 pos, q, v_body, _ = sample.values
+                ctl.odometry(sample.stamp_ns, t_ns, pos[:, 2])       # the altitude's source, if it is one
+                if trk is None:
+                    continue
                 setpoint = trk.odometry(sample.stamp_ns / 1e9, pos, q, v_body)
                 if setpoint is not None:
                     ref[:] = setpoint

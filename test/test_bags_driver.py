@@ -173,17 +173,6 @@ def test_recorder_sigterm_mid_flight_leaves_a_readable_bag_with_every_message(tm
 
 
 @pytest.mark.graph
-def test_check_driver_passes_against_the_simulator_run_as_a_driver(tmp_path):
-    with graph(tmp_path) as g:
-        g.start("simulator", node_cmd("simulator", params_file(tmp_path, "sim", {"publish_clock": False,
-                                                                                 "lockstep": False})))
-        out = cli("check-driver", "--seconds", "4", "--spin-motors", "--json", "--domain", g.domain, timeout=120)
-    doc = json.loads(out.stdout)
-    assert out.returncode == 0 and doc["pass"], json.dumps([c for c in doc["checks"] if not c["pass"]])
-    assert any(c["check"].startswith("command watchdog") and c["pass"] for c in doc["checks"])
-
-
-@pytest.mark.graph
 def test_check_driver_names_the_broken_points_of_a_broken_driver(tmp_path):
     with graph(tmp_path) as g:
         g.start("broken", [sys.executable, str(Path(__file__).parent / "broken_driver.py"), "--ros-args",
@@ -224,26 +213,49 @@ def test_check_driver_fits_a_real_platform_by_the_controllers_parameters_and_fra
     assert at_500.returncode == 1 and failed == ["imu/data: rate 500 Hz +-5%"], failed
 
 
+def hardware_commands() -> list[str]:
+    """The `quad-smc` lines of docs/hardware.md's first code block, comments cut."""
+    block = (Path(__file__).parents[1] / "docs" / "hardware.md").read_text().split("```sh\n", 1)[1].split("```")[0]
+    return [line.split("  #")[0].strip() for line in block.splitlines() if line.startswith(".venv/bin/quad-smc")]
+
+
 @pytest.mark.flight
-def test_fly_with_an_external_plant(tmp_path):
+def test_the_hardware_commands_run_as_written_with_the_simulator_as_the_driver(tmp_path):
+    """docs/hardware.md's commands, the simulator started as a driver in their domain: both checks pass and
+    the flight on the external plant hovers and ends on the ground."""
+    import shlex
+
+    import yaml
+    commands = hardware_commands()
+    assert [c.split()[1] for c in commands] == ["check-driver", "check-driver", "fly"], commands
+    # In real time on a shared VM the host stops a virtual CPU now and then: the IMU stream here shows
+    # gaps of up to ~80 ms, beyond the 50 ms default. A CI run with 0.15 s here ended in a failsafe,
+    # disarmed. This flight tests the driver contract, not the failsafe (test_faults does): room up to half
+    # the IMU-loss timeout, the one thing added to the documented command.
+    gains = yaml.safe_load((Path(__file__).parents[1] / "config" / "controllers" / "large.yaml").read_text())
+    next(iter(gains.values()))["ros__parameters"]["sensor_timeout"] = 0.5
+    (tmp_path / "gains.yaml").write_text(yaml.safe_dump(gains))
+    results = []
     with graph(tmp_path) as g:
         g.start("simulator", node_cmd("simulator", params_file(tmp_path, "sim", {"publish_clock": False,
                                                                                  "lockstep": False})))
         time.sleep(1.0)
-        # In real time on a shared VM the host stops a virtual CPU now and then: the IMU stream here shows
-        # gaps of up to ~80 ms, beyond the 50 ms default. A CI run with 0.15 s here ended in a failsafe,
-        # disarmed, before any setpoint was taken (fly now arms once the tracker answers). This flight tests
-        # the driver contract, not the failsafe (test_faults does): room up to half the IMU-loss timeout.
-        import yaml
-        gains = yaml.safe_load((Path(__file__).parents[1] / "config" / "controllers" / "large.yaml").read_text())
-        next(iter(gains.values()))["ros__parameters"]["sensor_timeout"] = 0.5
-        (tmp_path / "gains.yaml").write_text(yaml.safe_dump(gains))
-        out = cli("fly", "--plant", "external", "--mission", "hover", "--duration", "15", "--json",
-                  "--gains", tmp_path / "gains.yaml", "--domain", g.domain, timeout=300)
-    s = json.loads(out.stdout)
+        for command in commands:
+            argv = [str(g.domain) if word == "42" else word for word in shlex.split(command)[1:]]
+            if argv[0] == "fly":
+                argv += ["--json", "--gains", str(tmp_path / "gains.yaml")]
+            elif "--json" not in argv:
+                argv.append("--json")
+            results.append(cli(*argv, timeout=300))
+    for out in results[:2]:
+        doc = json.loads(out.stdout)
+        assert out.returncode == 0 and doc["pass"], json.dumps([c for c in doc["checks"] if not c["pass"]])
+    assert any(c["check"].startswith("command watchdog") and c["pass"] and not c.get("skipped")
+               for c in json.loads(results[1].stdout)["checks"])
+    s = json.loads(results[2].stdout)
     controller_log = (Path(s["logs"]) / "attitude_controller.log").read_text()[-2000:]
-    assert out.returncode == 0 and s["ok"], (s, controller_log)
-    assert s["rotors"] == "external" and abs(s["roll_mean_deg"]) <= 0.3
+    assert results[2].returncode == 0 and s["ok"], (s, controller_log)
+    assert s["rotors"] == "external" and abs(s["roll_mean_deg"]) <= 0.3 and s["domain_id"] == g.domain
     # The driver's clock sets the time: the stack armed on the system clock its stamps carry (use_sim_time off).
     assert abs(s["armed_at_s"] - s["armed_at_wall"]) < 1.0, s
     # The flight ends on the ground: landed by the controller before fly stopped it (the driver's watchdog

@@ -30,13 +30,16 @@ def context():
     rclpy.try_shutdown(context=ctx)
 
 
-def make(context, module, cls):
+def make(context, module, cls, **params):
     import importlib
+
+    from rclpy.parameter import Parameter
     mod = importlib.import_module(f"quad_smc.nodes.{module}")
     rclpy_node = mod.Node.__init__
 
     def init(self, name, **kw):
-        rclpy_node(self, name, context=context, **kw)
+        rclpy_node(self, name, context=context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()],
+                   **kw)
     original = mod.Node.__init__
     mod.Node.__init__ = init
     try:
@@ -276,3 +279,21 @@ def test_a_parameter_without_default_takes_the_params_file_value_and_else_names_
     finally:
         given.destroy_node()
         missing.destroy_node()
+
+
+def test_with_odometry_as_the_altitudes_source_the_controller_takes_odom(context):
+    from nav_msgs.msg import Odometry
+    plain = make(context, "attitude_controller", "AttitudeController")
+    node = make(context, "attitude_controller", "AttitudeController", altitude_source="odometry")
+    try:
+        assert "odom" not in {s.topic_name.rsplit("/", 1)[-1] for s in plain.subscriptions}
+        assert "odom" in {s.topic_name.rsplit("/", 1)[-1] for s in node.subscriptions}
+        msg = Odometry()
+        msg.header.stamp.sec, msg.pose.pose.position.z = 3, 0.7
+        for _ in range(200):
+            node._on_odom(msg)
+            msg.header.stamp.nanosec += 10_000_000
+        assert node.runtime.estimator.altitude[0] == pytest.approx(0.7, abs=0.05)
+    finally:
+        plain.destroy_node()
+        node.destroy_node()

@@ -327,3 +327,30 @@ def test_land_descends_at_the_descent_rate_and_disarms_on_touchdown():
     assert ref == pytest.approx([1.0, 1.0 - PARAMS["descent_rate"], 1.0 - 2 * PARAMS["descent_rate"]])
     assert rt.supervisors[0].landed(0.03, False) and rt.mode == "disarmed" and rt.reason == "landed"
     assert not armed().supervisors[0].landed(0.03, False)      # armed, not landing: no touchdown to see
+
+
+@pytest.mark.parametrize("source,fails_safe", [("sonar", True), ("odometry", False), ("fused", False)])
+def test_above_the_rangers_reach_odometry_carries_the_altitude(source, fails_safe):
+    """A ranger that reaches 0.6 m, a hover at 1 m: on the sonar alone the echo is lost on the climb and
+    the vehicle fails safe; with odometry as the altitude's source (alone or fused) it hovers."""
+    from dataclasses import replace
+
+    from quad_sim.sensors import load_sensor_config
+    from quad_smc.simulation import Scenario, run
+    gains = {**load_gains("large"), "altitude_source": source}
+    sensors = replace(load_sensor_config(), sonar_max_range=0.6)
+    out = run(Scenario(VEHICLE, gains, "smc_oc", sensors=sensors, duration=12.0, safety={}))
+    sup = out.supervisors[0]
+    if fails_safe:
+        assert sup.mode == "disarmed" and "no valid sonar echo" in sup.reason, (sup.mode, sup.reason)
+    else:
+        r = out.results[0]
+        assert sup.mode == "armed" and abs(r["alt_mean_m"]) < 0.02 and r["stable"], (sup.mode, sup.reason, r)
+
+
+def test_without_the_altitudes_source_arming_is_refused_naming_it():
+    rt = ControllerRuntime(VEHICLE, {**PARAMS, "altitude_source": "odometry"}, 500.0)
+    ready(rt, 1_000_000_000)                              # IMU, a range sample, a setpoint: no odometry
+    assert rt.arm_refusal(1_000_000_000).startswith("no odometry sample yet"), rt.arm_refusal(1_000_000_000)
+    rt.odometry(1_000_000_000, 1_000_000_000, np.array([0.0]))
+    assert rt.arm_refusal(1_000_000_000) == ""

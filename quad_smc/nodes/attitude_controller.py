@@ -17,6 +17,7 @@ import time
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState, Range
 from std_msgs.msg import String
@@ -41,6 +42,7 @@ from .wire import JointStateWire, decode_imu, decode_pose_stamped
 TOPICS = """topics (relative to the node's namespace, default /quad):
   subscribes imu/data            sensor_msgs/Imu        SensorDataQoS
              sonar/range         sensor_msgs/Range      SensorDataQoS
+             odom                nav_msgs/Odometry      SensorDataQoS; only with altitude_source odometry or fused
              setpoint            geometry_msgs/PoseStamped  attitude (orientation) and altitude (position.z)
              fence               std_msgs/String        the tracker's geofence verdict (latched): "" inside, else why
   publishes  command/motor_speed sensor_msgs/JointState one per IMU sample, stamp = the sample's stamp
@@ -79,6 +81,8 @@ class AttitudeController(Node):
         self._publish_mode()
         self.create_subscription(Imu, "imu/data", self._on_imu, SENSOR_QOS, raw=True)
         self.create_subscription(Range, "sonar/range", self._on_sonar, SENSOR_QOS)
+        if p["altitude_source"] != "sonar":             # odometry's z corrects the altitude too (or alone)
+            self.create_subscription(Odometry, "odom", self._on_odom, SENSOR_QOS)
         self.create_subscription(PoseStamped, "setpoint", self._on_setpoint, 10, raw=True)
         self.create_subscription(String, "fence", self._on_fence, LATCHED_QOS)
         self.create_service(SetBool, "arm", self._on_arm)
@@ -123,6 +127,10 @@ class AttitudeController(Node):
     def _on_sonar(self, msg: Range) -> None:
         t_ns = stamp_ns(msg.header.stamp)
         self.runtime.sonar(t_ns, self._seen_at(t_ns), np.array([msg.range]))
+
+    def _on_odom(self, msg: Odometry) -> None:
+        t_ns = stamp_ns(msg.header.stamp)
+        self.runtime.odometry(t_ns, self._seen_at(t_ns), np.array([msg.pose.pose.position.z]))
 
     def _on_setpoint(self, raw: bytes) -> None:
         """Attitude (orientation) and altitude (position.z) wanted, PoseStamped as CDR bytes; the tracker
