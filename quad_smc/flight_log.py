@@ -35,9 +35,12 @@ class FlightLog:
     estop: str = ""
     failsafe: str = ""            # the controller's first report of a failsafe (or of landing after one)
     tracker_seen: bool = False    # a report of the position tracker came
+    mission_done: bool = False    # the tracker reported its last waypoint's hold complete
+    flown: float | None = None    # simulated time from arming to the landing [s]
     waypoints: dict = field(default_factory=dict)
     controller_diag: dict = field(default_factory=dict)
     simulator_diag: dict = field(default_factory=dict)
+    mission_names: tuple = ()     # the waypoints whose holds end the mission (none: hover until the end)
     # Odometry and setpoints as they come, paired in apply_queued: stamps [ns], newest of each.
     queued: list = field(default_factory=list)
     newest_setpoint: int = -1
@@ -104,6 +107,8 @@ class FlightLog:
             for k, v in kv.items():
                 if k.startswith("waypoint "):
                     self.waypoints[k[len("waypoint "):]] = dict(x.split("=") for x in v.split())
+            names = list(self.mission_names)
+            self.mission_done = bool(names) and names != ["hover"] and all(n in self.waypoints for n in names)
 
     def check_tilt(self, controller_diag: dict) -> None:
         """Divergence from the controller's reports, when odometry is not watched."""
@@ -161,7 +166,7 @@ def number(text: str | None) -> float | None:
 
 def flight_summary(log: FlightLog, args, failure: str, rtf: float, domain: int, folder) -> dict:
     """The summary `fly` prints (`--json`: this dict)."""
-    names = list(_mission_names(args.mission))
+    names = list(mission_names(args.mission))
     waypoints = []
     for name in names:
         w = log.waypoints.get(name)
@@ -175,7 +180,7 @@ def flight_summary(log: FlightLog, args, failure: str, rtf: float, domain: int, 
     ok = not failure and all(w["reached"] for w in waypoints)
     summary = {"ok": ok, "failure": failure or ("" if ok else "not every waypoint was reached"),
                "vehicle": args.vehicle, "rotors": args.truth or args.rotors, "controller": args.controller,
-               "mission": args.mission, "duration_s": args.duration, "seed": args.seed,
+               "mission": args.mission, "duration_s": args.duration, "flown_s": log.flown, "seed": args.seed,
                "waypoints": waypoints, **log.summary(args.monitor == "streams"), "armed_at_s": log.armed_at,
                "armed_at_wall": log.armed_at_wall, "rtf": rtf, "monitor": args.monitor, "domain_id": domain,
                "logs": str(folder)}
@@ -211,7 +216,7 @@ def _tracker_defaults() -> dict:
     return validate(TRACKER_SCHEMA, pf.values, pf.where, allow_unknown=True)
 
 
-def _mission_names(mission: str):
+def mission_names(mission: str):
     return ["hover"] if mission == "hover" else _tracker_defaults()["waypoints.names"]
 
 

@@ -49,7 +49,7 @@ def test_recorded_bag_opens_with_rosbags_alone_and_counts_match_the_documented_r
         window = (s > s[0] + 1.0) & (s < s[-1] - 1.0)              # whole seconds inside the recording
         measured = window.sum() / (s[window][-1] - s[window][0])
         assert measured == pytest.approx(rate, rel=0.05), (topic, measured)
-    assert len(clock) > 0.95 * 100 * (summary["duration_s"])      # clock_rate 100 Hz
+    assert len(clock) > 0.95 * 100 * (summary["flown_s"])      # clock_rate 100 Hz
     meta = (bag / "metadata.yaml").read_text()
     assert "offered_qos_profiles" in meta and "sensor_msgs/msg/Imu" in meta
 
@@ -57,7 +57,7 @@ def test_recorded_bag_opens_with_rosbags_alone_and_counts_match_the_documented_r
 @pytest.mark.flight
 def test_analyze_agrees_with_the_fly_summary(recorded, tmp_path):
     summary, bag = recorded
-    out = cli("analyze", bag, "--json", "--plot", tmp_path, "--until", summary["duration_s"])  # the same span
+    out = cli("analyze", bag, "--json", "--plot", tmp_path, "--until", summary["flown_s"])  # the same span
     assert out.returncode == 0, out.stderr
     a = json.loads(out.stdout)
     assert a["armed_at_s"] == pytest.approx(summary["armed_at_s"], abs=0.1)     # arming seen alike

@@ -35,6 +35,8 @@ def test_waypoints_with_offset_cancellation():
     assert all(w["reached"] and w["max_error_m"] <= 0.15 for w in s["waypoints"])
     assert arrivals == sorted(arrivals)
     assert all(b - a >= 2.0 for a, b in zip(arrivals, arrivals[1:]))     # each held for hold_time
+    # The mission ends with a landing: after D's hold, before --duration (40 s).
+    assert s["landed"] and arrivals[-1] < s["flown_s"] < 40.0 and s["final_altitude_m"] <= 0.05, s
     assert abs(s["roll_mean_deg"]) <= 0.2 and abs(s["pitch_mean_deg"]) <= 0.2
     assert {"ok", "waypoints", "roll_mean_deg", "pitch_mean_deg", "alt_mean_m", "rtf"} <= set(s)
     # The converged offset-cancellation terms estimate the rotors' lift asymmetry (issue: identification).

@@ -32,7 +32,7 @@ from pathlib import Path
 
 from quad_sim.config import ConfigError
 
-from ..flight_log import FlightLog, flight_summary, number, print_summary, waiting_for
+from ..flight_log import FlightLog, flight_summary, mission_names, number, print_summary, waiting_for
 from ..stack import node_commands, parse_overrides
 
 MONITOR_PERIOD_S = 0.01          # the monitor takes odometry and setpoints this often [s, wall]
@@ -51,7 +51,8 @@ class Flight:
         self.folder = Path(tempfile.mkdtemp(prefix="quad-smc-fly-"))
         self.procs: dict[str, subprocess.Popen] = {}
         self.observer_died: dict[str, str] = {}     # observer -> why it exited
-        self.log = FlightLog(steady_from=args.steady_from, until=args.steady_until or args.duration)
+        self.log = FlightLog(steady_from=args.steady_from, until=args.steady_until or args.duration,
+                             mission_names=tuple(mission_names(args.mission)) if args.mission != "hover" else ())
 
     def start(self) -> None:
         for node, cmd in node_commands(self.args, self.folder).items():
@@ -188,14 +189,15 @@ class Flight:
                 print(f"armed at t = {log.armed_at:.2f} s (domain {self.domain}); flying {args.mission} "
                       f"for {args.duration:g} s of simulated time", file=sys.stderr)
             wall_limit = time.monotonic() + args.duration / 0.2 + 30.0
-            while sim_now() < log.armed_at + args.duration and not self.interrupted:
+            while sim_now() < log.armed_at + args.duration and not self.interrupted and not log.mission_done:
                 watch(0.1)
                 failure = self.dead() or log.diverged or (f"emergency stop: {log.estop}" if log.estop else "")
                 if not failure and time.monotonic() > wall_limit:
                     failure = "the flight ran slower than 0.2x real time; stopped"
                 if failure:
                     break
-            log.until = min(log.until, sim_now() - log.armed_at)    # the landing is not in the window
+            log.flown = sim_now() - log.armed_at               # then the landing: not in the window
+            log.until = min(log.until, log.flown)
             if not log.estop and not self.dead():
                 landed, why = self.land(land, watch, sim_now, answer, Trigger)
                 failure = failure or why
