@@ -181,6 +181,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     for action, text in (("arm", "arm the attitude_controller (its `arm` service, true)"),
                          ("disarm", "disarm it: motors at zero from the next IMU sample (`arm`, false)"),
+                         ("land", "land: descend at descent_rate, motors off on touchdown (`land`)"),
                          ("estop", "emergency stop: motors at zero, latched until re-armed (`emergency_stop`)")):
         call = sub.add_parser(action, help=text, description=text[0].upper() + text[1:] + ". What `ros2 service "
                               "call` does on a ROS install; the domain comes from ROS_DOMAIN_ID unless --domain.")

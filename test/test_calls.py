@@ -28,9 +28,15 @@ def controller_services(monkeypatch):
         res.success, res.message = True, "emergency stop"
         return res
 
+    def land(req, res):
+        asked.append(("land", None))
+        res.success, res.message = True, "landing"
+        return res
+
     with probe(domain, "fake_controller") as p:
         p.node.create_service(SetBool, "/quad/arm", arm)
         p.node.create_service(Trigger, "/quad/emergency_stop", estop)
+        p.node.create_service(Trigger, "/quad/land", land)
         stop = threading.Event()
         spinner = threading.Thread(target=lambda: [p.executor.spin_once(timeout_sec=0.05)
                                                    for _ in iter(stop.is_set, True)])
@@ -47,8 +53,9 @@ def test_each_action_calls_its_service_and_reports_the_answer(controller_service
     domain, asked = controller_services
     assert call("arm", domain=domain) == (True, "armed")
     assert call("disarm", domain=domain) == (False, "refused: a test says no")
+    assert call("land", domain=domain) == (True, "landing")
     assert call("estop", domain=domain) == (True, "emergency stop")
-    assert asked == [("arm", True), ("arm", False), ("emergency_stop", None)]
+    assert asked == [("arm", True), ("arm", False), ("land", None), ("emergency_stop", None)]
 
 
 def test_the_command_line_exits_by_the_answer(controller_services):

@@ -1,4 +1,4 @@
-"""`quad-smc arm | disarm | estop`: the controller's services from a shell.
+"""`quad-smc arm | disarm | land | estop`: the controller's services from a shell.
 
 On a ROS install `ros2 service call /quad/arm std_srvs/srv/SetBool "{data: true}"` does this; the PyPI
 wheels have no `ros2` CLI, so the package ships the calls it documents. The domain and discovery range
@@ -18,6 +18,7 @@ RESEND_S = 2.0
 ACTIONS = {
     "arm": ("arm", True),
     "disarm": ("arm", False),
+    "land": ("land", None),
     "estop": ("emergency_stop", None),
 }
 
