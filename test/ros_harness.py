@@ -164,7 +164,7 @@ class Probe:
             if answer.success or time.monotonic() > end:
                 assert answer.success, f"arming refused for {timeout:g} s: {answer.message}"
                 return answer
-            self.spin_until(lambda: False, 0.2)
+            self.spin_until(lambda: False, 0.02)      # soon: in lockstep simulated time runs fast
 
     def close(self) -> None:
         self.node.destroy_node()

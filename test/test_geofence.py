@@ -145,11 +145,11 @@ def test_over_ros_a_gust_out_of_the_fence_fails_safe_and_lands_inside(tmp_path):
     fence = {"fence.radius": 1.0}
     seen = []
     with graph(tmp_path) as g:
-        # Armed before time starts (fault times are simulated time), as the fault tests do.
+        # Armed as soon as the pre-arm checks pass (fault times are simulated time), as the fault tests do.
         standard_stack(g, trk={"mission": "hover", **fence}, simulator=False)
         with probe(g.domain) as p:
-            assert p.arm("/quad/arm").success
             start_simulator(g, {"faults": [GUST_OUT]})
+            p.arm("/quad/arm")                      # once the pre-arm checks pass: early in simulated time
             p.node.create_subscription(Odometry, "/quad/odom", lambda m: seen.append(
                 (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.pose.pose.position)), 50)
             assert p.spin_until(lambda: seen and seen[-1][0] > 30.0, 180.0), g.log("simulator")
