@@ -131,6 +131,7 @@ class Probe:
         self.node = rclpy.create_node(name, context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
+        self._clients = {}          # service name -> client, made once: each new client is discovered anew
 
     def spin_until(self, condition, timeout: float, step: float = 0.05) -> bool:
         deadline = time.monotonic() + timeout
@@ -144,7 +145,8 @@ class Probe:
         """Call once the service is ready; ask again every ``resend_after`` s without an answer: a client
         that sees the service may not be matched on the service's side yet, and its answer is then lost
         (seen under load, here and by others with rclcpp clients; asked again, the service answers)."""
-        client = self.node.create_client(srv_type, name)
+        client = self._clients.get(name) or self.node.create_client(srv_type, name)
+        self._clients[name] = client
         assert self.spin_until(client.service_is_ready, timeout), f"service {name} not available"
         end = time.monotonic() + timeout
         while time.monotonic() < end:
@@ -156,15 +158,23 @@ class Probe:
 
     def arm(self, name: str = "/quad/arm", timeout: float = 60.0):
         """Arm once the pre-arm checks pass (a fresh IMU sample, a range sample, level, a setpoint): a
-        refusal, with its reason, is asked again until ``timeout``; the accepted answer."""
+        refusal, with its reason, is asked again until ``timeout``; the accepted answer. Asked again soon
+        (in lockstep simulated time runs several times faster than the wall clock); call
+        :meth:`wait_for_service` before the simulator starts so that no discovery delays it."""
         from std_srvs.srv import SetBool
         end = time.monotonic() + timeout
         while True:
-            answer = self.call(SetBool, name, SetBool.Request(data=True), timeout=max(end - time.monotonic(), 1.0))
+            answer = self.call(SetBool, name, SetBool.Request(data=True), timeout=max(end - time.monotonic(), 1.0),
+                               resend_after=0.5)
             if answer.success or time.monotonic() > end:
                 assert answer.success, f"arming refused for {timeout:g} s: {answer.message}"
                 return answer
-            self.spin_until(lambda: False, 0.02)      # soon: in lockstep simulated time runs fast
+            self.spin_until(lambda: False, 0.02)
+
+    def wait_for_service(self, srv_type, name: str, timeout: float = 60.0) -> None:
+        client = self._clients.get(name) or self.node.create_client(srv_type, name)
+        self._clients[name] = client
+        assert self.spin_until(client.service_is_ready, timeout), f"service {name} not available"
 
     def close(self) -> None:
         self.node.destroy_node()

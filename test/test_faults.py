@@ -115,6 +115,8 @@ def fly_with_faults(tmp_path, faults, seconds, ctl=None, kill_controller_at=None
         # second of simulated time after the simulator starts (each sensor's first sample and a setpoint).
         standard_stack(g, ctl=ctl or {}, trk={"mission": "hover"}, simulator=False)
         with probe(g.domain) as p:
+            from std_srvs.srv import SetBool
+            p.wait_for_service(SetBool, "/quad/arm")     # discovered before time runs
             start_simulator(g, {"faults": faults} if faults else {})
             p.arm("/quad/arm")
             p.node.create_subscription(Odometry, "/quad/odom", on_odom, qos)

@@ -148,6 +148,8 @@ def test_over_ros_a_gust_out_of_the_fence_fails_safe_and_lands_inside(tmp_path):
         # Armed as soon as the pre-arm checks pass (fault times are simulated time), as the fault tests do.
         standard_stack(g, trk={"mission": "hover", **fence}, simulator=False)
         with probe(g.domain) as p:
+            from std_srvs.srv import SetBool
+            p.wait_for_service(SetBool, "/quad/arm")     # discovered before time runs
             start_simulator(g, {"faults": [GUST_OUT]})
             p.arm("/quad/arm")                      # once the pre-arm checks pass: early in simulated time
             p.node.create_subscription(Odometry, "/quad/odom", lambda m: seen.append(

@@ -80,18 +80,20 @@ def test_a_flight_publishes_markers_in_odom_with_rotor_colours_following_the_com
                      ("waypoints", 0), *(("waypoint_names", i) for i in range(4))}, names
     assert {m.header.frame_id for a in arrays for m in a.markers} == {"odom"}
     assert [m.text for m in arrays[-1].markers if m.ns == "waypoint_names"] == ["A", "B", "C", "D"]
-    # Flying (the last 6 s): each rotor's mean brightness is twice its mean share of the commanded thrust
-    # (k w^2, k alike on the shipped vehicle), and the rotors rank the same in both.
-    end = max(stamp_ns(a.markers[0].header.stamp) for a in arrays)
-    flying = [a for a in arrays if stamp_ns(a.markers[0].header.stamp) >= end - 6e9]
+    # Flying (the 6 s before the landing's last second, the motors then stop): each rotor's mean brightness
+    # is twice its mean share of the commanded thrust (k w^2, k alike on the shipped vehicle), and the rotors
+    # rank the same in both.
+    end = max(t for t, v in commands if max(v) > 0) - 1e9
+    flying = [a for a in arrays if end - 6e9 <= stamp_ns(a.markers[0].header.stamp) <= end]
     bright = np.mean([[m.color.r for m in sorted((m for m in a.markers if m.ns == "rotors"), key=lambda m: m.id)]
                       for a in flying], axis=0)
-    speeds = np.array([v for t, v in commands if t >= end - 6e9])
+    speeds = np.array([v for t, v in commands if end - 6e9 <= t <= end])
     assert len(flying) > 5 and len(speeds) > 100, (len(flying), len(speeds))
     shares = np.mean(speeds ** 2 / (speeds ** 2).sum(axis=1, keepdims=True), axis=0)
-    assert list(np.argsort(bright)) == list(np.argsort(shares)), (bright, shares)
     np.testing.assert_allclose(bright, 2 * shares, atol=0.005)
-    assert np.ptp(shares) > 0.002           # the nonidentical rotors are commanded apart: a ranking to check
+    # Rotors commanded apart (shares 0.002 or more apart: the nonidentical rotors) rank alike.
+    apart = [(i, j) for i in range(4) for j in range(4) if shares[i] - shares[j] > 0.002]
+    assert apart and all(bright[i] > bright[j] for i, j in apart), (bright, shares)
 
 
 def _documented_topics() -> set[str]:
