@@ -64,6 +64,8 @@ def test_topics_types_frames_and_rates_match_the_doc(tmp_path):
                                  else ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
                                  if "transient local" in doc[name][4] else DurabilityPolicy.VOLATILE)
                 p.node.create_subscription(cls, topic, lambda m, n=name: seen[n].append(m), qos)
+            # Armed once the probe sees the IMU: its first samples are then of the vehicle on the ground.
+            assert p.spin_until(lambda: seen["imu/data"], 60.0)
             assert p.arm("/quad/arm").success
             assert p.spin_until(lambda: len(seen["/clock"]) and stamp_s(seen["/clock"][-1]) > 6.0, 120.0)
             graph_types = dict(p.node.get_topic_names_and_types())
