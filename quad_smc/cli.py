@@ -26,9 +26,6 @@ EXAMPLES = """examples:
 """
 
 
-DISCOVERY_RANGES = ("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT", "OFF")
-
-
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--vehicle", default="large", metavar="NAME|PATH",
                    help="vehicle file: a shipped name (large, small, micro, heavy) or a path (default: large)")
@@ -73,7 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
                                      "processes in a fresh ROS domain, arm, fly, summarise, tear down. Exits 1 "
                                      "when the flight failed (emergency stop, a failsafe, divergence, a node "
                                      "died, a waypoint missed).")
-    from .stack import add_arguments
+    from .stack import DISCOVERY_RANGES, add_arguments
     add_arguments(fly)
     fly.set_defaults(func=cmd_fly)
 

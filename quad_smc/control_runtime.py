@@ -30,7 +30,7 @@ from quad_sim.vehicle import RotorSet, Vehicle
 
 from .controller import FlightController
 from .identification import asymmetry_from_integrals
-from .safety import MAX_RATE, MAX_SPECIFIC_FORCE, Supervisor, arm_refusal
+from .safety import DESCENDING, MAX_RATE, MAX_SPECIFIC_FORCE, Supervisor, arm_refusal
 
 FLYING = ("armed", "landing", "failsafe")
 WATCH_PERIOD_S = 0.01        # how often ``watch`` runs in the node (a timer on its clock) and offline
@@ -98,6 +98,12 @@ def _gate(q, w, f, previous, repeats, stuck_limit, accepted, q_unit):
             accepted[n] = False
             stuck += 1
     return invalid, stuck
+
+
+def _period(last_ns: int | None, stamp_ns: int, first: float) -> float:
+    """A measurement's period from its stamp and the one before [s], within 1 ms .. 0.1 s; ``first`` for
+    the first one."""
+    return first if last_ns is None else min(max((stamp_ns - last_ns) / 1e9, 0.001), 0.1)
 
 
 class ControllerRuntime:
@@ -232,8 +238,7 @@ class ControllerRuntime:
             self.rejected["sonar"] += self.batch
             return
         self.rejected["sonar"] += int((~valid).sum())
-        last = self._last_sonar_stamp
-        period = 0.02 if last is None else min(max((stamp_ns - last) / 1e9, 0.001), 0.1)
+        period = _period(self._last_sonar_stamp, stamp_ns, 0.02)
         self._last_sonar_stamp = stamp_ns
         self.last_sonar[valid] = seen_ns
         self.sonar_below_min = np.where(valid, ranges == -math.inf, self.sonar_below_min)
@@ -251,8 +256,7 @@ class ControllerRuntime:
         valid = np.isfinite(z) & (np.abs(z) < 1e4)
         if not valid.any():
             return
-        last = self._last_odom_stamp
-        period = 0.01 if last is None else min(max((stamp_ns - last) / 1e9, 0.001), 0.1)
+        period = _period(self._last_odom_stamp, stamp_ns, 0.01)
         self._last_odom_stamp = stamp_ns
         self.last_odom[valid] = self.last_echo[valid] = seen_ns
         self.estimator.altitude_update(stamp_ns / 1e9, np.where(valid, z, np.nan), period)
@@ -336,7 +340,7 @@ class ControllerRuntime:
             return ref
         out = None
         for n, sup in enumerate(self.supervisors):
-            if sup.mode in ("failsafe", "landing"):
+            if sup.mode in DESCENDING:
                 out = ref.copy() if out is None else out
                 mine = None if self.reference is None else ref[n:n + 1]
                 out[n] = sup.reference(self.last_sample_t, mine, float(self.estimator.euler[n, 2]))[0]

@@ -107,8 +107,7 @@ class FlightLog:
             for k, v in kv.items():
                 if k.startswith("waypoint "):
                     self.waypoints[k[len("waypoint "):]] = dict(x.split("=") for x in v.split())
-            names = list(self.mission_names)
-            self.mission_done = bool(names) and names != ["hover"] and all(n in self.waypoints for n in names)
+            self.mission_done = bool(self.mission_names) and all(n in self.waypoints for n in self.mission_names)
 
     def check_tilt(self, controller_diag: dict) -> None:
         """Divergence from the controller's reports, when odometry is not watched."""

@@ -54,6 +54,9 @@ SAFETY_SCHEMA = (
 )
 
 
+DESCENDING = ("landing", "failsafe")     # the modes whose setpoint is the supervisor's descent
+
+
 def arm_refusal(p: dict, imu_age: float, range_age: float, setpoint_age: float, euler,
                 source: str = "sonar") -> str:
     """Why arming is refused ("" when every pre-arm check passes). Ages in s on the node's clock (inf:
@@ -159,7 +162,7 @@ class Supervisor:
 
     def reference(self, t: float, reference: np.ndarray | None, yaw: float) -> np.ndarray | None:
         """The setpoint to fly: the tracker's while armed, a descent while landing and in failsafe."""
-        if self.mode not in ("failsafe", "landing"):
+        if self.mode not in DESCENDING:
             return reference
         t0, z0 = self.descent_from
         z = max(z0 - self.p["descent_rate"] * (t - t0), -0.5)   # aim below ground: keep settling on it
@@ -168,7 +171,7 @@ class Supervisor:
         return np.array([[0.0, 0.0, yaw, z]])
 
     def landed(self, altitude: float, sonar_below_min: bool) -> bool:
-        if self.mode in ("failsafe", "landing") and self.descent_from is not None and (
+        if self.mode in DESCENDING and self.descent_from is not None and (
                 sonar_below_min or altitude < self.p["landed_altitude"]):
             self.mode, self.reason = "disarmed", ("landed after failsafe: " + self.reason if self.mode == "failsafe"
                                                   else "landed")

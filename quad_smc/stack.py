@@ -21,6 +21,8 @@ from quad_sim.vehicle import load_vehicle
 
 from .gains import gains_file
 
+DISCOVERY_RANGES = ("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT", "OFF")   # ROS_AUTOMATIC_DISCOVERY_RANGE
+
 # The arguments of the stack: `fly` options and launch arguments alike (name, default, help).
 ARGUMENTS = (
     ("vehicle", "large", "vehicle file: large, small, micro, heavy or a path"),
@@ -221,7 +223,7 @@ def add_arguments(p) -> None:
     p.add_argument("--namespace", default="/quad", help="namespace of the vehicle's nodes (default: /quad)")
     p.add_argument("--domain", type=int, default=None,
                    help="ROS domain id (default: a random one; with --plant external, your driver's)")
-    p.add_argument("--discovery-range", choices=("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT", "OFF"),
+    p.add_argument("--discovery-range", choices=DISCOVERY_RANGES,
                    default="LOCALHOST", help="ROS_AUTOMATIC_DISCOVERY_RANGE of the nodes and the monitor "
                                              "(default: LOCALHOST; SUBNET for a driver on another computer)")
     p.add_argument("--plant", default="sim", choices=("sim", "external"),

@@ -19,6 +19,7 @@ import numpy as np
 from numba import njit
 
 from .geofence import Geofence
+from .safety import DESCENDING
 from .tracker import PositionTracker, return_tracker
 
 
@@ -82,14 +83,14 @@ class TrackerRuntime:
             if self.modes[n] == mode:
                 continue
             self.modes[n] = mode
-            if mode in ("failsafe", "landing") and self.last_position is not None and n not in self.returns:
+            if mode in DESCENDING and self.last_position is not None and n not in self.returns:
                 changed = True
                 self.returns[n] = return_tracker(self.p, self.fence, self.last_position[n], self.gravity)
                 point = self.returns[n].mission.points[0, -1]
                 self._say(n, "warning" if mode == "failsafe" else "info",
                           f"controller {mode}: holding at ({point[0]:.2f}, {point[1]:.2f}) m, inside the geofence, "
                           "while it lands")
-            elif mode not in ("failsafe", "landing"):
+            elif mode not in DESCENDING:
                 self.returns.pop(n, None)
         armed = any(m == "armed" for m in self.modes)
         if armed != self.flying:

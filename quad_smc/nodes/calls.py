@@ -49,24 +49,20 @@ def call(action: str, namespace: str = "/quad", domain: int | None = None, timeo
         if not client.wait_for_service(timeout_sec=timeout):
             raise ConfigError(f"no service {name} in {where} within {timeout:g} s: is the attitude_controller "
                               "running there (same ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE)?")
-        # Asked again every RESEND_S without an answer: a client that sees the service may not yet be
-        # matched on the service's side, and the answer is then lost (seen under load).
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            future = client.call_async(request)
-            executor.spin_until_future_complete(future, timeout_sec=min(RESEND_S, deadline - time.monotonic()))
-            if future.done() and future.result() is not None:
-                answer = future.result()
-                return bool(answer.success), answer.message
-            client.remove_pending_request(future)
-        raise ConfigError(f"{name} in {where} did not answer within {timeout:g} s")
+        try:
+            reply = answer(client, request, lambda seconds: executor.spin_once(timeout_sec=seconds),
+                           time.monotonic() + timeout, resend_s=RESEND_S)
+        except RuntimeError:
+            raise ConfigError(f"{name} in {where} did not answer within {timeout:g} s") from None
+        return bool(reply.success), reply.message
     finally:
         context.try_shutdown()
 
 
 def answer(client, request, spin, deadline: float, dead=lambda: "", resend_s: float = 5.0):
-    """The answer of ``client``'s service to ``request``, spinning with ``spin(seconds)`` meanwhile; asked
-    again every ``resend_s`` without an answer (see :func:`call`). RuntimeError when ``dead()`` names a
+    """The answer of ``client``'s service to ``request``, spinning with ``spin(seconds)`` meanwhile. Asked
+    again every ``resend_s`` without an answer: a client that sees the service may not yet be matched on
+    the service's side, and the answer is then lost (seen under load). RuntimeError when ``dead()`` names a
     reason to give up, or at ``deadline`` (time.monotonic)."""
     future, asked = client.call_async(request), time.monotonic()
     while not future.done():

@@ -29,11 +29,11 @@ import tempfile
 import time
 from pathlib import Path
 
-
 from quad_sim.config import ConfigError
 
 from ..flight_log import FlightLog, flight_summary, mission_names, number, print_summary, waiting_for
 from ..stack import node_commands, parse_overrides
+from .calls import answer
 
 MONITOR_PERIOD_S = 0.01          # the monitor takes odometry and setpoints this often [s, wall]
 HOLD_SAMPLES = 50                # odometry samples it holds at most for their setpoints
@@ -51,6 +51,7 @@ class Flight:
         self.folder = Path(tempfile.mkdtemp(prefix="quad-smc-fly-"))
         self.procs: dict[str, subprocess.Popen] = {}
         self.observer_died: dict[str, str] = {}     # observer -> why it exited
+        self.interrupted = False                    # a first Ctrl-C came: land, then stop
         self.log = FlightLog(steady_from=args.steady_from, until=args.steady_until or args.duration,
                              mission_names=tuple(mission_names(args.mission)) if args.mission != "hover" else ())
 
@@ -108,7 +109,6 @@ class Flight:
         from rclpy.signals import SignalHandlerOptions
         from std_srvs.srv import SetBool, Trigger
 
-        from .calls import answer
         from .common import SENSOR_BURST_QOS
         from .executor import LeanExecutor
         from .wire import decode_odometry, decode_pose_stamped
@@ -175,8 +175,7 @@ class Flight:
             while not (reply := answer(arm, SetBool.Request(data=True), watch, deadline, self.dead)).success:
                 if time.monotonic() > deadline or self.interrupted:
                     raise RuntimeError(reply.message)
-                for _ in range(20):
-                    watch(0.01)
+                spin_for(watch, 0.2)
             # When it armed, on the simulated and the wall clock: the controller's report says (armed_at_s).
             while not log.controller_diag.get("armed_at_s"):
                 watch(0.1)
@@ -199,7 +198,7 @@ class Flight:
             log.flown = sim_now() - log.armed_at               # then the landing: not in the window
             log.until = min(log.until, log.flown)
             if not log.estop and not self.dead():
-                landed, why = self.land(land, watch, sim_now, answer, Trigger)
+                landed, why = self.land(land, watch, sim_now)
                 failure = failure or why
         except RuntimeError as exc:
             failure = str(exc)
@@ -228,8 +227,6 @@ class Flight:
                             "watchdog_stops": number(sim.get("watchdog_stops"))}
         return summary
 
-    interrupted = False
-
     def _on_sigint(self, signum, frame) -> None:
         """The first Ctrl-C lands the vehicle, the second stops everything at once."""
         if self.interrupted:
@@ -237,11 +234,12 @@ class Flight:
         self.interrupted = True
         print("fly: Ctrl-C: landing, then stopping the nodes (Ctrl-C again: stop at once)", file=sys.stderr)
 
-    def land(self, client, watch, sim_now, answer, trigger) -> tuple[bool, str]:
+    def land(self, client, watch, sim_now) -> tuple[bool, str]:
         """Ask the controller to land and wait until it reports the vehicle down, motors off: (landed, why
         not). The wait allows the descent from the highest altitude the stack may fly, at its rate."""
+        from std_srvs.srv import Trigger
         log = self.log
-        reply = answer(client, trigger.Request(), watch, time.monotonic() + 30.0, self.dead)
+        reply = answer(client, Trigger.Request(), watch, time.monotonic() + 30.0, self.dead)
         if not reply.success:
             return False, f"landing refused: {reply.message}"
         rate = float(self.args.overrides.get("attitude_controller", {}).get("descent_rate", 0.3))
@@ -252,10 +250,15 @@ class Flight:
             if self.dead() or log.estop or sim_now() > limit or time.monotonic() > wall_limit:
                 return False, self.dead() or (f"emergency stop while landing: {log.estop}" if log.estop
                                               else "the vehicle did not land in time")
-        end = time.monotonic() + 0.3            # the odometry of the touchdown
-        while time.monotonic() < end:
-            watch(0.05)
+        spin_for(watch, 0.3)                    # the odometry of the touchdown
         return True, ""
+
+
+def spin_for(watch, seconds: float) -> None:
+    """Take what comes for ``seconds`` of wall time."""
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        watch(0.05)
 
 
 def fly(args) -> int:
