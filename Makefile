@@ -14,13 +14,13 @@ SOURCES := setup.py setup.cfg package.xml $(shell find quad_sim quad_smc config 
              ! -path '*__pycache__*' ! -name '*.nb[ic]' 2>/dev/null)
 PYTEST_ARGS ?=
 
-.PHONY: install check-python test test-fast test-pythons demo bench clean
+.PHONY: install check-python test test-fast test-pythons demo bench figures clean
 
 install: $(PKG)
 
-$(DEPS): requirements.txt | check-python
+$(DEPS): requirements.txt requirements-cluster.txt | check-python
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(PIP) install --quiet -r requirements.txt
+	$(PIP) install --quiet -r requirements.txt -r requirements-cluster.txt
 	@touch $@
 
 VERSION_OF = -c 'import sys; print("%d.%d" % sys.version_info[:2])'
@@ -62,6 +62,10 @@ test-pythons: $(PKG)
 
 demo: $(PKG)
 	$(BIN)/quad-smc fly --mission waypoints
+
+# Every figure and table of README.md and docs/ (docs/img), from the package's own commands.
+figures: $(PKG)
+	$(BIN)/python scripts/make_figures.py
 
 bench: $(PKG)
 	$(PIP) install --quiet -r requirements-bench.txt

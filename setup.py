@@ -27,6 +27,8 @@ setup(
         *tree("launch"),
     ],
     install_requires=["setuptools"],
+    # Sweeps and tuning on Dask, Parquet output (requirements-cluster.txt pins them); the core needs none.
+    extras_require={"cluster": ["dask[distributed]>=2024.1", "cma>=3.3", "pyarrow>=14"]},
     zip_safe=True,
     maintainer="quad_smc developers",
     maintainer_email="quad-smc@example.com",

@@ -16,7 +16,8 @@ real time at 500 Hz (latency from the IMU sample's stamp, i.e. its place on the
 wall clock, to the command's arrival at the simulator; share later than 2 ms;
 CPU per node) beside its floor on this machine (``floor_*``: the bare
 ping-pong paced the same way at 500 Hz, both ends at SCHED_FIFO, nothing
-computed); `compare montecarlo --draws 1000` wall time; and how often this
+computed); `compare montecarlo --draws 1000` wall time; the same sweep's flights per second in one
+process and on a Dask LocalCluster of 2 workers (``bench/sweep_speed.py``); and how often this
 machine itself stalls a busy loop (``vm_stalls_*``) and how much a busy CPU
 slows the other (``cpu_slowdown_beside_busy_cpu``). The ROS figures run as the
 nodes do by default: idle CPUs held to wake at once (PM QoS,
@@ -43,6 +44,7 @@ import closed_loop  # noqa: E402
 import pingpong  # noqa: E402
 import plant_speed  # noqa: E402
 import report  # noqa: E402
+import sweep_speed  # noqa: E402
 
 
 def fly(*args, timeout=900) -> dict:
@@ -132,6 +134,7 @@ def measure(quick: bool) -> dict:
              plant_speedup_vs_rotorpy=plant["plant_speedup_vs_rotorpy"],
              plant_vehicle_steps_per_s_n1024=plant["plant_vehicle_steps_per_s_n1024"])
     r.update(closed_loop.measure(montecarlo=not quick))
+    r.update(sweep_speed.measure(quick))
     r.update({k: v for k, v in callbacks.measure(2000 if quick else 5000).items() if k.endswith("_us")})
     r.update(vm_stalls(5.0 if quick else 20.0))
     r.update(cpu_sharing(3 if quick else 5))

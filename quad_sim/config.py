@@ -9,6 +9,7 @@ it into parameter descriptors.
 from __future__ import annotations
 
 import math
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Mapping
@@ -146,6 +147,43 @@ def check_yaml(path: str | Path) -> None:
         raise ConfigError(f"{path}{line}: malformed YAML: {exc.problem or exc.context}") from None
 
 
+_READERS: list[list[Path]] = []
+
+
+@contextmanager
+def files_read():
+    """The parameter files read inside the ``with`` block, in order (each once): what a tool's summary names."""
+    files: list[Path] = []
+    _READERS.append(files)
+    try:
+        yield files
+    finally:
+        _READERS.remove(files)
+
+
+def stale_in_checkout(files: Iterable[Path], share: Path | None = None, cwd: Path | None = None) -> list[str]:
+    """The config files read from an installed copy whose counterpart in the checkout around ``cwd`` differs.
+
+    An installed ``quad-smc`` reads the config it was installed with: an edit in the checkout
+    reaches it only through a reinstall (``make install``). Each entry says both paths.
+    """
+    share = (share or package_share()).resolve()
+    root = next((d for d in [(cwd or Path.cwd()).resolve(), *(cwd or Path.cwd()).resolve().parents]
+                 if (d / "config" / "vehicles").is_dir() and (d / "package.xml").is_file()), None)
+    if root is None or root == share or "<name>quad_smc</name>" not in (root / "package.xml").read_text():
+        return []
+    out = []
+    for f in files:
+        try:
+            rel = f.resolve().relative_to(share / "config")
+        except ValueError:
+            continue
+        mine = root / "config" / rel
+        if mine.is_file() and mine.read_bytes() != f.read_bytes():
+            out.append(f"read {f}, but {mine} differs (make install to use the checkout's)")
+    return out
+
+
 def read_param_file(path: str | Path, node_names: Iterable[str] = ()) -> ParamFile:
     """Read the ``ros__parameters`` that apply to a node from a parameter file.
 
@@ -154,6 +192,9 @@ def read_param_file(path: str | Path, node_names: Iterable[str] = ()) -> ParamFi
     over them, later ones winning, as ``--params-file`` does.
     """
     path = Path(path)
+    for files in _READERS:
+        if path.resolve() not in files:
+            files.append(path.resolve())
     try:
         text = path.read_text()
     except OSError as exc:

@@ -22,21 +22,9 @@ EXAMPLES = """examples:
   quad-smc fly --mission waypoints             # the full ROS 2 stack through A, B, C, D
   quad-smc identify stand.csv -o rotors.yaml --plot plots/
   quad-smc simulate --controller smc           # one offline flight, summary printed
+  quad-smc sweep --out results/sweep --axis C=0.1,1,3 --axis spread=2,5,10 --workers 2
   quad-smc arm                                 # arm the running controller (/quad/arm)
 """
-
-
-def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--vehicle", default="large", metavar="NAME|PATH",
-                   help="vehicle file: a shipped name (large, small, micro, heavy) or a path (default: large)")
-    p.add_argument("--gains", metavar="NAME|PATH",
-                   help="controller gains file: a shipped name (large, small, default) or a path (default: the "
-                        "one named like the vehicle, else the default gains)")
-    p.add_argument("--model", metavar="PATH",
-                   help="rotor coefficients the controller assumes (identified YAML); default nominal")
-    p.add_argument("--duration", type=float, default=30.0, help="flight time [s] (default: 30)")
-    p.add_argument("--seed", type=int, default=0, help="random seed; same seed, same result (default: 0)")
-    p.add_argument("--json", action="store_true", help="print the results as one JSON object, nothing else")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -54,13 +42,23 @@ def build_parser() -> argparse.ArgumentParser:
                                  "(Fig. 10)\n  controllers  pid, smc, adaptive_smc, smc_oc on nonidentical rotors "
                                  "(Fig. 11)\n  filter       with and without the low-pass filter (Fig. 12)\n"
                                  "  gains        influence of lambda, M and C (Fig. 9)\n  montecarlo   random "
-                                 "rotor sets (+-5 %) through the batched core",
+                                 "rotor sets (+-5 %, --spread) through the batched core\n  waypoints    the path "
+                                 "through A-D, smc and smc_oc (Fig. 21), as `fly --mission waypoints` flies it\n\n"
+                                 "The plant flies --rotors (default nonidentical) or --truth; `rotors` compares it "
+                                 "with identical rotors.",
                           formatter_class=argparse.RawDescriptionHelpFormatter)
     cmp_.add_argument("scenario", choices=SCENARIOS, metavar="SCENARIO", help=", ".join(SCENARIOS))
-    _common(cmp_)
+    from .study import add_arguments as add_scenario_arguments
+    add_scenario_arguments(cmp_, None, "30; waypoints 40, as `fly --mission waypoints`")
     cmp_.add_argument("--draws", type=int, default=200, help="montecarlo: number of rotor sets (default: 200)")
     cmp_.add_argument("--jobs", type=int, default=0, metavar="N",
                       help="montecarlo: worker processes, one controller each (default 0: one per core)")
+    cmp_.add_argument("--factors", default="", metavar="GAIN=F,...;...",
+                      help="gains: the factors each gain is scaled by, e.g. 'lambda=0.5,1,2;C=0,1,4' "
+                           "(default: lambda=0.25,1,2;M=0.5,1,4;C=0,1,12)")
+    cmp_.add_argument("--timeseries", type=Path, metavar="FILE",
+                      help="write every sample of every case (not montecarlo) to FILE: .csv, or .parquet "
+                           "with pyarrow (docs/api.md lists the columns)")
     cmp_.add_argument("--out", type=Path, metavar="DIR",
                       help="write SCENARIO_VEHICLE.png, .md and .csv (figure and results table)")
     cmp_.set_defaults(func=cmd_compare)
@@ -200,71 +198,105 @@ def build_parser() -> argparse.ArgumentParser:
     veh.add_argument("--json", action="store_true", help="print the report as one JSON object")
     veh.set_defaults(func=cmd_vehicle)
 
-    sim = sub.add_parser("simulate", help="fly once offline (no ROS) and print a summary")
-    _common(sim)
+    sim = sub.add_parser("simulate", help="fly once offline (no ROS) and print a summary",
+                         description="One closed-loop flight through the same runtimes the nodes wrap, in this "
+                                     "process: the plant with --rotors (or --truth, or one random set with "
+                                     "--spread), the controller with --gains and --param overrides.")
+    add_scenario_arguments(sim)
     sim.add_argument("--controller", default="smc_oc", choices=("pid", "smc", "adaptive_smc", "smc_oc"))
-    sim.add_argument("--rotors", default="nonidentical", help="rotor set of the vehicle file (default: nonidentical)")
+    sim.add_argument("--mission", default="hover", choices=("hover", "waypoints"),
+                     help="hover: the attitude and altitude setpoints alone, as the paper's studies fly "
+                          "(default); waypoints: the position tracker's path through A-D, ending with it")
+    sim.add_argument("--timeseries", type=Path, metavar="FILE",
+                     help="write every sample to FILE: .csv, or .parquet with pyarrow (docs/api.md)")
     sim.add_argument("--fault", action="append", default=[], metavar="LINE",
                       help="a fault as the simulator node takes it, e.g. 'dropout start=8 duration=0.2 sensor=imu' "
                            "(docs/safety.md); repeatable. A sensor fault flies the controller node's safety logic "
                            "too (failsafe, landing), as over ROS")
     sim.set_defaults(func=cmd_simulate)
+
+    from .cli_sweep import add_parsers
+    add_parsers(sub, add_scenario_arguments)
     return parser
 
 
-def _base_scenario(args, law: str = "smc_oc"):
-    from quad_sim.sensors import load_sensor_config
-    from quad_sim.vehicle import load_vehicle
+def _config_lines(files, summary: dict) -> None:
+    """Name the config files read in the summary; warn (stderr) when an edit in the checkout was not used."""
+    from quad_sim.config import stale_in_checkout
+    summary["config_files"] = [str(f) for f in files]
+    for line in stale_in_checkout(files):
+        print(f"quad-smc: note: {line}", file=sys.stderr)
 
-    from .gains import gains_file, load_gains
-    from .identification import load_rotor_model
-    from .simulation import Scenario
 
-    vehicle = load_vehicle(args.vehicle)
-    gains = load_gains(args.gains or gains_file(vehicle.name))
-    model = load_rotor_model(args.model) if args.model else None
-    if args.duration <= 5.0 or args.duration > 3600:
-        raise ConfigError(f"--duration: expected more than 5 s (the steady window starts at 5 s) and at most "
-                          f"3600 s, got {args.duration:g}")
-    return Scenario(vehicle, gains, law, model=model, sensors=load_sensor_config(), duration=args.duration,
-                    seed=args.seed)
+def _print_config(files) -> None:
+    print("config: " + ", ".join(str(f) for f in files))
 
 
 def cmd_compare(args) -> int:
-    from . import compare
+    from quad_sim.config import files_read
 
-    base = _base_scenario(args)
-    started = time.perf_counter()
-    if args.scenario == "montecarlo":
-        if not 1 <= args.draws <= 100000:
-            raise ConfigError(f"--draws: expected 1 to 100000, got {args.draws}")
-        if not 0 <= args.jobs <= 64:
-            raise ConfigError(f"--jobs: expected 0 (one per core) to 64, got {args.jobs}")
-        rows = compare.monte_carlo(base, args.draws, jobs=args.jobs or None)
-        table_rows, figure = rows, (lambda out: compare.plot_monte_carlo(base.vehicle, rows, out))
-        columns = ["controller", "draws", "abs_offset_median_deg", "abs_offset_p99_deg", "abs_offset_max_deg",
-                   "share_within_0_1_deg", "alt_mean_m", "chattering", "stable_share"]
-    else:
-        cases, outcomes = compare.run_scenario(args.scenario, base, record=args.out is not None)
-        table_rows = compare.results_rows(cases, outcomes)
-        figure = lambda out: compare.plot_scenario(args.scenario, base.vehicle, cases, outcomes, out)  # noqa: E731
-        columns = compare.SUMMARY_COLUMNS
-    wall = time.perf_counter() - started
-    public = [{k: v for k, v in r.items() if not k.startswith("_")} for r in table_rows]
-    if args.out:
-        args.out.mkdir(parents=True, exist_ok=True)
-        figure(args.out)
-        (args.out / f"{args.scenario}_{base.vehicle.name}.md").write_text(compare.markdown_table(public, columns))
-        (args.out / f"{args.scenario}_{base.vehicle.name}.csv").write_text(compare.csv_table(public))
-    if args.json:
-        print(json.dumps({"scenario": args.scenario, "vehicle": base.vehicle.name, "seed": args.seed,
-                          "duration_s": args.duration, "wall_time_s": wall, "results": public}))
-    else:
-        print(f"{args.scenario} on the {base.vehicle.name} quadrotor, {args.duration:g} s, seed {args.seed} "
-              f"({wall:.1f} s wall)")
-        print(compare.markdown_table(public, columns), end="")
+    from . import compare, figures
+    from .study import knobs
+
+    if args.duration is None:
+        args.duration = 40.0 if args.scenario == "waypoints" else 30.0
+    with files_read() as files:
+        k = knobs(args)
+        base = k.scenario
+        try:
+            factors = compare.parse_factors(args.factors)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
+        if args.factors and args.scenario != "gains":
+            raise ConfigError(f"--factors: only the gains study varies gains, not {args.scenario}")
+        if args.timeseries and args.scenario == "montecarlo":
+            raise ConfigError("--timeseries: montecarlo flies thousands of vehicles; take `simulate --spread` "
+                              "for one draw's time series")
+        started = time.perf_counter()
+        if args.scenario == "montecarlo":
+            if not 1 <= args.draws <= 100000:
+                raise ConfigError(f"--draws: expected 1 to 100000, got {args.draws}")
+            if not 0 <= args.jobs <= 64:
+                raise ConfigError(f"--jobs: expected 0 (one per core) to 64, got {args.jobs}")
+            rows = compare.monte_carlo(base, args.draws, jobs=args.jobs or None, spread=k.spread,
+                                       center=k.draw_base.truth)
+            table_rows, figure = rows, (lambda out: figures.plot_monte_carlo(base.vehicle, rows, out))
+            columns = ["controller", "draws", "abs_offset_median_deg", "abs_offset_p99_deg", "abs_offset_max_deg",
+                       "share_within_0_1_deg", "alt_mean_m", "chattering", "stable_share"]
+        else:
+            record = args.out is not None or args.timeseries is not None
+            cases, outcomes = compare.run_scenario(args.scenario, base, record=record, rotors=k.rotors,
+                                                   factors=factors,
+                                                   tracker=k.tracker if args.scenario == "waypoints" else None)
+            table_rows = compare.results_rows(cases, outcomes)
+            figure = lambda out: figures.plot_scenario(args.scenario, base.vehicle, cases, outcomes, out)  # noqa: E731
+            columns = compare.WAYPOINT_COLUMNS if args.scenario == "waypoints" else compare.SUMMARY_COLUMNS
+        wall = time.perf_counter() - started
+        public = [{k_: v for k_, v in r.items() if not k_.startswith("_")} for r in table_rows]
+        written = []
         if args.out:
-            print(f"figures and tables written to {args.out}/")
+            args.out.mkdir(parents=True, exist_ok=True)
+            written += [figure(args.out)]
+            for suffix, text in (("md", compare.markdown_table(public, columns)), ("csv", compare.csv_table(public))):
+                written.append(args.out / f"{args.scenario}_{base.vehicle.name}.{suffix}")
+                written[-1].write_text(text)
+        if args.timeseries:
+            from .timeseries import write
+            write(args.timeseries, [(c.label, o.trace) for c, o in zip(cases, outcomes)])
+            written.append(args.timeseries)
+    doc = {"scenario": args.scenario, "vehicle": base.vehicle.name, "rotors": k.rotors, "seed": args.seed,
+           "duration_s": args.duration, "params": args.param, "wall_time_s": wall, "results": public,
+           "written": [str(w) for w in written]}
+    _config_lines(files, doc)
+    if args.json:
+        print(json.dumps(doc))
+    else:
+        print(f"{args.scenario} on the {base.vehicle.name} quadrotor, {k.rotors} rotors, {args.duration:g} s, "
+              f"seed {args.seed} ({wall:.1f} s wall)" + (f", {' '.join(args.param)}" if args.param else ""))
+        print(compare.markdown_table(public, columns), end="")
+        for w in written:
+            print(f"wrote {w}")
+        _print_config(files)
     return 0
 
 
@@ -434,38 +466,63 @@ def cmd_call(args) -> int:
 
 
 def cmd_simulate(args) -> int:
+    from quad_sim.config import files_read
     from quad_sim.faults import FaultSchedule
 
     from .simulation import run, supervised
+    from .study import knobs, with_spread_truth
 
     FaultSchedule(args.fault)                  # a bad line: one clear error, before flying
-    scn = _base_scenario(args, args.controller)
-    scn = scn.with_(truth=scn.vehicle.rotor_set(args.rotors), faults=tuple(args.fault))
-    started = time.perf_counter()
-    out = run(scn)
+    with files_read() as files:
+        k = knobs(args, args.controller)
+        if args.spread is not None:
+            k = with_spread_truth(k)
+        scn = k.scenario.with_(faults=tuple(args.fault))
+        if args.mission == "waypoints":
+            scn = scn.with_(tracker={**k.tracker, "mission": "waypoints"}, end_with_mission=True)
+        started = time.perf_counter()
+        out = run(scn, record=args.timeseries is not None)
+        wall = time.perf_counter() - started
+        if args.timeseries:
+            from .timeseries import write
+            write(args.timeseries, [(args.controller, out.trace)])
     r = out.results[0]
-    wall = time.perf_counter() - started
-    summary = {"vehicle": scn.vehicle.name, "controller": args.controller, "rotors": args.rotors,
-               "duration_s": args.duration, "faults": args.fault, "real_time_factor": args.duration / wall, **r}
+    summary = {"vehicle": scn.vehicle.name, "controller": args.controller, "rotors": k.rotors,
+               "mission": args.mission, "duration_s": args.duration, "faults": args.fault, "params": args.param,
+               "real_time_factor": args.duration / wall, **r}
+    if out.tracker is not None:
+        summary["waypoints"] = [a.__dict__ for a in out.tracker.mission.arrivals[0]]
+        summary["flown_s"] = out.flown_s
+    if args.timeseries:
+        summary["timeseries"] = str(args.timeseries)
     if supervised(scn):
         diag = out.runtime.diagnostics(args.duration * 1e9)
-        summary["controller_state"] = {k: diag[k] for k in ("mode", "reason", "failsafe_at_s", "landed_at_s")}
+        summary["controller_state"] = {k_: diag[k_] for k_ in ("mode", "reason", "failsafe_at_s", "landed_at_s")}
+    _config_lines(files, summary)
     if args.json:
         print(json.dumps(summary))
         return 0 if r["stable"] else 1
-    print(f"Offline flight: {scn.vehicle.name} quadrotor, {args.rotors} rotors, controller {args.controller}, "
-          f"hover at 1.0 m for {args.duration:g} s (seed {args.seed})" +
-          (f", faults: {'; '.join(args.fault)}" if args.fault else ""))
+    what = "hover at 1.0 m" if args.mission == "hover" else "the path through A-D"
+    print(f"Offline flight: {scn.vehicle.name} quadrotor, {k.rotors} rotors, controller {args.controller}, "
+          f"{what} for {args.duration:g} s (seed {args.seed})" +
+          (f", faults: {'; '.join(args.fault)}" if args.fault else "") +
+          (f", {' '.join(args.param)}" if args.param else ""))
     print(f"  steady-state mean error  roll {r['roll_mean_deg']:+.3f} deg   pitch {r['pitch_mean_deg']:+.3f} deg"
           f"   yaw {r['yaw_mean_deg']:+.3f} deg   altitude {r['alt_mean_m']:+.4f} m")
     print(f"  RMS error                roll {r['roll_rms_deg']:.3f} deg   pitch {r['pitch_rms_deg']:.3f} deg")
     print(f"  altitude settled after {r['settling_s']:.2f} s; chattering {r['chattering']:.3f} rad/s per step;"
           f" {'stable' if r['stable'] else 'UNSTABLE'}; {summary['real_time_factor']:.1f}x real time")
+    for w in summary.get("waypoints", []):
+        print(f"  waypoint {w['name']} reached {w['arrival_s']:.2f} s, mean distance during the hold "
+              f"{w['error_m']:.3f} m")
     if "controller_state" in summary:
         c = summary["controller_state"]
         print(f"  controller: {c['mode']}" + (f" ({c['reason']})" if c["reason"] else "") +
               (f"; failsafe at {c['failsafe_at_s']} s" if c["failsafe_at_s"] else "") +
               (f", landed at {c['landed_at_s']} s" if c["landed_at_s"] else ""))
+    if args.timeseries:
+        print(f"  wrote {args.timeseries}")
+    _print_config(files)
     return 0 if r["stable"] else 1
 
 

@@ -21,6 +21,8 @@ studies do: no gating, no tilt stop and no failsafe.
 from __future__ import annotations
 
 import math
+import statistics
+from collections import deque
 
 import numpy as np
 from numba import njit
@@ -30,7 +32,7 @@ from quad_sim.vehicle import RotorSet, Vehicle
 
 from .controller import FlightController
 from .identification import asymmetry_from_integrals
-from .safety import DESCENDING, MAX_RATE, MAX_SPECIFIC_FORCE, Supervisor, arm_refusal
+from .safety import DESCENDING, MAX_RATE, MAX_SPECIFIC_FORCE, Supervisor, arm_refusal, rate_refusal
 
 FLYING = ("armed", "landing", "failsafe")
 WATCH_PERIOD_S = 0.01        # how often ``watch`` runs in the node (a timer on its clock) and offline
@@ -121,6 +123,8 @@ class ControllerRuntime:
         self.rejected = {"imu": 0, "imu_stuck": 0, "sonar": 0, "setpoint": 0}
         self.saturated_count = self.command_count = 0
         self.last_sample_t = 0.0                       # stamp of the last IMU sample answered [s]
+        self._imu_periods: deque[float] = deque(maxlen=33)   # recent stamp intervals [s], for imu_hz
+        self._last_imu_stamp = math.nan
         self.setpoint_lag = self.setpoint_lag_max = math.nan    # IMU stamp - setpoint stamp [s]
         never = np.full(batch, np.nan)
         self.last_imu, self.last_echo, self.last_sonar = never.copy(), never.copy(), never.copy()   # seen [ns]
@@ -188,7 +192,13 @@ class ControllerRuntime:
         source = {"sonar": age(self.last_sonar[0]), "odometry": age(self.last_odom[0]),
                   "fused": min(age(self.last_sonar[0]), age(self.last_odom[0]))}[self.altitude_source]
         return arm_refusal(self.p, age(self.last_imu[0]), source, age(self.last_setpoint), self.estimator.euler[0],
-                           self.altitude_source)
+                           self.altitude_source) or rate_refusal(self.imu_hz, self.imu_rate)
+
+    @property
+    def imu_hz(self) -> float:
+        """The IMU's rate by its stamps: the median of the last 33 intervals (robust to dropouts); NaN
+        before two distinct stamps."""
+        return 1.0 / statistics.median(self._imu_periods) if self._imu_periods else math.nan
 
     def land(self) -> bool:
         """Every vehicle that is armed descends at ``descent_rate`` on the tracker's attitude, and disarms on
@@ -268,6 +278,10 @@ class ControllerRuntime:
         itself) changes nothing: the vehicle keeps its last command.
         """
         est = self.estimator
+        if t > self._last_imu_stamp:
+            self._imu_periods.append(t - self._last_imu_stamp)
+        if not t <= self._last_imu_stamp:
+            self._last_imu_stamp = t
         if not self.supervised:
             est.imu_update(q, w, f)
             self.command[:] = self.ctrl.update(t, est, self._reference())

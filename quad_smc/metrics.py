@@ -1,7 +1,8 @@
 """Flight metrics, accumulated sample by sample so a batch of 1000 needs no trace.
 
 Errors are ``reference - true value`` of roll, pitch, yaw [deg] and altitude
-[m], taken over the steady window (``steady_from`` to the end). Chattering is
+[m], taken over the steady window (``steady_from`` to the end), as is the share
+of control steps in which the mixer saturated a rotor. Chattering is
 the mean absolute change of the rotor-speed commands per control step [rad/s]
 over the same window. Settling time is when the altitude last left a band of
 5 % of the altitude step (at least 2 cm) around its setpoint. A run is stable
@@ -29,15 +30,19 @@ class FlightMetrics:
         self.stable = np.ones(batch, dtype=bool)
         self.settle_band = np.broadcast_to(np.asarray(settle_band, float), (batch,))
         self.last_outside = np.zeros(batch)
+        self.saturated_n = np.zeros(batch, dtype=np.int64)
 
-    def update(self, t: float, error: np.ndarray, command: np.ndarray) -> None:
-        """``error`` (N, 4): roll, pitch, yaw [rad], altitude [m]; ``command`` (N, 4) rad/s."""
+    def update(self, t: float, error: np.ndarray, command: np.ndarray, saturated: np.ndarray | None = None) -> None:
+        """``error`` (N, 4): roll, pitch, yaw [rad], altitude [m]; ``command`` (N, 4) rad/s; ``saturated`` (N,):
+        the mixer clipped a rotor speed in this step."""
         self.stable &= np.isfinite(error).all(axis=1) & (np.abs(error[:, :2]) <= self.max_angle).all(axis=1)
         self.last_outside = np.where(np.abs(error[:, 3]) > self.settle_band, t, self.last_outside)
         if t >= self.steady_from:
             self.n += 1
             self.sum += error
             self.sum_sq += error * error
+            if saturated is not None:
+                self.saturated_n += saturated
             if self.prev_cmd is not None:
                 self.chatter_sum += np.abs(command - self.prev_cmd).mean(axis=1)
                 self.chatter_n += 1
@@ -59,6 +64,7 @@ class FlightMetrics:
                 row[f"{key}_rms_{unit}"] = float(rms[b, j] * scale[j])
             row["chattering"] = float(self.chatter_sum[b] / max(self.chatter_n, 1))
             row["settling_s"] = float(self.last_outside[b])
+            row["saturation_share"] = float(self.saturated_n[b] / n)
             row["stable"] = bool(self.stable[b])
             out.append(row)
         return out

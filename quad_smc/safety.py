@@ -8,7 +8,9 @@ controlled descent, then motors off on the ground), ``emergency_stop``
 ``emergency_stop``.
 
 Arming is refused (:func:`arm_refusal`) without a fresh IMU sample, a valid
-range sample, a level attitude and a setpoint: the pre-arm checks.
+range sample, a level attitude and a setpoint, and (:func:`rate_refusal`) when
+the IMU's stamps say another rate than the ``imu_rate`` the laws integrate at:
+the pre-arm checks.
 
 - IMU silent for more than ``sensor_timeout``: the rotors hold their last
   speeds (the best open-loop guess for a short gap) while the silence lasts;
@@ -77,6 +79,20 @@ def arm_refusal(p: dict, imu_age: float, range_age: float, setpoint_age: float, 
         return ("no setpoint yet" if math.isinf(setpoint_age) else f"the last setpoint is {setpoint_age:.2f} s old") \
             + f" (pre-arm check: a setpoint source, one within arm_setpoint_age {p['arm_setpoint_age']:g} s)"
     return ""
+
+
+RATE_TOLERANCE = 0.1     # a real IMU's clock drifts by far less; a rate setting off by 10 % is a wrong setting
+
+
+def rate_refusal(imu_hz: float, imu_rate: float) -> str:
+    """Why arming is refused when the IMU's samples come at another rate than ``imu_rate``: the laws'
+    integrators and filters step by 1/``imu_rate``, so a mismatch retunes every gain silently ("" when
+    they agree, or no rate is known yet: ``imu_hz`` NaN)."""
+    if math.isnan(imu_hz) or abs(imu_hz - imu_rate) <= RATE_TOLERANCE * imu_rate:
+        return ""
+    return (f"the IMU samples arrive at {imu_hz:.4g} Hz (by their stamps) but imu_rate is {imu_rate:g} Hz "
+            f"(pre-arm check: within {RATE_TOLERANCE:.0%}; the laws integrate at imu_rate): set imu_rate to the "
+            f"IMU's rate")
 
 
 def imu_sample_valid(q, rates, force) -> bool:

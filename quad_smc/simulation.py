@@ -13,8 +13,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from quad_sim.config import validate
-from quad_sim.dynamics import POS, QUAT
+from quad_sim.config import ConfigError, validate
+from quad_sim.dynamics import POS, QUAT, ROTOR
 from quad_sim.faults import FaultSchedule
 from quad_sim.rotation import quat_to_euler, wrap_angle
 from quad_sim.runtime import SimRuntime
@@ -25,7 +25,7 @@ from .control_runtime import WATCH_PERIOD_S, ControllerRuntime
 from .controller import FlightController
 from .geofence import FENCE_SCHEMA, Geofence
 from .metrics import FlightMetrics
-from .safety import SAFETY_SCHEMA
+from .safety import SAFETY_SCHEMA, rate_refusal
 from .tracker import PositionTracker
 from .tracker_runtime import TrackerRuntime
 
@@ -44,11 +44,15 @@ class Scenario:
     duration: float = 30.0
     seed: int = 0
     physics_rate: float = 1000.0
+    control_rate: float | None = None       # the controller's imu_rate parameter (default: the IMU's rate);
+                                            # one the IMU's stamps disagree with is refused, as arming is
     setpoint: tuple = (0.0, 0.0, 0.0, 1.0)  # roll, pitch, yaw [rad], altitude [m]
     initial_euler: tuple = (0.0, 0.0, 0.0)
     initial_altitude: float = 0.0           # 0 = standing on the ground
     steady_from: float = 5.0
     tracker: dict | None = None             # position-tracker parameters: every vehicle flies the mission
+    end_with_mission: bool = False          # with a tracker: the run ends once every vehicle's mission is
+                                            # done (its last hold), as `fly` ends a flight
     faults: tuple = ()                      # plant faults (rotor_loss, dead_rotor, gust), docs/safety.md
     fence: dict | None = None               # geofence limits (quad_smc.geofence); with a tracker: a breach
                                             # starts the controller's failsafe, as in the nodes
@@ -63,7 +67,10 @@ class Scenario:
 
 @dataclass
 class Trace:
-    """Time series at the control rate of vehicle 0 (or all, for small batches)."""
+    """Every control step (IMU period) of every vehicle of the batch: what a run looked like (``record=True``).
+
+    ``quad_smc.timeseries`` writes it as a table; the metrics are means of the same samples.
+    """
 
     t: np.ndarray
     euler: np.ndarray          # (steps, N, 3) true roll, pitch, yaw [rad]
@@ -73,6 +80,16 @@ class Trace:
     integral: np.ndarray | None  # (steps, N, 4) offset-cancellation term, when the law has one
     position: np.ndarray       # (steps, N, 3) true position [m]
     reference: np.ndarray      # (steps, N, 4) setpoint roll, pitch, yaw [rad], altitude [m]
+    rotor_speed: np.ndarray    # (steps, N, 4) the rotors' actual speeds [rad/s] (after the motor lag)
+    measured_altitude: np.ndarray  # (steps, N) the controller's altitude estimate [m]
+    saturated: np.ndarray      # (steps, N) the mixer clipped a rotor speed in that step
+
+    def error(self) -> np.ndarray:
+        """(steps, N, 4) reference - true roll, pitch, yaw [rad] (yaw wrapped), altitude [m]: what the
+        summaries average."""
+        e = self.reference - np.concatenate([self.euler, self.altitude[..., None]], axis=2)
+        e[..., 2] = wrap_angle(e[..., 2])
+        return e
 
 
 @dataclass
@@ -83,6 +100,7 @@ class Outcome:
     tracker: PositionTracker | None = None
     supervisors: list | None = None         # per vehicle, when the run was supervised
     runtime: ControllerRuntime | None = None
+    flown_s: float = 0.0                    # simulated time flown (less than the duration: a mission's end)
 
 
 def supervised(scn: Scenario) -> bool:
@@ -101,13 +119,17 @@ def safety_params(scn: Scenario) -> dict:
 
 def run(scn: Scenario, record: bool = False) -> Outcome:
     v, n = scn.vehicle, scn.batch
+    rate = scn.control_rate or scn.sensors.imu_rate
+    refusal = rate_refusal(scn.sensors.imu_rate, rate)
+    if refusal:                # what the controller node answers an arm request with, before the flight
+        raise ConfigError(f"arming refused: {refusal}")
     watched = supervised(scn)
     sim = SimRuntime(v, scn.truth or v.nominal, scn.sensors, np.random.default_rng(scn.seed), scn.physics_rate,
                      batch=n, truth_k=scn.truth_k, truth_alpha=scn.truth_alpha, faults=scn.faults,
                      initial_position=(0.0, 0.0, scn.initial_altitude), initial_euler=scn.initial_euler,
                      odometry=scn.tracker is not None or scn.gains.get("altitude_source", "sonar") != "sonar")
     params = {**scn.gains, **safety_params(scn)} if watched else scn.gains
-    ctl = ControllerRuntime(v, params, scn.sensors.imu_rate, batch=n, model=scn.model, law=scn.law,
+    ctl = ControllerRuntime(v, params, rate, batch=n, model=scn.model, law=scn.law,
                             supervised=watched, sonar_min_range=scn.sensors.sonar_min_range)
     ctl.estimator.altitude[:] = scn.initial_altitude
     if watched:
@@ -153,20 +175,24 @@ def run(scn: Scenario, record: bool = False) -> Outcome:
         true_euler = quat_to_euler(x[:, QUAT])
         error = ref - np.column_stack([true_euler, x[:, POS][:, 2]])
         error[:, 2] = wrap_angle(error[:, 2])
-        metrics.update(t, error, cmd)
+        metrics.update(t, error, cmd, ctl.ctrl.saturated)
         if record:
             integ = ctl.ctrl.integral
             rows.append((t, true_euler, x[:, 2].copy(), ctl.estimator.euler.copy(), cmd.copy(),
-                         None if integ is None else integ.copy(), x[:, POS].copy(), ref.copy()))
+                         None if integ is None else integ.copy(), x[:, POS].copy(), ref.copy(),
+                         x[:, ROTOR].copy(), ctl.estimator.altitude.copy(), ctl.ctrl.saturated.copy()))
         sim.set_command(cmd)
         sim.advance()
+        if scn.end_with_mission and trk is not None and trk.tracker is not None and trk.tracker.done.all():
+            break
     trace = None
     if record:
-        t, e, z, me, c, integ, pos, refs = zip(*rows)
+        t, e, z, me, c, integ, pos, refs, speed, mz, sat = zip(*rows)
         trace = Trace(np.array(t), np.array(e), np.array(z), np.array(me), np.array(c),
-                      None if integ[0] is None else np.array(integ), np.array(pos), np.array(refs))
+                      None if integ[0] is None else np.array(integ), np.array(pos), np.array(refs),
+                      np.array(speed), np.array(mz), np.array(sat))
     return Outcome(metrics.results(), trace, ctl.ctrl, trk.tracker if trk else None,
-                   ctl.supervisors if watched else None, ctl)
+                   ctl.supervisors if watched else None, ctl, sim.step / scn.physics_rate)
 
 
 def _follow_modes(trk: TrackerRuntime, ctl: ControllerRuntime) -> None:

@@ -42,6 +42,16 @@ def test_waypoints_with_offset_cancellation():
     # The converged offset-cancellation terms estimate the rotors' lift asymmetry (issue: identification).
     for axis in ("roll", "pitch"):
         assert s["lift_asymmetry_estimate"][axis] == pytest.approx(s["lift_asymmetry_truth"][axis], rel=0.15)
+    # The same mission offline (`compare waypoints`, the same seed): the same waypoints in the same order at
+    # the same times, the same mean errors.
+    out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "compare", "waypoints", "--json"],
+                         capture_output=True, text=True, timeout=280)
+    assert out.returncode == 0, out.stderr
+    offline = next(r for r in json.loads(out.stdout)["results"] if r["controller"] == "smc_oc")
+    assert offline["reached"] == "A B C D"
+    assert [float(t) for t in offline["arrivals_s"].split()] == pytest.approx(arrivals, abs=0.5)
+    for key in ("roll_mean_deg", "pitch_mean_deg"):
+        assert offline[key] == pytest.approx(s[key], abs=0.05), (offline, s)
 
 
 def offline_hover(law):

@@ -21,7 +21,11 @@ MODULE_KEYS = {
     "lz4": "python3-rosbags-pip", "zstandard": "python3-rosbags-pip",      # rosbags' own dependencies
     "pytest": "python3-pytest", "hypothesis": "python3-hypothesis", "mcap": "mcap-ros2-support",
 }
-OWN = {"quad_smc", "quad_sim", "build", *(p.stem for p in (ROOT / "test").glob("*.py"))}   # build: interfaces/
+# The cluster extra (requirements-cluster.txt): imported only inside the functions that need it, so the
+# package runs without; a ROS install's rosdep does not pull it in.
+OPTIONAL = {"dask", "distributed", "cma", "pyarrow"}
+OWN = {"quad_smc", "quad_sim", "build", *(p.stem for p in (ROOT / "test").glob("*.py")),
+       *(p.stem for p in (ROOT / "scripts").glob("*.py"))}   # build: interfaces/
 
 
 def imported_modules(paths) -> dict[str, str]:
@@ -44,7 +48,21 @@ def declared(kind: str) -> set[str]:
 
 def missing_keys(modules: dict[str, str], keys: set[str]) -> list[str]:
     return [f"{file} imports {m}: add <{{kind}}>{MODULE_KEYS.get(m, m)}</{{kind}}> to package.xml"
-            for m, file in sorted(modules.items()) if MODULE_KEYS.get(m, m) not in keys]
+            for m, file in sorted(modules.items()) if MODULE_KEYS.get(m, m) not in keys and m not in OPTIONAL]
+
+
+def test_the_optional_extra_is_imported_only_where_it_is_used():
+    sources = [*ROOT.glob("quad_smc/**/*.py"), *ROOT.glob("quad_sim/**/*.py")]
+    used = set(imported_modules(sources)) & OPTIONAL
+    assert used >= {"dask", "cma", "pyarrow"}, used              # the scan sees them (distributed: via dask)
+    pinned = {line.split("==")[0] for line in (ROOT / "requirements-cluster.txt").read_text().splitlines()
+              if line and not line.startswith("#")}
+    assert OPTIONAL <= pinned, OPTIONAL - pinned
+    for path in sources:
+        for node in ast.parse(path.read_text()).body:          # module level: every import of the module
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
+                [node.module or ""] if isinstance(node, ast.ImportFrom) else []
+            assert not {n.split(".")[0] for n in names} & OPTIONAL, f"{path} imports {names} at module level"
 
 
 def test_every_runtime_import_has_its_rosdep_key_in_package_xml():

@@ -297,3 +297,38 @@ def test_with_odometry_as_the_altitudes_source_the_controller_takes_odom(context
     finally:
         plain.destroy_node()
         node.destroy_node()
+
+
+def test_the_arm_service_refuses_an_imu_whose_stamps_say_another_rate_than_imu_rate(context):
+    """The runtime's IMU-rate check, as the node answers it: samples stamped 4 ms apart (250 Hz) against
+    imu_rate 500 Hz; every other pre-arm check passes."""
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import Imu, Range
+    from std_srvs.srv import SetBool
+    node = make(context, "attitude_controller", "AttitudeController")
+    try:
+        now = node.get_clock().now().nanoseconds
+        noise = np.random.default_rng(0).normal(0.0, 1e-3, 60)
+        for n in range(60):
+            t = now - (59 - n) * 4_000_000
+            m = Imu()
+            m.header.stamp.sec, m.header.stamp.nanosec = divmod(t, 1_000_000_000)
+            m.orientation.w = 1.0
+            m.angular_velocity.x = float(noise[n])
+            m.linear_acceleration.z = 9.81
+            node._on_imu(serialize_message(m))
+        r = Range()
+        r.header.stamp.sec, r.header.stamp.nanosec = divmod(now, 1_000_000_000)
+        r.range = -math.inf
+        node._on_sonar(r)
+        sp = PoseStamped()
+        sp.header.stamp = r.header.stamp
+        sp.pose.orientation.w = 1.0
+        node._on_setpoint(serialize_message(sp))
+        answer = node._on_arm(SetBool.Request(data=True), SetBool.Response())
+        assert not answer.success and "the IMU samples arrive at 250 Hz (by their stamps) but imu_rate is 500 Hz" \
+            in answer.message, answer
+        assert node.runtime.mode == "disarmed"
+    finally:
+        node.destroy_node()
