@@ -221,11 +221,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _config_lines(files, summary: dict) -> None:
-    """Name the config files read in the summary; warn (stderr) when an edit in the checkout was not used."""
-    from quad_sim.config import stale_in_checkout
-    summary["config_files"] = [str(f) for f in files]
-    for line in stale_in_checkout(files):
-        print(f"quad-smc: note: {line}", file=sys.stderr)
+    from .study import name_config
+    name_config(files, summary)
 
 
 def _print_config(files) -> None:

@@ -86,7 +86,7 @@ def cmd_sweep(args) -> int:
     from quad_sim.config import files_read
 
     from . import sweep
-    from .study import knobs
+    from .study import knobs, name_config
 
     _check("seeds", args.seeds, 1, 100000)
     _check("samples", args.samples, 1, 1000000)
@@ -99,7 +99,8 @@ def cmd_sweep(args) -> int:
     design = (sweep.grid(axes, args.seeds) if args.design == "grid"
               else sweep.random_design(axes, args.samples, args.seeds, args.seed))
     describe = {"vehicle": k.scenario.vehicle.name, "rotors": k.rotors if k.explicit_truth else "nominal",
-                "axes": args.axis, "params": args.param, "config_files": [str(f) for f in files]}
+                "axes": args.axis, "params": args.param}
+    name_config(files, describe)
     engine = _engine(args)
     say = (lambda *a: None) if args.json else (lambda text: print(text, file=sys.stderr))
     say(f"sweep: {len(design.points)} points x {design.seeds} flights = {design.flights} flights, "
@@ -134,13 +135,14 @@ def cmd_sweep(args) -> int:
         print(f"... {len(table) - 40} more points in {args.out}/summary.csv")
     for f in doc["files"]:
         print(f"wrote {f}")
+    print("config: " + ", ".join(doc["config_files"]))
     return 0
 
 
 def cmd_tune(args) -> int:
     from quad_sim.config import files_read
 
-    from .study import knobs
+    from .study import knobs, name_config
     from .tune import gains_yaml, tune
 
     _check("draws", args.draws, 1, 100000)
@@ -177,11 +179,12 @@ def cmd_tune(args) -> int:
         raise ConfigError(f"{args.output}: cannot write: {exc.strerror}") from None
     doc = {"output": str(args.output), "factors": f, "score": res.best.score, "offset_deg": res.best.offset_deg,
            "chattering": res.best.chattering, "saturation_share": res.best.saturation_share,
-           "start": res.start.__dict__, "evaluations": res.evaluations, "history": res.history, "wall_s": wall,
-           "config_files": [str(x) for x in files]}
+           "start": res.start.__dict__, "evaluations": res.evaluations, "history": res.history, "wall_s": wall}
+    name_config(files, doc)
     if args.json:
         print(json.dumps(doc))
         return 0
     print(header.replace("\n", "\n  "))
     print(f"{res.evaluations} candidates in {wall:.1f} s -> {args.output}")
+    print("config: " + ", ".join(doc["config_files"]))
     return 0

@@ -244,10 +244,12 @@ def print_summary(s: dict) -> None:
     if s["roll_mean_deg"] is None:
         print("  steady-state error and final position not watched (--monitor diagnostics); "
               f"real-time factor {s['rtf']:.2f}; node logs in {s['logs']}")
-        return
-    print(f"  steady-state mean error  roll {s['roll_mean_deg']:+.3f} deg  pitch {s['pitch_mean_deg']:+.3f} deg  "
-          f"yaw {s['yaw_mean_deg']:+.3f} deg  altitude {s['alt_mean_m']:+.4f} m")
-    print(f"  final position error {s['final_position_error_m']:.3f} m; real-time factor {s['rtf']:.2f}; "
-          f"node logs in {s['logs']}")
+    else:
+        print(f"  steady-state mean error  roll {s['roll_mean_deg']:+.3f} deg  pitch {s['pitch_mean_deg']:+.3f} deg"
+              f"  yaw {s['yaw_mean_deg']:+.3f} deg  altitude {s['alt_mean_m']:+.4f} m")
+        print(f"  final position error {s['final_position_error_m']:.3f} m; real-time factor {s['rtf']:.2f}; "
+              f"node logs in {s['logs']}")
+    if s.get("config_files"):
+        print("  config: " + ", ".join(s["config_files"]))
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import yaml
 
-from quad_sim.config import ConfigError, package_share
+from quad_sim.config import ConfigError, config_path, package_share
 from quad_sim.vehicle import load_vehicle
 
 from .gains import gains_file
@@ -136,6 +136,17 @@ def describe(args: StackArgs) -> list[NodeLaunch]:
         files = [Path(gains) if f == "{gains}" else cfg / f for f in node.get("params_files", [])]
         out.append(NodeLaunch(name, node["executable"], args.namespace, files, params))
     return out
+
+
+def config_files(args: StackArgs) -> list[Path]:
+    """The config files the nodes are given: the stack description, each node's parameter files, the vehicle
+    file, a truth or model file (what `fly`'s summary names)."""
+    files = [package_share() / "config" / "stack.yaml"]
+    for node in describe(args):
+        files += node.params_files
+    files.append(config_path("vehicles", _vehicle(args.vehicle)))
+    files += [Path(f) for f in (args.truth, args.model) if f]
+    return list(dict.fromkeys(f.resolve() for f in files))
 
 
 def _visualizer(stack: dict, cfg: Path, vehicle: str, args: StackArgs) -> dict:

@@ -99,6 +99,16 @@ class Knobs:
                 truth.alpha * rng.uniform(1 - s, 1 + s, (count, 4)))
 
 
+def name_config(files, summary: dict) -> None:
+    """Name the config files read in ``summary``; say on stderr when the checkout holds another version."""
+    import sys
+
+    from quad_sim.config import stale_in_checkout
+    summary["config_files"] = [str(f) for f in files]
+    for line in stale_in_checkout(files):
+        print(f"quad-smc: note: {line}", file=sys.stderr)
+
+
 def offline_overrides(items: list[str]) -> dict[str, dict]:
     """``--param`` items as {node: {name: value}}, each checked against what an offline flight takes."""
     from .stack import parse_overrides

@@ -2,6 +2,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -39,6 +40,10 @@ def test_waypoints_with_offset_cancellation():
     assert s["landed"] and arrivals[-1] < s["flown_s"] < 40.0 and s["final_altitude_m"] <= 0.05, s
     assert abs(s["roll_mean_deg"]) <= 0.2 and abs(s["pitch_mean_deg"]) <= 0.2
     assert {"ok", "waypoints", "roll_mean_deg", "pitch_mean_deg", "alt_mean_m", "rtf"} <= set(s)
+    # The config the nodes were given, named: the stack description, each node's files, the vehicle.
+    named = [Path(f).relative_to(CONFIG).as_posix() for f in s["config_files"]]
+    assert {"stack.yaml", "simulator.yaml", "controllers/large.yaml", "tracker.yaml", "vehicles/large.yaml"} \
+        <= set(named), named
     # The converged offset-cancellation terms estimate the rotors' lift asymmetry (issue: identification).
     for axis in ("roll", "pitch"):
         assert s["lift_asymmetry_estimate"][axis] == pytest.approx(s["lift_asymmetry_truth"][axis], rel=0.15)

@@ -119,6 +119,17 @@ def test_two_dask_workers_fly_the_rows_this_process_flies(tmp_path):
     assert (tmp_path / "dask" / "flights.parquet").is_file() and (tmp_path / "dask" / "sweep_offsets.png").is_file()
 
 
+def test_a_sweep_flies_on_the_workers_of_a_scheduler_given_by_its_address(tmp_path):
+    distributed = pytest.importorskip("dask.distributed")
+    args = ["--axis", "C=1", "--axis", "spread=5,10", "--seeds", "4", "--duration", "6", "--json"]
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as c:
+        doc = json.loads(cli("sweep", "--out", str(tmp_path / "remote"), "--scheduler", c.scheduler_address,
+                             *args).stdout)
+    here = json.loads(cli("sweep", "--out", str(tmp_path / "here"), *args).stdout)
+    assert doc["workers"] == 1 and doc["chunks_run"] == here["chunks_run"] == 2
+    assert flights(tmp_path / "remote") == flights(tmp_path / "here")
+
+
 def test_without_dask_a_cluster_sweep_says_what_to_install(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "dask.distributed", None)      # import fails as if not installed
     with pytest.raises(ConfigError, match=r"pip install \.\[cluster\]"):

@@ -32,7 +32,8 @@ from pathlib import Path
 from quad_sim.config import ConfigError
 
 from ..flight_log import FlightLog, flight_summary, mission_names, number, print_summary, waiting_for
-from ..stack import node_commands, parse_overrides
+from ..stack import config_files, node_commands, parse_overrides, stack_args
+from ..study import name_config
 from .calls import answer
 
 MONITOR_PERIOD_S = 0.01          # the monitor takes odometry and setpoints this often [s, wall]
@@ -288,6 +289,7 @@ def fly(args) -> int:
                    "landed": False, "interrupted": True}
     finally:
         flight.stop()
+    name_config(config_files(stack_args(args)), summary)
     if args.json:
         print(json.dumps(summary))
     else:
