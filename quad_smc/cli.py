@@ -446,12 +446,16 @@ def cmd_vehicle(args) -> int:
 
     from .gains import gains_file, load_gains
     from .vehicle_report import print_report, report
-    vehicle = load_vehicle(args.file)
-    r = report(vehicle, load_gains(args.gains or gains_file(vehicle.name)), fly=not args.no_flight)
+    from quad_sim.config import files_read
+    with files_read() as files:
+        vehicle = load_vehicle(args.file)
+        r = report(vehicle, load_gains(args.gains or gains_file(vehicle.name)), fly=not args.no_flight)
+    _config_lines(files, r)
     if args.json:
         print(json.dumps(r))
     else:
         print_report(r)
+        _print_config(files)
     return 0
 
 
