@@ -1,12 +1,14 @@
 """The offline tools' knobs (`compare`, `simulate`): every option reaches the flight, data comes out whole.
 
-Each test runs the command line a researcher would type, in a subprocess, and reads its `--json`.
+Each test runs the command line a researcher would type (`quad_smc.cli.main`, in this process: the JIT
+kernels load once) and reads its `--json`.
 """
+import contextlib
+import io
 import json
 import math
-import subprocess
-import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -23,8 +25,15 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def cli(*args, ok=(0,)):
-    out = subprocess.run([sys.executable, "-m", "quad_smc.cli", *args], capture_output=True, text=True,
-                         timeout=280, cwd=ROOT)
+    """``quad-smc ARGS`` run in this process: its exit code, stdout and stderr."""
+    from quad_smc.cli import main
+    stdout, stderr = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
+        try:
+            code = main(list(args))
+        except SystemExit as exc:                 # argparse's own refusals
+            code = exc.code
+    out = SimpleNamespace(returncode=code, stdout=stdout.getvalue(), stderr=stderr.getvalue())
     assert out.returncode in ok, out.stderr[-3000:]
     return out
 
@@ -43,7 +52,7 @@ def test_identical_rotors_fly_every_controller_level():
 
 
 def test_offset_cancellation_without_its_gain_is_the_conventional_smc():
-    doc, by_case = rows("controllers", "--param", "attitude_controller:gains.smc_oc.C=[0,0,0,0]")
+    doc, by_case = rows("controllers", "--duration", "15", "--param", "attitude_controller:gains.smc_oc.C=[0,0,0,0]")
     smc, oc = by_case["smc"], by_case["smc_oc"]
     assert abs(smc["roll_mean_deg"]) > 1.0                         # nonidentical rotors: the offset is there
     for key in ("roll_mean_deg", "pitch_mean_deg"):

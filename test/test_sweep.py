@@ -1,5 +1,7 @@
 """`quad-smc sweep` and `quad-smc tune`: designs flown whole, exactly once, the same on any engine."""
+import contextlib
 import csv
+import io
 import json
 import os
 import signal
@@ -7,6 +9,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -22,9 +25,13 @@ pytestmark = pytest.mark.unit
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def cli(*args, ok=(0,), timeout=280):
-    out = subprocess.run([sys.executable, "-m", "quad_smc.cli", *args], capture_output=True, text=True,
-                         timeout=timeout, cwd=ROOT)
+def cli(*args, ok=(0,)):
+    """``quad-smc ARGS`` in this process (the JIT kernels load once): exit code, stdout, stderr."""
+    from quad_smc.cli import main
+    stdout, stderr = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
+        code = main(list(args))
+    out = SimpleNamespace(returncode=code, stdout=stdout.getvalue(), stderr=stderr.getvalue())
     assert out.returncode in ok, out.stderr[-3000:]
     return out
 
