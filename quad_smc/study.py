@@ -138,6 +138,15 @@ def _sensors(overrides: dict) -> SensorConfig:
                                                          if k.startswith("sensors.")}})
 
 
+def controller_imu_rate(gains_path) -> float:
+    """The controller node's ``imu_rate`` as it would start with this gains file: the file's, else the
+    parameter's default. Offline the controller integrates at it, as the node does."""
+    from quad_sim.config import config_path
+    pf = read_param_file(config_path("controllers", str(gains_path)), ["attitude_controller"])
+    rate = next(p for p in CONTROLLER_NODE_SCHEMA if p.name == "imu_rate")
+    return rate.check(pf.values["imu_rate"]) if "imu_rate" in pf.values else rate.default
+
+
 def tracker_params(overrides: dict | None = None) -> dict:
     """The tracker's parameters as the node takes them: config/tracker.yaml, then ``overrides``."""
     pf = read_param_file(package_share() / "config" / "tracker.yaml", ["position_tracker"])
@@ -154,8 +163,9 @@ def knobs(args, law: str = "smc_oc") -> Knobs:
     overrides = offline_overrides(getattr(args, "param", []))
     ctl = overrides.get("attitude_controller", {})
     sim = overrides.get("simulator", {})
-    gains = load_gains(args.gains or gains_file(vehicle.name),
-                       {k: v for k, v in ctl.items() if k in {p.name for p in GAIN_SCHEMA}})
+    gains_path = args.gains or gains_file(vehicle.name)
+    gains = load_gains(gains_path, {k: v for k, v in ctl.items() if k in {p.name for p in GAIN_SCHEMA}})
+    imu_rate = ctl.get("imu_rate", controller_imu_rate(gains_path))
     safety = {k: v for k, v in ctl.items() if k in {p.name for p in SAFETY_SCHEMA}} or None
     model = load_rotor_model(args.model) if args.model else None
     if getattr(args, "truth", None):
@@ -173,7 +183,7 @@ def knobs(args, law: str = "smc_oc") -> Knobs:
     sensors = _sensors(sim)
     scn = Scenario(vehicle, gains, law, truth=truth, model=model, sensors=sensors, duration=args.duration,
                    seed=args.seed, physics_rate=sim.get("physics_rate", 1000.0), safety=safety,
-                   control_rate=ctl.get("imu_rate"))
+                   control_rate=imu_rate)
     if "position_tracker" in overrides:
         tracker_params(overrides["position_tracker"])          # checked now, before any flight
     explicit = getattr(args, "truth", None) is not None or getattr(args, "rotors", None) is not None

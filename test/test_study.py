@@ -103,6 +103,8 @@ def test_gain_factors_are_the_ones_asked_for():
     (["--rotors", "bent"], "no rotor set 'bent'"),
     (["--param", "attitude_controller:imu_rate=250.0"],
      "the IMU samples arrive at 500 Hz (by their stamps) but imu_rate is 250 Hz"),
+    (["--param", "simulator:sensors.imu_rate=250.0"],            # the node's imu_rate stays 500, as over ROS
+     "the IMU samples arrive at 250 Hz (by their stamps) but imu_rate is 500 Hz"),
 ])
 def test_bad_knobs_are_refused_with_one_line_naming_them(args, needle):
     out = cli("simulate", "--duration", "6", *args, ok=(2,))
