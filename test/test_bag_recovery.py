@@ -132,9 +132,13 @@ def test_a_recorder_killed_mid_flight_leaves_a_bag_recovered_to_the_second_befor
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     domain, bag = next_domain(), tmp_path / "flight"
-    # The flight's own figures over 5-18 s after arming: a window the recovered bag still holds whole.
+    # The flight's own figures over 5-18 s after arming: a window the recovered bag still holds whole. In real
+    # time, as a vehicle computer records: in lockstep the stack runs at 3-4x and on a busy 2-core machine the
+    # recorder's backlog alone (seen: 2.4 s of simulated time, 0.7 s of wall time) exceeds the 1 s bar,
+    # which is about what the bag keeps of what the recorder had taken.
     fly = subprocess.Popen([sys.executable, "-m", "quad_smc.cli", "fly", "--duration", "30", "--steady-until", "18",
-                            "--json", "--record", str(bag), "--domain", str(domain)], stdout=subprocess.PIPE,
+                            "--real-time", "--json", "--record", str(bag), "--domain", str(domain)],
+                           stdout=subprocess.PIPE,
                            stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         clock, armed = [], []
