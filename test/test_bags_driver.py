@@ -22,9 +22,11 @@ def cli(*args, timeout=600):
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
-    """One recorded waypoint flight, its fly summary and its bag."""
+    """One recorded waypoint flight, its fly summary and its bag. In real time: in lockstep (3-4x) on a busy
+    2-core machine the recorder and fly's monitor each lose best-effort samples of their own (seen: their
+    pitch means 0.16 deg apart), and the tests here compare what the two saw."""
     bag = tmp_path_factory.mktemp("rec") / "flight"
-    out = cli("fly", "--mission", "waypoints", "--record", bag, "--json", "--domain", next_domain())
+    out = cli("fly", "--mission", "waypoints", "--real-time", "--record", bag, "--json", "--domain", next_domain())
     assert out.returncode == 0, out.stdout + out.stderr
     return json.loads(out.stdout), bag
 
