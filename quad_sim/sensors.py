@@ -72,8 +72,12 @@ class SensorConfig:
         return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items() if k in names})
 
     def noiseless(self) -> "SensorConfig":
-        zero = {f.name: 0.0 for f in fields(self) if "noise" in f.name}
-        return SensorConfig(**{**self.__dict__, **zero})
+        return self.with_noise_scaled(0.0)
+
+    def with_noise_scaled(self, factor: float) -> "SensorConfig":
+        """Every noise standard deviation times ``factor`` (biases and rates kept)."""
+        scaled = {f.name: getattr(self, f.name) * factor for f in fields(self) if "noise" in f.name}
+        return SensorConfig(**{**self.__dict__, **scaled})
 
 
 class Sensors:

@@ -220,20 +220,11 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _config_lines(files, summary: dict) -> None:
-    from .study import name_config
-    name_config(files, summary)
-
-
-def _print_config(files) -> None:
-    print("config: " + ", ".join(str(f) for f in files))
-
-
 def cmd_compare(args) -> int:
     from quad_sim.config import files_read
 
     from . import compare, figures
-    from .study import knobs
+    from .study import config_line, knobs, name_config
 
     if args.duration is None:
         args.duration = 40.0 if args.scenario == "waypoints" else 30.0
@@ -284,7 +275,7 @@ def cmd_compare(args) -> int:
     doc = {"scenario": args.scenario, "vehicle": base.vehicle.name, "rotors": k.rotors, "seed": args.seed,
            "duration_s": args.duration, "params": args.param, "wall_time_s": wall, "results": public,
            "written": [str(w) for w in written]}
-    _config_lines(files, doc)
+    name_config(files, doc)
     if args.json:
         print(json.dumps(doc))
     else:
@@ -293,7 +284,7 @@ def cmd_compare(args) -> int:
         print(compare.markdown_table(public, columns), end="")
         for w in written:
             print(f"wrote {w}")
-        _print_config(files)
+        print(config_line(files))
     return 0
 
 
@@ -445,17 +436,18 @@ def cmd_vehicle(args) -> int:
     from quad_sim.vehicle import load_vehicle
 
     from .gains import gains_file, load_gains
+    from .study import config_line, name_config
     from .vehicle_report import print_report, report
     from quad_sim.config import files_read
     with files_read() as files:
         vehicle = load_vehicle(args.file)
         r = report(vehicle, load_gains(args.gains or gains_file(vehicle.name)), fly=not args.no_flight)
-    _config_lines(files, r)
+    name_config(files, r)
     if args.json:
         print(json.dumps(r))
     else:
         print_report(r)
-        _print_config(files)
+        print(config_line(files))
     return 0
 
 
@@ -471,7 +463,7 @@ def cmd_simulate(args) -> int:
     from quad_sim.faults import FaultSchedule
 
     from .simulation import run, supervised
-    from .study import knobs, with_spread_truth
+    from .study import config_line, knobs, name_config, with_spread_truth
 
     FaultSchedule(args.fault)                  # a bad line: one clear error, before flying
     with files_read() as files:
@@ -499,7 +491,7 @@ def cmd_simulate(args) -> int:
     if supervised(scn):
         diag = out.runtime.diagnostics(args.duration * 1e9)
         summary["controller_state"] = {k_: diag[k_] for k_ in ("mode", "reason", "failsafe_at_s", "landed_at_s")}
-    _config_lines(files, summary)
+    name_config(files, summary)
     if args.json:
         print(json.dumps(summary))
         return 0 if r["stable"] else 1
@@ -523,7 +515,7 @@ def cmd_simulate(args) -> int:
               (f", landed at {c['landed_at_s']} s" if c["landed_at_s"] else ""))
     if args.timeseries:
         print(f"  wrote {args.timeseries}")
-    _print_config(files)
+    print(config_line(files))
     return 0 if r["stable"] else 1
 
 

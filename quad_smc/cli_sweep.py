@@ -86,7 +86,7 @@ def cmd_sweep(args) -> int:
     from quad_sim.config import files_read
 
     from . import sweep
-    from .study import knobs, name_config
+    from .study import config_line, knobs, name_config
 
     _check("seeds", args.seeds, 1, 100000)
     _check("samples", args.samples, 1, 1000000)
@@ -135,14 +135,14 @@ def cmd_sweep(args) -> int:
         print(f"... {len(table) - 40} more points in {args.out}/summary.csv")
     for f in doc["files"]:
         print(f"wrote {f}")
-    print("config: " + ", ".join(doc["config_files"]))
+    print(config_line(doc["config_files"]))
     return 0
 
 
 def cmd_tune(args) -> int:
     from quad_sim.config import files_read
 
-    from .study import knobs, name_config
+    from .study import config_line, knobs, name_config
     from .tune import gains_yaml, tune
 
     _check("draws", args.draws, 1, 100000)
@@ -186,5 +186,5 @@ def cmd_tune(args) -> int:
         return 0
     print(header.replace("\n", "\n  "))
     print(f"{res.evaluations} candidates in {wall:.1f} s -> {args.output}")
-    print("config: " + ", ".join(doc["config_files"]))
+    print(config_line(doc["config_files"]))
     return 0

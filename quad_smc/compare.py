@@ -35,6 +35,23 @@ class Case:
     fields: dict               # what identifies the case in the results table
 
 
+def scaled_gains(gains: dict, factors: dict) -> dict:
+    """``gains`` with the roll and pitch entries of each gain named in ``factors`` (``lambda``, ``M``, ``C``:
+    :data:`GAIN_KEYS`) scaled by its factor, as the gains study, a sweep and the tuner vary them."""
+    out = dict(gains)
+    for gain, f in factors.items():
+        key = GAIN_KEYS[gain]
+        out[key] = [g * f if i < 2 else g for i, g in enumerate(gains[key])]
+    return out
+
+
+def draw_rotor_sets(center: RotorSet, spread: float, count: int, rng: np.random.Generator):
+    """``count`` random rotor sets (k, alpha), each (count, 4): every coefficient uniform within +-``spread``
+    (a fraction) of ``center``'s, k drawn first."""
+    return (center.k * rng.uniform(1 - spread, 1 + spread, (count, 4)),
+            center.alpha * rng.uniform(1 - spread, 1 + spread, (count, 4)))
+
+
 def _cases(name: str, base: Scenario, rotors: str = "nonidentical", factors: dict | None = None,
            tracker: dict | None = None) -> list[Case]:
     """The cases of study ``name`` around ``base``, whose truth (named ``rotors``) the plant flies; the
@@ -67,8 +84,7 @@ def _cases(name: str, base: Scenario, rotors: str = "nonidentical", factors: dic
         for group, fs in (factors or GAIN_FACTORS).items():
             key = GAIN_KEYS[group]
             for f in fs:
-                gains = dict(base.gains)
-                gains[key] = [g * f if i < 2 else g for i, g in enumerate(gains[key])]
+                gains = scaled_gains(base.gains, {group: f})
                 cases.append(Case(f"{group} x {f:g} ({gains[key][0]:g})", group, start.with_(gains=gains),
                                   {"controller": "smc_oc", "rotors": rotors, "gain": group,
                                    "factor": f, "roll_gain": gains[key][0]}))
@@ -135,10 +151,7 @@ def monte_carlo(base: Scenario, draws: int, jobs: int | None = None, spread: flo
     core, at most one per controller); each run seeds its own generator, so the rows do not depend on
     ``jobs``.
     """
-    c = center or base.vehicle.nominal
-    rng = np.random.default_rng(base.seed)
-    k = c.k * rng.uniform(1 - spread, 1 + spread, (draws, 4))
-    alpha = c.alpha * rng.uniform(1 - spread, 1 + spread, (draws, 4))
+    k, alpha = draw_rotor_sets(center or base.vehicle.nominal, spread, draws, np.random.default_rng(base.seed))
     jobs = min(jobs or os.cpu_count() or 1, len(CONTROLLERS))
     if jobs <= 1:
         return [_monte_carlo_row(base, law, k, alpha, spread) for law in CONTROLLERS]
@@ -161,7 +174,7 @@ def results_rows(cases: list[Case], outcomes: list[Outcome]) -> list[dict]:
             arrivals = o.tracker.mission.arrivals[0]
             row.update(reached=" ".join(a.name for a in arrivals),
                        arrivals_s=" ".join(f"{a.arrival_s:.2f}" for a in arrivals),
-                       flown_s=o.flown_s, _arrivals=[a.__dict__ for a in arrivals])
+                       flown_s=o.flown_s)
         rows.append(row)
     return rows
 

@@ -278,9 +278,9 @@ class ControllerRuntime:
         itself) changes nothing: the vehicle keeps its last command.
         """
         est = self.estimator
-        if t > self._last_imu_stamp:
-            self._imu_periods.append(t - self._last_imu_stamp)
-        if not t <= self._last_imu_stamp:
+        if not t <= self._last_imu_stamp:          # a newer stamp, or the first (NaN before it)
+            if self._last_imu_stamp == self._last_imu_stamp:
+                self._imu_periods.append(t - self._last_imu_stamp)
             self._last_imu_stamp = t
         if not self.supervised:
             est.imu_update(q, w, f)

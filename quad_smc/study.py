@@ -17,6 +17,7 @@ from quad_sim.runtime import PLANT_SCHEMA
 from quad_sim.sensors import SensorConfig, load_sensor_config
 from quad_sim.vehicle import RotorSet, Vehicle, load_vehicle
 
+from .compare import MONTE_CARLO_SPREAD, draw_rotor_sets
 from .gains import GAIN_SCHEMA, gains_file, load_gains
 from .geofence import FENCE_SCHEMA
 from .identification import load_rotor_model
@@ -25,7 +26,7 @@ from .safety import SAFETY_SCHEMA
 from .simulation import Scenario
 from .tracker import TRACKER_SCHEMA
 
-MONTE_CARLO_SPREAD_PCT = 5.0     # default width of a random rotor set: each k_i, alpha_i within +-5 % of nominal
+MONTE_CARLO_SPREAD_PCT = MONTE_CARLO_SPREAD * 100     # default width of a random rotor set [+-%]
 
 
 def _named(schema, *names) -> tuple[Param, ...]:
@@ -93,10 +94,7 @@ class Knobs:
 
     def draws(self, count: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """``count`` random rotor sets (k, alpha), each coefficient uniform within +-spread of the truth's."""
-        truth = self.draw_base.truth or self.scenario.vehicle.nominal
-        s = self.spread
-        return (truth.k * rng.uniform(1 - s, 1 + s, (count, 4)),
-                truth.alpha * rng.uniform(1 - s, 1 + s, (count, 4)))
+        return draw_rotor_sets(self.draw_base.truth or self.scenario.vehicle.nominal, self.spread, count, rng)
 
 
 def name_config(files, summary: dict) -> None:
@@ -107,6 +105,10 @@ def name_config(files, summary: dict) -> None:
     summary["config_files"] = [str(f) for f in files]
     for line in stale_in_checkout(files):
         print(f"quad-smc: note: {line}", file=sys.stderr)
+
+
+def config_line(files) -> str:
+    return "config: " + ", ".join(str(f) for f in files)
 
 
 def offline_overrides(items: list[str]) -> dict[str, dict]:

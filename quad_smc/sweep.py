@@ -27,14 +27,13 @@ from typing import Callable
 import numpy as np
 
 from quad_sim.config import ConfigError
-from quad_sim.sensors import SensorConfig
 from quad_sim.vehicle import RotorSet
 
-from .compare import GAIN_KEYS
+from .compare import GAIN_KEYS, MONTE_CARLO_SPREAD, draw_rotor_sets, scaled_gains
 from .simulation import Scenario, run
 
 AXES = ("lambda", "M", "C", "spread", "noise")
-DEFAULTS = {"lambda": 1.0, "M": 1.0, "C": 1.0, "spread": 5.0, "noise": 1.0}
+DEFAULTS = {"lambda": 1.0, "M": 1.0, "C": 1.0, "spread": MONTE_CARLO_SPREAD * 100, "noise": 1.0}
 LIMITS = {"lambda": (0.0, 100.0), "M": (0.0, 100.0), "C": (0.0, 100.0), "spread": (0.0, 50.0), "noise": (0.0, 10.0)}
 ROW_COLUMNS = (["point", "seed", *AXES] + [f"k_{i}" for i in range(1, 5)] + [f"alpha_{i}" for i in range(1, 5)]
                + ["roll_mean_deg", "pitch_mean_deg", "yaw_mean_deg", "alt_mean_m", "offset_deg", "roll_rms_deg",
@@ -106,18 +105,11 @@ def random_design(axes: dict, samples: int, seeds: int, seed: int) -> Design:
 def point_scenario(base: Scenario, p: Point, seeds: int) -> Scenario:
     """The batch of one design point: its gains, its noise, ``seeds`` rotor sets drawn around the truth."""
     v = p.values
-    gains = dict(base.gains)
-    for axis, key in GAIN_KEYS.items():
-        gains[key] = [g * v[axis] if i < 2 else g for i, g in enumerate(gains[key])]
-    s = base.sensors
-    sensors = SensorConfig(**{**s.__dict__, **{n: getattr(s, n) * v["noise"] for n in s.__dict__ if "noise" in n}})
-    truth = base.truth or base.vehicle.nominal
+    gains = scaled_gains(base.gains, {gain: v[gain] for gain in GAIN_KEYS})
     rng = np.random.default_rng([base.seed, p.index])
-    spread = v["spread"] / 100.0
-    k = truth.k * rng.uniform(1 - spread, 1 + spread, (seeds, 4))
-    alpha = truth.alpha * rng.uniform(1 - spread, 1 + spread, (seeds, 4))
-    return base.with_(gains=gains, sensors=sensors, batch=seeds, truth_k=k, truth_alpha=alpha,
-                      seed=int(rng.integers(2**31)))
+    k, alpha = draw_rotor_sets(base.truth or base.vehicle.nominal, v["spread"] / 100.0, seeds, rng)
+    return base.with_(gains=gains, sensors=base.sensors.with_noise_scaled(v["noise"]), batch=seeds, truth_k=k,
+                      truth_alpha=alpha, seed=int(rng.integers(2**31)))
 
 
 def fly_points(base: Scenario, points: list[Point], seeds: int) -> list[dict]:

@@ -18,7 +18,7 @@ import yaml
 
 from quad_sim.config import ConfigError
 
-from .compare import GAIN_KEYS
+from .compare import scaled_gains
 from .simulation import Scenario
 from .sweep import DEFAULTS, LocalEngine, Point, _fly_chunk
 
@@ -56,13 +56,6 @@ def score(rows: list[dict], chattering_weight: float, saturation_limit: float) -
         value = INFEASIBLE + (1.0 - stable) * 100.0 + max(sat - saturation_limit, 0.0) * 100.0
     factors = {a: rows[0][a] for a in SEARCHED}
     return Candidate(factors, value, off, chat, sat, stable)
-
-
-def scaled_gains(gains: dict, factors: dict) -> dict:
-    out = dict(gains)
-    for axis, key in GAIN_KEYS.items():
-        out[key] = [g * factors[axis] if i < 2 else g for i, g in enumerate(gains[key])]
-    return out
 
 
 def tune(base: Scenario, draws: int = 32, spread_pct: float = 5.0, generations: int = 12, population: int = 8,
