@@ -13,6 +13,8 @@ PKG    := $(VENV)/.package-stamp
 SOURCES := setup.py setup.cfg package.xml $(shell find quad_sim quad_smc config launch resource -type f \
              ! -path '*__pycache__*' ! -name '*.nb[ic]' 2>/dev/null)
 PYTEST_ARGS ?=
+TEST_WORKERS ?= $(shell n=$$(nproc 2>/dev/null || echo 2); [ $$n -gt 4 ] && n=4; echo $$n)
+FAST_SUITE := $(BIN)/python -m pytest -m "unit or node" -n $(TEST_WORKERS)
 
 .PHONY: install check-python test test-fast test-pythons demo bench figures clean
 
@@ -49,12 +51,15 @@ $(PKG): $(DEPS) $(IFACES) $(SOURCES)
 	@rm -rf build quad_smc.egg-info
 	@touch $@
 
+# Everything: the layers that start no node process on every core (pytest-xdist), then the graphs and
+# flights one at a time, since their timing shares the machine. Exit 5 is "this selection has none here".
 test: $(PKG)
-	$(BIN)/python -m pytest $(PYTEST_ARGS)
+	$(FAST_SUITE) $(PYTEST_ARGS) || test $$? -eq 5
+	$(BIN)/python -m pytest -m "graph or flight" $(PYTEST_ARGS) || test $$? -eq 5
 
 # Everything that starts no node process (markers unit and node, test/conftest.py): the fast loop.
 test-fast: $(PKG)
-	$(BIN)/python -m pytest -m "unit or node" $(PYTEST_ARGS)
+	$(FAST_SUITE) $(PYTEST_ARGS)
 
 # The other supported interpreters on this machine: a fresh venv each, the fast suite, one short flight.
 test-pythons: $(PKG)

@@ -70,7 +70,9 @@ def check(version: str, exe: str) -> dict:
             for info in ROOT.glob("*.egg-info"):
                 shutil.rmtree(info, ignore_errors=True)
             t = time.monotonic()
-            suite = subprocess.run([str(py), "-m", "pytest", "-q", "-m", "unit or node", "-p", "no:cacheprovider"],
+            workers = str(min(os.cpu_count() or 2, 4))            # as `make test-fast` runs it
+            suite = subprocess.run([str(py), "-m", "pytest", "-q", "-m", "unit or node", "-n", workers,
+                                    "-p", "no:cacheprovider"],
                                    cwd=ROOT, capture_output=True, text=True, env=CLEAN_ENV)
             out["fast_suite"] = suite.stdout.strip().splitlines()[-1] if suite.stdout.strip() else suite.stderr[-500:]
             out["fast_suite_s"] = round(time.monotonic() - t, 1)

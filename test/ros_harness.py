@@ -14,8 +14,12 @@ import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
-# One block of domain ids per test run (by pid), one id per graph within it.
-_BASE = 100 + (os.getpid() % 12) * 10
+# One block of ten domain ids per test process, one id per graph within it, chosen by pid. pytest-xdist's
+# workers (gw0, gw1, ...) take consecutive blocks from their parent's pid, so no two of one run share a domain.
+_WORKER = os.environ.get("PYTEST_XDIST_WORKER", "gw")[2:]
+_WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+_BLOCK = (os.getppid() * _WORKERS + int(_WORKER)) % 12 if _WORKER.isdigit() else os.getpid() % 12
+_BASE = 100 + _BLOCK * 10
 _ids = itertools.count()
 
 
