@@ -46,6 +46,7 @@ setup(
             "recorder = quad_smc.nodes.recorder:main",
             "player = quad_smc.nodes.player:main",
             "visualizer = quad_smc.nodes.visualizer:main",
+            "stack = quad_smc.nodes.container:main",
         ],
     },
 )

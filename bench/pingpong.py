@@ -108,6 +108,75 @@ def drive(seconds: float, variant: str) -> dict:
     return {"roundtrips_per_s": i / elapsed, "rtf": i / elapsed / 500.0, "lost": lost}
 
 
+def one_process(seconds: float, executor_kind: str = "events", wire: bool = True) -> dict:
+    """Both ends in ONE process on one executor (the `stack` container's), nothing computed.
+
+    The driver publishes an Imu, serves the executor until the JointState answering it has come,
+    and sends the next: the bound of the composed stack. ``wire``: CDR bytes through
+    :mod:`quad_smc.nodes.wire`, as the nodes send them; else message objects.
+    """
+    import rclpy
+    from sensor_msgs.msg import Imu, JointState
+    from quad_smc.nodes.hosting import make_executor
+    from quad_smc.nodes.wire import ImuWire, JointStateWire, decode_imu, decode_joint_state
+    rclpy.init()
+    ping, pong = rclpy.create_node("ping"), rclpy.create_node("pong")
+    state = {"last": -1}
+    imu_pub, js_pub = ping.create_publisher(Imu, "ping", 10), pong.create_publisher(JointState, "pong", 1)
+    if wire:
+        imu_wire, js_wire = ImuWire(Imu()), JointStateWire(ROTORS)
+
+        def answer(raw):
+            sec, nanosec, *_ = decode_imu(raw)
+            js_pub.publish(js_wire.pack(sec, nanosec, (0.0, 0.0, 0.0, 0.0)))
+
+        def arrived(raw):
+            state["last"] = decode_joint_state(raw)[1]
+    else:
+        out, msg = JointState(name=ROTORS, velocity=[0.0] * 4), Imu()
+
+        def answer(m):
+            out.header.stamp = m.header.stamp
+            js_pub.publish(out)
+
+        def arrived(m):
+            state["last"] = m.header.stamp.nanosec
+    pong.create_subscription(Imu, "ping", answer, 10, raw=wire)
+    ping.create_subscription(JointState, "pong", arrived, 1, raw=wire)
+    executor = make_executor(executor_kind, [ping, pong])
+    i, lost, t0 = 0, 0, time.monotonic()
+    try:
+        while time.monotonic() - t0 < seconds:
+            i += 1
+            stamp = i % 1_000_000_000
+            if wire:
+                imu_pub.publish(imu_wire.pack(0, stamp, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 9.81)))
+            else:
+                msg.header.stamp.nanosec = stamp
+                imu_pub.publish(msg)
+            lost += not executor.poll(lambda: state["last"] == stamp, time.monotonic() + 0.5)  # noqa: B023
+        elapsed = time.monotonic() - t0
+    finally:
+        executor.shutdown()
+        rclpy.try_shutdown()
+    return {"roundtrips_per_s": i / elapsed, "rtf": i / elapsed / 500.0, "lost": lost}
+
+
+def measure_one_process(seconds: float = 10.0, executor_kind: str = "events") -> dict:
+    """The one-process ping-pong, in a process of its own, with the stack's CDR bytes and with messages."""
+    domain = int(os.environ.get("ROS_DOMAIN_ID", "77"))
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    out = {}
+    for variant in ("wire", "messages"):
+        run = subprocess.run([sys.executable, __file__, "--role", "oneprocess", "--variant", variant,
+                              "--executor", executor_kind, "--seconds", str(seconds)], env=env,
+                             capture_output=True, text=True, timeout=seconds + 60)
+        out[variant] = json.loads(run.stdout.strip().splitlines()[-1])
+    return {"dds_roundtrip_rtf_oneprocess": out["wire"]["rtf"],
+            "dds_roundtrip_rtf_oneprocess_messages": out["messages"]["rtf"],
+            "dds_roundtrip_oneprocess_lost": out["wire"]["lost"] + out["messages"]["lost"]}
+
+
 def drive_real_time(seconds: float) -> dict:
     """The real-time floor: an Imu every 2 ms on the wall clock, timed as the simulator times its samples.
 
@@ -208,9 +277,12 @@ def measure(seconds: float = 10.0) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--role", choices=("measure", "echo", "drive", "realtime"), default="measure")
+    parser.add_argument("--role", choices=("measure", "echo", "drive", "realtime", "oneprocess"), default="measure")
+    parser.add_argument("--executor", choices=("events", "single"), default="events",
+                        help="oneprocess: the executor both ends share")
     parser.add_argument("--priority", action="store_true", help="echo: at SCHED_FIFO, as the nodes run")
-    parser.add_argument("--variant", choices=("lean", "rclpy"), default="lean")
+    parser.add_argument("--variant", choices=("lean", "rclpy", "wire", "messages"), default="lean",
+                        help="two processes: lean or rclpy; one process: wire (CDR bytes) or messages")
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
@@ -219,6 +291,9 @@ def main() -> None:
         return echo(args.variant, args.priority)
     if args.role == "drive":
         print(json.dumps(drive(args.seconds, args.variant)))
+        return
+    if args.role == "oneprocess":
+        print(json.dumps(one_process(args.seconds, args.executor, args.variant != "messages")))
         return
     if args.role == "realtime":
         print(json.dumps(drive_real_time(args.seconds)))

@@ -25,6 +25,12 @@ THREAD_PRIORITY = Param(
     "priority once started, ahead of every ordinary process (on a small computer they may then lag: a recorder, "
     "a viewer); needs CAP_SYS_NICE or an rtprio limit (docs/hardware.md); 0 = ordinary scheduling", low=0, high=99)
 
+EXECUTOR = Param(
+    "executor", "str", "events", "the executor the node spins on when run alone (in a `stack` container, the "
+    "container's): events (rclpy.experimental.EventsExecutor) or single (SingleThreadedExecutor), rclpy's public "
+    "API; lean: this package's executor on private rclpy API, rclpy 7.1 only (docs/composition.md)",
+    choices=("events", "single", "lean"))
+
 # ------------------------------------------------------------------ simulator
 SIMULATOR_SCHEMA = PLANT_SCHEMA + (
     Param("lockstep", "bool", True, "wait for the command answering each IMU sample before stepping on"),
@@ -43,6 +49,7 @@ SIMULATOR_SCHEMA = PLANT_SCHEMA + (
           "message stamps stay exact (the controller dates its samples by them)", low=1.0, high=10000.0),
     Param("wait_for_subscribers", "str[]", [], "topics (of this node's publishers, e.g. imu/data, odom) that "
           "must have a subscriber before simulated time starts; empty: start at once"),
+    EXECUTOR,
     CPU_WAKE_LATENCY,
     replace(THREAD_PRIORITY, description=THREAD_PRIORITY.description + "; real time only (in lockstep the "
             "simulator busy-waits on each answer and would starve ordinary processes)"),
@@ -72,6 +79,7 @@ CONTROLLER_NODE_SCHEMA = (
           "expected (one IMU period after the last) instead of sleeping to it, a sleeping (virtual) CPU waking "
           "late; only while samples come at their period (not in lockstep); 0 = always sleep [s, wall]",
           low=0.0, high=0.002),
+    EXECUTOR,
     CPU_WAKE_LATENCY,
     THREAD_PRIORITY,
 )
@@ -79,7 +87,7 @@ CONTROLLER_NODE_SCHEMA = CONTROLLER_NODE_SCHEMA + SAFETY_SCHEMA
 CONTROLLER_SCHEMA = (CONTROLLER_VEHICLE,) + GAIN_SCHEMA + CONTROLLER_NODE_SCHEMA
 CONTROLLER_STRUCTURAL = ("vehicle", "model_file", "imu_rate", "filter.enabled", "filter.order",
                          "filter.cutoff_ratio", "altitude_observer_bandwidth", "altitude_source", "diagnostics_period",
-                         "imu_poll",
+                         "imu_poll", "executor",
                          "cpu_wake_latency_us", "thread_priority")   # changing any of them needs a restart
 
 # ------------------------------------------------------------------ position_tracker
@@ -91,6 +99,7 @@ TRACKER_NODE_SCHEMA = TRACKER_SCHEMA + FENCE_SCHEMA + (
     Param("start_on_arming", "bool", True, "start the mission when the controller's mode turns armed (until "
           "then hold the vehicle where it is); false: at the first odometry sample, for a controller that "
           "publishes no mode"),
+    EXECUTOR,
     replace(THREAD_PRIORITY, description=THREAD_PRIORITY.description + "; below the controller's, if both "
             "are raised: the setpoints must keep up (the simulator does not wait for them), the command first"),
 )
@@ -111,4 +120,5 @@ VISUALIZER_SCHEMA = (
     Param("path_points", "int", 2000, "points of the path kept (oldest dropped)", low=2, high=100000),
     Param("path_spacing", "float", 0.01, "a path point every this far [m]", low=0.0, high=10.0),
     *(p for p in TRACKER_SCHEMA if p.name in ("mission", "hover_position") or p.name.startswith("waypoints.")),
+    EXECUTOR,
 )

@@ -40,7 +40,14 @@ ARGUMENTS = (
     ("namespace", "/quad", "namespace of the vehicle's nodes"),
     ("record", "", "record the flight into this rosbag2 folder (MCAP)"),
     ("visualize", "false", "also start the visualizer: markers for RViz and Foxglove on `visualization`"),
+    ("processes", "separate", "separate: a process per node; one: every node in one process (the `stack` "
+                              "container, docs/composition.md)"),
+    ("executor", "events", "every node's executor: events or single (rclpy's), or lean (private rclpy API; "
+                           "not with processes one)"),
 )
+PROCESSES = ("separate", "one")
+EXECUTORS = ("events", "single", "lean")
+CONTAINER = "stack"          # the container's executable (quad_smc/nodes/container.py)
 
 
 @dataclass
@@ -58,6 +65,8 @@ class StackArgs:
     namespace: str = "/quad"
     record: str | None = None
     visualize: bool = False
+    processes: str = "separate"
+    executor: str = "events"
     overrides: dict = field(default_factory=dict)     # {node: {parameter: value}}, applied last
 
     @classmethod
@@ -73,6 +82,9 @@ class StackArgs:
             flags[name] = str(v.get(name) or "false").lower()
             if flags[name] not in ("true", "false"):
                 raise ConfigError(f"{name}: expected true or false, got {v[name]!r}")
+        for name, choices in (("processes", PROCESSES), ("executor", EXECUTORS)):
+            if v.get(name) is not None and v[name] not in choices:
+                raise ConfigError(f"{name}: expected {' or '.join(choices)}, got {v[name]!r}")
         return cls(**{**{k: x for k, x in v.items() if k in cls.__dataclass_fields__ and x is not None},
                       "seed": seed, **{k: f == "true" for k, f in flags.items()}})
 
@@ -113,6 +125,8 @@ def _vehicle(value: str) -> str:
 def describe(args: StackArgs) -> list[NodeLaunch]:
     """The nodes the arguments ask for, in start order."""
     stack, cfg = stack_file(), package_share() / "config"
+    if args.processes == "one" and args.executor == "lean":
+        raise ConfigError("executor 'lean' runs one node alone: with processes one, use events or single")
     vehicle = _vehicle(args.vehicle)
     gains = _path(args.gains) or str(gains_file(load_vehicle(vehicle).name))
     sim_time = args.plant == "sim"
@@ -129,7 +143,7 @@ def describe(args: StackArgs) -> list[NodeLaunch]:
     for name, node in stack["nodes"].items():
         if node.get("plant", args.plant) != args.plant or (node.get("optional") and not own.get(name)):
             continue
-        params = {**node.get("params", {}), **own.get(name, {})}
+        params = {**node.get("params", {}), **own.get(name, {}), "executor": args.executor}
         if node.get("sim_time"):
             params["use_sim_time"] = sim_time
         params.update(args.overrides.get(name, {}))
@@ -168,23 +182,41 @@ def _write_params(folder: Path, name: str, values: dict) -> Path:
     return path
 
 
+def ros_arguments(node: NodeLaunch, params_file: Path) -> list[str]:
+    """The node's ``--ros-args``: its namespace, its parameter files, then ``params_file`` (its own values)."""
+    out = ["--ros-args", "-r", f"__ns:={node.namespace}"]
+    for path in node.params_files + [params_file]:
+        out += ["--params-file", str(path)]
+    return out
+
+
+def container_arguments(nodes: list[NodeLaunch], files: list[Path], executor: str) -> list[str]:
+    """The `stack` container's arguments hosting ``nodes`` (``files``: each one's own parameter file)."""
+    out = ["--executor", executor]
+    for i, (node, path) in enumerate(zip(nodes, files)):
+        out += (["--"] if i else []) + [node.executable] + ros_arguments(node, path)
+    return out
+
+
 def node_commands(args, folder: Path) -> dict[str, list[str]]:
     """`fly`'s arguments as the stack description's nodes, as commands (``python -m``), each node's own
-    parameters in a file of ``folder``."""
-    cmds = {}
-    for node in describe(stack_args(args)):
-        cmd = [sys.executable, "-m", node.module, "--ros-args", "-r", f"__ns:={node.namespace}"]
-        for path in node.params_files + [_write_params(folder, node.name, node.params)]:
-            cmd += ["--params-file", str(path)]
-        cmds[node.name] = cmd
-    return cmds
+    parameters in a file of ``folder``: one per node, or one container (``stack``) with processes one."""
+    described = stack_args(args)
+    nodes = describe(described)
+    files = [_write_params(folder, node.name, node.params) for node in nodes]
+    if described.processes == "one":
+        return {CONTAINER: [sys.executable, "-m", "quad_smc.nodes.container",
+                            *container_arguments(nodes, files, described.executor)]}
+    return {node.name: [sys.executable, "-m", node.module, *ros_arguments(node, path)]
+            for node, path in zip(nodes, files)}
 
 
 def stack_args(args) -> StackArgs:
     return StackArgs(vehicle=args.vehicle, rotors=args.rotors, truth=args.truth, controller=args.controller,
                      gains=args.gains, model=args.model, mission=args.mission, seed=args.seed, plant=args.plant,
                      real_time=args.real_time, namespace=args.namespace, record=args.record,
-                     visualize=getattr(args, "visualize", False), overrides=args.overrides)
+                     visualize=getattr(args, "visualize", False), processes=getattr(args, "processes", "separate"),
+                     executor=getattr(args, "executor", "events"), overrides=args.overrides)
 
 
 def parse_overrides(items: list[str]) -> dict[str, dict]:
@@ -251,4 +283,10 @@ def add_arguments(p) -> None:
                    help="streams: take odometry and setpoints for the error summary (default); diagnostics: "
                         "/diagnostics only, no error summary, the stack without an observer on its 100 Hz "
                         "streams (how bench/run.py measures lockstep speed); not with --plant external")
+    p.add_argument("--processes", default="separate", choices=PROCESSES,
+                   help="separate: a process per node (default); one: every node in one process on one executor, "
+                        "the `stack` container (docs/composition.md)")
+    p.add_argument("--executor", default="events", choices=EXECUTORS,
+                   help="every node's executor, and the container's: events (default) or single, rclpy's public "
+                        "API; lean: private rclpy API, rclpy 7.1 only, not with --processes one")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object, nothing else")

@@ -1,4 +1,5 @@
-"""The lean executor serves what rclpy's would: messages, timers, services, parameters; and polls."""
+"""Every executor a node may spin on (quad_smc/nodes/hosting.py: events, single, lean) serves what the stack
+uses: messages, timers (on simulated time too), services, parameter services, QoS events; and polls."""
 import time
 
 import pytest
@@ -13,15 +14,17 @@ from std_srvs.srv import SetBool  # noqa: E402
 
 from quad_smc.metrics import LatencyHistogram  # noqa: E402
 from quad_smc.nodes.executor import SLOW_PERIOD_S, LeanExecutor  # noqa: E402
+from quad_smc.nodes.hosting import EXECUTORS, make_executor  # noqa: E402
 
 
-@pytest.fixture()
-def pair():
+@pytest.fixture(params=EXECUTORS)
+def pair(request):
+    """A node served by the executor under test (``lean`` in the tests' words), another on rclpy's."""
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=next_domain())
     served = rclpy.create_node("served", context=ctx)
     other = rclpy.create_node("other", context=ctx)
-    lean = LeanExecutor(served)
+    lean = make_executor(request.param, [served])
     plain = rclpy.executors.SingleThreadedExecutor(context=ctx)
     plain.add_node(other)
     try:
@@ -83,10 +86,33 @@ def test_poll_takes_in_order_until_told(pair):
     pub_b.publish(String(data="1"))
     assert lean.poll(lambda: got == ["b1"], time.monotonic() + 5.0), got
     assert not lean.poll(lambda: False, time.monotonic() + 0.01, [a])   # nothing came: gives up at the end
-    pub_a.publish(String(data="2"))
-    pub_b.publish(String(data="3"))
-    assert lean.poll(lambda: "a2" in got, time.monotonic() + 5.0, [a]) and "b3" not in got   # only `a` taken
-    assert SLOW_PERIOD_S <= 0.01
+    if isinstance(lean, LeanExecutor):                  # only the lean one takes just the subscriptions named
+        pub_a.publish(String(data="2"))
+        pub_b.publish(String(data="3"))
+        assert lean.poll(lambda: "a2" in got, time.monotonic() + 5.0, [a]) and "b3" not in got
+        assert SLOW_PERIOD_S <= 0.01
+
+
+@pytest.mark.node
+def test_timers_run_on_simulated_time(pair):
+    """A use_sim_time node's timer follows /clock: 10 ticks of 0.1 s over 1 s of simulated time, whatever the
+    wall clock did meanwhile."""
+    from rclpy.parameter import Parameter as RclpyParameter
+    from rosgraph_msgs.msg import Clock
+    served, other, lean, plain = pair
+    served.set_parameters([RclpyParameter("use_sim_time", RclpyParameter.Type.BOOL, True)])
+    ticks = []
+    served.create_timer(0.1, lambda: ticks.append(served.get_clock().now().nanoseconds))
+    clock = other.create_publisher(Clock, "/clock", 10)
+    assert spin_both(lean, plain, lambda: clock.get_subscription_count() > 0)
+    spin_both(lean, plain, lambda: False, 0.3)
+    for ms in range(0, 1001, 10):                       # 1 s of simulated time in 10 ms steps, fast
+        msg = Clock()
+        msg.clock.sec, msg.clock.nanosec = divmod(10_000_000 * (ms // 10) + 5_000_000_000, 1_000_000_000)
+        clock.publish(msg)
+        spin_both(lean, plain, lambda: False, 0.005)
+    assert spin_both(lean, plain, lambda: len(ticks) >= 10, 2.0), ticks
+    assert all(5_000_000_000 <= t <= 6_000_000_000 for t in ticks), ticks   # simulated time, not the wall's
 
 
 @pytest.mark.node
@@ -128,6 +154,7 @@ def test_latency_histogram_counts_missing_answers_as_late():
 
 
 @pytest.mark.node
+@pytest.mark.parametrize("pair", ["lean"], indirect=True)      # lazy subscriptions are the lean executor's alone
 def test_lazy_subscriptions_are_not_waited_on_and_are_taken_first(pair):
     served, other, lean_unused, plain = pair
     lean = LeanExecutor(served, lazy_topics=("/lazy",))

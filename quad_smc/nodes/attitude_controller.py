@@ -35,7 +35,7 @@ from ..node_params import CONTROLLER_STRUCTURAL as STRUCTURAL
 from ..node_params import CONTROLLER_VEHICLE as VEHICLE
 from .common import (COMMAND_QOS, LATCHED_QOS, ROTOR_NAMES, SENSOR_QOS, RealTimeHold, SchemaParameters, descriptor,
                      log_events, publish_status, run_node)
-from .executor import LeanExecutor
+from .hosting import make_executor
 from .messages import stamp_ns
 from .wire import JointStateWire, decode_imu, decode_pose_stamped
 
@@ -55,8 +55,8 @@ TOPICS = """topics (relative to the node's namespace, default /quad):
 
 
 class AttitudeController(Node):
-    def __init__(self):
-        super().__init__("attitude_controller")
+    def __init__(self, **options):      # rclpy Node options: cli_args, context, ... (a container's)
+        super().__init__("attitude_controller", **options)
         self.declare_parameter(VEHICLE.name, VEHICLE.default, descriptor(VEHICLE, read_only=True))
         self.vehicle = load_vehicle(VEHICLE.check(self.get_parameter(VEHICLE.name).value))
         # Defaults: the shipped gains named like the vehicle, else the default gains; a params file overrides them.
@@ -229,7 +229,7 @@ class AttitudeController(Node):
         priority would take the CPU the simulator and the tracker need to send the next one.
         /clock is taken lazily: drained before each sample, and at least every 10 ms of wall time.
         """
-        executor = LeanExecutor(self, ("/clock",))
+        executor = make_executor(self.params["executor"], [self], ("/clock",))
         period, window = 1.0 / self.params["imu_rate"], self.params["imu_poll"]
         try:
             while self.context.ok():

@@ -195,10 +195,11 @@ def print_help(name: str, description: str, schema: Iterable[Param], topics: str
     print("\nFull contract: docs/interfaces.md")
 
 
-def spin_lean(node: Node, lazy_topics: tuple[str, ...] = ()) -> None:
-    """Spin ``node`` on the :class:`~quad_smc.nodes.executor.LeanExecutor` until shutdown."""
-    from .executor import LeanExecutor
-    executor = LeanExecutor(node, lazy_topics)
+def spin_alone(node: Node, lazy_topics: tuple[str, ...] = ()) -> None:
+    """Spin ``node`` alone until shutdown, on the executor its ``executor`` parameter names (hosting.py);
+    ``lazy_topics``: subscriptions the lean executor drains when it wakes instead of waiting on them."""
+    from .hosting import make_executor
+    executor = make_executor(node.params["executor"], [node], lazy_topics)
     try:
         executor.spin()
     finally:
@@ -261,7 +262,7 @@ def run_node(name: str, make_node: Callable[[], Node], help_text: tuple[str, Ite
             node.real_time.raise_priority()          # after start-up's compiling, before the loop
         if profiler:
             profiler.enable()
-        (spin or spin_lean)(node)
+        (spin or spin_alone)(node)
     except ConfigError as exc:
         print(f"{name}: error: {exc}", file=sys.stderr)
         return 2

@@ -1,4 +1,4 @@
-"""A lean single-threaded executor for one node: reused wait sets and plain calls.
+"""A lean single-threaded executor for one node: reused wait sets and plain calls (``executor: lean``).
 
 rclpy's ``SingleThreadedExecutor`` rebuilds a wait set, enters a context manager
 per entity and wraps every callback in a coroutine task on each ``spin_once``;
@@ -38,12 +38,17 @@ import atexit
 import os
 import time
 
-from rclpy.exceptions import InvalidHandle
-from rclpy.executors import ExternalShutdownException
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-from rclpy.node import Node
-from rclpy.signals import SignalHandlerGuardCondition, uninstall_signal_handlers
-from rclpy.subscription import Subscription
+from .hosting import lean_refusal
+
+if lean_refusal():          # private calls of one rclpy line: refused on any other, with what to use instead
+    raise ImportError(lean_refusal())
+
+from rclpy.exceptions import InvalidHandle  # noqa: E402
+from rclpy.executors import ExternalShutdownException  # noqa: E402
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.signals import SignalHandlerGuardCondition, uninstall_signal_handlers  # noqa: E402
+from rclpy.subscription import Subscription  # noqa: E402
 
 SLOW_PERIOD_S = 0.01       # services are served at least this often [s, wall]
 EVENTS_PERIOD_S = 0.5      # waitables (QoS events) at least this often [s, wall]

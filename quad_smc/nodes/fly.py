@@ -111,7 +111,7 @@ class Flight:
         from std_srvs.srv import SetBool, Trigger
 
         from .common import SENSOR_BURST_QOS
-        from .executor import LeanExecutor
+        from .hosting import make_executor
         from .wire import decode_odometry, decode_pose_stamped
 
         args, log = self.args, self.log
@@ -122,9 +122,7 @@ class Flight:
         # shut the context down, and with it the service calls the landing needs.
         rclpy.init(context=context, domain_id=self.domain, signal_handler_options=SignalHandlerOptions.NO)
         node = rclpy.create_node("flight_monitor", context=context)
-        # Odometry and setpoints are taken in batches (every MONITOR_PERIOD_S, everything queued) and
-        # paired by the log. Woken for each sample, this monitor had used a third more CPU beside the three
-        # nodes it measures.
+        # Odometry and setpoints are queued as they come and paired by the log every MONITOR_PERIOD_S.
         sim_clock = []            # (simulated s, monotonic s) of each simulator report: the time without odometry
 
         def on_odom(raw):
@@ -142,16 +140,18 @@ class Flight:
                 if s.name.endswith("simulator") and "sim_time_s" in kv:
                     sim_clock.append((float(kv["sim_time_s"]), time.monotonic()))
 
-        streams = [node.create_subscription(Odometry, f"{ns}/odom", on_odom, SENSOR_BURST_QOS, raw=True),
-                   node.create_subscription(PoseStamped, f"{ns}/setpoint", on_setpoint, SENSOR_BURST_QOS,
-                                            raw=True)] if streams_watched else []   # every sample, in bursts
+        if streams_watched:                                  # every sample, in bursts
+            node.create_subscription(Odometry, f"{ns}/odom", on_odom, SENSOR_BURST_QOS, raw=True)
+            node.create_subscription(PoseStamped, f"{ns}/setpoint", on_setpoint, SENSOR_BURST_QOS, raw=True)
         node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
         arm, land = node.create_client(SetBool, f"{ns}/arm"), node.create_client(Trigger, f"{ns}/land")
-        executor = LeanExecutor(node, lazy_topics=tuple(s.topic_name for s in streams))
+        executor = make_executor(args.executor, [node])            # the nodes' (events by default)
 
         def watch(seconds: float) -> None:
-            """Wait up to ``seconds`` for diagnostics and service answers; then take the streams."""
-            executor.spin_once(timeout_sec=min(seconds, MONITOR_PERIOD_S))
+            """Serve diagnostics, service answers and the streams for ``seconds`` (at most the period)."""
+            end = time.monotonic() + min(seconds, MONITOR_PERIOD_S)
+            while (left := end - time.monotonic()) > 0:
+                executor.spin_once(timeout_sec=left)
             log.apply_queued(HOLD_SAMPLES)
 
         def sim_now() -> float:

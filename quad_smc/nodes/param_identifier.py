@@ -24,6 +24,7 @@ from quad_sim.config import ConfigError, Param
 from quad_sim.vehicle import ROTORS
 
 from ..identification import MIN_SAMPLES, identify, model_yaml, plot_fits
+from ..node_params import EXECUTOR
 from .common import SchemaParameters, run_node
 from .messages import stamp_ns
 
@@ -36,6 +37,7 @@ SCHEMA = (
           high=600.0),
     Param("efficiency", "float", 1.0, "motor+ESC efficiency: shaft power = electrical power x efficiency",
           low=0.05, high=1.0),
+    EXECUTOR,
 )
 
 TOPICS = """topics (relative to the node's namespace, default /quad):
@@ -48,9 +50,9 @@ TOPICS = """topics (relative to the node's namespace, default /quad):
 
 
 class ParamIdentifier(Node):
-    def __init__(self):
-        super().__init__("param_identifier")
-        self.params = SchemaParameters(self, SCHEMA)
+    def __init__(self, **options):      # rclpy Node options: cli_args, context, ... (a container's)
+        super().__init__("param_identifier", **options)
+        self.params = SchemaParameters(self, SCHEMA, read_only=("executor",))
         self.partial: dict[tuple[int, int], dict] = {}
         self.samples: dict[int, list[tuple[float, float, float]]] = {r: [] for r in range(1, ROTORS + 1)}
         self.rejected = 0

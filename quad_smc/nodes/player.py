@@ -50,8 +50,8 @@ def parse_remaps(remaps) -> dict[str, str]:
 
 
 class Player(Node):
-    def __init__(self):
-        super().__init__("player")
+    def __init__(self, **options):      # rclpy Node options: cli_args, context, ... (a container's)
+        super().__init__("player", **options)
         self.params = SchemaParameters(self, SCHEMA)
         p = self.params
         if not p["bag"]:

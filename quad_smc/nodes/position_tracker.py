@@ -30,7 +30,7 @@ from ..node_params import TRACKER_NODE_SCHEMA as SCHEMA
 from ..node_params import check_tracker
 from ..tracker_runtime import TrackerRuntime
 from .common import (LATCHED_QOS, SENSOR_BURST_QOS, RealTimeHold, SchemaParameters, log_events, publish_status,
-                     run_node, spin_lean)
+                     run_node, spin_alone)
 from .wire import PoseStampedWire, decode_odometry
 
 TOPICS = """topics (relative to the node's namespace, default /quad):
@@ -44,10 +44,10 @@ TOPICS = """topics (relative to the node's namespace, default /quad):
 
 
 class PositionTrackerNode(Node):
-    def __init__(self):
-        super().__init__("position_tracker")
-        self.params = p = SchemaParameters(self, SCHEMA, read_only=("mission", "thread_priority", "start_on_arming"),
-                                           cross_check=check_tracker, on_change=self._retune)
+    def __init__(self, **options):      # rclpy Node options: cli_args, context, ... (a container's)
+        super().__init__("position_tracker", **options)
+        self.params = p = SchemaParameters(self, SCHEMA, cross_check=check_tracker, on_change=self._retune,
+                                           read_only=("mission", "thread_priority", "start_on_arming", "executor"))
         self.runtime = TrackerRuntime(p.values, p["gravity"], start_on_arming=p["start_on_arming"])
         self._sample = (np.zeros((1, 3)), np.zeros((1, 4)), np.zeros((1, 3)))   # the odometry sample, reused
         self.setpoint_wire = PoseStampedWire(p["odom_frame"])
@@ -127,7 +127,7 @@ class PositionTrackerNode(Node):
 
 def main(args=None) -> int:
     return run_node("position_tracker", PositionTrackerNode, (__doc__, SCHEMA, TOPICS),
-                    spin=lambda node: spin_lean(node, lazy_topics=("/clock",)), argv=args)
+                    spin=lambda node: spin_alone(node, lazy_topics=("/clock",)), argv=args)
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from quad_sim.config import ConfigError, Param
 
 from ..bags import STORAGES, BagWriter, rclpy_qos_to_rosbags
+from ..node_params import EXECUTOR
 from .common import SchemaParameters, run_node
 from .messages import message_class
 
@@ -35,6 +36,7 @@ SCHEMA = (
           "long (bag time, or wall time without messages): a recorder that dies loses at most that; 0: rosbags' "
           "own chunks of 1 MiB [s]", low=0.0, high=600.0),
     Param("chunk_size", "int", 2**20, "MCAP: ... or once it holds this many bytes", low=4096, high=2**30),
+    EXECUTOR,
 )
 
 TOPICS = """subscribes (raw) every matching topic; publishes nothing."""
@@ -45,8 +47,8 @@ class WriteFailed(RuntimeError):
 
 
 class Recorder(Node):
-    def __init__(self):
-        super().__init__("recorder")
+    def __init__(self, **options):      # rclpy Node options: cli_args, context, ... (a container's)
+        super().__init__("recorder", **options)
         self.params = SchemaParameters(self, SCHEMA, read_only=[p.name for p in SCHEMA])
         ns = self.get_namespace().rstrip("/")
         self.patterns = [t.replace("{namespace}", ns) for t in self.params["topics"]]
@@ -111,15 +113,26 @@ class Recorder(Node):
             self.failed = self.bag.error
             raise WriteFailed(self.failed)
 
+    _closed = False
+
     def close(self) -> None:
+        """Close the bag (once): at the end of its own loop, or when a container destroys the node."""
+        if self._closed or not hasattr(self, "bag"):     # closed, or never opened (a bad parameter)
+            return
+        self._closed = True
         self.bag.close()
         total = sum(self.bag.counts.values())
         self.get_logger().info(f"bag {self.params['output']} closed: {total} messages on {len(self.bag.counts)} topics")
 
 
+    def destroy_node(self):
+        self.close()
+        super().destroy_node()
+
+
 def _spin(node: Recorder) -> None:
-    from .executor import LeanExecutor
-    executor = LeanExecutor(node)      # rclpy's executor fell behind a lockstep flight and lost samples
+    from .hosting import make_executor
+    executor = make_executor(node.params["executor"], [node])
     try:
         executor.spin()
     except WriteFailed as exc:

@@ -33,7 +33,7 @@ from ..metrics import AnswerLatency
 from ..node_params import SIMULATOR_SCHEMA, check_simulator
 from .common import (CLOCK_QOS, ROTOR_NAMES, SENSOR_QOS, RealTimeHold,
                      SchemaParameters, publish_status, run_node)
-from .executor import LeanExecutor
+from .hosting import make_executor
 from .messages import range_sample, sensor_templates, stamp, tf_publishers
 from .pacing import spin_flight
 from .wire import ImuWire, JointStateWire, OdometryWire, decode_joint_state
@@ -52,8 +52,8 @@ TOPICS = """topics (relative to the node's namespace, default /quad):
              faults/inject       std_msgs/String                one fault line (docs/safety.md) or 'clear'"""
 
 class Simulator(Node):
-    def __init__(self):
-        super().__init__("simulator")
+    def __init__(self, **options):      # rclpy Node options: cli_args, context, ... (a container's)
+        super().__init__("simulator", **options)
         self.params = p = SchemaParameters(self, SCHEMA, read_only=STRUCTURAL, cross_check=check_simulator)
         self.vehicle = load_vehicle(p["vehicle"])
         truth = load_rotor_model(p["truth_file"]) if p["truth_file"] else self.vehicle.rotor_set(p["rotor_set"])
@@ -228,10 +228,14 @@ class Simulator(Node):
             self.stats["last_command_at_s"] = self.sim.last_command_ns / 1e9
             self.get_logger().warning(f"no command for {self.params['command_timeout']:g} s: motors stopped")
 
+    def drive(self, executor) -> None:
+        """The simulator's loop on ``executor``: its own, or a container's that holds other nodes too."""
+        spin_flight(self, executor)
+
     def spin(self) -> None:
-        executor = LeanExecutor(self)
+        executor = make_executor(self.params["executor"], [self])
         try:
-            spin_flight(self, executor)
+            self.drive(executor)
         finally:
             executor.shutdown()
 

@@ -23,8 +23,9 @@ from quad_sim.test_stand import TestStand
 from quad_sim.vehicle import load_vehicle
 
 from ..identification import load_rotor_model
+from ..node_params import EXECUTOR
 from .common import CLOCK_QOS, SchemaParameters, run_node
-from .executor import LeanExecutor
+from .hosting import make_executor
 from .messages import stamp
 
 # The simulator's vehicle, rotor and seed parameters (one definition of their types and ranges), said of a stand.
@@ -37,6 +38,7 @@ SCHEMA = (
     Param("sample_period", "float", 0.002, "step of the stand's time [s]", low=0.0001, high=0.1),
     Param("real_time_factor", "float", 1.0, "pace on the wall clock (1 = real time)", low=0.01, high=100.0),
     Param("publish_clock", "bool", True, "publish /clock (the stand's time)"),
+    EXECUTOR,
 ) + TEST_STAND_SCHEMA
 
 TOPICS = """topics (relative to the node's namespace, default /quad), per sample of the rotor under test:
@@ -47,8 +49,8 @@ TOPICS = """topics (relative to the node's namespace, default /quad), per sample
 
 
 class TestStandNode(Node):
-    def __init__(self):
-        super().__init__("test_stand")
+    def __init__(self, **options):      # rclpy Node options: cli_args, context, ... (a container's)
+        super().__init__("test_stand", **options)
         self.params = p = SchemaParameters(self, SCHEMA, read_only=tuple(x.name for x in SCHEMA))
         vehicle = load_vehicle(p["vehicle"])
         rotors = load_rotor_model(p["truth_file"]) if p["truth_file"] else vehicle.rotor_set(p["rotor_set"])
@@ -62,39 +64,43 @@ class TestStandNode(Node):
                                f"{len(self.stand.p['speeds'])} speeds per rotor, {self.stand.duration:g} s of sweep")
 
     def spin(self) -> None:
+        executor = make_executor(self.params["executor"], [self])
+        try:
+            self.drive(executor)
+        finally:
+            executor.shutdown()
+
+    def drive(self, executor) -> None:
         """Sweep at ``real_time_factor``, serving callbacks between samples; keeps /clock going once done."""
         p, stand = self.params, self.stand
         speed_msg, wrench_msg, power_msg, clock_msg = JointState(), WrenchStamped(), BatteryState(), Clock()
         power_msg.voltage, power_msg.present = float(p["test_stand.voltage"]), True
         dt_ns = int(round(p["sample_period"] * 1e9))
-        executor, step, wall0, announced = LeanExecutor(self), 0, time.monotonic(), False
-        try:
-            while self.context.ok():
-                t_ns = step * dt_ns
-                if self.clock_pub is not None:
-                    stamp(t_ns, clock_msg.clock)
-                    self.clock_pub.publish(clock_msg)
-                for sample in stand.advance(dt_ns / 1e9):
-                    frame = f"rotor_{sample.rotor}"
-                    for m in (speed_msg, wrench_msg, power_msg):
-                        stamp(t_ns, m.header.stamp)
-                        m.header.frame_id = frame
-                    speed_msg.name, speed_msg.velocity = [frame], [sample.speed]
-                    wrench_msg.wrench.force.z, wrench_msg.wrench.torque.z = sample.thrust, sample.torque
-                    power_msg.current = sample.power / power_msg.voltage
-                    self.speed_pub.publish(speed_msg)
-                    self.wrench_pub.publish(wrench_msg)
-                    self.power_pub.publish(power_msg)
-                if stand.done and not announced:
-                    announced = True
-                    self.get_logger().info("test stand: sweep finished")
-                step += 1
-                target = wall0 + step * dt_ns / 1e9 / p["real_time_factor"]
-                executor.spin_once(timeout_sec=0.0)
-                while self.context.ok() and (left := target - time.monotonic()) > 0:
-                    executor.spin_once(timeout_sec=left)
-        finally:
-            executor.shutdown()
+        step, wall0, announced = 0, time.monotonic(), False
+        while self.context.ok():
+            t_ns = step * dt_ns
+            if self.clock_pub is not None:
+                stamp(t_ns, clock_msg.clock)
+                self.clock_pub.publish(clock_msg)
+            for sample in stand.advance(dt_ns / 1e9):
+                frame = f"rotor_{sample.rotor}"
+                for m in (speed_msg, wrench_msg, power_msg):
+                    stamp(t_ns, m.header.stamp)
+                    m.header.frame_id = frame
+                speed_msg.name, speed_msg.velocity = [frame], [sample.speed]
+                wrench_msg.wrench.force.z, wrench_msg.wrench.torque.z = sample.thrust, sample.torque
+                power_msg.current = sample.power / power_msg.voltage
+                self.speed_pub.publish(speed_msg)
+                self.wrench_pub.publish(wrench_msg)
+                self.power_pub.publish(power_msg)
+            if stand.done and not announced:
+                announced = True
+                self.get_logger().info("test stand: sweep finished")
+            step += 1
+            target = wall0 + step * dt_ns / 1e9 / p["real_time_factor"]
+            executor.spin_once(timeout_sec=0.0)
+            while self.context.ok() and (left := target - time.monotonic()) > 0:
+                executor.spin_once(timeout_sec=left)
 
 
 def main(args=None) -> int:

@@ -48,9 +48,9 @@ def targets(p: dict) -> dict[str, tuple]:
 
 
 class Visualizer(Node):
-    def __init__(self):
-        super().__init__("visualizer")
-        self.params = p = SchemaParameters(self, SCHEMA)
+    def __init__(self, **options):      # rclpy Node options: cli_args, context, ... (a container's)
+        super().__init__("visualizer", **options)
+        self.params = p = SchemaParameters(self, SCHEMA, read_only=("executor",))
         self.scene = Scene(load_vehicle(p["vehicle"]), targets(p.values), p["path_points"], p["path_spacing"])
         self.header = None
         self.setpoint_rpy = None

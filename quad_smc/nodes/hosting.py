@@ -1,0 +1,95 @@
+"""The executors a node runs on, alone or with others in one process, behind the calls the loops make.
+
+``events``  ``rclpy.experimental.EventsExecutor``: public API, any number of nodes
+``single``  ``rclpy.executors.SingleThreadedExecutor``: public API, any number of nodes
+``lean``    :class:`~quad_smc.nodes.executor.LeanExecutor`: private rclpy API, one node only, on the
+            rclpy versions it was tested with (BENCHMARKS.md has what it buys)
+
+The simulator's and the test stand's loops call ``spin_once(timeout)`` and
+``poll(until, end)``; every executor here takes both, so one loop drives a
+node alone or a whole container.
+"""
+from __future__ import annotations
+
+import os
+import time
+
+from quad_sim.config import ConfigError
+
+EXECUTORS = ("events", "single", "lean")
+LEAN_TESTED_RCLPY = ("7.1.",)        # the versions LeanExecutor's private calls were written against
+
+
+def rclpy_version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+    for dist in ("ros-jazzy-rclpy", "rclpy"):
+        try:
+            return version(dist)
+        except PackageNotFoundError:
+            continue
+    return "unknown"
+
+
+def lean_refusal() -> str:
+    """Why the lean executor cannot run here ("" when it can)."""
+    found = rclpy_version()
+    if not found.startswith(LEAN_TESTED_RCLPY):
+        return (f"executor 'lean' reaches into rclpy's private API and was tested with rclpy "
+                f"{', '.join(v + 'x' for v in LEAN_TESTED_RCLPY)} only; this is rclpy {found}: use 'events' or "
+                f"'single'")
+    return ""
+
+
+class PublicExecutor:
+    """An rclpy executor holding ``nodes``, with the two calls the stack's loops make."""
+
+    def __init__(self, kind: str, nodes: list, context):
+        if kind == "events":
+            from rclpy.experimental import EventsExecutor
+            self.executor = EventsExecutor(context=context)
+        else:
+            from rclpy.executors import SingleThreadedExecutor
+            self.executor = SingleThreadedExecutor(context=context)
+        self.kind, self.context = kind, context
+        for node in nodes:
+            self.executor.add_node(node)
+
+    def spin_once(self, timeout_sec: float | None = None) -> None:
+        self.executor.spin_once(timeout_sec=timeout_sec)
+
+    def spin(self) -> None:
+        while self.context.ok():
+            self.executor.spin_once(timeout_sec=1.0)
+
+    def poll(self, until, end: float, subscriptions=None) -> bool:
+        """Serve whatever is ready, without sleeping, until ``until()`` or monotonic ``end``; True if ``until()``.
+
+        ``subscriptions`` (which ones to take, for the lean executor) is not needed: in one process the
+        answer to a message is itself a ready callback of this executor.
+        """
+        while not until():
+            self.executor.spin_once(timeout_sec=0.0)
+            if until():
+                return True
+            if time.monotonic() >= end:
+                return False
+            os.sched_yield()
+        return True
+
+    def shutdown(self) -> None:
+        self.executor.shutdown()
+
+
+def make_executor(kind: str, nodes: list, lazy_topics: tuple[str, ...] = ()):
+    """The executor ``kind`` (one of EXECUTORS) for ``nodes``; ``lazy_topics`` only matter to the lean one.
+    A kind that cannot run here raises ConfigError (a node exits with status 2 and the message)."""
+    if kind not in EXECUTORS:
+        raise ConfigError(f"executor '{kind}': expected one of {', '.join(EXECUTORS)}")
+    if kind == "lean":
+        if lean_refusal():
+            raise ConfigError(lean_refusal())
+        if len(nodes) != 1:
+            raise ConfigError(f"executor 'lean' runs one node only, not {len(nodes)}: use 'events' or 'single'")
+        from .executor import LeanExecutor      # refused at import on an rclpy it was not tested with
+        return LeanExecutor(nodes[0], lazy_topics)
+    return PublicExecutor(kind, nodes, nodes[0].context)
