@@ -111,6 +111,9 @@ def cpu_sharing(repeats: int) -> dict:
 
 # The real-time figures are taken with the nodes at SCHED_FIFO (thread_priority, opt-in: on two cores
 # it starves ordinary processes beside them); ``ordinary_*`` are the same flight at the defaults.
+# The composed stack with ordinary messages instead of the CDR codec (quad_smc/nodes/wire.py).
+MESSAGES = tuple(x for node in ("simulator", "attitude_controller", "position_tracker")
+                 for x in ("--param", f"{node}:cdr_codec=false"))
 RAISED = ("--param", "simulator:thread_priority=50", "--param", "attitude_controller:thread_priority=50",
           "--param", "position_tracker:thread_priority=40")
 
@@ -127,8 +130,10 @@ def _latency(rt: dict) -> dict:
 
 
 def measure(quick: bool) -> dict:
+    from quad_smc.stack import StackArgs
     r = {"machine": f"{platform.machine()}, {platform.python_implementation()} {platform.python_version()}",
-         "date": time.strftime("%Y-%m-%d")}
+         "date": time.strftime("%Y-%m-%d"), "processes_default": StackArgs().processes,
+         "executor_default": StackArgs().executor}
     plant = plant_speed.measure(repeats=2 if quick else 3)
     r.update(plant_steps_per_s_n1=plant["plant_steps_per_s_n1"], rotorpy_steps_per_s=plant["rotorpy_steps_per_s"],
              plant_speedup_vs_rotorpy=plant["plant_speedup_vs_rotorpy"],
@@ -143,19 +148,37 @@ def measure(quick: bool) -> dict:
     # speed drifts over minutes, and each pair is read as a ratio.
     # The stack's speed is read with a monitor on /diagnostics only, as the bound has no observer; the
     # flight with `quad-smc fly`'s default monitor (odometry and setpoints, 100 Hz each) comes beside it.
-    lock = fly("--mission", "hover", "--duration", "10" if quick else "30", "--domain", "71",
-               "--monitor", "diagnostics")
+    seconds = "10" if quick else "30"
+    lock = fly("--mission", "hover", "--duration", seconds, "--domain", "71", "--monitor", "diagnostics",
+               "--processes", "separate")
     r["lockstep_rtf"] = lock["rtf"]
     r["lockstep_flight_ok"] = lock["ok"]
     r["lockstep_cpu_s"] = lock.get("cpu_s", {})
-    r["lockstep_rtf_monitored"] = fly("--mission", "hover", "--duration", "10" if quick else "30",
-                                      "--domain", "74")["rtf"]
+    r["lockstep_rtf_lean"] = fly("--mission", "hover", "--duration", seconds, "--domain", "75", "--monitor",
+                                 "diagnostics", "--processes", "separate", "--executor", "lean")["rtf"]
+    r["lockstep_rtf_monitored"] = fly("--mission", "hover", "--duration", seconds, "--domain", "74",
+                                      "--processes", "separate")["rtf"]
+    # The composed stack straight after its own bound, the one-process ping-pong on the same executor.
+    r.update(pingpong.measure_one_process(5.0 if quick else 10.0))
+    composed = fly("--mission", "hover", "--duration", seconds, "--domain", "76", "--monitor", "diagnostics",
+                   "--processes", "one")
+    r["lockstep_rtf_composed"] = composed["rtf"]
+    r["lockstep_composed_flight_ok"] = composed["ok"]
+    r["lockstep_composed_cpu_s"] = composed.get("cpu_s", {})
+    r["lockstep_rtf_composed_messages"] = fly(
+        "--mission", "hover", "--duration", seconds, "--domain", "77", "--monitor", "diagnostics", "--processes",
+        "one", *MESSAGES)["rtf"]
+    r["lockstep_composed_vs_roundtrip"] = r["lockstep_rtf_composed"] / r["dds_roundtrip_rtf_oneprocess"]
     r.update(pingpong.measure_real_time(10.0 if quick else 30.0))
     seconds = "15" if quick else "60"
     rt = fly("--mission", "hover", "--real-time", "--duration", seconds, "--domain", "72", *RAISED)
     r.update(_latency(rt))
     ordinary = fly("--mission", "hover", "--real-time", "--duration", seconds, "--domain", "73")
     r.update({f"ordinary_{k}": v for k, v in _latency(ordinary).items()})
+    other = "separate" if r["processes_default"] == "one" else "one"
+    rt = fly("--mission", "hover", "--real-time", "--duration", seconds, "--domain", "78", "--processes", other,
+             *RAISED)
+    r.update({f"{other}_process{'es' if other == 'separate' else ''}_{k}": v for k, v in _latency(rt).items()})
     r["lockstep_vs_roundtrip"] = r["lockstep_rtf"] / r["dds_roundtrip_rtf"]
     return r
 

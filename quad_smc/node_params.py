@@ -31,6 +31,11 @@ EXECUTOR = Param(
     "API; lean: this package's executor on private rclpy API, rclpy 7.1 only (docs/composition.md)",
     choices=("events", "single", "lean"))
 
+CDR_CODEC = Param(
+    "cdr_codec", "bool", True, "publish and take the busy topics (IMU, command, odometry, setpoint) as CDR bytes "
+    "through the package's codec (quad_smc/nodes/wire.py) instead of message objects; the same messages on the "
+    "wire either way (BENCHMARKS.md: what it buys)")
+
 # ------------------------------------------------------------------ simulator
 SIMULATOR_SCHEMA = PLANT_SCHEMA + (
     Param("lockstep", "bool", True, "wait for the command answering each IMU sample before stepping on"),
@@ -50,6 +55,7 @@ SIMULATOR_SCHEMA = PLANT_SCHEMA + (
     Param("wait_for_subscribers", "str[]", [], "topics (of this node's publishers, e.g. imu/data, odom) that "
           "must have a subscriber before simulated time starts; empty: start at once"),
     EXECUTOR,
+    CDR_CODEC,
     CPU_WAKE_LATENCY,
     replace(THREAD_PRIORITY, description=THREAD_PRIORITY.description + "; real time only (in lockstep the "
             "simulator busy-waits on each answer and would starve ordinary processes)"),
@@ -80,6 +86,7 @@ CONTROLLER_NODE_SCHEMA = (
           "late; only while samples come at their period (not in lockstep); 0 = always sleep [s, wall]",
           low=0.0, high=0.002),
     EXECUTOR,
+    CDR_CODEC,
     CPU_WAKE_LATENCY,
     THREAD_PRIORITY,
 )
@@ -87,7 +94,7 @@ CONTROLLER_NODE_SCHEMA = CONTROLLER_NODE_SCHEMA + SAFETY_SCHEMA
 CONTROLLER_SCHEMA = (CONTROLLER_VEHICLE,) + GAIN_SCHEMA + CONTROLLER_NODE_SCHEMA
 CONTROLLER_STRUCTURAL = ("vehicle", "model_file", "imu_rate", "filter.enabled", "filter.order",
                          "filter.cutoff_ratio", "altitude_observer_bandwidth", "altitude_source", "diagnostics_period",
-                         "imu_poll", "executor",
+                         "imu_poll", "executor", "cdr_codec",
                          "cpu_wake_latency_us", "thread_priority")   # changing any of them needs a restart
 
 # ------------------------------------------------------------------ position_tracker
@@ -100,6 +107,7 @@ TRACKER_NODE_SCHEMA = TRACKER_SCHEMA + FENCE_SCHEMA + (
           "then hold the vehicle where it is); false: at the first odometry sample, for a controller that "
           "publishes no mode"),
     EXECUTOR,
+    CDR_CODEC,
     replace(THREAD_PRIORITY, description=THREAD_PRIORITY.description + "; below the controller's, if both "
             "are raised: the setpoints must keep up (the simulator does not wait for them), the command first"),
 )

@@ -109,3 +109,25 @@ def struct_swap(body: bytes, head, text: str) -> bytes:
         pos += 1
     out += struct.pack(">37d", *struct.unpack_from("<37d", body, pos))
     return bytes(out)
+
+
+@SETTINGS
+@given(stamp=stamps, q=quat, w=vec, a=vec, p=vec, v=vec, r=vec,
+       speeds=st.lists(anything, min_size=4, max_size=4))
+def test_the_message_codecs_send_what_the_cdr_codecs_send(stamp, q, w, a, p, v, r, speeds):
+    """cdr_codec false: the nodes publish message objects; the same messages on the wire as the bytes, and the
+    decoders read either."""
+    imu, odom = stamped(Imu(), (0, 0), "base_link"), stamped(Odometry(), (0, 0), "odom")
+    odom.child_frame_id = "base_link"
+    pairs = [((wire.ImuWire(imu), wire.ImuMessage(imu)), (q, w, a), Imu, wire.decode_imu),
+             ((wire.OdometryWire(odom), wire.OdometryMessage(odom)), (p, q, v, r), Odometry, wire.decode_odometry),
+             ((wire.JointStateWire(["r1", "r2", "r3", "r4"], "base_link"),
+               wire.JointStateMessage(["r1", "r2", "r3", "r4"], "base_link")), (speeds,), JointState,
+              wire.decode_joint_state),
+             ((wire.PoseStampedWire("odom"), wire.PoseStampedMessage("odom")), (p, q), PoseStamped,
+              wire.decode_pose_stamped)]
+    for (cdr, message), values, msg_type, decode in pairs:
+        raw, msg = cdr.pack(*stamp, *values), message.pack(*stamp, *values)
+        assert isinstance(msg, msg_type) and deserialize_message(raw, msg_type) == msg
+        assert decode(msg) == decode(raw)
+    assert set(wire.codecs(True)) == set(wire.codecs(False))

@@ -37,7 +37,7 @@ from .common import (COMMAND_QOS, LATCHED_QOS, ROTOR_NAMES, SENSOR_QOS, RealTime
                      log_events, publish_status, run_node)
 from .hosting import make_executor
 from .messages import stamp_ns
-from .wire import JointStateWire, decode_imu, decode_pose_stamped
+from .wire import codecs, decode_imu, decode_pose_stamped
 
 TOPICS = """topics (relative to the node's namespace, default /quad):
   subscribes imu/data            sensor_msgs/Imu        SensorDataQoS
@@ -73,17 +73,17 @@ class AttitudeController(Node):
         self._sample = (np.zeros((1, 4)), np.zeros((1, 3)), np.zeros((1, 3)))   # the IMU sample, reused
         self.imu_arrived_at: float | None = None     # wall (monotonic) time of the last IMU sample
         self.imu_interval = 0.0                      # wall time between the last two IMU samples [s]
-        self.command_wire = JointStateWire(ROTOR_NAMES)
+        self.command_wire = codecs(p["cdr_codec"])["joint_state"](ROTOR_NAMES)
         self.command_pub = self.create_publisher(JointState, "command/motor_speed", COMMAND_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.mode_pub = self.create_publisher(String, "mode", LATCHED_QOS)
         self._mode_sent = ""
         self._publish_mode()
-        self.create_subscription(Imu, "imu/data", self._on_imu, SENSOR_QOS, raw=True)
+        self.create_subscription(Imu, "imu/data", self._on_imu, SENSOR_QOS, raw=p["cdr_codec"])
         self.create_subscription(Range, "sonar/range", self._on_sonar, SENSOR_QOS)
         if p["altitude_source"] != "sonar":             # odometry's z corrects the altitude too (or alone)
             self.create_subscription(Odometry, "odom", self._on_odom, SENSOR_QOS)
-        self.create_subscription(PoseStamped, "setpoint", self._on_setpoint, 10, raw=True)
+        self.create_subscription(PoseStamped, "setpoint", self._on_setpoint, 10, raw=p["cdr_codec"])
         self.create_subscription(String, "fence", self._on_fence, LATCHED_QOS)
         self.create_service(SetBool, "arm", self._on_arm)
         self.create_service(Trigger, "land", self._on_land)
@@ -113,7 +113,7 @@ class AttitudeController(Node):
         return seen_at(clock.now().nanoseconds, stamp, self.params["sensor_timeout"], clock.ros_time_is_active)
 
     def _on_imu(self, raw: bytes) -> None:
-        """One IMU sample (CDR bytes, see :mod:`.wire`) in, one command out, stamped like the sample."""
+        """One IMU sample (CDR bytes or a message: cdr_codec, :mod:`.wire`) in, one command out, stamped like it."""
         arrived = time.monotonic()
         if self.imu_arrived_at is not None:
             self.imu_interval = arrived - self.imu_arrived_at

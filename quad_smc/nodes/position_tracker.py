@@ -31,7 +31,7 @@ from ..node_params import check_tracker
 from ..tracker_runtime import TrackerRuntime
 from .common import (LATCHED_QOS, SENSOR_BURST_QOS, RealTimeHold, SchemaParameters, log_events, publish_status,
                      run_node, spin_alone)
-from .wire import PoseStampedWire, decode_odometry
+from .wire import codecs, decode_odometry
 
 TOPICS = """topics (relative to the node's namespace, default /quad):
   subscribes odom        nav_msgs/Odometry          best effort, depth 100 (bursts in lockstep)
@@ -47,15 +47,16 @@ class PositionTrackerNode(Node):
     def __init__(self, **options):      # rclpy Node options: cli_args, context, ... (a container's)
         super().__init__("position_tracker", **options)
         self.params = p = SchemaParameters(self, SCHEMA, cross_check=check_tracker, on_change=self._retune,
-                                           read_only=("mission", "thread_priority", "start_on_arming", "executor"))
+                                           read_only=("mission", "thread_priority", "start_on_arming", "executor",
+                                                      "cdr_codec"))
         self.runtime = TrackerRuntime(p.values, p["gravity"], start_on_arming=p["start_on_arming"])
         self._sample = (np.zeros((1, 3)), np.zeros((1, 4)), np.zeros((1, 3)))   # the odometry sample, reused
-        self.setpoint_wire = PoseStampedWire(p["odom_frame"])
+        self.setpoint_wire = codecs(p["cdr_codec"])["pose"](p["odom_frame"])
         self.pub = self.create_publisher(PoseStamped, "setpoint", 10)
         self.fence_pub = self.create_publisher(String, "fence", LATCHED_QOS)
         self.breach = None                  # the last geofence verdict published ("" inside)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(Odometry, "odom", self._on_odom, SENSOR_BURST_QOS, raw=True)
+        self.create_subscription(Odometry, "odom", self._on_odom, SENSOR_BURST_QOS, raw=p["cdr_codec"])
         if p["start_on_arming"]:
             self.create_subscription(String, "mode", self._on_mode, LATCHED_QOS)
         self.create_subscription(PoseStamped, "goal", self._on_goal, 10)
@@ -85,7 +86,7 @@ class PositionTrackerNode(Node):
         log_events(self, self.runtime.events)
 
     def _on_odom(self, raw: bytes) -> None:
-        """An odometry sample (CDR bytes, see wire.py) in, a setpoint out with its stamp."""
+        """An odometry sample (CDR bytes or a message: cdr_codec, wire.py) in, a setpoint out with its stamp."""
         sec, nanosec, position, orientation, linear, _ = decode_odometry(raw)
         rt, (buf_p, buf_q, buf_v) = self.runtime, self._sample
         buf_p[0], buf_q[0], buf_v[0] = position, orientation, linear

@@ -36,7 +36,7 @@ from .common import (CLOCK_QOS, ROTOR_NAMES, SENSOR_QOS, RealTimeHold,
 from .hosting import make_executor
 from .messages import range_sample, sensor_templates, stamp, tf_publishers
 from .pacing import spin_flight
-from .wire import ImuWire, JointStateWire, OdometryWire, decode_joint_state
+from .wire import codecs, decode_joint_state
 
 SCHEMA = SIMULATOR_SCHEMA
 STRUCTURAL = tuple(p.name for p in SCHEMA)   # changing any of them needs a restart
@@ -72,8 +72,9 @@ class Simulator(Node):
                                                                        p["odom_frame"], p["sonar_frame"])
         self.clock_msg = Clock()
         # The busy topics go out as CDR bytes (wire.py): templates of the messages above.
-        self.imu_wire, self.odom_wire = ImuWire(self.imu_msg), OdometryWire(self.odom_msg)
-        self.motor_wire = JointStateWire(ROTOR_NAMES, p["base_frame"])
+        codec = codecs(p["cdr_codec"])
+        self.imu_wire, self.odom_wire = codec["imu"](self.imu_msg), codec["odometry"](self.odom_msg)
+        self.motor_wire = codec["joint_state"](ROTOR_NAMES, p["base_frame"])
         self.imu_pub = self.create_publisher(Imu, "imu/data", 10)
         self.sonar_pub = self.create_publisher(Range, "sonar/range", 10)
         self.odom_pub = self.create_publisher(Odometry, "odom", 10)
@@ -86,7 +87,7 @@ class Simulator(Node):
             if p["publish_tf"] else (None, None)
         self._wall_start = time.monotonic()
         self.command_sub = self.create_subscription(JointState, "command/motor_speed", self._on_command,
-                                                    SENSOR_QOS, raw=True)
+                                                    SENSOR_QOS, raw=p["cdr_codec"])
         self.create_subscription(String, "faults/inject", self._on_fault, 10)
         self.sim.warm_up()
         # In lockstep the simulator busy-waits on each answer: at a real-time priority that would starve
@@ -104,7 +105,7 @@ class Simulator(Node):
         super().destroy_node()
 
     def _on_command(self, raw: bytes) -> None:
-        """A rotor-speed command (JointState as CDR bytes, see wire.py)."""
+        """A rotor-speed command (JointState as CDR bytes or a message: cdr_codec, wire.py)."""
         sec, nanosec, names, _, velocity, _ = decode_joint_state(raw)
         speeds = parse_command(names, velocity, self.vehicle.rotor_speed_max)
         if speeds is None:

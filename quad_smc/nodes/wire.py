@@ -15,6 +15,11 @@ wrong.
 Encoding uses a :class:`Template`: the message serialized by rclpy once, the
 offsets of the fields that change learnt from rclpy's own output (serialized
 with the field at +1.5 and at -1.5) rather than computed here.
+
+With a node's ``cdr_codec`` parameter false the nodes publish and take
+ordinary message objects instead: :func:`codecs` gives the same calls for
+either, and each ``decode_*`` also takes a message object. BENCHMARKS.md has
+what the bytes buy.
 """
 from __future__ import annotations
 
@@ -44,8 +49,10 @@ def _skip_string(buf, pos: int, e: str) -> int:
 def _head(buf, strings: int):
     """(endianness, sec, nanosec, offset of the first double after the header and ``strings - 1`` more strings).
 
-    None for an encapsulation this module does not read.
+    None for an encapsulation this module does not read, or a message object.
     """
+    if not isinstance(buf, (bytes, bytearray, memoryview)):
+        return None
     e = _ENDIAN.get(bytes(buf[:2]))
     if e is None:
         return None
@@ -54,6 +61,11 @@ def _head(buf, strings: int):
     for _ in range(strings):
         pos = _skip_string(buf, pos, e)
     return e, sec, nanosec, _align(pos, 8)
+
+
+def _message(buf, msg_type):
+    """A message object as it is; bytes in an encapsulation this module does not read, through rclpy."""
+    return buf if isinstance(buf, msg_type) else deserialize_message(bytes(buf), msg_type)
 
 
 def _set(msg, path: str, value: float):
@@ -136,7 +148,7 @@ def decode_imu(buf):
     """(sec, nanosec, (w, x, y, z), (wx, wy, wz), (ax, ay, az)) of Imu bytes."""
     head = _head(buf, 1)
     if head is None:
-        m = deserialize_message(bytes(buf), Imu)
+        m = _message(buf, Imu)
         o, w, a = m.orientation, m.angular_velocity, m.linear_acceleration
         return (m.header.stamp.sec, m.header.stamp.nanosec, (o.w, o.x, o.y, o.z), (w.x, w.y, w.z),
                 (a.x, a.y, a.z))
@@ -162,9 +174,9 @@ class JointStateWire(Template):
 
 def decode_joint_state(buf):
     """(sec, nanosec, names, position, velocity, effort) of JointState bytes."""
-    e = _ENDIAN.get(bytes(buf[:2]))
+    e = _ENDIAN.get(bytes(buf[:2])) if isinstance(buf, (bytes, bytearray, memoryview)) else None
     if e is None:
-        m = deserialize_message(bytes(buf), JointState)
+        m = _message(buf, JointState)
         return (m.header.stamp.sec, m.header.stamp.nanosec, list(m.name), list(m.position), list(m.velocity),
                 list(m.effort))
     sec, nanosec = struct.unpack_from(e + "iI", buf, 4)
@@ -203,7 +215,7 @@ def decode_odometry(buf):
     """(sec, nanosec, position, (w, x, y, z), body linear velocity, body rates) of Odometry bytes."""
     head = _head(buf, 2)                 # header.frame_id, child_frame_id
     if head is None:
-        m = deserialize_message(bytes(buf), Odometry)
+        m = _message(buf, Odometry)
         p, o = m.pose.pose.position, m.pose.pose.orientation
         v, r = m.twist.twist.linear, m.twist.twist.angular
         return (m.header.stamp.sec, m.header.stamp.nanosec, (p.x, p.y, p.z), (o.w, o.x, o.y, o.z),
@@ -230,9 +242,77 @@ def decode_pose_stamped(buf):
     """(sec, nanosec, position, (w, x, y, z)) of PoseStamped bytes."""
     head = _head(buf, 1)
     if head is None:
-        m = deserialize_message(bytes(buf), PoseStamped)
+        m = _message(buf, PoseStamped)
         p, o = m.pose.position, m.pose.orientation
         return m.header.stamp.sec, m.header.stamp.nanosec, (p.x, p.y, p.z), (o.w, o.x, o.y, o.z)
     e, sec, nanosec, pos = head
     px, py, pz, x, y, z, w = struct.unpack_from(e + "7d", buf, pos)
     return sec, nanosec, (px, py, pz), (w, x, y, z)
+
+
+# ---------------------------------------------------------------- the same calls with message objects
+
+def _stamp(msg, sec: int, nanosec: int):
+    msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+    return msg
+
+
+def _quat(o, q) -> None:
+    o.w, o.x, o.y, o.z = q
+
+
+class ImuMessage:
+    def __init__(self, template: Imu):
+        self.msg = copy.deepcopy(template)
+
+    def pack(self, sec: int, nanosec: int, q, w, a) -> Imu:
+        m = _stamp(self.msg, sec, nanosec)
+        _quat(m.orientation, q)
+        v, f = m.angular_velocity, m.linear_acceleration
+        (v.x, v.y, v.z), (f.x, f.y, f.z) = w, a
+        return m
+
+
+class JointStateMessage:
+    def __init__(self, names, frame_id: str = ""):
+        self.msg = JointState(name=list(names), velocity=[0.0] * len(names))
+        self.msg.header.frame_id = frame_id
+
+    def pack(self, sec: int, nanosec: int, velocity) -> JointState:
+        m = _stamp(self.msg, sec, nanosec)
+        m.velocity = [float(v) for v in velocity]
+        return m
+
+
+class OdometryMessage:
+    def __init__(self, template: Odometry):
+        self.msg = copy.deepcopy(template)
+
+    def pack(self, sec: int, nanosec: int, position, q, velocity, rates) -> Odometry:
+        m = _stamp(self.msg, sec, nanosec)
+        p, t = m.pose.pose.position, m.twist.twist
+        p.x, p.y, p.z = position
+        _quat(m.pose.pose.orientation, q)
+        (t.linear.x, t.linear.y, t.linear.z), (t.angular.x, t.angular.y, t.angular.z) = velocity, rates
+        return m
+
+
+class PoseStampedMessage:
+    def __init__(self, frame_id: str):
+        self.msg = PoseStamped()
+        self.msg.header.frame_id = frame_id
+
+    def pack(self, sec: int, nanosec: int, position, q) -> PoseStamped:
+        m = _stamp(self.msg, sec, nanosec)
+        p = m.pose.position
+        p.x, p.y, p.z = position
+        _quat(m.pose.orientation, q)
+        return m
+
+
+def codecs(cdr: bool) -> dict:
+    """The encoders a node uses, as CDR bytes (``cdr``) or as message objects; subscribe with ``raw=cdr``."""
+    if cdr:
+        return {"imu": ImuWire, "joint_state": JointStateWire, "odometry": OdometryWire, "pose": PoseStampedWire}
+    return {"imu": ImuMessage, "joint_state": JointStateMessage, "odometry": OdometryMessage,
+            "pose": PoseStampedMessage}
