@@ -11,7 +11,10 @@ middleware (``controller_imu_callback_us``, ``simulator_sample_step_us``, ``trac
 against the bare ping-pong bound of the same messages, executor and wire path
 (``lockstep_rtf`` watched on /diagnostics only, as the bound has no observer;
 ``lockstep_rtf_monitored`` with `quad-smc fly`'s default monitor taking
-odometry and setpoints); the stack in
+odometry and setpoints; ``lockstep_rtf_lean`` on the private-API executor); the
+stack composed in one process (``lockstep_rtf_composed``, with ordinary
+messages instead of the CDR codec ``lockstep_rtf_composed_messages``) against
+the one-process ping-pong on the same executor (``dds_roundtrip_rtf_oneprocess``); the stack in
 real time at 500 Hz (latency from the IMU sample's stamp, i.e. its place on the
 wall clock, to the command's arrival at the simulator; share later than 2 ms;
 CPU per node) beside its floor on this machine (``floor_*``: the bare
@@ -24,7 +27,8 @@ nodes do by default: idle CPUs held to wake at once (PM QoS,
 ``cpu_wake_latency_us``; ``cpu_wake_latency_held`` says whether this machine
 let them). The real-time flight runs with the nodes' ``thread_priority``
 raised (SCHED_FIFO 50, the tracker 40; opt-in), and again at the defaults
-(``ordinary_*``).
+(``ordinary_*``), both as `fly` starts it by default (``processes_default``), and raised
+in the other arrangement (``separate_processes_*`` or ``one_process_*``).
 """
 from __future__ import annotations
 
@@ -45,6 +49,8 @@ import pingpong  # noqa: E402
 import plant_speed  # noqa: E402
 import report  # noqa: E402
 import sweep_speed  # noqa: E402
+
+from quad_smc.stack import StackArgs  # noqa: E402
 
 
 def fly(*args, timeout=900) -> dict:
@@ -130,7 +136,6 @@ def _latency(rt: dict) -> dict:
 
 
 def measure(quick: bool) -> dict:
-    from quad_smc.stack import StackArgs
     r = {"machine": f"{platform.machine()}, {platform.python_implementation()} {platform.python_version()}",
          "date": time.strftime("%Y-%m-%d"), "processes_default": StackArgs().processes,
          "executor_default": StackArgs().executor}
@@ -175,7 +180,7 @@ def measure(quick: bool) -> dict:
     r.update(_latency(rt))
     ordinary = fly("--mission", "hover", "--real-time", "--duration", seconds, "--domain", "73")
     r.update({f"ordinary_{k}": v for k, v in _latency(ordinary).items()})
-    other = "separate" if r["processes_default"] == "one" else "one"
+    other = "separate" if StackArgs().one_process else "one"         # the default flew above: now the other
     rt = fly("--mission", "hover", "--real-time", "--duration", seconds, "--domain", "78", "--processes", other,
              *RAISED)
     r.update({f"{other}_process{'es' if other == 'separate' else ''}_{k}": v for k, v in _latency(rt).items()})

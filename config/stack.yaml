@@ -3,7 +3,8 @@
 # into nodes). Per node: its executable, its parameter files (config/-relative;
 # "{gains}" is the controller's gains file, resolved from the vehicle), the
 # parameters it always gets, whether it runs on simulated time, and which
-# plant it belongs with (sim: only when the simulator is the plant).
+# plant it belongs with (sim: only when the simulator is the plant). With
+# processes one the nodes share the `stack` container, but for observers.
 namespace: /quad
 nodes:
   simulator:
@@ -24,9 +25,11 @@ nodes:
   recorder:
     executable: recorder
     optional: true          # only with --record (launch: record:=DIR)
+    observer: true          # in a process of its own: its exit does not stop the flight
     params_files: []
     sim_time: true
   visualizer:
     executable: visualizer
     optional: true          # only with --visualize (launch: visualize:=true)
+    observer: true
     params_files: []        # the vehicle, and the mission's targets from the tracker's parameters

@@ -9,8 +9,9 @@ seed, controller, mission, plant, ...; `ros2 launch quad_smc flight.launch.py
 --show-args` lists them), resolved the same way: both are built from the one
 stack description (config/stack.yaml, quad_smc/stack.py). For real hardware:
 plant:=external starts no simulator and turns use_sim_time off; start your
-driver (docs/hardware.md) in the same namespace. processes:=one starts every
-node in one process (the `stack` container, docs/composition.md).
+driver (docs/hardware.md) in the same namespace. With the simulator every
+node runs in one process (the `stack` container, docs/composition.md);
+processes:=separate starts a process per node.
 """
 import tempfile
 from pathlib import Path
@@ -26,20 +27,21 @@ from quad_smc.stack import ARGUMENTS, CONTAINER, StackArgs, container_arguments,
 
 def _nodes(context):
     args = StackArgs.from_strings({name: LaunchConfiguration(name).perform(context) for name, _, _ in ARGUMENTS})
-    nodes = describe(args)
-    if args.processes == "one":          # one process, the `stack` container; each node's own values in a file
+    nodes, actions = describe(args), []
+    if args.one_process:                 # one process, the `stack` container; each node's own values in a file
         folder = Path(tempfile.mkdtemp(prefix="quad-smc-launch-"))
-        files = []
-        for node in nodes:
+        hosted, files = [n for n in nodes if not n.observer], []
+        for node in hosted:
             files.append(folder / f"{node.name}.yaml")
             files[-1].write_text(yaml.safe_dump({"/**": {"ros__parameters": node.params}}))
         # No name or namespace here: launch_ros would append them as ROS arguments, which the container
         # would read as its last node's. Each node's namespace is among its own arguments.
-        return [Node(package="quad_smc", executable=CONTAINER, output="screen",
-                     arguments=container_arguments(nodes, files, args.executor))]
-    return [Node(package="quad_smc", executable=node.executable, name=node.name, namespace=node.namespace,
-                 output="screen", parameters=[*map(str, node.params_files), node.params])
-            for node in nodes]
+        actions.append(Node(package="quad_smc", executable=CONTAINER, output="screen",
+                            arguments=container_arguments(hosted, files, args.executor)))
+        nodes = [n for n in nodes if n.observer]       # observers: a process each, as below
+    return actions + [Node(package="quad_smc", executable=node.executable, name=node.name,
+                           namespace=node.namespace, output="screen",
+                           parameters=[*map(str, node.params_files), node.params]) for node in nodes]
 
 
 def generate_launch_description():

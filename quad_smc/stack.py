@@ -40,12 +40,12 @@ ARGUMENTS = (
     ("namespace", "/quad", "namespace of the vehicle's nodes"),
     ("record", "", "record the flight into this rosbag2 folder (MCAP)"),
     ("visualize", "false", "also start the visualizer: markers for RViz and Foxglove on `visualization`"),
-    ("processes", "separate", "separate: a process per node; one: every node in one process (the `stack` "
-                              "container, docs/composition.md)"),
+    ("processes", "auto", "one: every node in one process (the `stack` container); separate: a process per "
+                          "node; auto: one with the simulator, separate with plant external (docs/composition.md)"),
     ("executor", "events", "every node's executor: events or single (rclpy's), or lean (private rclpy API; "
                            "not with processes one)"),
 )
-PROCESSES = ("separate", "one")
+PROCESSES = ("auto", "one", "separate")
 EXECUTORS = ("events", "single", "lean")
 CONTAINER = "stack"          # the container's executable (quad_smc/nodes/container.py)
 
@@ -65,9 +65,15 @@ class StackArgs:
     namespace: str = "/quad"
     record: str | None = None
     visualize: bool = False
-    processes: str = "separate"
+    processes: str = "auto"
     executor: str = "events"
     overrides: dict = field(default_factory=dict)     # {node: {parameter: value}}, applied last
+
+    @property
+    def one_process(self) -> bool:
+        """Whether the nodes share one process. auto: with the simulator, for speed; beside a real plant each
+        node keeps its own, so that one failing leaves the controller's failsafes to land (composition.md)."""
+        return self.processes == "one" or (self.processes == "auto" and self.plant == "sim")
 
     @classmethod
     def from_strings(cls, values: dict[str, str]) -> "StackArgs":
@@ -99,6 +105,7 @@ class NodeLaunch:
     namespace: str
     params_files: list[Path]
     params: dict
+    observer: bool = False      # a process of its own, also when the others share one
 
     @property
     def module(self) -> str:
@@ -125,7 +132,7 @@ def _vehicle(value: str) -> str:
 def describe(args: StackArgs) -> list[NodeLaunch]:
     """The nodes the arguments ask for, in start order."""
     stack, cfg = stack_file(), package_share() / "config"
-    if args.processes == "one" and args.executor == "lean":
+    if args.one_process and args.executor == "lean":
         raise ConfigError("executor 'lean' runs one node alone: with processes one, use events or single")
     vehicle = _vehicle(args.vehicle)
     gains = _path(args.gains) or str(gains_file(load_vehicle(vehicle).name))
@@ -148,7 +155,7 @@ def describe(args: StackArgs) -> list[NodeLaunch]:
             params["use_sim_time"] = sim_time
         params.update(args.overrides.get(name, {}))
         files = [Path(gains) if f == "{gains}" else cfg / f for f in node.get("params_files", [])]
-        out.append(NodeLaunch(name, node["executable"], args.namespace, files, params))
+        out.append(NodeLaunch(name, node["executable"], args.namespace, files, params, node.get("observer", False)))
     return out
 
 
@@ -204,18 +211,22 @@ def node_commands(args, folder: Path) -> dict[str, list[str]]:
     described = stack_args(args)
     nodes = describe(described)
     files = [_write_params(folder, node.name, node.params) for node in nodes]
-    if described.processes == "one":
-        return {CONTAINER: [sys.executable, "-m", "quad_smc.nodes.container",
-                            *container_arguments(nodes, files, described.executor)]}
-    return {node.name: [sys.executable, "-m", node.module, *ros_arguments(node, path)]
-            for node, path in zip(nodes, files)}
+    cmds = {}
+    if described.one_process:
+        hosted = [(n, f) for n, f in zip(nodes, files) if not n.observer]
+        cmds[CONTAINER] = [sys.executable, "-m", "quad_smc.nodes.container",
+                           *container_arguments(*map(list, zip(*hosted)), described.executor)]
+    for node, path in zip(nodes, files):
+        if node.observer or not described.one_process:
+            cmds[node.name] = [sys.executable, "-m", node.module, *ros_arguments(node, path)]
+    return cmds
 
 
 def stack_args(args) -> StackArgs:
     return StackArgs(vehicle=args.vehicle, rotors=args.rotors, truth=args.truth, controller=args.controller,
                      gains=args.gains, model=args.model, mission=args.mission, seed=args.seed, plant=args.plant,
                      real_time=args.real_time, namespace=args.namespace, record=args.record,
-                     visualize=getattr(args, "visualize", False), processes=getattr(args, "processes", "separate"),
+                     visualize=getattr(args, "visualize", False), processes=getattr(args, "processes", "auto"),
                      executor=getattr(args, "executor", "events"), overrides=args.overrides)
 
 
@@ -283,9 +294,10 @@ def add_arguments(p) -> None:
                    help="streams: take odometry and setpoints for the error summary (default); diagnostics: "
                         "/diagnostics only, no error summary, the stack without an observer on its 100 Hz "
                         "streams (how bench/run.py measures lockstep speed); not with --plant external")
-    p.add_argument("--processes", default="separate", choices=PROCESSES,
-                   help="separate: a process per node (default); one: every node in one process on one executor, "
-                        "the `stack` container (docs/composition.md)")
+    p.add_argument("--processes", default="auto", choices=PROCESSES,
+                   help="one: every node in one process on one executor, the `stack` container; separate: a "
+                        "process per node; auto (default): one with the simulator, separate with --plant external "
+                        "(docs/composition.md)")
     p.add_argument("--executor", default="events", choices=EXECUTORS,
                    help="every node's executor, and the container's: events (default) or single, rclpy's public "
                         "API; lean: private rclpy API, rclpy 7.1 only, not with --processes one")

@@ -14,27 +14,56 @@ ROOT = Path(__file__).resolve().parents[1]
 LAUNCH = ROOT / "launch" / "flight.launch.py"
 
 
+def from_ros_args(executable: str, args: list[str]) -> dict:
+    """One node's executable, namespace, parameter files and own parameters (its last file) from its ROS args."""
+    files = [args[i + 1] for i, word in enumerate(args) if word == "--params-file"]
+    return {"executable": executable, "namespace": args[args.index("-r") + 1].split(":=", 1)[1],
+            "files": files[:-1], "params": yaml.safe_load(Path(files[-1]).read_text())["/**"]["ros__parameters"],
+            "hosted": False}
+
+
+def hosted(container_args: list[str]) -> tuple[str, dict[str, dict]]:
+    """The `stack` container's executor and its nodes, from its arguments."""
+    assert container_args[0] == "--executor"
+    groups, current = [], []
+    for arg in container_args[2:] + ["--"]:
+        if arg == "--":
+            groups.append(current)
+            current = []
+        else:
+            current.append(arg)
+    return container_args[1], {g[0]: {**from_ros_args(g[0], g[1:]), "hosted": True} for g in groups}
+
+
 def fly_nodes(tmp_path, argv: list[str]) -> dict[str, dict]:
-    """What `quad-smc fly ARGV` would start: {node: executable, namespace, parameter files, parameters}."""
+    """What `quad-smc fly ARGV` would start: {node: executable, namespace, parameter files, parameters}, and
+    under "stack" the container's executor when the nodes share one process."""
     parser = argparse.ArgumentParser()
     add_arguments(parser)
     args = parser.parse_args(argv)
     args.overrides = parse_overrides(args.param)
     out = {}
     for name, cmd in node_commands(args, tmp_path).items():
-        files = [cmd[i + 1] for i, word in enumerate(cmd) if word == "--params-file"]
-        out[name] = {"executable": cmd[cmd.index("-m") + 1].rsplit(".", 1)[1],
-                     "namespace": cmd[cmd.index("-r") + 1].split(":=", 1)[1], "files": files[:-1],
-                     "params": yaml.safe_load(Path(files[-1]).read_text())["/**"]["ros__parameters"]}
+        module = cmd[cmd.index("-m") + 1]
+        if module == "quad_smc.nodes.container":
+            out["stack"], nodes = hosted(cmd[cmd.index("-m") + 2:])
+            out.update(nodes)
+        else:
+            out[name] = from_ros_args(module.rsplit(".", 1)[1], cmd)
     return out
 
 
 def launch_nodes(**arguments) -> dict[str, dict]:
     out = {}
     for node in launch_stub.nodes(LAUNCH, **arguments):
+        if node["executable"] == "stack":
+            assert "name" not in node and "namespace" not in node   # they would rename its last node
+            out["stack"], nodes = hosted(node["arguments"])
+            out.update(nodes)
+            continue
         *files, params = node["parameters"]
         out[node["name"]] = {"executable": node["executable"], "namespace": node["namespace"], "files": files,
-                             "params": params}
+                             "params": params, "hosted": False}
     return out
 
 
@@ -55,6 +84,9 @@ CASES = {
                                              {"plant": "external", "real_time": "true", "namespace": "/uav2"}),
     "a vehicle given as a path, gains, model and truth files": ("own", "own"),
     "recording": (["--record", "BAG"], {"record": "BAG"}),
+    "a process per node": (["--processes", "separate"], {"processes": "separate"}),
+    "one process, the single-threaded executor": (["--processes", "one", "--executor", "single"],
+                                                  {"processes": "one", "executor": "single"}),
 }
 
 
@@ -81,8 +113,16 @@ def test_fly_and_the_launch_file_start_the_same_nodes_with_the_same_parameters(t
         assert ctl["model_file"] == sim["truth_file"] == str(own_files[1])
     if case.startswith("external"):
         assert "simulator" not in fly and fly["attitude_controller"]["params"]["use_sim_time"] is False
+        assert "stack" not in fly                               # beside a real plant: a process per node
+    if case == "defaults":
+        assert fly["stack"] == "events" and fly["simulator"]["params"]["executor"] == "events"  # one process
+    if case == "a process per node":
+        assert "stack" not in fly and set(fly) == {"simulator", "attitude_controller", "position_tracker"}
+    if case.startswith("one process"):
+        assert fly["stack"] == "single" and fly["attitude_controller"]["params"]["executor"] == "single"
     if case == "recording":
         assert fly["recorder"]["params"]["output"] == str(tmp_path / "bag")
+        assert fly["simulator"]["hosted"] and not fly["recorder"]["hosted"]   # an observer: a process of its own
 
 
 def test_a_vehicle_file_of_its_own_gets_the_default_gains_whatever_its_file_is_called(tmp_path, own_files):
@@ -107,3 +147,12 @@ def test_the_harness_starts_the_described_stack():
     assert nodes["attitude_controller"].params_files == [ROOT / "config" / "controllers" / "small.yaml"]
     assert nodes["position_tracker"].params["mission"] == "waypoints"
     assert nodes["simulator"].params["wait_for_subscribers"] == ["imu/data", "odom"]
+
+
+def test_the_lean_executor_is_refused_for_nodes_sharing_a_process():
+    from quad_sim.config import ConfigError
+    with pytest.raises(ConfigError, match="executor 'lean' runs one node alone"):
+        describe(StackArgs(processes="one", executor="lean"))
+    assert describe(StackArgs(processes="separate", executor="lean"))[0].params["executor"] == "lean"
+    with pytest.raises(ConfigError, match="processes: expected auto or one or separate"):
+        StackArgs.from_strings({"processes": "two"})

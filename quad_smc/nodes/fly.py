@@ -1,7 +1,7 @@
-"""`quad-smc fly`: the whole stack as separate processes, as a launch file would start it.
+"""`quad-smc fly`: the whole stack, as a launch file would start it.
 
-Starts ``simulator``, ``attitude_controller`` and ``position_tracker`` in a
-fresh ROS domain (localhost discovery), each with its parameter files, arms
+Starts ``simulator``, ``attitude_controller`` and ``position_tracker`` (``--processes``: in one process
+or one each) in a fresh ROS domain (localhost discovery), each with its parameter files, arms
 the controller once its pre-arm checks pass, watches the flight from a monitor
 node, lands the vehicle at the end of ``--duration`` or on the first Ctrl-C
 (the controller's ``land`` service), then prints a summary and tears
