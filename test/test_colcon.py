@@ -81,6 +81,7 @@ def test_installed_cli_resolves_and_finds_its_config_through_the_ament_index(col
     ("param_identifier", "tracker.yaml"),     # any file: the node takes the parameters meant for it only
     ("visualizer", "tracker.yaml"),
     ("recorder", "tracker.yaml"),
+    ("stack", "controllers/large.yaml"),      # the container, hosting the controller
 ])
 @pytest.mark.graph
 def test_ros2_run_resolves_each_node_which_starts_with_a_params_file_and_stops_on_sigint(
@@ -95,14 +96,15 @@ def test_ros2_run_resolves_each_node_which_starts_with_a_params_file_and_stops_o
     params_file = colcon_install / "share" / "quad_smc" / "config" / params
     log = tmp_path / "node.log"
     with open(log, "w") as out:
-        proc = subprocess.Popen([str(exe), "--ros-args", "-r", "__ns:=/quad", "--params-file", str(params_file)],
-                                env=env, stdout=out, stderr=subprocess.STDOUT, cwd=tmp_path)
+        hosted = ["attitude_controller"] if executable == "stack" else []
+        proc = subprocess.Popen([str(exe), *hosted, "--ros-args", "-r", "__ns:=/quad", "--params-file",
+                                 str(params_file)], env=env, stdout=out, stderr=subprocess.STDOUT, cwd=tmp_path)
     try:
         deadline = time.monotonic() + 60
         while "[INFO]" not in log.read_text() and proc.poll() is None and time.monotonic() < deadline:
             time.sleep(0.2)
         assert proc.poll() is None, log.read_text()
-        assert f"[quad.{executable}]" in log.read_text()
+        assert f"[quad.{hosted[0] if hosted else executable}]" in log.read_text()
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=15) == 0, log.read_text()
         assert "Traceback" not in log.read_text()
@@ -117,7 +119,8 @@ def test_launch_file_is_installed_and_starts_the_shipped_executables(colcon_inst
     import launch_stub
     path = colcon_install / "share" / "quad_smc" / "launch" / "flight.launch.py"
     # launch itself is not on PyPI: the file runs on stand-ins that record the nodes it asks for
-    executables = {node["executable"] for node in launch_stub.nodes(path)}
+    assert {node["executable"] for node in launch_stub.nodes(path)} == {"stack"}      # one process with the sim
+    executables = {node["executable"] for node in launch_stub.nodes(path, processes="separate")}
     assert executables == {"simulator", "attitude_controller", "position_tracker"}
     lib = colcon_install / "lib" / "quad_smc"
-    assert all((lib / name).is_file() for name in executables | {"test_stand", "recorder"})
+    assert all((lib / name).is_file() for name in executables | {"test_stand", "recorder", "stack"})

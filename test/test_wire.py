@@ -9,7 +9,7 @@ from nav_msgs.msg import Odometry  # noqa: E402
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 from sensor_msgs.msg import Imu, JointState  # noqa: E402
 
-from quad_smc.nodes import wire  # noqa: E402
+from quad_smc.nodes import message_codec, wire  # noqa: E402
 
 finite = st.floats(-1e9, 1e9)
 anything = st.floats(allow_nan=False)          # NaN != NaN would fail the equality, not the codec
@@ -119,15 +119,16 @@ def test_the_message_codecs_send_what_the_cdr_codecs_send(stamp, q, w, a, p, v, 
     decoders read either."""
     imu, odom = stamped(Imu(), (0, 0), "base_link"), stamped(Odometry(), (0, 0), "odom")
     odom.child_frame_id = "base_link"
-    pairs = [((wire.ImuWire(imu), wire.ImuMessage(imu)), (q, w, a), Imu, wire.decode_imu),
-             ((wire.OdometryWire(odom), wire.OdometryMessage(odom)), (p, q, v, r), Odometry, wire.decode_odometry),
+    pairs = [((wire.ImuWire(imu), message_codec.ImuMessage(imu)), (q, w, a), Imu, wire.decode_imu),
+             ((wire.OdometryWire(odom), message_codec.OdometryMessage(odom)), (p, q, v, r), Odometry,
+              wire.decode_odometry),
              ((wire.JointStateWire(["r1", "r2", "r3", "r4"], "base_link"),
-               wire.JointStateMessage(["r1", "r2", "r3", "r4"], "base_link")), (speeds,), JointState,
+               message_codec.JointStateMessage(["r1", "r2", "r3", "r4"], "base_link")), (speeds,), JointState,
               wire.decode_joint_state),
-             ((wire.PoseStampedWire("odom"), wire.PoseStampedMessage("odom")), (p, q), PoseStamped,
+             ((wire.PoseStampedWire("odom"), message_codec.PoseStampedMessage("odom")), (p, q), PoseStamped,
               wire.decode_pose_stamped)]
     for (cdr, message), values, msg_type, decode in pairs:
         raw, msg = cdr.pack(*stamp, *values), message.pack(*stamp, *values)
         assert isinstance(msg, msg_type) and deserialize_message(raw, msg_type) == msg
         assert decode(msg) == decode(raw)
-    assert set(wire.codecs(True)) == set(wire.codecs(False))
+    assert set(message_codec.codecs(True)) == set(message_codec.codecs(False))

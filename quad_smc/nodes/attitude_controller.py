@@ -37,7 +37,8 @@ from .common import (COMMAND_QOS, LATCHED_QOS, ROTOR_NAMES, SENSOR_QOS, RealTime
                      log_events, publish_status, run_node)
 from .hosting import make_executor
 from .messages import stamp_ns
-from .wire import codecs, decode_imu, decode_pose_stamped
+from .message_codec import codecs
+from .wire import decode_imu, decode_pose_stamped
 
 TOPICS = """topics (relative to the node's namespace, default /quad):
   subscribes imu/data            sensor_msgs/Imu        SensorDataQoS

@@ -31,7 +31,8 @@ from ..node_params import check_tracker
 from ..tracker_runtime import TrackerRuntime
 from .common import (LATCHED_QOS, SENSOR_BURST_QOS, RealTimeHold, SchemaParameters, log_events, publish_status,
                      run_node, spin_alone)
-from .wire import codecs, decode_odometry
+from .message_codec import codecs
+from .wire import decode_odometry
 
 TOPICS = """topics (relative to the node's namespace, default /quad):
   subscribes odom        nav_msgs/Odometry          best effort, depth 100 (bursts in lockstep)

@@ -36,7 +36,8 @@ from .common import (CLOCK_QOS, ROTOR_NAMES, SENSOR_QOS, RealTimeHold,
 from .hosting import make_executor
 from .messages import range_sample, sensor_templates, stamp, tf_publishers
 from .pacing import spin_flight
-from .wire import codecs, decode_joint_state
+from .message_codec import codecs
+from .wire import decode_joint_state
 
 SCHEMA = SIMULATOR_SCHEMA
 STRUCTURAL = tuple(p.name for p in SCHEMA)   # changing any of them needs a restart
