@@ -12,7 +12,8 @@ BENCH = Path(__file__).resolve().parents[1] / "bench"
 
 
 @pytest.mark.unit
-@pytest.mark.parametrize("script", ["run", "plant_speed", "closed_loop", "callbacks", "pingpong", "sweep_speed"])
+@pytest.mark.parametrize("script", ["run", "plant_speed", "closed_loop", "callbacks", "pingpong", "sweep_speed",
+                                    "step_cost"])
 def test_each_benchmark_explains_itself(script):
     out = subprocess.run([sys.executable, str(BENCH / f"{script}.py"), "--help"], capture_output=True, text=True,
                          timeout=120)
@@ -27,6 +28,17 @@ def test_the_callback_benchmark_flies_the_controller_armed():
     r = json.loads(out.stdout)
     assert r["controller_mode_after"] == "armed"        # the flying path was timed, not a failsafe
     assert r["controller_imu_callback_us"] > 0 and r["simulator_sample_step_us"] > 0
+
+
+@pytest.mark.flight
+def test_the_step_cost_benchmark_times_every_stage_of_a_composed_flight():
+    out = subprocess.run([sys.executable, str(BENCH / "step_cost.py"), "--seconds", "6", "--json"],
+                         capture_output=True, text=True, timeout=300, env=ros_env(next_domain()))
+    assert out.returncode == 0, out.stderr[-3000:]
+    r = json.loads(out.stdout)
+    assert r["steps"] > 3000 and r["rtf"] > 0                  # 6 s after arming at 500 Hz, and the start
+    assert {"AttitudeController._on_imu", "Simulator._on_command", "SimRuntime.samples"} <= set(r["us_per_step"])
+    assert r["us_per_step"]["PublicExecutor.poll"] > r["us_per_step"]["AttitudeController._on_imu"]
 
 
 @pytest.mark.unit
