@@ -47,6 +47,14 @@ def test_bad_arguments_are_refused_before_anything_starts(argv, expected, capsys
 
 
 @pytest.mark.unit
+def test_help_shows_the_usage_an_example_and_the_nodes_it_hosts(capsys):
+    assert container.main(["stack", "--help"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("usage: ros2 run quad_smc stack") and "attitude_controller --ros-args" in out
+    assert "nodes: simulator, attitude_controller, position_tracker" in out and "docs/composition.md" in out
+
+
+@pytest.mark.unit
 def test_a_broken_params_file_is_named_with_its_line(tmp_path, capsys):
     bad = tmp_path / "bad.yaml"
     bad.write_text("/**:\n  ros__parameters:\n    seed: [1\n")

@@ -161,9 +161,12 @@ def host(executor_kind: str, specs: list[tuple[str, list[str]]], context) -> int
 def main(args=None) -> int:
     argv = sys.argv if args is None else args
     if "-h" in argv[1:2] or "--help" in argv[1:2]:
-        print(USAGE + "\n\n" + __doc__.split("\n\n", 2)[2].split("\n\nNode modules")[0])
-        print(f"\nexecutors: {', '.join(e for e in EXECUTORS if e != 'lean')} (default {DEFAULT_EXECUTOR})")
-        print(f"nodes: {', '.join(HOSTED)}")
+        try:
+            print(USAGE + "\n\nexample:\n" + __doc__.split("\n\n", 1)[1].split("\n\nNode modules")[0])
+            print(f"\nexecutors: {', '.join(e for e in EXECUTORS if e != 'lean')} (default {DEFAULT_EXECUTOR})")
+            print(f"nodes: {', '.join(HOSTED)}\nFull contract: docs/composition.md")
+        except BrokenPipeError:       # `--help | head`
+            pass
         return 0
     try:
         executor, specs = parse(argv[1:])
