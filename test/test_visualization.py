@@ -58,8 +58,10 @@ def test_a_flight_publishes_markers_in_odom_with_rotor_colours_following_the_com
         p.node.create_subscription(MarkerArray, "/quad/visualization", arrays.append, 100)
         p.node.create_subscription(JointState, "/quad/command/motor_speed",
                                    lambda m: commands.append((stamp_ns(m.header.stamp), list(m.velocity))), 1000)
+        # In real time, as the live view is watched: the visualizer draws at a wall-clock rate, and a lockstep
+        # flight in one process runs at 9-11 x, too fast for enough markers inside the window judged below.
         fly = subprocess.Popen([sys.executable, "-m", "quad_smc.cli", "fly", "--json", "--domain", str(domain),
-                                "--mission", "waypoints", "--duration", "12", "--visualize"],
+                                "--mission", "waypoints", "--duration", "12", "--visualize", "--real-time"],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
             while fly.poll() is None:
