@@ -89,7 +89,7 @@ def test_fly_hovers_the_own_vehicle_at_one_metre(own):
 def test_the_nodes_started_by_hand_hover_the_own_vehicle_at_one_metre(own, tmp_path):
     """As the README starts them: `attitude_controller --ros-args --params-file my_gains.yaml -p vehicle:=PATH`."""
     from nav_msgs.msg import Odometry
-    from rclpy.qos import qos_profile_sensor_data
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
     _, vehicle, gains = own
 
     def node(name, *files, extra=()):
@@ -101,8 +101,11 @@ def test_the_nodes_started_by_hand_hover_the_own_vehicle_at_one_metre(own, tmp_p
     with graph(tmp_path) as g:
         with probe(g.domain) as p:
             z = []
+            # Reliable and deep: in lockstep odometry comes several times faster than real time, and a
+            # best-effort reader starved of CPU beside three busy nodes lost nearly all of it (seen once).
             p.node.create_subscription(Odometry, "/quad/odom", lambda m: z.append(
-                (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.pose.pose.position.z)), qos_profile_sensor_data)
+                (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.pose.pose.position.z)),
+                QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
             g.start("simulator", node("simulator", CONFIG / "simulator.yaml"))
             g.start("attitude_controller", node("attitude_controller", gains, extra=("-p", "use_sim_time:=true")))
             g.start("position_tracker", [sys.executable, "-m", "quad_smc.nodes.position_tracker", "--ros-args",
