@@ -143,23 +143,23 @@ def _monte_carlo_row(base: Scenario, law: str, k: np.ndarray, alpha: np.ndarray,
 
 
 def monte_carlo(base: Scenario, draws: int, jobs: int | None = None, spread: float = MONTE_CARLO_SPREAD,
-                center: RotorSet | None = None) -> list[dict]:
-    """Each controller on the same ``draws`` random rotor sets, flown as one batch.
+                center: RotorSet | None = None, controllers: tuple[str, ...] = CONTROLLERS) -> list[dict]:
+    """Each of ``controllers`` (default: all four) on the same ``draws`` random rotor sets, flown as one batch.
 
     Each k_i and alpha_i is drawn uniform within +-``spread`` (a fraction) of ``center``'s (default:
     the vehicle's nominal rotors). The controllers fly in ``jobs`` worker processes (default: one per
     core, at most one per controller); each run seeds its own generator, so the rows do not depend on
-    ``jobs``.
+    ``jobs``, nor on which other controllers fly.
     """
     k, alpha = draw_rotor_sets(center or base.vehicle.nominal, spread, draws, np.random.default_rng(base.seed))
-    jobs = min(jobs or os.cpu_count() or 1, len(CONTROLLERS))
+    jobs = min(jobs or os.cpu_count() or 1, len(controllers))
     if jobs <= 1:
-        return [_monte_carlo_row(base, law, k, alpha, spread) for law in CONTROLLERS]
+        return [_monte_carlo_row(base, law, k, alpha, spread) for law in controllers]
     # fork is cheapest (no re-import, nothing to pickle back but rows); a process with other threads
     # (DDS, a GUI) spawns instead, since a forked copy of a lock held by another thread deadlocks.
     method = "fork" if threading.active_count() == 1 and os.name == "posix" else "spawn"
     with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context(method)) as pool:
-        futures = [pool.submit(_monte_carlo_row, base, law, k, alpha, spread) for law in CONTROLLERS]
+        futures = [pool.submit(_monte_carlo_row, base, law, k, alpha, spread) for law in controllers]
         return [f.result() for f in futures]
 
 

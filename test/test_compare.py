@@ -56,18 +56,20 @@ def test_controllers_scenario(vehicle_name):
 def test_montecarlo_200_draws(name):
     # Not the micro vehicle: at +-5 % its step take-off tips over in most draws (docs/controllers.md).
     vehicle_name = name
-    rows = {r["controller"]: r for r in compare.monte_carlo(base(vehicle_name), 200)}
+    rows = {r["controller"]: r for r in compare.monte_carlo(base(vehicle_name), 200, controllers=("smc", "smc_oc"))}
     assert rows["smc_oc"]["share_within_0_1_deg"] >= 0.99
     assert rows["smc"]["share_within_0_1_deg"] < 0.5        # the offset the paper is about
     assert rows["smc_oc"]["draws"] == 200
 
 
-def test_montecarlo_rows_do_not_depend_on_the_worker_count():
+def test_montecarlo_rows_do_not_depend_on_the_worker_count_nor_on_the_other_controllers():
     short = base("large").with_(duration=1.5, steady_from=0.5)
     one, two = (compare.monte_carlo(short, 12, jobs=j) for j in (1, 2))
     strip = lambda rows: [{k: v for k, v in r.items() if k != "_offsets"} for r in rows]  # noqa: E731
     assert strip(one) == strip(two) and [r["controller"] for r in two] == list(compare.CONTROLLERS)
     assert all((a["_offsets"] == b["_offsets"]).all() for a, b in zip(one, two))
+    alone = compare.monte_carlo(short, 12, controllers=("smc_oc",))
+    assert strip(alone) == [r for r in strip(one) if r["controller"] == "smc_oc"]
 
 
 def test_filter_smooths_what_the_controller_reads_and_its_commands():
