@@ -16,13 +16,12 @@ processes:=separate starts a process per node.
 import tempfile
 from pathlib import Path
 
-import yaml
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from quad_smc.stack import ARGUMENTS, CONTAINER, StackArgs, container_arguments, describe
+from quad_smc.stack import ARGUMENTS, CONTAINER, StackArgs, container_arguments, describe, write_params
 
 
 def _nodes(context):
@@ -30,10 +29,8 @@ def _nodes(context):
     nodes, actions = describe(args), []
     if args.one_process:                 # one process, the `stack` container; each node's own values in a file
         folder = Path(tempfile.mkdtemp(prefix="quad-smc-launch-"))
-        hosted, files = [n for n in nodes if not n.observer], []
-        for node in hosted:
-            files.append(folder / f"{node.name}.yaml")
-            files[-1].write_text(yaml.safe_dump({"/**": {"ros__parameters": node.params}}))
+        hosted = [n for n in nodes if not n.observer]
+        files = [write_params(folder, node.name, node.params) for node in hosted]
         # No name or namespace here: launch_ros would append them as ROS arguments, which the container
         # would read as its last node's. Each node's namespace is among its own arguments.
         actions.append(Node(package="quad_smc", executable=CONTAINER, output="screen",

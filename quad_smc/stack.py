@@ -183,7 +183,8 @@ def _visualizer(stack: dict, cfg: Path, vehicle: str, args: StackArgs) -> dict:
     return {"vehicle": vehicle, **{k: values[k] for k in keys if k in values}}
 
 
-def _write_params(folder: Path, name: str, values: dict) -> Path:
+def write_params(folder: Path, name: str, values: dict) -> Path:
+    """``values`` as the parameter file ``folder/<name>.yaml`` (for every node: ``/**``)."""
     path = folder / f"{name}.yaml"
     path.write_text(yaml.safe_dump({"/**": {"ros__parameters": values}}))   # one file per node
     return path
@@ -210,7 +211,7 @@ def node_commands(args, folder: Path) -> dict[str, list[str]]:
     parameters in a file of ``folder``: one per node, or one container (``stack``) with processes one."""
     described = stack_args(args)
     nodes = describe(described)
-    files = [_write_params(folder, node.name, node.params) for node in nodes]
+    files = [write_params(folder, node.name, node.params) for node in nodes]
     cmds = {}
     if described.one_process:
         hosted = [(n, f) for n, f in zip(nodes, files) if not n.observer]

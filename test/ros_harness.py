@@ -10,7 +10,6 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
-import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
@@ -33,9 +32,8 @@ def ros_env(domain: int) -> dict:
 
 
 def params_file(tmp: Path, name: str, values: dict) -> Path:
-    path = tmp / f"{name}.yaml"
-    path.write_text(yaml.safe_dump({"/**": {"ros__parameters": values}}))
-    return path
+    from quad_smc.stack import write_params
+    return write_params(tmp, name, values)
 
 
 def node_cmd(node: str, *param_files: Path, ns: str = "/quad", extra: tuple = ()) -> list[str]:

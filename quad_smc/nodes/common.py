@@ -12,6 +12,7 @@ import cProfile
 import gc
 import os
 import sys
+from contextlib import contextmanager
 from typing import Callable, Iterable
 
 import rclpy
@@ -26,6 +27,7 @@ from quad_sim.config import ConfigError, Param, check_yaml
 
 from ..node_params import CPU_WAKE_LATENCY, THREAD_PRIORITY  # noqa: F401 - where the nodes took them from
 from ..realtime import CpuLatencyRequest, set_fifo_priority
+from .hosting import spin_alone
 
 SENSOR_QOS = qos_profile_sensor_data                      # best effort: also takes best-effort drivers
 # Best effort as SensorDataQoS, with room for a burst: in lockstep the simulator does not wait for the
@@ -195,15 +197,28 @@ def print_help(name: str, description: str, schema: Iterable[Param], topics: str
     print("\nFull contract: docs/interfaces.md")
 
 
-def spin_alone(node: Node, lazy_topics: tuple[str, ...] = ()) -> None:
-    """Spin ``node`` alone until shutdown, on the executor its ``executor`` parameter names (hosting.py);
-    ``lazy_topics``: subscriptions the lean executor drains when it wakes instead of waiting on them."""
-    from .hosting import make_executor
-    executor = make_executor(node.params["executor"], [node], lazy_topics)
+def check_params_files(args: list[str]) -> None:
+    """Every ``--params-file`` of ``args`` read as YAML: rcl would only say "failed to parse", this names the
+    file and the line (ConfigError)."""
+    for i, arg in enumerate(args[:-1]):
+        if arg == "--params-file":
+            check_yaml(args[i + 1])
+
+
+@contextmanager
+def profiled(name: str):
+    """cProfile around the block when QUAD_SMC_PROFILE names a directory: ``<name>.prof`` written there."""
+    profile_dir = os.environ.get("QUAD_SMC_PROFILE")
+    if not profile_dir:
+        yield
+        return
+    profiler = cProfile.Profile()
+    profiler.enable()
     try:
-        executor.spin()
+        yield
     finally:
-        executor.shutdown()
+        profiler.disable()
+        profiler.dump_stats(os.path.join(profile_dir, f"{name}.prof"))
 
 
 def settle_for_real_time() -> None:
@@ -245,24 +260,19 @@ def run_node(name: str, make_node: Callable[[], Node], help_text: tuple[str, Ite
         return 0
     node = None
     try:
-        for i, arg in enumerate(argv[:-1]):       # rcl would only say "failed to parse": name the line
-            if arg == "--params-file":
-                check_yaml(argv[i + 1])
+        check_params_files(argv)
     except ConfigError as exc:
         print(f"{name}: error: {exc}", file=sys.stderr)
         return 2
     rclpy.init(args=argv)
     sys.unraisablehook = _stopping_is_not_an_error
-    profile_dir = os.environ.get("QUAD_SMC_PROFILE")     # a directory: write <node>.prof (cProfile) at exit
-    profiler = cProfile.Profile() if profile_dir else None
     try:
         node = make_node()
         settle_for_real_time()
         if isinstance(getattr(node, "real_time", None), RealTimeHold):
             node.real_time.raise_priority()          # after start-up's compiling, before the loop
-        if profiler:
-            profiler.enable()
-        (spin or spin_alone)(node)
+        with profiled(name):
+            (spin or spin_alone)(node)
     except ConfigError as exc:
         print(f"{name}: error: {exc}", file=sys.stderr)
         return 2
@@ -274,9 +284,6 @@ def run_node(name: str, make_node: Callable[[], Node], help_text: tuple[str, Ite
         if node.context.ok() if node is not None else rclpy.ok():
             raise
     finally:
-        if profiler:
-            profiler.disable()
-            profiler.dump_stats(os.path.join(profile_dir, f"{name}.prof"))
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

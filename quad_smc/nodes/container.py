@@ -22,18 +22,16 @@ controller and the tracker never loads the plant.
 """
 from __future__ import annotations
 
-import cProfile
 import importlib
-import os
 import sys
 import traceback
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
 
-from quad_sim.config import ConfigError, check_yaml
+from quad_sim.config import ConfigError
 
-from .common import _stopping_is_not_an_error, settle_for_real_time
+from .common import _stopping_is_not_an_error, check_params_files, profiled, settle_for_real_time
 from .hosting import EXECUTORS, make_executor
 
 # executable -> (module, class): the nodes a container hosts.
@@ -87,9 +85,7 @@ def parse(argv: list[str]) -> tuple[str, list[tuple[str, list[str]]]]:
             raise UsageError(f"unknown node '{name}': expected one of {', '.join(HOSTED)}")
         if rest and rest[0] != "--ros-args":
             raise UsageError(f"{name}: expected --ros-args before its arguments, got {rest[0]!r}")
-        for i, arg in enumerate(rest[:-1]):
-            if arg == "--params-file":
-                check_yaml(rest[i + 1])          # rcl would only say "failed to parse": name the line
+        check_params_files(rest)
         nodes.append((name, rest))
     return executor, nodes
 
@@ -128,19 +124,13 @@ def host(executor_kind: str, specs: list[tuple[str, list[str]]], context) -> int
             max(holds, key=lambda h: h.thread_priority).raise_priority()
         names = ", ".join(n.get_fully_qualified_name() for n in nodes)
         nodes[0].get_logger().info(f"container: {names} on the {executor_kind} executor")
-        profile_dir = os.environ.get("QUAD_SMC_PROFILE")     # a directory: write stack.prof (cProfile) at exit
-        profiler = cProfile.Profile() if profile_dir else None
         try:
-            if profiler:
-                profiler.enable()
-            if drivers:
-                drivers[0].drive(executor)
-            else:
-                executor.spin()
+            with profiled("stack"):
+                if drivers:
+                    drivers[0].drive(executor)
+                else:
+                    executor.spin()
         finally:
-            if profiler:
-                profiler.disable()
-                profiler.dump_stats(os.path.join(profile_dir, "stack.prof"))
             executor.shutdown()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -35,10 +35,9 @@ rclpy's signal thread has been stopped.
 from __future__ import annotations
 
 import atexit
-import os
 import time
 
-from .hosting import lean_refusal
+from .hosting import lean_refusal, poll_until
 
 if lean_refusal():          # private calls of one rclpy line: refused on any other, with what to use instead
     raise ImportError(lean_refusal())
@@ -197,15 +196,10 @@ class LeanExecutor:
             subs = self.lazy + list(zip(self.subs, self._plain))
         else:
             subs = [(s, s._callback_type is Subscription.CallbackType.MessageOnly) for s in subscriptions]
-        while not until():
+        def take_all() -> None:
             for s, plain in subs:
                 _take(s, plain)
-            if until():
-                return True
-            if time.monotonic() >= end:
-                return False
-            os.sched_yield()
-        return True
+        return poll_until(take_all, until, end)
 
     # ------------------------------------------------------------ the entities
     def _run_timers(self, ws) -> None:

@@ -11,6 +11,7 @@ node alone or a whole container.
 """
 from __future__ import annotations
 
+import functools
 import os
 import time
 
@@ -20,6 +21,20 @@ EXECUTORS = ("events", "single", "lean")
 LEAN_TESTED_RCLPY = ("7.1.",)        # the versions LeanExecutor's private calls were written against
 
 
+def poll_until(serve, until, end: float) -> bool:
+    """``serve()`` (take what is ready, without sleeping) until ``until()`` or monotonic ``end``, yielding the
+    CPU between rounds; True if ``until()``. For an answer due within a fraction of a millisecond."""
+    while not until():
+        serve()
+        if until():
+            return True
+        if time.monotonic() >= end:
+            return False
+        os.sched_yield()
+    return True
+
+
+@functools.lru_cache(maxsize=1)
 def rclpy_version() -> str:
     from importlib.metadata import PackageNotFoundError, version
     for dist in ("ros-jazzy-rclpy", "rclpy"):
@@ -50,7 +65,7 @@ class PublicExecutor:
         else:
             from rclpy.executors import SingleThreadedExecutor
             self.executor = SingleThreadedExecutor(context=context)
-        self.kind, self.context = kind, context
+        self.context = context
         for node in nodes:
             self.executor.add_node(node)
 
@@ -67,14 +82,7 @@ class PublicExecutor:
         ``subscriptions`` (which ones to take, for the lean executor) is not needed: in one process the
         answer to a message is itself a ready callback of this executor.
         """
-        while not until():
-            self.executor.spin_once(timeout_sec=0.0)
-            if until():
-                return True
-            if time.monotonic() >= end:
-                return False
-            os.sched_yield()
-        return True
+        return poll_until(lambda: self.executor.spin_once(timeout_sec=0.0), until, end)
 
     def shutdown(self) -> None:
         self.executor.shutdown()
@@ -86,10 +94,24 @@ def make_executor(kind: str, nodes: list, lazy_topics: tuple[str, ...] = ()):
     if kind not in EXECUTORS:
         raise ConfigError(f"executor '{kind}': expected one of {', '.join(EXECUTORS)}")
     if kind == "lean":
-        if lean_refusal():
-            raise ConfigError(lean_refusal())
+        if refusal := lean_refusal():
+            raise ConfigError(refusal)
         if len(nodes) != 1:
             raise ConfigError(f"executor 'lean' runs one node only, not {len(nodes)}: use 'events' or 'single'")
         from .executor import LeanExecutor      # refused at import on an rclpy it was not tested with
         return LeanExecutor(nodes[0], lazy_topics)
     return PublicExecutor(kind, nodes, nodes[0].context)
+
+
+def spin_alone(node, lazy_topics: tuple[str, ...] = ()) -> None:
+    """Run ``node`` alone until shutdown, on the executor its ``executor`` parameter names: its
+    own loop when it has one (``drive(executor)``: the simulator, the test stand), else the executor spins.
+    ``lazy_topics``: subscriptions the lean executor drains when it wakes instead of waiting on them."""
+    executor = make_executor(node.params["executor"], [node], lazy_topics)
+    try:
+        if hasattr(node, "drive"):
+            node.drive(executor)
+        else:
+            executor.spin()
+    finally:
+        executor.shutdown()

@@ -14,7 +14,6 @@ from sensor_msgs.msg import Imu, JointState
 from .wire import ImuWire, JointStateWire, OdometryWire, PoseStampedWire
 
 
-
 def _stamp(msg, sec: int, nanosec: int):
     msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
     return msg

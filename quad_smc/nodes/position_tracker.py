@@ -30,7 +30,8 @@ from ..node_params import TRACKER_NODE_SCHEMA as SCHEMA
 from ..node_params import check_tracker
 from ..tracker_runtime import TrackerRuntime
 from .common import (LATCHED_QOS, SENSOR_BURST_QOS, RealTimeHold, SchemaParameters, log_events, publish_status,
-                     run_node, spin_alone)
+                     run_node)
+from .hosting import spin_alone
 from .message_codec import codecs
 from .wire import decode_odometry
 

@@ -124,7 +124,6 @@ class Recorder(Node):
         total = sum(self.bag.counts.values())
         self.get_logger().info(f"bag {self.params['output']} closed: {total} messages on {len(self.bag.counts)} topics")
 
-
     def destroy_node(self):
         self.close()
         super().destroy_node()

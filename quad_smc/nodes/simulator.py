@@ -33,7 +33,6 @@ from ..metrics import AnswerLatency
 from ..node_params import SIMULATOR_SCHEMA, check_simulator
 from .common import (CLOCK_QOS, ROTOR_NAMES, SENSOR_QOS, RealTimeHold,
                      SchemaParameters, publish_status, run_node)
-from .hosting import make_executor
 from .messages import range_sample, sensor_templates, stamp, tf_publishers
 from .pacing import spin_flight
 from .message_codec import codecs
@@ -234,15 +233,9 @@ class Simulator(Node):
         """The simulator's loop on ``executor``: its own, or a container's that holds other nodes too."""
         spin_flight(self, executor)
 
-    def spin(self) -> None:
-        executor = make_executor(self.params["executor"], [self])
-        try:
-            self.drive(executor)
-        finally:
-            executor.shutdown()
 
 def main(args=None) -> int:
-    return run_node("simulator", Simulator, (__doc__, SCHEMA, TOPICS), spin=lambda node: node.spin(), argv=args)
+    return run_node("simulator", Simulator, (__doc__, SCHEMA, TOPICS), argv=args)
 
 
 if __name__ == "__main__":

@@ -25,7 +25,6 @@ from quad_sim.vehicle import load_vehicle
 from ..identification import load_rotor_model
 from ..node_params import EXECUTOR
 from .common import CLOCK_QOS, SchemaParameters, run_node
-from .hosting import make_executor
 from .messages import stamp
 
 # The simulator's vehicle, rotor and seed parameters (one definition of their types and ranges), said of a stand.
@@ -63,13 +62,6 @@ class TestStandNode(Node):
         self.get_logger().info(f"test stand: vehicle '{vehicle.name}', rotors '{p['truth_file'] or p['rotor_set']}', "
                                f"{len(self.stand.p['speeds'])} speeds per rotor, {self.stand.duration:g} s of sweep")
 
-    def spin(self) -> None:
-        executor = make_executor(self.params["executor"], [self])
-        try:
-            self.drive(executor)
-        finally:
-            executor.shutdown()
-
     def drive(self, executor) -> None:
         """Sweep at ``real_time_factor``, serving callbacks between samples; keeps /clock going once done."""
         p, stand = self.params, self.stand
@@ -104,7 +96,7 @@ class TestStandNode(Node):
 
 
 def main(args=None) -> int:
-    return run_node("test_stand", TestStandNode, (__doc__, SCHEMA, TOPICS), spin=lambda node: node.spin(), argv=args)
+    return run_node("test_stand", TestStandNode, (__doc__, SCHEMA, TOPICS), argv=args)
 
 
 if __name__ == "__main__":
