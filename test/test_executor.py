@@ -221,3 +221,48 @@ def test_a_shut_down_executor_keeps_its_signal_guard_registered_until_exit():
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
+
+
+_SIGNAL_IN_A_CALLBACK = """
+import os, signal, time
+from quad_smc.nodes.hosting import init_rclpy, make_executor, stop_between_callbacks
+from std_msgs.msg import String
+import rclpy
+init_rclpy(domain_id=%d)
+node, done = rclpy.create_node("signalled"), []
+pub = node.create_publisher(String, "after", 10)
+
+def callback(msg):
+    os.kill(os.getpid(), signal.%s)      # the signal lands inside this callback ...
+    time.sleep(0.05)
+    pub.publish(String(data="finished"))  # ... which still runs to its end
+    done.append(msg.data)
+
+node.create_subscription(String, "ping", callback, 10)
+executor = make_executor("%s", [node])
+stop_between_callbacks(executor)
+ping = node.create_publisher(String, "ping", 10)
+ping.publish(String(data="ping"))
+end = time.monotonic() + 20
+try:
+    while node.context.ok() and time.monotonic() < end:
+        executor.spin_once(0.5)
+except rclpy.executors.ExternalShutdownException:    # how a spin ends on a context shut down under it
+    pass
+print("stopped" if not node.context.ok() else "still running", done)
+"""
+
+
+@pytest.mark.graph
+@pytest.mark.parametrize("kind", EXECUTORS)
+@pytest.mark.parametrize("signame", ["SIGINT", "SIGTERM"])
+def test_a_signal_during_a_callback_stops_the_node_after_it(kind, signame):
+    """With rclpy's own handler a Ctrl-C raised KeyboardInterrupt inside whichever callback ran, and the
+    EventsExecutor logged it FATAL with a traceback (most of a lockstep flight's time is in callbacks)."""
+    import subprocess
+    import sys
+    out = subprocess.run([sys.executable, "-c", _SIGNAL_IN_A_CALLBACK % (next_domain(), signame, kind)],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert out.stdout.strip() == "stopped ['ping']", out.stdout + out.stderr
+    assert "Traceback" not in out.stderr and "FATAL" not in out.stderr and "Failed" not in out.stderr, out.stderr

@@ -35,7 +35,7 @@ from ..node_params import CONTROLLER_STRUCTURAL as STRUCTURAL
 from ..node_params import CONTROLLER_VEHICLE as VEHICLE
 from .common import (COMMAND_QOS, LATCHED_QOS, ROTOR_NAMES, SENSOR_QOS, RealTimeHold, SchemaParameters, descriptor,
                      log_events, publish_status, run_node)
-from .hosting import make_executor
+from .hosting import own_executor
 from .messages import stamp_ns
 from .message_codec import codecs
 from .wire import decode_imu, decode_pose_stamped
@@ -230,7 +230,7 @@ class AttitudeController(Node):
         priority would take the CPU the simulator and the tracker need to send the next one.
         /clock is taken lazily: drained before each sample, and at least every 10 ms of wall time.
         """
-        executor = make_executor(self.params["executor"], [self], ("/clock",))
+        executor = own_executor(self, ("/clock",))
         period, window = 1.0 / self.params["imu_rate"], self.params["imu_poll"]
         try:
             while self.context.ok():

@@ -27,7 +27,7 @@ from quad_sim.config import ConfigError, Param, check_yaml
 
 from ..node_params import CPU_WAKE_LATENCY, THREAD_PRIORITY  # noqa: F401 - where the nodes took them from
 from ..realtime import CpuLatencyRequest, set_fifo_priority
-from .hosting import spin_alone
+from .hosting import init_rclpy, spin_alone
 
 SENSOR_QOS = qos_profile_sensor_data                      # best effort: also takes best-effort drivers
 # Best effort as SensorDataQoS, with room for a burst: in lockstep the simulator does not wait for the
@@ -264,7 +264,7 @@ def run_node(name: str, make_node: Callable[[], Node], help_text: tuple[str, Ite
     except ConfigError as exc:
         print(f"{name}: error: {exc}", file=sys.stderr)
         return 2
-    rclpy.init(args=argv)
+    init_rclpy(argv)
     sys.unraisablehook = _stopping_is_not_an_error
     try:
         node = make_node()

@@ -32,7 +32,7 @@ from rclpy.executors import ExternalShutdownException
 from quad_sim.config import ConfigError
 
 from .common import _stopping_is_not_an_error, check_params_files, profiled, settle_for_real_time
-from .hosting import EXECUTORS, make_executor
+from .hosting import EXECUTORS, init_rclpy, make_executor, stop_between_callbacks
 
 # executable -> (module, class): the nodes a container hosts.
 HOSTED = {
@@ -118,6 +118,7 @@ def host(executor_kind: str, specs: list[tuple[str, list[str]]], context) -> int
             print(f"stack: error: {names} both drive their loop: host them in separate processes", file=sys.stderr)
             return 2
         executor = make_executor(executor_kind, nodes)
+        stop_between_callbacks(executor)
         settle_for_real_time()
         holds = [n.real_time for n in nodes if hasattr(n, "real_time")]
         if holds:              # one thread for all: the highest priority any of them asks for
@@ -166,7 +167,7 @@ def main(args=None) -> int:
     except ConfigError as exc:
         print(f"stack: error: {exc}", file=sys.stderr)
         return 2
-    rclpy.init(args=[argv[0]])          # no global ROS arguments: each node has its own
+    init_rclpy([argv[0]])               # no global ROS arguments: each node has its own
     sys.unraisablehook = _stopping_is_not_an_error
     try:
         return host(executor, specs, rclpy.get_default_context())

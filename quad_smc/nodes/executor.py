@@ -26,7 +26,9 @@ only needs to be current when odometry comes.
     executor.spin()                    # until the context shuts down
     executor.spin_once(timeout_sec)    # wait once, run everything ready
 
-Its SIGINT guard condition outlives ``shutdown``: rclpy's signal thread walks
+Its SIGINT guard condition wakes its wait for :meth:`stop_soon` (the nodes'
+signals, hosting.stop_between_callbacks) and, where rclpy's own signal
+handlers are installed, on SIGINT. It outlives ``shutdown``: rclpy's signal thread walks
 the list of registered guards without a lock, and unregistering one frees that
 list, so a node that stops on a signal and unregisters at once could free the
 list under it. The guards of shut-down executors are released at exit, after
@@ -114,6 +116,7 @@ class LeanExecutor:
                 raise
             raise ExternalShutdownException() from None      # a signal during start-up: a clean stop
         self._next_slow = self._next_events = 0.0
+        self._stop_requested = False
         self._refresh()
 
     def _counts(self) -> tuple:
@@ -171,6 +174,7 @@ class LeanExecutor:
             self._refresh()
             return
         ws.wait(int(timeout_sec * 1e9))
+        self._stop_if_requested()
         if not self.context.ok():
             raise ExternalShutdownException()
         for sub, plain in self.lazy:
@@ -197,9 +201,22 @@ class LeanExecutor:
         else:
             subs = [(s, s._callback_type is Subscription.CallbackType.MessageOnly) for s in subscriptions]
         def take_all() -> None:
+            self._stop_if_requested()
             for s, plain in subs:
                 _take(s, plain)
         return poll_until(take_all, until, end)
+
+    def stop_soon(self) -> None:
+        """Shut the context down before the next callbacks run (hosting.stop_between_callbacks); wakes a
+        waiting ``spin_once``."""
+        self._stop_requested = True
+        if self._sigint is not None:
+            self._sigint.trigger()
+
+    def _stop_if_requested(self) -> None:
+        if self._stop_requested:
+            self.context.try_shutdown()
+            raise ExternalShutdownException()
 
     # ------------------------------------------------------------ the entities
     def _run_timers(self, ws) -> None:

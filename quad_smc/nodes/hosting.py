@@ -8,11 +8,21 @@
 The simulator's and the test stand's loops call ``spin_once(timeout)`` and
 ``poll(until, end)``; every executor here takes both, so one loop drives a
 node alone or a whole container.
+
+Signals: nodes start rclpy without its signal handlers (:func:`init_rclpy`).
+rclpy's handler raises ``KeyboardInterrupt`` wherever the main thread is,
+which in a running node is nearly always inside a callback: the
+EventsExecutor then logs a FATAL error with a traceback for a plain Ctrl-C.
+During start-up SIGINT and SIGTERM interrupt at once; once a loop runs
+(:func:`stop_between_callbacks`), the first one asks the executor to shut the
+context down as its next task, after the callback running now; a second one
+interrupts at once.
 """
 from __future__ import annotations
 
 import functools
 import os
+import signal
 import time
 
 from quad_sim.config import ConfigError
@@ -84,6 +94,14 @@ class PublicExecutor:
         """
         return poll_until(lambda: self.executor.spin_once(timeout_sec=0.0), until, end)
 
+    def stop_soon(self) -> None:
+        """Shut the context down as the executor's next task (the callback running now finishes first).
+
+        A task, not a guard condition: the EventsExecutor supports none ("Guard conditions not
+        supported"). Creating a task wakes a waiting ``spin_once`` on both executors.
+        """
+        self.executor.create_task(self.context.try_shutdown)
+
     def shutdown(self) -> None:
         self.executor.shutdown()
 
@@ -103,11 +121,44 @@ def make_executor(kind: str, nodes: list, lazy_topics: tuple[str, ...] = ()):
     return PublicExecutor(kind, nodes, nodes[0].context)
 
 
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def init_rclpy(args=None, **kwargs) -> None:
+    """``rclpy.init`` without rclpy's signal handlers; until a loop runs, SIGINT and SIGTERM interrupt at
+    once (KeyboardInterrupt: a node still starting stops where it is)."""
+    from rclpy.signals import SignalHandlerOptions
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, _interrupt)
+    import rclpy
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO, **kwargs)
+
+
+def stop_between_callbacks(executor) -> None:
+    """From now on the first SIGINT or SIGTERM shuts the context down as ``executor``'s next task, so no
+    callback is cut short (the loops end when the context does); a second one interrupts at once."""
+    def request(signum, frame):
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, _interrupt)
+        executor.stop_soon()
+    signal.signal(signal.SIGINT, request)
+    signal.signal(signal.SIGTERM, request)
+
+
+def own_executor(node, lazy_topics: tuple[str, ...] = ()):
+    """The executor ``node``'s ``executor`` parameter names, holding it alone, stopped by a signal between
+    callbacks. ``lazy_topics``: subscriptions the lean executor drains when it wakes instead of waiting
+    on them."""
+    executor = make_executor(node.params["executor"], [node], lazy_topics)
+    stop_between_callbacks(executor)
+    return executor
+
+
 def spin_alone(node, lazy_topics: tuple[str, ...] = ()) -> None:
     """Run ``node`` alone until shutdown, on the executor its ``executor`` parameter names: its
-    own loop when it has one (``drive(executor)``: the simulator, the test stand), else the executor spins.
-    ``lazy_topics``: subscriptions the lean executor drains when it wakes instead of waiting on them."""
-    executor = make_executor(node.params["executor"], [node], lazy_topics)
+    own loop when it has one (``drive(executor)``: the simulator, the test stand), else the executor spins."""
+    executor = own_executor(node, lazy_topics)
     try:
         if hasattr(node, "drive"):
             node.drive(executor)

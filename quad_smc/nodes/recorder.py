@@ -130,8 +130,8 @@ class Recorder(Node):
 
 
 def _spin(node: Recorder) -> None:
-    from .hosting import make_executor
-    executor = make_executor(node.params["executor"], [node])
+    from .hosting import own_executor
+    executor = own_executor(node)
     try:
         executor.spin()
     except WriteFailed as exc:
