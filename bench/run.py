@@ -14,7 +14,9 @@ against the bare ping-pong bound of the same messages, executor and wire path
 odometry and setpoints; ``lockstep_rtf_lean`` on the private-API executor); the
 stack composed in one process (``lockstep_rtf_composed``, with ordinary
 messages instead of the CDR codec ``lockstep_rtf_composed_messages``) against
-the one-process ping-pong on the same executor (``dds_roundtrip_rtf_oneprocess``); the stack in
+the one-process ping-pong on the same executor (``dds_roundtrip_rtf_oneprocess``) and against its
+floor, the stack's own topics, rates, QoS and timers in one process with nothing computed
+(``lockstep_floor_rtf_composed``, ``bench/floor.py``); the stack in
 real time at 500 Hz (latency from the IMU sample's stamp, i.e. its place on the
 wall clock, to the command's arrival at the simulator; share later than 2 ms;
 CPU per node) beside its floor on this machine (``floor_*``: the bare
@@ -45,6 +47,7 @@ sys.path.insert(0, str(HERE))
 
 import callbacks  # noqa: E402
 import closed_loop  # noqa: E402
+import floor  # noqa: E402
 import pingpong  # noqa: E402
 import plant_speed  # noqa: E402
 import report  # noqa: E402
@@ -163,8 +166,10 @@ def measure(quick: bool) -> dict:
                                  "diagnostics", "--processes", "separate", "--executor", "lean")["rtf"]
     r["lockstep_rtf_monitored"] = fly("--mission", "hover", "--duration", seconds, "--domain", "74",
                                       "--processes", "separate")["rtf"]
-    # The composed stack straight after its own bound, the one-process ping-pong on the same executor.
+    # The composed stack straight after its own bound, the one-process ping-pong on the same executor, and
+    # after its floor: the stack's own topics, rates, QoS and timers with nothing computed (bench/floor.py).
     r.update(pingpong.measure_one_process(5.0 if quick else 10.0))
+    r.update(floor.measure(5.0 if quick else 10.0))
     composed = fly("--mission", "hover", "--duration", seconds, "--domain", "76", "--monitor", "diagnostics",
                    "--processes", "one")
     r["lockstep_rtf_composed"] = composed["rtf"]
@@ -174,6 +179,8 @@ def measure(quick: bool) -> dict:
         "--mission", "hover", "--duration", seconds, "--domain", "77", "--monitor", "diagnostics", "--processes",
         "one", *MESSAGES)["rtf"]
     r["lockstep_composed_vs_roundtrip"] = r["lockstep_rtf_composed"] / r["dds_roundtrip_rtf_oneprocess"]
+    r["lockstep_composed_vs_floor"] = r["lockstep_rtf_composed"] / r["lockstep_floor_rtf_composed"]
+    r["lockstep_floor_vs_roundtrip"] = r["lockstep_floor_rtf_composed"] / r["dds_roundtrip_rtf_oneprocess"]
     r.update(pingpong.measure_real_time(10.0 if quick else 30.0))
     seconds = "15" if quick else "60"
     rt = fly("--mission", "hover", "--real-time", "--duration", seconds, "--domain", "72", *RAISED)

@@ -12,8 +12,8 @@ BENCH = Path(__file__).resolve().parents[1] / "bench"
 
 
 @pytest.mark.unit
-@pytest.mark.parametrize("script", ["run", "plant_speed", "closed_loop", "callbacks", "pingpong", "sweep_speed",
-                                    "step_cost"])
+@pytest.mark.parametrize("script", ["run", "plant_speed", "closed_loop", "callbacks", "pingpong", "floor",
+                                    "sweep_speed", "step_cost"])
 def test_each_benchmark_explains_itself(script):
     out = subprocess.run([sys.executable, str(BENCH / f"{script}.py"), "--help"], capture_output=True, text=True,
                          timeout=120)
@@ -28,6 +28,15 @@ def test_the_callback_benchmark_flies_the_controller_armed():
     r = json.loads(out.stdout)
     assert r["controller_mode_after"] == "armed"        # the flying path was timed, not a failsafe
     assert r["controller_imu_callback_us"] > 0 and r["simulator_sample_step_us"] > 0
+
+
+@pytest.mark.graph
+def test_the_floor_benchmark_answers_every_sample_of_the_stack_topics():
+    out = subprocess.run([sys.executable, str(BENCH / "floor.py"), "--seconds", "1", "--json"],
+                         capture_output=True, text=True, timeout=120, env=ros_env(next_domain()))
+    assert out.returncode == 0, out.stderr[-3000:]
+    r = json.loads(out.stdout)
+    assert r["steps"] > 100 and r["lost"] == 0 and not r["only_pingpong"], r
 
 
 @pytest.mark.flight

@@ -1,0 +1,161 @@
+"""The composed stack's middleware floor: its topics, rates, QoS and timers in one process, nothing computed.
+
+    python bench/floor.py                   # lockstep at 500 Hz for 10 s: real-time factor and us per step
+    python bench/floor.py --only pingpong   # the IMU and the command alone: dds_roundtrip_rtf_oneprocess's pattern
+    python bench/floor.py --json
+
+Three nodes on one EventsExecutor, named and namespaced as the stack's, with the stack's publishers,
+subscriptions and timers (``config/simulator.yaml``'s rates, the nodes' QoS from
+``quad_smc.nodes.common``, the controller's and the tracker's node clocks on ``/clock``):
+
+* a "simulator" that each 2 ms step publishes an IMU sample (CDR bytes, as the stack does), then
+  odometry, motor speeds, ``/tf`` and ``/clock`` when they fall due (100 Hz), a sonar Range (50 Hz),
+  and serves the executor until the command answering the sample has come;
+* an "attitude_controller" answering each IMU sample with a command (CDR bytes), taking the sonar and
+  the setpoint, with its two timers on simulated time (the sensor watch every 10 ms, diagnostics);
+* a "position_tracker" answering each odometry sample with a setpoint, with its diagnostics timer.
+
+Every callback only reads the stamp it needs. What the stack spends beyond this is its nodes' own
+work; what this spends beyond the bare ping-pong of the IMU and the command (``--only pingpong``,
+the pattern of ``bench/pingpong.py --role oneprocess``) is the stack's other topics.
+"""
+from __future__ import annotations
+
+import json
+import os
+import struct
+import subprocess
+import sys
+import time
+
+import report
+
+_STAMP = struct.Struct("<iI")
+
+
+def run(seconds: float, only_pingpong: bool = False) -> dict:
+    import rclpy
+    from geometry_msgs.msg import PoseStamped, TransformStamped
+    from nav_msgs.msg import Odometry
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import Imu, JointState, Range
+
+    from quad_sim.config import package_share, read_param_file
+    from quad_smc.control_runtime import WATCH_PERIOD_S
+    from quad_smc.nodes.common import (CLOCK_QOS, COMMAND_QOS, ROTOR_NAMES, SENSOR_BURST_QOS, SENSOR_QOS,
+                                       settle_for_real_time)
+    from quad_smc.nodes.hosting import make_executor
+    from quad_smc.nodes.messages import stamp
+    from quad_smc.nodes.wire import ImuWire, JointStateWire, OdometryWire, PoseStampedWire
+
+    sim = read_param_file(package_share() / "config" / "simulator.yaml", ["simulator"]).values
+    imu_rate = sim.get("sensors.imu_rate", 500.0)
+    every = {k: int(round(imu_rate / sim.get(f"sensors.{k}_rate", 100.0))) for k in ("sonar", "odom")}
+    every["clock"] = int(round(imu_rate / sim.get("clock_rate", 100.0)))
+    period_ns = int(round(1e9 / imu_rate))
+
+    rclpy.init()
+    sim_time = [Parameter("use_sim_time", value=True)]
+    plant = rclpy.create_node("simulator", namespace="/quad")
+    ctl = rclpy.create_node("attitude_controller", namespace="/quad", parameter_overrides=sim_time)
+    trk = rclpy.create_node("position_tracker", namespace="/quad", parameter_overrides=sim_time)
+    imu_wire, command_wire = ImuWire(Imu()), JointStateWire(ROTOR_NAMES)
+    odom_wire, motor_wire = OdometryWire(Odometry()), JointStateWire(ROTOR_NAMES, "base_link")
+    setpoint_wire = PoseStampedWire("odom")
+    imu_pub = plant.create_publisher(Imu, "imu/data", 10)
+    command_pub = ctl.create_publisher(JointState, "command/motor_speed", COMMAND_QOS)
+    answered = [-1]
+
+    def on_imu(raw):
+        command_pub.publish(command_wire.pack(*_STAMP.unpack_from(raw, 4), (0.0, 0.0, 0.0, 0.0)))
+
+    def on_command(raw):
+        answered[0] = _STAMP.unpack_from(raw, 4)[1]
+
+    ctl.create_subscription(Imu, "imu/data", on_imu, SENSOR_QOS, raw=True)
+    plant.create_subscription(JointState, "command/motor_speed", on_command, SENSOR_QOS, raw=True)
+    after = []                                 # (every n steps, publish(t_ns))
+    if not only_pingpong:
+        from tf2_msgs.msg import TFMessage
+        setpoint_pub = trk.create_publisher(PoseStamped, "setpoint", 10)
+        odom_pub = plant.create_publisher(Odometry, "odom", 10)
+        motor_pub = plant.create_publisher(JointState, "motor_speeds", 10)
+        sonar_pub = plant.create_publisher(Range, "sonar/range", 10)
+        clock_pub = plant.create_publisher(Clock, "/clock", CLOCK_QOS)
+        tf_pub = plant.create_publisher(TFMessage, "/tf", 100)
+
+        def on_odom(raw):
+            setpoint_pub.publish(setpoint_wire.pack(*_STAMP.unpack_from(raw, 4), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0, 0.0)))
+
+        trk.create_subscription(Odometry, "odom", on_odom, SENSOR_BURST_QOS, raw=True)
+        ctl.create_subscription(PoseStamped, "setpoint", lambda raw: None, 10, raw=True)
+        ctl.create_subscription(Range, "sonar/range", lambda msg: None, SENSOR_QOS)
+        ctl.create_timer(WATCH_PERIOD_S, lambda: None)
+        ctl.create_timer(1.0, lambda: None)
+        trk.create_timer(1.0, lambda: None)
+        clock, tf = Clock(), TFMessage(transforms=[TransformStamped()])
+
+        def sonar(t_ns):
+            msg = Range()
+            stamp(t_ns, msg.header.stamp)
+            sonar_pub.publish(msg)
+
+        def odometry(t_ns):
+            sec, nanosec = divmod(t_ns, 1_000_000_000)
+            odom_pub.publish(odom_wire.pack(sec, nanosec, (0.0,) * 3, (1.0, 0.0, 0.0, 0.0), (0.0,) * 3, (0.0,) * 3))
+            motor_pub.publish(motor_wire.pack(sec, nanosec, (0.0,) * 4))
+            stamp(t_ns, tf.transforms[0].header.stamp)
+            tf_pub.publish(tf)
+
+        def clock_tick(t_ns):
+            stamp(t_ns, clock.clock)
+            clock_pub.publish(clock)
+
+        after = [(every["sonar"], sonar), (every["odom"], odometry), (every["clock"], clock_tick)]
+    executor = make_executor("events", [plant, ctl, trk])
+    settle_for_real_time()
+    steps, lost, start = 0, 0, time.monotonic()
+    try:
+        while time.monotonic() - start < seconds:
+            steps += 1
+            t_ns = steps * period_ns
+            sec, nanosec = divmod(t_ns, 1_000_000_000)
+            imu_pub.publish(imu_wire.pack(sec, nanosec, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 9.81)))
+            for n, publish in after:
+                if steps % n == 0:
+                    publish(t_ns)
+            lost += not executor.poll(lambda: answered[0] == nanosec, time.monotonic() + 0.5)  # noqa: B023
+        elapsed = time.monotonic() - start
+    finally:
+        executor.shutdown()
+        rclpy.try_shutdown()
+    return {"rtf": steps * period_ns / 1e9 / elapsed, "us_per_step": elapsed / steps * 1e6, "steps": steps,
+            "lost": lost}
+
+
+def measure(seconds: float = 10.0) -> dict:
+    """The floor of the composed stack, in a process of its own (``lockstep_floor_rtf_composed``)."""
+    env = {**os.environ, "ROS_DOMAIN_ID": os.environ.get("ROS_DOMAIN_ID", "79"),
+           "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    out = subprocess.run([sys.executable, __file__, "--json", "--seconds", str(seconds)], env=env,
+                         capture_output=True, text=True, timeout=seconds + 120)
+    if out.returncode != 0:
+        raise RuntimeError(f"bench/floor.py failed (exit {out.returncode}):\n{out.stderr[-2000:]}")
+    r = json.loads(out.stdout.strip().splitlines()[-1])
+    return {"lockstep_floor_rtf_composed": r["rtf"], "lockstep_floor_us_per_step": r["us_per_step"],
+            "lockstep_floor_lost": r["lost"]}
+
+
+def show(r: dict) -> None:
+    print(f"{'the IMU and the command' if r['only_pingpong'] else 'the stack topics'}, nothing computed: "
+          f"{r['rtf']:.2f} x real time, {r['us_per_step']:.1f} us per 2 ms step ({r['steps']} steps, "
+          f"{r['lost']} unanswered)")
+
+
+if __name__ == "__main__":
+    def options(parser) -> None:
+        parser.add_argument("--seconds", type=float, default=10.0, help="wall time to fly (default 10)")
+        parser.add_argument("--only", choices=("pingpong",), help="the IMU and the command alone")
+    report.main(__doc__, lambda args: {**run(args.seconds, args.only == "pingpong"),
+                                       "only_pingpong": args.only == "pingpong"}, show, options)
