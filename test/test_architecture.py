@@ -74,7 +74,7 @@ def test_the_cross_node_check_catches_one(tmp_path):
     for p in NODES.glob("*.py"):
         (tmp_path / p.name).write_text(p.read_text())
     target = tmp_path / "attitude_controller.py"
-    target.write_text(target.read_text().replace("from .hosting import make_executor\n",
-                                                 "from .hosting import make_executor\nfrom .simulator import stamp\n"))
+    target.write_text(target.read_text().replace("from .hosting import own_executor\n",
+                                                 "from .hosting import own_executor\nfrom .simulator import stamp\n"))
     assert cross_node_imports(tmp_path) == ["attitude_controller.py imports quad_smc.nodes.simulator",
                                             "attitude_controller.py imports quad_smc.nodes.simulator.stamp"]
