@@ -78,7 +78,16 @@ def _derivative(x, cmd, k, alpha, pos, spin, mass, inertia, J, tau_m, g, drag, h
 
 @njit(cache=True)
 def _rk4_batch(X, CMD, K, ALPHA, pos, spin, mass, inertia, J, tau_m, g, drag, h_force, EXT,
-               speed_max, dt, OUT, ACC):
+               speed_max, dt, steps, OUT, ACC):
+    """``steps`` RK4 steps of every vehicle from X into OUT (which may be X), the command held."""
+    for s in range(steps):
+        _rk4_step(X if s == 0 else OUT, CMD, K, ALPHA, pos, spin, mass, inertia, J, tau_m, g, drag, h_force, EXT,
+                  speed_max, dt, OUT, ACC)
+
+
+@njit(cache=True)
+def _rk4_step(X, CMD, K, ALPHA, pos, spin, mass, inertia, J, tau_m, g, drag, h_force, EXT,
+              speed_max, dt, OUT, ACC):
     n, m = X.shape
     k1 = np.empty(m); k2 = np.empty(m); k3 = np.empty(m); k4 = np.empty(m)
     xt = np.empty(m); cmd = np.empty(4); x0 = np.empty(m)
@@ -155,14 +164,15 @@ class Plant:
         return x
 
     def step(self, state: np.ndarray, command: np.ndarray, dt: float | None = None,
-             out: np.ndarray | None = None) -> np.ndarray:
-        """Advance by one step; returns the new state (``out`` when given, may be ``state``)."""
+             out: np.ndarray | None = None, steps: int = 1) -> np.ndarray:
+        """Advance by ``steps`` steps of ``dt`` (the command held); returns the new state (``out`` when given,
+        may be ``state``). Several steps in one call give the same state, bit for bit, as one call each."""
         if out is None:
             out = np.empty_like(state)
         v = self.vehicle
         _rk4_batch(state, command, self.k, self.alpha, self._pos, self._spin, v.mass, self._inertia,
                    v.rotor_inertia, v.motor_time_constant, v.gravity, self._drag, v.h_force,
-                   self.external_wrench, v.rotor_speed_max, self.dt if dt is None else dt, out, self.accel)
+                   self.external_wrench, v.rotor_speed_max, self.dt if dt is None else dt, steps, out, self.accel)
         return out
 
     # Quantities the model predicts, used by tests, sensors and docs.

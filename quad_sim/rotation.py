@@ -53,6 +53,11 @@ def quat_to_euler(q: np.ndarray) -> np.ndarray:
     return _batch(_quat_to_euler, q, 4, (3,))
 
 
+#: ``quat_to_euler_into(q, out)``: (N, 4) quaternions -> roll, pitch, yaw into ``out`` (N, 3), both C-contiguous
+#: float arrays: the kernel itself, for a caller that keeps its arrays (no allocation, no reshaping).
+quat_to_euler_into = _quat_to_euler
+
+
 def euler_to_quat(euler: np.ndarray) -> np.ndarray:
     """(..., 3) roll, pitch, yaw [rad] -> (..., 4) quaternions."""
     return _batch(_euler_to_quat, euler, 3, (4,))

@@ -209,9 +209,7 @@ class SimRuntime:
             self.watchdog_tripped = True
         else:
             self.watchdog_tripped = False
-        plant, x, cmd = self.plant, self.state, self.command
-        for _ in range(self.imu_every):
-            x = plant.step(x, cmd, out=x)
+        self.plant.step(self.state, self.command, out=self.state, steps=self.imu_every)
         self.step += self.imu_every
         return stopped
 

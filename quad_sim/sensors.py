@@ -17,8 +17,6 @@ import numpy as np
 from numba import njit
 
 from .config import Param, package_share, read_param_file, validate
-from .dynamics import QUAT
-from .rotation import quat_to_matrix
 
 PAPER_NOISE_STD = float(np.sqrt(0.34))   # deg (angles) and deg/s (rates)
 
@@ -80,6 +78,24 @@ class SensorConfig:
         return SensorConfig(**{**self.__dict__, **scaled})
 
 
+class _Channels:
+    """The noise channels of one sensor: their standard deviations (worked out once), which of them are
+    noisy, and a draw buffer (channels, N, *per_vehicle) kept for a batch of N."""
+
+    def __init__(self, std, per_vehicle: tuple = (3,)):
+        self.std = np.array(std, float)
+        self.noisy = self.std > 0
+        self.all_noisy, self.any_noisy = bool(self.noisy.all()), bool(self.noisy.any())
+        self.noisy_count, self.per_vehicle = int(self.noisy.sum()), per_vehicle
+        self._buf = np.zeros((self.std.shape[0], 0) + per_vehicle)
+
+    def buffer(self, n: int) -> np.ndarray:
+        if self._buf.shape[1] != n:
+            self._buf = np.zeros((self.std.shape[0], n) + self.per_vehicle)
+        return self._buf
+
+
+
 class Sensors:
     """Samples the sensors of a batch of vehicles from the plant's true state."""
 
@@ -87,25 +103,24 @@ class Sensors:
         self.config, self.gravity, self.rng = config, gravity, rng
         self._gyro_bias = np.radians(np.asarray(config.gyro_bias_deg_s, float))
         self._accel_bias = np.asarray(config.accel_bias, float)
+        c = config
+        # The standard deviations per noise channel, worked out once: the kernels scale the draws by them.
+        self._imu_noise = _Channels([np.radians(c.angle_noise_deg), np.radians(c.gyro_noise_deg_s), c.accel_noise])
+        self._odom_noise = _Channels([c.odom_position_noise, np.radians(c.odom_angle_noise_deg), c.odom_velocity_noise,
+                                      np.radians(c.odom_rate_noise_deg_s)])
+        self._sonar_noise = _Channels([c.sonar_noise], per_vehicle=())
 
-    def _noise(self, shape, std):
-        # A noiseless channel draws nothing (cheap noiseless runs).
-        return self.rng.standard_normal(shape) * std if std > 0 else 0.0
+    def _draws(self, n: int, channels: "_Channels") -> np.ndarray:
+        """Standard normal draws (channels, n, ...) for the noisy channels, zeros for the others, into the
+        channels' buffer, which the next call overwrites; the kernels scale them by ``channels.std``.
 
-    def _draws(self, n: int, stds) -> np.ndarray:
-        """Scaled noise (channels, n, 3): one draw for the noisy channels, zeros for the others.
-
-        The same numbers, in the same order, as one ``(n, 3)`` draw per noisy channel.
+        The same numbers, in the same order, as one ``(n, ...)`` draw per noisy channel.
         """
-        stds = np.array(stds, float)[:, None, None]
-        if (stds > 0).all():
-            out = self.rng.standard_normal((stds.shape[0], n, 3))
-            out *= stds
-            return out
-        out = np.zeros((stds.shape[0], n, 3))
-        noisy = stds[:, 0, 0] > 0
-        if noisy.any():
-            out[noisy] = self.rng.standard_normal((int(noisy.sum()), n, 3)) * stds[noisy]
+        out = channels.buffer(n)
+        if channels.all_noisy:
+            self.rng.standard_normal(out=out)
+        elif channels.any_noisy:
+            out[channels.noisy] = self.rng.standard_normal((channels.noisy_count,) + out.shape[1:])
         return out
 
     def imu(self, state: np.ndarray, accel_world: np.ndarray):
@@ -113,11 +128,10 @@ class Sensors:
 
         The specific force includes gravity (REP-145): at rest it reads +g on body z.
         """
-        c, n = self.config, state.shape[0]
-        noise = self._draws(n, (np.radians(c.angle_noise_deg), np.radians(c.gyro_noise_deg_s), c.accel_noise))
+        n = state.shape[0]
         q, rates, f = np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3))
         _imu(state, np.ascontiguousarray(accel_world, dtype=float), self.gravity, self._gyro_bias,
-             self._accel_bias, noise, c.angle_noise_deg > 0, q, rates, f)
+             self._accel_bias, self._draws(n, self._imu_noise), self._imu_noise.std, q, rates, f)
         return q, rates, f
 
     def sonar(self, state: np.ndarray) -> np.ndarray:
@@ -127,37 +141,32 @@ class Sensors:
         -inf below ``sonar_min_range``, +inf beyond ``sonar_max_range`` or with
         no echo (ground outside the cone's axis, e.g. inverted).
         """
-        c = self.config
-        rot = quat_to_matrix(state[:, QUAT])
-        cos_tilt = rot[:, 2, 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            true_range = np.where(cos_tilt > 1e-3, state[:, 2] / cos_tilt, np.inf)
-        reading = true_range + self._noise(true_range.shape, c.sonar_noise)
-        reading = np.where(true_range < c.sonar_min_range, -np.inf, reading)
-        return np.where(true_range > c.sonar_max_range, np.inf, reading)
+        c, n = self.config, state.shape[0]
+        out = np.empty(n)        # a noiseless channel draws nothing (cheap noiseless runs)
+        _sonar(state, self._draws(n, self._sonar_noise)[0], float(c.sonar_noise), float(c.sonar_min_range),
+               float(c.sonar_max_range), out)
+        return out
 
     def odometry(self, state: np.ndarray):
         """Position (N,3), orientation (N,4), body linear velocity (N,3), body rates (N,3).
 
         Velocities are in the child frame (base_link), as nav_msgs/Odometry expects.
         """
-        c, n = self.config, state.shape[0]
-        noise = self._draws(n, (c.odom_position_noise, np.radians(c.odom_angle_noise_deg), c.odom_velocity_noise,
-                                np.radians(c.odom_rate_noise_deg_s)))
+        n = state.shape[0]
         pos, q, v_body, rates = np.empty((n, 3)), np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3))
-        _odometry(state, noise, c.odom_angle_noise_deg > 0, pos, q, v_body, rates)
+        _odometry(state, self._draws(n, self._odom_noise), self._odom_noise.std, pos, q, v_body, rates)
         return pos, q, v_body, rates
 
 
 # Kernels over the batch (numba): state columns 0:3 position, 3:6 velocity, 6:10 quaternion, 10:13 rates.
 
 @njit(cache=True)
-def _noisy_attitude(state, n, noise, q):
-    """The attitude with ``noise`` (3,) added to its roll, pitch, yaw, as a quaternion into ``q``."""
+def _noisy_attitude(state, n, draws, std, q):
+    """The attitude with ``draws`` (3,) times ``std`` added to its roll, pitch, yaw, as a quaternion into ``q``."""
     w, x, y, z = state[n, 6], state[n, 7], state[n, 8], state[n, 9]
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y)) + noise[0]
-    pitch = math.asin(min(1.0, max(-1.0, 2.0 * (w * y - z * x)))) + noise[1]
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)) + noise[2]
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y)) + draws[0] * std
+    pitch = math.asin(min(1.0, max(-1.0, 2.0 * (w * y - z * x)))) + draws[1] * std
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)) + draws[2] * std
     cr, sr = math.cos(roll / 2), math.sin(roll / 2)
     cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
     cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
@@ -176,33 +185,50 @@ def _to_body(state, n, v, out):
     out[2] = 2 * (x * z + w * y) * v[0] + 2 * (y * z - w * x) * v[1] + (1 - 2 * (x * x + y * y)) * v[2]
 
 
+# ``draws`` (channels, N, 3) are standard normal, ``std`` (channels,) their scale: noise = draws * std.
+
 @njit(cache=True)
-def _imu(state, accel, gravity, gyro_bias, accel_bias, noise, angle_noisy, q, rates, f):
+def _imu(state, accel, gravity, gyro_bias, accel_bias, draws, std, q, rates, f):
     f_world = np.empty(3)
     for n in range(state.shape[0]):
-        if angle_noisy:
-            _noisy_attitude(state, n, noise[0, n], q[n])
+        if std[0] > 0:
+            _noisy_attitude(state, n, draws[0, n], std[0], q[n])
         else:
             q[n] = state[n, 6:10]
         f_world[0], f_world[1], f_world[2] = accel[n, 0], accel[n, 1], accel[n, 2] + gravity
         _to_body(state, n, f_world, f[n])
         for j in range(3):
-            rates[n, j] = state[n, 10 + j] + gyro_bias[j] + noise[1, n, j]
-            f[n, j] = f[n, j] + accel_bias[j] + noise[2, n, j]
+            rates[n, j] = state[n, 10 + j] + gyro_bias[j] + draws[1, n, j] * std[1]
+            f[n, j] = f[n, j] + accel_bias[j] + draws[2, n, j] * std[2]
 
 
 @njit(cache=True)
-def _odometry(state, noise, angle_noisy, pos, q, v_body, rates):
+def _sonar(state, draws, std, min_range, max_range, out):
+    """Range along body -z to the plane z = 0 (cos of the tilt from the quaternion), REP-117's +-inf."""
     for n in range(state.shape[0]):
-        if angle_noisy:
-            _noisy_attitude(state, n, noise[1, n], q[n])
+        x, y = state[n, 7], state[n, 8]
+        cos_tilt = 1 - 2 * (x * x + y * y)
+        true_range = state[n, 2] / cos_tilt if cos_tilt > 1e-3 else np.inf
+        reading = true_range + draws[n] * std if std > 0 else true_range + 0.0
+        if true_range < min_range:
+            reading = -np.inf
+        if true_range > max_range:
+            reading = np.inf
+        out[n] = reading
+
+
+@njit(cache=True)
+def _odometry(state, draws, std, pos, q, v_body, rates):
+    for n in range(state.shape[0]):
+        if std[1] > 0:
+            _noisy_attitude(state, n, draws[1, n], std[1], q[n])
         else:
             q[n] = state[n, 6:10]
         _to_body(state, n, state[n, 3:6], v_body[n])
         for j in range(3):
-            pos[n, j] = state[n, j] + noise[0, n, j]
-            v_body[n, j] = v_body[n, j] + noise[2, n, j]
-            rates[n, j] = state[n, 10 + j] + noise[3, n, j]
+            pos[n, j] = state[n, j] + draws[0, n, j] * std[0]
+            v_body[n, j] = v_body[n, j] + draws[2, n, j] * std[2]
+            rates[n, j] = state[n, 10 + j] + draws[3, n, j] * std[3]
 
 
 def load_sensor_config(path: str | Path | None = None) -> SensorConfig:

@@ -27,7 +27,7 @@ from collections import deque
 import numpy as np
 from numba import njit
 
-from quad_sim.rotation import quat_to_euler
+from quad_sim.rotation import quat_to_euler_into
 from quad_sim.vehicle import RotorSet, Vehicle
 
 from .controller import FlightController
@@ -102,6 +102,27 @@ def _gate(q, w, f, previous, repeats, stuck_limit, accepted, q_unit):
     return invalid, stuck
 
 
+@njit(cache=True)
+def _sonar_seen(ranges, supervised, seen_ns, echo_counts, valid, last_sonar, below_min, last_echo):
+    """Per vehicle: a range sample is valid when it is a range or one of REP-117's out-of-range values
+    (:func:`quad_smc.safety.range_sample_valid`; every sample, unsupervised); a valid one counts as seen,
+    says whether the vehicle is closer than the minimum range, and (``echo_counts``) as an echo unless it
+    is +inf. Writes ``valid``; returns the number of invalid samples."""
+    invalid = 0
+    for n in range(ranges.shape[0]):
+        r = ranges[n]
+        ok = not supervised or (not math.isnan(r) and (math.isinf(r) or (r >= 0.0 and r <= 1e3)))
+        valid[n] = ok
+        if not ok:
+            invalid += 1
+            continue
+        last_sonar[n] = seen_ns
+        below_min[n] = r == -math.inf
+        if echo_counts and r != math.inf:
+            last_echo[n] = seen_ns
+    return invalid
+
+
 def _period(last_ns: int | None, stamp_ns: int, first: float) -> float:
     """A measurement's period from its stamp and the one before [s], within 1 ms .. 0.1 s; ``first`` for
     the first one."""
@@ -132,6 +153,8 @@ class ControllerRuntime:
         self.altitude_source = params.get("altitude_source", "sonar")
         self.last_setpoint = math.nan
         self.sonar_below_min = np.zeros(batch, dtype=bool)
+        self._range_valid = np.zeros(batch, dtype=np.bool_)
+        self._setpoint_q, self._setpoint_euler = np.zeros((1, 4)), np.zeros((1, 3))
         self._last_sonar_stamp: int | None = None
         self._last_odom_stamp: int | None = None
         self._previous = np.full((batch, 10), np.nan)  # the last valid IMU sample, for the stuck test
@@ -228,8 +251,13 @@ class ControllerRuntime:
         if not (all(map(math.isfinite, orientation)) and math.isfinite(z)) or abs(norm - 1.0) > 0.01:
             self.rejected["setpoint"] += 1
             return False
-        euler = quat_to_euler(np.array([orientation]) / norm)[0]
-        self.reference = np.broadcast_to([euler[0], euler[1], euler[2], z], (self.batch, 4)).copy()
+        q, euler = self._setpoint_q, self._setpoint_euler
+        q[0] = orientation
+        q /= norm
+        quat_to_euler_into(q, euler)
+        reference = np.empty((self.batch, 4))     # a new one: the last may be held elsewhere
+        reference[:, :3], reference[:, 3] = euler[0], z
+        self.reference = reference
         self.last_setpoint = seen_ns
         self.setpoint_lag = self.last_sample_t - stamp_s
         if self.mode == "armed" and not self.setpoint_lag <= self.setpoint_lag_max:     # also the first (nan)
@@ -238,24 +266,17 @@ class ControllerRuntime:
 
     def sonar(self, stamp_ns: int, seen_ns: float, ranges: np.ndarray) -> None:
         """Sonar ranges (N,) [m]: +inf no echo, -inf closer than the minimum range (REP-117)."""
-        ranges = np.asarray(ranges, float)
-        if self.supervised:
-            with np.errstate(invalid="ignore"):
-                valid = ~np.isnan(ranges) & (np.isinf(ranges) | ((ranges >= 0.0) & (ranges <= 1e3)))   # REP-117
-        else:
-            valid = np.ones(self.batch, dtype=bool)
-        if not valid.any():
-            self.rejected["sonar"] += self.batch
+        ranges = np.ascontiguousarray(ranges, dtype=float)
+        invalid = _sonar_seen(ranges, self.supervised, float(seen_ns), self.altitude_source != "odometry",
+                              self._range_valid, self.last_sonar, self.sonar_below_min, self.last_echo)
+        self.rejected["sonar"] += invalid
+        if invalid == self.batch:
             return
-        self.rejected["sonar"] += int((~valid).sum())
         period = _period(self._last_sonar_stamp, stamp_ns, 0.02)
         self._last_sonar_stamp = stamp_ns
-        self.last_sonar[valid] = seen_ns
-        self.sonar_below_min = np.where(valid, ranges == -math.inf, self.sonar_below_min)
         if self.altitude_source == "odometry":
             return                                     # seen and counted, not the altitude's source
-        self.last_echo[valid & (ranges != math.inf)] = seen_ns
-        self.estimator.sonar_update(stamp_ns / 1e9, np.where(valid, ranges, np.nan), period)
+        self.estimator.sonar_update(stamp_ns / 1e9, np.where(self._range_valid, ranges, np.nan), period)
 
     def odometry(self, stamp_ns: int, seen_ns: float, z: np.ndarray) -> None:
         """Odometry's altitude (N,) [m] above the take-off point: the observer's correction when

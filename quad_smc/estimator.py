@@ -112,19 +112,39 @@ class Estimator:
 
     def sonar_update(self, t: float, distance: np.ndarray, period: float) -> None:
         """Correct the altitude with a sonar range (REP-117: -inf too close, +inf no echo)."""
-        too_close = np.isneginf(distance)
-        valid = np.isfinite(distance) | too_close
-        z = np.where(too_close, 0.0, np.where(valid, distance, 0.0) * self._cos_tilt)
-        self._correct(t, z, valid, period)
+        _sonar_correct(np.ascontiguousarray(distance, dtype=float), self._cos_tilt, t, self.l1 * period,
+                       self.l2 * period, self.altitude, self.climb_rate, self._last_sonar_t)
 
     def altitude_update(self, t: float, z: np.ndarray, period: float) -> None:
         """Correct the altitude with a measured height above the take-off point (odometry's z) [m]."""
-        z = np.asarray(z, float)
-        valid = np.isfinite(z)
-        self._correct(t, np.where(valid, z, 0.0), valid, period)
+        _height_correct(np.ascontiguousarray(z, dtype=float), t, self.l1 * period, self.l2 * period, self.altitude,
+                        self.climb_rate, self._last_sonar_t)
 
-    def _correct(self, t: float, z: np.ndarray, valid: np.ndarray, period: float) -> None:
-        innovation = np.where(valid, z - self.altitude, 0.0)
-        self.altitude += self.l1 * period * innovation
-        self.climb_rate += self.l2 * period * innovation
-        self._last_sonar_t = np.where(valid, t, self._last_sonar_t)
+
+# The observer's correction, per vehicle: an invalid measurement leaves the estimate where it is.
+
+@njit(cache=True)
+def _observe(n, z, valid, t, gain1, gain2, altitude, climb_rate, last_t):
+    innovation = z - altitude[n] if valid else 0.0
+    altitude[n] += gain1 * innovation
+    climb_rate[n] += gain2 * innovation
+    if valid:
+        last_t[n] = t
+
+
+@njit(cache=True)
+def _sonar_correct(distance, cos_tilt, t, gain1, gain2, altitude, climb_rate, last_t):
+    """A range (tilt-compensated; closer than the minimum: on the ground) corrects the altitude."""
+    for n in range(distance.shape[0]):
+        d = distance[n]
+        too_close = d == -np.inf
+        valid = math.isfinite(d) or too_close
+        z = 0.0 if too_close else (d if valid else 0.0) * cos_tilt[n]
+        _observe(n, z, valid, t, gain1, gain2, altitude, climb_rate, last_t)
+
+
+@njit(cache=True)
+def _height_correct(z, t, gain1, gain2, altitude, climb_rate, last_t):
+    for n in range(z.shape[0]):
+        valid = math.isfinite(z[n])
+        _observe(n, z[n] if valid else 0.0, valid, t, gain1, gain2, altitude, climb_rate, last_t)

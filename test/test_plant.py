@@ -183,3 +183,18 @@ def test_rotor_speed_limits_and_motor_lag(large):
     x = plant2.step(plant2.initial_state(), np.full((1, 4), 500.0))
     tau = large.motor_time_constant
     assert x[0, 13] == pytest.approx(500.0 * (1 - np.exp(-plant2.dt / tau)), rel=1e-4)
+
+
+def test_an_imu_period_in_one_call_is_the_same_state_bit_for_bit(large):
+    """``step(..., steps=n)`` (the simulator steps an IMU period so) equals n calls of one step."""
+    rng = np.random.default_rng(4)
+    plant = Plant(large, batch=3)
+    x_one = plant.initial_state(position=(0, 0, 1.0))
+    x_many = x_one.copy()
+    for c in rng.uniform(300, 700, (50, 3, 4)):
+        for _ in range(4):
+            x_one = plant.step(x_one, c)
+        accel_one = plant.accel.copy()
+        x_many = plant.step(x_many, c, steps=4)
+        assert np.array_equal(x_one, x_many) and np.array_equal(plant.accel, accel_one)
+    assert np.array_equal(plant.step(x_many, c, steps=2), plant.step(plant.step(x_many, c), c))

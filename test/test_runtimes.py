@@ -354,3 +354,62 @@ def test_without_the_altitudes_source_arming_is_refused_naming_it():
     assert rt.arm_refusal(1_000_000_000).startswith("no odometry sample yet"), rt.arm_refusal(1_000_000_000)
     rt.odometry(1_000_000_000, 1_000_000_000, np.array([0.0]))
     assert rt.arm_refusal(1_000_000_000) == ""
+
+
+@SETTINGS
+@given(st.lists(st.tuples(floats, floats, floats), min_size=1, max_size=12), st.booleans(),
+       st.sampled_from(["sonar", "odometry", "fused"]))
+def test_range_and_height_samples_do_what_the_array_formulas_did(samples, supervised, source):
+    """The sonar's gating and the altitude observer's correction run as kernels; held against the array
+    formulas they replaced, sample by sample, over a batch of three (NaN, +-inf, absurd values included)."""
+    rt = ControllerRuntime(VEHICLE, {**PARAMS, "altitude_source": source}, 500.0, batch=3, supervised=supervised)
+    est = rt.estimator
+    est._cos_tilt[:] = [1.0, 0.9, 0.5]
+    ref = {"altitude": est.altitude.copy(), "climb": est.climb_rate.copy(), "last_t": est._last_sonar_t.copy(),
+           "last_sonar": rt.last_sonar.copy(), "last_echo": rt.last_echo.copy(), "below": rt.sonar_below_min.copy(),
+           "last_odom": rt.last_odom.copy()}
+    rejected, stamps = 0, {"sonar": None, "odom": None}
+
+    def period(kind, stamp, first):
+        last, stamps[kind] = stamps[kind], stamp
+        return first if last is None else min(max((stamp - last) / 1e9, 0.001), 0.1)
+
+    def correct(t, z, valid, dt):
+        innovation = np.where(valid, z - ref["altitude"], 0.0)
+        ref["altitude"] += est.l1 * dt * innovation
+        ref["climb"] += est.l2 * dt * innovation
+        ref["last_t"] = np.where(valid, t, ref["last_t"])
+
+    for i, ranges in enumerate(samples):
+        stamp, seen, ranges = (i + 1) * 20_000_000, (i + 1) * 20_000_000 + 7, np.array(ranges)
+        rt.sonar(stamp, seen, ranges)
+        with np.errstate(invalid="ignore"):
+            valid = (~np.isnan(ranges) & (np.isinf(ranges) | ((ranges >= 0.0) & (ranges <= 1e3)))
+                     if supervised else np.ones(3, dtype=bool))
+        if not valid.any():
+            rejected += 3
+        else:
+            rejected += int((~valid).sum())
+            dt = period("sonar", stamp, 0.02)
+            ref["last_sonar"][valid] = seen
+            ref["below"] = np.where(valid, ranges == -math.inf, ref["below"])
+            if source != "odometry":
+                ref["last_echo"][valid & (ranges != math.inf)] = seen
+                d = np.where(valid, ranges, np.nan)
+                too_close = np.isneginf(d)
+                ok = np.isfinite(d) | too_close
+                correct(stamp / 1e9, np.where(too_close, 0.0, np.where(ok, d, 0.0) * est._cos_tilt), ok, dt)
+        height = ranges[::-1].copy()                  # odometry's altitude, when it is a source
+        rt.odometry(stamp + 1, seen + 1, height)
+        ok = np.isfinite(height) & (np.abs(height) < 1e4)
+        if source != "sonar" and ok.any():
+            dt = period("odom", stamp + 1, 0.01)
+            ref["last_odom"][ok] = ref["last_echo"][ok] = seen + 1
+            z = np.where(ok, height, np.nan)
+            correct((stamp + 1) / 1e9, np.where(np.isfinite(z), z, 0.0), np.isfinite(z), dt)
+        ours = {"altitude": est.altitude, "climb": est.climb_rate, "last_t": est._last_sonar_t,
+                "last_sonar": rt.last_sonar, "last_echo": rt.last_echo, "below": rt.sonar_below_min,
+                "last_odom": rt.last_odom}
+        for key, value in ours.items():
+            assert np.array_equal(ref[key], value, equal_nan=True), (i, key, ref[key], value)
+    assert rt.rejected["sonar"] == rejected

@@ -114,3 +114,46 @@ def test_param_file_merges_wildcard_and_node_sections(tmp_path):
 def test_quaternion_euler_round_trip():
     e = np.array([[0.3, -0.2, 2.5], [-1.0, 0.5, -3.0]])
     assert np.allclose(quat_to_euler(euler_to_quat(e)), e)
+
+
+@pytest.mark.parametrize("config", [SensorConfig(), SensorConfig(angle_noise_deg=0.0, odom_velocity_noise=0.0),
+                                    SensorConfig().noiseless()], ids=["noisy", "some channels noiseless", "noiseless"])
+def test_the_noise_is_one_draw_per_noisy_channel_in_channel_order(large, config):
+    """Each noisy channel adds its own (N, 3) standard-normal draw times its standard deviation, drawn in
+    channel order (sonar (N,), odometry, IMU); a noiseless channel draws nothing. Held against the
+    formulas with a second generator of the same seed."""
+    from quad_sim.rotation import quat_to_matrix
+    rng = np.random.default_rng(9)
+    n = 6
+    plant = Plant(large, batch=n)
+    x = plant.initial_state(position=rng.uniform(-1, 3, (n, 3)), euler=rng.uniform(-0.5, 0.5, (n, 3)),
+                            velocity=rng.uniform(-1, 1, (n, 3)), rates=rng.uniform(-1, 1, (n, 3)))
+    accel = rng.uniform(-2, 2, (n, 3))
+    sensors, ref = Sensors(config, large.gravity, np.random.default_rng(5)), np.random.default_rng(5)
+
+    def noise(std, shape=(n, 3)):
+        return ref.standard_normal(shape) * std if std > 0 else np.zeros(shape)
+    c = config
+    for _ in range(3):
+        r = sensors.sonar(x)
+        cos_tilt = quat_to_matrix(x[:, 6:10])[:, 2, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            true = np.where(cos_tilt > 1e-3, x[:, 2] / cos_tilt, np.inf)
+        expected = np.where(true > c.sonar_max_range, np.inf,
+                            np.where(true < c.sonar_min_range, -np.inf, true + noise(c.sonar_noise, (n,))))
+        assert np.array_equal(r, expected)
+        pos, q, v, w = sensors.odometry(x)
+        d_pos, d_att, d_vel, d_rate = (noise(s) for s in (c.odom_position_noise, np.radians(c.odom_angle_noise_deg),
+                                                          c.odom_velocity_noise, np.radians(c.odom_rate_noise_deg_s)))
+        rot = quat_to_matrix(x[:, 6:10])
+        assert np.array_equal(pos, x[:, 0:3] + d_pos) and np.array_equal(w, x[:, 10:13] + d_rate)
+        assert np.allclose(v, np.einsum("nji,nj->ni", rot, x[:, 3:6]) + d_vel, rtol=0, atol=1e-12)
+        assert np.allclose(quat_to_euler(q), quat_to_euler(x[:, 6:10]) + d_att, rtol=0, atol=1e-9)
+        q, rates, f = sensors.imu(x, accel)
+        d_att, d_rate, d_f = (noise(s) for s in (np.radians(c.angle_noise_deg), np.radians(c.gyro_noise_deg_s),
+                                                 c.accel_noise))
+        assert np.array_equal(rates, x[:, 10:13] + np.radians(c.gyro_bias_deg_s) + d_rate)
+        f_body = np.einsum("nji,nj->ni", rot, accel + [0.0, 0.0, large.gravity])
+        assert np.allclose(f, f_body + d_f, rtol=0, atol=1e-12)
+        assert np.allclose(quat_to_euler(q), quat_to_euler(x[:, 6:10]) + d_att, rtol=0, atol=1e-9)
+    assert sensors.rng.standard_normal() == ref.standard_normal()      # the same number of draws in all
