@@ -32,9 +32,9 @@ EXECUTOR = Param(
     choices=("events", "single", "lean"))
 
 CDR_CODEC = Param(
-    "cdr_codec", "bool", True, "publish and take the busy topics (IMU, command, odometry, setpoint) as CDR bytes "
-    "through the package's codec (quad_smc/nodes/wire.py) instead of message objects; the same messages on the "
-    "wire either way (BENCHMARKS.md: what it buys)")
+    "cdr_codec", "bool", True, "publish and take the stack's topics (IMU, command, sonar, odometry, setpoint, "
+    "/tf, /clock) as CDR bytes through the package's codec (quad_smc/nodes/wire.py) instead of message objects; "
+    "the same messages on the wire either way (BENCHMARKS.md: what it buys)")
 
 # ------------------------------------------------------------------ simulator
 SIMULATOR_SCHEMA = PLANT_SCHEMA + (

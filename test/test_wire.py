@@ -7,7 +7,7 @@ pytest.importorskip("rclpy")
 from geometry_msgs.msg import PoseStamped  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
-from sensor_msgs.msg import Imu, JointState  # noqa: E402
+from sensor_msgs.msg import Imu, JointState, Range  # noqa: E402
 
 from quad_smc.nodes import message_codec, wire  # noqa: E402
 
@@ -19,6 +19,7 @@ vec = st.tuples(anything, anything, anything)
 quat = st.tuples(anything, anything, anything, anything)
 cov9 = st.lists(finite, min_size=9, max_size=9)
 cov36 = st.lists(finite, min_size=36, max_size=36)
+single = st.floats(width=32, allow_nan=False)     # a float32 field keeps what it is given: only float32 values
 pytestmark = pytest.mark.unit
 
 SETTINGS = settings(max_examples=150, deadline=None)
@@ -82,6 +83,57 @@ def test_pose_stamped(stamp, frame, p, q):
     o.w, o.x, o.y, o.z = q
     assert wire.decode_pose_stamped(serialize_message(m)) == (*stamp, p, q)
     assert deserialize_message(wire.PoseStampedWire(frame).pack(*stamp, p, q), PoseStamped) == m
+
+
+@SETTINGS
+@given(stamp=stamps, frame=frames, kind=st.integers(0, 255), limits=st.tuples(*[single] * 4), distance=single)
+def test_range(stamp, frame, kind, limits, distance):
+    m = stamped(Range(radiation_type=kind, range=distance), stamp, frame)
+    m.field_of_view, m.min_range, m.max_range, m.variance = limits
+    assert wire.decode_range(serialize_message(m)) == (*stamp, distance)
+    assert deserialize_message(wire.RangeWire(m).pack(*stamp, distance), Range) == m
+
+
+@SETTINGS
+@given(stamp=stamps, frames_=st.tuples(frames, frames), p=vec, q=quat)
+def test_clock_and_transform(stamp, frames_, p, q):
+    from geometry_msgs.msg import TransformStamped
+    from rosgraph_msgs.msg import Clock
+    tf2 = pytest.importorskip("tf2_msgs.msg")
+    clock = Clock()
+    clock.clock.sec, clock.clock.nanosec = stamp
+    assert deserialize_message(wire.ClockWire().pack(*stamp), Clock) == clock
+    t = stamped(TransformStamped(child_frame_id=frames_[1]), stamp, frames_[0])
+    (t.transform.translation.x, t.transform.translation.y, t.transform.translation.z) = p
+    r = t.transform.rotation
+    r.w, r.x, r.y, r.z = q
+    template = tf2.TFMessage(transforms=[stamped(TransformStamped(child_frame_id=frames_[1]), (0, 0), frames_[0])])
+    assert deserialize_message(wire.TransformWire(template).pack(*stamp, p, q), tf2.TFMessage) == \
+        tf2.TFMessage(transforms=[t])
+
+
+@SETTINGS
+@given(st.lists(st.tuples(stamps, frames, names, doubles, doubles, doubles), min_size=2, max_size=6))
+def test_a_decoder_reads_a_stream_whose_layout_changes(stream):
+    """The decoders keep the last message's layout: each message still reads as it is, whether its frame,
+    its names or its sequences' lengths are those of the one before or not."""
+    decoder = wire.JointStateDecoder()
+    for stamp, frame, name, position, velocity, effort in stream + stream[::-1]:
+        m = stamped(JointState(name=name, position=position, velocity=velocity, effort=effort), stamp, frame)
+        assert decoder(serialize_message(m)) == (*stamp, name, position, velocity, effort)
+        imu = stamped(Imu(), stamp, frame)
+        imu.orientation.x = float(len(name))
+        assert wire.decode_imu(serialize_message(imu))[2][1] == float(len(name))
+
+
+def test_joint_states_of_the_same_length_but_other_sequences_read_apart():
+    """Four positions and no velocity, then no position and four velocities: the same bytes up to the
+    names and the same total length, another layout."""
+    decoder = wire.JointStateDecoder()
+    names = ["r1", "r2", "r3", "r4"]
+    for position, velocity in (([1.0, 2.0, 3.0, 4.0], []), ([], [5.0, 6.0, 7.0, 8.0]), ([1.0, 2.0, 3.0, 4.0], [])):
+        raw = serialize_message(JointState(name=names, position=position, velocity=velocity))
+        assert decoder(raw)[3:5] == (position, velocity)
 
 
 def test_big_endian_bytes_decode_like_little_endian():

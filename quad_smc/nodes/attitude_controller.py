@@ -38,7 +38,7 @@ from .common import (COMMAND_QOS, LATCHED_QOS, ROTOR_NAMES, SENSOR_QOS, RealTime
 from .hosting import own_executor
 from .messages import stamp_ns
 from .message_codec import codecs
-from .wire import decode_imu, decode_pose_stamped
+from .wire import decode_imu, decode_pose_stamped, decode_range
 
 TOPICS = """topics (relative to the node's namespace, default /quad):
   subscribes imu/data            sensor_msgs/Imu        SensorDataQoS
@@ -72,6 +72,7 @@ class AttitudeController(Node):
         self.runtime = ControllerRuntime(self.vehicle, p.values, p["imu_rate"], model=model)
         self.runtime.warm_up()
         self._sample = (np.zeros((1, 4)), np.zeros((1, 3)), np.zeros((1, 3)))   # the IMU sample, reused
+        self._range = np.zeros(1)                                                  # the sonar's, reused
         self.imu_arrived_at: float | None = None     # wall (monotonic) time of the last IMU sample
         self.imu_interval = 0.0                      # wall time between the last two IMU samples [s]
         self.command_wire = codecs(p["cdr_codec"])["joint_state"](ROTOR_NAMES)
@@ -81,7 +82,7 @@ class AttitudeController(Node):
         self._mode_sent = ""
         self._publish_mode()
         self.create_subscription(Imu, "imu/data", self._on_imu, SENSOR_QOS, raw=p["cdr_codec"])
-        self.create_subscription(Range, "sonar/range", self._on_sonar, SENSOR_QOS)
+        self.create_subscription(Range, "sonar/range", self._on_sonar, SENSOR_QOS, raw=p["cdr_codec"])
         if p["altitude_source"] != "sonar":             # odometry's z corrects the altitude too (or alone)
             self.create_subscription(Odometry, "odom", self._on_odom, SENSOR_QOS)
         self.create_subscription(PoseStamped, "setpoint", self._on_setpoint, 10, raw=p["cdr_codec"])
@@ -125,9 +126,11 @@ class AttitudeController(Node):
         self.runtime.imu(sec + nanosec * 1e-9, self._seen_at(sec * 1_000_000_000 + nanosec), buf_q, buf_w, buf_a)
         self._publish_command(sec, nanosec)
 
-    def _on_sonar(self, msg: Range) -> None:
-        t_ns = stamp_ns(msg.header.stamp)
-        self.runtime.sonar(t_ns, self._seen_at(t_ns), np.array([msg.range]))
+    def _on_sonar(self, raw: bytes) -> None:
+        """A sonar range (CDR bytes or a message: cdr_codec, :mod:`.wire`)."""
+        sec, nanosec, self._range[0] = decode_range(raw)
+        t_ns = sec * 1_000_000_000 + nanosec
+        self.runtime.sonar(t_ns, self._seen_at(t_ns), self._range)
 
     def _on_odom(self, msg: Odometry) -> None:
         t_ns = stamp_ns(msg.header.stamp)

@@ -9,9 +9,9 @@ import copy
 
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-from sensor_msgs.msg import Imu, JointState
+from sensor_msgs.msg import Imu, JointState, Range
 
-from .wire import ImuWire, JointStateWire, OdometryWire, PoseStampedWire
+from .wire import ClockWire, ImuWire, JointStateWire, OdometryWire, PoseStampedWire, RangeWire, TransformWire
 
 
 def _stamp(msg, sec: int, nanosec: int):
@@ -72,9 +72,43 @@ class PoseStampedMessage:
         return m
 
 
+class RangeMessage:
+    def __init__(self, template: Range):
+        self.template = copy.deepcopy(template)
+
+    def pack(self, sec: int, nanosec: int, distance: float) -> Range:
+        # A new message each time: a delayed sample and the current one may go out together.
+        m = copy.deepcopy(self.template)
+        m.range = float(distance)
+        return _stamp(m, sec, nanosec)
+
+
+class ClockMessage:
+    def __init__(self):
+        from rosgraph_msgs.msg import Clock
+        self.msg = Clock()
+
+    def pack(self, sec: int, nanosec: int):
+        self.msg.clock.sec, self.msg.clock.nanosec = sec, nanosec
+        return self.msg
+
+
+class TransformMessage:
+    def __init__(self, template):
+        self.msg = copy.deepcopy(template)
+
+    def pack(self, sec: int, nanosec: int, position, q):
+        tf = _stamp(self.msg.transforms[0], sec, nanosec).transform
+        t, r = tf.translation, tf.rotation
+        t.x, t.y, t.z = position
+        _quat(r, q)
+        return self.msg
+
+
 def codecs(cdr: bool) -> dict:
     """The encoders a node uses, as CDR bytes (``cdr``) or as message objects; subscribe with ``raw=cdr``."""
     if cdr:
-        return {"imu": ImuWire, "joint_state": JointStateWire, "odometry": OdometryWire, "pose": PoseStampedWire}
+        return {"imu": ImuWire, "joint_state": JointStateWire, "odometry": OdometryWire, "pose": PoseStampedWire,
+                "range": RangeWire, "clock": ClockWire, "transform": TransformWire}
     return {"imu": ImuMessage, "joint_state": JointStateMessage, "odometry": OdometryMessage,
-            "pose": PoseStampedMessage}
+            "pose": PoseStampedMessage, "range": RangeMessage, "clock": ClockMessage, "transform": TransformMessage}

@@ -73,14 +73,3 @@ def tf_publishers(node, base_frame: str, odom_frame: str, sonar_frame: str):
     body = TransformStamped()
     body.header.frame_id, body.child_frame_id = odom_frame, base_frame
     return node.create_publisher(TFMessage, "/tf", 100), TFMessage(transforms=[body])
-
-
-def range_sample(template, distance: float, ns: int):
-    """A new Range like ``template`` with one reading, stamped ``ns`` (a new one: a delayed sample and the
-    current one may go out together)."""
-    from sensor_msgs.msg import Range
-    msg = Range(radiation_type=template.radiation_type, field_of_view=template.field_of_view,
-                min_range=template.min_range, max_range=template.max_range, range=distance)
-    msg.header.frame_id = template.header.frame_id
-    stamp(ns, msg.header.stamp)
-    return msg

@@ -42,7 +42,9 @@ def poll_command(node, executor, end: float) -> None:
 
 def spin_flight(node, executor) -> None:
     """The simulator node's loop until shutdown: lockstep while the controller answers, else real time."""
-    p = node.params
+    p = node.params        # read once: every simulator parameter is read-only
+    lockstep, timeout, command_poll = p["lockstep"], p["lockstep_timeout"], p["command_poll"]
+    real_time_factor, spin = p["real_time_factor"], p["real_time_spin"]
     wait_for_subscribers(node, executor)
     period = node.sim.imu_every * node.sim.dt_ns / 1e9
     wall0 = time.monotonic()
@@ -50,17 +52,17 @@ def spin_flight(node, executor) -> None:
     while node.context.ok():
         t_ns = node.sim.t_ns
         sent = node.send_prepared() if node._outbox is not None else node.publish_due()
-        if p["lockstep"] and node.in_lockstep:
+        if lockstep and node.in_lockstep:
             node.publish_after()          # while the controller computes
-        if p["lockstep"] and node.in_lockstep and sent:
-            deadline = time.monotonic() + p["lockstep_timeout"]
-            poll_command(node, executor, time.monotonic() + p["command_poll"])
+        if lockstep and node.in_lockstep and sent:
+            deadline = time.monotonic() + timeout
+            poll_command(node, executor, time.monotonic() + command_poll)
             while node.last_command_stamp != node._awaiting and node.context.ok():
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     node.get_logger().warning(
                         f"no command answered the IMU sample at t = {t_ns / 1e9:.3f} s within "
-                        f"{p['lockstep_timeout']:g} s: holding the last command, stepping in real time")
+                        f"{timeout:g} s: holding the last command, stepping in real time")
                     node.in_lockstep = False
                     node.stats["lockstep_timeouts"] += 1
                     wall0, sim0 = time.monotonic(), t_ns / 1e9
@@ -74,11 +76,11 @@ def spin_flight(node, executor) -> None:
         # Real time. The answer is waited for until shortly before the next sample is due; then
         # the plant steps and the next sample is prepared, so at its time it only has to be sent.
         # (An answer later than that acts from the next step on, as a late command would.)
-        target = wall0 + ((t_ns / 1e9) + period - sim0) / p["real_time_factor"]
-        prepare_by = target - p["real_time_spin"] - PREPARE_LEAD_S
+        target = wall0 + ((t_ns / 1e9) + period - sim0) / real_time_factor
+        prepare_by = target - spin - PREPARE_LEAD_S
         if sent:
             if node._answering:
-                poll_command(node, executor, min(time.monotonic() + p["command_poll"], prepare_by))
+                poll_command(node, executor, min(time.monotonic() + command_poll, prepare_by))
             while (node.last_command_stamp != node._awaiting and node.context.ok()
                    and (left := prepare_by - time.monotonic()) > 0):
                 executor.spin_once(timeout_sec=left)
@@ -86,7 +88,7 @@ def spin_flight(node, executor) -> None:
         node.integrate()
         node.publish_due(ahead=True)
         node._due_at = target           # the next sample's place on the wall clock
-        served, spin = False, p["real_time_spin"]
+        served = False
         while node.context.ok() and (left := target - time.monotonic()) > spin:
             executor.spin_once(timeout_sec=left - spin)
             served = True

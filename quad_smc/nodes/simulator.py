@@ -33,10 +33,10 @@ from ..metrics import AnswerLatency
 from ..node_params import SIMULATOR_SCHEMA, check_simulator
 from .common import (CLOCK_QOS, ROTOR_NAMES, SENSOR_QOS, RealTimeHold,
                      SchemaParameters, publish_status, run_node)
-from .messages import range_sample, sensor_templates, stamp, tf_publishers
+from .messages import sensor_templates, stamp, tf_publishers
 from .pacing import spin_flight
 from .message_codec import codecs
-from .wire import decode_joint_state
+from .wire import JointStateDecoder
 
 SCHEMA = SIMULATOR_SCHEMA
 STRUCTURAL = tuple(p.name for p in SCHEMA)   # changing any of them needs a restart
@@ -70,11 +70,12 @@ class Simulator(Node):
         self._due_at: float | None = None           # wall time the next sample is due (real time only)
         self.imu_msg, self.range_msg, self.odom_msg = sensor_templates(self.sim.config, p["base_frame"],
                                                                        p["odom_frame"], p["sonar_frame"])
-        self.clock_msg = Clock()
-        # The busy topics go out as CDR bytes (wire.py): templates of the messages above.
+        # The topics go out as CDR bytes (wire.py): templates of the messages above.
         codec = codecs(p["cdr_codec"])
         self.imu_wire, self.odom_wire = codec["imu"](self.imu_msg), codec["odometry"](self.odom_msg)
+        self.range_wire, self.clock_wire = codec["range"](self.range_msg), codec["clock"]()
         self.motor_wire = codec["joint_state"](ROTOR_NAMES, p["base_frame"])
+        self.decode_command = JointStateDecoder()
         self.imu_pub = self.create_publisher(Imu, "imu/data", 10)
         self.sonar_pub = self.create_publisher(Range, "sonar/range", 10)
         self.odom_pub = self.create_publisher(Odometry, "odom", 10)
@@ -83,8 +84,9 @@ class Simulator(Node):
         # Without /clock the simulator stamps like a hardware driver: system time (ROS time).
         self.stamp_offset_ns = 0 if p["publish_clock"] else time.time_ns()
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.tf_pub, self.tf_msg = tf_publishers(self, p["base_frame"], p["odom_frame"], p["sonar_frame"]) \
+        self.tf_pub, tf_msg = tf_publishers(self, p["base_frame"], p["odom_frame"], p["sonar_frame"]) \
             if p["publish_tf"] else (None, None)
+        self.tf_wire = codec["transform"](tf_msg) if tf_msg is not None else None
         self._wall_start = time.monotonic()
         self.command_sub = self.create_subscription(JointState, "command/motor_speed", self._on_command,
                                                     SENSOR_QOS, raw=p["cdr_codec"])
@@ -106,7 +108,7 @@ class Simulator(Node):
 
     def _on_command(self, raw: bytes) -> None:
         """A rotor-speed command (JointState as CDR bytes or a message: cdr_codec, wire.py)."""
-        sec, nanosec, names, _, velocity, _ = decode_joint_state(raw)
+        sec, nanosec, names, _, velocity, _ = self.decode_command(raw)
         speeds = parse_command(names, velocity, self.vehicle.rotor_speed_max)
         if speeds is None:
             self.rejected_commands += 1
@@ -150,18 +152,17 @@ class Simulator(Node):
         offset, outbox, after = self.stamp_offset_ns, [], []
         self._imu_out = False
         for sample in self.sim.samples():
-            ns = offset + sample.stamp_ns
+            sec, nanosec = divmod(offset + sample.stamp_ns, 1_000_000_000)
             if sample.sensor == "imu":
                 q, w, f = sample.values
-                outbox.append((self.imu_pub, self.imu_wire.pack(*divmod(ns, 1_000_000_000), q[0].tolist(),
-                                                                w[0].tolist(), f[0].tolist())))
+                outbox.append((self.imu_pub, self.imu_wire.pack(sec, nanosec, q[0].tolist(), w[0].tolist(),
+                                                                f[0].tolist())))
                 # Only the sample taken now is awaited (a delayed one released now is answered by its stamp).
                 self._imu_out = self._imu_out or sample.stamp_ns == self.sim.t_ns
             elif sample.sensor == "sonar":
-                msg = range_sample(self.range_msg, float(sample.values[0]), ns)
-                outbox.append((self.sonar_pub, msg))
+                outbox.append((self.sonar_pub, self.range_wire.pack(sec, nanosec, float(sample.values[0]))))
             else:
-                after.append((ns, sample))
+                after.append((sec, nanosec, sample))
         # Whether the sample before this one was answered: only then is an answer worth busy-waiting for
         # (no controller, or a driver checker sending commands at its own pace, answers none).
         self._answering = self.last_command_stamp == self._awaiting
@@ -190,28 +191,19 @@ class Simulator(Node):
         if self._after is None:
             return
         after, self._after = self._after, None
-        for ns, sample in after:
-            sec, nanosec = divmod(ns, 1_000_000_000)
+        for sec, nanosec, sample in after:
             if sample.sensor == "odom":
-                self.odom_pub.publish(self.odom_wire.pack(sec, nanosec, *(v[0].tolist() for v in sample.values)))
-                if self.tf_pub is not None:
-                    self._publish_tf(sec, nanosec, sample.values)
+                position, q, velocity, rates = (v[0].tolist() for v in sample.values)
+                self.odom_pub.publish(self.odom_wire.pack(sec, nanosec, position, q, velocity, rates))
+                if self.tf_pub is not None:          # odom -> base_link: the odometry sample's pose and stamp
+                    self.tf_pub.publish(self.tf_wire.pack(sec, nanosec, position, q))
             elif sample.sensor == "motors":
                 self.motor_pub.publish(self.motor_wire.pack(sec, nanosec, sample.values[0].tolist()))
         t_ns = self.sim.t_ns
         if self.clock_pub is not None and self.sim.step % self.clock_every == 0:
-            stamp(self.stamp_offset_ns + t_ns, self.clock_msg.clock)
-            self.clock_pub.publish(self.clock_msg)
+            self.clock_pub.publish(self.clock_wire.pack(*divmod(self.stamp_offset_ns + t_ns, 1_000_000_000)))
         if t_ns % 1_000_000_000 == 0:
             self._publish_diagnostics(t_ns)
-
-    def _publish_tf(self, sec: int, nanosec: int, odom) -> None:
-        """odom -> base_link: the odometry sample's pose, with its stamp."""
-        tf = self.tf_msg.transforms[0]
-        tf.header.stamp.sec, tf.header.stamp.nanosec = sec, nanosec
-        t, r = tf.transform.translation, tf.transform.rotation
-        (t.x, t.y, t.z), (r.w, r.x, r.y, r.z) = odom[0][0].tolist(), odom[1][0].tolist()
-        self.tf_pub.publish(self.tf_msg)
 
     def _publish_diagnostics(self, t_ns: int) -> None:
         values = {"mode": "lockstep" if self.in_lockstep else "real time", "sim_time_s": f"{t_ns / 1e9:.3f}",
