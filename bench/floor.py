@@ -8,9 +8,10 @@ Three nodes on one EventsExecutor, named and namespaced as the stack's, with the
 subscriptions and timers (``config/simulator.yaml``'s rates, the nodes' QoS from
 ``quad_smc.nodes.common``, the controller's and the tracker's node clocks on ``/clock``):
 
-* a "simulator" that each 2 ms step publishes an IMU sample (CDR bytes, as the stack does), then
-  odometry, motor speeds, ``/tf`` and ``/clock`` when they fall due (100 Hz), a sonar Range (50 Hz),
-  and serves the executor until the command answering the sample has come;
+* a "simulator" that each 2 ms step publishes an IMU sample, then odometry, motor speeds, ``/tf``
+  and ``/clock`` when they fall due (100 Hz), a sonar Range (50 Hz), all as the stack's codecs
+  encode them (``quad_smc.nodes.message_codec.codecs``), and serves the executor until the command
+  answering the sample has come;
 * an "attitude_controller" answering each IMU sample with a command (CDR bytes), taking the sonar and
   the setpoint, with its two timers on simulated time (the sensor watch every 10 ms, diagnostics);
 * a "position_tracker" answering each odometry sample with a setpoint, with its diagnostics timer.
@@ -46,8 +47,7 @@ def run(seconds: float, only_pingpong: bool = False) -> dict:
     from quad_smc.nodes.common import (CLOCK_QOS, COMMAND_QOS, ROTOR_NAMES, SENSOR_BURST_QOS, SENSOR_QOS,
                                        settle_for_real_time)
     from quad_smc.nodes.hosting import make_executor
-    from quad_smc.nodes.messages import stamp
-    from quad_smc.nodes.wire import ImuWire, JointStateWire, OdometryWire, PoseStampedWire
+    from quad_smc.nodes.message_codec import codecs
 
     sim = read_param_file(package_share() / "config" / "simulator.yaml", ["simulator"]).values
     imu_rate = sim.get("sensors.imu_rate", 500.0)
@@ -60,9 +60,10 @@ def run(seconds: float, only_pingpong: bool = False) -> dict:
     plant = rclpy.create_node("simulator", namespace="/quad")
     ctl = rclpy.create_node("attitude_controller", namespace="/quad", parameter_overrides=sim_time)
     trk = rclpy.create_node("position_tracker", namespace="/quad", parameter_overrides=sim_time)
-    imu_wire, command_wire = ImuWire(Imu()), JointStateWire(ROTOR_NAMES)
-    odom_wire, motor_wire = OdometryWire(Odometry()), JointStateWire(ROTOR_NAMES, "base_link")
-    setpoint_wire = PoseStampedWire("odom")
+    codec = codecs(True)           # the stack's: CDR bytes (cdr_codec true, the default)
+    imu_wire, command_wire = codec["imu"](Imu()), codec["joint_state"](ROTOR_NAMES)
+    odom_wire, motor_wire = codec["odometry"](Odometry()), codec["joint_state"](ROTOR_NAMES, "base_link")
+    setpoint_wire, range_wire, clock_wire = codec["pose"]("odom"), codec["range"](Range()), codec["clock"]()
     imu_pub = plant.create_publisher(Imu, "imu/data", 10)
     command_pub = ctl.create_publisher(JointState, "command/motor_speed", COMMAND_QOS)
     answered = [-1]
@@ -90,27 +91,23 @@ def run(seconds: float, only_pingpong: bool = False) -> dict:
 
         trk.create_subscription(Odometry, "odom", on_odom, SENSOR_BURST_QOS, raw=True)
         ctl.create_subscription(PoseStamped, "setpoint", lambda raw: None, 10, raw=True)
-        ctl.create_subscription(Range, "sonar/range", lambda msg: None, SENSOR_QOS)
+        ctl.create_subscription(Range, "sonar/range", lambda raw: None, SENSOR_QOS, raw=True)
         ctl.create_timer(WATCH_PERIOD_S, lambda: None)
         ctl.create_timer(1.0, lambda: None)
         trk.create_timer(1.0, lambda: None)
-        clock, tf = Clock(), TFMessage(transforms=[TransformStamped()])
+        tf_wire = codec["transform"](TFMessage(transforms=[TransformStamped()]))
 
         def sonar(t_ns):
-            msg = Range()
-            stamp(t_ns, msg.header.stamp)
-            sonar_pub.publish(msg)
+            sonar_pub.publish(range_wire.pack(*divmod(t_ns, 1_000_000_000), 1.0))
 
         def odometry(t_ns):
             sec, nanosec = divmod(t_ns, 1_000_000_000)
             odom_pub.publish(odom_wire.pack(sec, nanosec, (0.0,) * 3, (1.0, 0.0, 0.0, 0.0), (0.0,) * 3, (0.0,) * 3))
             motor_pub.publish(motor_wire.pack(sec, nanosec, (0.0,) * 4))
-            stamp(t_ns, tf.transforms[0].header.stamp)
-            tf_pub.publish(tf)
+            tf_pub.publish(tf_wire.pack(sec, nanosec, (0.0,) * 3, (1.0, 0.0, 0.0, 0.0)))
 
         def clock_tick(t_ns):
-            stamp(t_ns, clock.clock)
-            clock_pub.publish(clock)
+            clock_pub.publish(clock_wire.pack(*divmod(t_ns, 1_000_000_000)))
 
         after = [(every["sonar"], sonar), (every["odom"], odometry), (every["clock"], clock_tick)]
     executor = make_executor("events", [plant, ctl, trk])
