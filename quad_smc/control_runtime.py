@@ -460,11 +460,19 @@ class ControllerRuntime:
         return values
 
     def warm_up(self) -> None:
-        """Run the control path once, so the first real sample does not pay for first calls (compiling)."""
-        est = self.ctrl.new_estimator(self.p, self.imu_rate)
-        est.imu_update(np.array([[1.0, 0.0, 0.0, 0.0]]), np.zeros((1, 3)), np.array([[0.0, 0.0, 9.81]]))
-        est.sonar_update(0.0, np.array([1.0]), 0.02)
-        FlightController(self.vehicle, self.p, self.law, 1, self.imu_rate, self.model).update(
-            0.0, est, np.array([[0.0, 0.0, 0.0, 1.0]]))
-        _gate(np.array([[1.0, 0.0, 0.0, 0.0]]), np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 10)),
-              np.zeros(1, dtype=np.int64), 0, np.zeros(1, dtype=np.bool_), np.zeros((1, 4)))
+        """Run every call a flight makes once, on a throw-away runtime of the same parameters, so that no
+        kernel compiles or loads from numba's cache in flight (tens of milliseconds each: a stall in real
+        time). This runtime's state is untouched."""
+        rt = ControllerRuntime(self.vehicle, self.p, self.imu_rate, model=self.model, law=self.law,
+                               supervised=self.supervised)
+        q, w, f = np.array([[1.0, 0.0, 0.0, 0.0]]), np.zeros((1, 3)), np.array([[0.0, 0.0, 9.81]])
+        for i, t_ns in enumerate((0, 2_000_000, 4_000_000)):
+            rt.sonar(t_ns, t_ns, np.array([1.0]))
+            rt.odometry(t_ns, t_ns, np.array([1.0]))
+            rt.setpoint(t_ns / 1e9, t_ns, 1.0, (1.0, 0.0, 0.0, 0.0))
+            rt.imu(t_ns / 1e9, t_ns, q, w, f)
+            rt.watch(t_ns)
+            if i == 0:
+                rt.arm(t_ns)
+        if rt.mode != "armed":
+            raise RuntimeError(f"the warm-up flight did not arm: {rt.arm_refusal(0)}")

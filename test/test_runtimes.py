@@ -413,3 +413,66 @@ def test_range_and_height_samples_do_what_the_array_formulas_did(samples, superv
         for key, value in ours.items():
             assert np.array_equal(ref[key], value, equal_nan=True), (i, key, ref[key], value)
     assert rt.rejected["sonar"] == rejected
+
+
+_NO_COMPILING_IN_FLIGHT = """
+import sys
+import numpy as np
+from quad_sim.config import validate
+from quad_sim.runtime import SimRuntime
+from quad_sim.sensors import SensorConfig
+from quad_sim.vehicle import load_vehicle
+from quad_smc.control_runtime import ControllerRuntime
+from quad_smc.gains import load_gains
+from quad_smc.node_params import CONTROLLER_NODE_SCHEMA
+from quad_smc.safety import SAFETY_SCHEMA
+
+def kernels():
+    return {obj.py_func.__qualname__: len(obj.overloads) for name, mod in list(sys.modules.items())
+            if name.startswith(("quad_smc", "quad_sim")) for obj in list(vars(mod).values())
+            if hasattr(obj, "overloads") and hasattr(obj, "py_func")}
+
+vehicle = load_vehicle("large")
+params = {**validate(CONTROLLER_NODE_SCHEMA, {}), **load_gains("large"), "controller": "%s"}
+ctl = ControllerRuntime(vehicle, params, 500.0)
+sim = SimRuntime(vehicle, vehicle.rotor_set("nonidentical"), SensorConfig(), np.random.default_rng(0), 1000.0)
+ctl.warm_up()
+sim.warm_up()
+ready = kernels()
+q, w, f, r = np.zeros((1, 4)), np.zeros((1, 3)), np.zeros((1, 3)), np.zeros(1)
+for i in range(1500):            # what the nodes call, with the types they pass
+    t_ns = sim.t_ns
+    for s in sim.samples():
+        if s.sensor == "imu":
+            q[0], w[0], f[0] = s.values[0][0], s.values[1][0], s.values[2][0]
+            ctl.imu(t_ns / 1e9, t_ns, q, w, f)
+        elif s.sensor == "sonar":
+            r[0] = s.values[0]
+            ctl.sonar(t_ns, t_ns, r)
+        elif s.sensor == "odom":
+            ctl.odometry(t_ns, t_ns, s.values[0][:, 2].copy())
+            ctl.setpoint(t_ns / 1e9, t_ns, 1.0, (1.0, 0.0, 0.0, 0.0))
+    if i %% 5 == 0:
+        ctl.watch(t_ns)
+    if i == 100:
+        ctl.arm(t_ns)
+    if i == 1400:
+        ctl.land()
+    sim.set_command(ctl.command)
+    sim.advance()
+late = {k: n - ready.get(k, 0) for k, n in kernels().items() if n > ready.get(k, 0)}
+print("armed" if ctl.mode in ("armed", "landing") else ctl.mode, late)
+"""
+
+
+@pytest.mark.parametrize("law", ["smc_oc", "pid", "adaptive_smc", "smc"])
+def test_no_kernel_compiles_or_loads_once_a_flight_has_begun(law):
+    """In a fresh interpreter: after the runtimes' warm-up, a flight's calls compile nothing and load nothing
+    from numba's cache (each took tens of milliseconds at the first sample of its kind: a stall in real
+    time)."""
+    import subprocess
+    import sys
+    out = subprocess.run([sys.executable, "-c", _NO_COMPILING_IN_FLIGHT % law], capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert out.stdout.strip() == "armed {}", out.stdout
