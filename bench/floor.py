@@ -1,7 +1,8 @@
 """The composed stack's middleware floor: its topics, rates, QoS and timers in one process, nothing computed.
 
     python bench/floor.py                   # lockstep at 500 Hz for 10 s: real-time factor and us per step
-    python bench/floor.py --only pingpong   # the IMU and the command alone: dds_roundtrip_rtf_oneprocess's pattern
+    python bench/floor.py --without timers  # one part left out: what it costs (repeatable)
+    python bench/floor.py --without all     # the IMU and the command alone: dds_roundtrip_rtf_oneprocess's pattern
     python bench/floor.py --json
 
 Three nodes on one EventsExecutor, named and namespaced as the stack's, with the stack's publishers,
@@ -17,7 +18,7 @@ subscriptions and timers (``config/simulator.yaml``'s rates, the nodes' QoS from
 * a "position_tracker" answering each odometry sample with a setpoint, with its diagnostics timer.
 
 Every callback only reads the stamp it needs. What the stack spends beyond this is its nodes' own
-work; what this spends beyond the bare ping-pong of the IMU and the command (``--only pingpong``,
+work; what this spends beyond the bare ping-pong of the IMU and the command (``--without all``,
 the pattern of ``bench/pingpong.py --role oneprocess``) is the stack's other topics.
 """
 from __future__ import annotations
@@ -34,7 +35,11 @@ import report
 _STAMP = struct.Struct("<iI")
 
 
-def run(seconds: float, only_pingpong: bool = False) -> dict:
+PARTS = ("sonar", "odometry", "motors_tf", "clock", "timers")    # what the stack adds to the ping-pong
+
+
+def run(seconds: float, parts=PARTS) -> dict:
+    """``parts``: which of PARTS to add to the IMU and the command (all: the stack's pattern)."""
     import rclpy
     from geometry_msgs.msg import PoseStamped, TransformStamped
     from nav_msgs.msg import Odometry
@@ -77,39 +82,38 @@ def run(seconds: float, only_pingpong: bool = False) -> dict:
     ctl.create_subscription(Imu, "imu/data", on_imu, SENSOR_QOS, raw=True)
     plant.create_subscription(JointState, "command/motor_speed", on_command, SENSOR_QOS, raw=True)
     after = []                                 # (every n steps, publish(t_ns))
-    if not only_pingpong:
-        from tf2_msgs.msg import TFMessage
+    from tf2_msgs.msg import TFMessage
+    if "sonar" in parts:
+        sonar_pub = plant.create_publisher(Range, "sonar/range", 10)
+        ctl.create_subscription(Range, "sonar/range", lambda raw: None, SENSOR_QOS, raw=True)
+        after.append((every["sonar"], lambda t_ns: sonar_pub.publish(range_wire.pack(*divmod(t_ns, 10**9), 1.0))))
+    if "odometry" in parts:                    # and the tracker's setpoint answering each sample
         setpoint_pub = trk.create_publisher(PoseStamped, "setpoint", 10)
         odom_pub = plant.create_publisher(Odometry, "odom", 10)
-        motor_pub = plant.create_publisher(JointState, "motor_speeds", 10)
-        sonar_pub = plant.create_publisher(Range, "sonar/range", 10)
-        clock_pub = plant.create_publisher(Clock, "/clock", CLOCK_QOS)
-        tf_pub = plant.create_publisher(TFMessage, "/tf", 100)
 
         def on_odom(raw):
             setpoint_pub.publish(setpoint_wire.pack(*_STAMP.unpack_from(raw, 4), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0, 0.0)))
 
         trk.create_subscription(Odometry, "odom", on_odom, SENSOR_BURST_QOS, raw=True)
         ctl.create_subscription(PoseStamped, "setpoint", lambda raw: None, 10, raw=True)
-        ctl.create_subscription(Range, "sonar/range", lambda raw: None, SENSOR_QOS, raw=True)
+        after.append((every["odom"], lambda t_ns: odom_pub.publish(odom_wire.pack(
+            *divmod(t_ns, 10**9), (0.0,) * 3, (1.0, 0.0, 0.0, 0.0), (0.0,) * 3, (0.0,) * 3))))
+    if "motors_tf" in parts:                   # published, taken by nobody in the stack
+        motor_pub = plant.create_publisher(JointState, "motor_speeds", 10)
+        tf_pub = plant.create_publisher(TFMessage, "/tf", 100)
+        tf_wire = codec["transform"](TFMessage(transforms=[TransformStamped()]))
+
+        def motors_tf(t_ns):
+            motor_pub.publish(motor_wire.pack(*divmod(t_ns, 10**9), (0.0,) * 4))
+            tf_pub.publish(tf_wire.pack(*divmod(t_ns, 10**9), (0.0,) * 3, (1.0, 0.0, 0.0, 0.0)))
+        after.append((every["odom"], motors_tf))
+    if "clock" in parts:                       # the controller's and the tracker's node clocks take it
+        clock_pub = plant.create_publisher(Clock, "/clock", CLOCK_QOS)
+        after.append((every["clock"], lambda t_ns: clock_pub.publish(clock_wire.pack(*divmod(t_ns, 10**9)))))
+    if "timers" in parts:                      # on the node clocks: they run when /clock moves them
         ctl.create_timer(WATCH_PERIOD_S, lambda: None)
         ctl.create_timer(1.0, lambda: None)
         trk.create_timer(1.0, lambda: None)
-        tf_wire = codec["transform"](TFMessage(transforms=[TransformStamped()]))
-
-        def sonar(t_ns):
-            sonar_pub.publish(range_wire.pack(*divmod(t_ns, 1_000_000_000), 1.0))
-
-        def odometry(t_ns):
-            sec, nanosec = divmod(t_ns, 1_000_000_000)
-            odom_pub.publish(odom_wire.pack(sec, nanosec, (0.0,) * 3, (1.0, 0.0, 0.0, 0.0), (0.0,) * 3, (0.0,) * 3))
-            motor_pub.publish(motor_wire.pack(sec, nanosec, (0.0,) * 4))
-            tf_pub.publish(tf_wire.pack(sec, nanosec, (0.0,) * 3, (1.0, 0.0, 0.0, 0.0)))
-
-        def clock_tick(t_ns):
-            clock_pub.publish(clock_wire.pack(*divmod(t_ns, 1_000_000_000)))
-
-        after = [(every["sonar"], sonar), (every["odom"], odometry), (every["clock"], clock_tick)]
     executor = make_executor("events", [plant, ctl, trk])
     settle_for_real_time()
     steps, lost, start = 0, 0, time.monotonic()
@@ -128,7 +132,7 @@ def run(seconds: float, only_pingpong: bool = False) -> dict:
         executor.shutdown()
         rclpy.try_shutdown()
     return {"rtf": steps * period_ns / 1e9 / elapsed, "us_per_step": elapsed / steps * 1e6, "steps": steps,
-            "lost": lost}
+            "lost": lost, "parts": sorted(parts)}
 
 
 def measure(seconds: float = 10.0) -> dict:
@@ -145,14 +149,17 @@ def measure(seconds: float = 10.0) -> dict:
 
 
 def show(r: dict) -> None:
-    print(f"{'the IMU and the command' if r['only_pingpong'] else 'the stack topics'}, nothing computed: "
-          f"{r['rtf']:.2f} x real time, {r['us_per_step']:.1f} us per 2 ms step ({r['steps']} steps, "
-          f"{r['lost']} unanswered)")
+    without = [p for p in PARTS if p not in r["parts"]]
+    what = "the stack's topics and timers" + (f" without {', '.join(without)}" if without else "")
+    print(f"{what}, nothing computed: {r['rtf']:.2f} x real time, {r['us_per_step']:.1f} us per 2 ms step "
+          f"({r['steps']} steps, {r['lost']} unanswered)")
 
 
 if __name__ == "__main__":
     def options(parser) -> None:
         parser.add_argument("--seconds", type=float, default=10.0, help="wall time to fly (default 10)")
-        parser.add_argument("--only", choices=("pingpong",), help="the IMU and the command alone")
-    report.main(__doc__, lambda args: {**run(args.seconds, args.only == "pingpong"),
-                                       "only_pingpong": args.only == "pingpong"}, show, options)
+        parser.add_argument("--without", action="append", default=[], choices=PARTS + ("all",),
+                            help="leave this part out (repeatable; all: the IMU and the command alone, the "
+                                 "pattern of bench/pingpong.py --role oneprocess)")
+    report.main(__doc__, lambda args: run(args.seconds, () if "all" in args.without else
+                                          tuple(p for p in PARTS if p not in args.without)), show, options)

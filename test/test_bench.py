@@ -36,7 +36,7 @@ def test_the_floor_benchmark_answers_every_sample_of_the_stack_topics():
                          capture_output=True, text=True, timeout=120, env=ros_env(next_domain()))
     assert out.returncode == 0, out.stderr[-3000:]
     r = json.loads(out.stdout)
-    assert r["steps"] > 100 and r["lost"] == 0 and not r["only_pingpong"], r
+    assert r["steps"] > 100 and r["lost"] == 0 and len(r["parts"]) == 5, r
 
 
 @pytest.mark.flight
