@@ -3,6 +3,7 @@
     python bench/floor.py                   # lockstep at 500 Hz for 10 s: real-time factor and us per step
     python bench/floor.py --without timers  # one part left out: what it costs (repeatable)
     python bench/floor.py --without all     # the IMU and the command alone: dds_roundtrip_rtf_oneprocess's pattern
+    python bench/floor.py --rclpy-timers    # the timers as rclpy timers, as the nodes had them before
     python bench/floor.py --json
 
 Three nodes on one EventsExecutor, named and namespaced as the stack's, with the stack's publishers,
@@ -16,6 +17,9 @@ subscriptions and timers (``config/simulator.yaml``'s rates, the nodes' QoS from
 * an "attitude_controller" answering each IMU sample with a command (CDR bytes), taking the sonar and
   the setpoint, with its two timers on simulated time (the sensor watch every 10 ms, diagnostics);
 * a "position_tracker" answering each odometry sample with a setpoint, with its diagnostics timer.
+
+The timers are the stack's :class:`quad_smc.nodes.timers.ClockTimer`; ``--rclpy-timers`` makes them
+rclpy timers on the node clocks, which the EventsExecutor updates on every ``/clock``.
 
 Every callback only reads the stamp it needs. What the stack spends beyond this is its nodes' own
 work; what this spends beyond the bare ping-pong of the IMU and the command (``--without all``,
@@ -38,8 +42,9 @@ _STAMP = struct.Struct("<iI")
 PARTS = ("sonar", "odometry", "motors_tf", "clock", "timers")    # what the stack adds to the ping-pong
 
 
-def run(seconds: float, parts=PARTS) -> dict:
-    """``parts``: which of PARTS to add to the IMU and the command (all: the stack's pattern)."""
+def run(seconds: float, parts=PARTS, rclpy_timers: bool = False) -> dict:
+    """``parts``: which of PARTS to add to the IMU and the command (all: the stack's pattern); ``rclpy_timers``:
+    the timers as rclpy's on the node clocks instead of the stack's ClockTimer."""
     import rclpy
     from geometry_msgs.msg import PoseStamped, TransformStamped
     from nav_msgs.msg import Odometry
@@ -110,10 +115,12 @@ def run(seconds: float, parts=PARTS) -> dict:
     if "clock" in parts:                       # the controller's and the tracker's node clocks take it
         clock_pub = plant.create_publisher(Clock, "/clock", CLOCK_QOS)
         after.append((every["clock"], lambda t_ns: clock_pub.publish(clock_wire.pack(*divmod(t_ns, 10**9)))))
+    timers = []
     if "timers" in parts:                      # on the node clocks: they run when /clock moves them
-        ctl.create_timer(WATCH_PERIOD_S, lambda: None)
-        ctl.create_timer(1.0, lambda: None)
-        trk.create_timer(1.0, lambda: None)
+        from quad_smc.nodes.timers import ClockTimer
+        for node, period in ((ctl, WATCH_PERIOD_S), (ctl, 1.0), (trk, 1.0)):
+            timers.append(node.create_timer(period, lambda: None) if rclpy_timers else
+                          ClockTimer(node, period, lambda: None))
     executor = make_executor("events", [plant, ctl, trk])
     settle_for_real_time()
     steps, lost, start = 0, 0, time.monotonic()
@@ -132,7 +139,7 @@ def run(seconds: float, parts=PARTS) -> dict:
         executor.shutdown()
         rclpy.try_shutdown()
     return {"rtf": steps * period_ns / 1e9 / elapsed, "us_per_step": elapsed / steps * 1e6, "steps": steps,
-            "lost": lost, "parts": sorted(parts)}
+            "lost": lost, "parts": sorted(parts), "rclpy_timers": rclpy_timers}
 
 
 def measure(seconds: float = 10.0) -> dict:
@@ -150,7 +157,8 @@ def measure(seconds: float = 10.0) -> dict:
 
 def show(r: dict) -> None:
     without = [p for p in PARTS if p not in r["parts"]]
-    what = "the stack's topics and timers" + (f" without {', '.join(without)}" if without else "")
+    what = "the stack's topics and timers" + (f" without {', '.join(without)}" if without else "") + (
+        " (rclpy's timers)" if r["rclpy_timers"] and "timers" in r["parts"] else "")
     print(f"{what}, nothing computed: {r['rtf']:.2f} x real time, {r['us_per_step']:.1f} us per 2 ms step "
           f"({r['steps']} steps, {r['lost']} unanswered)")
 
@@ -161,5 +169,8 @@ if __name__ == "__main__":
         parser.add_argument("--without", action="append", default=[], choices=PARTS + ("all",),
                             help="leave this part out (repeatable; all: the IMU and the command alone, the "
                                  "pattern of bench/pingpong.py --role oneprocess)")
+        parser.add_argument("--rclpy-timers", action="store_true",
+                            help="the timers as rclpy timers on the node clocks, not ClockTimer (what they cost)")
     report.main(__doc__, lambda args: run(args.seconds, () if "all" in args.without else
-                                          tuple(p for p in PARTS if p not in args.without)), show, options)
+                                          tuple(p for p in PARTS if p not in args.without), args.rclpy_timers),
+                show, options)

@@ -38,6 +38,7 @@ from .common import (COMMAND_QOS, LATCHED_QOS, ROTOR_NAMES, SENSOR_QOS, RealTime
 from .hosting import own_executor
 from .messages import stamp_ns
 from .message_codec import codecs
+from .timers import ClockTimer
 from .wire import decode_imu, decode_pose_stamped, decode_range
 
 TOPICS = """topics (relative to the node's namespace, default /quad):
@@ -90,8 +91,9 @@ class AttitudeController(Node):
         self.create_service(SetBool, "arm", self._on_arm)
         self.create_service(Trigger, "land", self._on_land)
         self.create_service(Trigger, "emergency_stop", self._on_estop)
-        self.create_timer(p["diagnostics_period"], self._publish_diagnostics)
-        self.create_timer(WATCH_PERIOD_S, self._watch_sensors)   # node clock: simulated time under use_sim_time
+        # On the node clock: simulated time under use_sim_time (timers.py: why not rclpy timers then).
+        self.clock_timers = [ClockTimer(self, p["diagnostics_period"], self._publish_diagnostics),
+                       ClockTimer(self, WATCH_PERIOD_S, self._watch_sensors)]
         self.real_time = RealTimeHold(self, p["cpu_wake_latency_us"], p["thread_priority"])
         if uses_default_gains(self.vehicle.name):
             self.get_logger().info(f"vehicle '{self.vehicle.name}' has no gains file of its name: defaults from "
@@ -101,6 +103,8 @@ class AttitudeController(Node):
 
     def destroy_node(self):
         self.real_time.close()
+        for timer in self.clock_timers:
+            timer.destroy()
         super().destroy_node()
 
     def _retune(self, values: dict) -> None:

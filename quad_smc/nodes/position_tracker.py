@@ -33,6 +33,7 @@ from .common import (LATCHED_QOS, SENSOR_BURST_QOS, RealTimeHold, SchemaParamete
                      run_node)
 from .hosting import spin_alone
 from .message_codec import codecs
+from .timers import ClockTimer
 from .wire import decode_odometry
 
 TOPICS = """topics (relative to the node's namespace, default /quad):
@@ -62,11 +63,15 @@ class PositionTrackerNode(Node):
         if p["start_on_arming"]:
             self.create_subscription(String, "mode", self._on_mode, LATCHED_QOS)
         self.create_subscription(PoseStamped, "goal", self._on_goal, 10)
-        self.create_timer(p["diagnostics_period"], self._publish_progress)
+        self.progress_timer = ClockTimer(self, p["diagnostics_period"], self._publish_progress)   # node clock
         self._warm_up()
         self.real_time = RealTimeHold(self, -1, p["thread_priority"])
         self.get_logger().info(f"mission '{p['mission']}'; waiting for odometry" +
                                (" and arming" if p["start_on_arming"] else ""))
+
+    def destroy_node(self):
+        self.progress_timer.destroy()
+        super().destroy_node()
 
     @property
     def tracker(self) -> PositionTracker | None:

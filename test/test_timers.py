@@ -1,0 +1,77 @@
+"""ClockTimer (quad_smc/nodes/timers.py): a period of the node's clock, on /clock's jumps under simulated time."""
+import time
+
+import pytest
+
+from ros_harness import next_domain
+
+rclpy = pytest.importorskip("rclpy")
+from rclpy.parameter import Parameter  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+
+from quad_smc.nodes.common import CLOCK_QOS  # noqa: E402
+from quad_smc.nodes.hosting import make_executor  # noqa: E402
+from quad_smc.nodes.timers import ClockTimer  # noqa: E402
+
+pytestmark = pytest.mark.node
+
+
+@pytest.fixture
+def sim_time():
+    """A node on simulated time, a /clock publisher beside it, one EventsExecutor; ``tick(ns)`` publishes a
+    /clock and serves until the node clock shows it."""
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=next_domain())
+    node = rclpy.create_node("timed", context=ctx, parameter_overrides=[Parameter("use_sim_time", value=True)])
+    source = rclpy.create_node("clock", context=ctx)
+    pub = source.create_publisher(Clock, "/clock", CLOCK_QOS)
+    executor = make_executor("events", [node, source])
+
+    def tick(ns: int) -> None:
+        msg = Clock()
+        msg.clock.sec, msg.clock.nanosec = divmod(ns, 1_000_000_000)
+        end = time.monotonic() + 10
+        while node.get_clock().now().nanoseconds != ns and time.monotonic() < end:
+            pub.publish(msg)
+            executor.poll(lambda: node.get_clock().now().nanoseconds == ns, time.monotonic() + 0.05)
+        assert node.get_clock().now().nanoseconds == ns
+    try:
+        yield node, tick, executor
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        source.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+def test_on_simulated_time_it_runs_at_the_first_update_at_or_past_each_due_time(sim_time):
+    node, tick, _ = sim_time
+    seen = []
+    timer = ClockTimer(node, 0.010, lambda: seen.append(node.get_clock().now().nanoseconds))
+    ms = 1_000_000
+    for t in (5, 10, 15, 20, 24, 29, 30, 75, 79, 80, 81):          # ms; 30 -> 75: a jump over four periods
+        tick(t * ms)
+    assert seen == [10 * ms, 20 * ms, 30 * ms, 75 * ms, 80 * ms]    # once per update, due times on the 10 ms grid
+    assert not list(node.timers)                                    # no rclpy timer on simulated time
+    tick(40 * ms)                                                   # back in time (a replay restarted)
+    for t in (45, 49, 50):
+        tick(t * ms)
+    assert seen[5:] == [50 * ms]
+    timer.destroy()
+    tick(90 * ms)
+    assert seen[5:] == [50 * ms]
+
+
+def test_on_the_system_clock_it_is_an_rclpy_timer_and_follows_a_switch_of_time_source(sim_time):
+    node, tick, executor = sim_time
+    seen = []
+    ClockTimer(node, 0.010, lambda: seen.append(1))
+    tick(5_000_000)
+    node.set_parameters([Parameter("use_sim_time", value=False)])    # ROS time deactivated: the system clock
+    assert len(list(node.timers)) == 1
+    end = time.monotonic() + 1.0
+    while time.monotonic() < end:
+        executor.spin_once(0.05)
+    assert 20 <= len(seen) <= 110                                   # about every 10 ms of wall time
+    node.set_parameters([Parameter("use_sim_time", value=True)])
+    assert not list(node.timers)
