@@ -179,8 +179,17 @@ def test_the_message_codecs_send_what_the_cdr_codecs_send(stamp, q, w, a, p, v, 
               wire.decode_joint_state),
              ((wire.PoseStampedWire("odom"), message_codec.PoseStampedMessage("odom")), (p, q), PoseStamped,
               wire.decode_pose_stamped)]
+    sonar = stamped(Range(radiation_type=Range.ULTRASOUND, min_range=0.25, max_range=4.0), (0, 0), "sonar_link")
+    pairs.append(((wire.RangeWire(sonar), message_codec.RangeMessage(sonar)), (0.5,), Range, wire.decode_range))
     for (cdr, message), values, msg_type, decode in pairs:
         raw, msg = cdr.pack(*stamp, *values), message.pack(*stamp, *values)
         assert isinstance(msg, msg_type) and deserialize_message(raw, msg_type) == msg
         assert decode(msg) == decode(raw)
+    from rosgraph_msgs.msg import Clock
+    assert deserialize_message(wire.ClockWire().pack(*stamp), Clock) == message_codec.ClockMessage().pack(*stamp)
+    tf2 = pytest.importorskip("tf2_msgs.msg")
+    from geometry_msgs.msg import TransformStamped
+    template = tf2.TFMessage(transforms=[stamped(TransformStamped(child_frame_id="base_link"), (0, 0), "odom")])
+    raw = wire.TransformWire(template).pack(*stamp, p, q)
+    assert deserialize_message(raw, tf2.TFMessage) == message_codec.TransformMessage(template).pack(*stamp, p, q)
     assert set(message_codec.codecs(True)) == set(message_codec.codecs(False))
