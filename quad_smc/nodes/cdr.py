@@ -20,7 +20,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 ENDIAN = {b"\x00\x01": "<", b"\x00\x00": ">"}
 STAMP = {"<": struct.Struct("<iI"), ">": struct.Struct(">iI")}
 COUNT = {"<": struct.Struct("<I"), ">": struct.Struct(">I")}
-_MARKERS = {"d": (1.5, -1.5), "f": (1.5, -1.5)}
+_MARKERS = (1.5, -1.5)                                # a field set to each, to find its place
 _SEC, _NANOSEC = 1_234_567_890, 987_654_321           # a stamp to find in a serialization
 
 
@@ -85,9 +85,8 @@ def _exact(raw: bytes, msg_type) -> bytes:
 
 def _find(plus: bytes, minus: bytes, want_plus: bytes, want_minus: bytes, what: str, msg) -> int:
     """The one offset where ``plus`` holds ``want_plus`` and ``minus`` holds ``want_minus``."""
-    n = len(want_plus)
-    at = [i for i in range(4, len(plus) - n + 1, min(n, 4))
-          if plus[i:i + n] == want_plus and minus[i:i + n] == want_minus]
+    n = len(want_plus)           # the fields placed here (float32, float64, a stamp) are 4-aligned
+    at = [i for i in range(4, len(plus) - n + 1, 4) if plus[i:i + n] == want_plus and minus[i:i + n] == want_minus]
     if plus[:2] != b"\x00\x01" or len(at) != 1:
         raise ValueError(f"cannot place {what} in the little-endian CDR of {type(msg).__name__}")
     return at[0]
@@ -106,15 +105,14 @@ class Template:
 
     def __init__(self, msg, fields, stamp: str | None = "header.stamp"):
         msg = copy.deepcopy(msg)
-        self.offsets, self.structs = [], []
+        self._groups = []               # (offset, struct) per group of fields
         for field in fields:
             path, count, kind = (*field, "d")[:3]
             # Serialized with the field at two markers, the two differ where it is (and maybe in padding
             # bytes, which the serializer does not clear): whatever else the message holds.
-            plus, minus = (serialize_message(_set(msg, path, v)) for v in _MARKERS[kind])
-            self.offsets.append(_find(plus, minus, struct.pack("<" + kind, _MARKERS[kind][0]),
-                                      struct.pack("<" + kind, _MARKERS[kind][1]), f"field {path!r}", msg))
-            self.structs.append(struct.Struct(f"<{count}{kind}"))
+            plus, minus = (serialize_message(_set(msg, path, v)) for v in _MARKERS)
+            at = _find(plus, minus, *(struct.pack("<" + kind, v) for v in _MARKERS), f"field {path!r}", msg)
+            self._groups.append((at, struct.Struct(f"<{count}{kind}")))
         self.stamp_at = None
         if stamp is not None:
             t, _ = _parent(msg, stamp + ".sec")
@@ -126,7 +124,6 @@ class Template:
                                   STAMP["<"].pack(_SEC + 1, _NANOSEC + 1), f"stamp {stamp!r}", msg)
             t.sec = t.nanosec = 0
         self.buf = bytearray(_exact(serialize_message(msg), type(msg)))
-        self._groups = list(zip(self.offsets, self.structs))
 
     def pack(self, sec: int, nanosec: int, *groups) -> bytes:
         """Bytes with this stamp and each group of values (wire order) at its place."""
@@ -136,21 +133,3 @@ class Template:
         for (at, st), values in zip(self._groups, groups):
             st.pack_into(buf, at, *values)
         return bytes(buf)
-
-
-class LastLayout:
-    """The layout of the last message a decoder read: a stream of one layout is read without walking its
-    header again. ``key`` is what makes two messages' layouts the same (endianness and the bytes of
-    their strings and sequence lengths, say); ``value`` what the decoder worked out from it."""
-
-    __slots__ = ("key", "value")
-
-    def __init__(self):
-        self.key, self.value = None, None
-
-    def get(self, key):
-        return self.value if key == self.key else None
-
-    def put(self, key, value):
-        self.key, self.value = key, value
-        return value

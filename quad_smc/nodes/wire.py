@@ -9,10 +9,10 @@ types on the wire are unchanged, so every other ROS node sees ordinary
 messages. Bytes in an encapsulation this module does not read are decoded by
 rclpy instead: slower, never wrong.
 
-Each decoder keeps the layout of the messages it read last (the frame's and
-the names' lengths fix where every field lies): a stream of one layout is read
-with one precompiled ``struct`` call, and a message of another layout is
-worked out anew.
+Each decoder remembers the layouts it has read (the frame's and the names'
+lengths fix where every field lies): a stream of one layout is read with one
+precompiled ``struct`` call, and a message of another layout is worked out
+anew.
 
 With a node's ``cdr_codec`` parameter false the nodes publish and take
 ordinary message objects instead (:mod:`.message_codec` has the same calls),
