@@ -140,19 +140,22 @@ def test_a_node_that_raises_stops_the_container_named_and_the_simulators_watchdo
         proc = start_container(g, container_args(g.tmp, ["attitude_controller", "position_tracker"],
                                                  trk={"mission": "hover"}), FAILING)
         with probe(g.domain) as p:
-            p.wait_for_service(SetBool, "/quad/arm")
-            start_simulator(g)
-            p.arm("/quad/arm")
+            # Subscribed before the flight: the failure comes 2 s of simulated time after arming, a fraction
+            # of a second of wall time in lockstep, sooner than a new subscription is matched.
             p.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
             p.node.create_subscription(JointState, "/quad/motor_speeds", lambda m: seen["motor"].append(
                 max(m.velocity)), QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+            p.wait_for_service(SetBool, "/quad/arm")
+            start_simulator(g)
+            p.arm("/quad/arm")
             assert p.spin_until(lambda: proc.poll() is not None, 120.0), g.log("stack")
             assert p.spin_until(lambda: int(seen["sim"].get("watchdog_stops", 0)) >= 1, 60.0), g.log("simulator")
             p.spin_until(lambda: False, 1.0)                   # the spin-down's motor speeds
         log = g.log("stack")
     assert proc.returncode == 1
     assert "stack: node /quad/attitude_controller failed: RuntimeError: injected failure" in log, log
-    assert max(seen["motor"][:50]) > 100.0 and seen["motor"][-1] < 1.0      # spinning, then stopped
+    spinning = [i for i, v in enumerate(seen["motor"]) if v > 100.0]            # spinning, then stopped
+    assert spinning and spinning[-1] < len(seen["motor"]) - 1 and seen["motor"][-1] < 1.0, seen["motor"][-20:]
 
 
 def fly(*args) -> dict:

@@ -113,6 +113,10 @@ def test_the_nodes_started_by_hand_hover_the_own_vehicle_at_one_metre(own, tmp_p
                                          "-p", "use_sim_time:=true"])
             p.arm("/quad/arm")
             armed_at = z[-1][0] if z else 0.0
-            assert p.spin_until(lambda: z and z[-1][0] > armed_at + 10.0, 180.0), (z[-1:], g.log("attitude_controller"))
+            # Enough samples from 7 s after arming on: the flight runs on in lockstep, several times faster
+            # than this reader takes them, and the simulator's publisher keeps only the last 10 for it.
+            assert p.spin_until(lambda: z and z[-1][0] > armed_at + 10.0 and
+                                sum(t > armed_at + 7.0 for t, _ in z[-100:]) > 60, 180.0), \
+                (z[-1:], g.log("attitude_controller"))
     late = np.array([h for t, h in z if t > armed_at + 7.0])
     assert len(late) > 50 and abs(late.mean() - 1.0) < 0.03, late.mean()
