@@ -77,3 +77,34 @@ def test_no_controller_is_one_line_naming_the_service_and_domain(monkeypatch):
         call("arm", namespace="/other", domain=domain, timeout=0.5)
     with pytest.raises(ConfigError, match="expected a ROS domain id from 0 to 232, got 300"):
         call("arm", domain=300)
+
+
+class SilentAfterRefusals:
+    """An arm service that refuses ``refusals`` times, then never answers (a host too slow to answer in time)."""
+    srv_name = "/quad/arm"
+
+    def __init__(self, refusals):
+        from rclpy.task import Future
+        self.future_type, self.refusals, self.asked = Future, refusals, 0
+
+    def call_async(self, request):
+        future, self.asked = self.future_type(), self.asked + 1
+        if self.asked <= self.refusals:
+            future.set_result(type("Reply", (), {"success": False, "message": "arming refused: no valid range "
+                                                 "sample yet (pre-arm check)"})())
+        return future
+
+    def remove_pending_request(self, future):
+        pass
+
+
+def test_arming_asked_until_the_deadline_names_the_last_refusal_not_the_unanswered_call():
+    import time
+    from quad_smc.nodes.calls import arm_until
+    client = SilentAfterRefusals(3)
+    with pytest.raises(RuntimeError) as err:
+        arm_until(client, None, time.sleep, time.monotonic() + 1.0, retry_s=0.01)
+    assert client.asked >= 4 and "arming refused: no valid range sample" in str(err.value), err.value
+    with pytest.raises(RuntimeError) as err:          # never answered at all: that is what it says
+        arm_until(SilentAfterRefusals(0), None, time.sleep, time.monotonic() + 0.3)
+    assert str(err.value) == "/quad/arm did not answer in time"

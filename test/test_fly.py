@@ -135,11 +135,12 @@ def test_a_flight_is_armed_once_the_stack_has_settled():
 
 @pytest.mark.flight
 def test_a_failsafe_fails_the_flight_and_says_why():
-    # The sonar silent from t = 15 s on: a failsafe 0.5 s later, or 0.5 s after arming when the stack armed later
-    # (fault times are simulated time from the simulator's start, arming is when the stack is up). Armed
-    # early, the hover point is reached first: the flight still fails.
-    code, s = fly("--mission", "hover", "--duration", "20",
-                  "--param", 'simulator:faults=["dropout start=15 duration=1000 sensor=sonar"]')
+    # The sonar silent for 1 s every 10 s: fault times are simulated time from the simulator's start, and the
+    # simulator runs on before the stack is up and armed (3 to 15 s, by the host's load). A silent sonar
+    # refuses arming, so one dropout from a fixed time would race the arming; within 10 s of arming, whenever
+    # that is, a window comes and its 0.5 s of silence is the failsafe.
+    windows = ", ".join(f'"dropout start={t} duration=1 sensor=sonar"' for t in range(10, 200, 10))
+    code, s = fly("--mission", "hover", "--duration", "20", "--param", f"simulator:faults=[{windows}]")
     assert code == 1 and not s["ok"], s
     assert s["failure"].startswith("the controller went to failsafe") and "no valid sonar echo" in s["failure"], s
     assert "failsafe" in s["stack"]["controller_reason"] or s["stack"]["controller_mode"] == "failsafe", s

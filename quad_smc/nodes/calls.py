@@ -76,3 +76,26 @@ def answer(client, request, spin, deadline: float, dead=lambda: "", resend_s: fl
             client.remove_pending_request(future)
             future, asked = client.call_async(request), time.monotonic()
     return future.result()
+
+
+def arm_until(client, request, spin, deadline: float, dead=lambda: "", interrupted=lambda: False,
+              retry_s: float = 0.2):
+    """Ask ``client`` (a SetBool arm service) until it accepts ``request`` or ``deadline`` passes; the accepted
+    answer. A refusal (a pre-arm check failing) is asked again every ``retry_s``; at the deadline the error
+    names the last refusal, which says why, rather than the unanswered last call."""
+    refused = ""
+    while True:
+        try:
+            reply = answer(client, request, spin, deadline, dead)
+        except RuntimeError:
+            if refused and not dead():
+                raise RuntimeError(f"{refused} (asked until the deadline)") from None
+            raise
+        if reply.success:
+            return reply
+        refused = reply.message or f"{client.srv_name} refused"
+        if time.monotonic() > deadline or interrupted():
+            raise RuntimeError(refused)
+        end = time.monotonic() + retry_s
+        while (left := end - time.monotonic()) > 0:
+            spin(left)

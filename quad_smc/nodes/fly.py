@@ -34,7 +34,7 @@ from quad_sim.config import ConfigError
 from ..flight_log import FlightLog, flight_summary, mission_names, number, print_summary, waiting_for
 from ..stack import config_files, node_commands, parse_overrides, stack_args
 from ..study import name_config
-from .calls import answer
+from .calls import answer, arm_until
 
 MONITOR_PERIOD_S = 0.01          # the monitor takes odometry and setpoints this often [s, wall]
 HOLD_SAMPLES = 50                # odometry samples it holds at most for their setpoints
@@ -173,10 +173,7 @@ class Flight:
                 if failure:
                     raise RuntimeError(failure)
             # Refused while a pre-arm check fails (docs/safety.md): asked again until the deadline.
-            while not (reply := answer(arm, SetBool.Request(data=True), watch, deadline, self.dead)).success:
-                if time.monotonic() > deadline or self.interrupted:
-                    raise RuntimeError(reply.message)
-                spin_for(watch, 0.2)
+            arm_until(arm, SetBool.Request(data=True), watch, deadline, self.dead, lambda: self.interrupted)
             # When it armed, on the simulated and the wall clock: the controller's report says (armed_at_s).
             while not log.controller_diag.get("armed_at_s"):
                 watch(0.1)
