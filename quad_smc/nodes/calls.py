@@ -96,6 +96,11 @@ def arm_until(client, request, spin, deadline: float, dead=lambda: "", interrupt
         refused = reply.message or f"{client.srv_name} refused"
         if time.monotonic() > deadline or interrupted():
             raise RuntimeError(refused)
-        end = time.monotonic() + retry_s
-        while (left := end - time.monotonic()) > 0:
-            spin(left)
+        spin_for(spin, retry_s)
+
+
+def spin_for(spin, seconds: float) -> None:
+    """Take what comes for ``seconds`` of wall time, spinning with ``spin(seconds)``."""
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        spin(0.05)

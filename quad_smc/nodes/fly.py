@@ -34,7 +34,7 @@ from quad_sim.config import ConfigError
 from ..flight_log import FlightLog, flight_summary, mission_names, number, print_summary, waiting_for
 from ..stack import config_files, node_commands, parse_overrides, stack_args
 from ..study import name_config
-from .calls import answer, arm_until
+from .calls import answer, arm_until, spin_for
 
 MONITOR_PERIOD_S = 0.01          # the monitor takes odometry and setpoints this often [s, wall]
 HOLD_SAMPLES = 50                # odometry samples it holds at most for their setpoints
@@ -250,13 +250,6 @@ class Flight:
                                               else "the vehicle did not land in time")
         spin_for(watch, 0.3)                    # the odometry of the touchdown
         return True, ""
-
-
-def spin_for(watch, seconds: float) -> None:
-    """Take what comes for ``seconds`` of wall time."""
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        watch(0.05)
 
 
 def fly(args) -> int:
