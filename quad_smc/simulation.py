@@ -60,6 +60,9 @@ class Scenario:
                                             # is then supervised as the node is (gating, tilt stop, failsafe);
                                             # implied by a sensor fault or a fence. None otherwise: the law
                                             # alone, as the paper's studies fly it
+    land_at: float | None = None            # simulated s: every armed vehicle lands, as the controller's
+                                            # land service has it (`fly` calls it at a flight's end); implies
+                                            # supervision
 
     def with_(self, **changes) -> "Scenario":
         return replace(self, **changes)
@@ -101,11 +104,13 @@ class Outcome:
     supervisors: list | None = None         # per vehicle, when the run was supervised
     runtime: ControllerRuntime | None = None
     flown_s: float = 0.0                    # simulated time flown (less than the duration: a mission's end)
+    touchdown_altitude: np.ndarray | None = None  # per vehicle, supervised: the true altitude when a landing
+                                                  # (or a failsafe's descent) stopped the motors; NaN if none did
 
 
 def supervised(scn: Scenario) -> bool:
     """A run with the controller node's safety logic: asked for, or needed by a sensor fault or a fence."""
-    return (scn.safety is not None or scn.fence is not None
+    return (scn.safety is not None or scn.fence is not None or scn.land_at is not None
             or any(f.args.get("sensor") for f in FaultSchedule(scn.faults).faults))
 
 
@@ -147,6 +152,8 @@ def run(scn: Scenario, record: bool = False) -> Outcome:
         trk.modes = [s.mode for s in ctl.supervisors]
     watch_every = int(round(WATCH_PERIOD_S * 1e9 / sim.dt_ns))
     steps = int(round(scn.duration * scn.physics_rate))
+    land_step = steps if scn.land_at is None else int(round(scn.land_at * scn.physics_rate))
+    touchdown = np.full(n, np.nan)
     rows = []
     while sim.step < steps:
         t_ns = sim.t_ns
@@ -171,6 +178,11 @@ def run(scn: Scenario, record: bool = False) -> Outcome:
                     _follow_modes(trk, ctl)
         if watched and sim.step % watch_every == 0 and ctl.watch(t_ns) and trk is not None:
             _follow_modes(trk, ctl)
+        if sim.step == land_step and ctl.land() and trk is not None:
+            _follow_modes(trk, ctl)
+        if watched:
+            down = np.isnan(touchdown) & ~np.isnan(ctl.landed_at)      # stopped in this step: where it was
+            touchdown[down] = x[down, 2]
         cmd = ctl.command
         true_euler = quat_to_euler(x[:, QUAT])
         error = ref - np.column_stack([true_euler, x[:, POS][:, 2]])
@@ -192,7 +204,8 @@ def run(scn: Scenario, record: bool = False) -> Outcome:
                       None if integ[0] is None else np.array(integ), np.array(pos), np.array(refs),
                       np.array(speed), np.array(mz), np.array(sat))
     return Outcome(metrics.results(), trace, ctl.ctrl, trk.tracker if trk else None,
-                   ctl.supervisors if watched else None, ctl, sim.step / scn.physics_rate)
+                   ctl.supervisors if watched else None, ctl, sim.step / scn.physics_rate,
+                   touchdown if watched else None)
 
 
 def _follow_modes(trk: TrackerRuntime, ctl: ControllerRuntime) -> None:
