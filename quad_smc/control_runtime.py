@@ -360,7 +360,7 @@ class ControllerRuntime:
             tilt = sup.check_tilt(est.euler[n])
             if tilt:
                 self.stop(tilt, [n])
-            elif sup.landed(float(est.altitude[n]), bool(self.sonar_below_min[n])):
+            elif sup.landed(t, float(est.altitude[n]), bool(self.sonar_below_min[n])):
                 self.landed_at[n] = t
                 self._say(n, "info", f"{sup.reason}; motors off")
         for array, rows in held or ():

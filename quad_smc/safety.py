@@ -21,8 +21,9 @@ the pre-arm checks.
   estimate has carried on from the accelerometer until then; now the vehicle
   descends level at ``descent_rate``.
 - On the way down, landing is detected when the sonar reads below its
-  minimum range or the estimated altitude is below ``landed_altitude``; the
-  motors then stop.
+  minimum range or the estimated altitude is below ``landed_altitude``, and
+  has for ``landed_hold`` without a break (a land detector's trigger time, as
+  PX4's: the estimate carries the sonar's noise); the motors then stop.
 """
 from __future__ import annotations
 
@@ -49,6 +50,9 @@ SAFETY_SCHEMA = (
     Param("descent_rate", "float", 0.3, "failsafe descent speed [m/s]", low=0.05, high=3.0),
     Param("landed_altitude", "float", 0.05, "below this estimated altitude the vehicle counts as landed [m]",
           low=0.0, high=1.0),
+    Param("landed_hold", "float", 0.1, "on the ground this long without a break (the estimate below "
+          "landed_altitude, or the sonar below its minimum) before the motors stop: one noisy range sample is "
+          "no touchdown [s]", low=0.0, high=5.0),
     Param("arm_max_tilt_deg", "float", 15.0, "pre-arm check: roll and pitch within this of level [deg]",
           low=1.0, high=90.0),
     Param("arm_setpoint_age", "float", 1.0, "pre-arm check: a setpoint received within this long [s] (node "
@@ -119,12 +123,15 @@ class Supervisor:
         self.descent_from: tuple[float, float] | None = None   # (time, altitude) the descent started at
         self.steered = False     # a fence failsafe: the tracker's attitude brings the vehicle back inside
         self.outside = False     # ... and the altitude is held while it is outside
+        self.grounded_since = math.nan   # when the descent's touchdown condition last began to hold
 
     def arm(self) -> None:
         self.mode, self.reason, self.descent_from = "armed", "", None
+        self.grounded_since = math.nan
 
     def disarm(self) -> None:
         self.mode, self.reason, self.descent_from = "disarmed", "", None
+        self.grounded_since = math.nan
 
     def stop(self, reason: str) -> bool:
         """Latch the emergency stop; True when this call latched it."""
@@ -186,9 +193,17 @@ class Supervisor:
             return np.array([[reference[0, 0], reference[0, 1], reference[0, 2], z0 if self.outside else z]])
         return np.array([[0.0, 0.0, yaw, z]])
 
-    def landed(self, altitude: float, sonar_below_min: bool) -> bool:
-        if self.mode in DESCENDING and self.descent_from is not None and (
-                sonar_below_min or altitude < self.p["landed_altitude"]):
+    def landed(self, t: float, altitude: float, sonar_below_min: bool) -> bool:
+        """Disarm at touchdown, at ``t`` (s): descending, and on the ground for ``landed_hold`` since the
+        condition last began; True when this call disarmed."""
+        if not (self.mode in DESCENDING and self.descent_from is not None and (
+                sonar_below_min or altitude < self.p["landed_altitude"])):
+            self.grounded_since = math.nan
+            return False
+        if math.isnan(self.grounded_since):
+            self.grounded_since = t
+        if t - self.grounded_since >= self.p["landed_hold"]:
+            self.grounded_since = math.nan
             self.mode, self.reason = "disarmed", ("landed after failsafe: " + self.reason if self.mode == "failsafe"
                                                   else "landed")
             return True

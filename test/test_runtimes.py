@@ -325,8 +325,26 @@ def test_land_descends_at_the_descent_rate_and_disarms_on_touchdown():
     t0 = rt.last_sample_t
     ref = [rt._reference()[0, 3] for rt.last_sample_t in (t0, t0 + 1.0, t0 + 2.0)]
     assert ref == pytest.approx([1.0, 1.0 - PARAMS["descent_rate"], 1.0 - 2 * PARAMS["descent_rate"]])
-    assert rt.supervisors[0].landed(0.03, False) and rt.mode == "disarmed" and rt.reason == "landed"
-    assert not armed().supervisors[0].landed(0.03, False)      # armed, not landing: no touchdown to see
+    sup, hold = rt.supervisors[0], PARAMS["landed_hold"]
+    # On the ground for landed_hold without a break: one sample under landed_altitude is not a touchdown;
+    # the sonar below its minimum range counts as the ground too.
+    assert not sup.landed(t0 + 3.0, 0.03, False) and not sup.landed(t0 + 3.0 + 0.9 * hold, 0.03, False)
+    assert not sup.landed(t0 + 3.0 + 0.95 * hold, 0.06, False)         # noise above it: the hold starts again
+    assert not sup.landed(t0 + 3.0 + hold, 0.03, False) and not sup.landed(t0 + 3.0 + 1.9 * hold, 0.06, True)
+    assert sup.landed(t0 + 3.0 + 2.01 * hold, 0.03, False) and rt.mode == "disarmed" and rt.reason == "landed"
+    assert not armed().supervisors[0].landed(t0 + 9.0, 0.03, False)   # armed, not landing: no touchdown to see
+
+
+def test_offline_landings_stop_the_motors_only_once_truly_below_landed_altitude():
+    """32 vehicles hover at 1 m and land at 6 s (the land service, offline). The estimate carries the sonar's
+    1 cm of noise: stopped on the first sample under landed_altitude, about half stopped above it; held for
+    landed_hold, every one stops below it."""
+    from quad_smc.simulation import Scenario, run
+    scn = Scenario(VEHICLE, load_gains("large"), "smc_oc", truth=VEHICLE.rotor_set("nonidentical"),
+                   sensors=load_sensor_config(), duration=11.0, batch=32, seed=3, land_at=6.0)
+    held, at_once = (run(scn.with_(safety=safety)).touchdown_altitude for safety in ({}, {"landed_hold": 0.0}))
+    assert not np.isnan(held).any() and held.max() < PARAMS["landed_altitude"], held
+    assert not np.isnan(at_once).any() and (at_once > PARAMS["landed_altitude"]).sum() >= 4, at_once
 
 
 @pytest.mark.parametrize("source,fails_safe", [("sonar", True), ("odometry", False), ("fused", False)])
