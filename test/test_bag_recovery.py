@@ -168,7 +168,11 @@ def test_a_recorder_killed_mid_flight_leaves_a_bag_recovered_to_the_second_befor
                 os.killpg(fly.pid, signal.SIGKILL)
                 fly.wait()
     summary = json.loads(out.strip().splitlines()[-1])
-    assert summary["ok"] and "recorder" in summary and "exited with status -9" in summary["recorder"], (summary, err)
+    # Failed twice on a slow host ("did not land in time"): then say how fast it flew and what the stack logged.
+    why = {k: summary.get(k) for k in ("failure", "rtf", "latency", "final_position_error_m", "recorder")}
+    assert summary["ok"] and "recorder" in summary and "exited with status -9" in summary["recorder"], (
+        json.dumps(why), {log.name: log.read_text()[-2000:] for log in Path(summary.get("logs", ".")).glob("*.log")}
+        or err)
     report = json.loads(cli("bag", "recover", bag, "--json").stdout)
     from mcap.reader import make_reader
     with open(next(Path(report["bag"]).glob("*.mcap")), "rb") as f:      # a second reader reads it whole too
