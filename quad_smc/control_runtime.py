@@ -167,6 +167,7 @@ class ControllerRuntime:
         self.armed_at_wall: float | None = None        # ... and on the wall clock (UNIX time) [s]
         self.failsafe_at = np.full(batch, np.nan)      # when each vehicle went to failsafe [s]
         self.landed_at = np.full(batch, np.nan)        # when each landed after a landing or a failsafe [s]
+        self.touchdowns = 0                            # how many landings stopped the motors: a cheap "any new?"
 
     def _controller(self) -> FlightController:
         return FlightController(self.vehicle, self.p, self.law, batch=self.batch, rate=self.imu_rate,
@@ -362,6 +363,7 @@ class ControllerRuntime:
                 self.stop(tilt, [n])
             elif sup.landed(t, float(est.altitude[n]), bool(self.sonar_below_min[n])):
                 self.landed_at[n] = t
+                self.touchdowns += 1
                 self._say(n, "info", f"{sup.reason}; motors off")
         for array, rows in held or ():
             array[~accepted] = rows

@@ -104,7 +104,7 @@ class Outcome:
     supervisors: list | None = None         # per vehicle, when the run was supervised
     runtime: ControllerRuntime | None = None
     flown_s: float = 0.0                    # simulated time flown (less than the duration: a mission's end)
-    touchdown_altitude: np.ndarray | None = None  # per vehicle, supervised: the true altitude when a landing
+    touchdown_altitude: np.ndarray | None = None  # per vehicle, supervised: the true altitude when a landing first
                                                   # (or a failsafe's descent) stopped the motors; NaN if none did
 
 
@@ -153,7 +153,7 @@ def run(scn: Scenario, record: bool = False) -> Outcome:
     watch_every = int(round(WATCH_PERIOD_S * 1e9 / sim.dt_ns))
     steps = int(round(scn.duration * scn.physics_rate))
     land_step = steps if scn.land_at is None else int(round(scn.land_at * scn.physics_rate))
-    touchdown = np.full(n, np.nan)
+    touchdown, touchdowns = np.full(n, np.nan), 0
     rows = []
     while sim.step < steps:
         t_ns = sim.t_ns
@@ -178,10 +178,13 @@ def run(scn: Scenario, record: bool = False) -> Outcome:
                     _follow_modes(trk, ctl)
         if watched and sim.step % watch_every == 0 and ctl.watch(t_ns) and trk is not None:
             _follow_modes(trk, ctl)
-        if sim.step == land_step and ctl.land() and trk is not None:
-            _follow_modes(trk, ctl)
-        if watched:
-            down = np.isnan(touchdown) & ~np.isnan(ctl.landed_at)      # stopped in this step: where it was
+        if sim.step == land_step:
+            ctl.land()
+            if trk is not None:
+                _follow_modes(trk, ctl)
+        if watched and ctl.touchdowns != touchdowns:       # stopped in this step: where it was
+            touchdowns = ctl.touchdowns
+            down = np.isnan(touchdown) & ~np.isnan(ctl.landed_at)
             touchdown[down] = x[down, 2]
         cmd = ctl.command
         true_euler = quat_to_euler(x[:, QUAT])
