@@ -123,7 +123,7 @@ class Supervisor:
         self.descent_from: tuple[float, float] | None = None   # (time, altitude) the descent started at
         self.steered = False     # a fence failsafe: the tracker's attitude brings the vehicle back inside
         self.outside = False     # ... and the altitude is held while it is outside
-        self.grounded_since = math.nan   # when the descent's touchdown condition last began to hold
+        self.grounded_since = math.nan   # when the descent's touchdown condition last began (reset by arm())
 
     def arm(self) -> None:
         self.mode, self.reason, self.descent_from = "armed", "", None
@@ -131,7 +131,6 @@ class Supervisor:
 
     def disarm(self) -> None:
         self.mode, self.reason, self.descent_from = "disarmed", "", None
-        self.grounded_since = math.nan
 
     def stop(self, reason: str) -> bool:
         """Latch the emergency stop; True when this call latched it."""
@@ -203,7 +202,6 @@ class Supervisor:
         if math.isnan(self.grounded_since):
             self.grounded_since = t
         if t - self.grounded_since >= self.p["landed_hold"]:
-            self.grounded_since = math.nan
             self.mode, self.reason = "disarmed", ("landed after failsafe: " + self.reason if self.mode == "failsafe"
                                                   else "landed")
             return True

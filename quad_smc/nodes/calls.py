@@ -100,7 +100,7 @@ def arm_until(client, request, spin, deadline: float, dead=lambda: "", interrupt
 
 
 def spin_for(spin, seconds: float) -> None:
-    """Take what comes for ``seconds`` of wall time, spinning with ``spin(seconds)``."""
+    """Take what comes for ``seconds`` of wall time, in calls of ``spin(0.05)``."""
     end = time.monotonic() + seconds
     while time.monotonic() < end:
         spin(0.05)
