@@ -32,9 +32,9 @@ from quad_sim.vehicle import RotorSet, Vehicle
 
 from .controller import FlightController
 from .identification import asymmetry_from_integrals
-from .safety import DESCENDING, MAX_RATE, MAX_SPECIFIC_FORCE, Supervisor, arm_refusal, rate_refusal
+from .safety import DESCENDING, MAX_RATE, MAX_SPECIFIC_FORCE, MOTORS_TURN, Supervisor, arm_refusal, rate_refusal
 
-FLYING = ("armed", "landing", "failsafe")
+FLYING = MOTORS_TURN
 WATCH_PERIOD_S = 0.01        # how often ``watch`` runs in the node (a timer on its clock) and offline
 
 

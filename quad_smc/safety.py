@@ -61,6 +61,7 @@ SAFETY_SCHEMA = (
 
 
 DESCENDING = ("landing", "failsafe")     # the modes whose setpoint is the supervisor's descent
+MOTORS_TURN = ("armed",) + DESCENDING    # the modes in which the motors may turn: the tilt stop watches them all
 
 
 def arm_refusal(p: dict, imu_age: float, range_age: float, setpoint_age: float, euler,
@@ -169,8 +170,11 @@ class Supervisor:
         return self.outside
 
     def check_tilt(self, euler: np.ndarray) -> str:
+        """Why the emergency stop must latch ("" when it need not): roll or pitch (``euler``, rad) beyond
+        ``max_tilt_deg`` in any mode in which the motors may turn (:data:`MOTORS_TURN`), landing included:
+        a vehicle that flips on the way down is not landing any more."""
         tilt = math.degrees(max(abs(float(euler[0])), abs(float(euler[1]))))
-        if self.mode in ("armed", "failsafe") and tilt > self.p["max_tilt_deg"]:
+        if self.mode in MOTORS_TURN and tilt > self.p["max_tilt_deg"]:
             return f"tilt {tilt:.1f} deg beyond max_tilt_deg {self.p['max_tilt_deg']:g}"
         return ""
 

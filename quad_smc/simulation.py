@@ -53,7 +53,8 @@ class Scenario:
     tracker: dict | None = None             # position-tracker parameters: every vehicle flies the mission
     end_with_mission: bool = False          # with a tracker: the run ends once every vehicle's mission is
                                             # done (its last hold), as `fly` ends a flight
-    faults: tuple = ()                      # plant faults (rotor_loss, dead_rotor, gust), docs/safety.md
+    faults: tuple = ()                      # fault lines as the simulator node takes them (docs/safety.md):
+                                            # plant faults, and sensor faults (which imply supervision)
     fence: dict | None = None               # geofence limits (quad_smc.geofence); with a tracker: a breach
                                             # starts the controller's failsafe, as in the nodes
     safety: dict | None = None              # the controller's safety parameters (quad_smc.safety): the run

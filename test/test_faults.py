@@ -48,6 +48,39 @@ def test_dead_rotor_cannot_be_flown_and_is_reported_unstable():
 
 
 @pytest.mark.unit
+def test_a_dead_rotor_while_landing_ends_in_the_tilt_stop_offline():
+    """Landing from 1 m at 8 s; rotor 1 dies at 9 s, half-way down: it flips, and the tilt stop cuts the motors
+    in the landing as in any mode in which they turn."""
+    v = load_vehicle("large")
+    scn = Scenario(v, load_gains("large"), "smc_oc", truth=v.rotor_set("nonidentical"), sensors=load_sensor_config(),
+                   initial_altitude=1.0, duration=15.0, land_at=8.0, faults=("dead_rotor start=9 rotor=1",))
+    out = run(scn, record=True)
+    diag = out.runtime.diagnostics(15e9)
+    assert diag["mode"] == "emergency_stop" and diag["reason"].startswith("tilt "), diag
+    assert diag["reason"].endswith("deg beyond max_tilt_deg 35") and diag["landed_at_s"] == ""
+    t, speeds = out.trace.t, out.trace.command[:, 0]
+    stop = t[np.flatnonzero(~speeds.any(axis=1))[0]]                   # the first step with every motor at zero
+    assert 9.0 < stop < 9.5, stop                                      # within half a second of the fault
+    assert not speeds[t >= stop].any()                                 # and latched
+
+
+@pytest.mark.unit
+def test_the_offline_cli_lands_at_a_time_and_reports_the_tilt_stop():
+    import json
+    import subprocess
+    import sys
+    out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "simulate", "--land-at", "8", "--duration", "15",
+                          "--fault", "dead_rotor start=9 rotor=1", "--json"], capture_output=True, text=True,
+                         timeout=300)
+    state = json.loads(out.stdout)["controller_state"]
+    assert state["mode"] == "emergency_stop" and state["reason"].startswith("tilt "), state
+    assert out.returncode == 1                                         # a flight that fell is no stable flight
+    landed = subprocess.run([sys.executable, "-m", "quad_smc.cli", "simulate", "--land-at", "8", "--duration", "15",
+                             "--json"], capture_output=True, text=True, timeout=300)
+    assert json.loads(landed.stdout)["controller_state"]["reason"] == "landed", landed.stdout
+
+
+@pytest.mark.unit
 def test_gust_force_and_torque_are_rejected():
     t, e, out = faulty("large", "smc_oc", ["gust start=8 duration=1 fx=3 tx=0.05"], duration=20.0)
     assert np.abs(e[(t > 8) & (t < 9), 0]).max() > 1.0               # the torque gust tilts it
@@ -83,8 +116,9 @@ def test_schedule_windows():
 
 # ------------------------------------------------------------------ over ROS: sensor faults and the failsafe
 
-def fly_with_faults(tmp_path, faults, seconds, ctl=None, kill_controller_at=None):
-    """Hover mission with the simulator's fault schedule; returns what a probe saw."""
+def fly_with_faults(tmp_path, faults, seconds, ctl=None, kill_controller_at=None, land_at=None):
+    """Hover mission with the simulator's fault schedule (and the land service called once the simulated time
+    passes ``land_at``); returns what a probe saw."""
     from diagnostic_msgs.msg import DiagnosticArray
     from nav_msgs.msg import Odometry
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -128,6 +162,10 @@ def fly_with_faults(tmp_path, faults, seconds, ctl=None, kill_controller_at=None
             if kill_controller_at is not None:
                 assert p.spin_until(lambda: seen["z"] and seen["z"][-1][0] > kill_controller_at, 120.0)
                 g.stop("attitude_controller", sig=signal.SIGKILL)
+            if land_at is not None:
+                from std_srvs.srv import Trigger
+                assert p.spin_until(lambda: seen["z"] and seen["z"][-1][0] > land_at, 120.0)
+                seen["land"] = p.call(Trigger, "/quad/land", Trigger.Request())
             assert p.spin_until(lambda: seen["z"] and seen["z"][-1][0] > seconds, 180.0), g.log("simulator")
             p.spin_until(lambda: False, 1.5)                # the last diagnostics
         seen["logs"] = {name: g.log(name) for name in g.procs}
@@ -211,6 +249,20 @@ def test_delayed_and_noisy_imu_and_an_odometry_gap_are_flown_through(tmp_path):
                                       "dropout start=11.5 duration=0.5 sensor=odom"], 13.5)
     assert seen["modes"][-1] == "armed" and "failsafe" not in seen["modes"]
     assert max(t for s, t in seen["tilt"] if s > 6) < 10.0 and abs(seen["z"][-1][1] - 1.0) < 0.1
+
+
+@pytest.mark.flight
+def test_a_dead_rotor_while_landing_ends_in_the_tilt_stop_over_ros(tmp_path):
+    """The land service called at 7 s of simulated time; rotor 1 dies at 9 s, while the landing from 1 m at
+    0.3 m/s still has more than a second to go: the modes go landing, then the emergency stop on the tilt."""
+    seen = fly_with_faults(tmp_path, ["dead_rotor start=9 rotor=1"], 11.0, land_at=7.0)
+    assert seen["land"].success, seen["land"].message
+    modes = [m for i, m in enumerate(seen["modes"]) if i == 0 or m != seen["modes"][i - 1]]
+    assert modes[-2:] == ["landing", "emergency_stop"], modes
+    ctl = seen["ctl"]
+    assert ctl["reason"].startswith("tilt ") and ctl["reason"].endswith("deg beyond max_tilt_deg 35"), ctl
+    assert "EMERGENCY STOP: tilt" in seen["logs"]["attitude_controller"]
+    assert seen["motor"][-1][1] < 1.0                                  # the rotors spun down
 
 
 @pytest.mark.flight

@@ -1,5 +1,6 @@
 """The runtimes the nodes wrap, without ROS: sample gating, silence on a lagging clock, modes, the mission."""
 import math
+import re
 
 import numpy as np
 import pytest
@@ -26,6 +27,15 @@ CLOCK_STEP_NS = 10_000_000          # /clock at 100 Hz
 SAMPLE_NS = 2_000_000               # IMU at 500 Hz
 floats = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-1e6, 1e6),
                    st.sampled_from([0.0, -0.0, 1e308, -1e308, math.nan, math.inf, -math.inf]))
+# Quaternions: any four floats (almost never a unit one), or a unit one (so that acceptance is tried too).
+unit_quaternions = st.lists(st.floats(-1.0, 1.0), min_size=4, max_size=4).filter(
+    lambda q: math.hypot(*q) > 0.1).map(lambda q: [x / math.hypot(*q) for x in q])
+quaternions = st.one_of(st.lists(floats, min_size=4, max_size=4), unit_quaternions)
+
+
+def is_unit(q) -> bool:
+    """The runtimes' rule for an orientation they accept: finite, and of norm 1 within 1 %."""
+    return all(map(math.isfinite, q)) and abs(math.hypot(*q) - 1.0) <= 0.01
 SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 
 
@@ -137,12 +147,13 @@ def test_disarmed_the_command_is_zero_and_arming_records_both_clocks():
 
 @SETTINGS
 @given(q=st.lists(floats, min_size=4, max_size=4), w=st.lists(floats, min_size=3, max_size=3),
-       a=st.lists(floats, min_size=3, max_size=3), r=floats, z=floats, sq=st.lists(floats, min_size=4, max_size=4))
+       a=st.lists(floats, min_size=3, max_size=3), r=floats, z=floats, sq=quaternions)
 def test_any_sample_gives_a_finite_command_within_the_rotors_range(q, w, a, r, z, sq):
     rt = armed()
     rt.sonar(SAMPLE_NS, SAMPLE_NS, np.array([r]))
-    rt.setpoint(0.0, SAMPLE_NS, z, sq)
-    assert rt.reference is None or np.all(np.isfinite(rt.reference))
+    accepted = rt.setpoint(0.0, SAMPLE_NS, z, sq)
+    assert accepted == (is_unit(sq) and math.isfinite(z)), (sq, z)
+    assert (rt.reference is not None) == accepted and (not accepted or np.all(np.isfinite(rt.reference)))
     cmd = rt.imu(0.004, 2 * SAMPLE_NS, np.array([q]), np.array([w]), np.array([a]))
     assert cmd.shape == (1, 4) and np.all(np.isfinite(cmd)) and np.all((cmd >= 0) & (cmd <= VEHICLE.rotor_speed_max))
     assert np.all(np.isfinite(rt.estimator.altitude))
@@ -206,14 +217,17 @@ def test_a_failsafe_outside_the_fence_flies_back_inside():
 
 
 @settings(max_examples=150, deadline=None)
-@given(p=st.lists(floats, min_size=3, max_size=3), q=st.lists(floats, min_size=4, max_size=4),
+@given(p=st.lists(floats, min_size=3, max_size=3), q=quaternions,
        v=st.lists(floats, min_size=3, max_size=3), goal=st.lists(floats, min_size=3, max_size=3))
 def test_any_odometry_or_goal_gives_a_finite_setpoint_or_none(p, q, v, goal):
+    """Refused (None) exactly when not finite or not a unit quaternion; else a finite setpoint."""
     rt = TrackerRuntime(tracker_params(mission="waypoints"), 9.81)
     rt.controller_mode("armed")
     out = rt.odometry(0.01, [p], [q], [v])
-    assert out is None or (np.all(np.isfinite(out)) and np.all(np.isfinite(rt.position))
-                           and np.all(np.isfinite(rt.orientation)))
+    valid = is_unit(q) and all(map(math.isfinite, p + v))
+    assert (out is not None) == valid, (p, q, v)
+    if valid:
+        assert np.all(np.isfinite(out)) and np.all(np.isfinite(rt.position)) and np.all(np.isfinite(rt.orientation))
     refusal = rt.goal(goal, [1.0, 0.0, 0.0, 0.0], "odom", "odom")
     assert isinstance(refusal, str)
 
@@ -226,8 +240,16 @@ names = st.lists(st.sampled_from(["rotor_1", "rotor_2", "rotor_3", "rotor_4", ""
 @settings(max_examples=300, deadline=None)
 @given(vel=st.lists(floats, max_size=6), names=names)
 def test_a_command_is_four_finite_speeds_capped_or_refused(vel, names):
+    """Refused (None) exactly when it is not four finite speeds >= 0, unnamed or named rotor_1..4 in any order;
+    else those speeds in rotor order, capped."""
     out = parse_command(names, vel, 1000.0)
-    assert out is None or (len(out) == 4 and all(0.0 <= v <= 1000.0 for v in out))
+    rotors = ["rotor_1", "rotor_2", "rotor_3", "rotor_4"]
+    named = not names or sorted(names) == rotors
+    valid = len(vel) == 4 and named and all(0.0 <= v < math.inf for v in vel)
+    assert (out is not None) == valid, (vel, names)
+    if valid:
+        ordered = vel if not names else [vel[names.index(r)] for r in rotors]
+        assert out == [min(v, 1000.0) for v in ordered]
 
 
 def sim_runtime(**kw) -> SimRuntime:
@@ -333,6 +355,45 @@ def test_land_descends_at_the_descent_rate_and_disarms_on_touchdown():
     assert not sup.landed(t0 + 3.0 + hold, 0.03, False) and not sup.landed(t0 + 3.0 + 1.9 * hold, 0.06, True)
     assert sup.landed(t0 + 3.0 + 2.01 * hold, 0.03, False) and rt.mode == "disarmed" and rt.reason == "landed"
     assert not armed().supervisors[0].landed(t0 + 9.0, 0.03, False)   # armed, not landing: no touchdown to see
+
+
+def _in_mode(mode: str) -> ControllerRuntime:
+    """A runtime flying vehicle 0 in ``mode``, level at 1 m on a setpoint."""
+    rt = armed()
+    ready(rt, 1_000_000_000)
+    rt.estimator.altitude[:] = 1.0
+    if mode == "landing":
+        assert rt.land()
+    elif mode == "failsafe":
+        assert rt.supervisors[0].failsafe(rt.last_sample_t, 1.0, "a test's failsafe")
+    elif mode == "disarmed":
+        rt.disarm()
+    elif mode == "emergency_stop":
+        rt.stop("a test's stop")
+    assert rt.mode == mode
+    return rt
+
+
+@pytest.mark.parametrize("mode", ["armed", "landing", "failsafe"])
+def test_the_tilt_stop_latches_in_every_mode_in_which_the_motors_turn(mode):
+    """Tilted 60 deg: whatever the vehicle was doing, landing and failing safe included, the motors stop."""
+    rt = _in_mode(mode)
+    assert rt.command.any()                                  # the motors turn
+    ready(rt, 2_000_000_000, roll_deg=60.0, sonar=False, setpoint=False)
+    # The estimate crosses the limit on its way to 60 deg: the stop latches at the first sample beyond it.
+    assert rt.mode == "emergency_stop" and re.fullmatch(r"tilt 3[5-9]\.\d deg beyond max_tilt_deg 35", rt.reason), \
+        rt.reason
+    assert not rt.command.any()
+    assert ("error", f"EMERGENCY STOP: {rt.reason}; motors off until re-armed") in rt.events
+
+
+@pytest.mark.parametrize("mode", ["disarmed", "emergency_stop"])
+def test_with_the_motors_stopped_a_tilt_changes_nothing(mode):
+    """On its side with the motors off (carried, or after a stop): no stop to latch, no new reason."""
+    rt = _in_mode(mode)
+    reason = rt.reason
+    ready(rt, 2_000_000_000, roll_deg=60.0, sonar=False, setpoint=False)
+    assert (rt.mode, rt.reason) == (mode, reason) and not rt.command.any()
 
 
 def test_offline_landings_stop_the_motors_only_once_truly_below_landed_altitude():
