@@ -134,13 +134,25 @@ class ParamFile:
         return f"{self.path}:{line}" if line else str(self.path)
 
 
+def read_text(path: str | Path, expected: str = "a text file") -> str:
+    """The file's text (UTF-8); a file that cannot be read, or is not UTF-8 text, is a ConfigError naming the
+    file, where it stops being text and what was ``expected``."""
+    path = Path(path)
+    try:
+        return path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read file: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        line = path.read_bytes()[:exc.start].count(b"\n") + 1
+        raise ConfigError(f"{path}:{line}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset "
+                          f"{exc.start}): expected {expected}") from None
+
+
 def check_yaml(path: str | Path) -> None:
     """Raise ConfigError with the path and line when a file is not readable, well-formed YAML."""
     path = Path(path)
     try:
-        yaml.compose(path.read_text())
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read file: {exc.strerror}") from None
+        yaml.compose(read_text(path, "a YAML file"))
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         line = f":{mark.line + 1}" if mark else ""
@@ -195,10 +207,7 @@ def read_param_file(path: str | Path, node_names: Iterable[str] = ()) -> ParamFi
     for files in _READERS:
         if path.resolve() not in files:
             files.append(path.resolve())
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read file: {exc.strerror}") from None
+    text = read_text(path, "a ROS parameter file (YAML)")
     try:
         tree = yaml.compose(text)
         data = yaml.safe_load(text)

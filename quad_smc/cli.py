@@ -15,6 +15,8 @@ from pathlib import Path
 
 from quad_sim.config import ConfigError
 
+from . import options
+
 EXAMPLES = """examples:
   quad-smc compare rotors                      # paper Fig. 10 on the large quadrotor
   quad-smc compare controllers --vehicle small --out results/
@@ -27,8 +29,15 @@ EXAMPLES = """examples:
 """
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse's parser, whose errors are one line on stderr: what is wrong, and where the help is."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="quad-smc", description="Sliding-mode quadrotor control with offset cancellation: offline tools.",
         epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -50,16 +59,17 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("scenario", choices=SCENARIOS, metavar="SCENARIO", help=", ".join(SCENARIOS))
     from .study import add_arguments as add_scenario_arguments
     add_scenario_arguments(cmp_, None, "30; waypoints 40, as `fly --mission waypoints`")
-    cmp_.add_argument("--draws", type=int, default=200, help="montecarlo: number of rotor sets (default: 200)")
-    cmp_.add_argument("--jobs", type=int, default=0, metavar="N",
+    cmp_.add_argument("--draws", type=options.number(1, 100000, int), default=200,
+                      help="montecarlo: number of rotor sets, 1 to 100000 (default: 200)")
+    cmp_.add_argument("--jobs", type=options.number(0, 64, int), default=0, metavar="N",
                       help="montecarlo: worker processes, one controller each (default 0: one per core)")
     cmp_.add_argument("--factors", default="", metavar="GAIN=F,...;...",
                       help="gains: the factors each gain is scaled by, e.g. 'lambda=0.5,1,2;C=0,1,4' "
                            "(default: lambda=0.25,1,2;M=0.5,1,4;C=0,1,12)")
-    cmp_.add_argument("--timeseries", type=Path, metavar="FILE",
+    cmp_.add_argument("--timeseries", type=options.out_file, metavar="FILE",
                       help="write every sample of every case (not montecarlo) to FILE: .csv, or .parquet "
                            "with pyarrow (docs/api.md lists the columns)")
-    cmp_.add_argument("--out", type=Path, metavar="DIR",
+    cmp_.add_argument("--out", type=options.out_dir, metavar="DIR",
                       help="write SCENARIO_VEHICLE.png, .md and .csv (figure and results table)")
     cmp_.set_defaults(func=cmd_compare)
 
@@ -83,35 +93,42 @@ def build_parser() -> argparse.ArgumentParser:
                                   "rotor outside the vehicle, an empty file) exits 2 and writes nothing.",
                            formatter_class=argparse.RawDescriptionHelpFormatter)
     ident.add_argument("input", type=Path, metavar="INPUT.csv", help="thrust-stand log")
-    ident.add_argument("-o", "--output", type=Path, required=True, metavar="OUT.yaml", help="identified coefficients")
-    ident.add_argument("--plot", type=Path, metavar="DIR", help="write thrust and power plots (paper Figs. 4, 5)")
+    ident.add_argument("-o", "--output", type=options.out_file, required=True, metavar="OUT.yaml",
+                       help="identified coefficients")
+    ident.add_argument("--plot", type=options.out_dir, metavar="DIR",
+                       help="write thrust and power plots (paper Figs. 4, 5)")
     ident.add_argument("--json", action="store_true", help="print the fits as one JSON object, nothing else")
-    ident.add_argument("--vehicle", default="large", metavar="NAME|PATH", help="vehicle (rotor count)")
-    ident.add_argument("--efficiency", type=float, default=1.0,
-                       help="motor+ESC efficiency when power_w is electrical power (default 1: shaft power)")
+    ident.add_argument("--vehicle", metavar="NAME|PATH",
+                       help="also compare each fit with this vehicle file's nominal k and alpha (per cent)")
+    ident.add_argument("--efficiency", type=options.number(0.05, 1.0), default=1.0,
+                       help="motor+ESC efficiency when power_w is electrical power, 0.05 to 1 (default 1: shaft "
+                            "power)")
     ident.set_defaults(func=cmd_identify)
 
     stand = sub.add_parser("stand", help="log the simulator's thrust stand to a CSV, as a real stand would",
                            description="Sweep each rotor of the vehicle's rotor set on the simulated thrust stand "
                                        "(the test_stand node's stand, offline) and write the samples as a CSV "
                                        "that `quad-smc identify` reads.")
-    stand.add_argument("-o", "--output", type=Path, required=True, metavar="OUT.csv")
+    stand.add_argument("-o", "--output", type=options.out_file, required=True, metavar="OUT.csv")
     stand.add_argument("--vehicle", default="large", metavar="NAME|PATH")
     stand.add_argument("--rotors", default="nonidentical", help="rotor set to put on the stand")
-    stand.add_argument("--seed", type=int, default=0)
+    stand.add_argument("--seed", type=options.seed, default=0,
+                       help=f"the stand's noise, 0 to {options.SEED_MAX} (default 0)")
     stand.set_defaults(func=cmd_stand)
 
     rep = sub.add_parser("replay", help="publish a recorded bag with its original timing (the player node)")
     rep.add_argument("bag", type=Path, metavar="BAG")
-    rep.add_argument("--rate", type=float, default=1.0, help="playback speed (default 1)")
+    rep.add_argument("--rate", type=options.number(0.0, 1000.0, low_open=True), default=1.0,
+                     help="playback speed, above 0 up to 1000 (default 1)")
     rep.add_argument("--loop", action="store_true", help="start again at the end")
     rep.add_argument("--topics", nargs="+", default=[], metavar="TOPIC", help="only these topics")
     rep.add_argument("--remap", nargs="+", default=[], metavar="FROM:=TO", help="rename topics")
-    rep.add_argument("--start-offset", type=float, default=0.0, help="skip this much of the start [s]")
+    rep.add_argument("--start-offset", type=options.number(0.0, unit="s"), default=0.0,
+                     help="skip this much of the start [s]")
     rep.add_argument("--clock", action="store_true", help="publish /clock from bag timestamps if none recorded")
-    rep.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="S",
+    rep.add_argument("--wait-for-subscribers", type=options.number(0.0, 3600.0, unit="s"), default=0.0, metavar="S",
                      help="wait up to S seconds for a subscriber on each topic (default: start at once)")
-    rep.add_argument("--delay", type=float, default=0.0, metavar="S",
+    rep.add_argument("--delay", type=options.number(0.0, 3600.0, unit="s"), default=0.0, metavar="S",
                      help="then wait S seconds more, so subscribers finish matching on their side (default 0)")
     rep.set_defaults(func=cmd_replay)
 
@@ -121,14 +138,16 @@ def build_parser() -> argparse.ArgumentParser:
                                      "latency (receive time - stamp) only for bags received on the system clock: "
                                      "on simulated time receive times move in /clock steps.")
     ana.add_argument("bags", type=Path, nargs="+", metavar="BAG", help="one or two bags")
-    ana.add_argument("--plot", type=Path, metavar="DIR", help="write the paper-style plots")
+    ana.add_argument("--plot", type=options.out_dir, metavar="DIR", help="write the paper-style plots")
     ana.add_argument("--json", action="store_true", help="print one JSON object, nothing else")
-    ana.add_argument("--namespace", default="/quad")
-    ana.add_argument("--steady-from", type=float, default=5.0, help="the window starts this long after arming [s]")
-    ana.add_argument("--until", type=float, default=None,
+    ana.add_argument("--namespace", type=options.namespace, default="/quad",
+                     help="the vehicle's namespace in the bag (default: /quad)")
+    ana.add_argument("--steady-from", type=options.number(0.0, unit="s"), default=5.0,
+                     help="the window starts this long after arming [s]")
+    ana.add_argument("--until", type=options.number(0.0, low_open=True, unit="s"), default=None,
                      help="the window ends this long after arming [s] (default: the end of the bag); "
                           "`fly --duration` for the span its summary covers")
-    ana.add_argument("--html", type=Path, metavar="FILE",
+    ana.add_argument("--html", type=options.out_file, metavar="FILE",
                      help="also write a flight report: one self-contained page (summary, every axis against "
                           "its setpoint, the path, rotor speeds, offset-cancellation integrals, mode timeline) "
                           "that opens without network; one bag")
@@ -156,10 +175,13 @@ def build_parser() -> argparse.ArgumentParser:
                                      "fail, with the measured figure, for each point of docs/hardware.md. The "
                                      "watchdog check spins the motors at idle for a second: only with "
                                      "--spin-motors, and with the propellers off on real hardware.")
-    chk.add_argument("--namespace", default="/quad")
-    chk.add_argument("--seconds", type=float, default=5.0, help="how long to listen (default 5)")
+    chk.add_argument("--namespace", type=options.namespace, default="/quad",
+                     help="the driver's namespace (default: /quad)")
+    chk.add_argument("--seconds", type=options.number(1.0, 3600.0, unit="s"), default=5.0,
+                     help="how long to listen, 1 to 3600 s (default 5)")
     chk.add_argument("--spin-motors", action="store_true", help="also check the command watchdog (spins motors)")
-    chk.add_argument("--domain", type=int, default=None, help="ROS domain id (default: ROS_DOMAIN_ID)")
+    chk.add_argument("--domain", type=options.domain, default=None,
+                     help=f"ROS domain id, 0 to {options.DOMAIN_MAX} (default: ROS_DOMAIN_ID)")
     chk.add_argument("--vehicle", default="large", metavar="NAME|PATH",
                      help="vehicle file: the watchdog check commands its idle speed and allows its motors "
                           "3 time constants to spin down (default: large)")
@@ -180,10 +202,12 @@ def build_parser() -> argparse.ArgumentParser:
                          ("estop", "emergency stop: motors at zero, latched until re-armed (`emergency_stop`)")):
         call = sub.add_parser(action, help=text, description=text[0].upper() + text[1:] + ". What `ros2 service "
                               "call` does on a ROS install; the domain comes from ROS_DOMAIN_ID unless --domain.")
-        call.add_argument("--namespace", default="/quad", help="the controller's namespace (default: /quad)")
-        call.add_argument("--domain", type=int, default=None, help="ROS domain id (default: ROS_DOMAIN_ID)")
-        call.add_argument("--timeout", type=float, default=10.0,
-                          help="seconds to wait for the service and for its answer (default: 10)")
+        call.add_argument("--namespace", type=options.namespace, default="/quad",
+                          help="the controller's namespace (default: /quad)")
+        call.add_argument("--domain", type=options.domain, default=None,
+                          help=f"ROS domain id, 0 to {options.DOMAIN_MAX} (default: ROS_DOMAIN_ID)")
+        call.add_argument("--timeout", type=options.positive_seconds, default=10.0,
+                          help="seconds to wait for the service and for its answer, above 0 (default: 10)")
         call.set_defaults(func=cmd_call, action=action)
 
     veh = sub.add_parser("vehicle", help="check a vehicle file and print what a builder wants to know",
@@ -207,12 +231,16 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--mission", default="hover", choices=("hover", "waypoints"),
                      help="hover: the attitude and altitude setpoints alone, as the paper's studies fly "
                           "(default); waypoints: the position tracker's path through A-D, ending with it")
-    sim.add_argument("--timeseries", type=Path, metavar="FILE",
+    sim.add_argument("--timeseries", type=options.out_file, metavar="FILE",
                      help="write every sample to FILE: .csv, or .parquet with pyarrow (docs/api.md)")
     sim.add_argument("--fault", action="append", default=[], metavar="LINE",
                       help="a fault as the simulator node takes it, e.g. 'dropout start=8 duration=0.2 sensor=imu' "
                            "(docs/safety.md); repeatable. A sensor fault flies the controller node's safety logic "
                            "too (failsafe, landing), as over ROS")
+    sim.add_argument("--land-at", type=options.number(0.0, low_open=True, unit="s"), default=None, metavar="S",
+                     help="ask the controller to land at S s of simulated time, as `quad-smc land` (the land "
+                          "service) does: a descent at descent_rate, motors off on touchdown; flies the "
+                          "controller node's safety logic (default: no landing)")
     sim.set_defaults(func=cmd_simulate)
 
     from .cli_sweep import add_parsers
@@ -242,10 +270,6 @@ def cmd_compare(args) -> int:
                               "for one draw's time series")
         started = time.perf_counter()
         if args.scenario == "montecarlo":
-            if not 1 <= args.draws <= 100000:
-                raise ConfigError(f"--draws: expected 1 to 100000, got {args.draws}")
-            if not 0 <= args.jobs <= 64:
-                raise ConfigError(f"--jobs: expected 0 (one per core) to 64, got {args.jobs}")
             rows = compare.monte_carlo(base, args.draws, jobs=args.jobs or None, spread=k.spread,
                                        center=k.draw_base.truth)
             table_rows, figure = rows, (lambda out: figures.plot_monte_carlo(base.vehicle, rows, out))
@@ -309,16 +333,19 @@ def cmd_identify(args) -> int:
     from quad_sim.vehicle import ROTORS, load_vehicle
 
     from .identification import identify, model_yaml, plot_fits, read_stand_csv
-
-    load_vehicle(args.vehicle)
-    if not 0.05 <= args.efficiency <= 1.0:
-        raise ConfigError(f"--efficiency: expected 0.05 to 1, got {args.efficiency:g}")
     from .throttle import fit_curve, read_throttle
+
+    nominal = load_vehicle(args.vehicle).nominal if args.vehicle else None
     fits = identify(read_stand_csv(args.input, ROTORS), args.efficiency)
     throttle = read_throttle(args.input)
     curves = [fit_curve(*throttle[f.rotor]) for f in fits] if throttle else None
     text = model_yaml(fits, str(args.input), "shaft" if args.efficiency == 1.0 else
                       f"electrical power x efficiency {args.efficiency:g}", curves)
+    rows = [f.as_dict() for f in fits]
+    if nominal is not None:              # how far each rotor is from what a controller of this vehicle assumes
+        for r in rows:
+            r["k_vs_nominal_pct"] = 100.0 * (r["k"] / float(nominal.k[r["rotor"] - 1]) - 1.0)
+            r["alpha_vs_nominal_pct"] = 100.0 * (r["alpha"] / float(nominal.alpha[r["rotor"] - 1]) - 1.0)
     try:
         args.output.parent.mkdir(parents=True, exist_ok=True)
         args.output.write_text(text)
@@ -326,15 +353,17 @@ def cmd_identify(args) -> int:
         raise ConfigError(f"{args.output}: cannot write: {exc.strerror}") from None
     plots = plot_fits(fits, args.plot, args.input.name) if args.plot else []
     if args.json:
-        print(json.dumps({"rotors": [f.as_dict() for f in fits], "output": str(args.output),
+        print(json.dumps({"rotors": rows, "output": str(args.output), "vehicle": args.vehicle,
                           "throttle_curves": None if curves is None else [c.tolist() for c in curves],
                           "plots": [str(p) for p in plots]}))
         return 0
     print(f"identified {len(fits)} rotors from {args.input} -> {args.output}")
-    for f in fits:
-        d = f.as_dict()
+    for d in rows:
+        versus = "" if nominal is None else (f"   vs {args.vehicle}'s nominal: k {d['k_vs_nominal_pct']:+.2f} %, "
+                                             f"alpha {d['alpha_vs_nominal_pct']:+.2f} %")
         print(f"  rotor {d['rotor']}: k = {d['k']:.5e} +- {d['k_stderr']:.1e} (R^2 {d['k_r2']:.5f})   "
-              f"alpha = {d['alpha']:.5e} +- {d['alpha_stderr']:.1e} (R^2 {d['alpha_r2']:.5f})   {d['samples']} samples")
+              f"alpha = {d['alpha']:.5e} +- {d['alpha_stderr']:.1e} (R^2 {d['alpha_r2']:.5f})   {d['samples']} samples"
+              + versus)
     for i, c in enumerate(curves or []):
         print(f"  rotor {i + 1}: speed = {c[0]:.4g} + {c[1]:.4g} u + {c[2]:.4g} u^2 rad/s (u: throttle 0..1)")
     for p in plots:
@@ -470,7 +499,10 @@ def cmd_simulate(args) -> int:
         k = knobs(args, args.controller)
         if args.spread is not None:
             k = with_spread_truth(k)
-        scn = k.scenario.with_(faults=tuple(args.fault))
+        if args.land_at is not None and not 0.0 < args.land_at < args.duration:
+            raise ConfigError(f"--land-at: expected a time after 0 and before --duration ({args.duration:g} s), "
+                              f"got {args.land_at:g}")
+        scn = k.scenario.with_(faults=tuple(args.fault), land_at=args.land_at)
         if args.mission == "waypoints":
             scn = scn.with_(tracker={**k.tracker, "mission": "waypoints"}, end_with_mission=True)
         started = time.perf_counter()
@@ -519,16 +551,39 @@ def cmd_simulate(args) -> int:
     return 0 if r["stable"] else 1
 
 
+def user_error(exc: BaseException) -> str | None:
+    """The one line a user's mistake that got past the checks is told as; None for a bug (its traceback shows).
+
+    The one place that maps what the libraries raise on bad input: a file that is not text, a path that
+    cannot be read or written, a value a library refuses, a ROS name rclpy refuses.
+    """
+    if isinstance(exc, ConfigError):
+        return str(exc)
+    if isinstance(exc, UnicodeDecodeError):
+        return f"a file is not UTF-8 text ({exc.reason} at byte {exc.start})"
+    if isinstance(exc, OSError):
+        where = f"{exc.filename}: " if exc.filename else ""
+        return f"{where}{exc.strerror or exc}"
+    if any(c.__name__ == "NameValidationException" for c in type(exc).__mro__):    # rclpy.exceptions
+        return f"not a valid ROS name: {exc}"
+    if isinstance(exc, ValueError):
+        return f"bad value: {exc}"
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except ConfigError as exc:
-        print(f"quad-smc: error: {exc}", file=sys.stderr)
-        return 2
     except KeyboardInterrupt:
         print("quad-smc: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:
+        message = user_error(exc)
+        if message is None:
+            raise
+        print(f"quad-smc {args.command}: error: {' '.join(message.split())}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -4,16 +4,17 @@ from __future__ import annotations
 import json
 import sys
 import time
-from pathlib import Path
 
 from quad_sim.config import ConfigError
+
+from . import options
 
 ENGINE_HELP = ("in this process by default; --workers N: a Dask LocalCluster of N processes; --scheduler "
                "tcp://HOST:8786: any Dask cluster (Dask: pip install .[cluster])")
 
 
 def _engine_arguments(p) -> None:
-    p.add_argument("--workers", type=int, default=0, metavar="N",
+    p.add_argument("--workers", type=options.number(0, 256, int), default=0, metavar="N",
                    help="fly the chunks on a Dask LocalCluster of N worker processes (default: in this process)")
     p.add_argument("--scheduler", metavar="tcp://HOST:8786", help="fly the chunks on this Dask scheduler's workers")
 
@@ -36,13 +37,16 @@ def add_parsers(sub, add_scenario_arguments) -> None:
                "--seeds 64 --workers 2",
         formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
     add_scenario_arguments(sw, duration=15.0)
-    sw.add_argument("--out", type=Path, required=True, metavar="DIR", help="the sweep's folder (resumable)")
+    sw.add_argument("--out", type=options.out_dir, required=True, metavar="DIR", help="the sweep's folder (resumable)")
     sw.add_argument("--axis", action="append", default=[], metavar="NAME=VALUES",
                     help=f"a design axis, NAME one of {', '.join(AXES)}; repeatable")
     sw.add_argument("--design", choices=("grid", "random"), default="grid")
-    sw.add_argument("--samples", type=int, default=32, help="random design: the number of points (default 32)")
-    sw.add_argument("--seeds", type=int, default=32, help="flights per point: random rotor sets (default 32)")
-    sw.add_argument("--chunk", type=int, default=1, metavar="POINTS", help="design points per chunk (default 1)")
+    sw.add_argument("--samples", type=options.number(1, 1000000, int), default=32,
+                    help="random design: the number of points (default 32)")
+    sw.add_argument("--seeds", type=options.number(1, 100000, int), default=32,
+                    help="flights per point: random rotor sets (default 32)")
+    sw.add_argument("--chunk", type=options.number(1, 10000, int), default=1, metavar="POINTS",
+                    help="design points per chunk (default 1)")
     sw.add_argument("--controller", default="smc_oc", choices=("pid", "smc", "adaptive_smc", "smc_oc"))
     _engine_arguments(sw)
     sw.set_defaults(func=cmd_sweep)
@@ -54,13 +58,17 @@ def add_parsers(sub, add_scenario_arguments) -> None:
                     "rotor sets (--spread), subject to every flight stable and a saturation limit; write a "
                     "gains file the controller loads. Candidates fly " + ENGINE_HELP + ".")
     add_scenario_arguments(tn, duration=15.0)
-    tn.add_argument("-o", "--output", type=Path, required=True, metavar="GAINS.yaml", help="the tuned gains file")
-    tn.add_argument("--draws", type=int, default=32, help="rotor sets each candidate flies (default 32)")
-    tn.add_argument("--generations", type=int, default=12, help="CMA-ES generations (default 12)")
-    tn.add_argument("--population", type=int, default=8, help="candidates per generation (default 8)")
-    tn.add_argument("--chattering-weight", type=float, default=0.02, metavar="W",
+    tn.add_argument("-o", "--output", type=options.out_file, required=True, metavar="GAINS.yaml",
+                    help="the tuned gains file")
+    tn.add_argument("--draws", type=options.number(1, 100000, int), default=32,
+                    help="rotor sets each candidate flies (default 32)")
+    tn.add_argument("--generations", type=options.number(1, 1000, int), default=12,
+                    help="CMA-ES generations (default 12)")
+    tn.add_argument("--population", type=options.number(2, 1000, int), default=8,
+                    help="candidates per generation (default 8)")
+    tn.add_argument("--chattering-weight", type=options.number(0.0, 100.0), default=0.02, metavar="W",
                     help="score = mean |offset| [deg] + W x chattering [rad/s per step] (default 0.02)")
-    tn.add_argument("--saturation-limit", type=float, default=0.05, metavar="SHARE",
+    tn.add_argument("--saturation-limit", type=options.number(0.0, 1.0), default=0.05, metavar="SHARE",
                     help="largest mean share of saturated control steps a candidate may have (default 0.05)")
     _engine_arguments(tn)
     tn.set_defaults(func=cmd_tune)

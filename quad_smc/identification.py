@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from quad_sim.config import ConfigError, Param, read_param_file, validate
+from quad_sim.config import ConfigError, Param, read_param_file, read_text, validate
 from quad_sim.vehicle import ROTORS, RotorSet
 
 MODEL_SCHEMA = (
@@ -93,10 +93,7 @@ def read_stand_csv(path: str | Path, rotors: int = ROTORS) -> dict[int, tuple[np
     import csv
 
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read file: {exc.strerror}") from None
+    text = read_text(path, "a thrust-stand CSV log")
     rows = list(csv.reader(text.splitlines()))
     if not rows or not any(cell.strip() for cell in rows[0]):
         raise ConfigError(f"{path}: the file is empty (expected a header 'rotor,speed_rad_s,thrust_n,power_w')")

@@ -19,6 +19,7 @@ import yaml
 from quad_sim.config import ConfigError, config_path, package_share
 from quad_sim.vehicle import load_vehicle
 
+from . import options
 from .gains import gains_file
 
 DISCOVERY_RANGES = ("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT", "OFF")   # ROS_AUTOMATIC_DISCOVERY_RANGE
@@ -251,6 +252,12 @@ def parse_overrides(items: list[str]) -> dict[str, dict]:
             raise ConfigError(f"--param '{item}': the value is not YAML ({exc.problem})") from None
         if name in floats[node] and type(value) is int:
             value = float(value)             # YAML reads 0 as an integer; the parameter is a double
+        declared = next((p for p in schemas[node] if p.name == name), None)
+        if declared is not None:             # checked now, as the node would at start, before anything starts
+            try:
+                declared.check(value)
+            except ConfigError as exc:
+                raise ConfigError(f"--param '{item}': {exc}") from None
         out.setdefault(node, {})[name] = value
     return out
 
@@ -267,16 +274,19 @@ def add_arguments(p) -> None:
                         "else config/controllers/default.yaml)")
     p.add_argument("--model", metavar="PATH", help="identified rotor coefficients for the controller's mixer")
     p.add_argument("--mission", default="hover", choices=("hover", "waypoints"))
-    p.add_argument("--duration", type=float, default=None,
+    p.add_argument("--duration", type=options.number(6.0, 3600.0, unit="s"), default=None,
                    help="simulated flight time after arming [s] (default: 30 hover, 40 waypoints)")
-    p.add_argument("--steady-from", type=float, default=5.0, help="steady window starts this long after arming [s]")
-    p.add_argument("--steady-until", type=float, default=None, metavar="S",
+    p.add_argument("--steady-from", type=options.number(0.0, unit="s"), default=5.0,
+                   help="steady window starts this long after arming [s]")
+    p.add_argument("--steady-until", type=options.number(0.0, low_open=True, unit="s"), default=None, metavar="S",
                    help="steady window ends this long after arming [s] (default: --duration; "
                         "`quad-smc analyze --until` takes the same window from a bag)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=options.seed, default=0,
+                   help=f"the simulator's seed, 0 to {options.SEED_MAX}; same seed, same flight (default 0)")
     p.add_argument("--real-time", action="store_true", help="step on the wall clock instead of lockstep")
-    p.add_argument("--namespace", default="/quad", help="namespace of the vehicle's nodes (default: /quad)")
-    p.add_argument("--domain", type=int, default=None,
+    p.add_argument("--namespace", type=options.namespace, default="/quad",
+                   help="namespace of the vehicle's nodes (default: /quad)")
+    p.add_argument("--domain", type=options.domain, default=None,
                    help="ROS domain id (default: a random one; with --plant external, your driver's)")
     p.add_argument("--discovery-range", choices=DISCOVERY_RANGES,
                    default="LOCALHOST", help="ROS_AUTOMATIC_DISCOVERY_RANGE of the nodes and the monitor "
@@ -284,7 +294,8 @@ def add_arguments(p) -> None:
     p.add_argument("--plant", default="sim", choices=("sim", "external"),
                    help="sim: start the simulator; external: a driver started on its own (docs/hardware.md), "
                         "use_sim_time off")
-    p.add_argument("--record", metavar="DIR", help="record the flight into this rosbag2 folder (MCAP)")
+    p.add_argument("--record", type=lambda text: str(options.new_dir(text)), metavar="DIR",
+                   help="record the flight into this new rosbag2 folder (MCAP)")
     p.add_argument("--visualize", action="store_true",
                    help="also start the visualizer: markers for RViz and Foxglove on <namespace>/visualization "
                         "(docs/visualization.md)")

@@ -17,6 +17,7 @@ from quad_sim.runtime import PLANT_SCHEMA
 from quad_sim.sensors import SensorConfig, load_sensor_config
 from quad_sim.vehicle import RotorSet, Vehicle, load_vehicle
 
+from . import options
 from .compare import MONTE_CARLO_SPREAD, draw_rotor_sets
 from .gains import GAIN_SCHEMA, gains_file, load_gains
 from .geofence import FENCE_SCHEMA
@@ -57,12 +58,13 @@ def add_arguments(p, duration: float | None = 30.0, duration_help: str = "") -> 
                        help="the plant's rotor set, from the vehicle file (default: nonidentical)")
     truth.add_argument("--truth", metavar="FILE", type=Path,
                        help="identified-coefficients YAML as the plant's rotor truth instead of a rotor set")
-    p.add_argument("--spread", type=float, default=None, metavar="PCT",
+    p.add_argument("--spread", type=options.number(0.0, 50.0), default=None, metavar="PCT",
                    help="random rotor sets: each k_i and alpha_i uniform within +-PCT %% of the truth's "
                         f"(montecarlo and sweep draws; default {MONTE_CARLO_SPREAD_PCT:g})")
-    p.add_argument("--duration", type=float, default=duration,
+    p.add_argument("--duration", type=options.number(5.0, 3600.0, low_open=True, unit="s"), default=duration,
                    help=f"flight time [s] (default: {duration_help or f'{duration:g}'})")
-    p.add_argument("--seed", type=int, default=0, help="random seed; same seed, same result (default: 0)")
+    p.add_argument("--seed", type=options.seed, default=0,
+                   help=f"random seed, 0 to {options.SEED_MAX}; same seed, same result (default: 0)")
     p.add_argument("--param", action="append", default=[], metavar="NODE:NAME=VALUE",
                    help="override a node parameter as `fly` does (VALUE as YAML), e.g. "
                         "attitude_controller:gains.smc_oc.C=[0,0,0,0] or simulator:sensors.angle_noise_deg=0; "

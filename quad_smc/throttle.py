@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from quad_sim.config import ConfigError
+from quad_sim.config import ConfigError, read_text
 
 GRID = np.linspace(0.0, 1.0, 4001)         # the inverse's grid: 2.5e-4 of throttle
 
@@ -57,7 +57,7 @@ def read_throttle(path: str | Path) -> dict[int, tuple[np.ndarray, np.ndarray]]:
     """(throttle, speed [rad/s]) per rotor from a thrust-stand CSV with a ``throttle`` column; {} without
     one. The rest of the file is read_stand_csv's to check; a throttle outside 0..1 names its line."""
     from .identification import SPEED_COLUMNS
-    rows = list(csv.reader(Path(path).read_text().splitlines()))
+    rows = list(csv.reader(read_text(path, "a thrust-stand CSV log").splitlines()))
     header = [c.strip().lower() for c in rows[0]] if rows else []
     if "throttle" not in header:
         return {}

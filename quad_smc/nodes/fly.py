@@ -32,7 +32,7 @@ from pathlib import Path
 from quad_sim.config import ConfigError
 
 from ..flight_log import FlightLog, flight_summary, mission_names, number, print_summary, waiting_for
-from ..stack import config_files, node_commands, parse_overrides, stack_args
+from ..stack import config_files, describe, node_commands, parse_overrides, stack_args
 from ..study import name_config
 from .calls import answer, arm_until, spin_for
 
@@ -263,13 +263,19 @@ def fly(args) -> int:
                           f"--duration ({args.duration:g} s), got {args.steady_until:g}")
     if args.domain is not None and not 0 <= args.domain <= 232:
         raise ConfigError(f"--domain: expected a ROS domain id from 0 to 232, got {args.domain}")
+    from quad_sim.config import read_param_file
     from quad_sim.vehicle import load_vehicle
     load_vehicle(args.vehicle).rotor_set(args.rotors)      # fail before starting anything
+    for node in describe(stack_args(args)):                # every file a node is given: readable, YAML
+        for path in node.params_files:
+            read_param_file(path, [node.name])
+    from ..identification import load_rotor_model
+    for path in (args.truth, args.model):
+        if path:
+            load_rotor_model(path)
     if args.monitor == "diagnostics" and args.plant == "external":
         raise ConfigError("--monitor diagnostics: the flight's time comes from the simulator's diagnostics; "
                           "with --plant external use --monitor streams")
-    if args.record and Path(args.record).exists():
-        raise ConfigError(f"--record: {args.record} already exists (a bag is a new folder)")
     flight = Flight(args)
     try:
         flight.start()

@@ -1,0 +1,128 @@
+"""Bad input on every subcommand: one line on stderr naming the option or file, exit 2, nothing written.
+
+Each case runs the real entry point in a fresh interpreter, in a folder holding only the fixtures below;
+after it the folder holds exactly those fixtures again.
+"""
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.unit
+ROOT = Path(__file__).resolve().parents[1]
+
+# (arguments, what the one line must contain)
+CASES = [
+    # files that are not UTF-8 text
+    ("identify bin.csv -o out.yaml", "bin.csv:1: not UTF-8 text"),
+    ("vehicle bin.yaml", "bin.yaml:1: not UTF-8 text"),
+    ("simulate --gains bin.yaml", "bin.yaml:1: not UTF-8 text"),
+    ("simulate --truth bin.yaml", "bin.yaml:1: not UTF-8 text"),
+    ("simulate --model bin.csv", "bin.csv:1: not UTF-8 text"),
+    ("compare rotors --vehicle bin.yaml", "bin.yaml:1: not UTF-8 text"),
+    ("check-driver --gains bin.yaml", "bin.yaml:1: not UTF-8 text"),
+    ("fly --gains bin.yaml", "bin.yaml:1: not UTF-8 text"),
+    ("fly --truth bin.yaml", "bin.yaml:1: not UTF-8 text"),
+    ("fly --vehicle bin.yaml", "bin.yaml:1: not UTF-8 text"),
+    ("tune -o t.yaml --gains bin.yaml", "bin.yaml:1: not UTF-8 text"),
+    # a seed numpy would refuse, checked as the simulator node checks it
+    ("simulate --seed -1", "argument --seed: expected 0 to 2147483647, got -1"),
+    ("compare rotors --seed -1", "argument --seed: expected 0 to 2147483647"),
+    ("stand -o s.csv --seed -1", "argument --seed: expected 0 to 2147483647"),
+    ("sweep --out sw --seed -1", "argument --seed"),
+    ("fly --seed 2147483648", "argument --seed"),
+    ("simulate --seed x", "argument --seed: expected an integer, got 'x'"),
+    # outputs that cannot be written where they are asked for
+    ("identify stand.csv -o out.yaml --plot afile", "argument --plot: afile exists and is not a folder"),
+    ("sweep --out afile", "argument --out: afile exists and is not a folder"),
+    ("compare rotors --out afile", "argument --out: afile exists and is not a folder"),
+    ("analyze nobag --plot afile", "argument --plot: afile exists and is not a folder"),
+    ("analyze nobag --html adir", "argument --html: adir is a folder"),
+    ("simulate --timeseries adir", "argument --timeseries: adir is a folder"),
+    ("compare rotors --timeseries afile/x.csv", "afile is a file, not a folder"),
+    ("stand -o adir", "argument -o/--output: adir is a folder"),
+    ("tune -o afile/x.yaml", "afile is a file, not a folder"),
+    ("identify stand.csv -o afile/x.yaml", "afile is a file, not a folder"),
+    ("fly --record afile", "argument --record: afile already exists"),
+    # names rclpy would refuse
+    ("arm --namespace 'bad ns'", "argument --namespace: expected a ROS namespace"),
+    ("land --namespace /quad//x", "argument --namespace: expected a ROS namespace"),
+    ("check-driver --namespace 'bad ns'", "argument --namespace: expected a ROS namespace"),
+    ("fly --namespace 'bad ns'", "argument --namespace: expected a ROS namespace"),
+    ("fly --namespace /9quad", "argument --namespace: expected a ROS namespace"),
+    ("analyze nobag --namespace quad", "argument --namespace: expected a ROS namespace"),
+    # values out of their range, or nonsense
+    ("check-driver --seconds -1", "argument --seconds: expected 1 to 3600 s, got -1"),
+    ("arm --timeout -1", "argument --timeout: expected more than 0 to 86400 s, got -1"),
+    ("estop --domain 233", "argument --domain: expected 0 to 232, got 233"),
+    ("disarm --timeout 0", "argument --timeout"),
+    ("fly --domain -1", "argument --domain"),
+    ("fly --duration 5", "argument --duration: expected 6 to 3600 s"),
+    ("simulate --duration nan", "argument --duration: expected a finite number"),
+    ("simulate --land-at 40", "--land-at: expected a time after 0 and before --duration (30 s), got 40"),
+    ("simulate --land-at -2", "argument --land-at"),
+    ("compare montecarlo --draws 0", "argument --draws: expected 1 to 100000, got 0"),
+    ("compare rotors --spread 80", "argument --spread: expected 0 to 50"),
+    ("replay nobag --rate 0", "argument --rate: expected more than 0 to 1000"),
+    ("replay nobag", "nobag: no such bag"),
+    ("identify stand.csv -o out.yaml --efficiency 2", "argument --efficiency: expected 0.05 to 1, got 2"),
+    ("identify stand.csv -o out.yaml --vehicle nothere", "no vehicle named 'nothere'"),
+    ("identify adir -o out.yaml", "adir: cannot read file"),
+    ("identify missing.csv -o out.yaml", "missing.csv: cannot read file"),
+    ("analyze adir", "adir: not a readable rosbag2 bag"),
+    ("bag recover nothere", "nothere"),
+    ("sweep --out sw --axis bogus=1", "--axis 'bogus=1'"),
+    ("sweep --out sw --seeds 0", "argument --seeds: expected 1 to 100000"),
+    ("tune -o t.yaml --population 1", "argument --population: expected 2 to 1000"),
+    ("vehicle nothere", "no vehicle named 'nothere'"),
+    ("simulate --param bogus", "--param 'bogus': expected NODE:NAME=VALUE"),
+    ("simulate --fault 'wobble start=1'", "unknown kind 'wobble'"),
+    ("fly --param attitude_controller:max_tilt_deg=500", "max_tilt_deg"),
+    ("simulate --controller nope", "argument --controller: invalid choice: 'nope'"),
+    ("nosuchcommand", "invalid choice: 'nosuchcommand'"),
+]
+
+
+@pytest.fixture(scope="module")
+def fixtures(tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("bad_input")
+    (folder / "bin.csv").write_bytes(b"\xb8\x00\x93PNG\r\n" + bytes(range(256)))
+    (folder / "bin.yaml").write_bytes(b"\xff\xfe\x00bad")
+    (folder / "afile").write_text("a file where a folder is expected\n")
+    (folder / "adir").mkdir()
+    (folder / "stand.csv").write_text("rotor,speed_rad_s,thrust_n,power_w\n" +
+                                      "".join(f"{r},{w},{1.5e-5 * w * w},{2.5e-7 * w ** 3}\n"
+                                              for r in range(1, 5) for w in range(300, 800, 50)))
+    return folder
+
+
+def listing(folder: Path) -> dict[str, bytes | None]:
+    return {str(p.relative_to(folder)): (p.read_bytes() if p.is_file() else None) for p in folder.rglob("*")}
+
+
+@pytest.mark.parametrize("command,needle", CASES, ids=[c for c, _ in CASES])
+def test_bad_input_is_one_line_exit_2_and_nothing_written(fixtures, command, needle):
+    import shlex
+    before = listing(fixtures)
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "ROS_DOMAIN_ID": "231", "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    out = subprocess.run([sys.executable, "-m", "quad_smc.cli", *shlex.split(command)], cwd=fixtures, env=env,
+                         capture_output=True, text=True, timeout=120)
+    lines = out.stderr.strip().splitlines()
+    assert out.returncode == 2, (out.returncode, out.stdout, out.stderr)
+    assert "Traceback" not in out.stderr and len(lines) == 1, out.stderr
+    assert needle in lines[0] and lines[0].startswith("quad-smc"), lines[0]
+    assert out.stdout == ""
+    assert listing(fixtures) == before, "something was written"
+
+
+def test_every_subcommand_has_a_bad_input_case():
+    from quad_smc.cli import build_parser
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    covered = {shlex_first(c) for c, _ in CASES}
+    assert set(sub.choices) <= covered, set(sub.choices) - covered
+
+
+def shlex_first(command: str) -> str:
+    return command.split()[0]
