@@ -1,5 +1,6 @@
 """The benchmark commands run and print what BENCHMARKS.md says they print (no figure is asserted)."""
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -65,4 +66,7 @@ def test_the_suite_reads_how_much_one_busy_cpu_slows_the_other():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     slowdown = json.loads(out.stdout)["cpu_slowdown_beside_busy_cpu"]
-    assert slowdown is None or 0.5 < slowdown < 10.0, out.stdout
+    if len(os.sched_getaffinity(0)) < 2:         # one CPU: there is no other to be busy beside it
+        assert slowdown is None, out.stdout
+    else:
+        assert slowdown is not None and 0.5 < slowdown < 10.0, out.stdout

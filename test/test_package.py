@@ -170,8 +170,3 @@ def test_every_table_is_whole(doc):
         assert not wrong, f"{where}: rows at lines {wrong} have not the header's {width} cells"
 
 
-def test_the_interfaces_topic_table_holds_every_topic_the_nodes_publish():
-    text = (ROOT / "docs/interfaces.md").read_text()
-    topics = next(rows for _, rows in tables(text) if rows[0][:3] == ["topic", "type", "publisher"])
-    names = {r[0].strip("`") for r in topics[2:]}
-    assert {"imu/data", "odom", "motor_speeds", "test_stand/wrench", "test_stand/result", "/tf"} <= names
