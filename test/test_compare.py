@@ -18,6 +18,12 @@ from quad_smc.simulation import Scenario
 pytestmark = pytest.mark.unit
 
 VEHICLES = ("large", "small", "micro", "heavy")
+# The bars, from the figures README.md and docs/controllers.md state for these runs (seed 0, 30 s), by a factor
+# of 2: the runs are deterministic, so the factor is room for a numpy or platform change in the last digits of
+# a mean of noisy samples, not for a regression of the law.
+OC_MEAN_DEG = 2 * 0.006      # smc_oc roll and pitch: -0.003 .. -0.006 deg on the four vehicles
+OC_ALT_M = 2 * 0.0003        # smc_oc altitude: +0.0002 .. +0.0003 m
+SMC_OFFSET_DEG = 3.5 / 2     # smc keeps an offset: the larger axis 3.5 .. 4.5 deg on the four vehicles
 
 
 def base(name):
@@ -38,16 +44,16 @@ def rows_of(scenario, name):
 def test_rotors_scenario(vehicle_name):
     rows = rows_of("rotors", vehicle_name)
     same, mixed = rows["smc", "identical"], rows["smc", "nonidentical"]
-    assert abs(same["roll_mean_deg"]) <= 0.1 and abs(same["pitch_mean_deg"]) <= 0.1
-    assert max(abs(mixed["roll_mean_deg"]), abs(mixed["pitch_mean_deg"])) >= 0.5
+    assert abs(same["roll_mean_deg"]) <= OC_MEAN_DEG and abs(same["pitch_mean_deg"]) <= OC_MEAN_DEG
+    assert max(abs(mixed["roll_mean_deg"]), abs(mixed["pitch_mean_deg"])) >= SMC_OFFSET_DEG
 
 
 def test_controllers_scenario(vehicle_name):
     rows = rows_of("controllers", vehicle_name)
     oc, smc = rows["smc_oc", "nonidentical"], rows["smc", "nonidentical"]
-    assert abs(oc["roll_mean_deg"]) <= 0.05 and abs(oc["pitch_mean_deg"]) <= 0.05
-    assert abs(oc["alt_mean_m"]) <= 0.01
-    assert max(abs(smc["roll_mean_deg"]), abs(smc["pitch_mean_deg"])) >= 0.5
+    assert abs(oc["roll_mean_deg"]) <= OC_MEAN_DEG and abs(oc["pitch_mean_deg"]) <= OC_MEAN_DEG
+    assert abs(oc["alt_mean_m"]) <= OC_ALT_M
+    assert max(abs(smc["roll_mean_deg"]), abs(smc["pitch_mean_deg"])) >= SMC_OFFSET_DEG
     assert all(r["stable"] for r in rows.values()) and len(rows) == 4
     assert oc["chattering"] <= 1.2 * smc["chattering"]
 

@@ -1,6 +1,7 @@
 """One test per fault, each with an asserted outcome (docs/reliability.md lists the figures)."""
 import math
 import signal
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -30,21 +31,47 @@ def window_mean(t, e, a, b):
     return e[m].mean(axis=0)
 
 
+# The figures docs/reliability.md states for the offline rows (deterministic runs), and the factor the tests allow
+# around them: 1.5, room for a numpy or platform change in the last digits, not for a change of behaviour.
+FACTOR = 1.5
+DOC = {   # row: (vehicle or case) -> figures
+    "rotor_loss smc_oc mean": {"large": (0.006, 0.010), "small": (0.006, 0.009)},
+    "rotor_loss smc_oc worst": {"large": 14.0, "small": 7.4},
+    "rotor_loss smc mean": {"large": (-13.1, -2.3), "small": (-9.1, -6.3)},
+    "gust worst roll": 2.7,
+    "gust mean": (-0.012, 0.008),
+}
+
+
+def within(value: float, figure: float) -> bool:
+    """``value`` within FACTOR of the documented ``figure`` (same sign, magnitude between /FACTOR and xFACTOR)."""
+    return figure * value > 0 and abs(figure) / FACTOR <= abs(value) <= abs(figure) * FACTOR
+
+
 @pytest.mark.unit
 @pytest.mark.parametrize("vehicle", ["large", "small"])
 def test_rotor_2_at_minus_20_percent_smc_oc_recovers_within_5_s_smc_keeps_an_offset(vehicle):
     fault = ["rotor_loss start=10 rotor=2 effectiveness=0.8"]
     t, e, _ = faulty(vehicle, "smc_oc", fault)
-    assert np.abs(window_mean(t, e, 15.0, 25.0)[:2]).max() <= 0.2
-    assert np.abs(e[t > 10.0, :2]).max() > 2.0                     # the fault did bite
+    # Means this small carry the noise: bounded from above at FACTOR x the figure, not from below.
+    assert np.all(np.abs(window_mean(t, e, 15.0, 25.0)[:2]) <= FACTOR * np.array(DOC["rotor_loss smc_oc mean"][vehicle]))
+    assert within(np.abs(e[t > 10.0, :2]).max(), DOC["rotor_loss smc_oc worst"][vehicle])     # the fault did bite
     t, e, _ = faulty(vehicle, "smc", fault)
-    assert np.abs(window_mean(t, e, 15.0, 25.0)[:2]).max() >= 1.0
+    for value, figure in zip(window_mean(t, e, 15.0, 25.0)[:2], DOC["rotor_loss smc mean"][vehicle]):
+        assert within(value, figure), (value, figure)
 
 
 @pytest.mark.unit
-def test_dead_rotor_cannot_be_flown_and_is_reported_unstable():
-    _, e, out = faulty("large", "smc_oc", ["dead_rotor start=5 rotor=1"], duration=10.0)
-    assert not out.results[0]["stable"]
+def test_dead_rotor_cannot_be_flown_it_flips_and_supervised_the_tilt_stop_latches():
+    """docs/reliability.md: it flips (tilt reaches 180 deg), reported unstable; with the node's safety logic
+    the tilt limit latches the emergency stop."""
+    t, e, out = faulty("large", "smc_oc", ["dead_rotor start=5 rotor=1"], duration=10.0)
+    assert not out.results[0]["stable"] and np.abs(e[t > 5, :2]).max() > 170.0
+    v = load_vehicle("large")
+    scn = Scenario(v, load_gains("large"), "smc_oc", truth=v.rotor_set("nonidentical"), sensors=load_sensor_config(),
+                   initial_altitude=1.0, duration=10.0, safety={}, faults=("dead_rotor start=5 rotor=1",))
+    diag = run(scn).runtime.diagnostics(10e9)
+    assert diag["mode"] == "emergency_stop" and diag["reason"].startswith("tilt "), diag
 
 
 @pytest.mark.unit
@@ -83,10 +110,28 @@ def test_the_offline_cli_lands_at_a_time_and_reports_the_tilt_stop():
 @pytest.mark.unit
 def test_gust_force_and_torque_are_rejected():
     t, e, out = faulty("large", "smc_oc", ["gust start=8 duration=1 fx=3 tx=0.05"], duration=20.0)
-    assert np.abs(e[(t > 8) & (t < 9), 0]).max() > 1.0               # the torque gust tilts it
-    assert np.abs(e[t > 8, :2]).max() < 20.0
-    assert np.abs(window_mean(t, e, 14.0, 20.0)[:2]).max() <= 0.2
+    assert within(np.abs(e[(t > 8) & (t < 9), 0]).max(), DOC["gust worst roll"])   # the torque gust tilts it
+    assert np.abs(e[t > 8, :2]).max() <= FACTOR * DOC["gust worst roll"]           # and nothing tilts it more
+    assert np.all(np.abs(window_mean(t, e, 14.0, 20.0)[:2]) <= FACTOR * np.abs(DOC["gust mean"]))
     assert out.results[0]["stable"]
+
+
+@pytest.mark.unit
+def test_the_documented_offline_figures_are_the_ones_the_tests_hold():
+    """Each figure of DOC stands in docs/reliability.md as the tests hold it: a doc and its test change together."""
+    text = (Path(__file__).resolve().parents[1] / "docs" / "reliability.md").read_text()
+    rows = {line.split("|")[1]: line for line in text.splitlines() if line.startswith("| ")}
+    rotor_loss = next(r for k, r in rows.items() if "rotor 2 at -20 %" in k)
+    smc = next(r for k, r in rows.items() if "the same, conventional" in k)
+    gust = next(r for k, r in rows.items() if k.strip().startswith("gust"))
+    for vehicle in ("large", "small"):
+        roll, pitch = DOC["rotor_loss smc_oc mean"][vehicle]
+        assert f"+{roll:.3f} / +{pitch:.3f} deg ({vehicle})" in rotor_loss
+        assert f"{DOC['rotor_loss smc_oc worst'][vehicle]:.1f} deg ({vehicle})" in rotor_loss
+        roll, pitch = DOC["rotor_loss smc mean"][vehicle]
+        assert f"{roll:.1f} / {pitch:.1f} deg ({vehicle})" in smc
+    assert f"worst roll {DOC['gust worst roll']:.1f} deg" in gust
+    assert f"{DOC['gust mean'][0]:+.3f} / {DOC['gust mean'][1]:+.3f} deg" in gust
 
 
 @pytest.mark.parametrize("line,needle", [
@@ -231,15 +276,26 @@ def test_sonar_silent_carries_on_then_descends(tmp_path):
         seen["modes"], seen["logs"]["attitude_controller"])
     z = dict(seen["z"])
     assert abs(z[min(z, key=lambda t: abs(t - 8.4))] - 1.0) < 0.1     # carried on from the accelerometer
-    assert seen["z"][-1][1] < 0.5                                       # then came down
+    # Then came down and landed (docs/reliability.md: 0.000 m; the ground is z = 0, and 1 cm is what the
+    # odometry's pose does on it), the motors stopped by the touchdown, not by a stop.
+    ctl = seen["ctl"]
+    assert ctl["mode"] == "disarmed" and ctl["reason"].startswith("landed after failsafe: no valid sonar echo"), ctl
+    assert abs(seen["z"][-1][1]) < 0.01 and float(ctl["landed_at_s"]) > float(ctl["failsafe_at_s"]) > 8.0, ctl
 
 
 @pytest.mark.flight
 def test_stuck_imu_is_treated_as_silent(tmp_path):
     seen = fly_with_faults(tmp_path, ["stuck start=8 duration=0.3 sensor=imu"], 12.0)
-    assert int(seen["ctl"]["rejected_imu_stuck"]) >= 100 and "failsafe" in seen["modes"], \
-        seen["logs"]["attitude_controller"]
-    assert max(tilt for _, tilt in seen["tilt"]) < 35.0
+    ctl = seen["ctl"]
+    # 150 samples in 300 ms at 500 Hz, the first the stuck value and 149 exact repeats of it: from the 5th
+    # repeat on (imu_stuck_samples) each is rejected, 145 (offline: 145); a sample lost over DDS takes one.
+    assert 140 <= int(ctl["rejected_imu_stuck"]) <= 145 and "failsafe" in seen["modes"], \
+        (ctl, seen["logs"]["attitude_controller"])
+    # docs/reliability.md: failsafe, max tilt 1.0 deg after take-off over ROS (this flight is not yet a
+    # function of its seed: a factor 2 on it), landed.
+    assert ctl["mode"] == "disarmed" and ctl["reason"].startswith("landed after failsafe: IMU silent"), ctl
+    assert abs(seen["z"][-1][1]) < 0.01
+    assert max(tilt for t, tilt in seen["tilt"] if t > 6.0) <= 2 * 1.0
 
 
 @pytest.mark.flight
