@@ -4,10 +4,28 @@ unit    no ROS graph: the core, the runtimes, offline flights, files, the CLI's 
 node    nodes inside the test process (rclpy, no node process started)
 graph   node processes started in a private ROS domain
 flight  the whole stack flown (`quad-smc fly` or the three nodes)
+
+ROS 2 is no optional part: a run whose rclpy or rmw cannot start a node stops at once and says why, instead
+of passing with the node layers skipped. What a user's machine may lack without harm (tf2_msgs where no
+compiler built it, Chromium, the Dask extra) is skipped with the reason in the run's last lines
+(:func:`optional`), and fails under CI=true, where it must be there.
 """
+import os
+import subprocess
+import sys
+
 import pytest
 
 LAYERS = ("unit", "node", "graph", "flight")
+ROS_CHECK = """
+import rclpy
+rclpy.init(domain_id=230)
+node = rclpy.create_node("quad_smc_test_ros_check")
+from rclpy.utilities import get_rmw_implementation_identifier
+print(get_rmw_implementation_identifier())
+node.destroy_node()
+rclpy.shutdown()
+"""
 
 
 def pytest_collection_modifyitems(config, items):
@@ -16,3 +34,48 @@ def pytest_collection_modifyitems(config, items):
         if len(set(layers)) != 1:
             raise pytest.UsageError(f"{item.nodeid}: expected exactly one layer marker of {', '.join(LAYERS)}, "
                                     f"got {layers or 'none'}")
+
+
+def pytest_sessionstart(session):
+    """rclpy imports, and its rmw starts a node (in a process of its own, once per run: not in each worker)."""
+    if hasattr(session.config, "workerinput"):
+        return
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    try:
+        out = subprocess.run([sys.executable, "-c", ROS_CHECK], capture_output=True, text=True, timeout=120, env=env)
+        problem = "" if out.returncode == 0 else (out.stderr.strip().splitlines() or [f"exit {out.returncode}"])[-1]
+    except subprocess.TimeoutExpired:
+        problem = "starting a node took more than 120 s"
+    if problem:
+        pytest.exit(f"ROS 2 is not usable from {sys.executable}: {problem}. The tests need rclpy and "
+                    f"rmw_fastrtps_cpp (requirements.txt; `make test` installs them into .venv)", returncode=3)
+
+
+def optional(what: str, reason: str) -> None:
+    """``what`` is missing on this machine, for ``reason``: skipped, with the reason in the summary; under
+    CI=true a failure, since CI installs everything."""
+    message = f"{what} not available: {reason}"
+    if os.environ.get("CI") == "true":
+        pytest.fail(f"{message} (under CI=true it must be)")
+    pytest.skip(message)
+
+
+def optional_import(module: str, reason: str):
+    """The module, or :func:`optional`'s skip (failure under CI=true) when it does not import."""
+    import importlib
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        optional(module, f"{reason} ({exc})")
+
+
+def tf2_msgs():
+    """tf2_msgs.msg, which `make` builds into the venv where the ROS wheels lack it; where this machine could not
+    build it (no compiler), :func:`optional` with the reason `make` gave."""
+    from pathlib import Path
+    try:
+        import tf2_msgs.msg
+        return tf2_msgs.msg
+    except ImportError:
+        why = Path(sys.prefix, ".interfaces-missing")     # interfaces/build.py's MISSING
+        optional("tf2_msgs", why.read_text().strip() if why.exists() else "not built (make builds it)")

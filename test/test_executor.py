@@ -6,7 +6,7 @@ import pytest
 
 from ros_harness import next_domain
 
-rclpy = pytest.importorskip("rclpy")
+import rclpy  # noqa: E402  (conftest stops the run, naming why, when rclpy cannot start a node)
 from rcl_interfaces.msg import Parameter, ParameterValue  # noqa: E402
 from rcl_interfaces.srv import SetParameters  # noqa: E402
 from std_msgs.msg import String  # noqa: E402

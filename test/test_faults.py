@@ -54,7 +54,8 @@ def test_rotor_2_at_minus_20_percent_smc_oc_recovers_within_5_s_smc_keeps_an_off
     fault = ["rotor_loss start=10 rotor=2 effectiveness=0.8"]
     t, e, _ = faulty(vehicle, "smc_oc", fault)
     # Means this small carry the noise: bounded from above at FACTOR x the figure, not from below.
-    assert np.all(np.abs(window_mean(t, e, 15.0, 25.0)[:2]) <= FACTOR * np.array(DOC["rotor_loss smc_oc mean"][vehicle]))
+    bound = FACTOR * np.array(DOC["rotor_loss smc_oc mean"][vehicle])
+    assert np.all(np.abs(window_mean(t, e, 15.0, 25.0)[:2]) <= bound)
     assert within(np.abs(e[t > 10.0, :2]).max(), DOC["rotor_loss smc_oc worst"][vehicle])     # the fault did bite
     t, e, _ = faulty(vehicle, "smc", fault)
     for value, figure in zip(window_mean(t, e, 15.0, 25.0)[:2], DOC["rotor_loss smc mean"][vehicle]):

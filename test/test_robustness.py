@@ -12,7 +12,7 @@ from ros_harness import next_domain, ros_env
 
 pytestmark = pytest.mark.node
 
-rclpy = pytest.importorskip("rclpy")
+import rclpy  # noqa: E402  (conftest stops the run, naming why, when rclpy cannot start a node)
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 
 floats = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-1e6, 1e6),

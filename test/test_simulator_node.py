@@ -7,7 +7,7 @@ from ros_harness import next_domain
 
 pytestmark = pytest.mark.node
 
-rclpy = pytest.importorskip("rclpy")
+import rclpy  # noqa: E402  (conftest stops the run, naming why, when rclpy cannot start a node)
 
 CONFIG = Path(__file__).resolve().parents[1] / "config" / "simulator.yaml"
 

@@ -13,6 +13,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from conftest import optional_import
 
 from quad_sim.config import ConfigError
 from quad_sim.sensors import load_sensor_config
@@ -117,7 +118,7 @@ def test_a_random_design_draws_within_its_ranges():
 
 
 def test_two_dask_workers_fly_the_rows_this_process_flies(tmp_path):
-    pytest.importorskip("dask.distributed")
+    optional_import("dask.distributed", "the cluster extra: pip install .[cluster]")
     args = ["--axis", "C=0.5,1", "--axis", "spread=5,10", "--seeds", "8", "--duration", "6", "--json"]
     here = json.loads(cli("sweep", "--out", str(tmp_path / "here"), *args).stdout)
     dask = json.loads(cli("sweep", "--out", str(tmp_path / "dask"), "--workers", "2", *args).stdout)
@@ -127,7 +128,7 @@ def test_two_dask_workers_fly_the_rows_this_process_flies(tmp_path):
 
 
 def test_a_sweep_flies_on_the_workers_of_a_scheduler_given_by_its_address(tmp_path):
-    distributed = pytest.importorskip("dask.distributed")
+    distributed = optional_import("dask.distributed", "the cluster extra: pip install .[cluster]")
     args = ["--axis", "C=1", "--axis", "spread=5,10", "--seeds", "4", "--duration", "6", "--json"]
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as c:
         doc = json.loads(cli("sweep", "--out", str(tmp_path / "remote"), "--scheduler", c.scheduler_address,
@@ -144,7 +145,7 @@ def test_without_dask_a_cluster_sweep_says_what_to_install(tmp_path, monkeypatch
 
 
 def test_tune_raises_a_poor_offset_cancellation_gain_and_writes_a_gains_file_the_controller_loads(tmp_path):
-    pytest.importorskip("cma")
+    optional_import("cma", "the cluster extra: pip install .[cluster]")
     gains = tmp_path / "tuned.yaml"
     poor = "attitude_controller:gains.smc_oc.C=[6.0,6.0,6.0,20.0]"            # a tenth of roll and pitch
     doc = json.loads(cli("tune", "--vehicle", "large", "--param", poor, "--draws", "8", "--generations", "4",

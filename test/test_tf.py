@@ -20,15 +20,9 @@ def stamp_ns(h) -> int:
 
 
 def need_tf2_msgs() -> None:
-    """tf2_msgs, built by make: skipped where this machine cannot build it (no compiler; the reason make
-    gave), except under CI=true, where it must be there."""
-    try:
-        import tf2_msgs.msg  # noqa: F401
-    except ImportError:
-        why = Path(sys.prefix, interfaces.MISSING)
-        if os.environ.get("CI") == "true" or not why.exists():
-            raise
-        pytest.skip(why.read_text().strip())
+    """tf2_msgs, built by make (conftest.tf2_msgs: skipped with the reason where it cannot be, failed under CI)."""
+    from conftest import tf2_msgs
+    tf2_msgs()
 
 
 @pytest.mark.graph
@@ -111,6 +105,7 @@ def test_the_built_tfmessage_has_the_real_tf2_msgs_type_hash():
     from quad_smc.bags import typestore
     described = Path(tf2_msgs.__file__).parents[4] / "share" / "tf2_msgs" / "msg" / "TFMessage.json"
     if not described.exists():                         # a real install: its own share directory
-        pytest.skip(f"tf2_msgs from {tf2_msgs.__file__}, not built here")
+        from conftest import optional
+        optional("tf2_msgs built here", f"tf2_msgs comes from {tf2_msgs.__file__}, a ROS install's")
     hashes = {h["type_name"]: h["hash_string"] for h in json.loads(described.read_text())["type_hashes"]}
     assert hashes["tf2_msgs/msg/TFMessage"] == typestore().hash_rihs01("tf2_msgs/msg/TFMessage")

@@ -5,7 +5,7 @@ import pytest
 
 from ros_harness import next_domain
 
-rclpy = pytest.importorskip("rclpy")
+import rclpy  # noqa: E402  (conftest stops the run, naming why, when rclpy cannot start a node)
 from rclpy.parameter import Parameter  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 

@@ -1,9 +1,9 @@
 """The CDR codecs of the busy topics agree with rclpy's own serialization, both ways."""
 import pytest
+from conftest import tf2_msgs
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-pytest.importorskip("rclpy")
 from geometry_msgs.msg import PoseStamped  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
@@ -99,7 +99,7 @@ def test_range(stamp, frame, kind, limits, distance):
 def test_clock_and_transform(stamp, frames_, p, q):
     from geometry_msgs.msg import TransformStamped
     from rosgraph_msgs.msg import Clock
-    tf2 = pytest.importorskip("tf2_msgs.msg")
+    tf2 = tf2_msgs()
     clock = Clock()
     clock.clock.sec, clock.clock.nanosec = stamp
     assert deserialize_message(wire.ClockWire().pack(*stamp), Clock) == clock
@@ -187,7 +187,7 @@ def test_the_message_codecs_send_what_the_cdr_codecs_send(stamp, q, w, a, p, v, 
         assert decode(msg) == decode(raw)
     from rosgraph_msgs.msg import Clock
     assert deserialize_message(wire.ClockWire().pack(*stamp), Clock) == message_codec.ClockMessage().pack(*stamp)
-    tf2 = pytest.importorskip("tf2_msgs.msg")
+    tf2 = tf2_msgs()
     from geometry_msgs.msg import TransformStamped
     template = tf2.TFMessage(transforms=[stamped(TransformStamped(child_frame_id="base_link"), (0, 0), "odom")])
     raw = wire.TransformWire(template).pack(*stamp, p, q)
