@@ -124,6 +124,12 @@ def _hold(t, position, target, radius, hold_time, hold_start, hold_max, hold_sum
 
 
 @njit(cache=True)
+def _bounded(x: float) -> float:
+    """``x`` within +-1e100 (``x`` is never NaN here: a difference of finite values or infinities of one sign)."""
+    return min(max(x, -1e100), 1e100)
+
+
+@njit(cache=True)
 def _reference(dt, target, position, orientation, velocity_body, gains, carrot, carrot_velocity, setpoint,
                setpoint_orientation):
     """Move each carrot towards its target, PD on it -> (roll, pitch, yaw, z) setpoints and their quaternion.
@@ -149,8 +155,10 @@ def _reference(dt, target, position, orientation, velocity_body, gains, carrot, 
         r, vb = rotation[n], velocity_body[n]           # body (child frame) velocity to odom
         vx = r[0, 0] * vb[0] + r[0, 1] * vb[1] + r[0, 2] * vb[2]
         vy = r[1, 0] * vb[0] + r[1, 1] * vb[1] + r[1, 2] * vb[2]
-        ax = kp * (carrot[n, 0] - position[n, 0]) + kd * (carrot_velocity[n, 0] - vx)
-        ay = kp * (carrot[n, 1] - position[n, 1]) + kd * (carrot_velocity[n, 1] - vy)
+        # Errors bounded far beyond any flight, so that odometry of huge finite values cannot overflow into
+        # inf - inf or inf * 0 (NaN setpoints); within the bound they are exact.
+        ax = kp * _bounded(carrot[n, 0] - position[n, 0]) + kd * _bounded(carrot_velocity[n, 0] - vx)
+        ay = kp * _bounded(carrot[n, 1] - position[n, 1]) + kd * _bounded(carrot_velocity[n, 1] - vy)
         # Small-angle inversion about the current yaw.
         cy, sy = math.cos(euler[n, 2]), math.sin(euler[n, 2])
         setpoint[n, 0] = min(max((ax * sy - ay * cy) / gravity, -limit), limit)

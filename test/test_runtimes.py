@@ -4,7 +4,7 @@ import re
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from quad_sim.config import validate
@@ -219,6 +219,8 @@ def test_a_failsafe_outside_the_fence_flies_back_inside():
 @settings(max_examples=150, deadline=None)
 @given(p=st.lists(floats, min_size=3, max_size=3), q=quaternions,
        v=st.lists(floats, min_size=3, max_size=3), goal=st.lists(floats, min_size=3, max_size=3))
+@example(p=[0.0, 0.0, 0.0], q=[0.0, 1.0, 0.0, 0.0], v=[0.0, 8e307, 0.0], goal=[0.0] * 3)   # once inf * 0
+@example(p=[1e308, 0.0, 0.0], q=[1.0, 0.0, 0.0, 0.0], v=[-1e308, 0.0, 0.0], goal=[0.0] * 3)  # once inf - inf
 def test_any_odometry_or_goal_gives_a_finite_setpoint_or_none(p, q, v, goal):
     """Refused (None) exactly when not finite or not a unit quaternion; else a finite setpoint."""
     rt = TrackerRuntime(tracker_params(mission="waypoints"), 9.81)
