@@ -5,7 +5,8 @@
 # parameters it always gets, whether it runs on simulated time, and which
 # plant it belongs with (sim: only when the simulator is the plant). With
 # processes one the nodes share the `stack` container, but for observers.
-namespace: /quad
+# The namespace is an argument of the stack (`fly --namespace`, launch
+# namespace:=, default /quad), not of this file.
 nodes:
   simulator:
     executable: simulator

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import Param
+from .config import ConfigError, Param
 from .vehicle import ROTORS, RotorSet, Vehicle
 
 # Defaults relative to the vehicle, so the stand suits a 30 g and a 10 kg vehicle alike: the schedule
@@ -53,8 +53,11 @@ def resolve_stand_params(vehicle: Vehicle, params: dict) -> dict:
     largest = {"speed_noise": w_max, "thrust_noise": k * w_max ** 2, "torque_noise": alpha * w_max ** 2,
                "power_noise": alpha * w_max ** 3}
     for key, share in AUTO_NOISE.items():
-        if out[key] < 0:
+        if out[key] == -1.0:
             out[key] = share * largest[key]
+        elif out[key] < 0:          # the schema's range takes [-1, 0): only -1 means automatic
+            raise ConfigError(f"parameter 'test_stand.{key}': expected -1 (automatic) or at least 0, "
+                              f"got {out[key]:g}")
     return out
 
 

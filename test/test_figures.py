@@ -43,9 +43,24 @@ def test_the_readme_controller_table_is_what_compare_prints_within_its_rounding(
 
 
 @pytest.mark.parametrize("vehicle", ["large", "small"])
-def test_the_controller_tables_of_the_docs_are_the_studies_written_tables(vehicle):
-    assert block(ROOT / "docs" / "controllers.md", f"controllers_{vehicle}") == \
-        (ROOT / "docs" / "img" / f"controllers_{vehicle}.md").read_text()
+def test_the_controller_tables_of_the_docs_are_what_compare_writes_now(vehicle, tmp_path):
+    written = ROOT / "docs" / "img" / f"controllers_{vehicle}.md"
+    assert block(ROOT / "docs" / "controllers.md", f"controllers_{vehicle}") == written.read_text()
+    out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "compare", "controllers", "--vehicle", vehicle,
+                          "--out", str(tmp_path)], capture_output=True, text=True, timeout=280, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    assert (tmp_path / written.name).read_text() == written.read_text(), "run `make figures`"
+
+
+@pytest.mark.parametrize("name", sorted(make_figures.PROSE))
+def test_each_figure_in_the_prose_of_controllers_md_is_what_its_commands_give_now(name):
+    assert block(ROOT / "docs" / "controllers.md", name).rstrip(" \t") == make_figures.PROSE[name](), \
+        "run `make figures`"
+
+
+def test_every_figures_block_of_controllers_md_is_one_the_script_writes():
+    names = set(re.findall(r"<!-- figures: (\w+) -->", (ROOT / "docs" / "controllers.md").read_text()))
+    assert names == set(make_figures.PROSE) | {"controllers_large", "controllers_small"}
 
 
 def test_every_picture_the_docs_show_is_one_the_script_writes():

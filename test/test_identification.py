@@ -209,3 +209,21 @@ def test_a_throttle_outside_zero_to_one_names_its_line_and_outputs_follow_the_or
     assert to_outputs([10.0, 20.0, 30.0, 40.0], [4, 2, 1, 3]).tolist() == [40.0, 20.0, 10.0, 30.0]   # PX4 quad-x
     with pytest.raises(ConfigError, match="expected each rotor number 1..4 once"):
         to_outputs([1.0] * 4, [1, 1, 2, 3])
+
+
+@pytest.mark.unit
+@pytest.mark.parametrize("value,ok", [(-1.0, True), (0.0, True), (0.3, True), (-0.5, False), (-0.999, False)])
+def test_stand_noise_is_minus_one_for_automatic_or_at_least_zero(value, ok):
+    """docs/interfaces.md: each instrument's noise is -1 (automatic) or >= 0; between them is a mistake."""
+    from quad_sim.config import ConfigError, validate
+    from quad_sim.test_stand import STAND_SCHEMA, TestStand
+    from quad_sim.vehicle import load_vehicle
+    v = load_vehicle("large")
+    params = {**validate(STAND_SCHEMA, {}), "thrust_noise": value}
+    if ok:
+        stand = TestStand(v, v.nominal, params, np.random.default_rng(0))
+        assert stand.p["thrust_noise"] == pytest.approx(value if value >= 0 else 0.0025 * float(np.mean(v.nominal.k))
+                                                        * v.rotor_speed_max ** 2)
+    else:
+        with pytest.raises(ConfigError, match=r"test_stand.thrust_noise': expected -1 \(automatic\) or at least 0"):
+            TestStand(v, v.nominal, params, np.random.default_rng(0))

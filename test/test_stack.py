@@ -156,3 +156,10 @@ def test_the_lean_executor_is_refused_for_nodes_sharing_a_process():
     assert describe(StackArgs(processes="separate", executor="lean"))[0].params["executor"] == "lean"
     with pytest.raises(ConfigError, match="processes: expected auto or one or separate"):
         StackArgs.from_strings({"processes": "two"})
+
+
+@pytest.mark.unit
+def test_the_stack_description_holds_only_what_describe_reads():
+    """config/stack.yaml: its nodes, nothing else (a key no code reads would mislead whoever edits it)."""
+    from quad_smc.stack import stack_file
+    assert set(stack_file()) == {"nodes"}

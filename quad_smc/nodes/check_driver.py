@@ -96,7 +96,8 @@ def check_driver(args) -> int:
                 skip("motor_speeds: measured rotor speeds (optional)", "not published: the names and the "
                      "watchdog's spin-down cannot be verified (the controller does not read them)")
                 continue
-            rule = f"{rate:g} Hz +-{RATE_TOLERANCE:.0%}" if exact else f"at least {rate:g} Hz" if rate else "any"
+            rule = (f"{rate:g} Hz +-{RATE_TOLERANCE:.0%}" if exact else
+                    f"at least {rate:g} Hz -{RATE_TOLERANCE:.0%}" if rate else "any")
             if len(msgs) < 3:
                 check(f"{name}: rate {rule}", False, f"{len(msgs)} messages in {listened:g} s")
                 continue
