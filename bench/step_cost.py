@@ -41,7 +41,7 @@ def measure(seconds: float) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--seconds", type=float, default=30.0, help="simulated flight time after arming (>= 6)")
+    parser.add_argument("--seconds", type=float, default=30.0, help="simulated flight time after arming (>= 8)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     r = measure(args.seconds)

@@ -237,6 +237,10 @@ def build_parser() -> argparse.ArgumentParser:
                       help="a fault as the simulator node takes it, e.g. 'dropout start=8 duration=0.2 sensor=imu' "
                            "(docs/safety.md); repeatable. A sensor fault flies the controller node's safety logic "
                            "too (failsafe, landing), as over ROS")
+    sim.add_argument("--arm-at", type=options.number(0.0, 3600.0, unit="s"), default=None, metavar="S",
+                     help="start on the ground, disarmed, and arm after the IMU sample at S s through the "
+                          "pre-arm checks, as `fly --arm-at` does; --duration and the steady window then count "
+                          "from S; flies the controller node's safety logic (default: the law flies from 0)")
     sim.add_argument("--land-at", type=options.number(0.0, low_open=True, unit="s"), default=None, metavar="S",
                      help="ask the controller to land at S s of simulated time, as `quad-smc land` (the land "
                           "service) does: a descent at descent_rate, motors off on touchdown; flies the "
@@ -499,10 +503,13 @@ def cmd_simulate(args) -> int:
         k = knobs(args, args.controller)
         if args.spread is not None:
             k = with_spread_truth(k)
-        if args.land_at is not None and not 0.0 < args.land_at < args.duration:
-            raise ConfigError(f"--land-at: expected a time after 0 and before --duration ({args.duration:g} s), "
+        arm_at = args.arm_at or 0.0
+        end = arm_at + args.duration
+        if args.land_at is not None and not arm_at < args.land_at < end:
+            raise ConfigError(f"--land-at: expected a time after {arm_at:g} s and before the end ({end:g} s), "
                               f"got {args.land_at:g}")
-        scn = k.scenario.with_(faults=tuple(args.fault), land_at=args.land_at)
+        scn = k.scenario.with_(faults=tuple(args.fault), land_at=args.land_at, arm_at=args.arm_at, duration=end,
+                               steady_from=arm_at + k.scenario.steady_from)
         if args.mission == "waypoints":
             scn = scn.with_(tracker={**k.tracker, "mission": "waypoints"}, end_with_mission=True)
         started = time.perf_counter()

@@ -168,6 +168,9 @@ class ControllerRuntime:
         self.failsafe_at = np.full(batch, np.nan)      # when each vehicle went to failsafe [s]
         self.landed_at = np.full(batch, np.nan)        # when each landed after a landing or a failsafe [s]
         self.touchdowns = 0                            # how many landings stopped the motors: a cheap "any new?"
+        self.arm_at = self.land_at = math.inf          # commands at a stated tick: schedule() [s]
+        self._arm_refused = ""
+        self._standing_setpoint = False                # set_reference(): a source always fresh
 
     def _controller(self) -> FlightController:
         return FlightController(self.vehicle, self.p, self.law, batch=self.batch, rate=self.imu_rate,
@@ -215,7 +218,8 @@ class ControllerRuntime:
             return math.inf if math.isnan(seen) else max(now_ns - seen, 0.0) / 1e9
         source = {"sonar": age(self.last_sonar[0]), "odometry": age(self.last_odom[0]),
                   "fused": min(age(self.last_sonar[0]), age(self.last_odom[0]))}[self.altitude_source]
-        return arm_refusal(self.p, age(self.last_imu[0]), source, age(self.last_setpoint), self.estimator.euler[0],
+        setpoint_age = 0.0 if self._standing_setpoint else age(self.last_setpoint)
+        return arm_refusal(self.p, age(self.last_imu[0]), source, setpoint_age, self.estimator.euler[0],
                            self.altitude_source) or rate_refusal(self.imu_hz, self.imu_rate)
 
     @property
@@ -241,9 +245,41 @@ class ControllerRuntime:
             if self.supervisors[n].stop(reason):
                 self._say(n, "error", f"EMERGENCY STOP: {reason}; motors off until re-armed")
 
+    def schedule(self, arm_at: float | None = None, land_at: float | None = None) -> None:
+        """Commands at a stated tick: arm after the first IMU sample stamped at or after ``arm_at`` s (the
+        pre-arm checks first; while one fails, tried again after each sample, the reason said once), land after
+        the first one stamped at or after ``land_at`` s. A stamp, not the host's speed, says when."""
+        self.arm_at = math.inf if arm_at is None else float(arm_at)
+        self.land_at = math.inf if land_at is None else float(land_at)
+        self._arm_refused = ""
+
+    def _scheduled(self, t: float, now_ns: float) -> None:
+        """After the IMU sample stamped ``t``: the commands :meth:`schedule` set that fall due."""
+        if t >= self.land_at:
+            self.land_at = math.inf
+            if self.arm_at != math.inf:
+                self.arm_at = math.inf
+                self._say(0, "warning", f"landing at t = {t:.3f} s before arming: the arming is cancelled")
+            elif not self.land():
+                self._say(0, "info", f"landing at t = {t:.3f} s: {self.mode}, nothing to land")
+        elif t >= self.arm_at:
+            refusal = self.arm_refusal(now_ns)
+            if refusal:
+                if refusal != self._arm_refused:
+                    self._say(0, "warning", f"arming at t = {t:.3f} s refused: {refusal}; tried again after "
+                              f"each IMU sample")
+                self._arm_refused = refusal
+                return
+            self.arm_at = math.inf
+            self.arm(now_ns)
+            self._say(0, "info", f"armed after the IMU sample at t = {t:.3f} s")
+
     # ------------------------------------------------------------ samples
-    def set_reference(self, reference: np.ndarray) -> None:
+    def set_reference(self, reference: np.ndarray, standing: bool = False) -> None:
+        """The setpoints to fly (N, 4); ``standing``: a fixed reference (an offline scenario's) that counts as a
+        fresh setpoint for the pre-arm check until a setpoint arrives."""
         self.reference = reference
+        self._standing_setpoint = standing
 
     def setpoint(self, stamp_s: float, seen_ns: float, z: float, orientation) -> bool:
         """A pose setpoint: attitude (quaternion w, x, y, z) and altitude; False when refused (not finite,
@@ -259,6 +295,7 @@ class ControllerRuntime:
         reference = np.empty((self.batch, 4))     # a new one: the last may be held elsewhere
         reference[:, :3], reference[:, 3] = euler[0], z
         self.reference = reference
+        self._standing_setpoint = False
         self.last_setpoint = seen_ns
         self.setpoint_lag = self.last_sample_t - stamp_s
         if self.mode == "armed" and not self.setpoint_lag <= self.setpoint_lag_max:     # also the first (nan)
@@ -297,8 +334,15 @@ class ControllerRuntime:
         """One IMU sample of every vehicle in, the rotor speeds (N, 4) to command out.
 
         A rejected sample (not valid, or ``imu_stuck_samples`` exact repeats: a noisy sensor never repeats
-        itself) changes nothing: the vehicle keeps its last command.
+        itself) changes nothing: the vehicle keeps its last command. Then the commands :meth:`schedule` set
+        that fall due (they act from the next sample on, as a service call between two samples does).
         """
+        command = self._imu(t, seen_ns, q, w, f)
+        if t >= self.arm_at or t >= self.land_at:
+            self._scheduled(t, seen_ns)
+        return command
+
+    def _imu(self, t: float, seen_ns: float, q: np.ndarray, w: np.ndarray, f: np.ndarray) -> np.ndarray:
         est = self.estimator
         if not t <= self._last_imu_stamp:          # a newer stamp, or the first (NaN before it)
             if self._last_imu_stamp == self._last_imu_stamp:

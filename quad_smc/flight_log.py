@@ -1,6 +1,7 @@
 """What `quad-smc fly` makes of a flight: the monitor's log, when to arm, the summary. No ROS in here."""
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -253,3 +254,14 @@ def print_summary(s: dict) -> None:
         print("  config: " + ", ".join(s["config_files"]))
 
 
+def cpu_seconds(pids: dict[str, int]) -> dict[str, float]:
+    """CPU time (user + system) each process ({name: pid}) has used so far [s]; a gone one is left out."""
+    tick = os.sysconf("SC_CLK_TCK")
+    out = {}
+    for name, pid in pids.items():
+        try:
+            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+            out[name] = (int(fields[11]) + int(fields[12])) / tick
+        except (OSError, IndexError, ValueError):
+            pass
+    return out

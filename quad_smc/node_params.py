@@ -53,7 +53,7 @@ SIMULATOR_SCHEMA = PLANT_SCHEMA + (
     Param("clock_rate", "float", 100.0, "rate of /clock [Hz]: node clocks (timers) advance in these steps; "
           "message stamps stay exact (the controller dates its samples by them)", low=1.0, high=10000.0),
     Param("wait_for_subscribers", "str[]", [], "topics (of this node's publishers, e.g. imu/data, odom) that "
-          "must have a subscriber before simulated time starts; empty: start at once"),
+          "must have a subscriber (TOPIC:N: N of them) before simulated time starts; empty: start at once"),
     EXECUTOR,
     CDR_CODEC,
     CPU_WAKE_LATENCY,
@@ -85,6 +85,11 @@ CONTROLLER_NODE_SCHEMA = (
           "expected (one IMU period after the last) instead of sleeping to it, a sleeping (virtual) CPU waking "
           "late; only while samples come at their period (not in lockstep); 0 = always sleep [s, wall]",
           low=0.0, high=0.002),
+    Param("arm_at", "float", -1.0, "arm after the first IMU sample stamped at or after this time, through the "
+          "arm service's pre-arm checks (refused: tried again after each sample, the reason logged once); "
+          "-1 = only on the arm service [s, node clock]", low=-1.0, high=1e6),
+    Param("land_at", "float", -1.0, "land after the first IMU sample stamped at or after this time, as the land "
+          "service does; -1 = only on the land service [s, node clock]", low=-1.0, high=1e6),
     EXECUTOR,
     CDR_CODEC,
     CPU_WAKE_LATENCY,
@@ -94,7 +99,7 @@ CONTROLLER_NODE_SCHEMA = CONTROLLER_NODE_SCHEMA + SAFETY_SCHEMA
 CONTROLLER_SCHEMA = (CONTROLLER_VEHICLE,) + GAIN_SCHEMA + CONTROLLER_NODE_SCHEMA
 CONTROLLER_STRUCTURAL = ("vehicle", "model_file", "imu_rate", "filter.enabled", "filter.order",
                          "filter.cutoff_ratio", "altitude_observer_bandwidth", "altitude_source", "diagnostics_period",
-                         "imu_poll", "executor", "cdr_codec",
+                         "imu_poll", "arm_at", "land_at", "executor", "cdr_codec",
                          "cpu_wake_latency_us", "thread_priority")   # changing any of them needs a restart
 
 # ------------------------------------------------------------------ position_tracker

@@ -61,9 +61,12 @@ class Scenario:
                                             # is then supervised as the node is (gating, tilt stop, failsafe);
                                             # implied by a sensor fault or a fence. None otherwise: the law
                                             # alone, as the paper's studies fly it
-    land_at: float | None = None            # simulated s: every armed vehicle lands, as the controller's
-                                            # land service has it (`fly` calls it at a flight's end); implies
-                                            # supervision
+    land_at: float | None = None            # simulated s: every armed vehicle lands after the first IMU sample
+                                            # stamped at or after it, as the controller node's land_at has it
+                                            # (`fly` lands so at a flight's end); implies supervision
+    arm_at: float | None = None             # simulated s: armed after the first IMU sample stamped at or after
+                                            # it, through the pre-arm checks (the node's arm_at, `fly --arm-at`);
+                                            # implies supervision. None: the law flies from t = 0
 
     def with_(self, **changes) -> "Scenario":
         return replace(self, **changes)
@@ -111,7 +114,7 @@ class Outcome:
 
 def supervised(scn: Scenario) -> bool:
     """A run with the controller node's safety logic: asked for, or needed by a sensor fault or a fence."""
-    return (scn.safety is not None or scn.fence is not None or scn.land_at is not None
+    return (scn.safety is not None or scn.fence is not None or scn.land_at is not None or scn.arm_at is not None
             or any(f.args.get("sensor") for f in FaultSchedule(scn.faults).faults))
 
 
@@ -139,9 +142,11 @@ def run(scn: Scenario, record: bool = False) -> Outcome:
                             supervised=watched, sonar_min_range=scn.sensors.sonar_min_range)
     ctl.estimator.altitude[:] = scn.initial_altitude
     if watched:
-        ctl.arm(0.0)
+        ctl.schedule(arm_at=scn.arm_at, land_at=scn.land_at)
+        if scn.arm_at is None:
+            ctl.arm(0.0)
     ref = np.broadcast_to(np.asarray(scn.setpoint, float), (n, 4)).copy()
-    ctl.set_reference(ref)
+    ctl.set_reference(ref, standing=True)
     step = scn.setpoint[3] - scn.initial_altitude
     metrics = FlightMetrics(n, scn.steady_from, settle_band=max(0.05 * abs(step), 0.02))
     trk = None
@@ -153,7 +158,6 @@ def run(scn: Scenario, record: bool = False) -> Outcome:
         trk.modes = [s.mode for s in ctl.supervisors]
     watch_every = int(round(WATCH_PERIOD_S * 1e9 / sim.dt_ns))
     steps = int(round(scn.duration * scn.physics_rate))
-    land_step = steps if scn.land_at is None else int(round(scn.land_at * scn.physics_rate))
     touchdown, touchdowns = np.full(n, np.nan), 0
     rows = []
     while sim.step < steps:
@@ -179,10 +183,6 @@ def run(scn: Scenario, record: bool = False) -> Outcome:
                     _follow_modes(trk, ctl)
         if watched and sim.step % watch_every == 0 and ctl.watch(t_ns) and trk is not None:
             _follow_modes(trk, ctl)
-        if sim.step == land_step:
-            ctl.land()
-            if trk is not None:
-                _follow_modes(trk, ctl)
         if watched and ctl.touchdowns != touchdowns:       # stopped in this step: where it was
             touchdowns = ctl.touchdowns
             down = np.isnan(touchdown) & ~np.isnan(ctl.landed_at)

@@ -262,6 +262,9 @@ def parse_overrides(items: list[str]) -> dict[str, dict]:
     return out
 
 
+ARM_AT_S = 0.5       # `fly` arms at this simulated time by default: after the first sonar and setpoint samples
+
+
 def add_arguments(p) -> None:
     """`quad-smc fly`'s options: the stack's arguments (ARGUMENTS) and how the flight is watched."""
     p.add_argument("--vehicle", default="large", metavar="NAME|PATH",
@@ -274,8 +277,14 @@ def add_arguments(p) -> None:
                         "else config/controllers/default.yaml)")
     p.add_argument("--model", metavar="PATH", help="identified rotor coefficients for the controller's mixer")
     p.add_argument("--mission", default="hover", choices=("hover", "waypoints"))
-    p.add_argument("--duration", type=options.number(6.0, 3600.0, unit="s"), default=None,
-                   help="simulated flight time after arming [s] (default: 30 hover, 40 waypoints)")
+    p.add_argument("--duration", type=options.number(8.0, 3600.0, unit="s"), default=None,
+                   help="simulated flight time after arming, at least 8 s: a hover's take-off and hold "
+                        "(default: 30 hover, 40 waypoints)")
+    p.add_argument("--arm-at", type=options.number(0.0, 3600.0, unit="s"), default=None, metavar="S",
+                   help=f"arm after the IMU sample at S s of simulated time, through the pre-arm checks (the "
+                        f"controller's arm_at), and land at S + --duration (land_at): the same flight on any "
+                        f"host (default {ARM_AT_S:g}; not with --plant external, which arms on the service "
+                        f"once the checks pass)")
     p.add_argument("--steady-from", type=options.number(0.0, unit="s"), default=5.0,
                    help="steady window starts this long after arming [s]")
     p.add_argument("--steady-until", type=options.number(0.0, low_open=True, unit="s"), default=None, metavar="S",
@@ -314,3 +323,28 @@ def add_arguments(p) -> None:
                    help="every node's executor, and the container's: events (default) or single, rclpy's public "
                         "API; lean: private rclpy API, rclpy 7.1 only, not with --processes one")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object, nothing else")
+
+
+def schedule_commands(args) -> None:
+    """Arming and landing at stated simulated times (``--arm-at``, then ``--duration`` later): the controller's
+    arm_at and land_at, unless --param sets them; with --plant external the service calls instead."""
+    if args.plant == "external":
+        if args.arm_at is not None:
+            raise ConfigError("--arm-at: with --plant external the driver's clock is the wall clock; the flight "
+                              "arms on the arm service once the pre-arm checks pass")
+        return
+    if args.arm_at is None:
+        args.arm_at = ARM_AT_S
+    ctl = args.overrides.setdefault("attitude_controller", {})
+    ctl.setdefault("arm_at", args.arm_at)
+    ctl.setdefault("land_at", ctl["arm_at"] + args.duration if ctl["arm_at"] >= 0 else -1.0)
+    # Simulated time starts once this command's monitor and recorder listen too, so that they see the arming.
+    sim = args.overrides.setdefault("simulator", {})
+    if "wait_for_subscribers" not in sim:
+        listened = stack_file()["nodes"]["simulator"].get("params", {}).get("wait_for_subscribers", [])
+        observers = {"/diagnostics": 1, "odom": int(args.monitor == "streams")}
+        recorder = int(bool(getattr(args, "record", None)))
+        counts = {topic: 1 + recorder for topic in listened}
+        for topic, n in observers.items():
+            counts[topic] = counts.get(topic, 0) + n + (recorder if topic not in listened else 0)
+        sim["wait_for_subscribers"] = [f"{topic}:{n}" for topic, n in counts.items() if n]

@@ -42,11 +42,11 @@ def test_the_floor_benchmark_answers_every_sample_of_the_stack_topics():
 
 @pytest.mark.flight
 def test_the_step_cost_benchmark_times_every_stage_of_a_composed_flight():
-    out = subprocess.run([sys.executable, str(BENCH / "step_cost.py"), "--seconds", "6", "--json"],
+    out = subprocess.run([sys.executable, str(BENCH / "step_cost.py"), "--seconds", "8", "--json"],
                          capture_output=True, text=True, timeout=300, env=ros_env(next_domain()))
     assert out.returncode == 0, out.stderr[-3000:]
     r = json.loads(out.stdout)
-    assert r["steps"] > 3000 and r["rtf"] > 0                  # 6 s after arming at 500 Hz, and the start
+    assert r["steps"] > 3000 and r["rtf"] > 0                  # 8 s after arming at 500 Hz, and the start
     assert {"AttitudeController._on_imu", "Simulator._on_command", "SimRuntime.samples"} <= set(r["us_per_step"])
     assert r["us_per_step"]["PublicExecutor.poll"] > r["us_per_step"]["AttitudeController._on_imu"]
 

@@ -34,6 +34,7 @@ def window_mean(t, e, a, b):
 # The figures docs/reliability.md states for the offline rows (deterministic runs), and the factor the tests allow
 # around them: 1.5, room for a numpy or platform change in the last digits, not for a change of behaviour.
 FACTOR = 1.5
+ARM_AT = 0.5      # the ROS and offline fault flights arm after the IMU sample at this simulated time (arm_at)
 DOC = {   # row: (vehicle or case) -> figures
     "rotor_loss smc_oc mean": {"large": (0.006, 0.010), "small": (0.006, 0.009)},
     "rotor_loss smc_oc worst": {"large": 14.0, "small": 7.4},
@@ -163,8 +164,9 @@ def test_schedule_windows():
 # ------------------------------------------------------------------ over ROS: sensor faults and the failsafe
 
 def fly_with_faults(tmp_path, faults, seconds, ctl=None, kill_controller_at=None, land_at=None):
-    """Hover mission with the simulator's fault schedule (and the land service called once the simulated time
-    passes ``land_at``); returns what a probe saw."""
+    """Hover mission with the simulator's fault schedule, armed after the IMU sample at ARM_AT s and landed
+    after the one at ``land_at`` (the controller's arm_at and land_at: stated ticks, whatever the host's
+    load); returns what a probe saw."""
     from diagnostic_msgs.msg import DiagnosticArray
     from nav_msgs.msg import Odometry
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -189,29 +191,22 @@ def fly_with_faults(tmp_path, faults, seconds, ctl=None, kill_controller_at=None
             elif s.name.endswith("simulator"):
                 seen["sim"] = kv
 
+    schedule = {"arm_at": ARM_AT, **({"land_at": land_at} if land_at is not None else {})}
     with graph(tmp_path) as g:
-        # Simulated time runs several times faster than the wall clock in lockstep, and the fault times
-        # are simulated: so the controller is armed as soon as its pre-arm checks pass, a few tenths of a
-        # second of simulated time after the simulator starts (each sensor's first sample and a setpoint).
-        standard_stack(g, ctl=ctl or {}, trk={"mission": "hover"}, simulator=False)
+        standard_stack(g, ctl={**(ctl or {}), **schedule}, trk={"mission": "hover"}, simulator=False)
         with probe(g.domain) as p:
-            from std_srvs.srv import SetBool
-            p.wait_for_service(SetBool, "/quad/arm")     # discovered before time runs
-            start_simulator(g, {"faults": faults} if faults else {})
-            p.arm("/quad/arm")
             p.node.create_subscription(Odometry, "/quad/odom", on_odom, qos)
             p.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
             p.node.create_subscription(JointState, "/quad/command/motor_speed", lambda m: seen["cmd"].append(
                 (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, list(m.velocity))), qos)
             p.node.create_subscription(JointState, "/quad/motor_speeds", lambda m: seen["motor"].append(
                 (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, max(m.velocity))), qos)
+            # Time starts once the controller, the tracker and this probe listen.
+            start_simulator(g, {"wait_for_subscribers": ["imu/data", "odom:2", "motor_speeds"],
+                                **({"faults": faults} if faults else {})})
             if kill_controller_at is not None:
                 assert p.spin_until(lambda: seen["z"] and seen["z"][-1][0] > kill_controller_at, 120.0)
                 g.stop("attitude_controller", sig=signal.SIGKILL)
-            if land_at is not None:
-                from std_srvs.srv import Trigger
-                assert p.spin_until(lambda: seen["z"] and seen["z"][-1][0] > land_at, 120.0)
-                seen["land"] = p.call(Trigger, "/quad/land", Trigger.Request())
             assert p.spin_until(lambda: seen["z"] and seen["z"][-1][0] > seconds, 180.0), g.log("simulator")
             p.spin_until(lambda: False, 1.5)                # the last diagnostics
         seen["logs"] = {name: g.log(name) for name in g.procs}
@@ -226,7 +221,7 @@ def offline_with_faults(faults, seconds):
     pf = read_param_file(package_share() / "config" / "tracker.yaml", ["position_tracker"])
     mission = validate(TRACKER_SCHEMA, {**pf.values, "mission": "hover"}, pf.where, allow_unknown=True)
     scn = Scenario(v, load_gains("large"), "smc_oc", truth=v.rotor_set("nonidentical"), sensors=load_sensor_config(),
-                   duration=seconds, tracker=mission, faults=tuple(faults))
+                   duration=seconds, tracker=mission, faults=tuple(faults), arm_at=ARM_AT)
     return run(scn, record=True)
 
 
@@ -310,10 +305,10 @@ def test_delayed_and_noisy_imu_and_an_odometry_gap_are_flown_through(tmp_path):
 
 @pytest.mark.flight
 def test_a_dead_rotor_while_landing_ends_in_the_tilt_stop_over_ros(tmp_path):
-    """The land service called at 7 s of simulated time; rotor 1 dies at 9 s, while the landing from 1 m at
-    0.3 m/s still has more than a second to go: the modes go landing, then the emergency stop on the tilt."""
+    """Landing at 7 s of simulated time (land_at); rotor 1 dies at 9 s, while the landing from 1 m at 0.3 m/s
+    still has more than a second to go: the modes go landing, then the emergency stop on the tilt."""
     seen = fly_with_faults(tmp_path, ["dead_rotor start=9 rotor=1"], 11.0, land_at=7.0)
-    assert seen["land"].success, seen["land"].message
+    assert "LANDING from" in seen["logs"]["attitude_controller"]
     modes = [m for i, m in enumerate(seen["modes"]) if i == 0 or m != seen["modes"][i - 1]]
     assert modes[-2:] == ["landing", "emergency_stop"], modes
     ctl = seen["ctl"]

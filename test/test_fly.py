@@ -36,8 +36,9 @@ def test_waypoints_with_offset_cancellation():
     assert all(w["reached"] and w["max_error_m"] <= 0.15 for w in s["waypoints"])
     assert arrivals == sorted(arrivals)
     assert all(b - a >= 2.0 for a, b in zip(arrivals, arrivals[1:]))     # each held for hold_time
-    # The mission ends with a landing: after D's hold, before --duration (40 s).
-    assert s["landed"] and arrivals[-1] < s["flown_s"] < 40.0 and s["final_altitude_m"] <= 0.05, s
+    # Armed at the stated tick, landed at --arm-at + --duration (the default 40 s), the mission done before.
+    assert s["armed_at_s"] == 0.5 and s["flown_s"] == 40.0 and arrivals[-1] + 2.0 < 40.0, s
+    assert s["landed"] and s["final_altitude_m"] <= 0.05, s
     assert abs(s["roll_mean_deg"]) <= 0.2 and abs(s["pitch_mean_deg"]) <= 0.2
     assert {"ok", "waypoints", "roll_mean_deg", "pitch_mean_deg", "alt_mean_m", "rtf"} <= set(s)
     # The config the nodes were given, named: the stack description, each node's files, the vehicle.
@@ -133,6 +134,39 @@ def test_a_flight_is_armed_once_the_stack_has_settled():
     assert len(waiting_for(False, 0.0, False, True, False)) == 4
 
 
+@pytest.mark.unit
+def test_offline_an_arming_at_a_stated_tick_leaves_the_vehicle_on_the_ground_until_then():
+    v = load_vehicle("large")
+    scn = Scenario(v, load_gains("large"), "smc_oc", truth=v.rotor_set("nonidentical"), sensors=load_sensor_config(),
+                   duration=3.0, arm_at=0.5)
+    out = run(scn, record=True)
+    tr = out.trace
+    first = int(np.flatnonzero(np.abs(tr.command[:, 0]).sum(axis=1) > 0)[0])
+    # The command answering the sample at 0.5 s is the last one at rest; the next is the first armed one.
+    assert tr.t[first] == pytest.approx(0.502) and np.all(tr.position[tr.t <= 0.5, 0, 2] == 0.0)
+    assert out.runtime.diagnostics(3e9)["armed_at_s"] == "0.500" and tr.altitude[-1, 0] > 0.5
+
+
+@pytest.mark.unit
+def test_simulate_arm_at_counts_the_duration_and_the_window_from_the_arming():
+    out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "simulate", "--arm-at", "1", "--duration", "6",
+                          "--json"], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    s = json.loads(out.stdout)
+    assert s["controller_state"]["mode"] == "armed" and s["stable"] and abs(s["roll_mean_deg"]) < 0.05, s
+    bad = subprocess.run([sys.executable, "-m", "quad_smc.cli", "simulate", "--arm-at", "1", "--duration", "6",
+                          "--land-at", "0.5"], capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "--land-at: expected a time after 1 s" in bad.stderr, bad.stderr
+
+
+@pytest.mark.flight
+def test_a_flight_arms_and_lands_at_its_stated_ticks_on_any_host():
+    codes, summaries = zip(*(fly("--duration", "8", "--arm-at", "0.3") for _ in range(2)))
+    for code, s in zip(codes, summaries):
+        assert code == 0 and s["ok"] and s["landed"], s
+        assert s["armed_at_s"] == 0.3 and s["flown_s"] == 8.0, s
+
+
 @pytest.mark.flight
 def test_a_failsafe_fails_the_flight_and_says_why():
     # The sonar silent for 1 s every 10 s: fault times are simulated time from the simulator's start, and the
@@ -176,8 +210,9 @@ def test_the_first_ctrl_c_lands_mid_mission_then_stops(tmp_path):
     with probe(domain) as p:
         p.node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: ctl.update(
             *({v.key: v.value for v in s.values} for s in m.status if s.name.endswith("attitude_controller"))), 10)
+        # On the wall clock (--real-time): a lockstep flight may be done before this probe sees it climb.
         proc = subprocess.Popen([sys.executable, "-m", "quad_smc.cli", "fly", "--json", "--mission", "waypoints",
-                                 "--domain", str(domain), "--record", str(tmp_path / "bag")],
+                                 "--real-time", "--domain", str(domain), "--record", str(tmp_path / "bag")],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
             # Mid-mission: armed, in the air (the controller's estimate above 0.8 m) on the way to A.

@@ -24,6 +24,7 @@ BAD_GOALS = {   # what RViz's "2D Goal Pose" sends, and the other ways a goal ca
     "not finite": ((math.nan, 0.0, 1.0), LEVEL, "odom"),
     "not a unit quaternion": ((0.5, 0.0, 1.0), (0.0, 0.0, 0.0, 0.0), "odom"),
 }
+ARM_AT = 0.5      # the ROS flights arm after the IMU sample at this simulated time (the controller's arm_at)
 GUST_OUT = "gust start=10 duration=1.5 fx=8"     # 8 N for 1.5 s: beyond what a 15 deg tilt holds on 1.5 kg
 
 
@@ -103,7 +104,7 @@ def test_over_ros_bad_goals_are_refused_and_the_vehicle_keeps_its_hover(tmp_path
 
     seen = {"pos": [], "trk": {}}
     with graph(tmp_path) as g:
-        standard_stack(g, trk={"mission": "hover"})
+        standard_stack(g, ctl={"arm_at": ARM_AT}, trk={"mission": "hover"}, simulator=False)
         with probe(g.domain) as p:
             p.node.create_subscription(Odometry, "/quad/odom", lambda m: seen["pos"].append(
                 (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.pose.pose.position)), 50)
@@ -113,9 +114,9 @@ def test_over_ros_bad_goals_are_refused_and_the_vehicle_keeps_its_hover(tmp_path
                     if s.name.endswith("position_tracker"):
                         seen["trk"] = {v.key: v.value for v in s.values}
             p.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
+            start_simulator(g, {"wait_for_subscribers": ["imu/data", "odom:2"]})    # this probe listens too
             assert p.spin_until(lambda: seen["pos"], 60.0), g.log("simulator")
-            assert p.arm("/quad/arm").success
-            armed_at = seen["pos"][-1][0]
+            armed_at = ARM_AT
             pub = p.node.create_publisher(PoseStamped, "/quad/goal", 10)
             assert p.spin_until(lambda: seen["pos"][-1][0] > armed_at + 10.0, 120.0), g.log("simulator")
             before = seen["pos"][-1][1]
@@ -145,15 +146,12 @@ def test_over_ros_a_gust_out_of_the_fence_fails_safe_and_lands_inside(tmp_path):
     fence = {"fence.radius": 1.0}
     seen = []
     with graph(tmp_path) as g:
-        # Armed as soon as the pre-arm checks pass (fault times are simulated time), as the fault tests do.
-        standard_stack(g, trk={"mission": "hover", **fence}, simulator=False)
+        # Armed after the IMU sample at ARM_AT (fault times are simulated time), as the fault tests are.
+        standard_stack(g, ctl={"arm_at": ARM_AT}, trk={"mission": "hover", **fence}, simulator=False)
         with probe(g.domain) as p:
-            from std_srvs.srv import SetBool
-            p.wait_for_service(SetBool, "/quad/arm")     # discovered before time runs
-            start_simulator(g, {"faults": [GUST_OUT]})
-            p.arm("/quad/arm")                      # once the pre-arm checks pass: early in simulated time
             p.node.create_subscription(Odometry, "/quad/odom", lambda m: seen.append(
                 (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.pose.pose.position)), 50)
+            start_simulator(g, {"faults": [GUST_OUT], "wait_for_subscribers": ["imu/data", "odom:2"]})
             assert p.spin_until(lambda: seen and seen[-1][0] > 30.0, 180.0), g.log("simulator")
         log = g.log("attitude_controller")
     assert "FAILSAFE: geofence" in log and "landed after failsafe: geofence" in log, log

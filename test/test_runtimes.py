@@ -359,6 +359,53 @@ def test_land_descends_at_the_descent_rate_and_disarms_on_touchdown():
     assert not armed().supervisors[0].landed(t0 + 9.0, 0.03, False)   # armed, not landing: no touchdown to see
 
 
+def sample(rt, stamp_ns: int, sonar: bool = True, setpoint: bool = True) -> None:
+    """One tick, as the node sees it in lockstep: a range sample and a setpoint, then the IMU sample."""
+    if sonar:
+        rt.sonar(stamp_ns, stamp_ns, np.array([-math.inf]))
+    if setpoint:
+        rt.setpoint(stamp_ns / 1e9, stamp_ns, 1.0, (1.0, 0.0, 0.0, 0.0))
+    rt.imu(stamp_ns / 1e9, stamp_ns, np.array([[1.0, 0.0, 0.0, 0.0]]), np.array([[stamp_ns * 1e-12, 0.0, 0.0]]),
+           np.array([[0.0, 0.0, 9.81]]))
+
+
+def test_a_scheduled_arming_takes_effect_after_the_sample_at_its_stamp_through_the_pre_arm_checks():
+    rt = ControllerRuntime(VEHICLE, PARAMS, 500.0)
+    rt.schedule(arm_at=0.5, land_at=3.0)
+    modes = {}
+    for stamp in range(0, 600_000_000, SAMPLE_NS):
+        sample(rt, stamp)
+        modes[stamp] = rt.mode
+    assert modes[498_000_000] == "disarmed" and modes[500_000_000] == "armed"
+    assert rt.armed_at_ns == 500_000_000 and ("info", "armed after the IMU sample at t = 0.500 s") in rt.events
+    # The command answering the sample at arm_at is still a disarmed one; the next is the first armed one.
+    rt.estimator.altitude[:] = 1.0
+    for stamp in range(600_000_000, 3_002_000_000, SAMPLE_NS):
+        sample(rt, stamp)
+        modes[stamp] = rt.mode
+    assert modes[2_998_000_000] == "armed" and modes[3_000_000_000] == "landing"
+
+
+def test_a_refused_scheduled_arming_is_tried_after_each_sample_and_said_once():
+    rt = ControllerRuntime(VEHICLE, PARAMS, 500.0)
+    rt.schedule(arm_at=0.1)
+    for stamp in range(0, 200_000_000, SAMPLE_NS):           # no range sample: refused
+        sample(rt, stamp, sonar=False)
+    refusals = [text for level, text in rt.events if level == "warning"]
+    assert rt.mode == "disarmed" and len(refusals) == 1, refusals
+    assert refusals[0].startswith("arming at t = 0.100 s refused: no valid range sample yet")
+    sample(rt, 200_000_000)                                   # the sonar comes: armed after this sample
+    assert rt.mode == "armed" and rt.armed_at_ns == 200_000_000
+
+
+def test_a_landing_scheduled_before_the_arming_cancels_it():
+    rt = ControllerRuntime(VEHICLE, PARAMS, 500.0)
+    rt.schedule(arm_at=0.1, land_at=0.05)
+    for stamp in range(0, 200_000_000, SAMPLE_NS):
+        sample(rt, stamp)
+    assert rt.mode == "disarmed" and any("the arming is cancelled" in text for _, text in rt.events)
+
+
 def _in_mode(mode: str) -> ControllerRuntime:
     """A runtime flying vehicle 0 in ``mode``, level at 1 m on a setpoint."""
     rt = armed()

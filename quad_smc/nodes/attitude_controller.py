@@ -51,7 +51,8 @@ TOPICS = """topics (relative to the node's namespace, default /quad):
              mode                std_msgs/String        on every change (latched): disarmed, armed, landing,
                                                         failsafe, emergency_stop
              /diagnostics        diagnostic_msgs/DiagnosticArray
-  services   arm                 std_srvs/SetBool       true: arm (after the pre-arm checks), false: disarm
+  services   arm                 std_srvs/SetBool       true: arm (after the pre-arm checks), false: disarm;
+                                                        arm_at and land_at do both at a stated simulated time
              land                std_srvs/Trigger       descend at descent_rate, disarm on touchdown
              emergency_stop      std_srvs/Trigger"""
 
@@ -72,6 +73,9 @@ class AttitudeController(Node):
         model = load_rotor_model(p["model_file"]) if p["model_file"] else None
         self.runtime = ControllerRuntime(self.vehicle, p.values, p["imu_rate"], model=model)
         self.runtime.warm_up()
+        # Commands at a stated tick of simulated time (`quad-smc fly --arm-at`): the same runtime call offline.
+        self.runtime.schedule(arm_at=p["arm_at"] if p["arm_at"] >= 0 else None,
+                              land_at=p["land_at"] if p["land_at"] >= 0 else None)
         self._sample = (np.zeros((1, 4)), np.zeros((1, 3)), np.zeros((1, 3)))   # the IMU sample, reused
         self._range = np.zeros(1)                                                  # the sonar's, reused
         self.imu_arrived_at: float | None = None     # wall (monotonic) time of the last IMU sample
@@ -127,7 +131,8 @@ class AttitudeController(Node):
         sec, nanosec, q, w, a = decode_imu(raw)
         buf_q, buf_w, buf_a = self._sample
         buf_q[0], buf_w[0], buf_a[0] = q, w, a
-        self.runtime.imu(sec + nanosec * 1e-9, self._seen_at(sec * 1_000_000_000 + nanosec), buf_q, buf_w, buf_a)
+        t_ns = sec * 1_000_000_000 + nanosec         # seconds as offline: integer ns / 1e9
+        self.runtime.imu(t_ns / 1e9, self._seen_at(t_ns), buf_q, buf_w, buf_a)
         self._publish_command(sec, nanosec)
 
     def _on_sonar(self, raw: bytes) -> None:
@@ -144,7 +149,7 @@ class AttitudeController(Node):
         """Attitude (orientation) and altitude (position.z) wanted, PoseStamped as CDR bytes; the tracker
         stamps it with the odometry sample it answers."""
         sec, nanosec, position, orientation = decode_pose_stamped(raw)
-        self.runtime.setpoint(sec + nanosec * 1e-9, self._now(), position[2], orientation)
+        self.runtime.setpoint((sec * 1_000_000_000 + nanosec) / 1e9, self._now(), position[2], orientation)
 
     def _on_fence(self, msg: String) -> None:
         """The tracker's geofence verdict ("" inside, else how the vehicle is outside; it has the odometry)."""
@@ -159,11 +164,14 @@ class AttitudeController(Node):
         self._log_events()
 
     def _publish_command(self, sec: int, nanosec: int) -> None:
-        self.command_pub.publish(self.command_wire.pack(sec, nanosec, self.runtime.command[0].tolist()))
-        if self.runtime.events:
-            self._log_events()
-        if self.runtime.mode != self._mode_sent:      # every path that changes the mode ends here or below
+        rt = self.runtime
+        if rt.mode != self._mode_sent:      # every path that changes the mode ends here or below; before the
+            if rt.mode == "armed" and rt.armed_at_wall is None:     # command, so that it leaves first
+                rt.armed_at_wall = time.time()                      # armed by arm_at: a report only
             self._publish_mode()
+        self.command_pub.publish(self.command_wire.pack(sec, nanosec, rt.command[0].tolist()))
+        if rt.events:
+            self._log_events()
 
     def _log_events(self) -> None:
         log_events(self, self.runtime.events)

@@ -1,21 +1,15 @@
 """`quad-smc fly`: the whole stack, as a launch file would start it.
 
-Starts ``simulator``, ``attitude_controller`` and ``position_tracker`` (``--processes``: in one process
-or one each) in a fresh ROS domain (localhost discovery), each with its parameter files, arms
-the controller once its pre-arm checks pass, watches the flight from a monitor
-node, lands the vehicle at the end of ``--duration`` or on the first Ctrl-C
-(the controller's ``land`` service), then prints a summary and tears
-everything down; at once on a second Ctrl-C or when something fails.
-
-The monitor takes odometry and setpoints (100 Hz each) for the attitude-error
-summary; ``--monitor diagnostics`` watches /diagnostics only (1 Hz): no error
-summary, but no observer on the stack's streams either (what an observer costs
-the stack: BENCHMARKS.md).
-
-The summary's ``stack`` entry carries the nodes' last word on how the flight
-went as a system: the controller's mode, the largest setpoint lag (the outer
-loop's delay), the simulator's lockstep timeouts and watchdog stops: what
-tells a stack that fell behind from a controller that flew differently.
+Starts ``simulator``, ``attitude_controller`` and ``position_tracker`` (``--processes``: in one process or
+one each) in a fresh ROS domain (localhost discovery), each with its parameter files. The controller arms
+itself after the IMU sample at ``--arm-at`` s of simulated time (pre-arm checks first) and lands at
+``--arm-at + --duration`` (its ``arm_at``, ``land_at``), so a seed gives one flight on any host; with
+``--plant external`` it is armed on its service once the checks pass, and landed on its service. The first
+Ctrl-C lands (the ``land`` service), the second stops at once. A monitor node takes odometry and setpoints
+(100 Hz each) for the attitude-error summary; ``--monitor diagnostics`` watches /diagnostics only (no error
+summary, no observer on the stack's streams: BENCHMARKS.md). The summary's ``stack`` entry carries the
+nodes' last word: the controller's mode, the largest setpoint lag, the simulator's lockstep timeouts and
+watchdog stops.
 """
 from __future__ import annotations
 
@@ -31,8 +25,9 @@ from pathlib import Path
 
 from quad_sim.config import ConfigError
 
-from ..flight_log import FlightLog, flight_summary, mission_names, number, print_summary, waiting_for
-from ..stack import config_files, describe, node_commands, parse_overrides, stack_args
+from ..flight_log import (FlightLog, cpu_seconds, flight_summary, mission_names, number, print_summary,
+                          waiting_for)
+from ..stack import config_files, describe, node_commands, parse_overrides, schedule_commands, stack_args
 from ..study import name_config
 from .calls import answer, arm_until, spin_for
 
@@ -80,15 +75,7 @@ class Flight:
 
     def cpu_seconds(self) -> dict[str, float]:
         """CPU time (user + system) each node process has used so far."""
-        tick = os.sysconf("SC_CLK_TCK")
-        out = {}
-        for node, proc in self.procs.items():
-            try:
-                fields = Path(f"/proc/{proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
-                out[node] = (int(fields[11]) + int(fields[12])) / tick
-            except (OSError, IndexError, ValueError):
-                pass
-        return out
+        return cpu_seconds({node: proc.pid for node, proc in self.procs.items()})
 
     def stop(self) -> None:
         for proc in self.procs.values():
@@ -163,22 +150,20 @@ class Flight:
         previous_sigint = signal.signal(signal.SIGINT, self._on_sigint)
         try:
             deadline = time.monotonic() + 60.0
-            lockstep = args.plant == "sim" and args.overrides.get("simulator", {}).get("lockstep", not args.real_time)
-            while missing := waiting_for(arm.service_is_ready(), sim_now(),
-                                         log.newest_setpoint >= 0 if streams_watched else log.tracker_seen,
-                                         lockstep, log.simulator_diag.get("mode") == "lockstep"):
-                watch(0.1)
-                failure = self.dead() or ("interrupted before arming" if self.interrupted else "") or (
-                    " and ".join(missing) + " did not appear within 60 s" if time.monotonic() > deadline else "")
-                if failure:
-                    raise RuntimeError(failure)
-            # Refused while a pre-arm check fails (docs/safety.md): asked again until the deadline.
-            arm_until(arm, SetBool.Request(data=True), watch, deadline, self.dead, lambda: self.interrupted)
+            schedule = args.overrides.get("attitude_controller", {})
+            land_at = schedule.get("land_at", -1.0)
+            if schedule.get("arm_at", -1.0) < 0:         # no stated tick: arm on the service once the checks pass
+                self.arm_on_service(arm, watch, sim_now, deadline)
             # When it armed, on the simulated and the wall clock: the controller's report says (armed_at_s).
             while not log.controller_diag.get("armed_at_s"):
                 watch(0.1)
-                if self.dead() or time.monotonic() > deadline + 30.0:
-                    raise RuntimeError(self.dead() or "the controller reported no arming time (armed_at_s)")
+                failure = self.dead() or ("interrupted before arming" if self.interrupted else "")
+                if not failure and time.monotonic() > deadline + 30.0:
+                    failure = ("the controller reported no arming time (armed_at_s)" +
+                               (f"; arm_at {schedule['arm_at']:g} s: its log says why "
+                                f"({self.folder / 'attitude_controller.log'})" if "arm_at" in schedule else ""))
+                if failure:
+                    raise RuntimeError(failure)
             log.armed_at = sim_start = float(log.controller_diag["armed_at_s"])
             log.armed_at_wall = number(log.controller_diag.get("armed_at_wall"))
             wall_start, cpu_start = time.monotonic(), self.cpu_seconds()
@@ -186,17 +171,19 @@ class Flight:
                 print(f"armed at t = {log.armed_at:.2f} s (domain {self.domain}); flying {args.mission} "
                       f"for {args.duration:g} s of simulated time", file=sys.stderr)
             wall_limit = time.monotonic() + args.duration / 0.2 + 30.0
-            while sim_now() < log.armed_at + args.duration and not self.interrupted and not log.mission_done:
+            # With land_at the controller lands at that tick itself (a mission done earlier holds its last point).
+            end = land_at if land_at >= 0 else log.armed_at + args.duration
+            while sim_now() < end and not self.interrupted and (land_at >= 0 or not log.mission_done):
                 watch(0.1)
                 failure = self.dead() or log.diverged or (f"emergency stop: {log.estop}" if log.estop else "")
                 if not failure and time.monotonic() > wall_limit:
                     failure = "the flight ran slower than 0.2x real time; stopped"
                 if failure:
                     break
-            log.flown = sim_now() - log.armed_at               # then the landing: not in the window
-            log.until = min(log.until, log.flown)
+            log.flown = (min(sim_now(), end) if land_at >= 0 else sim_now()) - log.armed_at   # then the landing:
+            log.until = min(log.until, log.flown)                                             # not in the window
             if not log.estop and not self.dead():
-                landed, why = self.land(land, watch, sim_now)
+                landed, why = self.land(land, watch, sim_now, call=land_at < 0 or self.interrupted)
                 failure = failure or why
         except RuntimeError as exc:
             failure = str(exc)
@@ -232,14 +219,32 @@ class Flight:
         self.interrupted = True
         print("fly: Ctrl-C: landing, then stopping the nodes (Ctrl-C again: stop at once)", file=sys.stderr)
 
-    def land(self, client, watch, sim_now) -> tuple[bool, str]:
-        """Ask the controller to land and wait until it reports the vehicle down, motors off: (landed, why
-        not). The wait allows the descent from the highest altitude the stack may fly, at its rate."""
+    def arm_on_service(self, client, watch, sim_now, deadline: float) -> None:
+        """Arm on the controller's service once the stack is up (a plant on the wall clock: a driver)."""
+        from std_srvs.srv import SetBool
+        args, log = self.args, self.log
+        lockstep = args.plant == "sim" and args.overrides.get("simulator", {}).get("lockstep", not args.real_time)
+        while missing := waiting_for(client.service_is_ready(), sim_now(),
+                                     log.newest_setpoint >= 0 if args.monitor == "streams" else log.tracker_seen,
+                                     lockstep, log.simulator_diag.get("mode") == "lockstep"):
+            watch(0.1)
+            failure = self.dead() or ("interrupted before arming" if self.interrupted else "") or (
+                " and ".join(missing) + " did not appear within 60 s" if time.monotonic() > deadline else "")
+            if failure:
+                raise RuntimeError(failure)
+        # Refused while a pre-arm check fails (docs/safety.md): asked again until the deadline.
+        arm_until(client, SetBool.Request(data=True), watch, deadline, self.dead, lambda: self.interrupted)
+
+    def land(self, client, watch, sim_now, call: bool = True) -> tuple[bool, str]:
+        """Ask the controller to land (``call``; else it lands at its land_at) and wait until it reports the
+        vehicle down, motors off: (landed, why not). The wait allows the descent from the highest altitude the
+        stack may fly, at its rate."""
         from std_srvs.srv import Trigger
         log = self.log
-        reply = answer(client, Trigger.Request(), watch, time.monotonic() + 30.0, self.dead)
-        if not reply.success:
-            return False, f"landing refused: {reply.message}"
+        if call:
+            reply = answer(client, Trigger.Request(), watch, time.monotonic() + 30.0, self.dead)
+            if not reply.success:
+                return False, f"landing refused: {reply.message}"
         rate = float(self.args.overrides.get("attitude_controller", {}).get("descent_rate", 0.3))
         limit = sim_now() + LANDING_ALTITUDE_LIMIT_M / rate + 10.0
         wall_limit = time.monotonic() + 120.0
@@ -253,16 +258,12 @@ class Flight:
 
 
 def fly(args) -> int:
-    args.overrides = parse_overrides(args.param)
+    args.overrides = parse_overrides(args.param)      # the options' ranges: checked as they were parsed
     if args.duration is None:
         args.duration = 40.0 if args.mission == "waypoints" else 30.0
-    if not 6.0 <= args.duration <= 3600.0:
-        raise ConfigError(f"--duration: expected 6 to 3600 s, got {args.duration:g}")
     if args.steady_until is not None and not args.steady_from < args.steady_until <= args.duration:
         raise ConfigError(f"--steady-until: expected more than --steady-from ({args.steady_from:g} s) and at most "
                           f"--duration ({args.duration:g} s), got {args.steady_until:g}")
-    if args.domain is not None and not 0 <= args.domain <= 232:
-        raise ConfigError(f"--domain: expected a ROS domain id from 0 to 232, got {args.domain}")
     from quad_sim.config import read_param_file
     from quad_sim.vehicle import load_vehicle
     load_vehicle(args.vehicle).rotor_set(args.rotors)      # fail before starting anything
@@ -273,6 +274,7 @@ def fly(args) -> int:
     for path in (args.truth, args.model):
         if path:
             load_rotor_model(path)
+    schedule_commands(args)
     if args.monitor == "diagnostics" and args.plant == "external":
         raise ConfigError("--monitor diagnostics: the flight's time comes from the simulator's diagnostics; "
                           "with --plant external use --monitor streams")

@@ -16,18 +16,24 @@ PREPARE_LEAD_S = 0.0003
 
 
 def wait_for_subscribers(node, executor) -> None:
-    """Spin until every topic of ``wait_for_subscribers`` has a subscriber: simulated time starts then."""
+    """Spin until every topic of ``wait_for_subscribers`` (``TOPIC`` or ``TOPIC:N``) has a subscriber (N of
+    them): simulated time starts then."""
     publishers = {pub.topic_name: pub for pub in node.publishers}
     wanted = []
-    for topic in node.params["wait_for_subscribers"]:
+    for entry in node.params["wait_for_subscribers"]:
+        topic, _, count = entry.partition(":")        # ':' is in no ROS name
         name = topic if topic.startswith("/") else f"{node.get_namespace().rstrip('/')}/{topic}"
         if name not in publishers:
             raise ConfigError(f"parameter 'wait_for_subscribers': '{topic}' is not a topic this node "
                               f"publishes (expected one of {', '.join(sorted(publishers))})")
-        wanted.append(publishers[name])
+        if count and not (count.isdigit() and int(count) >= 1):
+            raise ConfigError(f"parameter 'wait_for_subscribers': '{entry}': expected TOPIC or TOPIC:N with N a "
+                              f"whole number of at least 1")
+        wanted.append((publishers[name], int(count or 1)))
     if wanted:
-        node.get_logger().info(f"waiting for subscribers on {', '.join(p.topic_name for p in wanted)}")
-    while node.context.ok() and not all(p.get_subscription_count() for p in wanted):
+        node.get_logger().info("waiting for subscribers on " +
+                               ", ".join(f"{p.topic_name} ({n})" for p, n in wanted))
+    while node.context.ok() and not all(p.get_subscription_count() >= n for p, n in wanted):
         executor.spin_once(0.05)
 
 

@@ -97,7 +97,7 @@ class PositionTrackerNode(Node):
         sec, nanosec, position, orientation, linear, _ = decode_odometry(raw)
         rt, (buf_p, buf_q, buf_v) = self.runtime, self._sample
         buf_p[0], buf_q[0], buf_v[0] = position, orientation, linear
-        if rt.odometry(sec + nanosec * 1e-9, buf_p, buf_q, buf_v) is None:
+        if rt.odometry((sec * 1_000_000_000 + nanosec) / 1e9, buf_p, buf_q, buf_v) is None:
             return
         if rt.breaches[0] != self.breach:     # on every change: the controller fails safe on leaving the fence
             self.breach = rt.breaches[0]
