@@ -28,16 +28,26 @@ def fly(*args):
 
 @pytest.mark.flight
 def test_waypoints_with_offset_cancellation():
+    # The same mission offline (`compare waypoints`, the same seed) ends with the last hold: the flight's
+    # steady window ends there too (--steady-until), so that both average the same part of the flight.
+    out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "compare", "waypoints", "--json"],
+                         capture_output=True, text=True, timeout=280)
+    assert out.returncode == 0, out.stderr
+    offline = next(r for r in json.loads(out.stdout)["results"] if r["controller"] == "smc_oc")
+    assert offline["reached"] == "A B C D"
+    offline_arrivals = [float(t) for t in offline["arrivals_s"].split()]
+    hold = validate(TRACKER_SCHEMA, read_param_file(CONFIG / "tracker.yaml", ["position_tracker"]).values,
+                    allow_unknown=True)["hold_time"]
     code, s = fly("--vehicle", "large", "--rotors", "nonidentical", "--controller", "smc_oc",
-                  "--mission", "waypoints")
+                  "--mission", "waypoints", "--steady-until", f"{offline_arrivals[-1] + hold:.3f}")
     assert code == 0 and s["ok"], s
     assert [w["name"] for w in s["waypoints"]] == ["A", "B", "C", "D"]
     arrivals = [w["arrival_s"] for w in s["waypoints"]]
     assert all(w["reached"] and w["max_error_m"] <= 0.15 for w in s["waypoints"])
     assert arrivals == sorted(arrivals)
-    assert all(b - a >= 2.0 for a, b in zip(arrivals, arrivals[1:]))     # each held for hold_time
+    assert all(b - a >= hold for a, b in zip(arrivals, arrivals[1:]))     # each held for hold_time
     # Armed at the stated tick, landed at --arm-at + --duration (the default 40 s), the mission done before.
-    assert s["armed_at_s"] == 0.5 and s["flown_s"] == 40.0 and arrivals[-1] + 2.0 < 40.0, s
+    assert s["armed_at_s"] == 0.5 and s["flown_s"] == 40.0 and arrivals[-1] + hold < 40.0, s
     assert s["landed"] and s["final_altitude_m"] <= 0.05, s
     assert abs(s["roll_mean_deg"]) <= 0.2 and abs(s["pitch_mean_deg"]) <= 0.2
     assert {"ok", "waypoints", "roll_mean_deg", "pitch_mean_deg", "alt_mean_m", "rtf"} <= set(s)
@@ -48,14 +58,8 @@ def test_waypoints_with_offset_cancellation():
     # The converged offset-cancellation terms estimate the rotors' lift asymmetry (issue: identification).
     for axis in ("roll", "pitch"):
         assert s["lift_asymmetry_estimate"][axis] == pytest.approx(s["lift_asymmetry_truth"][axis], rel=0.15)
-    # The same mission offline (`compare waypoints`, the same seed): the same waypoints in the same order at
-    # the same times, the same mean errors.
-    out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "compare", "waypoints", "--json"],
-                         capture_output=True, text=True, timeout=280)
-    assert out.returncode == 0, out.stderr
-    offline = next(r for r in json.loads(out.stdout)["results"] if r["controller"] == "smc_oc")
-    assert offline["reached"] == "A B C D"
-    assert [float(t) for t in offline["arrivals_s"].split()] == pytest.approx(arrivals, abs=0.5)
+    # Offline: the same waypoints in the same order at the same times, the same mean errors.
+    assert offline_arrivals == pytest.approx(arrivals, abs=0.5)
     for key in ("roll_mean_deg", "pitch_mean_deg"):
         assert offline[key] == pytest.approx(s[key], abs=0.05), (offline, s)
 

@@ -114,13 +114,16 @@ def test_over_ros_bad_goals_are_refused_and_the_vehicle_keeps_its_hover(tmp_path
                     if s.name.endswith("position_tracker"):
                         seen["trk"] = {v.key: v.value for v in s.values}
             p.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
+            p.node.create_subscription(PoseStamped, "/quad/setpoint", lambda m: seen.__setitem__(
+                "setpoint", (m.pose.position.x, m.pose.position.y, m.pose.position.z)), 50)
             start_simulator(g, {"wait_for_subscribers": ["imu/data", "odom:2"]})    # this probe listens too
             assert p.spin_until(lambda: seen["pos"], 60.0), g.log("simulator")
             armed_at = ARM_AT
             pub = p.node.create_publisher(PoseStamped, "/quad/goal", 10)
             assert p.spin_until(lambda: seen["pos"][-1][0] > armed_at + 10.0, 120.0), g.log("simulator")
             before = seen["pos"][-1][1]
-            assert abs(before.z - 1.0) < 0.05, g.log("position_tracker")
+            target = seen["setpoint"]
+            assert target == pytest.approx((0.0, 0.0, 1.0), abs=1e-9) and abs(before.z - 1.0) < 0.05, target
             p.spin_until(lambda: pub.get_subscription_count() > 0, 10.0)
             for position, orientation, frame in BAD_GOALS.values():
                 msg = PoseStamped()
@@ -133,8 +136,10 @@ def test_over_ros_bad_goals_are_refused_and_the_vehicle_keeps_its_hover(tmp_path
             assert p.spin_until(lambda: seen["trk"].get("goals_refused") == str(len(BAD_GOALS)) and
                                 seen["pos"][-1][0] > t_sent + 3.0, 60.0), (seen["trk"], g.log("position_tracker"))
             after = seen["pos"][-1][1]
-    moved = math.dist((before.x, before.y, before.z), (after.x, after.y, after.z))
-    assert moved < 0.05, moved
+    # Refused goals leave the tracker's reference point exactly where it was, and the vehicle holds it
+    # (within acceptance_radius: the hover's own wander, which a loaded host's setpoint lag changes).
+    assert seen["setpoint"] == target, seen["setpoint"]
+    assert math.dist(target, (after.x, after.y, after.z)) < 0.15, after
     log = g.log("position_tracker")
     assert all(f"goal refused: {why}" in log or why in log for why in BAD_GOALS), log
 
