@@ -181,6 +181,7 @@ def flight_summary(log: FlightLog, args, failure: str, rtf: float, domain: int, 
     summary = {"ok": ok, "failure": failure or ("" if ok else "not every waypoint was reached"),
                "vehicle": args.vehicle, "rotors": args.truth or args.rotors, "controller": args.controller,
                "mission": args.mission, "duration_s": args.duration, "flown_s": log.flown, "seed": args.seed,
+               "faults": list(getattr(args, "fault", [])),
                "waypoints": waypoints, **log.summary(args.monitor == "streams"), "armed_at_s": log.armed_at,
                "armed_at_wall": log.armed_at_wall, "rtf": rtf, "monitor": args.monitor, "domain_id": domain,
                "logs": str(folder)}

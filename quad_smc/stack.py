@@ -285,6 +285,10 @@ def add_arguments(p) -> None:
                         f"controller's arm_at), and land at S + --duration (land_at): the same flight on any "
                         f"host (default {ARM_AT_S:g}; not with --plant external, which arms on the service "
                         f"once the checks pass)")
+    p.add_argument("--fault", action="append", default=[], metavar="LINE",
+                   help="a fault for the simulator, as `quad-smc simulate --fault` takes it, e.g. 'dropout "
+                        "start=8 duration=0.2 sensor=imu' (times in simulated s from the start: with --arm-at "
+                        "they fall at the same place of every flight; docs/safety.md); repeatable")
     p.add_argument("--steady-from", type=options.number(0.0, unit="s"), default=5.0,
                    help="steady window starts this long after arming [s]")
     p.add_argument("--steady-until", type=options.number(0.0, low_open=True, unit="s"), default=None, metavar="S",
@@ -326,8 +330,16 @@ def add_arguments(p) -> None:
 
 
 def schedule_commands(args) -> None:
-    """Arming and landing at stated simulated times (``--arm-at``, then ``--duration`` later): the controller's
-    arm_at and land_at, unless --param sets them; with --plant external the service calls instead."""
+    """`fly`'s commands in simulated time: ``--fault`` lines to the simulator's schedule; arming and landing
+    at stated ticks (``--arm-at``, then ``--duration`` later), the controller's arm_at and land_at unless
+    --param sets them (with --plant external: the service calls instead)."""
+    if getattr(args, "fault", None):
+        from quad_sim.faults import FaultSchedule
+        FaultSchedule(args.fault)                      # a bad line: one clear error, before anything starts
+        if args.plant == "external":
+            raise ConfigError("--fault: the simulator takes faults; with --plant external there is none")
+        sim = args.overrides.setdefault("simulator", {})
+        sim["faults"] = [*sim.get("faults", []), *args.fault]
     if args.plant == "external":
         if args.arm_at is not None:
             raise ConfigError("--arm-at: with --plant external the driver's clock is the wall clock; the flight "

@@ -172,6 +172,18 @@ def test_a_flight_arms_and_lands_at_its_stated_ticks_on_any_host():
 
 
 @pytest.mark.flight
+def test_fly_takes_the_fault_lines_simulate_takes_and_fails_safe_as_offline():
+    fault = "dropout start=8 duration=0.2 sensor=imu"
+    code, s = fly("--duration", "12", "--fault", fault)
+    assert code == 1 and not s["ok"] and s["faults"] == [fault], s
+    assert s["failure"].startswith("the controller went to failsafe (IMU silent"), s
+    out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "simulate", "--arm-at", "0.5", "--duration", "12",
+                          "--fault", fault, "--json"], capture_output=True, text=True, timeout=120)
+    offline = json.loads(out.stdout)["controller_state"]
+    assert offline["failsafe_at_s"] == "8.060" and offline["reason"].startswith("landed after failsafe: IMU silent")
+
+
+@pytest.mark.flight
 def test_a_failsafe_fails_the_flight_and_says_why():
     # The sonar silent for 1 s every 10 s: fault times are simulated time from the simulator's start, and the
     # simulator runs on before the stack is up and armed (3 to 15 s, by the host's load). A silent sonar
