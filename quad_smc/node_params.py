@@ -38,9 +38,10 @@ CDR_CODEC = Param(
 
 # ------------------------------------------------------------------ simulator
 SIMULATOR_SCHEMA = PLANT_SCHEMA + (
-    Param("lockstep", "bool", True, "wait for the command answering each IMU sample before stepping on"),
-    Param("lockstep_timeout", "float", 0.5, "wall time to wait for that command before stepping on [s]",
-          low=0.001, high=60.0),
+    Param("lockstep", "bool", True, "wait for the command answering each IMU sample before stepping on; "
+          "simulated time holds at the first sample until a controller answers it"),
+    Param("lockstep_timeout", "float", 0.5, "wall time to wait for that command before stepping on (the first "
+          "sample: before sending it again) [s]", low=0.001, high=60.0),
     Param("real_time_factor", "float", 1.0, "pace when not in lockstep (1 = real time)", low=0.01, high=100.0),
     Param("command_poll", "float", 0.002, "after each IMU sample, busy-take the command answering it for up to "
           "this long before sleeping on it (costs CPU while waiting, saves a wake-up); in real time only while the "

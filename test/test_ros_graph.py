@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ros_harness import graph, may_raise_priority, probe, standard_stack
+from ros_harness import graph, may_raise_priority, probe, standard_stack, start_simulator
 
 pytestmark = pytest.mark.graph
 
@@ -280,3 +280,25 @@ def test_a_bad_parameter_stops_the_node_with_a_message_naming_it(tmp_path, node,
                          timeout=60)
     assert out.returncode == 2, out.stdout + out.stderr
     assert needle in out.stderr and "Traceback" not in out.stderr
+
+
+def test_in_lockstep_simulated_time_holds_at_the_first_sample_until_a_controller_answers(tmp_path):
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import Imu
+
+    stamps = []
+    with graph(tmp_path) as g:
+        with probe(g.domain) as p:
+            p.node.create_subscription(Imu, "/quad/imu/data", lambda m: stamps.append(
+                m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec),
+                QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+            start_simulator(g, {"wait_for_subscribers": ["imu/data"], "lockstep_timeout": 0.1})
+            # No controller: the first sample, sent again every lockstep_timeout, and time does not move.
+            assert p.spin_until(lambda: len(stamps) >= 5, 60.0), g.log("simulator")
+            assert set(stamps) == {0}, stamps[:20]
+            standard_stack(g, simulator=False)                    # the controller comes
+            assert p.spin_until(lambda: stamps[-1] >= 1_000_000_000, 60.0), g.log("simulator")
+    # Then time runs from the first sample on (this probe may miss samples at lockstep speed: it is no part
+    # of the barrier).
+    after = sorted(set(stamps))
+    assert after[:3] == [0, 2_000_000, 4_000_000], after[:10]

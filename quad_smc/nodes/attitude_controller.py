@@ -132,8 +132,12 @@ class AttitudeController(Node):
         buf_q, buf_w, buf_a = self._sample
         buf_q[0], buf_w[0], buf_a[0] = q, w, a
         t_ns = sec * 1_000_000_000 + nanosec         # seconds as offline: integer ns / 1e9
-        self.runtime.imu(t_ns / 1e9, self._seen_at(t_ns), buf_q, buf_w, buf_a)
+        if t_ns != self._last_imu_ns:                # a sample sent again (a lockstep start): answered again,
+            self._last_imu_ns = t_ns                 # not taken twice
+            self.runtime.imu(t_ns / 1e9, self._seen_at(t_ns), buf_q, buf_w, buf_a)
         self._publish_command(sec, nanosec)
+
+    _last_imu_ns = -1
 
     def _on_sonar(self, raw: bytes) -> None:
         """A sonar range (CDR bytes or a message: cdr_codec, :mod:`.wire`)."""

@@ -1,8 +1,9 @@
 """How the simulator steps: in lockstep with the controller, or on the wall clock.
 
 In lockstep it publishes an IMU sample and waits for the command answering it
-(matched by stamp); on the wall clock it prepares each sample ahead and sends
-it at its time (BENCHMARKS.md has the measurements behind the waits).
+(matched by stamp); simulated time holds at the first sample until the
+controller has answered it. On the wall clock it prepares each sample ahead and
+sends it at its time (BENCHMARKS.md has the measurements behind the waits).
 """
 from __future__ import annotations
 
@@ -46,18 +47,44 @@ def poll_command(node, executor, end: float) -> None:
     executor.poll(lambda: node.last_command_stamp == node._awaiting, end, [node.command_sub])
 
 
+HOLD_REPORT_S = 5.0     # while simulated time holds at its start, say so this often [s, wall]
+
+
+def hold_for_the_first_answer(node, executor, timeout: float) -> None:
+    """In lockstep, simulated time holds at the first IMU sample until the controller answers it: sent again
+    every ``timeout`` s of wall time (a first sample may reach a subscription still being matched; the
+    controller answers a repeated stamp again without taking it twice), said every HOLD_REPORT_S s."""
+    said = time.monotonic()
+    while node.context.ok() and node.last_command_stamp != node._awaiting:
+        deadline = time.monotonic() + timeout
+        while (node.context.ok() and node.last_command_stamp != node._awaiting
+               and (left := deadline - time.monotonic()) > 0):
+            executor.spin_once(timeout_sec=left)
+        if node.last_command_stamp != node._awaiting and node.context.ok():
+            node.resend_awaited()
+            if time.monotonic() - said >= HOLD_REPORT_S:
+                said = time.monotonic()
+                node.get_logger().warning(f"simulated time holds at t = {node.sim.t_ns / 1e9:.3f} s: no command "
+                                          "has answered the first IMU sample yet (is a controller running?)")
+
+
 def spin_flight(node, executor) -> None:
-    """The simulator node's loop until shutdown: lockstep while the controller answers, else real time."""
+    """The simulator node's loop until shutdown: lockstep while the controller answers, else real time. In
+    lockstep simulated time starts only once the controller has answered the first IMU sample."""
     p = node.params        # read once: every simulator parameter is read-only
     lockstep, timeout, command_poll = p["lockstep"], p["lockstep_timeout"], p["command_poll"]
     real_time_factor, spin = p["real_time_factor"], p["real_time_spin"]
     wait_for_subscribers(node, executor)
+    first = lockstep
     period = node.sim.imu_every * node.sim.dt_ns / 1e9
     wall0 = time.monotonic()
     sim0 = 0.0
     while node.context.ok():
         t_ns = node.sim.t_ns
         sent = node.send_prepared() if node._outbox is not None else node.publish_due()
+        if first and sent:
+            first = False
+            hold_for_the_first_answer(node, executor, timeout)
         if lockstep and node.in_lockstep:
             node.publish_after()          # while the controller computes
         if lockstep and node.in_lockstep and sent:

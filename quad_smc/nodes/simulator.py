@@ -5,8 +5,9 @@ then integrates the physics (1 kHz RK4) over the period with the latest
 rotor-speed command; the plant, the sensors, the faults and the sample
 schedule are :class:`quad_sim.runtime.SimRuntime`. With ``lockstep: true`` it
 first waits for the command answering its latest IMU sample (matched by
-stamp), so a run is repeatable and can go faster than real time; while no
-controller answers (start-up, a controller killed, a timeout) it steps on the
+stamp), so a run is repeatable and can go faster than real time; simulated
+time holds at the first sample until a controller answers it, and once one
+has, while none answers (a controller killed, a timeout) it steps on the
 wall clock at ``real_time_factor``. A command watchdog stops the motors when
 no command has arrived for ``command_timeout`` of simulated time. The thrust
 stand is its own node, ``test_stand``.
@@ -181,10 +182,19 @@ class Simulator(Node):
         sent_at = time.monotonic()
         for publisher, msg in outbox:
             publisher.publish(msg)
+            if publisher is self.imu_pub and self._imu_out:
+                self._awaited_msg = msg
         if self._imu_out:   # callbacks run on this thread only: the answer cannot come before this line
             self.latency.sent(self._awaiting, sent_at if self._due_at is None else min(self._due_at, sent_at),
                               sent_at)
         return self._imu_out
+
+    _awaited_msg = None
+
+    def resend_awaited(self) -> None:
+        """Publish the awaited IMU sample again (same stamp): the hold at the start of a lockstep flight."""
+        if self._awaited_msg is not None:
+            self.imu_pub.publish(self._awaited_msg)
 
     def publish_after(self) -> None:
         """What :meth:`publish_due` left for after the answer: odometry, motor speeds, /clock, diagnostics."""
