@@ -19,6 +19,9 @@ nodes:
     executable: attitude_controller
     params_files: ["{gains}"]
     sim_time: true
+    params:
+      # under simulated time, no answer (and in lockstep no time) until the tracker's ends are in the graph
+      wait_for_graph: [setpoint, mode]
   position_tracker:
     executable: position_tracker
     params_files: [tracker.yaml]

@@ -86,6 +86,10 @@ CONTROLLER_NODE_SCHEMA = (
           "expected (one IMU period after the last) instead of sleeping to it, a sleeping (virtual) CPU waking "
           "late; only while samples come at their period (not in lockstep); 0 = always sleep [s, wall]",
           low=0.0, high=0.002),
+    Param("wait_for_graph", "str[]", [], "under simulated time, answer no IMU sample until each of these "
+          "topics has its other end in the graph: a publisher for one this node takes (setpoint), a subscriber "
+          "for one it publishes (mode); in lockstep simulated time holds meanwhile, so a flight starts from a "
+          "settled graph (the stack description: setpoint, mode)"),
     Param("arm_at", "float", -1.0, "arm after the first IMU sample stamped at or after this time, through the "
           "arm service's pre-arm checks (refused: tried again after each sample, the reason logged once); "
           "-1 = only on the arm service [s, node clock]", low=-1.0, high=1e6),
@@ -100,7 +104,7 @@ CONTROLLER_NODE_SCHEMA = CONTROLLER_NODE_SCHEMA + SAFETY_SCHEMA
 CONTROLLER_SCHEMA = (CONTROLLER_VEHICLE,) + GAIN_SCHEMA + CONTROLLER_NODE_SCHEMA
 CONTROLLER_STRUCTURAL = ("vehicle", "model_file", "imu_rate", "filter.enabled", "filter.order",
                          "filter.cutoff_ratio", "altitude_observer_bandwidth", "altitude_source", "diagnostics_period",
-                         "imu_poll", "arm_at", "land_at", "executor", "cdr_codec",
+                         "imu_poll", "wait_for_graph", "arm_at", "land_at", "executor", "cdr_codec",
                          "cpu_wake_latency_us", "thread_priority")   # changing any of them needs a restart
 
 # ------------------------------------------------------------------ position_tracker

@@ -38,6 +38,7 @@ from .common import (COMMAND_QOS, LATCHED_QOS, ROTOR_NAMES, SENSOR_QOS, RealTime
 from .hosting import own_executor
 from .messages import stamp_ns
 from .message_codec import codecs
+from .pacing import without_other_end
 from .timers import ClockTimer
 from .wire import decode_imu, decode_pose_stamped, decode_range
 
@@ -73,6 +74,8 @@ class AttitudeController(Node):
         model = load_rotor_model(p["model_file"]) if p["model_file"] else None
         self.runtime = ControllerRuntime(self.vehicle, p.values, p["imu_rate"], model=model)
         self.runtime.warm_up()
+        self._graph_missing = list(p["wait_for_graph"]) if self.get_parameter("use_sim_time").value else []
+        self._graph_said = False
         # Commands at a stated tick of simulated time (`quad-smc fly --arm-at`): the same runtime call offline.
         self.runtime.schedule(arm_at=p["arm_at"] if p["arm_at"] >= 0 else None,
                               land_at=p["land_at"] if p["land_at"] >= 0 else None)
@@ -95,6 +98,7 @@ class AttitudeController(Node):
         self.create_service(SetBool, "arm", self._on_arm)
         self.create_service(Trigger, "land", self._on_land)
         self.create_service(Trigger, "emergency_stop", self._on_estop)
+        without_other_end(self, p["wait_for_graph"], check="wait_for_graph")
         # On the node clock: simulated time under use_sim_time (timers.py: why not rclpy timers then).
         self.clock_timers = [ClockTimer(self, p["diagnostics_period"], self._publish_diagnostics),
                        ClockTimer(self, WATCH_PERIOD_S, self._watch_sensors)]
@@ -132,12 +136,25 @@ class AttitudeController(Node):
         buf_q, buf_w, buf_a = self._sample
         buf_q[0], buf_w[0], buf_a[0] = q, w, a
         t_ns = sec * 1_000_000_000 + nanosec         # seconds as offline: integer ns / 1e9
+        if self._graph_missing and self._graph_incomplete():
+            return                                   # in lockstep the simulator sends this sample again
         if t_ns != self._last_imu_ns:                # a sample sent again (a lockstep start): answered again,
             self._last_imu_ns = t_ns                 # not taken twice
             self.runtime.imu(t_ns / 1e9, self._seen_at(t_ns), buf_q, buf_w, buf_a)
         self._publish_command(sec, nanosec)
 
     _last_imu_ns = -1
+
+    def _graph_incomplete(self) -> bool:
+        """Whether a topic of ``wait_for_graph`` still lacks its other end (said once, and once it has it)."""
+        self._graph_missing = without_other_end(self, self._graph_missing)
+        if self._graph_missing and not self._graph_said:
+            self._graph_said = True
+            self.get_logger().info(f"answering no IMU sample until {', '.join(self._graph_missing)} have their "
+                                   f"other ends in the graph (wait_for_graph)")
+        elif not self._graph_missing and self._graph_said:
+            self.get_logger().info("wait_for_graph: every topic has its other end; answering the IMU")
+        return bool(self._graph_missing)
 
     def _on_sonar(self, raw: bytes) -> None:
         """A sonar range (CDR bytes or a message: cdr_codec, :mod:`.wire`)."""

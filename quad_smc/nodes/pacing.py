@@ -38,6 +38,24 @@ def wait_for_subscribers(node, executor) -> None:
         executor.spin_once(0.05)
 
 
+def without_other_end(node, topics, check: str = "") -> list[str]:
+    """The topics (relative to the node's namespace, or absolute) of ``topics`` whose other end is not yet in
+    the graph: no publisher for one the node takes, no subscriber for one it publishes. ``check``: a parameter
+    name; a topic the node neither takes nor publishes is then a ConfigError naming it."""
+    ns = node.get_namespace().rstrip("/")
+    taken = {s.topic_name for s in node.subscriptions}
+    ends = taken | {p.topic_name for p in node.publishers}
+    missing = []
+    for topic in topics:
+        name = topic if topic.startswith("/") else f"{ns}/{topic}"
+        if check and name not in ends:
+            raise ConfigError(f"parameter '{check}': '{topic}' is no topic this node takes or publishes "
+                              f"(expected one of {', '.join(sorted(ends))})")
+        if not (node.count_publishers(name) if name in taken else node.count_subscribers(name)):
+            missing.append(topic)
+    return missing
+
+
 def poll_command(node, executor, end: float) -> None:
     """Busy-take the command answering the IMU sample just sent, until ``end`` (monotonic) at most.
 

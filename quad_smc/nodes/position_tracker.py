@@ -53,6 +53,8 @@ class PositionTrackerNode(Node):
                                            read_only=("mission", "thread_priority", "start_on_arming", "executor",
                                                       "cdr_codec"))
         self.runtime = TrackerRuntime(p.values, p["gravity"], start_on_arming=p["start_on_arming"])
+        # Before any topic: a node in the graph is one that answers (in lockstep time runs once it listens).
+        self._warm_up()
         self._sample = (np.zeros((1, 3)), np.zeros((1, 4)), np.zeros((1, 3)))   # the odometry sample, reused
         self.setpoint_wire = codecs(p["cdr_codec"])["pose"](p["odom_frame"])
         self.pub = self.create_publisher(PoseStamped, "setpoint", 10)
@@ -64,7 +66,6 @@ class PositionTrackerNode(Node):
             self.create_subscription(String, "mode", self._on_mode, LATCHED_QOS)
         self.create_subscription(PoseStamped, "goal", self._on_goal, 10)
         self.progress_timer = ClockTimer(self, p["diagnostics_period"], self._publish_progress)   # node clock
-        self._warm_up()
         self.real_time = RealTimeHold(self, -1, p["thread_priority"])
         self.get_logger().info(f"mission '{p['mission']}'; waiting for odometry" +
                                (" and arming" if p["start_on_arming"] else ""))
