@@ -296,7 +296,7 @@ def test_in_lockstep_simulated_time_holds_at_the_first_sample_until_a_controller
             # No controller: the first sample, sent again every lockstep_timeout, and time does not move.
             assert p.spin_until(lambda: len(stamps) >= 5, 60.0), g.log("simulator")
             assert set(stamps) == {0}, stamps[:20]
-            standard_stack(g, simulator=False)                    # the controller comes
+            standard_stack(g, trk={"mission": "hover"}, simulator=False)   # the controller and the tracker come
             assert p.spin_until(lambda: stamps[-1] >= 1_000_000_000, 60.0), g.log("simulator")
     # Then time runs from the first sample on (this probe may miss samples at lockstep speed: it is no part
     # of the barrier).
