@@ -97,6 +97,7 @@ class Flight:
         from rclpy.signals import SignalHandlerOptions
         from std_srvs.srv import SetBool, Trigger
 
+        from rclpy.qos import QoSProfile
         from .common import SENSOR_BURST_QOS
         from .hosting import make_executor
         from .wire import decode_odometry, decode_pose_stamped
@@ -127,9 +128,10 @@ class Flight:
                 if s.name.endswith("simulator") and "sim_time_s" in kv:
                     sim_clock.append((float(kv["sim_time_s"]), time.monotonic()))
 
-        if streams_watched:                                  # every sample, in bursts
-            node.create_subscription(Odometry, f"{ns}/odom", on_odom, SENSOR_BURST_QOS, raw=True)
-            node.create_subscription(PoseStamped, f"{ns}/setpoint", on_setpoint, SENSOR_BURST_QOS, raw=True)
+        if streams_watched:        # every sample, in bursts: best effort (never slowing the flight), queued deep
+            qos = QoSProfile(depth=10000, reliability=SENSOR_BURST_QOS.reliability)  # (a monitor descheduled)
+            node.create_subscription(Odometry, f"{ns}/odom", on_odom, qos, raw=True)
+            node.create_subscription(PoseStamped, f"{ns}/setpoint", on_setpoint, qos, raw=True)
         node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
         arm, land = node.create_client(SetBool, f"{ns}/arm"), node.create_client(Trigger, f"{ns}/land")
         executor = make_executor(args.executor, [node])            # the nodes' (events by default)
