@@ -354,9 +354,10 @@ def schedule_commands(args) -> None:
     sim = args.overrides.setdefault("simulator", {})
     if "wait_for_subscribers" not in sim:
         listened = stack_file()["nodes"]["simulator"].get("params", {}).get("wait_for_subscribers", [])
-        observers = {"/diagnostics": 1, "odom": int(args.monitor == "streams")}
-        recorder = int(bool(getattr(args, "record", None)))
-        counts = {topic: 1 + recorder for topic in listened}
-        for topic, n in observers.items():
-            counts[topic] = counts.get(topic, 0) + n + (recorder if topic not in listened else 0)
-        sim["wait_for_subscribers"] = [f"{topic}:{n}" for topic, n in counts.items() if n]
+        counts = dict.fromkeys(listened, 1)
+        counts["/diagnostics"] = counts.get("/diagnostics", 0) + 1          # the monitor
+        if args.monitor == "streams":
+            counts["odom"] = counts.get("odom", 0) + 1
+        if getattr(args, "record", None):                                   # the recorder takes them all
+            counts = {topic: n + 1 for topic, n in counts.items()}
+        sim["wait_for_subscribers"] = [f"{topic}:{n}" for topic, n in counts.items()]

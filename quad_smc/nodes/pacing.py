@@ -16,6 +16,11 @@ from quad_sim.config import ConfigError
 PREPARE_LEAD_S = 0.0003
 
 
+def full_name(node, topic: str) -> str:
+    """``topic`` as the graph names it: absolute, or below the node's namespace."""
+    return topic if topic.startswith("/") else f"{node.get_namespace().rstrip('/')}/{topic}"
+
+
 def wait_for_subscribers(node, executor) -> None:
     """Spin until every topic of ``wait_for_subscribers`` (``TOPIC`` or ``TOPIC:N``) has a subscriber (N of
     them): simulated time starts then."""
@@ -23,7 +28,7 @@ def wait_for_subscribers(node, executor) -> None:
     wanted = []
     for entry in node.params["wait_for_subscribers"]:
         topic, _, count = entry.partition(":")        # ':' is in no ROS name
-        name = topic if topic.startswith("/") else f"{node.get_namespace().rstrip('/')}/{topic}"
+        name = full_name(node, topic)
         if name not in publishers:
             raise ConfigError(f"parameter 'wait_for_subscribers': '{topic}' is not a topic this node "
                               f"publishes (expected one of {', '.join(sorted(publishers))})")
@@ -42,12 +47,11 @@ def without_other_end(node, topics, check: str = "") -> list[str]:
     """The topics (relative to the node's namespace, or absolute) of ``topics`` whose other end is not yet in
     the graph: no publisher for one the node takes, no subscriber for one it publishes. ``check``: a parameter
     name; a topic the node neither takes nor publishes is then a ConfigError naming it."""
-    ns = node.get_namespace().rstrip("/")
     taken = {s.topic_name for s in node.subscriptions}
     ends = taken | {p.topic_name for p in node.publishers}
     missing = []
     for topic in topics:
-        name = topic if topic.startswith("/") else f"{ns}/{topic}"
+        name = full_name(node, topic)
         if check and name not in ends:
             raise ConfigError(f"parameter '{check}': '{topic}' is no topic this node takes or publishes "
                               f"(expected one of {', '.join(sorted(ends))})")

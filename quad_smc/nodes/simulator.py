@@ -156,10 +156,11 @@ class Simulator(Node):
             sec, nanosec = divmod(offset + sample.stamp_ns, 1_000_000_000)
             if sample.sensor == "imu":
                 q, w, f = sample.values
-                outbox.append((self.imu_pub, self.imu_wire.pack(sec, nanosec, q[0].tolist(), w[0].tolist(),
-                                                                f[0].tolist())))
+                msg = self.imu_wire.pack(sec, nanosec, q[0].tolist(), w[0].tolist(), f[0].tolist())
+                outbox.append((self.imu_pub, msg))
                 # Only the sample taken now is awaited (a delayed one released now is answered by its stamp).
-                self._imu_out = self._imu_out or sample.stamp_ns == self.sim.t_ns
+                if sample.stamp_ns == self.sim.t_ns:
+                    self._imu_out, self._prepared_imu = True, msg
             elif sample.sensor == "sonar":
                 outbox.append((self.sonar_pub, self.range_wire.pack(sec, nanosec, float(sample.values[0]))))
             else:
@@ -178,12 +179,10 @@ class Simulator(Node):
             return False
         outbox, self._outbox = self._outbox, None
         if self._imu_out:
-            self._awaiting = self._prepared_stamp
+            self._awaiting, self._awaited_msg = self._prepared_stamp, self._prepared_imu
         sent_at = time.monotonic()
         for publisher, msg in outbox:
             publisher.publish(msg)
-            if publisher is self.imu_pub and self._imu_out:
-                self._awaited_msg = msg
         if self._imu_out:   # callbacks run on this thread only: the answer cannot come before this line
             self.latency.sent(self._awaiting, sent_at if self._due_at is None else min(self._due_at, sent_at),
                               sent_at)
