@@ -15,6 +15,9 @@ nodes:
     params:
       # simulated time starts once the controller and the tracker listen
       wait_for_subscribers: [imu/data, odom]
+      # each step's sonar sample and the setpoint answering its odometry are in before its IMU sample
+      # (odom too with the controller's altitude_source odometry or fused; quad_smc/stack.py adds it then)
+      lockstep_inputs: [sonar/range, setpoint]
   attitude_controller:
     executable: attitude_controller
     params_files: ["{gains}"]

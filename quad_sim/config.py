@@ -49,7 +49,7 @@ class Param:
         if self.length is not None:
             base += f" of length {self.length}"
         if self.choices:
-            base = "one of " + ", ".join(self.choices)
+            base = ("a list of, each, " if self.kind == "str[]" else "") + "one of " + ", ".join(self.choices)
         lo = "" if self.low is None else (f"> {self.low:g}" if self.low_open else f">= {self.low:g}")
         hi = "" if self.high is None else f"<= {self.high:g}"
         rng = " and ".join(x for x in (lo, hi) if x)
@@ -72,7 +72,8 @@ class Param:
             return value
         if self.kind == "str[]":
             if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) and v for v in value) or (
-                    self.length is not None and len(value) != self.length):
+                    self.length is not None and len(value) != self.length) or (
+                    self.choices and any(v not in self.choices for v in value)):
                 raise bad()
             return list(value)
         if self.kind in ("float", "int"):

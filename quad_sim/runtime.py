@@ -158,7 +158,8 @@ class SimRuntime:
             if burst != 1.0:
                 distance = distance + (burst - 1.0) * self.config.sonar_noise * \
                     self.sensors.rng.standard_normal(self.batch)
-            self._add(out, "sonar", t_ns, distance)
+            # As sensor_msgs/Range carries it (float32): offline and over ROS the controller reads one value.
+            self._add(out, "sonar", t_ns, distance.astype(np.float32).astype(np.float64))
         if self.odometry and self.step % self.odom_every == 0:
             self._add(out, "odom", t_ns, self.sensors.odometry(x))
             out.append(Sample("motors", t_ns, x[:, ROTOR].copy()))

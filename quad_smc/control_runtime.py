@@ -281,19 +281,21 @@ class ControllerRuntime:
         self.reference = reference
         self._standing_setpoint = standing
 
-    def setpoint(self, stamp_s: float, seen_ns: float, z: float, orientation) -> bool:
+    def setpoint(self, stamp_s: float, seen_ns: float, z, orientation) -> bool:
         """A pose setpoint: attitude (quaternion w, x, y, z) and altitude; False when refused (not finite,
-        not a unit quaternion). Its lag behind the IMU is the outer loop's delay."""
-        norm = math.hypot(*orientation)
-        if not (all(map(math.isfinite, orientation)) and math.isfinite(z)) or abs(norm - 1.0) > 0.01:
-            self.rejected["setpoint"] += 1
-            return False
-        q, euler = self._setpoint_q, self._setpoint_euler
-        q[0] = orientation
-        q /= norm
-        quat_to_euler_into(q, euler)
+        not a unit quaternion). One vehicle's (``z`` a number, ``orientation`` 4 numbers) for every row, or
+        one per row (``z`` (N,), ``orientation`` (N, 4): an offline batch). Its lag behind the IMU is the
+        outer loop's delay."""
+        per_row = np.ndim(z) > 0
+        rows = [(z[n], orientation[n]) for n in range(self.batch)] if per_row else [(z, orientation)]
         reference = np.empty((self.batch, 4))     # a new one: the last may be held elsewhere
-        reference[:, :3], reference[:, 3] = euler[0], z
+        for n, (row_z, row_q) in enumerate(rows):
+            euler = self._euler(row_z, row_q)
+            if euler is None:
+                self.rejected["setpoint"] += 1
+                return False
+            target = reference[n] if per_row else reference
+            target[..., :3], target[..., 3] = euler, row_z
         self.reference = reference
         self._standing_setpoint = False
         self.last_setpoint = seen_ns
@@ -301,6 +303,17 @@ class ControllerRuntime:
         if self.mode == "armed" and not self.setpoint_lag <= self.setpoint_lag_max:     # also the first (nan)
             self.setpoint_lag_max = self.setpoint_lag
         return True
+
+    def _euler(self, z, orientation) -> np.ndarray | None:
+        """Roll, pitch, yaw [rad] of a setpoint's quaternion; None when it or ``z`` is not fit to fly."""
+        norm = math.hypot(*orientation)
+        if not (all(map(math.isfinite, orientation)) and math.isfinite(z)) or abs(norm - 1.0) > 0.01:
+            return None
+        q, euler = self._setpoint_q, self._setpoint_euler
+        q[0] = orientation
+        q /= norm
+        quat_to_euler_into(q, euler)
+        return euler[0]
 
     def sonar(self, stamp_ns: int, seen_ns: float, ranges: np.ndarray) -> None:
         """Sonar ranges (N,) [m]: +inf no echo, -inf closer than the minimum range (REP-117)."""

@@ -37,11 +37,17 @@ CDR_CODEC = Param(
     "the same messages on the wire either way (BENCHMARKS.md: what it buys)")
 
 # ------------------------------------------------------------------ simulator
+# The controller's inputs a lockstep step waits for (topics as the controller names them, its input_ack).
+LOCKSTEP_INPUTS = ("sonar/range", "odom", "setpoint")
 SIMULATOR_SCHEMA = PLANT_SCHEMA + (
     Param("lockstep", "bool", True, "wait for the command answering each IMU sample before stepping on; "
           "simulated time holds at the first sample until a controller answers it"),
     Param("lockstep_timeout", "float", 0.5, "wall time to wait for that command before stepping on (the first "
           "sample: before sending it again) [s]", low=0.001, high=60.0),
+    Param("lockstep_inputs", "str[]", [], "in lockstep, the controller's inputs each step waits for before its IMU "
+          "sample: each sonar/range or odom sample, and the setpoint answering each odometry sample, sent first and "
+          "acknowledged by the controller on input_ack (the first step's are sent again until they are); empty: "
+          "none, the IMU sample alone is answered", choices=LOCKSTEP_INPUTS),
     Param("real_time_factor", "float", 1.0, "pace when not in lockstep (1 = real time)", low=0.01, high=100.0),
     Param("command_poll", "float", 0.002, "after each IMU sample, busy-take the command answering it for up to "
           "this long before sleeping on it (costs CPU while waiting, saves a wake-up); in real time only while the "

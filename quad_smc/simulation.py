@@ -172,10 +172,12 @@ def run(scn: Scenario, record: bool = False) -> Outcome:
                 ctl.odometry(sample.stamp_ns, t_ns, pos[:, 2])       # the altitude's source, if it is one
                 if trk is None:
                     continue
-                setpoint = trk.odometry(sample.stamp_ns / 1e9, pos, q, v_body)
-                if setpoint is not None:
-                    ref[:] = setpoint
-                if scn.fence is not None and ctl.fence(t, trk.breaches):
+                # As in the graph: the tracker answers every sample (a refused one: the setpoint held), its
+                # pose goes to the controller as the setpoint message carries it, and the geofence verdict
+                # counts after the IMU sample last answered.
+                trk.odometry(sample.stamp_ns / 1e9, pos, q, v_body)
+                ctl.setpoint(sample.stamp_ns / 1e9, t_ns, trk.position[:, 2], trk.orientation)
+                if scn.fence is not None and ctl.fence(ctl.last_sample_t, trk.breaches):
                     _follow_modes(trk, ctl)
             elif sample.sensor == "imu":
                 ctl.imu(sample.stamp_ns / 1e9, t_ns, *sample.values)
@@ -187,7 +189,7 @@ def run(scn: Scenario, record: bool = False) -> Outcome:
             touchdowns = ctl.touchdowns
             down = np.isnan(touchdown) & ~np.isnan(ctl.landed_at)
             touchdown[down] = x[down, 2]
-        cmd = ctl.command
+        cmd, ref = ctl.command, ctl.reference
         true_euler = quat_to_euler(x[:, QUAT])
         error = ref - np.column_stack([true_euler, x[:, POS][:, 2]])
         error[:, 2] = wrap_angle(error[:, 2])

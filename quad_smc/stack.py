@@ -20,7 +20,7 @@ from quad_sim.config import ConfigError, config_path, package_share
 from quad_sim.vehicle import load_vehicle
 
 from . import options
-from .gains import gains_file
+from .gains import gains_file, load_gains
 
 DISCOVERY_RANGES = ("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT", "OFF")   # ROS_AUTOMATIC_DISCOVERY_RANGE
 
@@ -157,7 +157,21 @@ def describe(args: StackArgs) -> list[NodeLaunch]:
         params.update(args.overrides.get(name, {}))
         files = [Path(gains) if f == "{gains}" else cfg / f for f in node.get("params_files", [])]
         out.append(NodeLaunch(name, node["executable"], args.namespace, files, params, node.get("observer", False)))
+    _await_odometry(out, gains, args.overrides)
     return out
+
+
+def _await_odometry(nodes: list[NodeLaunch], gains: str, overrides: dict) -> None:
+    """A controller that corrects its altitude with odometry takes it as an input: a lockstep step waits for it
+    too (the simulator's lockstep_inputs), unless the arguments set those."""
+    sim = next((n for n in nodes if n.name == "simulator"), None)
+    if (sim is None or "lockstep_inputs" in overrides.get("simulator", {})
+            or "odom" in sim.params.get("lockstep_inputs", ())):
+        return
+    source = (overrides.get("attitude_controller", {}).get("altitude_source")
+              or load_gains(gains).get("altitude_source", "sonar"))
+    if source != "sonar" and sim.params.get("lockstep_inputs"):
+        sim.params["lockstep_inputs"] = [*sim.params["lockstep_inputs"], "odom"]
 
 
 def config_files(args: StackArgs) -> list[Path]:

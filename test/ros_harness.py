@@ -106,6 +106,8 @@ def standard_stack(graph: Graph, sim: dict | None = None, ctl: dict | None = Non
                    vehicle: str = "large", simulator: bool = True) -> None:
     """The described stack; no tracker unless ``trk`` is given; ``simulator=False`` leaves the simulator to
     :func:`start_simulator` later."""
+    if trk is None:             # no tracker: no setpoint to wait for in a lockstep step
+        sim = {"lockstep_inputs": ["sonar/range"], **(sim or {})}
     for node in described(sim, ctl, trk, vehicle):
         if (node.name == "simulator" and not simulator) or (node.name == "position_tracker" and trk is None):
             continue

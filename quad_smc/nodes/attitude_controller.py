@@ -20,7 +20,7 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState, Range
-from std_msgs.msg import String
+from std_msgs.msg import Header, String
 from std_srvs.srv import SetBool, Trigger
 
 from quad_sim.config import ConfigError
@@ -33,7 +33,7 @@ from ..node_params import CONTROLLER_NODE_SCHEMA as NODE_SCHEMA
 from ..node_params import CONTROLLER_SCHEMA as SCHEMA
 from ..node_params import CONTROLLER_STRUCTURAL as STRUCTURAL
 from ..node_params import CONTROLLER_VEHICLE as VEHICLE
-from .common import (COMMAND_QOS, LATCHED_QOS, ROTOR_NAMES, SENSOR_QOS, RealTimeHold, SchemaParameters, descriptor,
+from .common import (ACK_QOS, COMMAND_QOS, LATCHED_QOS, ROTOR_NAMES, SENSOR_QOS, RealTimeHold, SchemaParameters, descriptor,
                      log_events, publish_status, run_node)
 from .hosting import own_executor
 from .messages import stamp_ns
@@ -51,6 +51,9 @@ TOPICS = """topics (relative to the node's namespace, default /quad):
   publishes  command/motor_speed sensor_msgs/JointState one per IMU sample, stamp = the sample's stamp
              mode                std_msgs/String        on every change (latched): disarmed, armed, landing,
                                                         failsafe, emergency_stop
+             input_ack           std_msgs/Header        under use_sim_time: one per sonar, odometry and setpoint
+                                                        message taken (frame_id its topic, stamp its stamp), what a
+                                                        lockstep simulator waits for before the next IMU sample
              /diagnostics        diagnostic_msgs/DiagnosticArray
   services   arm                 std_srvs/SetBool       true: arm (after the pre-arm checks), false: disarm;
                                                         arm_at and land_at do both at a stated simulated time
@@ -89,6 +92,12 @@ class AttitudeController(Node):
         self.mode_pub = self.create_publisher(String, "mode", LATCHED_QOS)
         self._mode_sent = ""
         self._publish_mode()
+        # Under simulated time each input taken is acknowledged: a lockstep simulator sends the IMU sample of a
+        # step only once the inputs before it are in, so a flight does not depend on how the host ran.
+        self.ack_pub = (self.create_publisher(Header, "input_ack", ACK_QOS)
+                        if self.get_parameter("use_sim_time").value else None)
+        self._ack = Header()
+        self._last_input_ns: dict[str, int] = {}
         self.create_subscription(Imu, "imu/data", self._on_imu, SENSOR_QOS, raw=p["cdr_codec"])
         self.create_subscription(Range, "sonar/range", self._on_sonar, SENSOR_QOS, raw=p["cdr_codec"])
         if p["altitude_source"] != "sonar":             # odometry's z corrects the altitude too (or alone)
@@ -160,17 +169,39 @@ class AttitudeController(Node):
         """A sonar range (CDR bytes or a message: cdr_codec, :mod:`.wire`)."""
         sec, nanosec, self._range[0] = decode_range(raw)
         t_ns = sec * 1_000_000_000 + nanosec
-        self.runtime.sonar(t_ns, self._seen_at(t_ns), self._range)
+        if self._taken("sonar/range", t_ns):
+            self.runtime.sonar(t_ns, self._seen_at(t_ns), self._range)
+        self._acknowledge("sonar/range", sec, nanosec)
 
     def _on_odom(self, msg: Odometry) -> None:
         t_ns = stamp_ns(msg.header.stamp)
-        self.runtime.odometry(t_ns, self._seen_at(t_ns), np.array([msg.pose.pose.position.z]))
+        if self._taken("odom", t_ns):
+            self.runtime.odometry(t_ns, self._seen_at(t_ns), np.array([msg.pose.pose.position.z]))
+        self._acknowledge("odom", msg.header.stamp.sec, msg.header.stamp.nanosec)
 
     def _on_setpoint(self, raw: bytes) -> None:
         """Attitude (orientation) and altitude (position.z) wanted, PoseStamped as CDR bytes; the tracker
         stamps it with the odometry sample it answers."""
         sec, nanosec, position, orientation = decode_pose_stamped(raw)
-        self.runtime.setpoint((sec * 1_000_000_000 + nanosec) / 1e9, self._now(), position[2], orientation)
+        t_ns = sec * 1_000_000_000 + nanosec
+        if self._taken("setpoint", t_ns):
+            self.runtime.setpoint(t_ns / 1e9, self._seen_at(t_ns), position[2], orientation)
+        self._acknowledge("setpoint", sec, nanosec)
+
+    def _taken(self, topic: str, t_ns: int) -> bool:
+        """False for a message stamped as the last one on ``topic``: the start of a lockstep flight sends its
+        first step's inputs again until they are acknowledged; they are taken once."""
+        if self._last_input_ns.get(topic) == t_ns:
+            return False
+        self._last_input_ns[topic] = t_ns
+        return True
+
+    def _acknowledge(self, topic: str, sec: int, nanosec: int) -> None:
+        """Say that the input on ``topic`` stamped so was taken (input_ack; under simulated time only)."""
+        if self.ack_pub is not None:
+            ack = self._ack
+            ack.frame_id, ack.stamp.sec, ack.stamp.nanosec = topic, sec, nanosec
+            self.ack_pub.publish(ack)
 
     def _on_fence(self, msg: String) -> None:
         """The tracker's geofence verdict ("" inside, else how the vehicle is outside; it has the odometry)."""

@@ -69,6 +69,38 @@ def poll_command(node, executor, end: float) -> None:
     executor.poll(lambda: node.last_command_stamp == node._awaiting, end, [node.command_sub])
 
 
+def await_inputs(node, executor, timeout: float, t_ns: int, hold: bool = False) -> None:
+    """Take callbacks (in a container, the controller's and the tracker's too) until the controller has
+    acknowledged every input sent. ``hold`` (the first step): sent again every ``timeout`` s of wall time
+    until it has, said every HOLD_REPORT_S s. Else after ``timeout`` s they are given up: said, counted."""
+    if executor.poll(lambda: not node.inputs_awaited, time.monotonic() + node.params["command_poll"]):
+        return
+    deadline = said = time.monotonic()
+    deadline += timeout
+    while node.inputs_awaited and node.context.ok():
+        remaining = deadline - time.monotonic()
+        if remaining > 0:
+            executor.spin_once(timeout_sec=remaining)
+            continue
+        missing = ", ".join(f"{topic} at {min(s) / 1e9:.3f} s" for topic, s in node.awaited_inputs.items() if s)
+        if hold:
+            node.resend_inputs()
+            deadline = time.monotonic() + timeout
+            if time.monotonic() - said >= HOLD_REPORT_S:
+                said = time.monotonic()
+                node.get_logger().warning(f"simulated time holds at t = {t_ns / 1e9:.3f} s: the controller has "
+                                          f"not acknowledged {missing} yet (lockstep_inputs; are the controller "
+                                          "and the tracker running?)")
+            continue
+        node.get_logger().warning(f"the IMU sample at t = {t_ns / 1e9:.3f} s waited {timeout:g} s for inputs "
+                                  f"the controller did not acknowledge ({missing}): sent without them; this "
+                                  "flight is no longer a function of its inputs alone")
+        node.stats["input_timeouts"] += 1
+        for stamps in node.awaited_inputs.values():
+            stamps.clear()
+        return
+
+
 HOLD_REPORT_S = 5.0     # while simulated time holds at its start, say so this often [s, wall]
 
 
@@ -103,6 +135,10 @@ def spin_flight(node, executor) -> None:
     sim0 = 0.0
     while node.context.ok():
         t_ns = node.sim.t_ns
+        if lockstep and (first or node.in_lockstep) and node._outbox is None:
+            node.publish_due(ahead=True)
+            if node.send_inputs():        # the step's sonar, odometry and setpoint in before its IMU sample
+                await_inputs(node, executor, timeout, t_ns, hold=first)
         sent = node.send_prepared() if node._outbox is not None else node.publish_due()
         if first and sent:
             first = False

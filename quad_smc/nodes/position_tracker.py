@@ -41,7 +41,8 @@ TOPICS = """topics (relative to the node's namespace, default /quad):
              mode        std_msgs/String            the controller's mode (latched): the mission runs while armed
              goal        geometry_msgs/PoseStamped  new hover goal at run time, in odom_frame, within the
                                                     altitude limits and the geofence (else refused)
-  publishes  setpoint    geometry_msgs/PoseStamped  one per odometry sample
+  publishes  setpoint    geometry_msgs/PoseStamped  one per odometry sample, stamped like it (a refused sample:
+                                                    the setpoint held)
              fence       std_msgs/String            geofence verdict on every change (latched): "" inside, else why
              /diagnostics diagnostic_msgs/DiagnosticArray  mission progress"""
 
@@ -96,14 +97,22 @@ class PositionTrackerNode(Node):
     def _on_odom(self, raw: bytes) -> None:
         """An odometry sample (CDR bytes or a message: cdr_codec, wire.py) in, a setpoint out with its stamp."""
         sec, nanosec, position, orientation, linear, _ = decode_odometry(raw)
+        t_ns = sec * 1_000_000_000 + nanosec
+        if t_ns == self._last_odom_ns:         # sent again (the start of a lockstep flight): answered again
+            self.pub.publish(self._last_setpoint)
+            return
+        self._last_odom_ns = t_ns
         rt, (buf_p, buf_q, buf_v) = self.runtime, self._sample
         buf_p[0], buf_q[0], buf_v[0] = position, orientation, linear
         if rt.odometry((sec * 1_000_000_000 + nanosec) / 1e9, buf_p, buf_q, buf_v) is None:
+            # Refused (not finite, not a unit quaternion): the setpoint held, answering this sample all the
+            # same (a lockstep simulator waits for an answer to each).
+            self._publish_setpoint(sec, nanosec)
             return
         if rt.breaches[0] != self.breach:     # on every change: the controller fails safe on leaving the fence
             self.breach = rt.breaches[0]
             self.fence_pub.publish(String(data=self.breach))
-        self.pub.publish(self.setpoint_wire.pack(sec, nanosec, rt.position[0].tolist(), rt.orientation[0].tolist()))
+        self._publish_setpoint(sec, nanosec)
         if rt.events:
             self._log_events()
         arrivals = rt.new_arrivals()
@@ -112,6 +121,13 @@ class PositionTrackerNode(Node):
                                    f"(distance during the hold: mean {a.error_m:.3f} m, max {a.max_error_m:.3f} m)")
         if arrivals:
             self._publish_progress()
+
+    _last_odom_ns = -1
+
+    def _publish_setpoint(self, sec: int, nanosec: int) -> None:
+        rt = self.runtime
+        self._last_setpoint = self.setpoint_wire.pack(sec, nanosec, rt.position[0].tolist(), rt.orientation[0].tolist())
+        self.pub.publish(self._last_setpoint)
 
     def _on_mode(self, msg: String) -> None:
         """The controller's mode: a mission runs while it is ``armed``; it restarts on the next arming."""

@@ -23,7 +23,7 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState, Range
-from std_msgs.msg import String
+from std_msgs.msg import Header, String
 
 from quad_sim.config import ConfigError
 from quad_sim.runtime import SimRuntime, parse_command, sensor_config
@@ -32,7 +32,7 @@ from quad_sim.vehicle import load_vehicle
 from ..identification import load_rotor_model
 from ..metrics import AnswerLatency
 from ..node_params import SIMULATOR_SCHEMA, check_simulator
-from .common import (CLOCK_QOS, ROTOR_NAMES, SENSOR_QOS, RealTimeHold,
+from .common import (ACK_QOS, CLOCK_QOS, ROTOR_NAMES, SENSOR_QOS, RealTimeHold,
                      SchemaParameters, publish_status, run_node)
 from .messages import sensor_templates, stamp, tf_publishers
 from .pacing import spin_flight
@@ -66,7 +66,11 @@ class Simulator(Node):
         self.last_command_stamp = -1
         self.rejected_commands = 0
         self.in_lockstep = False
-        self.stats = {"imu_samples": 0, "answered": 0, "lockstep_timeouts": 0, "watchdog_stops": 0}
+        self.stats = {"imu_samples": 0, "answered": 0, "lockstep_timeouts": 0, "input_timeouts": 0,
+                      "watchdog_stops": 0}
+        # Per input of lockstep_inputs, the stamps sent and not yet acknowledged by the controller.
+        self.awaited_inputs: dict[str, set[int]] = ({topic: set() for topic in p["lockstep_inputs"]}
+                                                    if p["lockstep"] else {})
         self.latency = AnswerLatency()
         self._due_at: float | None = None           # wall time the next sample is due (real time only)
         self.imu_msg, self.range_msg, self.odom_msg = sensor_templates(self.sim.config, p["base_frame"],
@@ -92,6 +96,8 @@ class Simulator(Node):
         self.command_sub = self.create_subscription(JointState, "command/motor_speed", self._on_command,
                                                     SENSOR_QOS, raw=p["cdr_codec"])
         self.create_subscription(String, "faults/inject", self._on_fault, 10)
+        if self.awaited_inputs:
+            self.ack_sub = self.create_subscription(Header, "input_ack", self._on_ack, ACK_QOS)
         self.sim.warm_up()
         # In lockstep the simulator busy-waits on each answer: at a real-time priority that would starve
         # every ordinary process (the tracker, a monitor) on a small machine, and pacing needs none.
@@ -122,6 +128,46 @@ class Simulator(Node):
             self.in_lockstep = True
             self.get_logger().info("controller answering: stepping in lockstep")
 
+    def _on_ack(self, msg: Header) -> None:
+        """The controller took the input on ``frame_id`` stamped so."""
+        awaited = self.awaited_inputs.get(msg.frame_id)
+        if awaited is not None:
+            awaited.discard(msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec)
+
+    @property
+    def inputs_awaited(self) -> bool:
+        """Whether an input sent is not yet acknowledged."""
+        return any(self.awaited_inputs.values())
+
+    def send_inputs(self) -> bool:
+        """In lockstep with ``lockstep_inputs``: send the sonar and odometry samples (with the motor speeds and
+        /tf) that :meth:`publish_due` prepared before the IMU sample of their step, and await the controller's
+        acknowledgements; True when some are awaited. Offline they are taken in that order too."""
+        if not self.awaited_inputs or self._outbox is None:
+            return False
+        offset, awaited = self.stamp_offset_ns, self.awaited_inputs
+        self._inputs = [(p, m) for p, m in self._outbox if p is self.sonar_pub]
+        self._outbox = [(p, m) for p, m in self._outbox if p is not self.sonar_pub]
+        if "sonar/range" in awaited:
+            awaited["sonar/range"].update(offset + t for t in self._sonar_stamps)
+        odometry = [offset + sample.stamp_ns for _, _, sample in self._after or () if sample.sensor == "odom"]
+        for topic in ("odom", "setpoint"):
+            if topic in awaited:
+                awaited[topic].update(odometry)
+        for publisher, msg in self._inputs:
+            publisher.publish(msg)
+        if self._after:
+            self._inputs += self._publish_samples(self._after)
+            self._after = []
+        return self.inputs_awaited
+
+    _inputs: list = []              # (publisher, message) of the inputs sent last, to send again at the start
+
+    def resend_inputs(self) -> None:
+        """Publish the inputs of the step again (same stamps): the hold at the start of a lockstep flight."""
+        for publisher, msg in self._inputs:
+            publisher.publish(msg)
+
     def _on_fault(self, msg: String) -> None:
         text = msg.data.strip()
         if text == "clear":
@@ -150,7 +196,7 @@ class Simulator(Node):
         controller's answer to it is the critical path); odometry, motor speeds, /clock and
         diagnostics wait for :meth:`publish_after` (BENCHMARKS.md: why).
         """
-        offset, outbox, after = self.stamp_offset_ns, [], []
+        offset, outbox, after, sonar_stamps = self.stamp_offset_ns, [], [], []
         self._imu_out = False
         for sample in self.sim.samples():
             sec, nanosec = divmod(offset + sample.stamp_ns, 1_000_000_000)
@@ -163,13 +209,14 @@ class Simulator(Node):
                     self._imu_out, self._prepared_imu = True, msg
             elif sample.sensor == "sonar":
                 outbox.append((self.sonar_pub, self.range_wire.pack(sec, nanosec, float(sample.values[0]))))
+                sonar_stamps.append(sample.stamp_ns)
             else:
                 after.append((sec, nanosec, sample))
         # Whether the sample before this one was answered: only then is an answer worth busy-waiting for
         # (no controller, or a driver checker sending commands at its own pace, answers none).
         self._answering = self.last_command_stamp == self._awaiting
         self._prepared_stamp = offset + self.sim.t_ns      # awaited once sent
-        self._outbox, self._after = outbox, after
+        self._outbox, self._after, self._sonar_stamps = outbox, after, sonar_stamps
         self.stats["imu_samples"] += 1
         return self._imu_out if ahead else self.send_prepared()
 
@@ -200,19 +247,27 @@ class Simulator(Node):
         if self._after is None:
             return
         after, self._after = self._after, None
-        for sec, nanosec, sample in after:
-            if sample.sensor == "odom":
-                position, q, velocity, rates = (v[0].tolist() for v in sample.values)
-                self.odom_pub.publish(self.odom_wire.pack(sec, nanosec, position, q, velocity, rates))
-                if self.tf_pub is not None:          # odom -> base_link: the odometry sample's pose and stamp
-                    self.tf_pub.publish(self.tf_wire.pack(sec, nanosec, position, q))
-            elif sample.sensor == "motors":
-                self.motor_pub.publish(self.motor_wire.pack(sec, nanosec, sample.values[0].tolist()))
+        self._publish_samples(after)
         t_ns = self.sim.t_ns
         if self.clock_pub is not None and self.sim.step % self.clock_every == 0:
             self.clock_pub.publish(self.clock_wire.pack(*divmod(self.stamp_offset_ns + t_ns, 1_000_000_000)))
         if t_ns % 1_000_000_000 == 0:
             self._publish_diagnostics(t_ns)
+
+    def _publish_samples(self, after: list) -> list:
+        """Publish odometry (with its /tf) and motor speeds; the (publisher, message) pairs of the odometry."""
+        odometry = []
+        for sec, nanosec, sample in after:
+            if sample.sensor == "odom":
+                position, q, velocity, rates = (v[0].tolist() for v in sample.values)
+                msg = self.odom_wire.pack(sec, nanosec, position, q, velocity, rates)
+                self.odom_pub.publish(msg)
+                odometry.append((self.odom_pub, msg))
+                if self.tf_pub is not None:          # odom -> base_link: the odometry sample's pose and stamp
+                    self.tf_pub.publish(self.tf_wire.pack(sec, nanosec, position, q))
+            elif sample.sensor == "motors":
+                self.motor_pub.publish(self.motor_wire.pack(sec, nanosec, sample.values[0].tolist()))
+        return odometry
 
     def _publish_diagnostics(self, t_ns: int) -> None:
         values = {"mode": "lockstep" if self.in_lockstep else "real time", "sim_time_s": f"{t_ns / 1e9:.3f}",
