@@ -244,3 +244,43 @@ def test_the_first_ctrl_c_lands_mid_mission_then_stops(tmp_path):
     assert s["final_altitude_m"] <= 0.05 and "Ctrl-C: landing" in err, s
     assert first_zero_command_altitude(tmp_path / "bag", s["armed_at_s"]) <= 0.06
     assert not all(w["reached"] for w in s["waypoints"])          # stopped mid-mission
+
+
+def commands_in(bag) -> dict[int, list[float]]:
+    """The rotor-speed commands of a recorded flight by stamp [ns]."""
+    from rosbags.highlevel import AnyReader
+    with AnyReader([Path(bag)]) as reader:
+        conns = [c for c in reader.connections if c.topic == "/quad/command/motor_speed"]
+        out = {}
+        for conn, _, raw in reader.messages(connections=conns):
+            m = reader.deserialize(raw, conn.msgtype)
+            out[m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec] = [float(v) for v in m.velocity]
+    return out
+
+
+@pytest.mark.flight
+@pytest.mark.parametrize("processes", ["separate", "one"])
+def test_a_lockstep_flight_commands_the_rotors_as_the_offline_run_does_bit_for_bit(processes, tmp_path):
+    """Same seed, files and stamped commands (arming at 0.5 s, a gust at 6 s): every rotor command the stack
+    sent equals, to the last bit, the one `simulate` computes for that IMU sample, through the arming, the
+    tracker's mission and the gust, in one process or three, on any host."""
+    import csv
+    fault = "gust start=6 duration=0.5 fx=3"
+    code, s = fly("--mission", "waypoints", "--seed", "3", "--processes", processes, "--fault", fault,
+                  "--record", str(tmp_path / "flight"))
+    assert code == 0 and s["ok"], s
+    table = tmp_path / "offline.csv"
+    out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "simulate", "--mission", "waypoints", "--seed", "3",
+                          "--arm-at", "0.5", "--duration", "40", "--fault", fault, "--timeseries", str(table)],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    with open(table, newline="") as f:
+        offline = {round(float(r["t_s"]) * 1e9): [float(r[f"rotor_{i}_command_rad_s"]) for i in range(1, 5)]
+                   for r in csv.DictReader(f)}
+    ros = commands_in(tmp_path / "flight")
+    common = sorted(set(ros) & set(offline))
+    # The recorder may lose a sample on a loaded host; what it kept is compared, and that is most of them.
+    assert len(common) > 0.5 * len(offline), (len(common), len(offline))
+    assert any(max(offline[t]) > 0 for t in common)
+    differ = [(t / 1e9, ros[t], offline[t]) for t in common if ros[t] != offline[t]]
+    assert not differ, (len(differ), differ[:3])

@@ -20,7 +20,7 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState, Range
-from std_msgs.msg import Header, String
+from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 
 from quad_sim.config import ConfigError
@@ -33,9 +33,10 @@ from ..node_params import CONTROLLER_NODE_SCHEMA as NODE_SCHEMA
 from ..node_params import CONTROLLER_SCHEMA as SCHEMA
 from ..node_params import CONTROLLER_STRUCTURAL as STRUCTURAL
 from ..node_params import CONTROLLER_VEHICLE as VEHICLE
-from .common import (ACK_QOS, COMMAND_QOS, LATCHED_QOS, ROTOR_NAMES, SENSOR_QOS, RealTimeHold, SchemaParameters, descriptor,
+from .common import (COMMAND_QOS, LATCHED_QOS, ROTOR_NAMES, SENSOR_QOS, RealTimeHold, SchemaParameters, descriptor,
                      log_events, publish_status, run_node)
 from .hosting import own_executor
+from .lockstep import InputAcks
 from .messages import stamp_ns
 from .message_codec import codecs
 from .pacing import without_other_end
@@ -51,9 +52,7 @@ TOPICS = """topics (relative to the node's namespace, default /quad):
   publishes  command/motor_speed sensor_msgs/JointState one per IMU sample, stamp = the sample's stamp
              mode                std_msgs/String        on every change (latched): disarmed, armed, landing,
                                                         failsafe, emergency_stop
-             input_ack           std_msgs/Header        under use_sim_time: one per sonar, odometry and setpoint
-                                                        message taken (frame_id its topic, stamp its stamp), what a
-                                                        lockstep simulator waits for before the next IMU sample
+             input_ack           std_msgs/Header        under use_sim_time, one per input taken (lockstep.py)
              /diagnostics        diagnostic_msgs/DiagnosticArray
   services   arm                 std_srvs/SetBool       true: arm (after the pre-arm checks), false: disarm;
                                                         arm_at and land_at do both at a stated simulated time
@@ -83,6 +82,7 @@ class AttitudeController(Node):
         self.runtime.schedule(arm_at=p["arm_at"] if p["arm_at"] >= 0 else None,
                               land_at=p["land_at"] if p["land_at"] >= 0 else None)
         self._sample = (np.zeros((1, 4)), np.zeros((1, 3)), np.zeros((1, 3)))   # the IMU sample, reused
+        self._last_imu_ns = -1
         self._range = np.zeros(1)                                                  # the sonar's, reused
         self.imu_arrived_at: float | None = None     # wall (monotonic) time of the last IMU sample
         self.imu_interval = 0.0                      # wall time between the last two IMU samples [s]
@@ -90,14 +90,9 @@ class AttitudeController(Node):
         self.command_pub = self.create_publisher(JointState, "command/motor_speed", COMMAND_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.mode_pub = self.create_publisher(String, "mode", LATCHED_QOS)
-        self._mode_sent = ""
+        self._mode_sent = self._mode_after_sample = self._refused = ""
         self._publish_mode()
-        # Under simulated time each input taken is acknowledged: a lockstep simulator sends the IMU sample of a
-        # step only once the inputs before it are in, so a flight does not depend on how the host ran.
-        self.ack_pub = (self.create_publisher(Header, "input_ack", ACK_QOS)
-                        if self.get_parameter("use_sim_time").value else None)
-        self._ack = Header()
-        self._last_input_ns: dict[str, int] = {}
+        self.inputs = InputAcks(self)
         self.create_subscription(Imu, "imu/data", self._on_imu, SENSOR_QOS, raw=p["cdr_codec"])
         self.create_subscription(Range, "sonar/range", self._on_sonar, SENSOR_QOS, raw=p["cdr_codec"])
         if p["altitude_source"] != "sonar":             # odometry's z corrects the altitude too (or alone)
@@ -152,8 +147,6 @@ class AttitudeController(Node):
             self.runtime.imu(t_ns / 1e9, self._seen_at(t_ns), buf_q, buf_w, buf_a)
         self._publish_command(sec, nanosec)
 
-    _last_imu_ns = -1
-
     def _graph_incomplete(self) -> bool:
         """Whether a topic of ``wait_for_graph`` still lacks its other end (said once, and once it has it)."""
         self._graph_missing = without_other_end(self, self._graph_missing)
@@ -169,39 +162,24 @@ class AttitudeController(Node):
         """A sonar range (CDR bytes or a message: cdr_codec, :mod:`.wire`)."""
         sec, nanosec, self._range[0] = decode_range(raw)
         t_ns = sec * 1_000_000_000 + nanosec
-        if self._taken("sonar/range", t_ns):
+        if self.inputs.new("sonar/range", t_ns):
             self.runtime.sonar(t_ns, self._seen_at(t_ns), self._range)
-        self._acknowledge("sonar/range", sec, nanosec)
+        self.inputs.acknowledge("sonar/range", sec, nanosec)
 
     def _on_odom(self, msg: Odometry) -> None:
         t_ns = stamp_ns(msg.header.stamp)
-        if self._taken("odom", t_ns):
+        if self.inputs.new("odom", t_ns):
             self.runtime.odometry(t_ns, self._seen_at(t_ns), np.array([msg.pose.pose.position.z]))
-        self._acknowledge("odom", msg.header.stamp.sec, msg.header.stamp.nanosec)
+        self.inputs.acknowledge("odom", msg.header.stamp.sec, msg.header.stamp.nanosec)
 
     def _on_setpoint(self, raw: bytes) -> None:
         """Attitude (orientation) and altitude (position.z) wanted, PoseStamped as CDR bytes; the tracker
         stamps it with the odometry sample it answers."""
         sec, nanosec, position, orientation = decode_pose_stamped(raw)
         t_ns = sec * 1_000_000_000 + nanosec
-        if self._taken("setpoint", t_ns):
+        if self.inputs.new("setpoint", t_ns):
             self.runtime.setpoint(t_ns / 1e9, self._seen_at(t_ns), position[2], orientation)
-        self._acknowledge("setpoint", sec, nanosec)
-
-    def _taken(self, topic: str, t_ns: int) -> bool:
-        """False for a message stamped as the last one on ``topic``: the start of a lockstep flight sends its
-        first step's inputs again until they are acknowledged; they are taken once."""
-        if self._last_input_ns.get(topic) == t_ns:
-            return False
-        self._last_input_ns[topic] = t_ns
-        return True
-
-    def _acknowledge(self, topic: str, sec: int, nanosec: int) -> None:
-        """Say that the input on ``topic`` stamped so was taken (input_ack; under simulated time only)."""
-        if self.ack_pub is not None:
-            ack = self._ack
-            ack.frame_id, ack.stamp.sec, ack.stamp.nanosec = topic, sec, nanosec
-            self.ack_pub.publish(ack)
+        self.inputs.acknowledge("setpoint", sec, nanosec)
 
     def _on_fence(self, msg: String) -> None:
         """The tracker's geofence verdict ("" inside, else how the vehicle is outside; it has the odometry)."""
@@ -228,15 +206,11 @@ class AttitudeController(Node):
     def _log_events(self) -> None:
         log_events(self, self.runtime.events)
 
-    _mode_after_sample = ""
-
     def _publish_mode(self) -> None:
         if self.runtime.mode != self._mode_sent:       # the IMU sample the new mode acts after
             self._mode_after_sample = f"{self.runtime.last_sample_t:.3f}"
         self._mode_sent = self.runtime.mode
         self.mode_pub.publish(String(data=self._mode_sent))
-
-    _refused = ""
 
     def _on_arm(self, request: SetBool.Request, response: SetBool.Response):
         rt = self.runtime
@@ -286,16 +260,15 @@ class AttitudeController(Node):
         level = {"armed": DiagnosticStatus.OK, "disarmed": DiagnosticStatus.OK,
                  "landing": DiagnosticStatus.OK, "failsafe": DiagnosticStatus.WARN}.get(mode, DiagnosticStatus.ERROR)
         values = {**self.runtime.diagnostics(self._now()), "mode_after_sample_s": self._mode_after_sample}
-        publish_status(self, self.diag_pub, level, mode + (f": {reason}" if reason else ""), values,
-                       self.vehicle.name)
+        publish_status(self, self.diag_pub, level, mode + (f": {reason}" if reason else ""), values, self.vehicle.name)
 
     def spin(self) -> None:
         """Serve callbacks; from ``imu_poll`` before the next IMU sample is due, poll for it instead of sleeping.
 
-        Only while samples come at their period on the wall clock (the last interval at least 3/4 of
-        it): in lockstep they come as fast as the stack runs, and a poll at this node's real-time
-        priority would take the CPU the simulator and the tracker need to send the next one.
-        /clock is taken lazily: drained before each sample, and at least every 10 ms of wall time.
+        Only while samples come at their period on the wall clock (the last interval at least 3/4 of it): in
+        lockstep they come as fast as the stack runs, and a poll at this node's real-time priority would take
+        the CPU the simulator and the tracker need to send the next one. /clock is taken lazily: drained before
+        each sample, and at least every 10 ms of wall time.
         """
         executor = own_executor(self, ("/clock",))
         period, window = 1.0 / self.params["imu_rate"], self.params["imu_poll"]

@@ -36,8 +36,6 @@ SENSOR_BURST_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFO
 COMMAND_QOS = QoSProfile(depth=1)                          # reliable, latest only
 # A state that changes seldom: kept for subscribers that join later (a latched topic in ROS 1 terms).
 LATCHED_QOS = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-# The controller's acknowledgements of its inputs: reliable, as a lost one would stall a lockstep step.
-ACK_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)  # what rclpy's TimeSource expects
 ROTOR_NAMES = ("rotor_1", "rotor_2", "rotor_3", "rotor_4")
 _TYPES = {"float": ParameterType.PARAMETER_DOUBLE, "int": ParameterType.PARAMETER_INTEGER,
