@@ -54,7 +54,9 @@ def published(tmp_path_factory) -> dict[str, dict[str, tuple[str, str]]]:
     cwd = os.getcwd()
     os.chdir(tmp_path_factory.mktemp("nodes"))
     files = ["simulator.yaml", "controllers/large.yaml", "tracker.yaml"]
-    args = ["doc", "--ros-args", "-r", "__ns:=/quad"] + [a for f in files for a in ("--params-file", str(CFG / f))]
+    # On simulated time, as in a flight: the controller's input_ack exists only then.
+    args = ["doc", "--ros-args", "-r", "__ns:=/quad", "-p", "use_sim_time:=true"] + \
+        [a for f in files for a in ("--params-file", str(CFG / f))]
     rclpy.init(args=args, domain_id=next_domain())
     out = {}
     try:

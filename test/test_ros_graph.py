@@ -284,21 +284,24 @@ def test_a_bad_parameter_stops_the_node_with_a_message_naming_it(tmp_path, node,
 
 def test_in_lockstep_simulated_time_holds_at_the_first_sample_until_a_controller_answers(tmp_path):
     from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from sensor_msgs.msg import Imu
+    from sensor_msgs.msg import Imu, Range
 
-    stamps = []
+    stamps = {"imu": [], "sonar": []}
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
     with graph(tmp_path) as g:
         with probe(g.domain) as p:
-            p.node.create_subscription(Imu, "/quad/imu/data", lambda m: stamps.append(
-                m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec),
-                QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
-            start_simulator(g, {"wait_for_subscribers": ["imu/data"], "lockstep_timeout": 0.1})
-            # No controller: the first sample, sent again every lockstep_timeout, and time does not move.
-            assert p.spin_until(lambda: len(stamps) >= 5, 60.0), g.log("simulator")
-            assert set(stamps) == {0}, stamps[:20]
+            for name, cls, topic in (("imu", Imu, "/quad/imu/data"), ("sonar", Range, "/quad/sonar/range")):
+                p.node.create_subscription(cls, topic, lambda m, n=name: stamps[n].append(
+                    m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec), qos)
+            start_simulator(g, {"wait_for_subscribers": ["imu/data", "sonar/range"], "lockstep_timeout": 0.1})
+            # No controller: the first step's inputs (lockstep_inputs), sent again every lockstep_timeout, and
+            # time does not move: no IMU sample goes out before they are acknowledged.
+            assert p.spin_until(lambda: len(stamps["sonar"]) >= 5, 60.0), g.log("simulator")
+            assert set(stamps["sonar"]) == {0} and stamps["imu"] == [], stamps
             standard_stack(g, trk={"mission": "hover"}, simulator=False)   # the controller and the tracker come
-            assert p.spin_until(lambda: stamps[-1] >= 1_000_000_000, 60.0), g.log("simulator")
+            assert p.spin_until(lambda: stamps["imu"] and stamps["imu"][-1] >= 1_000_000_000, 60.0), \
+                "\n".join(g.log(n) for n in ("simulator", "attitude_controller", "position_tracker"))
     # Then time runs from the first sample on (this probe may miss samples at lockstep speed: it is no part
     # of the barrier).
-    after = sorted(set(stamps))
+    after = sorted(set(stamps["imu"]))
     assert after[:3] == [0, 2_000_000, 4_000_000], after[:10]
