@@ -163,6 +163,33 @@ def number(text: str | None) -> float | None:
     except (TypeError, ValueError):
         return None
 
+def lockstep_broken(sim: dict) -> str:
+    """Why a lockstep flight is no longer a function of its inputs, from the simulator's last report ("" when
+    it is): a step that went on without the controller's answer or acknowledgement, named."""
+    waits = {"lockstep_timeouts": "no command answered an IMU sample", "input_timeouts": "an input went "
+             "unacknowledged"}
+    said = [f"{text} within lockstep_timeout ({int(number(sim.get(key)))} times)" for key, text in waits.items()
+            if number(sim.get(key))]
+    if not said:
+        return ""
+    return (f"lockstep broken: {'; '.join(said)}, last {sim.get('silent', '?')}: the controller or the tracker "
+            "fell silent (the node logs say which); this flight is not a function of its inputs")
+
+
+
+def add_stack_report(summary: dict, log: FlightLog) -> None:
+    """What tells a flight that went wrong from a controller that did, from the nodes' last reports: a
+    ``stack`` section, and a broken lockstep fails the flight."""
+    ctl, sim = log.controller_diag, log.simulator_diag
+    summary["stack"] = {"controller_mode": ctl.get("mode"), "controller_reason": ctl.get("reason", ""),
+                        "setpoint_lag_max_s": number(ctl.get("setpoint_lag_max_s")),
+                        "lockstep_timeouts": number(sim.get("lockstep_timeouts")),
+                        "input_timeouts": number(sim.get("input_timeouts")),
+                        "watchdog_stops": number(sim.get("watchdog_stops"))}
+    broken = lockstep_broken(sim)
+    if broken and summary["ok"]:
+        summary["ok"], summary["failure"] = False, broken
+
 
 def flight_summary(log: FlightLog, args, failure: str, rtf: float, domain: int, folder) -> dict:
     """The summary `fly` prints (`--json`: this dict)."""

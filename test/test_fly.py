@@ -284,3 +284,13 @@ def test_a_lockstep_flight_commands_the_rotors_as_the_offline_run_does_bit_for_b
     assert any(max(offline[t]) > 0 for t in common)
     differ = [(t / 1e9, ros[t], offline[t]) for t in common if ros[t] != offline[t]]
     assert not differ, (len(differ), differ[:3])
+
+
+@pytest.mark.unit
+def test_a_lockstep_broken_fails_the_flight_naming_what_fell_silent():
+    from quad_smc.flight_log import lockstep_broken
+    assert lockstep_broken({"lockstep_timeouts": "0", "input_timeouts": "0"}) == ""
+    assert lockstep_broken({}) == ""
+    why = lockstep_broken({"lockstep_timeouts": "0", "input_timeouts": "1", "silent": "setpoint at 3.210 s"})
+    assert why.startswith("lockstep broken: an input went unacknowledged within lockstep_timeout (1 times)")
+    assert "last setpoint at 3.210 s" in why

@@ -1,6 +1,7 @@
 """The nodes over real DDS: the documented contract, stamps, arming and the emergency stop."""
 import os
 import re
+import signal
 from pathlib import Path
 
 import numpy as np
@@ -305,3 +306,28 @@ def test_in_lockstep_simulated_time_holds_at_the_first_sample_until_a_controller
     # of the barrier).
     after = sorted(set(stamps["imu"]))
     assert after[:3] == [0, 2_000_000, 4_000_000], after[:10]
+
+
+def test_a_tracker_killed_in_lockstep_is_said_counted_and_no_longer_waited_for(tmp_path):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock
+
+    sim, clock = {}, []
+    with graph(tmp_path) as g:
+        standard_stack(g, ctl={"arm_at": 0.5}, trk={"mission": "hover"}, sim={"lockstep_timeout": 0.2})
+        with probe(g.domain) as p:
+            p.node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: sim.update(
+                {v.key: v.value for s in m.status if s.name.endswith("simulator") for v in s.values}), 50)
+            p.node.create_subscription(Clock, "/clock", lambda m: clock.append(m.clock.sec + m.clock.nanosec * 1e-9),
+                                       QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+            assert p.spin_until(lambda: clock and clock[-1] > 2.0, 60.0), g.log("simulator")
+            assert sim.get("input_timeouts") == "0", sim
+            g.stop("position_tracker", sig=signal.SIGKILL)
+            t_killed = clock[-1]
+            assert p.spin_until(lambda: int(sim.get("input_timeouts", 0)) >= 1 and clock[-1] > t_killed + 2.0,
+                                60.0), g.log("simulator")
+        log = g.log("simulator")
+    # Said once, with the input it waited for; then that input is no longer waited for and time runs on.
+    assert sim["input_timeouts"] == "1" and sim["silent"].startswith("setpoint at "), sim
+    assert log.count("did not acknowledge") == 1 and "setpoint no longer waited for" in log, log

@@ -36,7 +36,7 @@ from ..node_params import CONTROLLER_VEHICLE as VEHICLE
 from .common import (COMMAND_QOS, LATCHED_QOS, ROTOR_NAMES, SENSOR_QOS, RealTimeHold, SchemaParameters, descriptor,
                      log_events, publish_status, run_node)
 from .hosting import own_executor
-from .lockstep import InputAcks
+from .lockstep import InputAcks, input_qos
 from .messages import stamp_ns
 from .message_codec import codecs
 from .pacing import without_other_end
@@ -44,7 +44,7 @@ from .timers import ClockTimer
 from .wire import decode_imu, decode_pose_stamped, decode_range
 
 TOPICS = """topics (relative to the node's namespace, default /quad):
-  subscribes imu/data            sensor_msgs/Imu        SensorDataQoS
+  subscribes imu/data            sensor_msgs/Imu        SensorDataQoS (reliable, depth 10 under use_sim_time)
              sonar/range         sensor_msgs/Range      SensorDataQoS
              odom                nav_msgs/Odometry      SensorDataQoS; only with altitude_source odometry or fused
              setpoint            geometry_msgs/PoseStamped  attitude (orientation) and altitude (position.z)
@@ -93,10 +93,11 @@ class AttitudeController(Node):
         self._mode_sent = self._mode_after_sample = self._refused = ""
         self._publish_mode()
         self.inputs = InputAcks(self)
-        self.create_subscription(Imu, "imu/data", self._on_imu, SENSOR_QOS, raw=p["cdr_codec"])
-        self.create_subscription(Range, "sonar/range", self._on_sonar, SENSOR_QOS, raw=p["cdr_codec"])
+        sensor_qos = input_qos(self, SENSOR_QOS)
+        self.create_subscription(Imu, "imu/data", self._on_imu, sensor_qos, raw=p["cdr_codec"])
+        self.create_subscription(Range, "sonar/range", self._on_sonar, sensor_qos, raw=p["cdr_codec"])
         if p["altitude_source"] != "sonar":             # odometry's z corrects the altitude too (or alone)
-            self.create_subscription(Odometry, "odom", self._on_odom, SENSOR_QOS)
+            self.create_subscription(Odometry, "odom", self._on_odom, sensor_qos)
         self.create_subscription(PoseStamped, "setpoint", self._on_setpoint, 10, raw=p["cdr_codec"])
         self.create_subscription(String, "fence", self._on_fence, LATCHED_QOS)
         self.create_service(SetBool, "arm", self._on_arm)

@@ -25,8 +25,8 @@ from pathlib import Path
 
 from quad_sim.config import ConfigError
 
-from ..flight_log import (FlightLog, cpu_seconds, flight_summary, mission_names, number, print_summary,
-                          waiting_for)
+from ..flight_log import (FlightLog, add_stack_report, cpu_seconds, flight_summary, mission_names, number,
+                          print_summary, waiting_for)
 from ..stack import config_files, describe, node_commands, parse_overrides, schedule_commands, stack_args
 from ..study import name_config
 from .calls import answer, arm_until, spin_for
@@ -206,12 +206,7 @@ class Flight:
         latency = {k: float(v) for k, v in log.simulator_diag.items() if k.startswith(("latency", "late"))}
         if latency:
             summary["latency"] = latency
-        # What tells a flight that went wrong from a controller that did: the last reports of the nodes.
-        ctl, sim = log.controller_diag, log.simulator_diag
-        summary["stack"] = {"controller_mode": ctl.get("mode"), "controller_reason": ctl.get("reason", ""),
-                            "setpoint_lag_max_s": number(ctl.get("setpoint_lag_max_s")),
-                            "lockstep_timeouts": number(sim.get("lockstep_timeouts")),
-                            "watchdog_stops": number(sim.get("watchdog_stops"))}
+        add_stack_report(summary, log)
         return summary
 
     def _on_sigint(self, signum, frame) -> None:

@@ -40,3 +40,11 @@ class InputAcks:
             ack = self._ack
             ack.frame_id, ack.stamp.sec, ack.stamp.nanosec = topic, sec, nanosec
             self.pub.publish(ack)
+
+
+def input_qos(node, wall_clock: QoSProfile) -> QoSProfile:
+    """A sensor input's QoS: ``wall_clock`` (best effort, so best-effort drivers connect) on the wall clock;
+    under ``use_sim_time`` reliable with the same depth, as a lost sample would hold a lockstep step."""
+    if not node.get_parameter("use_sim_time").value:
+        return wall_clock
+    return QoSProfile(depth=max(wall_clock.depth, 10), reliability=ReliabilityPolicy.RELIABLE)

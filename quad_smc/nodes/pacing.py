@@ -92,12 +92,15 @@ def await_inputs(node, executor, timeout: float, t_ns: int, hold: bool = False) 
                                           f"not acknowledged {missing} yet (lockstep_inputs; are the controller "
                                           "and the tracker running?)")
             continue
+        silent = [topic for topic, stamps in node.awaited_inputs.items() if stamps]
         node.get_logger().warning(f"the IMU sample at t = {t_ns / 1e9:.3f} s waited {timeout:g} s for inputs "
-                                  f"the controller did not acknowledge ({missing}): sent without them; this "
-                                  "flight is no longer a function of its inputs alone")
+                                  f"the controller did not acknowledge ({missing}): sent without them, and "
+                                  f"{', '.join(silent)} no longer waited for; this flight is no longer a function "
+                                  "of its inputs alone")
         node.stats["input_timeouts"] += 1
-        for stamps in node.awaited_inputs.values():
-            stamps.clear()
+        node.stats["silent"] = missing
+        for topic in silent:
+            del node.awaited_inputs[topic]
         return
 
 
@@ -156,6 +159,7 @@ def spin_flight(node, executor) -> None:
                         f"{timeout:g} s: holding the last command, stepping in real time")
                     node.in_lockstep = False
                     node.stats["lockstep_timeouts"] += 1
+                    node.stats["silent"] = f"command/motor_speed answering the IMU sample at {t_ns / 1e9:.3f} s"
                     wall0, sim0 = time.monotonic(), t_ns / 1e9
                     break
                 executor.spin_once(timeout_sec=remaining)

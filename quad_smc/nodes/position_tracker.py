@@ -32,12 +32,13 @@ from ..tracker_runtime import TrackerRuntime
 from .common import (LATCHED_QOS, SENSOR_BURST_QOS, RealTimeHold, SchemaParameters, log_events, publish_status,
                      run_node)
 from .hosting import spin_alone
+from .lockstep import input_qos
 from .message_codec import codecs
 from .timers import ClockTimer
 from .wire import decode_odometry
 
 TOPICS = """topics (relative to the node's namespace, default /quad):
-  subscribes odom        nav_msgs/Odometry          best effort, depth 100 (bursts in lockstep)
+  subscribes odom        nav_msgs/Odometry          best effort, depth 100; reliable under use_sim_time
              mode        std_msgs/String            the controller's mode (latched): the mission runs while armed
              goal        geometry_msgs/PoseStamped  new hover goal at run time, in odom_frame, within the
                                                     altitude limits and the geofence (else refused)
@@ -62,7 +63,7 @@ class PositionTrackerNode(Node):
         self.fence_pub = self.create_publisher(String, "fence", LATCHED_QOS)
         self.breach = None                  # the last geofence verdict published ("" inside)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(Odometry, "odom", self._on_odom, SENSOR_BURST_QOS, raw=p["cdr_codec"])
+        self.create_subscription(Odometry, "odom", self._on_odom, input_qos(self, SENSOR_BURST_QOS), raw=p["cdr_codec"])
         if p["start_on_arming"]:
             self.create_subscription(String, "mode", self._on_mode, LATCHED_QOS)
         self.create_subscription(PoseStamped, "goal", self._on_goal, 10)
