@@ -146,7 +146,8 @@ def test_a_node_that_raises_stops_the_container_named_and_the_simulators_watchdo
             p.node.create_subscription(JointState, "/quad/motor_speeds", lambda m: seen["motor"].append(
                 max(m.velocity)), QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
             p.wait_for_service(SetBool, "/quad/arm")
-            start_simulator(g)
+            # Time starts once this probe's motor-speed subscription is matched too: it must see the spin-up.
+            start_simulator(g, {"wait_for_subscribers": ["imu/data", "odom", "motor_speeds"]})
             p.arm("/quad/arm")
             assert p.spin_until(lambda: proc.poll() is not None, 120.0), g.log("stack")
             assert p.spin_until(lambda: int(seen["sim"].get("watchdog_stops", 0)) >= 1, 60.0), g.log("simulator")
