@@ -16,7 +16,7 @@ PYTEST_ARGS ?=
 TEST_WORKERS ?= $(shell n=$$(nproc 2>/dev/null || echo 2); [ $$n -gt 4 ] && n=4; echo $$n)
 FAST_SUITE := $(BIN)/python -m pytest -m "unit or node" -n $(TEST_WORKERS)
 
-.PHONY: install check-python test test-fast test-pythons demo bench figures clean
+.PHONY: install check-python test test-fast test-pythons test-pythons-full demo bench figures clean
 
 install: $(PKG)
 
@@ -54,16 +54,20 @@ $(PKG): $(DEPS) $(IFACES) $(SOURCES)
 # Everything: the layers that start no node process on every core (pytest-xdist), then the graphs and
 # flights one at a time, since their timing shares the machine. Exit 5 is "this selection has none here".
 test: $(PKG)
-	$(FAST_SUITE) $(PYTEST_ARGS) || test $$? -eq 5
-	$(BIN)/python -m pytest -m "graph or flight" $(PYTEST_ARGS) || test $$? -eq 5
+	$(FAST_SUITE) --durations=25 $(PYTEST_ARGS) || test $$? -eq 5
+	$(BIN)/python -m pytest -m "graph or flight" --durations=25 $(PYTEST_ARGS) || test $$? -eq 5
 
 # Everything that starts no node process (markers unit and node, test/conftest.py): the fast loop.
 test-fast: $(PKG)
 	$(FAST_SUITE) $(PYTEST_ARGS)
 
-# The other supported interpreters on this machine: a fresh venv each, the fast suite, one short flight.
+# The other supported interpreters on this machine: a fresh venv each, the smoke tests, one short flight;
+# test-pythons-full: the whole fast suite each.
 test-pythons: $(PKG)
 	$(BIN)/python .ci/pythons.py
+
+test-pythons-full: $(PKG)
+	$(BIN)/python .ci/pythons.py --full
 
 demo: $(PKG)
 	$(BIN)/quad-smc fly --mission waypoints

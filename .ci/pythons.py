@@ -1,10 +1,11 @@
 """The other supported Pythons: for each one on this machine, a fresh venv from the pinned requirements, the
-package and the interfaces installed as `make` installs them, the fast suite (`make test-fast`'s markers) and
-one short lockstep flight. Without the cluster extra (requirements-cluster.txt: Dask, cma, pyarrow), so these runs
+package and the interfaces installed as `make` installs them, the fast suite's smoke tests (marker ``smoke``,
+test/conftest.py; ``--full``: the whole fast suite, `make test-fast`'s markers) and one short lockstep flight. Without the cluster extra (requirements-cluster.txt: Dask, cma, pyarrow), so these runs
 also show that the package and its suite need none of it (the tests of the extra skip there).
 
-    python .ci/pythons.py            # every supported version but the one running this
+    python .ci/pythons.py            # every supported version but the one running this: the smoke tests
     python .ci/pythons.py 3.13       # just these
+    python .ci/pythons.py --full     # the whole fast suite instead of its smoke tests
 
 A supported version this machine lacks is reported (NOT CHECKED), never skipped in silence. Exit status 1 when
 a check failed, 0 otherwise.
@@ -47,7 +48,7 @@ def run(cmd: list[str], log, **kw) -> int:
     return subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, env=CLEAN_ENV, **kw).returncode
 
 
-def check(version: str, exe: str) -> dict:
+def check(version: str, exe: str, full: bool = False) -> dict:
     """Venv, install, fast suite, flight: what passed, how long each took."""
     started, out = time.monotonic(), {"python": version, "interpreter": exe}
     with tempfile.TemporaryDirectory(prefix=f"quad-smc-py{version}-") as tmp:
@@ -71,8 +72,8 @@ def check(version: str, exe: str) -> dict:
                 shutil.rmtree(info, ignore_errors=True)
             t = time.monotonic()
             workers = str(min(os.cpu_count() or 2, 4))            # as `make test-fast` runs it
-            suite = subprocess.run([str(py), "-m", "pytest", "-q", "-m", "unit or node", "-n", workers,
-                                    "-p", "no:cacheprovider"],
+            suite = subprocess.run([str(py), "-m", "pytest", "-q", "-m", "unit or node" if full else "smoke",
+                                    "-n", workers, "-p", "no:cacheprovider", "--durations=25"],
                                    cwd=ROOT, capture_output=True, text=True, env=CLEAN_ENV)
             out["fast_suite"] = suite.stdout.strip().splitlines()[-1] if suite.stdout.strip() else suite.stderr[-500:]
             out["fast_suite_s"] = round(time.monotonic() - t, 1)
@@ -94,6 +95,8 @@ def check(version: str, exe: str) -> dict:
 
 def main(argv: list[str]) -> int:
     mine = "%d.%d" % sys.version_info[:2]
+    full = "--full" in argv
+    argv = [a for a in argv if a != "--full"]
     wanted = argv or [v for v in SUPPORTED if v != mine]
     unknown = [v for v in wanted if v not in SUPPORTED]
     if unknown:
@@ -105,7 +108,7 @@ def main(argv: list[str]) -> int:
         if exe is None:
             print(f"python {version}: NOT CHECKED: no interpreter found on this machine (PATH, pyenv)", flush=True)
             continue
-        result = check(version, exe)
+        result = check(version, exe, full)
         failed |= not result["ok"]
         print(f"python {version}: {'OK' if result['ok'] else 'FAILED at ' + result['failed']} "
               f"({exe}): {json.dumps({k: v for k, v in result.items() if k not in ('log', 'python', 'interpreter')})}",

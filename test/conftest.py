@@ -17,6 +17,10 @@ import sys
 import pytest
 
 LAYERS = ("unit", "node", "graph", "flight")
+# The fast-suite files a further interpreter runs (`make test-pythons`; `make test-pythons-full` runs all of
+# it): the plant, the laws, the runtimes, the wire codec, the stack description, the CLI's checks.
+SMOKE = ("test_plant.py", "test_controllers.py", "test_runtimes.py", "test_wire.py", "test_stack.py",
+         "test_cli_errors.py")
 ROS_CHECK = """
 import rclpy
 rclpy.init(domain_id=230)
@@ -34,6 +38,8 @@ def pytest_collection_modifyitems(config, items):
         if len(set(layers)) != 1:
             raise pytest.UsageError(f"{item.nodeid}: expected exactly one layer marker of {', '.join(LAYERS)}, "
                                     f"got {layers or 'none'}")
+        if item.path.name in SMOKE and layers[0] in ("unit", "node"):
+            item.add_marker(pytest.mark.smoke)
 
 
 def pytest_sessionstart(session):
