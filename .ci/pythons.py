@@ -1,7 +1,8 @@
 """The other supported Pythons: for each one on this machine, a fresh venv from the pinned requirements, the
 package and the interfaces installed as `make` installs them, the fast suite's smoke tests (marker ``smoke``,
-test/conftest.py; ``--full``: the whole fast suite, `make test-fast`'s markers) and one short lockstep flight. Without the cluster extra (requirements-cluster.txt: Dask, cma, pyarrow), so these runs
-also show that the package and its suite need none of it (the tests of the extra skip there).
+test/conftest.py; ``--full``: the whole fast suite, `make test-fast`'s markers) and one short lockstep flight.
+Without the cluster extra (requirements-cluster.txt: Dask, cma, pyarrow), so these runs also show that the
+package and its suite need none of it (the tests of the extra skip there).
 
     python .ci/pythons.py            # every supported version but the one running this: the smoke tests
     python .ci/pythons.py 3.13       # just these

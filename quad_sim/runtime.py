@@ -67,6 +67,9 @@ def sensor_config(values: dict) -> SensorConfig:
     return SensorConfig.from_values({k[len("sensors."):]: v for k, v in values.items() if k.startswith("sensors.")})
 
 
+# A step's samples in publication order, by sensor (SimRuntime.samples).
+_ORDER = {"sonar": 0, "odom": 1, "motors": 1, "imu": 2}
+
 class Sample(NamedTuple):
     """One sensor's reading of every vehicle: ``sensor`` imu, sonar, odom or motors; ``stamp_ns`` the
     simulated time it was taken; ``values`` sonar (N,) [m]; imu (q (N,4), rates (N,3), specific force
@@ -141,7 +144,8 @@ class SimRuntime:
     def samples(self) -> list[Sample]:
         """What falls due at the current step (an IMU step), through the active faults.
 
-        In publication order: delayed samples now due, sonar, odometry and motor speeds, IMU. The
+        In publication order: sonar, odometry and motor speeds, IMU, each sensor's delayed samples now due
+        before its new one; a step's IMU sample comes after the inputs the controller takes before it. The
         noise is drawn in a fixed order (sonar, odometry, IMU), so one seed gives one run.
         """
         t_ns, x, faulty = self.t_ns, self.state, bool(self.faults.faults)
@@ -170,6 +174,7 @@ class SimRuntime:
             rates = rates + (burst - 1.0) * np.radians(c.gyro_noise_deg_s) * rng.standard_normal((self.batch, 3))
             f = f + (burst - 1.0) * c.accel_noise * rng.standard_normal((self.batch, 3))
         self._add(out, "imu", t_ns, (q, rates, f))
+        out.sort(key=lambda s: _ORDER[s.sensor])        # stable: within a sensor, as taken
         return out
 
     def _noise_scale(self, sensor: str, t: float) -> float:

@@ -21,10 +21,11 @@ from quad_sim.runtime import SimRuntime
 from quad_sim.sensors import SensorConfig
 from quad_sim.vehicle import RotorSet, Vehicle
 
-from .control_runtime import WATCH_PERIOD_S, ControllerRuntime
+from .control_runtime import WATCH_PERIOD_S, ControllerRuntime, seen_at
 from .controller import FlightController
 from .geofence import FENCE_SCHEMA, Geofence
 from .metrics import FlightMetrics
+from .node_params import SIMULATOR_SCHEMA
 from .safety import SAFETY_SCHEMA, rate_refusal
 from .tracker import PositionTracker
 from .tracker_runtime import TrackerRuntime
@@ -112,6 +113,9 @@ class Outcome:
                                                   # (or a failsafe's descent) stopped the motors; NaN if none did
 
 
+CLOCK_RATE_HZ = next(p.default for p in SIMULATOR_SCHEMA if p.name == "clock_rate")
+
+
 def supervised(scn: Scenario) -> bool:
     """A run with the controller node's safety logic: asked for, or needed by a sensor fault or a fence."""
     return (scn.safety is not None or scn.fence is not None or scn.land_at is not None or scn.arm_at is not None
@@ -157,6 +161,10 @@ def run(scn: Scenario, record: bool = False) -> Outcome:
         trk.start(sim.state[:, POS])
         trk.modes = [s.mode for s in ctl.supervisors]
     watch_every = int(round(WATCH_PERIOD_S * 1e9 / sim.dt_ns))
+    # When the controller node counts a sample as seen: its clock is the last /clock, sent after the answer of
+    # the step it stamps (the simulator's default clock_rate), and a newer stamp is taken instead (seen_at).
+    clock_every = int(round(scn.physics_rate / CLOCK_RATE_HZ))
+    timeout = params.get("sensor_timeout")
     steps = int(round(scn.duration * scn.physics_rate))
     touchdown, touchdowns = np.full(n, np.nan), 0
     rows = []
@@ -164,23 +172,25 @@ def run(scn: Scenario, record: bool = False) -> Outcome:
         t_ns = sim.t_ns
         t = sim.step / scn.physics_rate
         x = sim.state
+        clock_ns = (sim.step - 1) // clock_every * clock_every * sim.dt_ns if sim.step else 0
         for sample in sim.samples():
+            seen = t_ns if timeout is None else seen_at(clock_ns, sample.stamp_ns, timeout, True)
             if sample.sensor == "sonar":
-                ctl.sonar(sample.stamp_ns, t_ns, sample.values)
+                ctl.sonar(sample.stamp_ns, seen, sample.values)
             elif sample.sensor == "odom":
                 pos, q, v_body, _ = sample.values
-                ctl.odometry(sample.stamp_ns, t_ns, pos[:, 2])       # the altitude's source, if it is one
+                ctl.odometry(sample.stamp_ns, seen, pos[:, 2])       # the altitude's source, if it is one
                 if trk is None:
                     continue
                 # As in the graph: the tracker answers every sample (a refused one: the setpoint held), its
                 # pose goes to the controller as the setpoint message carries it, and the geofence verdict
                 # counts after the IMU sample last answered.
                 trk.odometry(sample.stamp_ns / 1e9, pos, q, v_body)
-                ctl.setpoint(sample.stamp_ns / 1e9, t_ns, trk.position[:, 2], trk.orientation)
+                ctl.setpoint(sample.stamp_ns / 1e9, seen, trk.position[:, 2], trk.orientation)
                 if scn.fence is not None and ctl.fence(ctl.last_sample_t, trk.breaches):
                     _follow_modes(trk, ctl)
             elif sample.sensor == "imu":
-                ctl.imu(sample.stamp_ns / 1e9, t_ns, *sample.values)
+                ctl.imu(sample.stamp_ns / 1e9, seen, *sample.values)
                 if trk is not None and watched:
                     _follow_modes(trk, ctl)
         if watched and sim.step % watch_every == 0 and ctl.watch(t_ns) and trk is not None:

@@ -258,32 +258,66 @@ def commands_in(bag) -> dict[int, list[float]]:
     return out
 
 
+def offline_commands(tmp_path, duration: str, *faults: str) -> dict[int, list[float]]:
+    """`simulate --timeseries` of the waypoint flight `fly` flies with ``faults``: its rotor commands by step [ns]."""
+    import csv
+    table = tmp_path / "offline.csv"
+    out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "simulate", "--mission", "waypoints", "--seed", "3",
+                          "--arm-at", "0.5", "--duration", duration, *(a for f in faults for a in ("--fault", f)),
+                          "--timeseries", str(table)], capture_output=True, text=True, timeout=300)
+    assert out.returncode in (0, 1) and table.exists(), out.stderr         # 1: a flight that ended in a stop
+    with open(table, newline="") as f:
+        return {round(float(r["t_s"]) * 1e9): [float(r[f"rotor_{i}_command_rad_s"]) for i in range(1, 5)]
+                for r in csv.DictReader(f)}
+
+
+def assert_same_commands(ros: dict, offline: dict, late: tuple = ()) -> None:
+    """Every command the bag kept equals the offline one to the last bit: the offline run's at the step the
+    command acted in, its stamp's; ``late`` (start, end, delay) [ns]: an IMU delayed so, the step ``delay``
+    later (less the window's last ``delay``, whose commands another sample's overtakes within its step)."""
+    def step(stamp):
+        if late and late[0] <= stamp < late[1] - late[2]:
+            return stamp + late[2]
+        return None if late and late[1] - late[2] <= stamp < late[1] else stamp
+    pairs = [(s, step(s)) for s in sorted(ros) if step(s) in offline]
+    # The recorder may lose a sample on a loaded host; what it kept is compared, and that is most of them.
+    assert len(pairs) > 0.5 * len(offline), (len(pairs), len(offline))
+    assert any(max(offline[t]) > 0 for _, t in pairs)
+    differ = [(s / 1e9, ros[s], offline[t]) for s, t in pairs if ros[s] != offline[t]]
+    assert not differ, (len(differ), differ[:3])
+
+
 @pytest.mark.flight
 @pytest.mark.parametrize("processes", ["separate", "one"])
 def test_a_lockstep_flight_commands_the_rotors_as_the_offline_run_does_bit_for_bit(processes, tmp_path):
     """Same seed, files and stamped commands (arming at 0.5 s, a gust at 6 s): every rotor command the stack
     sent equals, to the last bit, the one `simulate` computes for that IMU sample, through the arming, the
-    tracker's mission and the gust, in one process or three, on any host."""
-    import csv
+    tracker's whole mission, the gust and the landing's start, in one process or three, on any host."""
     fault = "gust start=6 duration=0.5 fx=3"
     code, s = fly("--mission", "waypoints", "--seed", "3", "--processes", processes, "--fault", fault,
                   "--record", str(tmp_path / "flight"))
     assert code == 0 and s["ok"], s
-    table = tmp_path / "offline.csv"
-    out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "simulate", "--mission", "waypoints", "--seed", "3",
-                          "--arm-at", "0.5", "--duration", "40", "--fault", fault, "--timeseries", str(table)],
-                         capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0, out.stderr
-    with open(table, newline="") as f:
-        offline = {round(float(r["t_s"]) * 1e9): [float(r[f"rotor_{i}_command_rad_s"]) for i in range(1, 5)]
-                   for r in csv.DictReader(f)}
-    ros = commands_in(tmp_path / "flight")
-    common = sorted(set(ros) & set(offline))
-    # The recorder may lose a sample on a loaded host; what it kept is compared, and that is most of them.
-    assert len(common) > 0.5 * len(offline), (len(common), len(offline))
-    assert any(max(offline[t]) > 0 for t in common)
-    differ = [(t / 1e9, ros[t], offline[t]) for t in common if ros[t] != offline[t]]
-    assert not differ, (len(differ), differ[:3])
+    assert_same_commands(commands_in(tmp_path / "flight"), offline_commands(tmp_path, "40", fault))
+
+
+FAULTS = ["dropout start=6 duration=0.2 sensor=imu", "dropout start=6 duration=0.2 sensor=sonar",
+          "nan start=6 duration=0.2 sensor=odom", "noise_burst start=6 duration=1 sensor=imu scale=5",
+          "stuck start=6 duration=0.5 sensor=odom", "delay start=6 duration=1 sensor=imu delay=0.004",
+          "delay start=6 duration=1 sensor=sonar delay=0.03", "rotor_loss start=6 rotor=2 effectiveness=0.8",
+          "dead_rotor start=6 rotor=1"]
+
+
+@pytest.mark.flight
+@pytest.mark.parametrize("fault", FAULTS)
+def test_each_fault_kind_flies_over_ros_as_offline_bit_for_bit(fault, tmp_path):
+    """docs/safety.md's fault kinds over ROS (three processes) and offline: the same commands to the last bit,
+    failsafes and stops included."""
+    fly("--mission", "waypoints", "--seed", "3", "--duration", "8", "--processes", "separate", "--fault", fault,
+        "--record", str(tmp_path / "flight"))
+    late = ()
+    if fault.startswith("delay") and "sensor=imu" in fault:
+        late = (6_000_000_000, 7_000_000_000, 4_000_000)
+    assert_same_commands(commands_in(tmp_path / "flight"), offline_commands(tmp_path, "8", fault), late)
 
 
 @pytest.mark.unit

@@ -146,12 +146,12 @@ def spin_flight(node, executor) -> None:
         if first and sent:
             first = False
             hold_for_the_first_answer(node, executor, timeout)
-        if lockstep and node.in_lockstep:
+        if lockstep and node.in_lockstep:   # a step without an IMU sample (a dropout, a delay) too
             node.publish_after()          # while the controller computes
-        if lockstep and node.in_lockstep and sent:
             deadline = time.monotonic() + timeout
-            poll_command(node, executor, time.monotonic() + command_poll)
-            while node.last_command_stamp != node._awaiting and node.context.ok():
+            if sent:
+                poll_command(node, executor, time.monotonic() + command_poll)
+            while sent and node.last_command_stamp != node._awaiting and node.context.ok():
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     node.get_logger().warning(

@@ -198,16 +198,15 @@ class Simulator(Node):
         diagnostics wait for :meth:`publish_after` (BENCHMARKS.md: why).
         """
         offset, outbox, after, sonar_stamps = self.stamp_offset_ns, [], [], []
-        self._imu_out = False
+        self._imu_out, imu_stamp = False, self.sim.t_ns
         for sample in self.sim.samples():
             sec, nanosec = divmod(offset + sample.stamp_ns, 1_000_000_000)
             if sample.sensor == "imu":
                 q, w, f = sample.values
                 msg = self.imu_wire.pack(sec, nanosec, q[0].tolist(), w[0].tolist(), f[0].tolist())
                 outbox.append((self.imu_pub, msg))
-                # Only the sample taken now is awaited (a delayed one released now is answered by its stamp).
-                if sample.stamp_ns == self.sim.t_ns:
-                    self._imu_out, self._prepared_imu = True, msg
+                # The last sample sent is awaited, a delayed one too: its command acts from this step, as offline.
+                self._imu_out, self._prepared_imu, imu_stamp = True, msg, sample.stamp_ns
             elif sample.sensor == "sonar":
                 outbox.append((self.sonar_pub, self.range_wire.pack(sec, nanosec, float(sample.values[0]))))
                 sonar_stamps.append(sample.stamp_ns)
@@ -216,7 +215,7 @@ class Simulator(Node):
         # Whether the sample before this one was answered: only then is an answer worth busy-waiting for
         # (no controller, or a driver checker sending commands at its own pace, answers none).
         self._answering = self.last_command_stamp == self._awaiting
-        self._prepared_stamp = offset + self.sim.t_ns      # awaited once sent
+        self._prepared_stamp = offset + imu_stamp          # awaited once sent
         self._outbox, self._after, self._sonar_stamps = outbox, after, sonar_stamps
         self.stats["imu_samples"] += 1
         return self._imu_out if ahead else self.send_prepared()
