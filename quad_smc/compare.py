@@ -10,6 +10,7 @@ import csv
 import io
 import multiprocessing
 import os
+import sys
 import threading
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -156,8 +157,10 @@ def monte_carlo(base: Scenario, draws: int, jobs: int | None = None, spread: flo
     if jobs <= 1:
         return [_monte_carlo_row(base, law, k, alpha, spread) for law in controllers]
     # fork is cheapest (no re-import, nothing to pickle back but rows); a process with other threads
-    # (DDS, a GUI) spawns instead, since a forked copy of a lock held by another thread deadlocks.
-    method = "fork" if threading.active_count() == 1 and os.name == "posix" else "spawn"
+    # (DDS, a GUI) spawns instead, since a forked copy of a lock held by another thread deadlocks; so does
+    # one that imported rclpy: the middleware's threads are native, and Python's count misses them.
+    method = "fork" if os.name == "posix" and threading.active_count() == 1 and "rclpy" not in sys.modules \
+        else "spawn"
     with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context(method)) as pool:
         futures = [pool.submit(_monte_carlo_row, base, law, k, alpha, spread) for law in controllers]
         return [f.result() for f in futures]
