@@ -95,7 +95,8 @@ CONTROLLER_NODE_SCHEMA = (
     Param("wait_for_graph", "str[]", [], "under simulated time, answer no IMU sample until each of these "
           "topics has its other end in the graph: a publisher for one this node takes (setpoint), a subscriber "
           "for one it publishes (mode); in lockstep simulated time holds meanwhile, so a flight starts from a "
-          "settled graph (the stack description: setpoint, mode)"),
+          "settled graph (the stack description: setpoint, mode; `fly --record` adds command/motor_speed:2); "
+          "TOPIC:N: N other ends"),
     Param("arm_at", "float", -1.0, "arm after the first IMU sample stamped at or after this time, through the "
           "arm service's pre-arm checks (refused: tried again after each sample, the reason logged once); "
           "-1 = only on the arm service [s, node clock]", low=-1.0, high=1e6),

@@ -375,3 +375,7 @@ def schedule_commands(args) -> None:
         if getattr(args, "record", None):                                   # the recorder takes them all
             counts = {topic: n + 1 for topic, n in counts.items()}
         sim["wait_for_subscribers"] = [f"{topic}:{n}" for topic, n in counts.items()]
+    if getattr(args, "record", None) and "wait_for_graph" not in ctl:
+        # ... and no IMU sample is answered before the recorder takes the commands (the simulator is the other).
+        waited = stack_file()["nodes"]["attitude_controller"].get("params", {}).get("wait_for_graph", [])
+        ctl["wait_for_graph"] = [*waited, "command/motor_speed:2"]

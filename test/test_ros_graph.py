@@ -321,8 +321,9 @@ def test_a_tracker_killed_in_lockstep_is_said_counted_and_no_longer_waited_for(t
                 {v.key: v.value for s in m.status if s.name.endswith("simulator") for v in s.values}), 50)
             p.node.create_subscription(Clock, "/clock", lambda m: clock.append(m.clock.sec + m.clock.nanosec * 1e-9),
                                        QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
-            assert p.spin_until(lambda: clock and clock[-1] > 2.0, 60.0), g.log("simulator")
-            assert sim.get("input_timeouts") == "0", sim
+            assert p.spin_until(lambda: clock and clock[-1] > 2.0 and "input_timeouts" in sim, 60.0), \
+                g.log("simulator")
+            assert sim["input_timeouts"] == "0", sim
             g.stop("position_tracker", sig=signal.SIGKILL)
             t_killed = clock[-1]
             assert p.spin_until(lambda: int(sim.get("input_timeouts", 0)) >= 1 and clock[-1] > t_killed + 2.0,

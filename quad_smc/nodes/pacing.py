@@ -50,13 +50,17 @@ def without_other_end(node, topics, check: str = "") -> list[str]:
     taken = {s.topic_name for s in node.subscriptions}
     ends = taken | {p.topic_name for p in node.publishers}
     missing = []
-    for topic in topics:
+    for entry in topics:
+        topic, _, count = entry.partition(":")        # TOPIC:N: N other ends
         name = full_name(node, topic)
         if check and name not in ends:
             raise ConfigError(f"parameter '{check}': '{topic}' is no topic this node takes or publishes "
                               f"(expected one of {', '.join(sorted(ends))})")
-        if not (node.count_publishers(name) if name in taken else node.count_subscribers(name)):
-            missing.append(topic)
+        if check and count and not (count.isdigit() and int(count) >= 1):
+            raise ConfigError(f"parameter '{check}': '{entry}': expected TOPIC or TOPIC:N with N a whole number "
+                              f"of at least 1")
+        if (node.count_publishers(name) if name in taken else node.count_subscribers(name)) < int(count or 1):
+            missing.append(entry)
     return missing
 
 
