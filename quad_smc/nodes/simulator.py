@@ -34,7 +34,7 @@ from ..metrics import AnswerLatency
 from ..node_params import SIMULATOR_SCHEMA, check_simulator
 from .common import (CLOCK_QOS, ROTOR_NAMES, SENSOR_QOS, RealTimeHold,
                      SchemaParameters, publish_status, run_node)
-from .messages import sensor_templates, stamp, tf_publishers
+from .messages import sensor_templates, stamp, stamp_ns, tf_publishers
 from .lockstep import ACK_QOS
 from .pacing import spin_flight
 from .message_codec import codecs
@@ -133,7 +133,7 @@ class Simulator(Node):
         """The controller took the input on ``frame_id`` stamped so."""
         awaited = self.awaited_inputs.get(msg.frame_id)
         if awaited is not None:
-            awaited.discard(msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec)
+            awaited.discard(stamp_ns(msg.stamp))
 
     @property
     def inputs_awaited(self) -> bool:
@@ -195,7 +195,8 @@ class Simulator(Node):
         ``ahead``: only prepare them into the outbox, for :meth:`send_prepared` to publish at their
         time; True when an IMU sample is among them. The IMU sample goes out as early as it can (the
         controller's answer to it is the critical path); odometry, motor speeds, /clock and
-        diagnostics wait for :meth:`publish_after` (BENCHMARKS.md: why).
+        diagnostics wait for :meth:`publish_after` (BENCHMARKS.md: why), unless :meth:`send_inputs` sends the
+        sonar and odometry ahead of the IMU sample (lockstep_inputs).
         """
         offset, outbox, after, sonar_stamps = self.stamp_offset_ns, [], [], []
         self._imu_out, imu_stamp = False, self.sim.t_ns
