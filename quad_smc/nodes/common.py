@@ -37,6 +37,14 @@ COMMAND_QOS = QoSProfile(depth=1)                          # reliable, latest on
 # A state that changes seldom: kept for subscribers that join later (a latched topic in ROS 1 terms).
 LATCHED_QOS = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)  # what rclpy's TimeSource expects
+
+
+def stream_qos(rate_hz: float) -> QoSProfile:
+    """Reliable, keeping one second of a ``rate_hz`` stream (at least 10) for repair: a reader starved for
+    a moment (a recorder on a busy host) gets a sample lost in transport resent instead of a gap."""
+    return QoSProfile(depth=max(10, int(rate_hz + 0.5)), reliability=ReliabilityPolicy.RELIABLE)
+
+
 ROTOR_NAMES = ("rotor_1", "rotor_2", "rotor_3", "rotor_4")
 _TYPES = {"float": ParameterType.PARAMETER_DOUBLE, "int": ParameterType.PARAMETER_INTEGER,
           "bool": ParameterType.PARAMETER_BOOL, "str": ParameterType.PARAMETER_STRING,

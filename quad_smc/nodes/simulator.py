@@ -32,8 +32,8 @@ from quad_sim.vehicle import load_vehicle
 from ..identification import load_rotor_model
 from ..metrics import AnswerLatency
 from ..node_params import SIMULATOR_SCHEMA, check_simulator
-from .common import (CLOCK_QOS, ROTOR_NAMES, SENSOR_QOS, RealTimeHold,
-                     SchemaParameters, publish_status, run_node)
+from .common import (CLOCK_QOS, ROTOR_NAMES, SENSOR_QOS, RealTimeHold, SchemaParameters, publish_status, run_node,
+                     stream_qos)
 from .messages import sensor_templates, stamp, stamp_ns, tf_publishers
 from .lockstep import ACK_QOS
 from .pacing import spin_flight
@@ -82,10 +82,10 @@ class Simulator(Node):
         self.range_wire, self.clock_wire = codec["range"](self.range_msg), codec["clock"]()
         self.motor_wire = codec["joint_state"](ROTOR_NAMES, p["base_frame"])
         self.decode_command = JointStateDecoder()
-        self.imu_pub = self.create_publisher(Imu, "imu/data", 10)
-        self.sonar_pub = self.create_publisher(Range, "sonar/range", 10)
-        self.odom_pub = self.create_publisher(Odometry, "odom", 10)
-        self.motor_pub = self.create_publisher(JointState, "motor_speeds", 10)
+        self.imu_pub = self.create_publisher(Imu, "imu/data", stream_qos(self.sim.config.imu_rate))
+        self.sonar_pub = self.create_publisher(Range, "sonar/range", stream_qos(self.sim.config.sonar_rate))
+        self.odom_pub = self.create_publisher(Odometry, "odom", stream_qos(self.sim.config.odom_rate))
+        self.motor_pub = self.create_publisher(JointState, "motor_speeds", stream_qos(self.sim.config.odom_rate))
         self.clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS) if p["publish_clock"] else None
         # Without /clock the simulator stamps like a hardware driver: system time (ROS time).
         self.stamp_offset_ns = 0 if p["publish_clock"] else time.time_ns()
