@@ -16,8 +16,9 @@ nodes:
       # simulated time starts once the controller and the tracker listen
       wait_for_subscribers: [imu/data, odom]
       # each step's sonar sample and the setpoint answering its odometry are in before its IMU sample
-      # (odom too with the controller's altitude_source odometry or fused; quad_smc/stack.py adds it then)
-      lockstep_inputs: [sonar/range, setpoint]
+      # (odom too with the controller's altitude_source odometry or fused; quad_smc/stack.py adds it then);
+      # in a step without an IMU sample, its /clock is acknowledged once the controller's IMU watch ran on it
+      lockstep_inputs: [sonar/range, setpoint, /clock]
   attitude_controller:
     executable: attitude_controller
     params_files: ["{gains}"]

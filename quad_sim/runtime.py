@@ -114,6 +114,9 @@ class SimRuntime:
         self.watchdog_tripped = False
         self._stuck: dict[str, object] = {}
         self._delayed: list[tuple[int, Sample]] = []      # (due ns, sample), in the order they were taken
+        # [] to record every step (trace_arrays); the stamp of the IMU sample samples() gave in this step, or -1
+        self.trace: list | None = None
+        self._imu_given_ns = -1
 
     def warm_up(self) -> None:
         """Compile the plant's and the sensors' kernels now, on throw-away copies (the run's state and noise
@@ -175,6 +178,8 @@ class SimRuntime:
             f = f + (burst - 1.0) * c.accel_noise * rng.standard_normal((self.batch, 3))
         self._add(out, "imu", t_ns, (q, rates, f))
         out.sort(key=lambda s: _ORDER[s.sensor])        # stable: within a sensor, as taken
+        if self.trace is not None:
+            self._imu_given_ns = next((s.stamp_ns for s in reversed(out) if s.sensor == "imu"), -1)
         return out
 
     def _noise_scale(self, sensor: str, t: float) -> float:
@@ -205,6 +210,17 @@ class SimRuntime:
         self.command[:] = speeds
         self.last_command_ns = self.t_ns
 
+    def trace_arrays(self) -> dict[str, np.ndarray]:
+        """What :attr:`trace` recorded, one row per step: ``t_ns`` (S,), ``imu_ns`` (S,) the stamp of the IMU
+        sample given in the step (-1: none), ``state`` (S, N, 17) before the step, ``command`` (S, N, 4) [rad/s]
+        integrated over it (after the watchdog)."""
+        rows = self.trace or []
+        n = self.batch
+        return {"t_ns": np.array([r[0] for r in rows], dtype=np.int64),
+                "imu_ns": np.array([r[1] for r in rows], dtype=np.int64),
+                "state": np.array([r[2] for r in rows]).reshape(len(rows), n, -1),
+                "command": np.array([r[3] for r in rows]).reshape(len(rows), n, 4)}
+
     def advance(self) -> bool:
         """Integrate one IMU period; True when the command watchdog stopped the motors at this step
         (no command for ``command_timeout`` of simulated time: the motors stay off until one comes)."""
@@ -215,6 +231,9 @@ class SimRuntime:
             self.watchdog_tripped = True
         else:
             self.watchdog_tripped = False
+        if self.trace is not None:
+            self.trace.append((self.t_ns, self._imu_given_ns, self.state.copy(), self.command.copy()))
+            self._imu_given_ns = -1
         self.plant.step(self.state, self.command, out=self.state, steps=self.imu_every)
         self.step += self.imu_every
         return stopped

@@ -80,6 +80,12 @@ def build_parser() -> argparse.ArgumentParser:
                                      "died, a waypoint missed).")
     from .stack import DISCOVERY_RANGES, add_arguments
     add_arguments(fly)
+    fly.add_argument("--timeseries", type=options.out_file, metavar="FILE",
+                     help="write every control step to FILE (.csv, or .parquet with pyarrow) as `simulate "
+                          "--timeseries` does: the truth from the simulator, the estimates from the controller; "
+                          "in lockstep, the same bytes as `simulate` with the same inputs; a flight that fails "
+                          "(an emergency stop) flies on to --arm-at + --duration, so that every step is in it "
+                          "(docs/architecture.md)")
     fly.set_defaults(func=cmd_fly)
 
     ident = sub.add_parser("identify", help="fit k_i and alpha_i from a thrust-stand CSV log",
@@ -230,7 +236,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--controller", default="smc_oc", choices=("pid", "smc", "adaptive_smc", "smc_oc"))
     sim.add_argument("--mission", default="hover", choices=("hover", "waypoints"),
                      help="hover: the attitude and altitude setpoints alone, as the paper's studies fly "
-                          "(default); waypoints: the position tracker's path through A-D, ending with it")
+                          "(default; with --arm-at the tracker's hover, as `fly`); waypoints: the position "
+                          "tracker's path through A-D, ending with it")
     sim.add_argument("--timeseries", type=options.out_file, metavar="FILE",
                      help="write every sample to FILE: .csv, or .parquet with pyarrow (docs/api.md)")
     sim.add_argument("--fault", action="append", default=[], metavar="LINE",
@@ -238,9 +245,10 @@ def build_parser() -> argparse.ArgumentParser:
                            "(docs/safety.md); repeatable. A sensor fault flies the controller node's safety logic "
                            "too (failsafe, landing), as over ROS")
     sim.add_argument("--arm-at", type=options.number(0.0, 3600.0, unit="s"), default=None, metavar="S",
-                     help="start on the ground, disarmed, and arm after the IMU sample at S s through the "
-                          "pre-arm checks, as `fly --arm-at` does; --duration and the steady window then count "
-                          "from S; flies the controller node's safety logic (default: the law flies from 0)")
+                     help="fly the stack `fly --arm-at` flies: start on the ground, disarmed, arm after the "
+                          "IMU sample at S s through the pre-arm checks, the position tracker in the loop (a hover "
+                          "holds its hover point); --duration and the steady window then count from S; the "
+                          "controller node's safety logic too (default: the law flies from 0)")
     sim.add_argument("--land-at", type=options.number(0.0, low_open=True, unit="s"), default=None, metavar="S",
                      help="ask the controller to land at S s of simulated time, as `quad-smc land` (the land "
                           "service) does: a descent at descent_rate, motors off on touchdown; flies the "
@@ -510,8 +518,8 @@ def cmd_simulate(args) -> int:
                               f"got {args.land_at:g}")
         scn = k.scenario.with_(faults=tuple(args.fault), land_at=args.land_at, arm_at=args.arm_at, duration=end,
                                steady_from=arm_at + k.scenario.steady_from)
-        if args.mission == "waypoints":
-            scn = scn.with_(tracker={**k.tracker, "mission": "waypoints"}, end_with_mission=True)
+        if args.mission == "waypoints" or args.arm_at is not None:     # armed at a tick: the stack `fly` flies
+            scn = scn.with_(tracker={**k.tracker, "mission": args.mission}, end_with_mission=args.mission != "hover")
         started = time.perf_counter()
         out = run(scn, record=args.timeseries is not None)
         wall = time.perf_counter() - started

@@ -171,6 +171,7 @@ class ControllerRuntime:
         self.arm_at = self.land_at = math.inf          # commands at a stated tick: schedule() [s]
         self._arm_refused = ""
         self._standing_setpoint = False                # set_reference(): a source always fresh
+        self.trace: list | None = None                 # [] to record each IMU sample taken: trace_arrays()
 
     def _controller(self) -> FlightController:
         return FlightController(self.vehicle, self.p, self.law, batch=self.batch, rate=self.imu_rate,
@@ -353,7 +354,24 @@ class ControllerRuntime:
         command = self._imu(t, seen_ns, q, w, f)
         if t >= self.arm_at or t >= self.land_at:
             self._scheduled(t, seen_ns)
+        if self.trace is not None:
+            self.trace.append((round(t * 1e9), self._trace_row()))
         return command
+
+    def _trace_row(self) -> np.ndarray:
+        est, ctrl, nan = self.estimator, self.ctrl, np.full((self.batch, 4), np.nan)
+        ref = nan if self.reference is None else np.broadcast_to(self.reference, (self.batch, 4))
+        return np.column_stack([est.euler, est.altitude, ref, nan if ctrl.integral is None else ctrl.integral,
+                                ctrl.saturated])
+
+    def trace_arrays(self) -> dict[str, np.ndarray]:
+        """What :attr:`trace` recorded, one row per IMU sample taken: ``stamp_ns`` (M,) its stamp, ``control``
+        (M, N, 13) the state after it: estimated roll, pitch, yaw [rad] and altitude [m], the reference (roll,
+        pitch, yaw [rad], altitude [m]; NaN before one), the offset-cancellation integrals (NaN without),
+        and whether the mixer saturated (1.0 or 0.0)."""
+        rows = self.trace or []
+        return {"stamp_ns": np.array([r[0] for r in rows], dtype=np.int64),
+                "control": np.array([r[1] for r in rows]).reshape(len(rows), self.batch, 13)}
 
     def _imu(self, t: float, seen_ns: float, q: np.ndarray, w: np.ndarray, f: np.ndarray) -> np.ndarray:
         est = self.estimator

@@ -38,7 +38,11 @@ CDR_CODEC = Param(
 
 # ------------------------------------------------------------------ simulator
 # The controller's inputs a lockstep step waits for (topics as the controller names them, its input_ack).
-LOCKSTEP_INPUTS = ("sonar/range", "odom", "setpoint")
+LOCKSTEP_INPUTS = ("sonar/range", "odom", "setpoint", "/clock")
+#: Both the simulator and the controller record their side of each step into such a file, which
+#: `quad-smc fly --timeseries` joins into one table (simulation.trace_of).
+TIMESERIES = Param("timeseries", "str", "", "record every step and write it to this file (NumPy .npz) when the "
+                   "node stops, for `quad-smc fly --timeseries`; empty: off")
 SIMULATOR_SCHEMA = PLANT_SCHEMA + (
     Param("lockstep", "bool", True, "wait for the command answering each IMU sample before stepping on; "
           "simulated time holds at the first sample until a controller answers it"),
@@ -46,8 +50,10 @@ SIMULATOR_SCHEMA = PLANT_SCHEMA + (
           "sample: before sending it again) [s]", low=0.001, high=60.0),
     Param("lockstep_inputs", "str[]", [], "in lockstep, the controller's inputs each step waits for before its IMU "
           "sample: each sonar/range or odom sample, and the setpoint answering each odometry sample, sent first and "
-          "acknowledged by the controller on input_ack (the first step's are sent again until they are); empty: "
-          "none, the IMU sample alone is answered", choices=LOCKSTEP_INPUTS),
+          "acknowledged by the controller on input_ack (the first step's are sent again until they are); /clock: "
+          "each /clock of a step without an IMU sample, acknowledged once the controller's clock-driven checks "
+          "ran on it, before the step is integrated; empty: none, the IMU sample alone is answered",
+          choices=LOCKSTEP_INPUTS),
     Param("real_time_factor", "float", 1.0, "pace when not in lockstep (1 = real time)", low=0.01, high=100.0),
     Param("command_poll", "float", 0.002, "after each IMU sample, busy-take the command answering it for up to "
           "this long before sleeping on it (costs CPU while waiting, saves a wake-up); in real time only while the "
@@ -66,6 +72,7 @@ SIMULATOR_SCHEMA = PLANT_SCHEMA + (
     CPU_WAKE_LATENCY,
     replace(THREAD_PRIORITY, description=THREAD_PRIORITY.description + "; real time only (in lockstep the "
             "simulator busy-waits on each answer and would starve ordinary processes)"),
+    TIMESERIES,
     Param("base_frame", "str", "base_link", "body frame id (REP-105)"),
     Param("odom_frame", "str", "odom", "world-fixed frame id (REP-105)"),
     Param("sonar_frame", "str", "sonar_link", "sonar frame id"),
@@ -102,6 +109,7 @@ CONTROLLER_NODE_SCHEMA = (
           "-1 = only on the arm service [s, node clock]", low=-1.0, high=1e6),
     Param("land_at", "float", -1.0, "land after the first IMU sample stamped at or after this time, as the land "
           "service does; -1 = only on the land service [s, node clock]", low=-1.0, high=1e6),
+    TIMESERIES,
     EXECUTOR,
     CDR_CODEC,
     CPU_WAKE_LATENCY,
@@ -111,7 +119,7 @@ CONTROLLER_NODE_SCHEMA = CONTROLLER_NODE_SCHEMA + SAFETY_SCHEMA
 CONTROLLER_SCHEMA = (CONTROLLER_VEHICLE,) + GAIN_SCHEMA + CONTROLLER_NODE_SCHEMA
 CONTROLLER_STRUCTURAL = ("vehicle", "model_file", "imu_rate", "filter.enabled", "filter.order",
                          "filter.cutoff_ratio", "altitude_observer_bandwidth", "altitude_source", "diagnostics_period",
-                         "imu_poll", "wait_for_graph", "arm_at", "land_at", "executor", "cdr_codec",
+                         "imu_poll", "wait_for_graph", "arm_at", "land_at", "timeseries", "executor", "cdr_codec",
                          "cpu_wake_latency_us", "thread_priority")   # changing any of them needs a restart
 
 # ------------------------------------------------------------------ position_tracker

@@ -100,6 +100,28 @@ class Trace:
         return e
 
 
+def trace_of(plant: dict, control: dict, end_ns: int | None = None) -> Trace:
+    """A run's :class:`Trace` from what the simulator recorded each step (``SimRuntime.trace_arrays``) and
+    the controller each IMU sample it took (``ControllerRuntime.trace_arrays``), the steps before ``end_ns``.
+
+    The same code joins them offline and for `fly --timeseries` (the two nodes' files), so one flight gives
+    one table. A step carries the controller's state after the IMU sample given in it; a step without one
+    (a dropout) holds the last, as the rotors hold its command.
+    """
+    keep = slice(None) if end_ns is None else plant["t_ns"] < end_ns
+    t_ns, imu_ns, state, command = (plant[k][keep] for k in ("t_ns", "imu_ns", "state", "command"))
+    taken = {int(s): i for i, s in enumerate(control["stamp_ns"])}
+    rows, last = np.empty(t_ns.size, dtype=np.int64), -1
+    for k, stamp in enumerate(imu_ns.tolist()):
+        last = rows[k] = taken.get(stamp, last)
+    n = state.shape[1]
+    values = np.concatenate([control["control"], np.full((1, n, 13), np.nan)])[rows]   # -1: none yet
+    integral = values[..., 8:12]
+    return Trace(t_ns / 1e9, quat_to_euler(state[..., QUAT]), state[..., 2].copy(), values[..., 0:3], command,
+                 None if np.isnan(integral).all() else integral, state[..., POS].copy(), values[..., 4:8],
+                 state[..., ROTOR].copy(), values[..., 3], values[..., 12] > 0.5)
+
+
 @dataclass
 class Outcome:
     results: list[dict]
@@ -158,7 +180,9 @@ def run(scn: Scenario, record: bool = False) -> Outcome:
         trk = TrackerRuntime({**validate(FENCE_SCHEMA, {}), **scn.tracker, **(scn.fence or {})}, v.gravity, n)
         if scn.fence is None:
             trk.fence = Geofence({**trk.p, "fence.enabled": False, "min_altitude": -1e9, "max_altitude": 1e9})
-        trk.start(sim.state[:, POS])
+        if scn.arm_at is None:
+            trk.start(sim.state[:, POS])
+        # Armed at a stated tick: until then it holds the vehicle at its odometry, as the node does.
         trk.modes = [s.mode for s in ctl.supervisors]
     watch_every = int(round(WATCH_PERIOD_S * 1e9 / sim.dt_ns))
     # When the controller node counts a sample as seen: its clock is the last /clock, sent after the answer of
@@ -167,7 +191,8 @@ def run(scn: Scenario, record: bool = False) -> Outcome:
     timeout = params.get("sensor_timeout")
     steps = int(round(scn.duration * scn.physics_rate))
     touchdown, touchdowns = np.full(n, np.nan), 0
-    rows = []
+    if record:
+        sim.trace, ctl.trace = [], []
     while sim.step < steps:
         t_ns = sim.t_ns
         t = sim.step / scn.physics_rate
@@ -204,21 +229,11 @@ def run(scn: Scenario, record: bool = False) -> Outcome:
         error = ref - np.column_stack([true_euler, x[:, POS][:, 2]])
         error[:, 2] = wrap_angle(error[:, 2])
         metrics.update(t, error, cmd, ctl.ctrl.saturated)
-        if record:
-            integ = ctl.ctrl.integral
-            rows.append((t, true_euler, x[:, 2].copy(), ctl.estimator.euler.copy(), cmd.copy(),
-                         None if integ is None else integ.copy(), x[:, POS].copy(), ref.copy(),
-                         x[:, ROTOR].copy(), ctl.estimator.altitude.copy(), ctl.ctrl.saturated.copy()))
         sim.set_command(cmd)
         sim.advance()
         if scn.end_with_mission and trk is not None and trk.tracker is not None and trk.tracker.done.all():
             break
-    trace = None
-    if record:
-        t, e, z, me, c, integ, pos, refs, speed, mz, sat = zip(*rows)
-        trace = Trace(np.array(t), np.array(e), np.array(z), np.array(me), np.array(c),
-                      None if integ[0] is None else np.array(integ), np.array(pos), np.array(refs),
-                      np.array(speed), np.array(mz), np.array(sat))
+    trace = trace_of(sim.trace_arrays(), ctl.trace_arrays()) if record else None
     return Outcome(metrics.results(), trace, ctl.ctrl, trk.tracker if trk else None,
                    ctl.supervisors if watched else None, ctl, sim.step / scn.physics_rate,
                    touchdown if watched else None)

@@ -1,10 +1,14 @@
-"""A run's every sample as a table: `--timeseries FILE` of `simulate` and `compare`.
+"""A run's every sample as a table: `--timeseries FILE` of `simulate`, `compare` and `fly`.
 
 One row per control step (IMU period) and vehicle (and case, for a study): time, true and estimated attitude,
 setpoints, errors (reference - true, as the summaries average them), altitude, position, rotor
 speeds commanded and actual, the offset-cancellation integrals and the mixer's saturation. Angles
 in degrees, speeds in rad/s. CSV by default; a ``.parquet`` file needs pyarrow
 (``pip install .[cluster]``).
+
+`fly` joins what its simulator and controller recorded (their ``timeseries`` parameters) with the code that
+joins an offline run's (:func:`quad_smc.simulation.trace_of`): a lockstep flight and `simulate` with the same
+inputs write the same bytes.
 """
 from __future__ import annotations
 
@@ -14,7 +18,7 @@ import numpy as np
 
 from quad_sim.config import ConfigError
 
-from .simulation import Trace
+from .simulation import Trace, trace_of
 
 AXES = ("roll", "pitch", "yaw")
 
@@ -67,6 +71,40 @@ def write(path: Path, traces: list[tuple[str, Trace]]) -> int:
     except OSError as exc:
         raise ConfigError(f"--timeseries {path}: cannot write: {exc.strerror}") from None
     return rows
+
+
+def flight_files(args) -> tuple[Path, Path]:
+    """`fly --timeseries`: the files (beside it, removed once joined) the simulator and the controller record
+    into, set as their ``timeseries`` parameters in ``args.overrides``; refused where a flight is not a
+    function of its inputs."""
+    if args.plant != "sim" or args.real_time or not args.overrides.get("simulator", {}).get("lockstep", True):
+        raise ConfigError("--timeseries: needs the simulator in lockstep (not --real-time, --plant external or "
+                          "simulator:lockstep=false): only there does a flight give one table")
+    path = Path(args.timeseries).resolve()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    files = tuple(path.with_name(f".{path.name}.{node}.npz") for node in ("simulator", "attitude_controller"))
+    args.overrides.setdefault("simulator", {})["timeseries"] = str(files[0])
+    args.overrides.setdefault("attitude_controller", {})["timeseries"] = str(files[1])
+    return files
+
+
+def write_flight(path: Path, case: str, files: tuple[Path, Path], end_s: float, summary: dict) -> None:
+    """Join the two nodes' files into ``path``, the steps before ``end_s`` (the landing's tick; < 0: all),
+    and say so in `fly`'s ``summary``: ``timeseries``, or a failure naming the file that is missing."""
+    arrays = []
+    try:
+        for f in files:
+            with np.load(f) as data:
+                arrays.append(dict(data))
+    except (OSError, ValueError) as exc:
+        summary.update(ok=False, failure=summary.get("failure") or f"--timeseries {path}: {f.name} was not "
+                       f"written ({exc}); the node's log says why")
+        return
+    finally:
+        for f in files:
+            f.unlink(missing_ok=True)
+    write(path, [(case, trace_of(*arrays, None if end_s < 0 else round(end_s * 1e9)))])
+    summary["timeseries"] = str(path)
 
 
 def _csv(path: Path, cols: dict[str, np.ndarray]) -> None:

@@ -64,6 +64,8 @@ CASES = [
     ("fly --plant external --arm-at 1", "--arm-at: with --plant external the driver's clock is the wall clock"),
     ("fly --fault 'wobble start=1'", "fault 'wobble start=1': unknown kind 'wobble'"),
     ("fly --plant external --fault 'dropout start=1 sensor=imu'", "--fault: the simulator takes faults"),
+    ("fly --real-time --timeseries t.csv", "--timeseries: needs the simulator in lockstep"),
+    ("fly --param simulator:lockstep=false --timeseries t.csv", "--timeseries: needs the simulator in lockstep"),
     ("simulate --arm-at 5000", "argument --arm-at: expected 0 to 3600 s"),
     ("simulate --duration nan", "argument --duration: expected a finite number"),
     ("simulate --land-at 40", "--land-at: expected a time after 0 s and before the end (30 s), got 40"),

@@ -246,58 +246,38 @@ def test_the_first_ctrl_c_lands_mid_mission_then_stops(tmp_path):
     assert not all(w["reached"] for w in s["waypoints"])          # stopped mid-mission
 
 
-def commands_in(bag) -> dict[int, list[float]]:
-    """The rotor-speed commands of a recorded flight by stamp [ns]."""
-    from rosbags.highlevel import AnyReader
-    with AnyReader([Path(bag)]) as reader:
-        conns = [c for c in reader.connections if c.topic == "/quad/command/motor_speed"]
-        out = {}
-        for conn, _, raw in reader.messages(connections=conns):
-            m = reader.deserialize(raw, conn.msgtype)
-            out[m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec] = [float(v) for v in m.velocity]
-    return out
-
-
-def offline_commands(tmp_path, duration: str, *faults: str) -> dict[int, list[float]]:
-    """`simulate --timeseries` of the waypoint flight `fly` flies with ``faults``: its rotor commands by step [ns]."""
-    import csv
-    table = tmp_path / "offline.csv"
-    out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "simulate", "--mission", "waypoints", "--seed", "3",
-                          "--arm-at", "0.5", "--duration", duration, *(a for f in faults for a in ("--fault", f)),
-                          "--timeseries", str(table)], capture_output=True, text=True, timeout=300)
-    assert out.returncode in (0, 1) and table.exists(), out.stderr         # 1: a flight that ended in a stop
-    with open(table, newline="") as f:
-        return {round(float(r["t_s"]) * 1e9): [float(r[f"rotor_{i}_command_rad_s"]) for i in range(1, 5)]
-                for r in csv.DictReader(f)}
-
-
-def assert_same_commands(ros: dict, offline: dict, late: tuple = ()) -> None:
-    """Every command the bag kept equals the offline one to the last bit: the offline run's at the step the
-    command acted in, its stamp's; ``late`` (start, end, delay) [ns]: an IMU delayed so, the step ``delay``
-    later (less the window's last ``delay``, whose commands another sample's overtakes within its step)."""
-    def step(stamp):
-        if late and late[0] <= stamp < late[1] - late[2]:
-            return stamp + late[2]
-        return None if late and late[1] - late[2] <= stamp < late[1] else stamp
-    pairs = [(s, step(s)) for s in sorted(ros) if step(s) in offline]
-    # The recorder may lose a sample on a loaded host; what it kept is compared, and that is most of them.
-    assert len(pairs) > 0.5 * len(offline), (len(pairs), len(offline))
-    assert any(max(offline[t]) > 0 for _, t in pairs)
-    differ = [(s / 1e9, ros[s], offline[t]) for s, t in pairs if ros[s] != offline[t]]
-    assert not differ, (len(differ), differ[:3])
+def same_table(tmp_path, fly_options: tuple, *options: str) -> str:
+    """`fly --timeseries` and `simulate --timeseries` of one flight (seed 3, armed at 0.5 s): '' when the two
+    files are the same bytes, else where they first differ (a line of each)."""
+    ros, offline = tmp_path / "ros.csv", tmp_path / "offline.csv"
+    flown = ("--seed", "3", "--arm-at", "0.5", *options)
+    code, s = fly(*flown, *fly_options, "--timeseries", str(ros))
+    assert s.get("timeseries") == str(ros), s
+    out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "simulate", *flown, "--timeseries", str(offline)],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode in (0, 1) and offline.exists(), out.stderr         # 1: a flight that ended in a stop
+    a, b = ros.read_text().splitlines(), offline.read_text().splitlines()
+    assert len(a) > 1000 and len(a) == len(b), (len(a), len(b))
+    return next((f"line {n + 1}:\n{x}\n{y}" for n, (x, y) in enumerate(zip(a, b)) if x != y), "")
 
 
 @pytest.mark.flight
 @pytest.mark.parametrize("processes", ["separate", "one"])
-def test_a_lockstep_flight_commands_the_rotors_as_the_offline_run_does_bit_for_bit(processes, tmp_path):
-    """Same seed, files and stamped commands (arming at 0.5 s, a gust at 6 s): every rotor command the stack
-    sent equals, to the last bit, the one `simulate` computes for that IMU sample, through the arming, the
-    tracker's whole mission, the gust and the landing's start, in one process or three, on any host."""
-    fault = "gust start=6 duration=0.5 fx=3"
-    code, s = fly("--mission", "waypoints", "--seed", "3", "--processes", processes, "--fault", fault,
-                  "--record", str(tmp_path / "flight"))
-    assert code == 0 and s["ok"], s
-    assert_same_commands(commands_in(tmp_path / "flight"), offline_commands(tmp_path, "40", fault))
+def test_a_lockstep_flight_writes_the_offline_run_s_table_byte_for_byte(processes, tmp_path):
+    """Same seed, files and stamped commands (arming at 0.5 s, a gust at 6 s): `fly --timeseries` writes the
+    file `simulate --timeseries` writes, every column of every step (truth, estimates, setpoints, commands,
+    integrals), through the arming, the tracker's mission and the gust, in one process or three, on any host."""
+    assert not same_table(tmp_path, ("--processes", processes), "--mission", "waypoints", "--duration", "10",
+                          "--fault", "gust start=6 duration=0.5 fx=3")
+
+
+@pytest.mark.flight
+def test_a_hover_with_an_imu_dropout_writes_the_offline_run_s_table_byte_for_byte(tmp_path):
+    """The failsafe of an IMU dropout comes from the controller's watch of its clock, and the tracker hears of
+    it on `mode`: the step's /clock is acknowledged (lockstep_inputs), so the tracker holds from the same
+    odometry sample as offline."""
+    assert not same_table(tmp_path, (), "--mission", "hover", "--duration", "10",
+                          "--fault", "dropout start=8 duration=0.2 sensor=imu")
 
 
 FAULTS = ["dropout start=6 duration=0.2 sensor=imu", "dropout start=6 duration=0.2 sensor=sonar",
@@ -309,15 +289,11 @@ FAULTS = ["dropout start=6 duration=0.2 sensor=imu", "dropout start=6 duration=0
 
 @pytest.mark.flight
 @pytest.mark.parametrize("fault", FAULTS)
-def test_each_fault_kind_flies_over_ros_as_offline_bit_for_bit(fault, tmp_path):
-    """docs/safety.md's fault kinds over ROS (three processes) and offline: the same commands to the last bit,
+def test_each_fault_kind_flies_over_ros_as_offline_byte_for_byte(fault, tmp_path):
+    """docs/safety.md's fault kinds over ROS (three processes) and offline: the same table to the last bit,
     failsafes and stops included."""
-    fly("--mission", "waypoints", "--seed", "3", "--duration", "8", "--processes", "separate", "--fault", fault,
-        "--record", str(tmp_path / "flight"))
-    late = ()
-    if fault.startswith("delay") and "sensor=imu" in fault:
-        late = (6_000_000_000, 7_000_000_000, 4_000_000)
-    assert_same_commands(commands_in(tmp_path / "flight"), offline_commands(tmp_path, "8", fault), late)
+    assert not same_table(tmp_path, ("--processes", "separate"), "--mission", "waypoints", "--duration", "8",
+                          "--fault", fault)
 
 
 @pytest.mark.unit

@@ -604,3 +604,22 @@ def test_no_kernel_compiles_or_loads_once_a_flight_has_begun(law):
                          timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]
     assert out.stdout.strip() == "armed {}", out.stdout
+
+
+@pytest.mark.unit
+def test_a_table_step_without_an_imu_sample_holds_the_controller_s_last_state():
+    """`trace_of` joins the plant's steps and the controller's samples, offline as for `fly --timeseries`."""
+    from quad_smc.simulation import trace_of
+    state = np.zeros((4, 1, 17))
+    state[:, 0, 6], state[:, 0, 2] = 1.0, [0.0, 0.1, 0.2, 0.3]
+    ms = 1_000_000
+    plant = {"t_ns": np.array([0, 2, 4, 6]) * ms, "imu_ns": np.array([0, -1, 4 * ms, 6 * ms]), "state": state,
+             "command": np.arange(16.0).reshape(4, 1, 4)}
+    control = {"stamp_ns": np.array([0, 4 * ms]), "control": np.stack([np.full((1, 13), 1.0), np.full((1, 13), 0.0)])}
+    tr = trace_of(plant, control)
+    assert tr.t.tolist() == [0.0, 0.002, 0.004, 0.006] and tr.altitude[:, 0].tolist() == [0.0, 0.1, 0.2, 0.3]
+    # No sample in the second step, none answered in the fourth: the last state the controller had, held.
+    assert tr.measured_altitude[:, 0].tolist() == [1.0, 1.0, 0.0, 0.0]
+    assert tr.saturated[:, 0].tolist() == [True, True, False, False]
+    assert tr.command[1, 0].tolist() == [4.0, 5.0, 6.0, 7.0]              # what the plant integrated
+    assert trace_of(plant, control, end_ns=4 * ms).t.size == 2

@@ -34,7 +34,7 @@ from ..node_params import CONTROLLER_SCHEMA as SCHEMA
 from ..node_params import CONTROLLER_STRUCTURAL as STRUCTURAL
 from ..node_params import CONTROLLER_VEHICLE as VEHICLE
 from .common import (COMMAND_QOS, LATCHED_QOS, ROTOR_NAMES, SENSOR_QOS, RealTimeHold, SchemaParameters, descriptor,
-                     log_events, publish_status, run_node)
+                     TraceFile, log_events, publish_status, run_node)
 from .hosting import own_executor
 from .lockstep import InputAcks, input_qos
 from .messages import stamp_ns
@@ -92,8 +92,7 @@ class AttitudeController(Node):
         self.mode_pub = self.create_publisher(String, "mode", LATCHED_QOS)
         self._mode_sent = self._mode_after_sample = self._refused = ""
         self._publish_mode()
-        self.inputs = InputAcks(self)
-        sensor_qos = input_qos(self, SENSOR_QOS)
+        self.inputs, sensor_qos = InputAcks(self), input_qos(self, SENSOR_QOS)
         self.create_subscription(Imu, "imu/data", self._on_imu, sensor_qos, raw=p["cdr_codec"])
         self.create_subscription(Range, "sonar/range", self._on_sonar, sensor_qos, raw=p["cdr_codec"])
         if p["altitude_source"] != "sonar":             # odometry's z corrects the altitude too (or alone)
@@ -107,7 +106,9 @@ class AttitudeController(Node):
         # On the node clock: simulated time under use_sim_time (timers.py: why not rclpy timers then).
         self.clock_timers = [ClockTimer(self, p["diagnostics_period"], self._publish_diagnostics),
                        ClockTimer(self, WATCH_PERIOD_S, self._watch_sensors)]
+        self.inputs.acknowledge_clock(self, lambda now_ns: now_ns == self._last_imu_ns)   # after the watch
         self.real_time = RealTimeHold(self, p["cpu_wake_latency_us"], p["thread_priority"])
+        self.trace_file = TraceFile(self, self.runtime, p["timeseries"])
         if uses_default_gains(self.vehicle.name):
             self.get_logger().info(f"vehicle '{self.vehicle.name}' has no gains file of its name: defaults from "
                                    f"{gains_path} (a params file's values take precedence)")
@@ -116,7 +117,8 @@ class AttitudeController(Node):
 
     def destroy_node(self):
         self.real_time.close()
-        for timer in self.clock_timers:
+        self.trace_file.write()
+        for timer in (*self.clock_timers, self.inputs):
             timer.destroy()
         super().destroy_node()
 

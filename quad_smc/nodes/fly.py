@@ -29,6 +29,7 @@ from ..flight_log import (FlightLog, add_stack_report, cpu_seconds, flight_summa
                           print_summary, waiting_for)
 from ..stack import config_files, describe, node_commands, parse_overrides, schedule_commands, stack_args
 from ..study import name_config
+from ..timeseries import flight_files, write_flight
 from .calls import answer, arm_until, spin_for
 
 MONITOR_PERIOD_S = 0.01          # the monitor takes odometry and setpoints this often [s, wall]
@@ -177,10 +178,11 @@ class Flight:
             end = land_at if land_at >= 0 else log.armed_at + args.duration
             while sim_now() < end and not self.interrupted and (land_at >= 0 or not log.mission_done):
                 watch(0.1)
-                failure = self.dead() or log.diverged or (f"emergency stop: {log.estop}" if log.estop else "")
-                if not failure and time.monotonic() > wall_limit:
+                failure = failure or self.dead() or log.diverged or (log.estop and f"emergency stop: {log.estop}")
+                slow = time.monotonic() > wall_limit
+                if slow and not failure:
                     failure = "the flight ran slower than 0.2x real time; stopped"
-                if failure:
+                if slow or failure and (not args.timeseries or self.dead()):   # a table: every step to the end
                     break
             log.flown = (min(sim_now(), end) if land_at >= 0 else sim_now()) - log.armed_at   # then the landing:
             log.until = min(log.until, log.flown)                                             # not in the window
@@ -268,10 +270,10 @@ def fly(args) -> int:
         for path in node.params_files:
             read_param_file(path, [node.name])
     from ..identification import load_rotor_model
-    for path in (args.truth, args.model):
-        if path:
-            load_rotor_model(path)
+    for path in filter(None, (args.truth, args.model)):
+        load_rotor_model(path)
     schedule_commands(args)
+    files = flight_files(args) if args.timeseries else None
     if args.monitor == "diagnostics" and args.plant == "external":
         raise ConfigError("--monitor diagnostics: the flight's time comes from the simulator's diagnostics; "
                           "with --plant external use --monitor streams")
@@ -285,6 +287,9 @@ def fly(args) -> int:
     finally:
         flight.stop()
     name_config(config_files(stack_args(args)), summary)
+    if files:
+        write_flight(args.timeseries, args.controller, files, args.overrides["attitude_controller"]["land_at"],
+                     summary)
     if args.json:
         print(json.dumps(summary))
     else:

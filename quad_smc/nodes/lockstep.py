@@ -5,10 +5,15 @@ answers that with a setpoint) before the step's IMU sample, and sends the IMU
 sample only once the controller has acknowledged them on ``input_ack``
 (std_msgs/Header: ``frame_id`` the input's topic, ``stamp`` its stamp). So the
 controller takes the same inputs before each IMU sample as the offline run
-does, however the host schedules the processes (docs/architecture.md).
+does, however the host schedules the processes (docs/architecture.md). In a
+step without an IMU sample (a dropout) the simulator waits instead for the
+acknowledgement of that step's ``/clock``, sent once the controller's checks on
+its clock (the IMU watch, which may fail safe and say so on ``mode``) ran.
 """
 from __future__ import annotations
 
+from rclpy.clock import ClockChange, JumpThreshold
+from rclpy.duration import Duration
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 
@@ -33,6 +38,29 @@ class InputAcks:
             return False
         self._last_ns[topic] = stamp_ns
         return True
+
+    _jumps = None
+
+    def acknowledge_clock(self, node, answered) -> None:
+        """From now on acknowledge each /clock update on ``input_ack`` (frame_id ``/clock``) after the callbacks
+        on the node's clock registered before this call (its ClockTimers), unless ``answered(now_ns)``: an IMU
+        sample of that stamp was taken, and the simulator waits for the command instead."""
+        if self.pub is None:
+            return
+
+        def on_jump(jump) -> None:
+            if jump.clock_change == ClockChange.ROS_TIME_NO_CHANGE and jump.delta.nanoseconds > 0:
+                now = node.get_clock().now().nanoseconds
+                if not answered(now):
+                    self.acknowledge("/clock", *divmod(now, 1_000_000_000))
+        self._jumps = node.get_clock().create_jump_callback(
+            JumpThreshold(min_forward=Duration(nanoseconds=1), min_backward=None, on_clock_change=False),
+            post_callback=on_jump)
+
+    def destroy(self) -> None:
+        if self._jumps is not None:
+            self._jumps.unregister()
+            self._jumps = None
 
     def acknowledge(self, topic: str, sec: int, nanosec: int) -> None:
         """The input on ``topic`` stamped so was taken (after taking it)."""

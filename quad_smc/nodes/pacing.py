@@ -152,6 +152,8 @@ def spin_flight(node, executor) -> None:
             hold_for_the_first_answer(node, executor, timeout)
         if lockstep and node.in_lockstep:   # a step without an IMU sample (a dropout, a delay) too
             node.publish_after()          # while the controller computes
+            if not sent and node.inputs_awaited:    # a step without an IMU sample: its /clock acknowledged
+                await_inputs(node, executor, timeout, t_ns)
             deadline = time.monotonic() + timeout
             if sent:
                 poll_command(node, executor, time.monotonic() + command_poll)

@@ -33,7 +33,7 @@ from ..identification import load_rotor_model
 from ..metrics import AnswerLatency
 from ..node_params import SIMULATOR_SCHEMA, check_simulator
 from .common import (CLOCK_QOS, ROTOR_NAMES, SENSOR_QOS, RealTimeHold, SchemaParameters, publish_status, run_node,
-                     stream_qos)
+                     TraceFile, stream_qos)
 from .messages import sensor_templates, stamp, stamp_ns, tf_publishers
 from .lockstep import ACK_QOS
 from .pacing import spin_flight
@@ -64,11 +64,8 @@ class Simulator(Node):
                               initial_position=p["initial_position"],
                               initial_euler=(0.0, 0.0, math.radians(p["initial_yaw_deg"])))
         self.clock_every = int(round(p["physics_rate"] / p["clock_rate"]))
-        self.last_command_stamp = -1
-        self.rejected_commands = 0
-        self.in_lockstep = False
-        self.stats = {"imu_samples": 0, "answered": 0, "lockstep_timeouts": 0, "input_timeouts": 0,
-                      "watchdog_stops": 0}
+        self.last_command_stamp, self.rejected_commands, self.in_lockstep = -1, 0, False
+        self.stats = dict.fromkeys("imu_samples answered lockstep_timeouts input_timeouts watchdog_stops".split(), 0)
         # Per input of lockstep_inputs, the stamps sent and not yet acknowledged by the controller.
         self.awaited_inputs: dict[str, set[int]] = ({topic: set() for topic in p["lockstep_inputs"]}
                                                     if p["lockstep"] else {})
@@ -100,6 +97,7 @@ class Simulator(Node):
         if self.awaited_inputs:
             self.ack_sub = self.create_subscription(Header, "input_ack", self._on_ack, ACK_QOS)
         self.sim.warm_up()
+        self.trace_file = TraceFile(self, self.sim, p["timeseries"])
         # In lockstep the simulator busy-waits on each answer: at a real-time priority that would starve
         # every ordinary process (the tracker, a monitor) on a small machine, and pacing needs none.
         self.real_time = RealTimeHold(self, p["cpu_wake_latency_us"], 0 if p["lockstep"] else p["thread_priority"])
@@ -112,6 +110,7 @@ class Simulator(Node):
 
     def destroy_node(self):
         self.real_time.close()
+        self.trace_file.write()
         super().destroy_node()
 
     def _on_command(self, raw: bytes) -> None:
@@ -183,9 +182,8 @@ class Simulator(Node):
         self.get_logger().warning(f"fault scheduled: {fault}")
 
     # ------------------------------------------------------------ loop
-    _awaiting = -1
+    _awaiting, _answering = -1, False
     _after: list | None = None      # odometry and motor speeds, sent after the answer
-    _answering = False
     _outbox: list | None = None     # (publisher, message) prepared by publish_due(ahead=True)
     _imu_out = False
 
@@ -251,6 +249,8 @@ class Simulator(Node):
         self._publish_samples(after)
         t_ns = self.sim.t_ns
         if self.clock_pub is not None and self.sim.step % self.clock_every == 0:
+            if not self._imu_out and "/clock" in self.awaited_inputs:   # no command to wait for: the clock's ack
+                self.awaited_inputs["/clock"].add(self.stamp_offset_ns + t_ns)
             self.clock_pub.publish(self.clock_wire.pack(*divmod(self.stamp_offset_ns + t_ns, 1_000_000_000)))
         if t_ns % 1_000_000_000 == 0:
             self._publish_diagnostics(t_ns)
