@@ -153,11 +153,13 @@ def test_offline_an_arming_at_a_stated_tick_leaves_the_vehicle_on_the_ground_unt
 
 @pytest.mark.unit
 def test_simulate_arm_at_counts_the_duration_and_the_window_from_the_arming():
-    out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "simulate", "--arm-at", "1", "--duration", "6",
+    # As `fly --arm-at` flies it: the tracker takes off to its hover point and holds it; the window after it.
+    out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "simulate", "--arm-at", "1", "--duration", "12",
                           "--json"], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     s = json.loads(out.stdout)
     assert s["controller_state"]["mode"] == "armed" and s["stable"] and abs(s["roll_mean_deg"]) < 0.05, s
+    assert s["flown_s"] == 13.0 and [w["name"] for w in s["waypoints"]] == ["hover"], s
     bad = subprocess.run([sys.executable, "-m", "quad_smc.cli", "simulate", "--arm-at", "1", "--duration", "6",
                           "--land-at", "0.5"], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "--land-at: expected a time after 1 s" in bad.stderr, bad.stderr

@@ -34,9 +34,9 @@ from ..node_params import CONTROLLER_SCHEMA as SCHEMA
 from ..node_params import CONTROLLER_STRUCTURAL as STRUCTURAL
 from ..node_params import CONTROLLER_VEHICLE as VEHICLE
 from .common import (COMMAND_QOS, LATCHED_QOS, ROTOR_NAMES, SENSOR_QOS, RealTimeHold, SchemaParameters, descriptor,
-                     TraceFile, log_events, publish_status, run_node)
+                     log_events, publish_status, run_node)
 from .hosting import own_executor
-from .lockstep import InputAcks, input_qos
+from .lockstep import InputAcks, TraceFile, input_qos
 from .messages import stamp_ns
 from .message_codec import codecs
 from .pacing import without_other_end

@@ -37,39 +37,7 @@ COMMAND_QOS = QoSProfile(depth=1)                          # reliable, latest on
 # A state that changes seldom: kept for subscribers that join later (a latched topic in ROS 1 terms).
 LATCHED_QOS = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)  # what rclpy's TimeSource expects
-
-
-def stream_qos(rate_hz: float) -> QoSProfile:
-    """Reliable, keeping one second of a ``rate_hz`` stream (at least 10) for repair: a reader starved for
-    a moment (a recorder on a busy host) gets a sample lost in transport resent instead of a gap."""
-    return QoSProfile(depth=max(10, int(rate_hz + 0.5)), reliability=ReliabilityPolicy.RELIABLE)
-
-
 ROTOR_NAMES = ("rotor_1", "rotor_2", "rotor_3", "rotor_4")
-
-
-class TraceFile:
-    """The ``timeseries`` parameter: the node's runtime records its side of every step, written to that file
-    once, when the node is destroyed (its loop's end, Ctrl-C, a container's shutdown), for `fly --timeseries`."""
-
-    def __init__(self, node: Node, runtime, path: str):
-        self.node, self.runtime, self.path = node, runtime, path
-        if path:
-            runtime.trace = []
-
-    def write(self) -> None:
-        if not self.path or self.runtime.trace is None:
-            return
-        import numpy as np
-        arrays, self.runtime.trace = self.runtime.trace_arrays(), None
-        try:
-            with open(self.path, "wb") as f:
-                np.savez(f, **arrays)
-        except OSError as exc:
-            self.node.get_logger().error(f"timeseries {self.path}: cannot write ({exc.strerror})")
-            return
-        rows = next(iter(arrays.values())).shape[0]
-        self.node.get_logger().info(f"timeseries: {rows} rows written to {self.path}")
 _TYPES = {"float": ParameterType.PARAMETER_DOUBLE, "int": ParameterType.PARAMETER_INTEGER,
           "bool": ParameterType.PARAMETER_BOOL, "str": ParameterType.PARAMETER_STRING,
           "float[]": ParameterType.PARAMETER_DOUBLE_ARRAY, "int[]": ParameterType.PARAMETER_INTEGER_ARRAY,

@@ -1,4 +1,4 @@
-"""The controller's side of a lockstep step: each input it takes, acknowledged.
+"""A lockstep step's ROS side: each input the controller takes, acknowledged; the streams' QoS; the table.
 
 A lockstep simulator sends a step's sonar sample and odometry (the tracker
 answers that with a setpoint) before the step's IMU sample, and sends the IMU
@@ -12,6 +12,7 @@ its clock (the IMU watch, which may fail safe and say so on ``mode``) ran.
 """
 from __future__ import annotations
 
+import numpy as np
 from rclpy.clock import ClockChange, JumpThreshold
 from rclpy.duration import Duration
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -76,3 +77,32 @@ def input_qos(node, wall_clock: QoSProfile) -> QoSProfile:
     if not node.get_parameter("use_sim_time").value:
         return wall_clock
     return QoSProfile(depth=max(wall_clock.depth, 10), reliability=ReliabilityPolicy.RELIABLE)
+
+
+def stream_qos(rate_hz: float) -> QoSProfile:
+    """Reliable, keeping one second of a ``rate_hz`` stream (at least 10) for repair: a reader starved for
+    a moment (a recorder on a busy host) gets a sample lost in transport resent instead of a gap."""
+    return QoSProfile(depth=max(10, int(rate_hz + 0.5)), reliability=ReliabilityPolicy.RELIABLE)
+
+
+class TraceFile:
+    """The ``timeseries`` parameter: the node's runtime records its side of every step, written to that file
+    once, when the node is destroyed (its loop's end, Ctrl-C, a container's shutdown), for `fly --timeseries`."""
+
+    def __init__(self, node, runtime, path: str):
+        self.node, self.runtime, self.path = node, runtime, path
+        if path:
+            runtime.trace = []
+
+    def write(self) -> None:
+        if not self.path or self.runtime.trace is None:
+            return
+        arrays, self.runtime.trace = self.runtime.trace_arrays(), None
+        try:
+            with open(self.path, "wb") as f:
+                np.savez(f, **arrays)
+        except OSError as exc:
+            self.node.get_logger().error(f"timeseries {self.path}: cannot write ({exc.strerror})")
+            return
+        rows = next(iter(arrays.values())).shape[0]
+        self.node.get_logger().info(f"timeseries: {rows} rows written to {self.path}")

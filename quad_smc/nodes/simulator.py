@@ -32,10 +32,9 @@ from quad_sim.vehicle import load_vehicle
 from ..identification import load_rotor_model
 from ..metrics import AnswerLatency
 from ..node_params import SIMULATOR_SCHEMA, check_simulator
-from .common import (CLOCK_QOS, ROTOR_NAMES, SENSOR_QOS, RealTimeHold, SchemaParameters, publish_status, run_node,
-                     TraceFile, stream_qos)
+from .common import (CLOCK_QOS, ROTOR_NAMES, SENSOR_QOS, RealTimeHold, SchemaParameters, publish_status, run_node)
 from .messages import sensor_templates, stamp, stamp_ns, tf_publishers
-from .lockstep import ACK_QOS
+from .lockstep import ACK_QOS, TraceFile, stream_qos
 from .pacing import spin_flight
 from .message_codec import codecs
 from .wire import JointStateDecoder
