@@ -168,20 +168,15 @@ def fly(*args) -> dict:
 
 
 @pytest.mark.flight
-def test_a_composed_flight_flies_as_separate_processes_do():
-    """Same seed, lockstep both: the same waypoints in the same order; in a hover the same mean attitude
-    errors. (The waypoint means are not compared: in separate processes the tracker's setpoints
-    still act when they arrive, and on a loaded host a lag of tens of milliseconds moved the mean pitch of a
-    waypoint flight by 0.1 deg; a hover's setpoint stands still. docs/architecture.md.)"""
-    one, separate = (fly("--mission", "waypoints", "--seed", "3", "--processes", mode) for mode in ("one", "separate"))
+def test_a_composed_flight_flies_as_separate_processes_do(tmp_path):
+    """Same seed, lockstep both: one process or three, the same flight to the last bit (`--timeseries`);
+    only the processes differ."""
+    tables = {mode: tmp_path / f"{mode}.csv" for mode in ("one", "separate")}
+    one, separate = (fly("--mission", "hover", "--seed", "3", "--duration", "10", "--processes", mode,
+                         "--timeseries", str(table)) for mode, table in tables.items())
     assert one["ok"] and separate["ok"], (one.get("failure"), separate.get("failure"))
-    order = [[w["name"] for w in sorted((w for w in f["waypoints"] if w["reached"]), key=lambda w: w["arrival_s"])]
-             for f in (one, separate)]
-    assert order[0] == order[1] == ["A", "B", "C", "D"], order
+    assert tables["one"].read_bytes() == tables["separate"].read_bytes()
+    assert one["waypoints"][0]["reached"] and separate["waypoints"][0]["reached"], (one, separate)
     assert set(one["cpu_s"]) == {"stack"} and set(separate["cpu_s"]) == {"simulator", "attitude_controller",
                                                                            "position_tracker"}
-    one, separate = (fly("--mission", "hover", "--seed", "3", "--processes", mode) for mode in ("one", "separate"))
-    assert one["ok"] and separate["ok"], (one.get("failure"), separate.get("failure"))
-    for axis in ("roll_mean_deg", "pitch_mean_deg"):
-        assert abs(one[axis] - separate[axis]) < 0.05, (axis, one[axis], separate[axis])
 

@@ -27,26 +27,20 @@ def fly(*args):
 
 
 @pytest.mark.flight
-def test_waypoints_with_offset_cancellation():
-    # The same mission offline (`compare waypoints`, the same seed) ends with the last hold: the flight's
-    # steady window ends there too (--steady-until), so that both average the same part of the flight.
-    out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "compare", "waypoints", "--json"],
-                         capture_output=True, text=True, timeout=280)
-    assert out.returncode == 0, out.stderr
-    offline = next(r for r in json.loads(out.stdout)["results"] if r["controller"] == "smc_oc")
-    assert offline["reached"] == "A B C D"
-    offline_arrivals = [float(t) for t in offline["arrivals_s"].split()]
-    hold = validate(TRACKER_SCHEMA, read_param_file(CONFIG / "tracker.yaml", ["position_tracker"]).values,
-                    allow_unknown=True)["hold_time"]
-    code, s = fly("--vehicle", "large", "--rotors", "nonidentical", "--controller", "smc_oc",
-                  "--mission", "waypoints", "--steady-until", f"{offline_arrivals[-1] + hold:.3f}")
-    assert code == 0 and s["ok"], s
+def test_waypoints_with_offset_cancellation(tmp_path):
+    differ, s, offline = same_table(tmp_path, ("--vehicle", "large", "--rotors", "nonidentical"), "--controller",
+                                    "smc_oc", "--mission", "waypoints", "--duration", "40", prefix=True)
+    # Offline is this flight to the last bit, up to the end of the mission, where the offline run ends.
+    assert not differ, differ
+    assert s["code"] == 0 and s["ok"], s
     assert [w["name"] for w in s["waypoints"]] == ["A", "B", "C", "D"]
     arrivals = [w["arrival_s"] for w in s["waypoints"]]
     assert all(w["reached"] and w["max_error_m"] <= 0.15 for w in s["waypoints"])
+    hold = validate(TRACKER_SCHEMA, read_param_file(CONFIG / "tracker.yaml", ["position_tracker"]).values,
+                    allow_unknown=True)["hold_time"]
     assert arrivals == sorted(arrivals)
     assert all(b - a >= hold for a, b in zip(arrivals, arrivals[1:]))     # each held for hold_time
-    # Armed at the stated tick, landed at --arm-at + --duration (the default 40 s), the mission done before.
+    # Armed at the stated tick, landed at --arm-at + --duration, the mission done before.
     assert s["armed_at_s"] == 0.5 and s["flown_s"] == 40.0 and arrivals[-1] + hold < 40.0, s
     assert s["landed"] and s["final_altitude_m"] <= 0.05, s
     assert abs(s["roll_mean_deg"]) <= 0.2 and abs(s["pitch_mean_deg"]) <= 0.2
@@ -58,29 +52,17 @@ def test_waypoints_with_offset_cancellation():
     # The converged offset-cancellation terms estimate the rotors' lift asymmetry (issue: identification).
     for axis in ("roll", "pitch"):
         assert s["lift_asymmetry_estimate"][axis] == pytest.approx(s["lift_asymmetry_truth"][axis], rel=0.15)
-    # Offline: the same waypoints in the same order at the same times, the same mean errors.
-    assert offline_arrivals == pytest.approx(arrivals, abs=0.5)
-    for key in ("roll_mean_deg", "pitch_mean_deg"):
-        assert offline[key] == pytest.approx(s[key], abs=0.05), (offline, s)
-
-
-def offline_hover(law):
-    v = load_vehicle("large")
-    pf = read_param_file(CONFIG / "tracker.yaml", ["position_tracker"])
-    tracker = validate(TRACKER_SCHEMA, pf.values, pf.where, allow_unknown=True)
-    scn = Scenario(v, load_gains("large"), law, truth=v.rotor_set("nonidentical"), sensors=load_sensor_config(),
-                   duration=30.0, seed=0, tracker={**tracker, "mission": "hover"})
-    return run(scn).results[0]
 
 
 @pytest.mark.flight
-def test_ros_run_agrees_with_the_offline_core():
-    code, ros = fly("--controller", "smc", "--mission", "hover", "--duration", "30")
-    offline = offline_hover("smc")
-    assert abs(ros["roll_mean_deg"]) > 1.0                              # the conventional SMC's offset
-    assert ros["roll_mean_deg"] == pytest.approx(offline["roll_mean_deg"], abs=0.1), ros
-    assert ros["pitch_mean_deg"] == pytest.approx(offline["pitch_mean_deg"], abs=0.1), ros
-    assert code == 1 and not ros["ok"]            # offset too large to hold the hover point within 0.15 m
+def test_the_conventional_smc_over_ros_is_the_offline_run_offset_and_all(tmp_path):
+    from quad_smc.timeseries import read
+    differ, ros, offline = same_table(tmp_path, (), "--controller", "smc", "--mission", "hover", "--duration", "12")
+    assert not differ, differ
+    table = read(offline)
+    steady = table["t_s"] > 6.5
+    assert abs(table["roll_error_deg"][steady].mean()) > 1.0                # the conventional SMC's offset
+    assert ros["code"] == 1 and not ros["ok"]     # offset too large to hold the hover point within 0.15 m
 
 
 @pytest.mark.unit
@@ -248,19 +230,21 @@ def test_the_first_ctrl_c_lands_mid_mission_then_stops(tmp_path):
     assert not all(w["reached"] for w in s["waypoints"])          # stopped mid-mission
 
 
-def same_table(tmp_path, fly_options: tuple, *options: str) -> str:
-    """`fly --timeseries` and `simulate --timeseries` of one flight (seed 3, armed at 0.5 s): '' when the two
-    files are the same bytes, else where they first differ (a line of each)."""
+def same_table(tmp_path, fly_options: tuple, *options: str, prefix: bool = False) -> tuple[str, dict, Path]:
+    """`fly --timeseries` and `simulate --timeseries` of one flight (armed at 0.5 s): '' when the two files are
+    the same bytes (``prefix``: the offline one, which ends with a waypoint mission, begins the other), else
+    where they first differ (a line of each); with `fly`'s summary and the offline table."""
     ros, offline = tmp_path / "ros.csv", tmp_path / "offline.csv"
-    flown = ("--seed", "3", "--arm-at", "0.5", *options)
+    flown = ("--arm-at", "0.5", *options)
     code, s = fly(*flown, *fly_options, "--timeseries", str(ros))
     assert s.get("timeseries") == str(ros), s
     out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "simulate", *flown, "--timeseries", str(offline)],
                          capture_output=True, text=True, timeout=300)
     assert out.returncode in (0, 1) and offline.exists(), out.stderr         # 1: a flight that ended in a stop
     a, b = ros.read_text().splitlines(), offline.read_text().splitlines()
-    assert len(a) > 1000 and len(a) == len(b), (len(a), len(b))
-    return next((f"line {n + 1}:\n{x}\n{y}" for n, (x, y) in enumerate(zip(a, b)) if x != y), "")
+    assert len(b) > 1000 and (len(a) >= len(b) if prefix else len(a) == len(b)), (len(a), len(b))
+    s["code"] = code
+    return next((f"line {n + 1}:\n{x}\n{y}" for n, (x, y) in enumerate(zip(a, b)) if x != y), ""), s, offline
 
 
 @pytest.mark.flight
@@ -269,8 +253,8 @@ def test_a_lockstep_flight_writes_the_offline_run_s_table_byte_for_byte(processe
     """Same seed, files and stamped commands (arming at 0.5 s, a gust at 6 s): `fly --timeseries` writes the
     file `simulate --timeseries` writes, every column of every step (truth, estimates, setpoints, commands,
     integrals), through the arming, the tracker's mission and the gust, in one process or three, on any host."""
-    assert not same_table(tmp_path, ("--processes", processes), "--mission", "waypoints", "--duration", "10",
-                          "--fault", "gust start=6 duration=0.5 fx=3")
+    assert not same_table(tmp_path, ("--processes", processes), "--mission", "waypoints", "--seed", "3",
+                          "--duration", "10", "--fault", "gust start=6 duration=0.5 fx=3")[0]
 
 
 @pytest.mark.flight
@@ -278,8 +262,8 @@ def test_a_hover_with_an_imu_dropout_writes_the_offline_run_s_table_byte_for_byt
     """The failsafe of an IMU dropout comes from the controller's watch of its clock, and the tracker hears of
     it on `mode`: the step's /clock is acknowledged (lockstep_inputs), so the tracker holds from the same
     odometry sample as offline."""
-    assert not same_table(tmp_path, (), "--mission", "hover", "--duration", "10",
-                          "--fault", "dropout start=8 duration=0.2 sensor=imu")
+    assert not same_table(tmp_path, (), "--mission", "hover", "--seed", "3", "--duration", "10",
+                          "--fault", "dropout start=8 duration=0.2 sensor=imu")[0]
 
 
 FAULTS = ["dropout start=6 duration=0.2 sensor=imu", "dropout start=6 duration=0.2 sensor=sonar",
@@ -294,8 +278,8 @@ FAULTS = ["dropout start=6 duration=0.2 sensor=imu", "dropout start=6 duration=0
 def test_each_fault_kind_flies_over_ros_as_offline_byte_for_byte(fault, tmp_path):
     """docs/safety.md's fault kinds over ROS (three processes) and offline: the same table to the last bit,
     failsafes and stops included."""
-    assert not same_table(tmp_path, ("--processes", "separate"), "--mission", "waypoints", "--duration", "8",
-                          "--fault", fault)
+    assert not same_table(tmp_path, ("--processes", "separate"), "--mission", "waypoints", "--seed", "3",
+                          "--duration", "8", "--fault", fault)[0]
 
 
 @pytest.mark.unit
