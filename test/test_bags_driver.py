@@ -169,8 +169,11 @@ def test_recorder_sigterm_mid_flight_leaves_a_readable_bag_with_every_message(tm
         stamps = [reader.deserialize(raw, c.msgtype).header.stamp for c, _, raw in reader.messages()]
     recorded = [s.sec * 10**9 + s.nanosec for s in stamps]
     assert recorded == sorted(recorded) and len(recorded) > 400
-    # Every message the recorder got before the signal is in the bag: no gap in the 100 Hz stream.
-    assert np.all(np.diff(recorded) == 10_000_000)
+    # Every message the recorder got before the signal is in the bag: no gap in the 100 Hz stream. The first
+    # step's odometry may be there more than once: a lockstep start sends it again until it is acknowledged.
+    steps = np.diff(recorded)
+    again = int(np.argmax(steps != 0))
+    assert np.all(steps[:again] == 0) and np.all(steps[again:] == 10_000_000), steps[:again + 5]
     assert recorded[-1] >= sent_before[-1] - 0.5e9
 
 
