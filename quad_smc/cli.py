@@ -248,7 +248,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="fly the stack `fly --arm-at` flies: start on the ground, disarmed, arm after the "
                           "IMU sample at S s through the pre-arm checks, the position tracker in the loop (a hover "
                           "holds its hover point); --duration and the steady window then count from S; the "
-                          "controller node's safety logic too (default: the law flies from 0)")
+                          "controller node's safety logic and the tracker's geofence too (default: the law flies "
+                          "from 0)")
     sim.add_argument("--land-at", type=options.number(0.0, low_open=True, unit="s"), default=None, metavar="S",
                      help="ask the controller to land at S s of simulated time, as `quad-smc land` (the land "
                           "service) does: a descent at descent_rate, motors off on touchdown; flies the "
@@ -520,6 +521,9 @@ def cmd_simulate(args) -> int:
                                steady_from=arm_at + k.scenario.steady_from)
         if args.mission == "waypoints" or args.arm_at is not None:     # armed at a tick: the stack `fly` flies
             scn = scn.with_(tracker={**k.tracker, "mission": args.mission}, end_with_mission=args.mission != "hover")
+        if args.arm_at is not None:     # the tracker node's geofence, its verdicts to the controller
+            from .geofence import FENCE_DEFAULTS
+            scn = scn.with_(fence={key: k.tracker.get(key, value) for key, value in FENCE_DEFAULTS.items()})
         started = time.perf_counter()
         out = run(scn, record=args.timeseries is not None)
         wall = time.perf_counter() - started

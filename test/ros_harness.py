@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import itertools
+import json
 import os
 import signal
 import subprocess
@@ -198,3 +199,32 @@ def may_raise_priority(priority: int = 50) -> bool:
     """Whether a process started here may move itself to SCHED_FIFO ``priority``."""
     import resource
     return os.geteuid() == 0 or resource.getrlimit(resource.RLIMIT_RTPRIO)[0] >= priority
+
+
+# ------------------------------------------------------------------ `quad-smc fly`, and against offline
+
+def fly(*args):
+    out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "fly", "--json", "--domain", str(next_domain()),
+                          *args], capture_output=True, text=True, timeout=600)
+    lines = out.stdout.strip().splitlines()
+    assert len(lines) == 1, out.stdout + out.stderr          # one JSON object, nothing else, on stdout
+    return out.returncode, json.loads(lines[0])
+
+
+def same_table(tmp_path, fly_options: tuple, *options: str, prefix: bool = False,
+               arm_at: str = "0.5") -> tuple[str, dict, Path, dict]:
+    """`fly --timeseries` and `simulate --timeseries` of one flight (armed at ``arm_at`` s): '' when the two
+    files are the same bytes (``prefix``: the offline one, which ends with a waypoint mission, begins the other),
+    else where they first differ (a line of each); with `fly`'s summary, the offline table and its summary."""
+    ros, offline = tmp_path / "ros.csv", tmp_path / "offline.csv"
+    flown = ("--arm-at", arm_at, *options)
+    code, s = fly(*flown, *fly_options, "--timeseries", str(ros))
+    assert s.get("timeseries") == str(ros), s
+    out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "simulate", "--json", *flown,
+                          "--timeseries", str(offline)], capture_output=True, text=True, timeout=300)
+    assert out.returncode in (0, 1) and offline.exists(), out.stderr         # 1: a flight that ended in a stop
+    a, b = ros.read_text().splitlines(), offline.read_text().splitlines()
+    assert len(b) > 1000 and (len(a) >= len(b) if prefix else len(a) == len(b)), (len(a), len(b))
+    s["code"] = code
+    differ = next((f"line {n + 1}:\n{x}\n{y}" for n, (x, y) in enumerate(zip(a, b)) if x != y), "")
+    return differ, s, offline, json.loads(out.stdout)

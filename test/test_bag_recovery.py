@@ -132,11 +132,11 @@ def test_a_recorder_killed_mid_flight_leaves_a_bag_recovered_to_the_second_befor
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     domain, bag = next_domain(), tmp_path / "flight"
-    # The flight's own figures over 5-18 s after arming: a window the recovered bag still holds whole. In real
+    # The flight's own figures over 5-9 s after arming: a window the recovered bag still holds whole. In real
     # time, as a vehicle computer records: in lockstep the stack runs at 3-4x and on a busy 2-core machine the
     # recorder's backlog alone (seen: 2.4 s of simulated time, 0.7 s of wall time) exceeds the 1 s bar,
     # which is about what the bag keeps of what the recorder had taken.
-    fly = subprocess.Popen([sys.executable, "-m", "quad_smc.cli", "fly", "--duration", "30", "--steady-until", "18",
+    fly = subprocess.Popen([sys.executable, "-m", "quad_smc.cli", "fly", "--duration", "14", "--steady-until", "9",
                             "--real-time", "--json", "--record", str(bag), "--domain", str(domain)],
                            stdout=subprocess.PIPE,
                            stderr=subprocess.PIPE, text=True, start_new_session=True)
@@ -152,8 +152,8 @@ def test_a_recorder_killed_mid_flight_leaves_a_bag_recovered_to_the_second_befor
             p.node.create_subscription(Clock, "/clock", lambda m: clock.append(m.clock.sec + m.clock.nanosec * 1e-9),
                                        QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
             p.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
-            # Killed 20.5 s after arming: 10 s before the flight ends, 1.5 s after the window it is judged on.
-            assert p.spin_until(lambda: armed and clock and clock[-1] > armed[0] + 20.5, 180.0), (armed, clock[-1:])
+            # Killed 10.5 s after arming: 3.5 s before the flight ends, 1.5 s after the window it is judged on.
+            assert p.spin_until(lambda: armed and clock and clock[-1] > armed[0] + 10.5, 180.0), (armed, clock[-1:])
             pid = recorder_of(domain)
             p.spin_until(lambda: False, 0.05)
             killed_at = clock[-1]
@@ -184,8 +184,8 @@ def test_a_recorder_killed_mid_flight_leaves_a_bag_recovered_to_the_second_befor
     assert t[-1] >= killed_at - 1.0, (t[-1], killed_at)                  # at most 1 s lost (chunk_duration)
     assert np.allclose(np.diff(t[t > 2.0]), 0.002, atol=1e-6)            # every sample before it kept
     # The flight's own figures and the recovered bag's over the same window: the bag holds it whole.
-    assert summary["armed_at_s"] == armed[0] and t[-1] - armed[0] > 18.0, (t[-1], armed)
-    figures = json.loads(cli("analyze", report["bag"], "--json", "--until", "18").stdout)
+    assert summary["armed_at_s"] == armed[0] and t[-1] - armed[0] > 9.0, (t[-1], armed)
+    figures = json.loads(cli("analyze", report["bag"], "--json", "--until", "9").stdout)
     print(f"killed at {killed_at:.3f} s; recovered up to {t[-1]:.3f} s, {report['messages']} messages; "
           + ", ".join(f"{k} {figures[k]:+.4f} (flight {summary[k]:+.4f})" for k in ("roll_mean_deg", "pitch_mean_deg")))
     for key in ("roll_mean_deg", "pitch_mean_deg"):

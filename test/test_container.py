@@ -1,5 +1,4 @@
 """The `stack` container: several nodes in one process, each still its own node; a failing one named."""
-import json
 import subprocess
 import sys
 from pathlib import Path
@@ -157,26 +156,3 @@ def test_a_node_that_raises_stops_the_container_named_and_the_simulators_watchdo
     assert "stack: node /quad/attitude_controller failed: RuntimeError: injected failure" in log, log
     spinning = [i for i, v in enumerate(seen["motor"]) if v > 100.0]            # spinning, then stopped
     assert spinning and spinning[-1] < len(seen["motor"]) - 1 and seen["motor"][-1] < 1.0, seen["motor"][-20:]
-
-
-def fly(*args) -> dict:
-    from ros_harness import next_domain
-    out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "fly", "--json", "--domain", str(next_domain()),
-                          *args], capture_output=True, text=True, timeout=600)
-    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
-    return json.loads(out.stdout.strip().splitlines()[-1])
-
-
-@pytest.mark.flight
-def test_a_composed_flight_flies_as_separate_processes_do(tmp_path):
-    """Same seed, lockstep both: one process or three, the same flight to the last bit (`--timeseries`);
-    only the processes differ."""
-    tables = {mode: tmp_path / f"{mode}.csv" for mode in ("one", "separate")}
-    one, separate = (fly("--mission", "hover", "--seed", "3", "--duration", "10", "--processes", mode,
-                         "--timeseries", str(table)) for mode, table in tables.items())
-    assert one["ok"] and separate["ok"], (one.get("failure"), separate.get("failure"))
-    assert tables["one"].read_bytes() == tables["separate"].read_bytes()
-    assert one["waypoints"][0]["reached"] and separate["waypoints"][0]["reached"], (one, separate)
-    assert set(one["cpu_s"]) == {"stack"} and set(separate["cpu_s"]) == {"simulator", "attitude_controller",
-                                                                           "position_tracker"}
-

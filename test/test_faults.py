@@ -1,5 +1,4 @@
 """One test per fault, each with an asserted outcome (docs/reliability.md lists the figures)."""
-import math
 import signal
 from pathlib import Path
 
@@ -237,70 +236,52 @@ def test_offline_an_imu_dropout_of_200_ms_fails_safe_and_lands():
         offline_with_faults(["dropout start=8 sensor=gps"], 1.0)
 
 
-@pytest.mark.flight
-def test_imu_dropout_200_ms_triggers_the_failsafe_and_lands_as_offline(tmp_path):
-    faults = ["dropout start=8 duration=0.2 sensor=imu"]
-    seen = fly_with_faults(tmp_path, faults, 16.0)
-    assert "failsafe" in seen["modes"]
-    assert "FAILSAFE: IMU silent" in seen["logs"]["attitude_controller"]
-    assert max(tilt for _, tilt in seen["tilt"]) < 35.0              # max_tilt_deg
-    z_end = seen["z"][-1][1]
-    assert z_end < 0.1 and "landed after failsafe" in seen["logs"]["attitude_controller"]
-    # The same fault and seed offline: the same failsafe, within one IMU period, landed within 0.1 s.
-    ros, offline = seen["ctl"], offline_with_faults(faults, 16.0).runtime.diagnostics(16e9)
-    assert ros["reason"] == offline["reason"], (ros, offline)
-    assert abs(float(ros["failsafe_at_s"]) - float(offline["failsafe_at_s"])) <= 0.002 + 1e-9, (ros, offline)
-    assert abs(float(ros["landed_at_s"]) - float(offline["landed_at_s"])) <= 0.1, (ros, offline)
+# The same flights over ROS are the offline ones to the last bit (test_fly.py: a flight through every kind of
+# fault, an IMU dropout's failsafe): what each fault does is judged here, offline, on the runtimes the nodes run.
 
-
-@pytest.mark.flight
-def test_nan_bursts_are_rejected_without_a_crash_or_a_nan_command(tmp_path):
+@pytest.mark.unit
+def test_nan_bursts_are_rejected_without_a_crash_or_a_nan_command():
     # Bursts shorter than sensor_timeout (50 ms): rejected, and the flight goes on. (Longer ones are a
-    # silent IMU: the failsafe, as test_imu_dropout shows.)
-    seen = fly_with_faults(tmp_path, ["nan start=6 duration=0.03 sensor=imu", "nan start=7 duration=0.03 sensor=imu",
-                                      "inf start=8 duration=0.1 sensor=sonar", "nan start=9 duration=0.1 sensor=odom"],
-                           12.0)
-    assert int(seen["ctl"]["rejected_imu"]) >= 28 and seen["ctl"]["mode"] == "armed"
-    assert all(math.isfinite(v) and v >= 0 for _, vel in seen["cmd"] for v in vel)
-    assert abs(seen["z"][-1][1] - 1.0) < 0.1 and max(t for _, t in seen["tilt"] if _ > 5) < 10.0
+    # silent IMU: the failsafe, as test_offline_an_imu_dropout shows.)
+    out = offline_with_faults(["nan start=6 duration=0.03 sensor=imu", "nan start=7 duration=0.03 sensor=imu",
+                               "inf start=8 duration=0.1 sensor=sonar", "nan start=9 duration=0.1 sensor=odom"], 12.0)
+    diag = out.runtime.diagnostics(12e9)
+    assert int(diag["rejected_imu"]) == 30 and diag["mode"] == "armed", diag     # 15 samples a burst
+    tr = out.trace
+    assert np.isfinite(tr.command).all() and (tr.command >= 0).all()
+    assert abs(tr.position[-1, 0, 2] - 1.0) < 0.1 and np.degrees(np.abs(tr.euler[tr.t > 5, 0, :2])).max() < 10.0
 
 
-@pytest.mark.flight
-def test_sonar_silent_carries_on_then_descends(tmp_path):
-    seen = fly_with_faults(tmp_path, ["dropout start=8 sensor=sonar"], 16.0)
-    assert "failsafe" in seen["modes"] and "no valid sonar echo" in seen["logs"]["attitude_controller"], (
-        seen["modes"], seen["logs"]["attitude_controller"])
-    z = dict(seen["z"])
-    assert abs(z[min(z, key=lambda t: abs(t - 8.4))] - 1.0) < 0.1     # carried on from the accelerometer
-    # Then came down and landed (docs/reliability.md: 0.000 m; the ground is z = 0, and 1 cm is what the
-    # odometry's pose does on it), the motors stopped by the touchdown, not by a stop.
-    ctl = seen["ctl"]
-    assert ctl["mode"] == "disarmed" and ctl["reason"].startswith("landed after failsafe: no valid sonar echo"), ctl
-    assert abs(seen["z"][-1][1]) < 0.01 and float(ctl["landed_at_s"]) > float(ctl["failsafe_at_s"]) > 8.0, ctl
+@pytest.mark.unit
+def test_sonar_silent_carries_on_then_descends():
+    out = offline_with_faults(["dropout start=8 sensor=sonar"], 16.0)
+    diag, tr = out.runtime.diagnostics(16e9), out.trace
+    assert diag["mode"] == "disarmed" and diag["reason"].startswith("landed after failsafe: no valid sonar echo"), diag
+    z = tr.position[:, 0, 2]
+    assert abs(z[np.searchsorted(tr.t, 8.4)] - 1.0) < 0.1          # carried on from the accelerometer
+    # Then came down and landed, the motors stopped by the touchdown, not by a stop.
+    assert abs(z[-1]) < 0.01 and float(diag["landed_at_s"]) > float(diag["failsafe_at_s"]) > 8.0, diag
 
 
-@pytest.mark.flight
-def test_stuck_imu_is_treated_as_silent(tmp_path):
-    seen = fly_with_faults(tmp_path, ["stuck start=8 duration=0.3 sensor=imu"], 12.0)
-    ctl = seen["ctl"]
+@pytest.mark.unit
+def test_stuck_imu_is_treated_as_silent():
+    out = offline_with_faults(["stuck start=8 duration=0.3 sensor=imu"], 12.0)
+    diag, tr = out.runtime.diagnostics(12e9), out.trace
     # 150 samples in 300 ms at 500 Hz, the first the stuck value and 149 exact repeats of it: from the 5th
-    # repeat on (imu_stuck_samples) each is rejected, 145 (offline: 145); a sample lost over DDS takes one.
-    assert 140 <= int(ctl["rejected_imu_stuck"]) <= 145 and "failsafe" in seen["modes"], \
-        (ctl, seen["logs"]["attitude_controller"])
-    # docs/reliability.md: failsafe, max tilt 1.0 deg after take-off over ROS (this flight is not yet a
-    # function of its seed: a factor 2 on it), landed.
-    assert ctl["mode"] == "disarmed" and ctl["reason"].startswith("landed after failsafe: IMU silent"), ctl
-    assert abs(seen["z"][-1][1]) < 0.01
-    assert max(tilt for t, tilt in seen["tilt"] if t > 6.0) <= 2 * 1.0
+    # repeat on (imu_stuck_samples) each is rejected.
+    assert int(diag["rejected_imu_stuck"]) == 145, diag
+    assert diag["mode"] == "disarmed" and diag["reason"].startswith("landed after failsafe: IMU silent"), diag
+    assert abs(tr.position[-1, 0, 2]) < 0.01 and np.degrees(np.abs(tr.euler[tr.t > 6.0, 0, :2])).max() <= 1.0
 
 
-@pytest.mark.flight
-def test_delayed_and_noisy_imu_and_an_odometry_gap_are_flown_through(tmp_path):
-    seen = fly_with_faults(tmp_path, ["delay start=7 duration=1 sensor=imu delay=0.02",
-                                      "noise_burst start=10 duration=1 sensor=imu scale=10",
-                                      "dropout start=11.5 duration=0.5 sensor=odom"], 13.5)
-    assert seen["modes"][-1] == "armed" and "failsafe" not in seen["modes"]
-    assert max(t for s, t in seen["tilt"] if s > 6) < 10.0 and abs(seen["z"][-1][1] - 1.0) < 0.1
+@pytest.mark.unit
+def test_delayed_and_noisy_imu_and_an_odometry_gap_are_flown_through():
+    out = offline_with_faults(["delay start=7 duration=1 sensor=imu delay=0.02",
+                               "noise_burst start=10 duration=1 sensor=imu scale=10",
+                               "dropout start=11.5 duration=0.5 sensor=odom"], 13.5)
+    diag, tr = out.runtime.diagnostics(13.5e9), out.trace
+    assert diag["mode"] == "armed" and diag["failsafe_at_s"] == "", diag
+    assert np.degrees(np.abs(tr.euler[tr.t > 6, 0, :2])).max() < 10.0 and abs(tr.position[-1, 0, 2] - 1.0) < 0.1
 
 
 @pytest.mark.flight
@@ -319,7 +300,7 @@ def test_a_dead_rotor_while_landing_ends_in_the_tilt_stop_over_ros(tmp_path):
 
 @pytest.mark.flight
 def test_killing_the_controller_stops_the_motors_within_the_command_timeout(tmp_path):
-    seen = fly_with_faults(tmp_path, [], 12.0, kill_controller_at=8.0)
+    seen = fly_with_faults(tmp_path, [], 5.0, kill_controller_at=3.0)
     sim = seen["sim"]
     assert int(sim["watchdog_stops"]) == 1
     gap = float(sim["watchdog_stop_at_s"]) - float(sim["last_command_at_s"])

@@ -15,20 +15,12 @@ from quad_smc.gains import load_gains
 from quad_smc.flight_log import FlightLog, waiting_for
 from quad_smc.simulation import Scenario, run
 from quad_smc.tracker import TRACKER_SCHEMA
-from ros_harness import CONFIG, next_domain
-
-
-def fly(*args):
-    out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "fly", "--json", "--domain", str(next_domain()),
-                          *args], capture_output=True, text=True, timeout=600)
-    lines = out.stdout.strip().splitlines()
-    assert len(lines) == 1, out.stdout + out.stderr          # one JSON object, nothing else, on stdout
-    return out.returncode, json.loads(lines[0])
+from ros_harness import CONFIG, fly, next_domain, same_table
 
 
 @pytest.mark.flight
 def test_waypoints_with_offset_cancellation(tmp_path):
-    differ, s, offline = same_table(tmp_path, ("--vehicle", "large", "--rotors", "nonidentical"), "--controller",
+    differ, s, offline, _ = same_table(tmp_path, ("--vehicle", "large", "--rotors", "nonidentical"), "--controller",
                                     "smc_oc", "--mission", "waypoints", "--duration", "40", prefix=True)
     # Offline is this flight to the last bit, up to the end of the mission, where the offline run ends.
     assert not differ, differ
@@ -57,7 +49,7 @@ def test_waypoints_with_offset_cancellation(tmp_path):
 @pytest.mark.flight
 def test_the_conventional_smc_over_ros_is_the_offline_run_offset_and_all(tmp_path):
     from quad_smc.timeseries import read
-    differ, ros, offline = same_table(tmp_path, (), "--controller", "smc", "--mission", "hover", "--duration", "12")
+    differ, ros, offline, _ = same_table(tmp_path, (), "--controller", "smc", "--mission", "hover", "--duration", "12")
     assert not differ, differ
     table = read(offline)
     steady = table["t_s"] > 6.5
@@ -103,9 +95,11 @@ def test_conventional_smc_flies_level_with_identified_rotor_coefficients(tmp_pat
     for cmd in (["stand", "-o", str(csv)], ["identify", str(csv), "-o", str(model)]):
         assert subprocess.run([sys.executable, "-m", "quad_smc.cli", *cmd], capture_output=True,
                               timeout=120).returncode == 0
-    code, s = fly("--controller", "smc", "--mission", "hover", "--model", str(model))
-    assert code == 0 and s["ok"], s
-    assert abs(s["roll_mean_deg"]) <= 0.2 and abs(s["pitch_mean_deg"]) <= 0.2
+    differ, s, _, offline = same_table(tmp_path, (), "--controller", "smc", "--mission", "hover", "--model",
+                                       str(model), "--duration", "12")
+    assert not differ, differ                     # the model file reaches the controller node as offline
+    assert s["code"] == 0 and s["ok"], s
+    assert abs(offline["roll_mean_deg"]) <= 0.2 and abs(offline["pitch_mean_deg"]) <= 0.2, offline
 
 
 @pytest.mark.unit
@@ -145,39 +139,6 @@ def test_simulate_arm_at_counts_the_duration_and_the_window_from_the_arming():
     bad = subprocess.run([sys.executable, "-m", "quad_smc.cli", "simulate", "--arm-at", "1", "--duration", "6",
                           "--land-at", "0.5"], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "--land-at: expected a time after 1 s" in bad.stderr, bad.stderr
-
-
-@pytest.mark.flight
-def test_a_flight_arms_and_lands_at_its_stated_ticks_on_any_host():
-    codes, summaries = zip(*(fly("--duration", "8", "--arm-at", "0.3") for _ in range(2)))
-    for code, s in zip(codes, summaries):
-        assert code == 0 and s["ok"] and s["landed"], s
-        assert s["armed_at_s"] == 0.3 and s["flown_s"] == 8.0, s
-
-
-@pytest.mark.flight
-def test_fly_takes_the_fault_lines_simulate_takes_and_fails_safe_as_offline():
-    fault = "dropout start=8 duration=0.2 sensor=imu"
-    code, s = fly("--duration", "12", "--fault", fault)
-    assert code == 1 and not s["ok"] and s["faults"] == [fault], s
-    assert s["failure"].startswith("the controller went to failsafe (IMU silent"), s
-    out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "simulate", "--arm-at", "0.5", "--duration", "12",
-                          "--fault", fault, "--json"], capture_output=True, text=True, timeout=120)
-    offline = json.loads(out.stdout)["controller_state"]
-    assert offline["failsafe_at_s"] == "8.060" and offline["reason"].startswith("landed after failsafe: IMU silent")
-
-
-@pytest.mark.flight
-def test_a_failsafe_fails_the_flight_and_says_why():
-    # The sonar silent for 1 s every 10 s: fault times are simulated time from the simulator's start, and the
-    # simulator runs on before the stack is up and armed (3 to 15 s, by the host's load). A silent sonar
-    # refuses arming, so one dropout from a fixed time would race the arming; within 10 s of arming, whenever
-    # that is, a window comes and its 0.5 s of silence is the failsafe.
-    windows = ", ".join(f'"dropout start={t} duration=1 sensor=sonar"' for t in range(10, 200, 10))
-    code, s = fly("--mission", "hover", "--duration", "20", "--param", f"simulator:faults=[{windows}]")
-    assert code == 1 and not s["ok"], s
-    assert s["failure"].startswith("the controller went to failsafe") and "no valid sonar echo" in s["failure"], s
-    assert "failsafe" in s["stack"]["controller_reason"] or s["stack"]["controller_mode"] == "failsafe", s
 
 
 def first_zero_command_altitude(bag, armed_at: float) -> float:
@@ -230,56 +191,62 @@ def test_the_first_ctrl_c_lands_mid_mission_then_stops(tmp_path):
     assert not all(w["reached"] for w in s["waypoints"])          # stopped mid-mission
 
 
-def same_table(tmp_path, fly_options: tuple, *options: str, prefix: bool = False) -> tuple[str, dict, Path]:
-    """`fly --timeseries` and `simulate --timeseries` of one flight (armed at 0.5 s): '' when the two files are
-    the same bytes (``prefix``: the offline one, which ends with a waypoint mission, begins the other), else
-    where they first differ (a line of each); with `fly`'s summary and the offline table."""
-    ros, offline = tmp_path / "ros.csv", tmp_path / "offline.csv"
-    flown = ("--arm-at", "0.5", *options)
-    code, s = fly(*flown, *fly_options, "--timeseries", str(ros))
-    assert s.get("timeseries") == str(ros), s
-    out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "simulate", *flown, "--timeseries", str(offline)],
-                         capture_output=True, text=True, timeout=300)
-    assert out.returncode in (0, 1) and offline.exists(), out.stderr         # 1: a flight that ended in a stop
-    a, b = ros.read_text().splitlines(), offline.read_text().splitlines()
-    assert len(b) > 1000 and (len(a) >= len(b) if prefix else len(a) == len(b)), (len(a), len(b))
-    s["code"] = code
-    return next((f"line {n + 1}:\n{x}\n{y}" for n, (x, y) in enumerate(zip(a, b)) if x != y), ""), s, offline
-
-
 @pytest.mark.flight
 @pytest.mark.parametrize("processes", ["separate", "one"])
 def test_a_lockstep_flight_writes_the_offline_run_s_table_byte_for_byte(processes, tmp_path):
-    """Same seed, files and stamped commands (arming at 0.5 s, a gust at 6 s): `fly --timeseries` writes the
+    """Same seed, files and stamped commands (arming at 0.3 s, a gust at 6 s): `fly --timeseries` writes the
     file `simulate --timeseries` writes, every column of every step (truth, estimates, setpoints, commands,
     integrals), through the arming, the tracker's mission and the gust, in one process or three, on any host."""
-    assert not same_table(tmp_path, ("--processes", processes), "--mission", "waypoints", "--seed", "3",
-                          "--duration", "10", "--fault", "gust start=6 duration=0.5 fx=3")[0]
+    differ, s, _, _ = same_table(tmp_path, ("--processes", processes), "--mission", "waypoints", "--seed", "3",
+                                 "--duration", "10", "--fault", "gust start=6 duration=0.5 fx=3", arm_at="0.3")
+    assert not differ, differ
+    assert s["landed"] and s["failure"] == "not every waypoint was reached", s     # A-D take 40 s
+    assert s["armed_at_s"] == 0.3 and s["flown_s"] == 10.0, s       # armed and landed at the stated ticks
+    assert set(s["cpu_s"]) == ({"stack"} if processes == "one" else
+                               {"simulator", "attitude_controller", "position_tracker"}), s["cpu_s"]
 
 
 @pytest.mark.flight
 def test_a_hover_with_an_imu_dropout_writes_the_offline_run_s_table_byte_for_byte(tmp_path):
     """The failsafe of an IMU dropout comes from the controller's watch of its clock, and the tracker hears of
     it on `mode`: the step's /clock is acknowledged (lockstep_inputs), so the tracker holds from the same
-    odometry sample as offline."""
-    assert not same_table(tmp_path, (), "--mission", "hover", "--seed", "3", "--duration", "10",
-                          "--fault", "dropout start=8 duration=0.2 sensor=imu")[0]
+    odometry sample as offline. The failsafe fails the flight, named, and the vehicle lands as offline."""
+    fault = "dropout start=8 duration=0.2 sensor=imu"
+    differ, s, _, offline = same_table(tmp_path, (), "--mission", "hover", "--seed", "3", "--duration", "10",
+                                       "--fault", fault)
+    assert not differ, differ
+    assert s["code"] == 1 and not s["ok"] and s["faults"] == [fault], s
+    assert s["failure"].startswith("the controller went to failsafe (IMU silent"), s
+    state = offline["controller_state"]
+    assert state == {"mode": "failsafe", "reason": "IMU silent for 0.062 s", "failsafe_at_s": "8.060",
+                     "landed_at_s": ""}, state                        # at the table's end, still descending
+    assert s["landed"] and s["stack"]["controller_reason"] == f"landed after failsafe: {state['reason']}", s["stack"]
 
 
-FAULTS = ["dropout start=6 duration=0.2 sensor=imu", "dropout start=6 duration=0.2 sensor=sonar",
-          "nan start=6 duration=0.2 sensor=odom", "noise_burst start=6 duration=1 sensor=imu scale=5",
-          "stuck start=6 duration=0.5 sensor=odom", "delay start=6 duration=1 sensor=imu delay=0.004",
-          "delay start=6 duration=1 sensor=sonar delay=0.03", "rotor_loss start=6 rotor=2 effectiveness=0.8",
-          "dead_rotor start=6 rotor=1"]
+# Every kind of fault of docs/safety.md in one flight, one after the other: NaN and inf bursts, a noise burst,
+# stuck odometry and a stuck IMU (shorter than a failsafe), delays, dropouts, a rotor's loss, a gust, and at the
+# end a dead rotor and its tilt stop.
+EVERY_FAULT = ["nan start=2 duration=0.03 sensor=imu", "inf start=2.5 duration=0.1 sensor=sonar",
+               "nan start=3 duration=0.2 sensor=odom", "noise_burst start=3.5 duration=1 sensor=imu scale=5",
+               "stuck start=5 duration=0.5 sensor=odom", "stuck start=5.6 duration=0.02 sensor=imu",
+               "delay start=6 duration=1 sensor=imu delay=0.004", "delay start=7 duration=1 sensor=sonar delay=0.03",
+               "dropout start=8.1 duration=0.2 sensor=sonar", "dropout start=8.4 duration=0.5 sensor=odom",
+               "rotor_loss start=9 rotor=2 effectiveness=0.8", "gust start=9.2 duration=0.3 fx=3",
+               "dead_rotor start=10 rotor=1"]
 
 
 @pytest.mark.flight
-@pytest.mark.parametrize("fault", FAULTS)
-def test_each_fault_kind_flies_over_ros_as_offline_byte_for_byte(fault, tmp_path):
+def test_every_fault_kind_flies_over_ros_as_offline_byte_for_byte(tmp_path):
     """docs/safety.md's fault kinds over ROS (three processes) and offline: the same table to the last bit,
-    failsafes and stops included."""
-    assert not same_table(tmp_path, ("--processes", "separate"), "--mission", "waypoints", "--seed", "3",
-                          "--duration", "8", "--fault", fault)[0]
+    the rejected samples, the held commands and the tilt stop included (what each fault does: test_faults.py)."""
+    from quad_sim.faults import KINDS
+    assert {line.split()[0] for line in EVERY_FAULT} == set(KINDS)
+    differ, s, _, offline = same_table(tmp_path, ("--processes", "separate"), "--mission", "waypoints", "--seed",
+                                       "3", "--duration", "10", *(a for f in EVERY_FAULT for a in ("--fault", f)))
+    assert not differ, differ
+    state = offline["controller_state"]
+    assert state["mode"] == "emergency_stop" and state["reason"].startswith("tilt ") and not state["failsafe_at_s"]
+    assert s["code"] == 1 and s["stack"]["controller_reason"] == state["reason"], (s["stack"], state)
 
 
 @pytest.mark.unit

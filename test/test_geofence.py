@@ -13,7 +13,7 @@ from quad_smc.geofence import Geofence
 from quad_smc.safety import SAFETY_SCHEMA, Supervisor
 from quad_smc.simulation import Scenario, run
 from quad_smc.tracker import TRACKER_SCHEMA, check_waypoints
-from ros_harness import CONFIG, graph, probe, standard_stack, start_simulator
+from ros_harness import CONFIG, graph, probe, same_table, standard_stack, start_simulator
 
 LEVEL = (1.0, 0.0, 0.0, 0.0)
 BAD_GOALS = {   # what RViz's "2D Goal Pose" sends, and the other ways a goal can be wrong
@@ -146,20 +146,14 @@ def test_over_ros_bad_goals_are_refused_and_the_vehicle_keeps_its_hover(tmp_path
 
 @pytest.mark.flight
 def test_over_ros_a_gust_out_of_the_fence_fails_safe_and_lands_inside(tmp_path):
-    from nav_msgs.msg import Odometry
-
-    fence = {"fence.radius": 1.0}
-    seen = []
-    with graph(tmp_path) as g:
-        # Armed after the IMU sample at ARM_AT (fault times are simulated time), as the fault tests are.
-        standard_stack(g, ctl={"arm_at": ARM_AT}, trk={"mission": "hover", **fence}, simulator=False)
-        with probe(g.domain) as p:
-            p.node.create_subscription(Odometry, "/quad/odom", lambda m: seen.append(
-                (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.pose.pose.position)), 50)
-            start_simulator(g, {"faults": [GUST_OUT], "wait_for_subscribers": ["imu/data", "odom:2"]})
-            assert p.spin_until(lambda: seen and seen[-1][0] > 30.0, 180.0), g.log("simulator")
-        log = g.log("attitude_controller")
-    assert "FAILSAFE: geofence" in log and "landed after failsafe: geofence" in log, log
-    far = max(math.hypot(q.x, q.y) for _, q in seen)
-    end = seen[-1][1]
-    assert far > 2.0 and math.hypot(end.x, end.y) < 1.0 and end.z < 0.05, (far, end)
+    """The tracker's verdict reaches the controller on `fence`, in the step the offline run takes it in: the
+    ROS flight (one process) is the offline one to the last bit, the breach, the return and the landing."""
+    from quad_smc.timeseries import read
+    differ, s, table, offline = same_table(tmp_path, (), "--mission", "hover", "--duration", "24", "--fault",
+                                           GUST_OUT, "--param", "position_tracker:fence.radius=1.0")
+    assert not differ, differ
+    assert offline["controller_state"]["reason"].startswith("landed after failsafe: geofence"), offline
+    assert s["stack"]["controller_reason"] == offline["controller_state"]["reason"], s["stack"]
+    t = read(table)
+    far = np.hypot(t["x_m"], t["y_m"])
+    assert far.max() > 2.0 and far[-1] < 1.0 and t["z_m"][-1] < 0.05, (far.max(), far[-1], t["z_m"][-1])
