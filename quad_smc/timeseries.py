@@ -81,6 +81,8 @@ def flight_files(args) -> tuple[Path, Path]:
         raise ConfigError("--timeseries: needs the simulator in lockstep (not --real-time, --plant external or "
                           "simulator:lockstep=false): only there does a flight give one table")
     path = Path(args.timeseries).resolve()
+    if path.suffix == ".parquet":
+        _pyarrow(path)               # refused before the flight, not after it
     path.parent.mkdir(parents=True, exist_ok=True)
     files = tuple(path.with_name(f".{path.name}.{node}.npz") for node in ("simulator", "attitude_controller"))
     args.overrides.setdefault("simulator", {})["timeseries"] = str(files[0])
@@ -120,13 +122,19 @@ def _csv(path: Path, cols: dict[str, np.ndarray]) -> None:
             np.savetxt(f, numeric[rows], fmt=[f'"{label}",' + fmt[0]] + fmt[1:], delimiter=",")
 
 
-def _parquet(path: Path, cols: dict[str, np.ndarray]) -> None:
+def _pyarrow(path: Path):
+    """pyarrow and its parquet module, or a ConfigError saying how to get them."""
     try:
         import pyarrow as pa
         import pyarrow.parquet as pq
     except ImportError:
         raise ConfigError(f"--timeseries {path}: Parquet needs pyarrow, an optional extra "
                           "(pip install .[cluster], or -r requirements-cluster.txt); or write a .csv") from None
+    return pa, pq
+
+
+def _parquet(path: Path, cols: dict[str, np.ndarray]) -> None:
+    pa, pq = _pyarrow(path)
     table = pa.table({k: (v.astype(str) if k == "case" else v) for k, v in cols.items()})
     pq.write_table(table, path)
 

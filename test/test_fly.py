@@ -257,3 +257,18 @@ def test_a_lockstep_broken_fails_the_flight_naming_what_fell_silent():
     why = lockstep_broken({"lockstep_timeouts": "0", "input_timeouts": "1", "silent": "setpoint at 3.210 s"})
     assert why.startswith("lockstep broken: an input went unacknowledged within lockstep_timeout (1 times)")
     assert "last setpoint at 3.210 s" in why
+
+
+@pytest.mark.unit
+def test_a_parquet_table_without_pyarrow_is_refused_before_the_flight(tmp_path, monkeypatch):
+    from types import SimpleNamespace
+
+    from quad_sim.config import ConfigError
+    from quad_smc.timeseries import flight_files
+    args = SimpleNamespace(plant="sim", real_time=False, overrides={}, timeseries=str(tmp_path / "t.parquet"))
+    monkeypatch.setitem(sys.modules, "pyarrow", None)             # as if it were not installed
+    with pytest.raises(ConfigError, match="Parquet needs pyarrow"):
+        flight_files(args)
+    assert args.overrides == {}                                   # nothing set, nothing started
+    monkeypatch.undo()
+    assert flight_files(args)[0].name == ".t.parquet.simulator.npz"

@@ -88,6 +88,7 @@ def test_fly_hovers_the_own_vehicle_at_one_metre(own):
 @pytest.mark.flight
 def test_the_nodes_started_by_hand_hover_the_own_vehicle_at_one_metre(own, tmp_path):
     """As the README starts them: `attitude_controller --ros-args --params-file my_gains.yaml -p vehicle:=PATH`."""
+    from diagnostic_msgs.msg import DiagnosticArray
     from nav_msgs.msg import Odometry
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     _, vehicle, gains = own
@@ -100,7 +101,14 @@ def test_the_nodes_started_by_hand_hover_the_own_vehicle_at_one_metre(own, tmp_p
 
     with graph(tmp_path) as g:
         with probe(g.domain) as p:
-            z = []
+            z, armed = [], []
+
+            def on_diag(m):
+                for st in m.status:
+                    value = {v.key: v.value for v in st.values}.get("armed_at_s")
+                    if st.name.endswith("attitude_controller") and value and not armed:
+                        armed.append(float(value))
+            p.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
             # Reliable and deep: in lockstep odometry comes several times faster than real time, and a
             # best-effort reader starved of CPU beside three busy nodes lost nearly all of it (seen once).
             p.node.create_subscription(Odometry, "/quad/odom", lambda m: z.append(
@@ -112,11 +120,10 @@ def test_the_nodes_started_by_hand_hover_the_own_vehicle_at_one_metre(own, tmp_p
                                          "-r", "__ns:=/quad", "--params-file", str(CONFIG / "tracker.yaml"),
                                          "-p", "use_sim_time:=true"])
             p.arm("/quad/arm")
-            armed_at = z[-1][0] if z else 0.0
-            # Enough samples from 7 s after arming on: the flight runs on in lockstep, several times faster
-            # than this reader takes them, and the simulator's publisher keeps only the last 10 for it.
-            assert p.spin_until(lambda: z and z[-1][0] > armed_at + 10.0 and
-                                sum(t > armed_at + 7.0 for t, _ in z[-100:]) > 60, 180.0), \
-                (z[-1:], g.log("attitude_controller"))
+            # When it armed, on the simulated clock: the controller says (the service's answer comes at a
+            # wall-clock moment, while the flight runs on in lockstep several times faster than real time).
+            assert p.spin_until(lambda: armed, 60.0), g.log("attitude_controller")
+            armed_at = armed[0]
+            assert p.spin_until(lambda: z and z[-1][0] > armed_at + 10.0, 180.0), (z[-1:], g.log("attitude_controller"))
     late = np.array([h for t, h in z if t > armed_at + 7.0])
     assert len(late) > 50 and abs(late.mean() - 1.0) < 0.03, late.mean()
