@@ -195,6 +195,21 @@ def probe(domain: int, name: str = "probe"):
         p.close()
 
 
+def arming_of(node) -> list[float]:
+    """Subscribe ``node`` to /diagnostics; the list it returns gets the controller's ``armed_at_s`` (simulated
+    s) once the controller reports it: when it armed, whatever wall-clock moment the request was made at."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    armed: list[float] = []
+
+    def on_diag(m):
+        for status in m.status:
+            value = {v.key: v.value for v in status.values}.get("armed_at_s")
+            if status.name.endswith("attitude_controller") and value and not armed:
+                armed.append(float(value))
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
+    return armed
+
+
 def may_raise_priority(priority: int = 50) -> bool:
     """Whether a process started here may move itself to SCHED_FIFO ``priority``."""
     import resource

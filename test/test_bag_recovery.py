@@ -13,7 +13,7 @@ import pytest
 from quad_sim.config import ConfigError
 from quad_smc.bag_recovery import recover, salvage
 from quad_smc.bags import BagWriter, read_flight, typestore
-from ros_harness import next_domain, probe
+from ros_harness import arming_of, next_domain, probe
 
 STORE = typestore()
 
@@ -126,7 +126,6 @@ def recorder_of(domain: int) -> int:
 
 @pytest.mark.flight
 def test_a_recorder_killed_mid_flight_leaves_a_bag_recovered_to_the_second_before(tmp_path):
-    from diagnostic_msgs.msg import DiagnosticArray
     from rosbags.highlevel import AnyReader
     from rosgraph_msgs.msg import Clock
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -141,17 +140,11 @@ def test_a_recorder_killed_mid_flight_leaves_a_bag_recovered_to_the_second_befor
                            stdout=subprocess.PIPE,
                            stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
-        clock, armed = [], []
-
-        def on_diag(m):
-            for s in m.status:
-                value = {v.key: v.value for v in s.values}.get("armed_at_s")
-                if s.name.endswith("attitude_controller") and value and not armed:
-                    armed.append(float(value))
+        clock = []
         with probe(domain) as p:
             p.node.create_subscription(Clock, "/clock", lambda m: clock.append(m.clock.sec + m.clock.nanosec * 1e-9),
                                        QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
-            p.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
+            armed = arming_of(p.node)
             # Killed 10.5 s after arming: 3.5 s before the flight ends, 1.5 s after the window it is judged on.
             assert p.spin_until(lambda: armed and clock and clock[-1] > armed[0] + 10.5, 180.0), (armed, clock[-1:])
             pid = recorder_of(domain)

@@ -7,7 +7,6 @@ import pytest
 
 from quad_sim.config import ConfigError
 from quad_sim.faults import FaultSchedule, parse_fault
-from quad_sim.rotation import quat_to_euler
 from quad_sim.sensors import load_sensor_config
 from quad_sim.vehicle import load_vehicle
 from quad_smc.gains import load_gains
@@ -160,9 +159,9 @@ def test_schedule_windows():
                                                                                    [1, 1, 1, 0])
 
 
-# ------------------------------------------------------------------ over ROS: sensor faults and the failsafe
+# ------------------------------------------------------------------ over ROS: what depends on the processes
 
-def fly_with_faults(tmp_path, faults, seconds, ctl=None, kill_controller_at=None, land_at=None):
+def fly_with_faults(tmp_path, faults, seconds, kill_controller_at=None, land_at=None):
     """Hover mission with the simulator's fault schedule, armed after the IMU sample at ARM_AT s and landed
     after the one at ``land_at`` (the controller's arm_at and land_at: stated ticks, whatever the host's
     load); returns what a probe saw."""
@@ -171,15 +170,11 @@ def fly_with_faults(tmp_path, faults, seconds, ctl=None, kill_controller_at=None
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
 
-    seen = {"tilt": [], "z": [], "cmd": [], "modes": [], "ctl": {}, "sim": {}, "motor": []}
+    seen = {"z": [], "modes": [], "ctl": {}, "sim": {}, "motor": []}
     qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
     def on_odom(m):
-        o = m.pose.pose.orientation
-        t = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
-        e = np.degrees(quat_to_euler(np.array([[o.w, o.x, o.y, o.z]]))[0])
-        seen["tilt"].append((t, float(np.abs(e[:2]).max())))
-        seen["z"].append((t, m.pose.pose.position.z))
+        seen["z"].append((m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.pose.pose.position.z))
 
     def on_diag(m):
         for s in m.status:
@@ -192,12 +187,10 @@ def fly_with_faults(tmp_path, faults, seconds, ctl=None, kill_controller_at=None
 
     schedule = {"arm_at": ARM_AT, **({"land_at": land_at} if land_at is not None else {})}
     with graph(tmp_path) as g:
-        standard_stack(g, ctl={**(ctl or {}), **schedule}, trk={"mission": "hover"}, simulator=False)
+        standard_stack(g, ctl=schedule, trk={"mission": "hover"}, simulator=False)
         with probe(g.domain) as p:
             p.node.create_subscription(Odometry, "/quad/odom", on_odom, qos)
             p.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
-            p.node.create_subscription(JointState, "/quad/command/motor_speed", lambda m: seen["cmd"].append(
-                (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, list(m.velocity))), qos)
             p.node.create_subscription(JointState, "/quad/motor_speeds", lambda m: seen["motor"].append(
                 (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, max(m.velocity))), qos)
             # Time starts once the controller, the tracker and this probe listen.

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
-from ros_harness import CONFIG, ROOT, graph, next_domain, probe
+from ros_harness import CONFIG, ROOT, arming_of, graph, next_domain, probe
 
 VEHICLE = {"vehicle": {
     "name": "tester", "mass": 0.9, "inertia": [0.008, 0.009, 0.015], "gravity": 9.81, "frame": "x",
@@ -88,7 +88,6 @@ def test_fly_hovers_the_own_vehicle_at_one_metre(own):
 @pytest.mark.flight
 def test_the_nodes_started_by_hand_hover_the_own_vehicle_at_one_metre(own, tmp_path):
     """As the README starts them: `attitude_controller --ros-args --params-file my_gains.yaml -p vehicle:=PATH`."""
-    from diagnostic_msgs.msg import DiagnosticArray
     from nav_msgs.msg import Odometry
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     _, vehicle, gains = own
@@ -101,14 +100,7 @@ def test_the_nodes_started_by_hand_hover_the_own_vehicle_at_one_metre(own, tmp_p
 
     with graph(tmp_path) as g:
         with probe(g.domain) as p:
-            z, armed = [], []
-
-            def on_diag(m):
-                for st in m.status:
-                    value = {v.key: v.value for v in st.values}.get("armed_at_s")
-                    if st.name.endswith("attitude_controller") and value and not armed:
-                        armed.append(float(value))
-            p.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
+            z, armed = [], arming_of(p.node)
             # Reliable and deep: in lockstep odometry comes several times faster than real time, and a
             # best-effort reader starved of CPU beside three busy nodes lost nearly all of it (seen once).
             p.node.create_subscription(Odometry, "/quad/odom", lambda m: z.append(
