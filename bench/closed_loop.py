@@ -15,9 +15,9 @@ import report
 
 from quad_sim.sensors import load_sensor_config
 from quad_sim.vehicle import load_vehicle
-from quad_smc.compare import monte_carlo
-from quad_smc.gains import load_gains
-from quad_smc.simulation import Scenario, run
+from quad_smc.offline.paper import monte_carlo
+from quad_smc.control.gains import load_gains
+from quad_smc.offline.simulation import Scenario, run
 
 
 def scenario(batch: int, duration: float) -> Scenario:

@@ -8,17 +8,17 @@
 
 Three nodes on one EventsExecutor, named and namespaced as the stack's, with the stack's publishers,
 subscriptions and timers (``config/simulator.yaml``'s rates, the nodes' QoS from
-``quad_smc.nodes.common``, the controller's and the tracker's node clocks on ``/clock``):
+``quad_smc.ros.node``, the controller's and the tracker's node clocks on ``/clock``):
 
 * a "simulator" that each 2 ms step publishes an IMU sample, then odometry, motor speeds, ``/tf``
   and ``/clock`` when they fall due (100 Hz), a sonar Range (50 Hz), all as the stack's codecs
-  encode them (``quad_smc.nodes.message_codec.codecs``), and serves the executor until the command
+  encode them (``quad_smc.ros.message_codecs.codecs``), and serves the executor until the command
   answering the sample has come;
 * an "attitude_controller" answering each IMU sample with a command (CDR bytes), taking the sonar and
   the setpoint, with its two timers on simulated time (the sensor watch every 10 ms, diagnostics);
 * a "position_tracker" answering each odometry sample with a setpoint, with its diagnostics timer.
 
-The timers are the stack's :class:`quad_smc.nodes.timers.ClockTimer`; ``--rclpy-timers`` makes them
+The timers are the stack's :class:`quad_smc.ros.timers.ClockTimer`; ``--rclpy-timers`` makes them
 rclpy timers on the node clocks, which the EventsExecutor updates on every ``/clock``.
 
 Every callback only reads the stamp it needs. What the stack spends beyond this is its nodes' own
@@ -53,11 +53,11 @@ def run(seconds: float, parts=PARTS, rclpy_timers: bool = False) -> dict:
     from sensor_msgs.msg import Imu, JointState, Range
 
     from quad_sim.config import package_share, read_param_file
-    from quad_smc.control_runtime import WATCH_PERIOD_S
-    from quad_smc.nodes.common import (CLOCK_QOS, COMMAND_QOS, ROTOR_NAMES, SENSOR_BURST_QOS, SENSOR_QOS,
+    from quad_smc.control.runtime import WATCH_PERIOD_S
+    from quad_smc.ros.node import (CLOCK_QOS, COMMAND_QOS, ROTOR_NAMES, SENSOR_BURST_QOS, SENSOR_QOS,
                                        settle_for_real_time)
-    from quad_smc.nodes.hosting import make_executor
-    from quad_smc.nodes.message_codec import codecs
+    from quad_smc.ros.executors import make_executor
+    from quad_smc.ros.message_codecs import codecs
 
     sim = read_param_file(package_share() / "config" / "simulator.yaml", ["simulator"]).values
     imu_rate = sim.get("sensors.imu_rate", 500.0)
@@ -117,7 +117,7 @@ def run(seconds: float, parts=PARTS, rclpy_timers: bool = False) -> dict:
         after.append((every["clock"], lambda t_ns: clock_pub.publish(clock_wire.pack(*divmod(t_ns, 10**9)))))
     timers = []
     if "timers" in parts:                      # on the node clocks: they run when /clock moves them
-        from quad_smc.nodes.timers import ClockTimer
+        from quad_smc.ros.timers import ClockTimer
         for node, period in ((ctl, WATCH_PERIOD_S), (ctl, 1.0), (trk, 1.0)):
             timers.append(node.create_timer(period, lambda: None) if rclpy_timers else
                           ClockTimer(node, period, lambda: None))

@@ -5,8 +5,8 @@
 Two variants, each in its own pair of processes:
 
 * ``lean`` (the bound the stack is held to): what the nodes do, and nothing
-  else. Both sides spin :class:`quad_smc.nodes.executor.LeanExecutor`, take
-  and publish CDR bytes through :mod:`quad_smc.nodes.wire`; the driver
+  else. Both sides spin :class:`quad_smc.ros.lean_executor.LeanExecutor`, take
+  and publish CDR bytes through :mod:`quad_smc.ros.cdr_codecs`; the driver
   busy-takes the answer for up to 2 ms as the simulator does (``command_poll``).
 * ``rclpy`` (the issue's anchor): rclpy's SingleThreadedExecutor and message
   objects on both sides, the driver spinning once per message.
@@ -38,7 +38,7 @@ def _node(name: str, variant: str):
     rclpy.init()
     node = rclpy.create_node(name)
     if variant == "lean":
-        from quad_smc.nodes.executor import LeanExecutor
+        from quad_smc.ros.lean_executor import LeanExecutor
         return rclpy, node, LeanExecutor(node)
     executor = rclpy.executors.SingleThreadedExecutor()
     executor.add_node(node)
@@ -51,7 +51,7 @@ def echo(variant: str, priority: bool = False) -> None:
     rclpy, node, executor = _node("pong", variant)
     pub = node.create_publisher(JointState, "pong", 1)
     if variant == "lean":
-        from quad_smc.nodes.wire import JointStateWire, decode_imu
+        from quad_smc.ros.cdr_codecs import JointStateWire, decode_imu
         wire = JointStateWire(ROTORS)
 
         def answer(raw):
@@ -81,7 +81,7 @@ def drive(seconds: float, variant: str) -> dict:
     state = {"last": -1}
     pub = node.create_publisher(Imu, "ping", 10)
     if variant == "lean":
-        from quad_smc.nodes.wire import ImuWire, decode_joint_state
+        from quad_smc.ros.cdr_codecs import ImuWire, decode_joint_state
         wire = ImuWire(Imu())
         sub = node.create_subscription(JointState, "pong", lambda raw: state.__setitem__(
             "last", decode_joint_state(raw)[1]), 1, raw=True)
@@ -113,12 +113,12 @@ def one_process(seconds: float, executor_kind: str = "events", wire: bool = True
 
     The driver publishes an Imu, serves the executor until the JointState answering it has come,
     and sends the next: the bound of the composed stack. ``wire``: CDR bytes through
-    :mod:`quad_smc.nodes.wire`, as the nodes send them; else message objects.
+    :mod:`quad_smc.ros.cdr_codecs`, as the nodes send them; else message objects.
     """
     import rclpy
     from sensor_msgs.msg import Imu, JointState
-    from quad_smc.nodes.hosting import make_executor
-    from quad_smc.nodes.wire import ImuWire, JointStateWire, decode_imu, decode_joint_state
+    from quad_smc.ros.executors import make_executor
+    from quad_smc.ros.cdr_codecs import ImuWire, JointStateWire, decode_imu, decode_joint_state
     rclpy.init()
     ping, pong = rclpy.create_node("ping"), rclpy.create_node("pong")
     state = {"last": -1}
@@ -185,7 +185,7 @@ def drive_real_time(seconds: float) -> dict:
     to the answer's arrival; an answer that never comes counts as late.
     """
     from sensor_msgs.msg import Imu, JointState
-    from quad_smc.nodes.wire import ImuWire, decode_joint_state
+    from quad_smc.ros.cdr_codecs import ImuWire, decode_joint_state
     rclpy, node, executor = _node("ping", "lean")
     arrived: dict[int, float] = {}
     pub = node.create_publisher(Imu, "ping", 10)
@@ -222,7 +222,7 @@ def _wait_for_peer(node, executor) -> None:
 
 
 def _real_time_priority() -> None:
-    from quad_smc.realtime import set_fifo_priority
+    from quad_smc.ros.realtime import set_fifo_priority
     error = set_fifo_priority(PRIORITY)
     if error:
         print(f"pingpong: {error}", file=sys.stderr)
@@ -248,7 +248,7 @@ def measure_variant(seconds: float, variant: str, domain: int) -> dict:
 
 def measure_real_time(seconds: float = 30.0) -> dict:
     """The real-time floor: SCHED_FIFO both sides (as bench/run.py raises the nodes), idle CPUs held awake."""
-    from quad_smc.realtime import CpuLatencyRequest
+    from quad_smc.ros.realtime import CpuLatencyRequest
     domain = int(os.environ.get("ROS_DOMAIN_ID", "77"))
     with CpuLatencyRequest(0):
         r = _run_pair("realtime", "lean", seconds, domain, priority=True)
@@ -262,7 +262,7 @@ def measure(seconds: float = 10.0) -> dict:
     Idle CPUs are held to wake at once (PM QoS, as the simulator and the controller do by default,
     ``cpu_wake_latency_us``), so the bound sees the system the stack sees.
     """
-    from quad_smc.realtime import CpuLatencyRequest
+    from quad_smc.ros.realtime import CpuLatencyRequest
     domain = int(os.environ.get("ROS_DOMAIN_ID", "77"))
     with CpuLatencyRequest(0) as request:
         held = request.held

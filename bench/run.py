@@ -53,7 +53,7 @@ import plant_speed  # noqa: E402
 import report  # noqa: E402
 import sweep_speed  # noqa: E402
 
-from quad_smc.stack import StackArgs  # noqa: E402
+from quad_smc.stack.description import StackArgs  # noqa: E402
 
 
 def fly(*args, timeout=900) -> dict:
@@ -120,7 +120,7 @@ def cpu_sharing(repeats: int) -> dict:
 
 # The real-time figures are taken with the nodes at SCHED_FIFO (thread_priority, opt-in: on two cores
 # it starves ordinary processes beside them); ``ordinary_*`` are the same flight at the defaults.
-# The composed stack with ordinary messages instead of the CDR codec (quad_smc/nodes/wire.py).
+# The composed stack with ordinary messages instead of the CDR codec (quad_smc/ros/cdr_codecs.py).
 MESSAGES = tuple(x for node in ("simulator", "attitude_controller", "position_tracker")
                  for x in ("--param", f"{node}:cdr_codec=false"))
 RAISED = ("--param", "simulator:thread_priority=50", "--param", "attitude_controller:thread_priority=50",

@@ -20,9 +20,9 @@ import report
 
 from quad_sim.sensors import load_sensor_config
 from quad_sim.vehicle import load_vehicle
-from quad_smc import sweep
-from quad_smc.gains import load_gains
-from quad_smc.simulation import Scenario
+from quad_smc.offline import sweep
+from quad_smc.control.gains import load_gains
+from quad_smc.offline.simulation import Scenario
 
 
 def measure(quick: bool, workers: int = 2) -> dict:

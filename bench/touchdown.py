@@ -16,9 +16,9 @@ import report
 from quad_sim.config import validate
 from quad_sim.sensors import load_sensor_config
 from quad_sim.vehicle import load_vehicle
-from quad_smc.gains import load_gains
-from quad_smc.safety import SAFETY_SCHEMA
-from quad_smc.simulation import Scenario, run
+from quad_smc.control.gains import load_gains
+from quad_smc.control.safety import SAFETY_SCHEMA
+from quad_smc.offline.simulation import Scenario, run
 
 
 def measure(vehicles: int, seed: int) -> dict:

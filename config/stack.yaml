@@ -1,5 +1,5 @@
 # The flight stack, described once. `quad-smc fly`, launch/flight.launch.py and
-# the tests start it from here (quad_smc/stack.py turns it and the arguments
+# the tests start it from here (quad_smc/stack/description.py turns it and the arguments
 # into nodes). Per node: its executable, its parameter files (config/-relative;
 # "{gains}" is the controller's gains file, resolved from the vehicle), the
 # parameters it always gets, whether it runs on simulated time, and which
@@ -16,7 +16,7 @@ nodes:
       # simulated time starts once the controller and the tracker listen
       wait_for_subscribers: [imu/data, odom]
       # each step's sonar sample and the setpoint answering its odometry are in before its IMU sample
-      # (odom too with the controller's altitude_source odometry or fused; quad_smc/stack.py adds it then);
+      # (odom too with the controller's altitude_source odometry or fused; quad_smc/stack/description.py adds it then);
       # in a step without an IMU sample, its /clock is acknowledged once the controller's IMU watch ran on it
       lockstep_inputs: [sonar/range, setpoint, /clock]
   attitude_controller:

@@ -7,7 +7,7 @@ then arm:  ros2 service call /quad/arm std_srvs/srv/SetBool "{data: true}"
 The arguments are `fly`'s (vehicle name or path, gains, model, rotors or truth,
 seed, controller, mission, plant, ...; `ros2 launch quad_smc flight.launch.py
 --show-args` lists them), resolved the same way: both are built from the one
-stack description (config/stack.yaml, quad_smc/stack.py). For real hardware:
+stack description (config/stack.yaml, quad_smc/stack/description.py). For real hardware:
 plant:=external starts no simulator and turns use_sim_time off; start your
 driver (docs/hardware.md) in the same namespace. With the simulator every
 node runs in one process (the `stack` container, docs/composition.md);
@@ -21,7 +21,7 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from quad_smc.stack import ARGUMENTS, CONTAINER, StackArgs, container_arguments, describe, write_params
+from quad_smc.stack.description import ARGUMENTS, CONTAINER, StackArgs, container_arguments, describe, write_params
 
 
 def _nodes(context):

@@ -11,7 +11,8 @@ from numba import njit
 
 
 @njit(cache=True)
-def _quat_to_euler(q, out):
+def quat_to_euler_into(q, out):
+    """Quaternions ``q`` (N, 4) [w, x, y, z] as roll, pitch, yaw (N, 3) [rad] into ``out``: no allocation."""
     for i in range(q.shape[0]):
         w, x, y, z = q[i, 0], q[i, 1], q[i, 2], q[i, 3]
         out[i, 0] = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
@@ -20,7 +21,8 @@ def _quat_to_euler(q, out):
 
 
 @njit(cache=True)
-def _euler_to_quat(e, out):
+def euler_to_quat_into(e, out):
+    """Roll, pitch, yaw ``e`` (N, 3) [rad] as quaternions (N, 4) [w, x, y, z] into ``out``: no allocation."""
     for i in range(e.shape[0]):
         cr, sr = np.cos(e[i, 0] / 2), np.sin(e[i, 0] / 2)
         cp, sp = np.cos(e[i, 1] / 2), np.sin(e[i, 1] / 2)
@@ -32,7 +34,8 @@ def _euler_to_quat(e, out):
 
 
 @njit(cache=True)
-def _quat_to_matrix(q, out):
+def quat_to_matrix_into(q, out):
+    """Quaternions ``q`` (N, 4) as rotation matrices body to world (N, 3, 3) into ``out``: no allocation."""
     for i in range(q.shape[0]):
         w, x, y, z = q[i, 0], q[i, 1], q[i, 2], q[i, 3]
         out[i, 0, 0] = 1 - 2 * (y * y + z * z); out[i, 0, 1] = 2 * (x * y - w * z); out[i, 0, 2] = 2 * (x * z + w * y)
@@ -50,22 +53,22 @@ def _batch(fn, a, width_in, out_shape):
 
 def quat_to_euler(q: np.ndarray) -> np.ndarray:
     """(..., 4) quaternions -> (..., 3) roll, pitch, yaw [rad]."""
-    return _batch(_quat_to_euler, q, 4, (3,))
+    return _batch(quat_to_euler_into, q, 4, (3,))
 
 
 #: ``quat_to_euler_into(q, out)``: (N, 4) quaternions -> roll, pitch, yaw into ``out`` (N, 3), both C-contiguous
 #: float arrays: the kernel itself, for a caller that keeps its arrays (no allocation, no reshaping).
-quat_to_euler_into = _quat_to_euler
+quat_to_euler_into = quat_to_euler_into
 
 
 def euler_to_quat(euler: np.ndarray) -> np.ndarray:
     """(..., 3) roll, pitch, yaw [rad] -> (..., 4) quaternions."""
-    return _batch(_euler_to_quat, euler, 3, (4,))
+    return _batch(euler_to_quat_into, euler, 3, (4,))
 
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     """(..., 4) quaternions -> (..., 3, 3) rotation matrices (body to world)."""
-    return _batch(_quat_to_matrix, q, 4, (3, 3))
+    return _batch(quat_to_matrix_into, q, 4, (3, 3))
 
 
 def euler_rates(euler: np.ndarray, body_rates: np.ndarray) -> np.ndarray:

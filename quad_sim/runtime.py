@@ -2,7 +2,7 @@
 
 :class:`SimRuntime` owns the plant, the sensor models, the fault schedule and
 the rate schedule of the samples (IMU, sonar, odometry, motor telemetry). The
-``simulator`` node and the offline simulation (``quad_smc.simulation``) both
+``simulator`` node and the offline simulation (``quad_smc.offline.simulation``) both
 step it::
 
     for sample in sim.samples():   # what falls due now, through the active faults

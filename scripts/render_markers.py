@@ -16,7 +16,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from quad_sim.rotation import quat_to_matrix  # noqa: E402
-from quad_smc.bags import open_bag  # noqa: E402
+from quad_smc.bags.flights import open_bag  # noqa: E402
 
 
 def markers_at(bag: Path, topic: str, at: float | None):

@@ -33,7 +33,7 @@ def ros_env(domain: int) -> dict:
 
 
 def params_file(tmp: Path, name: str, values: dict) -> Path:
-    from quad_smc.stack import write_params
+    from quad_smc.stack.description import write_params
     return write_params(tmp, name, values)
 
 
@@ -86,8 +86,8 @@ class Graph:
 
 
 def described(sim: dict | None = None, ctl: dict | None = None, trk: dict | None = None, vehicle: str = "large"):
-    """The stack description's nodes (quad_smc.stack) for ``vehicle``, with these per-node overrides."""
-    from quad_smc.stack import StackArgs, describe
+    """The stack description's nodes (quad_smc.stack.description) for ``vehicle``, with these per-node overrides."""
+    from quad_smc.stack.description import StackArgs, describe
     overrides = {"simulator": sim or {}, "attitude_controller": ctl or {}, "position_tracker": trk or {}}
     return describe(StackArgs(vehicle=vehicle, overrides=overrides))
 

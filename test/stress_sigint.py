@@ -3,7 +3,7 @@
     .venv/bin/python test/stress_sigint.py recorder 80      # docs/reliability.md: {0: 80}
 
 Not a pytest module (a few minutes per node): the reliability check behind the executor's retired
-SIGINT guards (quad_smc/nodes/executor.py). A segfault shows as -11, with Python's fault handler trace.
+SIGINT guards (quad_smc/ros/lean_executor.py). A segfault shows as -11, with Python's fault handler trace.
 """
 import os
 import shutil

@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from quad_sim.config import ConfigError
-from quad_smc.bag_recovery import recover, salvage
-from quad_smc.bags import BagWriter, read_flight, typestore
+from quad_smc.bags.recovery import recover, salvage
+from quad_smc.bags.flights import read_flight
+from quad_smc.bags.writer import BagWriter, typestore
 from ros_harness import arming_of, next_domain, probe
 
 STORE = typestore()
@@ -188,7 +189,7 @@ def test_a_recorder_killed_mid_flight_leaves_a_bag_recovered_to_the_second_befor
 @pytest.mark.unit
 @pytest.mark.parametrize("how", ["off", "untested rosbags"])
 def test_rosbags_own_chunks_when_bounded_chunks_are_off_or_untested(tmp_path, monkeypatch, how):
-    from quad_smc import bags
+    from quad_smc.bags import writer as bags
     if how == "untested rosbags":
         monkeypatch.setattr(bags, "CHUNKING_ROSBAGS", ("9.",))
     writer = BagWriter(tmp_path / "bag", chunk_duration=0.0 if how == "off" else 0.5)

@@ -84,7 +84,7 @@ def test_analyze_html_writes_one_page_that_shows_every_plot_offline(recorded, tm
     import matplotlib.image
 
     import browser
-    from quad_smc.report import PLOTS
+    from quad_smc.plots.html_report import PLOTS
     _, bag = recorded
     page = tmp_path / "report" / "flight.html"
     out = cli("analyze", bag, "--html", page, "--json")
@@ -312,7 +312,7 @@ def test_a_recorded_flight_replayed_into_a_fresh_controller(recorded, tmp_path):
 def test_bag_writer_storages_open_with_rosbags_alone(tmp_path, storage):
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
-    from quad_smc.bags import BagWriter
+    from quad_smc.bags.writer import BagWriter
     store = get_typestore(Stores.ROS2_JAZZY)
     Range = store.types["sensor_msgs/msg/Range"]
     Header, Time = store.types["std_msgs/msg/Header"], store.types["builtin_interfaces/msg/Time"]
@@ -336,7 +336,7 @@ def _clock_bag(path, offset_ns, receive_clock=None):
     metadata when ``receive_clock`` is given, else as a plain rosbag2 bag (``ros2 bag record``)."""
     from rosbags.rosbag2 import Writer
     from rosbags.typesys import Stores, get_typestore
-    from quad_smc.bags import BagWriter
+    from quad_smc.bags.writer import BagWriter
     store = get_typestore(Stores.ROS2_JAZZY)
     Clock, Time = store.types["rosgraph_msgs/msg/Clock"], store.types["builtin_interfaces/msg/Time"]
     if receive_clock:
@@ -365,7 +365,7 @@ def _clock_bag(path, offset_ns, receive_clock=None):
 def test_a_bag_says_on_which_clock_it_was_received(tmp_path, written, offset_ns, expected):
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
-    from quad_smc.bags import _custom_data, _receive_clock
+    from quad_smc.bags.flights import _custom_data, _receive_clock
     bag = _clock_bag(tmp_path / "bag", offset_ns, written)
     with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
         assert _receive_clock(reader, _custom_data(bag)) == expected
@@ -374,7 +374,7 @@ def test_a_bag_says_on_which_clock_it_was_received(tmp_path, written, offset_ns,
 @pytest.mark.unit
 @pytest.mark.parametrize("receive_clock", ["system", "simulated"])
 def test_analyze_gives_command_latency_only_on_system_receive_times(receive_clock):
-    from quad_smc.bags import FlightData, analyze
+    from quad_smc.bags.flights import FlightData, analyze
     t = np.arange(0.0, 10.0, 0.01)
     data = FlightData(odom_t=list(t), position=[(0.0, 0.0, 1.0)] * len(t), euler=[(0.0, 0.0, 0.0)] * len(t),
                       setpoint_t=[0.0], setpoint=[(0.0, 0.0, 0.0, 1.0)], setpoint_pos=[(0.0, 0.0, 1.0)],

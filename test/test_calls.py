@@ -49,7 +49,7 @@ def controller_services(monkeypatch):
 
 
 def test_each_action_calls_its_service_and_reports_the_answer(controller_services):
-    from quad_smc.nodes.calls import call
+    from quad_smc.ros.service_calls import call
     domain, asked = controller_services
     assert call("arm", domain=domain) == (True, "armed")
     assert call("disarm", domain=domain) == (False, "refused: a test says no")
@@ -70,7 +70,7 @@ def test_the_command_line_exits_by_the_answer(controller_services):
 
 
 def test_no_controller_is_one_line_naming_the_service_and_domain(monkeypatch):
-    from quad_smc.nodes.calls import call
+    from quad_smc.ros.service_calls import call
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     domain = next_domain()
     with pytest.raises(ConfigError, match=rf"no service /other/arm in ROS domain {domain} within 0.5 s"):
@@ -100,7 +100,7 @@ class SilentAfterRefusals:
 
 def test_arming_asked_until_the_deadline_names_the_last_refusal_not_the_unanswered_call():
     import time
-    from quad_smc.nodes.calls import arm_until
+    from quad_smc.ros.service_calls import arm_until
     client = SilentAfterRefusals(3)
     with pytest.raises(RuntimeError) as err:
         arm_until(client, None, time.sleep, time.monotonic() + 1.0, retry_s=0.01)

@@ -11,9 +11,9 @@ import pytest
 
 from quad_sim.sensors import load_sensor_config
 from quad_sim.vehicle import load_vehicle
-from quad_smc import compare
-from quad_smc.gains import gains_file, load_gains
-from quad_smc.simulation import Scenario
+from quad_smc.offline import paper as compare
+from quad_smc.control.gains import gains_file, load_gains
+from quad_smc.offline.simulation import Scenario
 
 pytestmark = pytest.mark.unit
 

@@ -28,7 +28,7 @@ raise SystemExit(container.main(["stack", *sys.argv[1:]]))
 def container_args(tmp: Path, names: list[str], ctl=None, trk=None, sim=None, executor="events") -> list[str]:
     """The container's arguments hosting the described nodes ``names``, each with its own parameters."""
     nodes = [n for n in described(sim=sim, ctl=ctl, trk=trk) if n.name in names]
-    from quad_smc.stack import container_arguments
+    from quad_smc.stack.description import container_arguments
     return container_arguments(nodes, [params_file(tmp, n.name, n.params) for n in nodes], executor)
 
 

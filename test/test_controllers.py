@@ -9,12 +9,12 @@ from quad_sim.dynamics import Plant
 from quad_sim.rotation import euler_to_quat, quat_to_matrix
 from quad_sim.sensors import SensorConfig
 from quad_sim.vehicle import RotorSet, load_vehicle, rotor_positions
-from quad_smc.filters import LowPass
-from quad_smc.gains import load_gains
-from quad_smc.laws import CONTROLLERS
-from quad_smc.mixer import Mixer
-from quad_smc.simulation import Scenario, run
-from quad_smc.tracker import TRACKER_SCHEMA, PositionTracker
+from quad_smc.control.filters import LowPass
+from quad_smc.control.gains import load_gains
+from quad_smc.control.laws import CONTROLLERS
+from quad_smc.control.mixer import Mixer
+from quad_smc.offline.simulation import Scenario, run
+from quad_smc.mission.tracker import TRACKER_SCHEMA, PositionTracker
 
 
 pytestmark = pytest.mark.unit
@@ -235,13 +235,13 @@ def test_a_batch_of_vehicles_is_tracked_as_each_on_its_own():
     ((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 161.0, 9.81), False),    # beyond MAX_SPECIFIC_FORCE
 ])
 def test_imu_sample_validity(q, w, a, valid):
-    from quad_smc.safety import imu_sample_valid
+    from quad_smc.control.safety import imu_sample_valid
     assert imu_sample_valid(q, w, a) is valid
     assert imu_sample_valid(np.array([q]), np.array([w]), np.array([a])) is valid    # as arrays, batch of one
 
 
 def test_tilt_check_takes_the_larger_of_roll_and_pitch(large, gains):
-    from quad_smc.safety import Supervisor
+    from quad_smc.control.safety import Supervisor
     sup = Supervisor({**gains, "max_tilt_deg": 35.0})
     sup.arm()
     assert sup.check_tilt(np.radians([10.0, -34.0, 170.0])) == ""                     # yaw does not count
@@ -283,7 +283,7 @@ def test_the_tracker_takes_new_gains_at_run_time():
 def test_a_control_step_allocates_no_new_arrays_and_matches_a_fresh_controller(large, gains, law):
     """The estimator and the controller write their outputs in place (issue: performance): the arrays a
     caller holds are the ones updated, and a step gives what a fresh controller gives on the same state."""
-    from quad_smc.controller import FlightController
+    from quad_smc.control.controller import FlightController
     ctrl = FlightController(large, {**gains, "filter.enabled": True}, law, batch=2)
     est = ctrl.new_estimator({**gains, "filter.enabled": True}, 500.0)
     held = (est.euler, est.rates, est.euler_rate, est.altitude, est.climb_rate, ctrl.speeds, ctrl.saturated)

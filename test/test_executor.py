@@ -1,4 +1,4 @@
-"""Every executor a node may spin on (quad_smc/nodes/hosting.py: events, single, lean) serves what the stack
+"""Every executor a node may spin on (quad_smc/ros/executors.py: events, single, lean) serves what the stack
 uses: messages, timers (on simulated time too), services, parameter services, QoS events; and polls."""
 import time
 
@@ -12,9 +12,9 @@ from rcl_interfaces.srv import SetParameters  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 from std_srvs.srv import SetBool  # noqa: E402
 
-from quad_smc.metrics import LatencyHistogram  # noqa: E402
-from quad_smc.nodes.executor import SLOW_PERIOD_S, LeanExecutor  # noqa: E402
-from quad_smc.nodes.hosting import EXECUTORS, make_executor  # noqa: E402
+from quad_smc.offline.metrics import LatencyHistogram  # noqa: E402
+from quad_smc.ros.lean_executor import SLOW_PERIOD_S, LeanExecutor  # noqa: E402
+from quad_smc.ros.executors import EXECUTORS, make_executor  # noqa: E402
 
 
 @pytest.fixture(params=EXECUTORS)
@@ -186,7 +186,7 @@ def test_an_executor_made_after_a_signal_stops_cleanly_and_quietly():
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from quad_smc.nodes.executor import LeanExecutor
+from quad_smc.ros.lean_executor import LeanExecutor
 rclpy.init(domain_id=%d)
 node = Node("starting")
 rclpy.shutdown()                      # what rclpy's SIGINT handler does
@@ -207,7 +207,7 @@ def test_a_shut_down_executor_keeps_its_signal_guard_registered_until_exit():
     ``shutdown`` retires the guard (still registered, still alive) and exit releases it."""
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
-    from quad_smc.nodes import executor
+    from quad_smc.ros import lean_executor as executor
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=next_domain())
     node = rclpy.create_node("stopping", context=ctx)
@@ -225,7 +225,7 @@ def test_a_shut_down_executor_keeps_its_signal_guard_registered_until_exit():
 
 _SIGNAL_IN_A_CALLBACK = """
 import os, signal, time
-from quad_smc.nodes.hosting import init_rclpy, make_executor, stop_between_callbacks
+from quad_smc.ros.executors import init_rclpy, make_executor, stop_between_callbacks
 from std_msgs.msg import String
 import rclpy
 init_rclpy(domain_id=%d)

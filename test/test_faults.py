@@ -9,8 +9,8 @@ from quad_sim.config import ConfigError
 from quad_sim.faults import FaultSchedule, parse_fault
 from quad_sim.sensors import load_sensor_config
 from quad_sim.vehicle import load_vehicle
-from quad_smc.gains import load_gains
-from quad_smc.simulation import Scenario, run
+from quad_smc.control.gains import load_gains
+from quad_smc.offline.simulation import Scenario, run
 from ros_harness import graph, probe, standard_stack, start_simulator
 
 
@@ -208,7 +208,7 @@ def fly_with_faults(tmp_path, faults, seconds, kill_controller_at=None, land_at=
 def offline_with_faults(faults, seconds):
     """The hover mission offline, with the simulator's fault schedule: the runtimes the nodes run."""
     from quad_sim.config import package_share, read_param_file, validate
-    from quad_smc.tracker import TRACKER_SCHEMA
+    from quad_smc.mission.tracker import TRACKER_SCHEMA
     v = load_vehicle("large")
     pf = read_param_file(package_share() / "config" / "tracker.yaml", ["position_tracker"])
     mission = validate(TRACKER_SCHEMA, {**pf.values, "mission": "hover"}, pf.where, allow_unknown=True)

@@ -11,10 +11,10 @@ import pytest
 from quad_sim.config import read_param_file, validate
 from quad_sim.sensors import load_sensor_config
 from quad_sim.vehicle import load_vehicle
-from quad_smc.gains import load_gains
-from quad_smc.flight_log import FlightLog, waiting_for
-from quad_smc.simulation import Scenario, run
-from quad_smc.tracker import TRACKER_SCHEMA
+from quad_smc.control.gains import load_gains
+from quad_smc.ros.fly_monitor import FlightLog, waiting_for
+from quad_smc.offline.simulation import Scenario, run
+from quad_smc.mission.tracker import TRACKER_SCHEMA
 from ros_harness import CONFIG, fly, next_domain, same_table
 
 
@@ -48,7 +48,7 @@ def test_waypoints_with_offset_cancellation(tmp_path):
 
 @pytest.mark.flight
 def test_the_conventional_smc_over_ros_is_the_offline_run_offset_and_all(tmp_path):
-    from quad_smc.timeseries import read
+    from quad_smc.offline.timeseries import read
     differ, ros, offline, _ = same_table(tmp_path, (), "--controller", "smc", "--mission", "hover", "--duration", "12")
     assert not differ, differ
     table = read(offline)
@@ -143,7 +143,7 @@ def test_simulate_arm_at_counts_the_duration_and_the_window_from_the_arming():
 
 def first_zero_command_altitude(bag, armed_at: float) -> float:
     """The odometry's altitude when the motors were first commanded to zero after arming."""
-    from quad_smc.bags import read_flight
+    from quad_smc.bags.flights import read_flight
     d = read_flight(bag)
     t_cmd, cmd = np.array(d.command_t), np.array(d.command)
     stopped = t_cmd[(t_cmd > armed_at + 1.0) & (cmd.max(axis=1) == 0.0)]
@@ -251,7 +251,7 @@ def test_every_fault_kind_flies_over_ros_as_offline_byte_for_byte(tmp_path):
 
 @pytest.mark.unit
 def test_a_lockstep_broken_fails_the_flight_naming_what_fell_silent():
-    from quad_smc.flight_log import lockstep_broken
+    from quad_smc.ros.fly_monitor import lockstep_broken
     assert lockstep_broken({"lockstep_timeouts": "0", "input_timeouts": "0"}) == ""
     assert lockstep_broken({}) == ""
     why = lockstep_broken({"lockstep_timeouts": "0", "input_timeouts": "1", "silent": "setpoint at 3.210 s"})
@@ -264,7 +264,7 @@ def test_a_parquet_table_without_pyarrow_is_refused_before_the_flight(tmp_path, 
     from types import SimpleNamespace
 
     from quad_sim.config import ConfigError
-    from quad_smc.timeseries import flight_files
+    from quad_smc.offline.timeseries import flight_files
     args = SimpleNamespace(plant="sim", real_time=False, overrides={}, timeseries=str(tmp_path / "t.parquet"))
     monkeypatch.setitem(sys.modules, "pyarrow", None)             # as if it were not installed
     with pytest.raises(ConfigError, match="Parquet needs pyarrow"):

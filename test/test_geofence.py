@@ -8,11 +8,11 @@ from quad_sim.config import ConfigError, read_param_file, validate
 from quad_sim.faults import parse_fault
 from quad_sim.sensors import load_sensor_config
 from quad_sim.vehicle import load_vehicle
-from quad_smc.gains import load_gains
-from quad_smc.geofence import Geofence
-from quad_smc.safety import SAFETY_SCHEMA, Supervisor
-from quad_smc.simulation import Scenario, run
-from quad_smc.tracker import TRACKER_SCHEMA, check_waypoints
+from quad_smc.control.gains import load_gains
+from quad_smc.mission.geofence import Geofence
+from quad_smc.control.safety import SAFETY_SCHEMA, Supervisor
+from quad_smc.offline.simulation import Scenario, run
+from quad_smc.mission.tracker import TRACKER_SCHEMA, check_waypoints
 from ros_harness import CONFIG, graph, probe, same_table, standard_stack, start_simulator
 
 LEVEL = (1.0, 0.0, 0.0, 0.0)
@@ -148,7 +148,7 @@ def test_over_ros_bad_goals_are_refused_and_the_vehicle_keeps_its_hover(tmp_path
 def test_over_ros_a_gust_out_of_the_fence_fails_safe_and_lands_inside(tmp_path):
     """The tracker's verdict reaches the controller on `fence`, in the step the offline run takes it in: the
     ROS flight (one process) is the offline one to the last bit, the breach, the return and the landing."""
-    from quad_smc.timeseries import read
+    from quad_smc.offline.timeseries import read
     differ, s, table, offline = same_table(tmp_path, (), "--mission", "hover", "--duration", "24", "--fault",
                                            GUST_OUT, "--param", "position_tracker:fence.radius=1.0")
     assert not differ, differ

@@ -10,9 +10,9 @@ import yaml
 
 from quad_sim.sensors import load_sensor_config
 from quad_sim.vehicle import load_vehicle
-from quad_smc.gains import load_gains
-from quad_smc.identification import asymmetry, asymmetry_from_integrals, load_rotor_model
-from quad_smc.simulation import Scenario, run
+from quad_smc.control.gains import load_gains
+from quad_smc.rotors.identification import asymmetry, asymmetry_from_integrals, load_rotor_model
+from quad_smc.offline.simulation import Scenario, run
 from ros_harness import graph, node_cmd, params_file
 
 TRUTH = load_vehicle("large").rotor_set("nonidentical")
@@ -175,7 +175,7 @@ def throttle_stand_csv(path, noise=0.01, seed=1):
 
 @pytest.mark.unit
 def test_identify_fits_each_rotors_speed_against_throttle_within_two_percent(tmp_path):
-    from quad_smc.throttle import load_curves, speed_for_throttle, throttle_for_speed
+    from quad_smc.rotors.esc_curves import load_curves, speed_for_throttle, throttle_for_speed
     csv_path = throttle_stand_csv(tmp_path / "stand.csv")
     out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "identify", str(csv_path), "-o",
                           str(tmp_path / "rotors.yaml"), "--json"], capture_output=True, text=True, timeout=120)
@@ -198,7 +198,7 @@ def test_identify_fits_each_rotors_speed_against_throttle_within_two_percent(tmp
 @pytest.mark.unit
 def test_a_throttle_outside_zero_to_one_names_its_line_and_outputs_follow_the_order(tmp_path):
     from quad_sim.config import ConfigError
-    from quad_smc.throttle import to_outputs
+    from quad_smc.rotors.esc_curves import to_outputs
     bad = throttle_stand_csv(tmp_path / "stand.csv")
     lines = bad.read_text().splitlines()
     lines[7] = lines[7].replace(lines[7].split(",")[1], "1.7", 1)

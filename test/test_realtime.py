@@ -7,8 +7,8 @@ import sys
 import pytest
 
 from quad_sim.config import ConfigError
-from quad_smc import realtime
-from quad_smc.realtime import CpuLatencyRequest, set_fifo_priority
+from quad_smc.ros import realtime
+from quad_smc.ros.realtime import CpuLatencyRequest, set_fifo_priority
 
 
 pytestmark = pytest.mark.unit
@@ -57,7 +57,7 @@ def test_fifo_priority_is_all_or_none(tmp_path, monkeypatch):
 def test_fifo_priority_moves_every_thread_and_later_ones_inherit_it():
     code = """
 import os, threading
-from quad_smc.realtime import set_fifo_priority
+from quad_smc.ros.realtime import set_fifo_priority
 early = threading.Thread(target=threading.Event().wait, args=(5,), daemon=True); early.start()
 assert set_fifo_priority(1) == ""
 later = []
@@ -75,7 +75,7 @@ print(policies == {os.SCHED_FIFO} and later == [os.SCHED_FIFO])
 
 
 def test_fly_param_overrides_are_parsed_and_checked():
-    from quad_smc.stack import parse_overrides
+    from quad_smc.stack.description import parse_overrides
     out = parse_overrides(["simulator:command_poll=0", "attitude_controller:controller=smc",
                            "position_tracker:hover_position=[0, 0, 2]"])
     assert out["simulator"]["command_poll"] == 0.0 and isinstance(out["simulator"]["command_poll"], float)

@@ -239,10 +239,10 @@ def test_ctrl_c_landing_in_a_finalizer_is_not_reported_other_errors_are():
     stops anyway, so it is not printed as an ignored exception (seen on Python 3.13); anything else is."""
     import types
 
-    from quad_smc.nodes.common import _stopping_is_not_an_error
+    from quad_smc.ros.node import stopping_is_not_an_error
     reported = []
     for exc in (KeyboardInterrupt(), ValueError("a real one")):
-        _stopping_is_not_an_error(types.SimpleNamespace(exc_value=exc), _default=reported.append)
+        stopping_is_not_an_error(types.SimpleNamespace(exc_value=exc), _default=reported.append)
     assert [type(u.exc_value) for u in reported] == [ValueError]
 
 
@@ -265,7 +265,7 @@ def test_a_parameter_without_default_takes_the_params_file_value_and_else_names_
     from rclpy.parameter import Parameter
 
     from quad_sim.config import ConfigError, Param
-    from quad_smc.nodes.common import SchemaParameters
+    from quad_smc.ros.node import SchemaParameters
     schema = (Param("gains.k", "float[]", None, "a gain without default", low=0.0, high=10.0),
               Param("name", "str", "x", "one with a default"))
     given = rclpy.create_node("given", context=context,

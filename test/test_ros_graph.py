@@ -116,7 +116,7 @@ def test_each_command_answers_an_imu_sample_with_its_stamp(tmp_path):
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Imu, JointState
 
-    from quad_smc.nodes.messages import stamp_ns
+    from quad_smc.ros.messages import stamp_ns
 
     with graph(tmp_path) as g:
         with probe(g.domain) as p:

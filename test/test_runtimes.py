@@ -11,13 +11,13 @@ from quad_sim.config import validate
 from quad_sim.runtime import SimRuntime, parse_command
 from quad_sim.sensors import load_sensor_config
 from quad_sim.vehicle import load_vehicle
-from quad_smc.control_runtime import ControllerRuntime, seen_at
-from quad_smc.gains import load_gains
-from quad_smc.geofence import FENCE_SCHEMA
-from quad_smc.metrics import AnswerLatency
-from quad_smc.safety import SAFETY_SCHEMA
-from quad_smc.tracker import TRACKER_SCHEMA
-from quad_smc.tracker_runtime import TrackerRuntime
+from quad_smc.control.runtime import ControllerRuntime, seen_at
+from quad_smc.control.gains import load_gains
+from quad_smc.mission.geofence import FENCE_SCHEMA
+from quad_smc.offline.metrics import AnswerLatency
+from quad_smc.control.safety import SAFETY_SCHEMA
+from quad_smc.mission.tracker import TRACKER_SCHEMA
+from quad_smc.mission.runtime import TrackerRuntime
 
 pytestmark = pytest.mark.unit
 
@@ -449,7 +449,7 @@ def test_offline_landings_stop_the_motors_only_once_truly_below_landed_altitude(
     """32 vehicles hover at 1 m and land at 6 s (the land service, offline). The estimate carries the sonar's
     1 cm of noise: stopped on the first sample under landed_altitude, about half stopped above it; held for
     landed_hold, every one stops below it."""
-    from quad_smc.simulation import Scenario, run
+    from quad_smc.offline.simulation import Scenario, run
     scn = Scenario(VEHICLE, load_gains("large"), "smc_oc", truth=VEHICLE.rotor_set("nonidentical"),
                    sensors=load_sensor_config(), duration=11.0, batch=32, seed=3, land_at=6.0)
     held, at_once = (run(scn.with_(safety=safety)).touchdown_altitude for safety in ({}, {"landed_hold": 0.0}))
@@ -464,7 +464,7 @@ def test_above_the_rangers_reach_odometry_carries_the_altitude(source, fails_saf
     from dataclasses import replace
 
     from quad_sim.sensors import load_sensor_config
-    from quad_smc.simulation import Scenario, run
+    from quad_smc.offline.simulation import Scenario, run
     gains = {**load_gains("large"), "altitude_source": source}
     sensors = replace(load_sensor_config(), sonar_max_range=0.6)
     out = run(Scenario(VEHICLE, gains, "smc_oc", sensors=sensors, duration=12.0, safety={}))
@@ -550,10 +550,10 @@ from quad_sim.config import validate
 from quad_sim.runtime import SimRuntime
 from quad_sim.sensors import SensorConfig
 from quad_sim.vehicle import load_vehicle
-from quad_smc.control_runtime import ControllerRuntime
-from quad_smc.gains import load_gains
-from quad_smc.node_params import CONTROLLER_NODE_SCHEMA
-from quad_smc.safety import SAFETY_SCHEMA
+from quad_smc.control.runtime import ControllerRuntime
+from quad_smc.control.gains import load_gains
+from quad_smc.stack.parameters import CONTROLLER_NODE_SCHEMA
+from quad_smc.control.safety import SAFETY_SCHEMA
 
 def kernels():
     return {obj.py_func.__qualname__: len(obj.overloads) for name, mod in list(sys.modules.items())
@@ -609,7 +609,7 @@ def test_no_kernel_compiles_or_loads_once_a_flight_has_begun(law):
 @pytest.mark.unit
 def test_a_table_step_without_an_imu_sample_holds_the_controller_s_last_state():
     """`trace_of` joins the plant's steps and the controller's samples, offline as for `fly --timeseries`."""
-    from quad_smc.simulation import trace_of
+    from quad_smc.offline.simulation import trace_of
     state = np.zeros((4, 1, 17))
     state[:, 0, 6], state[:, 0, 2] = 1.0, [0.0, 0.1, 0.2, 0.3]
     ms = 1_000_000

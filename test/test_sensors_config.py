@@ -51,8 +51,8 @@ def test_sonar_grows_with_tilt_and_reports_out_of_range_as_rep117(large):
 
 
 def test_same_seed_same_run_different_seed_different_run(large):
-    from quad_smc.gains import load_gains
-    from quad_smc.simulation import Scenario, run
+    from quad_smc.control.gains import load_gains
+    from quad_smc.offline.simulation import Scenario, run
     scn = Scenario(large, load_gains("large"), "smc_oc", truth=large.rotor_set("nonidentical"), duration=6.0)
     a, b = run(scn, record=True), run(scn, record=True)
     c = run(scn.with_(seed=1), record=True)

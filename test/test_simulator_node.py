@@ -70,7 +70,7 @@ def test_a_prepared_sample_is_sent_once(make_sim):
 
 
 def test_the_first_answer_counts_from_its_sample_and_an_unanswered_one_is_a_miss(make_sim):
-    from quad_smc.nodes.wire import JointStateWire
+    from quad_smc.ros.cdr_codecs import JointStateWire
     sim = make_sim()
     wire = JointStateWire(("rotor_1", "rotor_2", "rotor_3", "rotor_4"))
     for _ in range(5):                          # five samples; the controller's first answer is to the last

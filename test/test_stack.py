@@ -6,7 +6,7 @@ import pytest
 import yaml
 
 import launch_stub
-from quad_smc.stack import ARGUMENTS, StackArgs, add_arguments, describe, node_commands, parse_overrides
+from quad_smc.stack.description import ARGUMENTS, StackArgs, add_arguments, describe, node_commands, parse_overrides
 
 pytestmark = pytest.mark.unit
 
@@ -161,5 +161,5 @@ def test_the_lean_executor_is_refused_for_nodes_sharing_a_process():
 @pytest.mark.unit
 def test_the_stack_description_holds_only_what_describe_reads():
     """config/stack.yaml: its nodes, nothing else (a key no code reads would mislead whoever edits it)."""
-    from quad_smc.stack import stack_file
+    from quad_smc.stack.description import stack_file
     assert set(stack_file()) == {"nodes"}

@@ -15,10 +15,10 @@ import pytest
 
 from quad_sim.config import files_read, read_param_file, stale_in_checkout
 from quad_sim.vehicle import load_vehicle
-from quad_smc.control_runtime import ControllerRuntime
-from quad_smc.gains import load_gains
-from quad_smc.safety import SAFETY_SCHEMA, rate_refusal
-from quad_smc.timeseries import read
+from quad_smc.control.runtime import ControllerRuntime
+from quad_smc.control.gains import load_gains
+from quad_smc.control.safety import SAFETY_SCHEMA, rate_refusal
+from quad_smc.offline.timeseries import read
 
 pytestmark = pytest.mark.unit
 ROOT = Path(__file__).resolve().parents[1]

@@ -102,7 +102,7 @@ def test_the_built_tfmessage_has_the_real_tf2_msgs_type_hash():
     need_tf2_msgs()
     import tf2_msgs
 
-    from quad_smc.bags import typestore
+    from quad_smc.bags.writer import typestore
     described = Path(tf2_msgs.__file__).parents[4] / "share" / "tf2_msgs" / "msg" / "TFMessage.json"
     if not described.exists():                         # a real install: its own share directory
         from conftest import optional

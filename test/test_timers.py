@@ -1,4 +1,4 @@
-"""ClockTimer (quad_smc/nodes/timers.py): a period of the node's clock, on /clock's jumps under simulated time."""
+"""ClockTimer (quad_smc/ros/timers.py): a period of the node's clock, on /clock's jumps under simulated time."""
 import time
 
 import pytest
@@ -9,9 +9,9 @@ import rclpy  # noqa: E402  (conftest stops the run, naming why, when rclpy cann
 from rclpy.parameter import Parameter  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 
-from quad_smc.nodes.common import CLOCK_QOS  # noqa: E402
-from quad_smc.nodes.hosting import make_executor  # noqa: E402
-from quad_smc.nodes.timers import ClockTimer  # noqa: E402
+from quad_smc.ros.node import CLOCK_QOS  # noqa: E402
+from quad_smc.ros.executors import make_executor  # noqa: E402
+from quad_smc.ros.timers import ClockTimer  # noqa: E402
 
 pytestmark = pytest.mark.node
 

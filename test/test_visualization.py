@@ -1,4 +1,4 @@
-"""The live view: what the visualizer draws (quad_smc.visualization) and the markers a flight publishes."""
+"""The live view: what the visualizer draws (quad_smc.plots.scene) and the markers a flight publishes."""
 import json
 import subprocess
 import sys
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from quad_sim.vehicle import load_vehicle
-from quad_smc.visualization import IDLE_GREY, Scene, rotor_colours, thrust_shares
+from quad_smc.plots.scene import IDLE_GREY, Scene, rotor_colours, thrust_shares
 from ros_harness import ROOT, next_domain, probe
 
 
@@ -51,7 +51,7 @@ def test_a_flight_publishes_markers_in_odom_with_rotor_colours_following_the_com
     from sensor_msgs.msg import JointState
     from visualization_msgs.msg import MarkerArray
 
-    from quad_smc.nodes.messages import stamp_ns
+    from quad_smc.ros.messages import stamp_ns
     domain = next_domain()
     arrays, commands = [], []
     with probe(domain) as p:

@@ -9,7 +9,7 @@ from nav_msgs.msg import Odometry  # noqa: E402
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 from sensor_msgs.msg import Imu, JointState, Range  # noqa: E402
 
-from quad_smc.nodes import message_codec, wire  # noqa: E402
+from quad_smc.ros import cdr_codecs, message_codecs  # noqa: E402
 
 finite = st.floats(-1e9, 1e9)
 anything = st.floats(allow_nan=False)          # NaN != NaN would fail the equality, not the codec
@@ -40,8 +40,8 @@ def test_imu(stamp, frame, q, w, a, covs):
     o.w, o.x, o.y, o.z = q
     m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z = w
     m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z = a
-    assert wire.decode_imu(serialize_message(m)) == (*stamp, q, w, a)
-    assert deserialize_message(wire.ImuWire(m).pack(*stamp, q, w, a), Imu) == m
+    assert cdr_codecs.decode_imu(serialize_message(m)) == (*stamp, q, w, a)
+    assert deserialize_message(cdr_codecs.ImuWire(m).pack(*stamp, q, w, a), Imu) == m
 
 
 names = st.lists(st.text(st.characters(codec="ascii", exclude_characters="\x00"), max_size=9), max_size=5)
@@ -52,10 +52,10 @@ doubles = st.lists(anything, max_size=5)
 @given(stamp=stamps, frame=frames, name=names, position=doubles, velocity=doubles, effort=doubles)
 def test_joint_state(stamp, frame, name, position, velocity, effort):
     m = stamped(JointState(name=name, position=position, velocity=velocity, effort=effort), stamp, frame)
-    assert wire.decode_joint_state(serialize_message(m)) == (*stamp, name, position, velocity, effort)
+    assert cdr_codecs.decode_joint_state(serialize_message(m)) == (*stamp, name, position, velocity, effort)
     if name:
         v = [float(i) for i in range(len(name))]
-        sent = deserialize_message(wire.JointStateWire(name, frame).pack(*stamp, v), JointState)
+        sent = deserialize_message(cdr_codecs.JointStateWire(name, frame).pack(*stamp, v), JointState)
         assert sent == stamped(JointState(name=name, velocity=v), stamp, frame)
 
 
@@ -70,8 +70,8 @@ def test_odometry(stamp, frame, child, p, q, v, r, covs):
     tl, ta = m.twist.twist.linear, m.twist.twist.angular
     tl.x, tl.y, tl.z = v
     ta.x, ta.y, ta.z = r
-    assert wire.decode_odometry(serialize_message(m)) == (*stamp, p, q, v, r)
-    assert deserialize_message(wire.OdometryWire(m).pack(*stamp, p, q, v, r), Odometry) == m
+    assert cdr_codecs.decode_odometry(serialize_message(m)) == (*stamp, p, q, v, r)
+    assert deserialize_message(cdr_codecs.OdometryWire(m).pack(*stamp, p, q, v, r), Odometry) == m
 
 
 @SETTINGS
@@ -81,8 +81,8 @@ def test_pose_stamped(stamp, frame, p, q):
     m.pose.position.x, m.pose.position.y, m.pose.position.z = p
     o = m.pose.orientation
     o.w, o.x, o.y, o.z = q
-    assert wire.decode_pose_stamped(serialize_message(m)) == (*stamp, p, q)
-    assert deserialize_message(wire.PoseStampedWire(frame).pack(*stamp, p, q), PoseStamped) == m
+    assert cdr_codecs.decode_pose_stamped(serialize_message(m)) == (*stamp, p, q)
+    assert deserialize_message(cdr_codecs.PoseStampedWire(frame).pack(*stamp, p, q), PoseStamped) == m
 
 
 @SETTINGS
@@ -90,8 +90,8 @@ def test_pose_stamped(stamp, frame, p, q):
 def test_range(stamp, frame, kind, limits, distance):
     m = stamped(Range(radiation_type=kind, range=distance), stamp, frame)
     m.field_of_view, m.min_range, m.max_range, m.variance = limits
-    assert wire.decode_range(serialize_message(m)) == (*stamp, distance)
-    assert deserialize_message(wire.RangeWire(m).pack(*stamp, distance), Range) == m
+    assert cdr_codecs.decode_range(serialize_message(m)) == (*stamp, distance)
+    assert deserialize_message(cdr_codecs.RangeWire(m).pack(*stamp, distance), Range) == m
 
 
 @SETTINGS
@@ -102,13 +102,13 @@ def test_clock_and_transform(stamp, frames_, p, q):
     tf2 = tf2_msgs()
     clock = Clock()
     clock.clock.sec, clock.clock.nanosec = stamp
-    assert deserialize_message(wire.ClockWire().pack(*stamp), Clock) == clock
+    assert deserialize_message(cdr_codecs.ClockWire().pack(*stamp), Clock) == clock
     t = stamped(TransformStamped(child_frame_id=frames_[1]), stamp, frames_[0])
     (t.transform.translation.x, t.transform.translation.y, t.transform.translation.z) = p
     r = t.transform.rotation
     r.w, r.x, r.y, r.z = q
     template = tf2.TFMessage(transforms=[stamped(TransformStamped(child_frame_id=frames_[1]), (0, 0), frames_[0])])
-    assert deserialize_message(wire.TransformWire(template).pack(*stamp, p, q), tf2.TFMessage) == \
+    assert deserialize_message(cdr_codecs.TransformWire(template).pack(*stamp, p, q), tf2.TFMessage) == \
         tf2.TFMessage(transforms=[t])
 
 
@@ -117,19 +117,19 @@ def test_clock_and_transform(stamp, frames_, p, q):
 def test_a_decoder_reads_a_stream_whose_layout_changes(stream):
     """The decoders keep the last message's layout: each message still reads as it is, whether its frame,
     its names or its sequences' lengths are those of the one before or not."""
-    decoder = wire.JointStateDecoder()
+    decoder = cdr_codecs.JointStateDecoder()
     for stamp, frame, name, position, velocity, effort in stream + stream[::-1]:
         m = stamped(JointState(name=name, position=position, velocity=velocity, effort=effort), stamp, frame)
         assert decoder(serialize_message(m)) == (*stamp, name, position, velocity, effort)
         imu = stamped(Imu(), stamp, frame)
         imu.orientation.x = float(len(name))
-        assert wire.decode_imu(serialize_message(imu))[2][1] == float(len(name))
+        assert cdr_codecs.decode_imu(serialize_message(imu))[2][1] == float(len(name))
 
 
 def test_joint_states_of_the_same_length_but_other_sequences_read_apart():
     """Four positions and no velocity, then no position and four velocities: the same bytes up to the
     names and the same total length, another layout."""
-    decoder = wire.JointStateDecoder()
+    decoder = cdr_codecs.JointStateDecoder()
     names = ["r1", "r2", "r3", "r4"]
     for position, velocity in (([1.0, 2.0, 3.0, 4.0], []), ([], [5.0, 6.0, 7.0, 8.0]), ([1.0, 2.0, 3.0, 4.0], [])):
         raw = serialize_message(JointState(name=names, position=position, velocity=velocity))
@@ -143,7 +143,7 @@ def test_big_endian_bytes_decode_like_little_endian():
     little = serialize_message(m)
     big = bytearray(b"\x00\x00\x00\x00")
     big += struct_swap(little[4:], [("i", 4), ("I", 4), ("I", 4)], "imu\x00")
-    assert wire.decode_imu(bytes(big)) == wire.decode_imu(little)
+    assert cdr_codecs.decode_imu(bytes(big)) == cdr_codecs.decode_imu(little)
 
 
 def struct_swap(body: bytes, head, text: str) -> bytes:
@@ -171,25 +171,26 @@ def test_the_message_codecs_send_what_the_cdr_codecs_send(stamp, q, w, a, p, v, 
     decoders read either."""
     imu, odom = stamped(Imu(), (0, 0), "base_link"), stamped(Odometry(), (0, 0), "odom")
     odom.child_frame_id = "base_link"
-    pairs = [((wire.ImuWire(imu), message_codec.ImuMessage(imu)), (q, w, a), Imu, wire.decode_imu),
-             ((wire.OdometryWire(odom), message_codec.OdometryMessage(odom)), (p, q, v, r), Odometry,
-              wire.decode_odometry),
-             ((wire.JointStateWire(["r1", "r2", "r3", "r4"], "base_link"),
-               message_codec.JointStateMessage(["r1", "r2", "r3", "r4"], "base_link")), (speeds,), JointState,
-              wire.decode_joint_state),
-             ((wire.PoseStampedWire("odom"), message_codec.PoseStampedMessage("odom")), (p, q), PoseStamped,
-              wire.decode_pose_stamped)]
+    pairs = [((cdr_codecs.ImuWire(imu), message_codecs.ImuMessage(imu)), (q, w, a), Imu, cdr_codecs.decode_imu),
+             ((cdr_codecs.OdometryWire(odom), message_codecs.OdometryMessage(odom)), (p, q, v, r), Odometry,
+              cdr_codecs.decode_odometry),
+             ((cdr_codecs.JointStateWire(["r1", "r2", "r3", "r4"], "base_link"),
+               message_codecs.JointStateMessage(["r1", "r2", "r3", "r4"], "base_link")), (speeds,), JointState,
+              cdr_codecs.decode_joint_state),
+             ((cdr_codecs.PoseStampedWire("odom"), message_codecs.PoseStampedMessage("odom")), (p, q), PoseStamped,
+              cdr_codecs.decode_pose_stamped)]
     sonar = stamped(Range(radiation_type=Range.ULTRASOUND, min_range=0.25, max_range=4.0), (0, 0), "sonar_link")
-    pairs.append(((wire.RangeWire(sonar), message_codec.RangeMessage(sonar)), (0.5,), Range, wire.decode_range))
+    pairs.append(((cdr_codecs.RangeWire(sonar), message_codecs.RangeMessage(sonar)), (0.5,), Range,
+                  cdr_codecs.decode_range))
     for (cdr, message), values, msg_type, decode in pairs:
         raw, msg = cdr.pack(*stamp, *values), message.pack(*stamp, *values)
         assert isinstance(msg, msg_type) and deserialize_message(raw, msg_type) == msg
         assert decode(msg) == decode(raw)
     from rosgraph_msgs.msg import Clock
-    assert deserialize_message(wire.ClockWire().pack(*stamp), Clock) == message_codec.ClockMessage().pack(*stamp)
+    assert deserialize_message(cdr_codecs.ClockWire().pack(*stamp), Clock) == message_codecs.ClockMessage().pack(*stamp)
     tf2 = tf2_msgs()
     from geometry_msgs.msg import TransformStamped
     template = tf2.TFMessage(transforms=[stamped(TransformStamped(child_frame_id="base_link"), (0, 0), "odom")])
-    raw = wire.TransformWire(template).pack(*stamp, p, q)
-    assert deserialize_message(raw, tf2.TFMessage) == message_codec.TransformMessage(template).pack(*stamp, p, q)
-    assert set(message_codec.codecs(True)) == set(message_codec.codecs(False))
+    raw = cdr_codecs.TransformWire(template).pack(*stamp, p, q)
+    assert deserialize_message(raw, tf2.TFMessage) == message_codecs.TransformMessage(template).pack(*stamp, p, q)
+    assert set(message_codecs.codecs(True)) == set(message_codecs.codecs(False))

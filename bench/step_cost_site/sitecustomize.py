@@ -24,8 +24,9 @@ if OUT:
         setattr(cls, name, wrapper)
 
     from quad_sim import runtime
-    from quad_smc import control_runtime
-    from quad_smc.nodes import attitude_controller, hosting, position_tracker, simulator
+    from quad_smc.control import runtime as control_runtime
+    from quad_smc.nodes import attitude_controller, position_tracker, simulator
+    from quad_smc.ros import executors as hosting
     for name in ("publish_due", "send_prepared", "publish_after", "integrate", "_on_command"):
         timed(simulator.Simulator, name)
     for name in ("_on_imu", "_on_setpoint", "_on_sonar", "_on_odom"):

@@ -26,22 +26,22 @@ from std_srvs.srv import SetBool, Trigger
 from quad_sim.config import ConfigError
 from quad_sim.vehicle import load_vehicle
 
-from ..control_runtime import WATCH_PERIOD_S, ControllerRuntime, seen_at
-from ..gains import GAIN_SCHEMA, gains_file, load_gains, uses_default_gains
-from ..identification import load_rotor_model
-from ..node_params import CONTROLLER_NODE_SCHEMA as NODE_SCHEMA
-from ..node_params import CONTROLLER_SCHEMA as SCHEMA
-from ..node_params import CONTROLLER_STRUCTURAL as STRUCTURAL
-from ..node_params import CONTROLLER_VEHICLE as VEHICLE
-from .common import (COMMAND_QOS, LATCHED_QOS, ROTOR_NAMES, SENSOR_QOS, RealTimeHold, SchemaParameters, descriptor,
+from ..control.runtime import WATCH_PERIOD_S, ControllerRuntime, seen_at
+from ..control.gains import GAIN_SCHEMA, gains_file, load_gains, uses_default_gains
+from ..rotors.identification import load_rotor_model
+from ..stack.parameters import CONTROLLER_NODE_SCHEMA as NODE_SCHEMA
+from ..stack.parameters import CONTROLLER_SCHEMA as SCHEMA
+from ..stack.parameters import CONTROLLER_STRUCTURAL as STRUCTURAL
+from ..stack.parameters import CONTROLLER_VEHICLE as VEHICLE
+from ..ros.node import (COMMAND_QOS, LATCHED_QOS, ROTOR_NAMES, SENSOR_QOS, RealTimeHold, SchemaParameters, descriptor,
                      log_events, publish_status, run_node)
-from .hosting import own_executor
-from .lockstep import InputAcks, TraceFile, input_qos
-from .messages import stamp_ns
-from .message_codec import codecs
-from .pacing import without_other_end
-from .timers import ClockTimer
-from .wire import decode_imu, decode_pose_stamped, decode_range
+from ..ros.executors import own_executor
+from ..ros.lockstep import InputAcks, TraceFile, input_qos
+from ..ros.messages import stamp_ns
+from ..ros.message_codecs import codecs
+from ..ros.pacing import without_other_end
+from ..ros.timers import ClockTimer
+from ..ros.cdr_codecs import decode_imu, decode_pose_stamped, decode_range
 
 TOPICS = """topics (relative to the node's namespace, default /quad):
   subscribes imu/data            sensor_msgs/Imu        SensorDataQoS (reliable, depth 10 under use_sim_time)
@@ -134,7 +134,7 @@ class AttitudeController(Node):
         return seen_at(clock.now().nanoseconds, stamp, self.params["sensor_timeout"], clock.ros_time_is_active)
 
     def _on_imu(self, raw: bytes) -> None:
-        """One IMU sample (CDR bytes or a message: cdr_codec, :mod:`.wire`) in, one command out, stamped like it."""
+        """One IMU sample (CDR bytes or a message: cdr_codec, ros.cdr_codecs) in, one command out, stamped like it."""
         arrived = time.monotonic()
         if self.imu_arrived_at is not None:
             self.imu_interval = arrived - self.imu_arrived_at
@@ -162,7 +162,7 @@ class AttitudeController(Node):
         return bool(self._graph_missing)
 
     def _on_sonar(self, raw: bytes) -> None:
-        """A sonar range (CDR bytes or a message: cdr_codec, :mod:`.wire`)."""
+        """A sonar range (CDR bytes or a message: cdr_codec, ros.cdr_codecs)."""
         sec, nanosec, self._range[0] = decode_range(raw)
         t_ns = sec * 1_000_000_000 + nanosec
         if self.inputs.new("sonar/range", t_ns):

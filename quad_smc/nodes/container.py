@@ -31,8 +31,8 @@ from rclpy.executors import ExternalShutdownException
 
 from quad_sim.config import ConfigError
 
-from .common import _stopping_is_not_an_error, check_params_files, profiled, settle_for_real_time
-from .hosting import EXECUTORS, init_rclpy, make_executor, stop_between_callbacks
+from ..ros.node import stopping_is_not_an_error, check_params_files, profiled, settle_for_real_time
+from ..ros.executors import EXECUTORS, init_rclpy, make_executor, stop_between_callbacks
 
 # executable -> (module, class): the nodes a container hosts.
 HOSTED = {
@@ -168,7 +168,7 @@ def main(args=None) -> int:
         print(f"stack: error: {exc}", file=sys.stderr)
         return 2
     init_rclpy([argv[0]])               # no global ROS arguments: each node has its own
-    sys.unraisablehook = _stopping_is_not_an_error
+    sys.unraisablehook = stopping_is_not_an_error
     try:
         return host(executor, specs, rclpy.get_default_context())
     finally:

@@ -18,8 +18,8 @@ from rosgraph_msgs.msg import Clock
 
 from quad_sim.config import ConfigError, Param
 
-from .common import CLOCK_QOS, SchemaParameters, run_node
-from .messages import message_class
+from ..ros.node import CLOCK_QOS, SchemaParameters, run_node
+from ..ros.messages import message_class
 
 SCHEMA = (
     Param("bag", "str", "", "the bag folder (or file) to play"),
@@ -63,7 +63,7 @@ class Player(Node):
         self.published = 0
 
     def play(self) -> None:
-        from ..bags import open_bag
+        from ..bags.flights import open_bag
         p = self.params
         reader = open_bag(self.path)          # a damaged bag: the error names `quad-smc bag recover`
         try:

@@ -25,17 +25,17 @@ from rclpy.node import Node
 from std_msgs.msg import String
 
 
-from ..tracker import PositionTracker
-from ..node_params import TRACKER_NODE_SCHEMA as SCHEMA
-from ..node_params import check_tracker
-from ..tracker_runtime import TrackerRuntime
-from .common import (LATCHED_QOS, SENSOR_BURST_QOS, RealTimeHold, SchemaParameters, log_events, publish_status,
+from ..mission.tracker import PositionTracker
+from ..stack.parameters import TRACKER_NODE_SCHEMA as SCHEMA
+from ..stack.parameters import check_tracker
+from ..mission.runtime import TrackerRuntime
+from ..ros.node import (LATCHED_QOS, SENSOR_BURST_QOS, RealTimeHold, SchemaParameters, log_events, publish_status,
                      run_node)
-from .hosting import spin_alone
-from .lockstep import input_qos
-from .message_codec import codecs
-from .timers import ClockTimer
-from .wire import decode_odometry
+from ..ros.executors import spin_alone
+from ..ros.lockstep import input_qos
+from ..ros.message_codecs import codecs
+from ..ros.timers import ClockTimer
+from ..ros.cdr_codecs import decode_odometry
 
 TOPICS = """topics (relative to the node's namespace, default /quad):
   subscribes odom        nav_msgs/Odometry          best effort, depth 100; reliable under use_sim_time

@@ -20,10 +20,10 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from quad_sim.config import ConfigError, Param
 
-from ..bags import STORAGES, BagWriter, rclpy_qos_to_rosbags
-from ..node_params import EXECUTOR
-from .common import SchemaParameters, run_node
-from .messages import message_class
+from ..bags.writer import STORAGES, BagWriter, rclpy_qos_to_rosbags
+from ..stack.parameters import EXECUTOR
+from ..ros.node import SchemaParameters, run_node
+from ..ros.messages import message_class
 
 SCHEMA = (
     Param("output", "str", "flight_bag", "bag folder to create (must not exist)"),
@@ -130,7 +130,7 @@ class Recorder(Node):
 
 
 def _spin(node: Recorder) -> None:
-    from .hosting import own_executor
+    from ..ros.executors import own_executor
     executor = own_executor(node)
     try:
         executor.spin()

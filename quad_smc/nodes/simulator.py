@@ -29,15 +29,15 @@ from quad_sim.config import ConfigError
 from quad_sim.runtime import SimRuntime, parse_command, sensor_config
 from quad_sim.vehicle import load_vehicle
 
-from ..identification import load_rotor_model
-from ..metrics import AnswerLatency
-from ..node_params import SIMULATOR_SCHEMA, check_simulator
-from .common import (CLOCK_QOS, ROTOR_NAMES, SENSOR_QOS, RealTimeHold, SchemaParameters, publish_status, run_node)
-from .messages import sensor_templates, stamp, stamp_ns, tf_publishers
-from .lockstep import ACK_QOS, TraceFile, stream_qos
-from .pacing import spin_flight
-from .message_codec import codecs
-from .wire import JointStateDecoder
+from ..rotors.identification import load_rotor_model
+from ..offline.metrics import AnswerLatency
+from ..stack.parameters import SIMULATOR_SCHEMA, check_simulator
+from ..ros.node import (CLOCK_QOS, ROTOR_NAMES, SENSOR_QOS, RealTimeHold, SchemaParameters, publish_status, run_node)
+from ..ros.messages import sensor_templates, stamp, stamp_ns, tf_publishers
+from ..ros.lockstep import ACK_QOS, TraceFile, stream_qos
+from ..ros.pacing import spin_flight
+from ..ros.message_codecs import codecs
+from ..ros.cdr_codecs import JointStateDecoder
 
 SCHEMA = SIMULATOR_SCHEMA
 STRUCTURAL = tuple(p.name for p in SCHEMA)   # changing any of them needs a restart

@@ -22,10 +22,10 @@ from quad_sim.runtime import PLANT_SCHEMA, TEST_STAND_SCHEMA
 from quad_sim.test_stand import TestStand
 from quad_sim.vehicle import load_vehicle
 
-from ..identification import load_rotor_model
-from ..node_params import EXECUTOR
-from .common import CLOCK_QOS, SchemaParameters, run_node
-from .messages import stamp
+from ..rotors.identification import load_rotor_model
+from ..stack.parameters import EXECUTOR
+from ..ros.node import CLOCK_QOS, SchemaParameters, run_node
+from ..ros.messages import stamp
 
 # The simulator's vehicle, rotor and seed parameters (one definition of their types and ranges), said of a stand.
 _PLANT = {p.name: p for p in PLANT_SCHEMA}

@@ -5,7 +5,7 @@ Publishes visualization_msgs/MarkerArray on ``visualization`` in the odometry's 
 pose (the simulator's motion capture, or a driver's), each rotor coloured by its share of the commanded
 thrust (brighter: more), the setpoint, the path flown and the mission's targets. Publishes
 ``visualization/attitude_error`` (setpoint - odometry roll, pitch, yaw [deg]) for the error plots. It
-reads only topics, so it draws a hardware flight as it draws a simulated one (quad_smc.visualization
+reads only topics, so it draws a hardware flight as it draws a simulated one (quad_smc.plots.scene
 holds the drawing, ROS-free).
 """
 from __future__ import annotations
@@ -22,9 +22,9 @@ from visualization_msgs.msg import Marker, MarkerArray
 from quad_sim.rotation import quat_to_euler, wrap_angle
 from quad_sim.vehicle import load_vehicle
 
-from ..node_params import VISUALIZER_SCHEMA
-from ..visualization import Scene
-from .common import SchemaParameters, run_node
+from ..stack.parameters import VISUALIZER_SCHEMA
+from ..plots.scene import Scene
+from ..ros.node import SchemaParameters, run_node
 
 SCHEMA = VISUALIZER_SCHEMA
 

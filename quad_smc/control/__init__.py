@@ -1,0 +1,1 @@
+"""Everything between a sample and a motor command: estimator, laws, mixer, supervisor, the controller runtime."""

@@ -1,0 +1,1 @@
+"""Flights in one process: the closed loop, the paper's studies, sweeps, tuning, metrics and time series."""

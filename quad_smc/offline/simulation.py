@@ -1,0 +1,245 @@
+"""Closed-loop flight in one process: plant, sensors, estimator, controller.
+
+The loop runs the runtimes the nodes wrap (``quad_sim.runtime``,
+``quad_smc.control.runtime``, ``quad_smc.mission.runtime``) at the rates of the
+ROS graph (physics 1 kHz, IMU and control 500 Hz, sonar 50 Hz, odometry
+100 Hz) with a zero-order hold on the command, so an offline run and a ROS
+run of the same scenario agree, faults and failsafes included. It is
+batch-first: one call flies N vehicles, each with its own rotor truth.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from quad_sim.config import ConfigError, validate
+from quad_sim.dynamics import POS, QUAT, ROTOR
+from quad_sim.faults import FaultSchedule
+from quad_sim.rotation import quat_to_euler, wrap_angle
+from quad_sim.runtime import SimRuntime
+from quad_sim.sensors import SensorConfig
+from quad_sim.vehicle import RotorSet, Vehicle
+
+from ..control.runtime import WATCH_PERIOD_S, ControllerRuntime, seen_at
+from ..control.controller import FlightController
+from ..mission.geofence import FENCE_SCHEMA, Geofence
+from .metrics import FlightMetrics
+from ..stack.parameters import SIMULATOR_SCHEMA
+from ..control.safety import SAFETY_SCHEMA, rate_refusal
+from ..mission.tracker import PositionTracker
+from ..mission.runtime import TrackerRuntime
+
+
+@dataclass
+class Scenario:
+    vehicle: Vehicle
+    gains: dict
+    law: str
+    truth: RotorSet | None = None           # the plant's rotors (default: the nominal ones)
+    truth_k: np.ndarray | None = None       # (N, 4) per-vehicle truth, overrides ``truth``
+    truth_alpha: np.ndarray | None = None
+    model: RotorSet | None = None           # the controller's rotor model (default: nominal)
+    sensors: SensorConfig = field(default_factory=SensorConfig)
+    batch: int = 1
+    duration: float = 30.0
+    seed: int = 0
+    physics_rate: float = 1000.0
+    control_rate: float | None = None       # the controller's imu_rate parameter (default: the IMU's rate);
+                                            # one the IMU's stamps disagree with is refused, as arming is
+    setpoint: tuple = (0.0, 0.0, 0.0, 1.0)  # roll, pitch, yaw [rad], altitude [m]
+    initial_euler: tuple = (0.0, 0.0, 0.0)
+    initial_altitude: float = 0.0           # 0 = standing on the ground
+    steady_from: float = 5.0
+    tracker: dict | None = None             # position-tracker parameters: every vehicle flies the mission
+    end_with_mission: bool = False          # with a tracker: the run ends once every vehicle's mission is
+                                            # done (its last hold), as `fly` ends a flight
+    faults: tuple = ()                      # fault lines as the simulator node takes them (docs/safety.md):
+                                            # plant faults, and sensor faults (which imply supervision)
+    fence: dict | None = None               # geofence limits (quad_smc.mission.geofence); with a tracker: a breach
+                                            # starts the controller's failsafe, as in the nodes
+    safety: dict | None = None              # the controller's safety parameters (quad_smc.control.safety): the run
+                                            # is then supervised as the node is (gating, tilt stop, failsafe);
+                                            # implied by a sensor fault or a fence. None otherwise: the law
+                                            # alone, as the paper's studies fly it
+    land_at: float | None = None            # simulated s: every armed vehicle lands after the first IMU sample
+                                            # stamped at or after it, as the controller node's land_at has it
+                                            # (`fly` lands so at a flight's end); implies supervision
+    arm_at: float | None = None             # simulated s: armed after the first IMU sample stamped at or after
+                                            # it, through the pre-arm checks (the node's arm_at, `fly --arm-at`);
+                                            # implies supervision. None: the law flies from t = 0
+
+    def with_(self, **changes) -> "Scenario":
+        return replace(self, **changes)
+
+
+@dataclass
+class Trace:
+    """Every control step (IMU period) of every vehicle of the batch: what a run looked like (``record=True``).
+
+    ``quad_smc.offline.timeseries`` writes it as a table; the metrics are means of the same samples.
+    """
+
+    t: np.ndarray
+    euler: np.ndarray          # (steps, N, 3) true roll, pitch, yaw [rad]
+    altitude: np.ndarray       # (steps, N)
+    measured_euler: np.ndarray  # (steps, N, 3) what the controller used
+    command: np.ndarray        # (steps, N, 4)
+    integral: np.ndarray | None  # (steps, N, 4) offset-cancellation term, when the law has one
+    position: np.ndarray       # (steps, N, 3) true position [m]
+    reference: np.ndarray      # (steps, N, 4) setpoint roll, pitch, yaw [rad], altitude [m]
+    rotor_speed: np.ndarray    # (steps, N, 4) the rotors' actual speeds [rad/s] (after the motor lag)
+    measured_altitude: np.ndarray  # (steps, N) the controller's altitude estimate [m]
+    saturated: np.ndarray      # (steps, N) the mixer clipped a rotor speed in that step
+
+    def error(self) -> np.ndarray:
+        """(steps, N, 4) reference - true roll, pitch, yaw [rad] (yaw wrapped), altitude [m]: what the
+        summaries average."""
+        e = self.reference - np.concatenate([self.euler, self.altitude[..., None]], axis=2)
+        e[..., 2] = wrap_angle(e[..., 2])
+        return e
+
+
+def trace_of(plant: dict, control: dict, end_ns: int | None = None) -> Trace:
+    """A run's :class:`Trace` from what the simulator recorded each step (``SimRuntime.trace_arrays``) and
+    the controller each IMU sample it took (``ControllerRuntime.trace_arrays``), the steps before ``end_ns``.
+
+    The same code joins them offline and for `fly --timeseries` (the two nodes' files), so one flight gives
+    one table. A step carries the controller's state after the IMU sample given in it; a step without one
+    (a dropout) holds the last, as the rotors hold its command.
+    """
+    keep = slice(None) if end_ns is None else plant["t_ns"] < end_ns
+    t_ns, imu_ns, state, command = (plant[k][keep] for k in ("t_ns", "imu_ns", "state", "command"))
+    taken = {int(s): i for i, s in enumerate(control["stamp_ns"])}
+    rows, last = np.empty(t_ns.size, dtype=np.int64), -1
+    for k, stamp in enumerate(imu_ns.tolist()):
+        last = rows[k] = taken.get(stamp, last)
+    n = state.shape[1]
+    values = np.concatenate([control["control"], np.full((1, n, 13), np.nan)])[rows]   # -1: none yet
+    integral = values[..., 8:12]
+    return Trace(t_ns / 1e9, quat_to_euler(state[..., QUAT]), state[..., 2].copy(), values[..., 0:3], command,
+                 None if np.isnan(integral).all() else integral, state[..., POS].copy(), values[..., 4:8],
+                 state[..., ROTOR].copy(), values[..., 3], values[..., 12] > 0.5)
+
+
+@dataclass
+class Outcome:
+    results: list[dict]
+    trace: Trace | None
+    controller: FlightController
+    tracker: PositionTracker | None = None
+    supervisors: list | None = None         # per vehicle, when the run was supervised
+    runtime: ControllerRuntime | None = None
+    flown_s: float = 0.0                    # simulated time flown (less than the duration: a mission's end)
+    touchdown_altitude: np.ndarray | None = None  # per vehicle, supervised: the true altitude when a landing first
+                                                  # (or a failsafe's descent) stopped the motors; NaN if none did
+
+
+CLOCK_RATE_HZ = next(p.default for p in SIMULATOR_SCHEMA if p.name == "clock_rate")
+
+
+def supervised(scn: Scenario) -> bool:
+    """A run with the controller node's safety logic: asked for, or needed by a sensor fault or a fence."""
+    return (scn.safety is not None or scn.fence is not None or scn.land_at is not None or scn.arm_at is not None
+            or any(f.args.get("sensor") for f in FaultSchedule(scn.faults).faults))
+
+
+def safety_params(scn: Scenario) -> dict:
+    """The node's safety defaults, then the scenario's; a noiseless IMU repeats itself, so no stuck test."""
+    values = validate(SAFETY_SCHEMA, {})
+    if scn.sensors.gyro_noise_deg_s == 0 and scn.sensors.accel_noise == 0:
+        values["imu_stuck_samples"] = 0
+    return {**values, **(scn.safety or {})}
+
+
+def run(scn: Scenario, record: bool = False) -> Outcome:
+    v, n = scn.vehicle, scn.batch
+    rate = scn.control_rate or scn.sensors.imu_rate
+    refusal = rate_refusal(scn.sensors.imu_rate, rate)
+    if refusal:                # what the controller node answers an arm request with, before the flight
+        raise ConfigError(f"arming refused: {refusal}")
+    watched = supervised(scn)
+    sim = SimRuntime(v, scn.truth or v.nominal, scn.sensors, np.random.default_rng(scn.seed), scn.physics_rate,
+                     batch=n, truth_k=scn.truth_k, truth_alpha=scn.truth_alpha, faults=scn.faults,
+                     initial_position=(0.0, 0.0, scn.initial_altitude), initial_euler=scn.initial_euler,
+                     odometry=scn.tracker is not None or scn.gains.get("altitude_source", "sonar") != "sonar")
+    params = {**scn.gains, **safety_params(scn)} if watched else scn.gains
+    ctl = ControllerRuntime(v, params, rate, batch=n, model=scn.model, law=scn.law,
+                            supervised=watched, sonar_min_range=scn.sensors.sonar_min_range)
+    ctl.estimator.altitude[:] = scn.initial_altitude
+    if watched:
+        ctl.schedule(arm_at=scn.arm_at, land_at=scn.land_at)
+        if scn.arm_at is None:
+            ctl.arm(0.0)
+    ref = np.broadcast_to(np.asarray(scn.setpoint, float), (n, 4)).copy()
+    ctl.set_reference(ref, standing=True)
+    step = scn.setpoint[3] - scn.initial_altitude
+    metrics = FlightMetrics(n, scn.steady_from, settle_band=max(0.05 * abs(step), 0.02))
+    trk = None
+    if scn.tracker is not None:
+        trk = TrackerRuntime({**validate(FENCE_SCHEMA, {}), **scn.tracker, **(scn.fence or {})}, v.gravity, n)
+        if scn.fence is None:
+            trk.fence = Geofence({**trk.p, "fence.enabled": False, "min_altitude": -1e9, "max_altitude": 1e9})
+        if scn.arm_at is None:
+            trk.start(sim.state[:, POS])
+        # Armed at a stated tick: until then it holds the vehicle at its odometry, as the node does.
+        trk.modes = [s.mode for s in ctl.supervisors]
+    watch_every = int(round(WATCH_PERIOD_S * 1e9 / sim.dt_ns))
+    # When the controller node counts a sample as seen: its clock is the last /clock, sent after the answer of
+    # the step it stamps (the simulator's default clock_rate), and a newer stamp is taken instead (seen_at).
+    clock_every = int(round(scn.physics_rate / CLOCK_RATE_HZ))
+    timeout = params.get("sensor_timeout")
+    steps = int(round(scn.duration * scn.physics_rate))
+    touchdown, touchdowns = np.full(n, np.nan), 0
+    if record:
+        sim.trace, ctl.trace = [], []
+    while sim.step < steps:
+        t_ns = sim.t_ns
+        t = sim.step / scn.physics_rate
+        x = sim.state
+        clock_ns = (sim.step - 1) // clock_every * clock_every * sim.dt_ns if sim.step else 0
+        for sample in sim.samples():
+            seen = t_ns if timeout is None else seen_at(clock_ns, sample.stamp_ns, timeout, True)
+            if sample.sensor == "sonar":
+                ctl.sonar(sample.stamp_ns, seen, sample.values)
+            elif sample.sensor == "odom":
+                pos, q, v_body, _ = sample.values
+                ctl.odometry(sample.stamp_ns, seen, pos[:, 2])       # the altitude's source, if it is one
+                if trk is None:
+                    continue
+                # As in the graph: the tracker answers every sample (a refused one: the setpoint held), its
+                # pose goes to the controller as the setpoint message carries it, and the geofence verdict
+                # counts after the IMU sample last answered.
+                trk.odometry(sample.stamp_ns / 1e9, pos, q, v_body)
+                ctl.setpoint(sample.stamp_ns / 1e9, seen, trk.position[:, 2], trk.orientation)
+                if scn.fence is not None and ctl.fence(ctl.last_sample_t, trk.breaches):
+                    _follow_modes(trk, ctl)
+            elif sample.sensor == "imu":
+                ctl.imu(sample.stamp_ns / 1e9, seen, *sample.values)
+                if trk is not None and watched:
+                    _follow_modes(trk, ctl)
+        if watched and sim.step % watch_every == 0 and ctl.watch(t_ns) and trk is not None:
+            _follow_modes(trk, ctl)
+        if watched and ctl.touchdowns != touchdowns:       # stopped in this step: where it was
+            touchdowns = ctl.touchdowns
+            down = np.isnan(touchdown) & ~np.isnan(ctl.landed_at)
+            touchdown[down] = x[down, 2]
+        cmd, ref = ctl.command, ctl.reference
+        true_euler = quat_to_euler(x[:, QUAT])
+        error = ref - np.column_stack([true_euler, x[:, POS][:, 2]])
+        error[:, 2] = wrap_angle(error[:, 2])
+        metrics.update(t, error, cmd, ctl.ctrl.saturated)
+        sim.set_command(cmd)
+        sim.advance()
+        if scn.end_with_mission and trk is not None and trk.tracker is not None and trk.tracker.done.all():
+            break
+    trace = trace_of(sim.trace_arrays(), ctl.trace_arrays()) if record else None
+    return Outcome(metrics.results(), trace, ctl.ctrl, trk.tracker if trk else None,
+                   ctl.supervisors if watched else None, ctl, sim.step / scn.physics_rate,
+                   touchdown if watched else None)
+
+
+def _follow_modes(trk: TrackerRuntime, ctl: ControllerRuntime) -> None:
+    """The controller's modes to the tracker, as the mode topic carries them in the graph."""
+    for n, sup in enumerate(ctl.supervisors):
+        trk.controller_mode(sup.mode, n)

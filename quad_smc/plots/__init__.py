@@ -1,0 +1,1 @@
+"""What a person looks at: the studies' figures, the HTML flight report, the marker scene."""

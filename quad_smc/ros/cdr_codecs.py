@@ -1,0 +1,247 @@
+"""The busy topics on the wire: CDR bytes packed and unpacked without message objects.
+
+At 500 Hz most of a node's work would be rclpy building and converting Python
+message objects (an Imu is a header, three vectors and three covariance
+arrays). The nodes take their busy topics (IMU, command, odometry, setpoint,
+sonar) with ``raw=True`` and publish bytes (those and motor speeds, ``/tf``,
+``/clock``) through the codecs here, on the layout rules of :mod:`.cdr`. The
+types on the wire are unchanged, so every other ROS node sees ordinary
+messages. Bytes in an encapsulation this module does not read are decoded by
+rclpy instead: slower, never wrong.
+
+Each decoder remembers the layouts it has read (the frame's and the names'
+lengths fix where every field lies): a stream of one layout is read with one
+precompiled ``struct`` call, and a message of another layout is worked out
+anew.
+
+With a node's ``cdr_codec`` parameter false the nodes publish and take
+ordinary message objects instead (:mod:`.message_codecs` has the same calls),
+and each decoder here also takes a message object. BENCHMARKS.md has what the
+bytes buy.
+"""
+from __future__ import annotations
+
+import functools
+import struct
+
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import Imu, JointState, Range
+
+from .cdr import COUNT, STAMP, Template, align, endianness, skip_string
+
+
+def _message(buf, msg_type):
+    """A message object as it is; bytes in an encapsulation this module does not read, through rclpy."""
+    return buf if isinstance(buf, msg_type) else deserialize_message(bytes(buf), msg_type)
+
+
+@functools.lru_cache(maxsize=64)
+def _after_strings(e: str, fmt: str, lengths: tuple) -> struct.Struct:
+    """One ``struct`` for a message that is a stamp, then strings of ``lengths`` (their CDR counts), then
+    the doubles of ``fmt`` from the first offset aligned to 8 after them (``fmt`` spells its own gaps)."""
+    pos = 12
+    for n in lengths:
+        pos = align(pos, 4) + 4 + n
+    return struct.Struct(f"{e}4xiI{align(pos, 8) - 12}x{fmt}")
+
+
+def _string_lengths(buf, e: str, count: int) -> tuple:
+    """The CDR counts of the ``count`` strings after the stamp."""
+    lengths, pos = [], 12
+    for _ in range(count):
+        pos = align(pos, 4)
+        n = COUNT[e].unpack_from(buf, pos)[0]
+        lengths.append(n)
+        pos += 4 + n
+    return tuple(lengths)
+
+
+# ---------------------------------------------------------------- sensor_msgs/Imu
+
+class ImuWire(Template):
+    """Imu bytes from one template (frame, covariances) and each sample."""
+
+    def __init__(self, template: Imu):
+        super().__init__(template, [("orientation.x", 4), ("angular_velocity.x", 3), ("linear_acceleration.x", 3)])
+
+    def pack(self, sec: int, nanosec: int, q, w, a) -> bytes:   # noqa: D102 - q is (w, x, y, z)
+        return super().pack(sec, nanosec, (q[1], q[2], q[3], q[0]), w, a)
+
+
+def decode_imu(buf):
+    """(sec, nanosec, (w, x, y, z), (wx, wy, wz), (ax, ay, az)) of Imu bytes (or an Imu)."""
+    e = endianness(buf)
+    if e is None:
+        m = _message(buf, Imu)
+        o, w, a = m.orientation, m.angular_velocity, m.linear_acceleration
+        return (m.header.stamp.sec, m.header.stamp.nanosec, (o.w, o.x, o.y, o.z), (w.x, w.y, w.z),
+                (a.x, a.y, a.z))
+    # After the frame: orientation, cov[9], rates, cov[9], force, cov[9] (doubles).
+    layout = _after_strings(e, "4d72x3d72x3d", (COUNT[e].unpack_from(buf, 12)[0],))
+    sec, nanosec, x, y, z, w, *rest = layout.unpack_from(buf)
+    return sec, nanosec, (w, x, y, z), tuple(rest[:3]), tuple(rest[3:])
+
+
+# ---------------------------------------------------------------- sensor_msgs/JointState
+
+class JointStateWire(Template):
+    """JointState bytes of fixed names, one velocity per name."""
+
+    def __init__(self, names, frame_id: str = ""):
+        msg = JointState(name=list(names), velocity=[0.0] * len(names))
+        msg.header.frame_id = frame_id
+        super().__init__(msg, [("velocity", len(names))])
+
+    def pack(self, sec: int, nanosec: int, velocity) -> bytes:  # noqa: D102
+        return super().pack(sec, nanosec, velocity)
+
+
+class JointStateDecoder:
+    """(sec, nanosec, names, position, velocity, effort) of JointState bytes (or a JointState).
+
+    The names are read once per layout: the next message is of the same layout when its frame, names
+    and the three sequence lengths are byte for byte those of the last one.
+    """
+
+    def __init__(self):
+        self._last = None       # (endianness, header bytes, (offset, bytes) of the 2nd and 3rd lengths, layout)
+
+    def __call__(self, buf):
+        e = endianness(buf)
+        if e is None:
+            m = _message(buf, JointState)
+            return (m.header.stamp.sec, m.header.stamp.nanosec, list(m.name), list(m.position), list(m.velocity),
+                    list(m.effort))
+        last = self._last
+        if (last is not None and last[0] == e and buf[12:len(last[1]) + 12] == last[1]
+                and all(buf[at:at + 4] == b for at, b in last[2])):
+            names, arrays = last[3]
+        else:
+            names, arrays = self._layout(buf, e)
+        sec, nanosec = STAMP[e].unpack_from(buf, 4)
+        return (sec, nanosec, list(names), *(list(st.unpack_from(buf, at)) for at, st in arrays))
+
+    def _layout(self, buf, e: str):
+        pos = align(skip_string(buf, 12, e), 4)
+        (count,) = COUNT[e].unpack_from(buf, pos)
+        pos += 4
+        names = []
+        for _ in range(count):
+            pos = align(pos, 4)
+            (n,) = COUNT[e].unpack_from(buf, pos)
+            names.append(bytes(buf[pos + 4:pos + 3 + n]).decode())      # n counts the terminating NUL
+            pos += 4 + n
+        arrays, lengths = [], []
+        for _ in range(3):                                              # position, velocity, effort
+            pos = align(pos, 4)
+            (n,) = COUNT[e].unpack_from(buf, pos)
+            lengths.append((pos, bytes(buf[pos:pos + 4])))
+            pos = align(pos + 4, 8) if n else pos + 4
+            arrays.append((pos, struct.Struct(f"{e}{n}d")))
+            pos += 8 * n
+        layout = (tuple(names), tuple(arrays))
+        self._last = (e, bytes(buf[12:lengths[0][0] + 4]), lengths[1:], layout)
+        return layout
+
+
+decode_joint_state = JointStateDecoder()
+
+
+# ---------------------------------------------------------------- nav_msgs/Odometry
+
+class OdometryWire(Template):
+    """Odometry bytes from one template (frames, covariances) and each sample."""
+
+    def __init__(self, template: Odometry):
+        super().__init__(template, [("pose.pose.position.x", 7), ("twist.twist.linear.x", 6)])
+
+    def pack(self, sec: int, nanosec: int, position, q, velocity, rates) -> bytes:  # noqa: D102 - q (w, x, y, z)
+        return super().pack(sec, nanosec, (*position, q[1], q[2], q[3], q[0]), (*velocity, *rates))
+
+
+def decode_odometry(buf):
+    """(sec, nanosec, position, (w, x, y, z), body linear velocity, body rates) of Odometry bytes."""
+    e = endianness(buf)
+    if e is None:
+        m = _message(buf, Odometry)
+        p, o = m.pose.pose.position, m.pose.pose.orientation
+        v, r = m.twist.twist.linear, m.twist.twist.angular
+        return (m.header.stamp.sec, m.header.stamp.nanosec, (p.x, p.y, p.z), (o.w, o.x, o.y, o.z),
+                (v.x, v.y, v.z), (r.x, r.y, r.z))
+    # After header.frame_id and child_frame_id: pose (7 doubles), cov[36], twist (6), cov[36].
+    layout = _after_strings(e, "7d288x6d", _string_lengths(buf, e, 2))
+    sec, nanosec, px, py, pz, x, y, z, w, *twist = layout.unpack_from(buf)
+    return sec, nanosec, (px, py, pz), (w, x, y, z), tuple(twist[:3]), tuple(twist[3:])
+
+
+# ---------------------------------------------------------------- geometry_msgs/PoseStamped
+
+class PoseStampedWire(Template):
+    def __init__(self, frame_id: str):
+        msg = PoseStamped()
+        msg.header.frame_id = frame_id
+        super().__init__(msg, [("pose.position.x", 7)])
+
+    def pack(self, sec: int, nanosec: int, position, q) -> bytes:  # noqa: D102 - q (w, x, y, z)
+        return super().pack(sec, nanosec, (*position, q[1], q[2], q[3], q[0]))
+
+
+def decode_pose_stamped(buf):
+    """(sec, nanosec, position, (w, x, y, z)) of PoseStamped bytes."""
+    e = endianness(buf)
+    if e is None:
+        m = _message(buf, PoseStamped)
+        p, o = m.pose.position, m.pose.orientation
+        return m.header.stamp.sec, m.header.stamp.nanosec, (p.x, p.y, p.z), (o.w, o.x, o.y, o.z)
+    layout = _after_strings(e, "7d", (COUNT[e].unpack_from(buf, 12)[0],))
+    sec, nanosec, px, py, pz, x, y, z, w = layout.unpack_from(buf)
+    return sec, nanosec, (px, py, pz), (w, x, y, z)
+
+
+# ---------------------------------------------------------------- sensor_msgs/Range
+
+class RangeWire(Template):
+    """Range bytes from one template (frame, radiation type, field of view, limits) and each reading."""
+
+    def __init__(self, template: Range):
+        super().__init__(template, [("range", 1, "f")])
+
+    def pack(self, sec: int, nanosec: int, distance: float) -> bytes:  # noqa: D102
+        return super().pack(sec, nanosec, (distance,))
+
+
+def decode_range(buf):
+    """(sec, nanosec, range) of Range bytes (float32 range, as a Range's ``range`` reads)."""
+    e = endianness(buf)
+    if e is None:
+        m = _message(buf, Range)
+        return m.header.stamp.sec, m.header.stamp.nanosec, m.range
+    sec, nanosec, distance = _range_layout(e, COUNT[e].unpack_from(buf, 12)[0]).unpack_from(buf)
+    return sec, nanosec, distance
+
+
+@functools.lru_cache(maxsize=64)
+def _range_layout(e: str, frame_count: int) -> struct.Struct:
+    """After the frame: radiation_type (uint8), then field_of_view, min_range, max_range, range (float32)."""
+    range_at = align(16 + frame_count + 1, 4) + 12
+    return struct.Struct(f"{e}4xiI{range_at - 12}xf")
+
+
+# ---------------------------------------------------------------- rosgraph_msgs/Clock, tf2_msgs/TFMessage
+
+class ClockWire(Template):
+    def __init__(self):
+        from rosgraph_msgs.msg import Clock
+        super().__init__(Clock(), [], stamp="clock")
+
+
+class TransformWire(Template):
+    """A TFMessage of one transform (frames from ``template``): its stamp, translation and rotation."""
+
+    def __init__(self, template):
+        super().__init__(template, [("transforms[0].transform.translation.x", 7)], stamp="transforms[0].header.stamp")
+
+    def pack(self, sec: int, nanosec: int, position, q) -> bytes:  # noqa: D102 - q (w, x, y, z)
+        return super().pack(sec, nanosec, (*position, q[1], q[2], q[3], q[0]))

@@ -1,0 +1,192 @@
+"""`quad-smc check-driver`: a live driver against the hardware contract (docs/hardware.md).
+
+Each check prints PASS, FAIL or SKIP (what could not be verified, and why) with
+the figure it measured. The IMU's rate is the controller's ``imu_rate`` (from
+the gains file the stack will fly with); the frames are options, so a second
+vehicle's ``quad1/base_link`` passes. Exit status 0 when no check failed, 1
+otherwise.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+
+import numpy as np
+
+from .node import ROTOR_NAMES, SENSOR_QOS
+
+RATE_TOLERANCE = 0.05
+MIN_ODOM_RATE = 20.0      # the tracker's outer loop: a setpoint per odometry sample [Hz]
+RANGE_SAMPLES_PER_TIMEOUT = 5   # a range rate that feeds the sonar failsafe several samples per sonar_timeout
+STAMP_TOLERANCE_S = 0.5
+WATCHDOG_S = 0.1          # the contract's command_timeout
+SPIN_DOWN_S = 0.15        # allowance for the motors to spin down after the stop, at least 3 motor time constants
+
+
+def watchdog_figures(vehicle) -> tuple[float, float]:
+    """The speed the watchdog check commands (the vehicle's idle) and the spin-down it allows [rad/s, s]:
+    from the vehicle file, so a micro vehicle's slow motor and high idle are judged as what they are."""
+    return vehicle.rotor_speed_min or 0.1 * vehicle.rotor_speed_max, max(SPIN_DOWN_S, 3.0 * vehicle.motor_time_constant)
+
+
+def contract(args) -> dict:
+    """topic: (rate [Hz], exact (True: within RATE_TOLERANCE) or a minimum, frame, child frame), from the
+    controller's parameters (imu_rate, sonar_timeout) in its gains file and the frame options."""
+    from quad_sim.config import config_path, read_param_file
+    from quad_sim.vehicle import load_vehicle
+
+    from ..control.gains import gains_file
+    from ..stack.parameters import CONTROLLER_SCHEMA
+    schema = {p.name: p for p in CONTROLLER_SCHEMA}
+    path = args.gains or gains_file(load_vehicle(args.vehicle).name)
+    values = read_param_file(config_path("controllers", str(path)), ["attitude_controller"]).values
+    imu_rate = schema["imu_rate"].check(values.get("imu_rate", schema["imu_rate"].default))
+    sonar_timeout = schema["sonar_timeout"].check(values.get("sonar_timeout", schema["sonar_timeout"].default))
+    return {"imu/data": (imu_rate, True, args.base_frame, None),
+            "sonar/range": (RANGE_SAMPLES_PER_TIMEOUT / sonar_timeout, False, args.range_frame, None),
+            "odom": (MIN_ODOM_RATE, False, args.odom_frame, args.base_frame),
+            "motor_speeds": (None, False, None, None)}
+
+
+def _stamp(msg) -> float:
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+def check_driver(args) -> int:
+    import rclpy
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import Imu, JointState, Range
+
+    domain = args.domain if args.domain is not None else int(os.environ.get("ROS_DOMAIN_ID", "0"))
+    if args.discovery_range:
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = args.discovery_range     # read when rclpy starts
+    ns = args.namespace.rstrip("/")
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain)
+    node = rclpy.create_node("check_driver", context=context)
+    executor = rclpy.executors.SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    types = {"imu/data": Imu, "sonar/range": Range, "odom": Odometry, "motor_speeds": JointState}
+    got = {name: [] for name in types}
+    for name, cls in types.items():
+        node.create_subscription(cls, f"{ns}/{name}", lambda m, n=name: got[n].append((time.time(), m)), SENSOR_QOS)
+    results, wanted = [], contract(args)
+
+    def check(name, ok, figure):
+        results.append({"check": name, "pass": bool(ok), "measured": figure})
+
+    def skip(name, why):
+        results.append({"check": name, "pass": True, "skipped": True, "measured": why})
+
+    try:
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline and not all(v for k, v in got.items() if k != "motor_speeds"):
+            executor.spin_once(timeout_sec=0.05)
+        for v in got.values():
+            v.clear()
+        end = time.monotonic() + args.seconds
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.01)
+        listened = args.seconds
+        for name, (rate, exact, frame, child) in wanted.items():
+            msgs = got[name]
+            if name == "motor_speeds" and not msgs:
+                skip("motor_speeds: measured rotor speeds (optional)", "not published: the names and the "
+                     "watchdog's spin-down cannot be verified (the controller does not read them)")
+                continue
+            rule = (f"{rate:g} Hz +-{RATE_TOLERANCE:.0%}" if exact else
+                    f"at least {rate:g} Hz -{RATE_TOLERANCE:.0%}" if rate else "any")
+            if len(msgs) < 3:
+                check(f"{name}: rate {rule}", False, f"{len(msgs)} messages in {listened:g} s")
+                continue
+            # The driver's rate from its stamps' spacing (a loaded listener may miss samples, which would
+            # bias a count); the received rate is reported beside it.
+            measured = 1.0 / float(np.median(np.diff([_stamp(m) for _, m in msgs])))
+            ok = rate is None or (abs(measured / rate - 1) <= RATE_TOLERANCE if exact else
+                                  measured >= rate * (1 - RATE_TOLERANCE))
+            check(f"{name}: rate {rule}", ok, f"{measured:.1f} Hz by stamps, {len(msgs) / listened:.1f} Hz received")
+            if frame:
+                frames = sorted({m.header.frame_id for _, m in msgs})
+                check(f"{name}: frame_id '{frame}'", frames == [frame], ", ".join(frames))
+            if child:
+                children = sorted({m.child_frame_id for _, m in msgs})
+                check(f"{name}: child_frame_id '{child}'", children == [child], ", ".join(children))
+            stamps = np.array([_stamp(m) for _, m in msgs])
+            check(f"{name}: stamps increase", bool(np.all(np.diff(stamps) > 0)),
+                  f"{int(np.sum(np.diff(stamps) <= 0))} out of order")
+            lag = np.array([r for r, _ in msgs]) - stamps
+            check(f"{name}: stamped with ROS time (within {STAMP_TOLERANCE_S:g} s of reception)",
+                  bool(np.all(np.abs(lag) < STAMP_TOLERANCE_S)), f"median offset {np.median(lag) * 1e3:.1f} ms")
+        if got["imu/data"]:
+            a = np.array([[m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z]
+                          for _, m in got["imu/data"]])
+            q = np.array([[m.orientation.w, m.orientation.x, m.orientation.y, m.orientation.z]
+                          for _, m in got["imu/data"]])
+            check("imu/data: specific force includes gravity, +z up at rest (REP-145)",
+                  abs(np.median(a[:, 2]) - 9.81) < 0.5, f"median a_z {np.median(a[:, 2]):.2f} m/s^2")
+            check("imu/data: orientation is a unit quaternion",
+                  bool(np.all(np.abs(np.linalg.norm(q, axis=1) - 1) < 0.01)),
+                  f"max |q| error {np.abs(np.linalg.norm(q, axis=1) - 1).max():.2e}")
+        if got["sonar/range"]:
+            m = got["sonar/range"][-1][1]
+            kind = {Range.ULTRASOUND: "ULTRASOUND", Range.INFRARED: "INFRARED"}.get(m.radiation_type,
+                                                                                   str(m.radiation_type))
+            check("sonar/range: min_range < max_range (any radiation_type)", 0 <= m.min_range < m.max_range,
+                  f"{kind}, {m.min_range:g} .. {m.max_range:g} m")
+            bad = [r.range for _, r in got["sonar/range"]
+                   if not (math.isinf(r.range) or r.min_range <= r.range <= r.max_range)]
+            check("sonar/range: readings within range or +-inf (REP-117)", not bad, f"{len(bad)} outside")
+        if got["motor_speeds"]:
+            names = sorted({tuple(m.name) for _, m in got["motor_speeds"]})
+            check("motor_speeds: names rotor_1..rotor_4", names == [ROTOR_NAMES], str(names))
+        clocks = node.count_publishers("/clock")
+        check("never publishes /clock", clocks == 0, f"{clocks} publisher(s) on /clock")
+        subs = node.count_subscribers(f"{ns}/command/motor_speed")
+        check("subscribes command/motor_speed", subs > 0, f"{subs} subscriber(s)")
+        if args.spin_motors and not got["motor_speeds"]:
+            skip("command watchdog", "no motor_speeds to see the motors stop: check it on the bench (docs/hardware.md)")
+        elif args.spin_motors:
+            from quad_sim.vehicle import load_vehicle
+            results.append(_watchdog(node, executor, ns, got, *watchdog_figures(load_vehicle(args.vehicle))))
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    failed = [r for r in results if not r["pass"]]
+    if args.json:
+        print(json.dumps({"pass": not failed, "checks": results}))
+    else:
+        for r in results:
+            print(f"{'SKIP' if r.get('skipped') else 'PASS' if r['pass'] else 'FAIL'}  {r['check']}: {r['measured']}")
+        skipped = sum(bool(r.get("skipped")) for r in results)
+        print(f"{len(results) - len(failed) - skipped} passed, {len(failed)} failed, {skipped} not verified")
+    return 0 if not failed else 1
+
+
+def _watchdog(node, executor, ns, got, idle_speed: float, spin_down: float) -> dict:
+    from rclpy.qos import QoSProfile
+    from sensor_msgs.msg import JointState
+
+    pub = node.create_publisher(JointState, f"{ns}/command/motor_speed", QoSProfile(depth=1))
+    cmd = JointState(name=list(ROTOR_NAMES), velocity=[idle_speed] * 4)
+    got["motor_speeds"].clear()
+    end = time.monotonic() + 1.0
+    while time.monotonic() < end:
+        cmd.header.stamp = node.get_clock().now().to_msg()
+        pub.publish(cmd)
+        executor.spin_once(timeout_sec=0.002)
+    spun = max((max(m.velocity) for _, m in got["motor_speeds"]), default=0.0)
+    stopped_at = time.time()
+    got["motor_speeds"].clear()
+    end = time.monotonic() + 1.0
+    while time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.01)
+    low = [r for r, m in got["motor_speeds"] if max(m.velocity) < 0.1 * idle_speed]
+    delay = (low[0] - stopped_at) if low else math.inf
+    limit = WATCHDOG_S + spin_down
+    ok = spun > 0.5 * idle_speed and delay <= limit
+    figure = (f"rotors reached {spun:.0f} rad/s; below 10 % {delay:.3f} s after the last command"
+              if low else f"rotors reached {spun:.0f} rad/s; still spinning 1 s after the last command")
+    return {"check": f"command watchdog: motors stop within {WATCHDOG_S:g} s (+{spin_down:g} s spin-down)",
+            "pass": ok, "measured": figure}

@@ -1,0 +1,299 @@
+"""`quad-smc fly`: the whole stack, as a launch file would start it.
+
+Starts ``simulator``, ``attitude_controller`` and ``position_tracker`` (``--processes``: in one process or
+one each) in a fresh ROS domain (localhost discovery), each with its parameter files. The controller arms
+itself after the IMU sample at ``--arm-at`` s of simulated time (pre-arm checks first) and lands at
+``--arm-at + --duration`` (its ``arm_at``, ``land_at``), so a seed gives one flight on any host; with
+``--plant external`` it is armed on its service once the checks pass, and landed on its service. The first
+Ctrl-C lands (the ``land`` service), the second stops at once. A monitor node takes odometry and setpoints
+(100 Hz each) for the attitude-error summary; ``--monitor diagnostics`` watches /diagnostics only (no error
+summary, no observer on the stack's streams: BENCHMARKS.md). The summary's ``stack`` entry carries the
+nodes' last word: the controller's mode, the largest setpoint lag, the simulator's lockstep timeouts and
+watchdog stops.
+"""
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from quad_sim.config import ConfigError
+
+from .fly_monitor import (FlightLog, add_stack_report, cpu_seconds, flight_summary, mission_names, number,
+                          print_summary, waiting_for)
+from ..stack.description import (config_files, describe, name_config, node_commands, parse_overrides, schedule_commands,
+                                 stack_args)
+from ..offline.timeseries import flight_files, write_flight
+from .service_calls import answer, arm_until, spin_for
+
+MONITOR_PERIOD_S = 0.01          # the monitor takes odometry and setpoints this often [s, wall]
+HOLD_SAMPLES = 50                # odometry samples it holds at most for their setpoints
+OBSERVERS = ("recorder", "visualizer")  # nodes whose exit does not stop the flight
+LANDING_ALTITUDE_LIMIT_M = 10.0  # the landing's wait allows a descent from this high [m]
+
+
+class Flight:
+    def __init__(self, args):
+        self.args = args
+        self.domain = args.domain if args.domain is not None else random.randint(1, 200)
+        self.env = {**os.environ, "ROS_DOMAIN_ID": str(self.domain),
+                    "ROS_AUTOMATIC_DISCOVERY_RANGE": getattr(args, "discovery_range", "LOCALHOST")}
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = self.env["ROS_AUTOMATIC_DISCOVERY_RANGE"]   # the monitor too
+        self.folder = Path(tempfile.mkdtemp(prefix="quad-smc-fly-"))
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.observer_died: dict[str, str] = {}     # observer -> why it exited
+        self.interrupted = False                    # a first Ctrl-C came: land, then stop
+        self.log = FlightLog(steady_from=args.steady_from, until=args.steady_until or args.duration,
+                             mission_names=tuple(mission_names(args.mission)) if args.mission != "hover" else ())
+
+    def start(self) -> None:
+        for node, cmd in node_commands(self.args, self.folder).items():
+            out = open(self.folder / f"{node}.log", "w")
+            self.procs[node] = subprocess.Popen(cmd, env=self.env, stdout=out, stderr=subprocess.STDOUT,
+                                                start_new_session=True)
+
+    def dead(self) -> str:
+        """Why the flight cannot go on: a node of the stack that exited. An observer that dies (the recorder,
+        the visualizer) does not stop the flight (what the recorder wrote stays recoverable: `quad-smc bag
+        recover`); the summary says so."""
+        for node, proc in self.procs.items():
+            if proc.poll() is not None:
+                tail = (self.folder / f"{node}.log").read_text().strip().splitlines()[-3:]
+                why = f"node {node} exited with status {proc.returncode}: " + " | ".join(tail)
+                if node not in OBSERVERS:
+                    return why
+                if node not in self.observer_died:
+                    self.observer_died[node] = why
+                    hint = " (`quad-smc bag recover` reads what it wrote)" if node == "recorder" else ""
+                    print(f"fly: {why}; flying on{hint}", file=sys.stderr)
+        return ""
+
+    def cpu_seconds(self) -> dict[str, float]:
+        """CPU time (user + system) each node process has used so far."""
+        return cpu_seconds({node: proc.pid for node, proc in self.procs.items()})
+
+    def stop(self) -> None:
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + 10.0
+        for proc in self.procs.values():
+            try:
+                proc.wait(timeout=max(deadline - time.monotonic(), 0.1))
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+
+    def run(self) -> dict:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import PoseStamped
+        from nav_msgs.msg import Odometry
+        from rclpy.signals import SignalHandlerOptions
+        from std_srvs.srv import SetBool, Trigger
+
+        from rclpy.qos import QoSProfile
+        from .node import SENSOR_BURST_QOS
+        from .executors import make_executor
+        from .cdr_codecs import decode_odometry, decode_pose_stamped
+
+        args, log = self.args, self.log
+        streams_watched = args.monitor == "streams"
+        ns = args.namespace.rstrip("/")
+        context = rclpy.Context()
+        # Ctrl-C is this process's to handle (the first lands, the second stops): rclpy's handler would
+        # shut the context down, and with it the service calls the landing needs.
+        rclpy.init(context=context, domain_id=self.domain, signal_handler_options=SignalHandlerOptions.NO)
+        node = rclpy.create_node("flight_monitor", context=context)
+        # Odometry and setpoints are queued as they come and paired by the log every MONITOR_PERIOD_S.
+        sim_clock = []            # (simulated s, monotonic s) of each simulator report: the time without odometry
+
+        def on_odom(raw):
+            sec, nanosec, p, q, _, _ = decode_odometry(raw)
+            log.queue(sec * 1_000_000_000 + nanosec, True, p, q)
+
+        def on_setpoint(raw):
+            sec, nanosec, p, q = decode_pose_stamped(raw)
+            log.queue(sec * 1_000_000_000 + nanosec, False, p, q)
+
+        def on_diag(m):
+            for s in m.status:
+                kv = {v.key: v.value for v in s.values}
+                log.on_diagnostics(s.name, kv, watched=streams_watched)
+                if s.name.endswith("simulator") and "sim_time_s" in kv:
+                    sim_clock.append((float(kv["sim_time_s"]), time.monotonic()))
+
+        if streams_watched:        # every sample, in bursts: best effort (never slowing the flight), queued deep
+            qos = QoSProfile(depth=10000, reliability=SENSOR_BURST_QOS.reliability)  # (a monitor descheduled)
+            node.create_subscription(Odometry, f"{ns}/odom", on_odom, qos, raw=True)
+            node.create_subscription(PoseStamped, f"{ns}/setpoint", on_setpoint, qos, raw=True)
+        node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
+        arm, land = node.create_client(SetBool, f"{ns}/arm"), node.create_client(Trigger, f"{ns}/land")
+        executor = make_executor(args.executor, [node])            # the nodes' (events by default)
+
+        def watch(seconds: float) -> None:
+            """Serve diagnostics, service answers and the streams for ``seconds`` (at most the period)."""
+            end = time.monotonic() + min(seconds, MONITOR_PERIOD_S)
+            while (left := end - time.monotonic()) > 0:
+                executor.spin_once(timeout_sec=left)
+            log.apply_queued(HOLD_SAMPLES)
+
+        def sim_now() -> float:
+            if streams_watched:
+                return log.newest_odom * 1e-9
+            return sim_clock[-1][0] if sim_clock else 0.0
+
+        failure, wall_start, sim_start, cpu_start, landed = "", time.monotonic(), 0.0, {}, False
+        previous_sigint = signal.signal(signal.SIGINT, self._on_sigint)
+        try:
+            deadline = time.monotonic() + 60.0
+            schedule = args.overrides.get("attitude_controller", {})
+            land_at = schedule.get("land_at", -1.0)
+            if schedule.get("arm_at", -1.0) < 0:         # no stated tick: arm on the service once the checks pass
+                self.arm_on_service(arm, watch, sim_now, deadline)
+            # When it armed, on the simulated and the wall clock: the controller's report says (armed_at_s).
+            while not log.controller_diag.get("armed_at_s"):
+                watch(0.1)
+                failure = self.dead() or ("interrupted before arming" if self.interrupted else "")
+                if not failure and time.monotonic() > deadline + 30.0:
+                    failure = ("the controller reported no arming time (armed_at_s)" +
+                               (f"; arm_at {schedule['arm_at']:g} s: its log says why "
+                                f"({self.folder / 'attitude_controller.log'})" if "arm_at" in schedule else ""))
+                if failure:
+                    raise RuntimeError(failure)
+            log.armed_at = sim_start = float(log.controller_diag["armed_at_s"])
+            log.armed_at_wall = number(log.controller_diag.get("armed_at_wall"))
+            wall_start, cpu_start = time.monotonic(), self.cpu_seconds()
+            if not args.json:
+                print(f"armed at t = {log.armed_at:.2f} s (domain {self.domain}); flying {args.mission} "
+                      f"for {args.duration:g} s of simulated time", file=sys.stderr)
+            wall_limit = time.monotonic() + args.duration / 0.2 + 30.0
+            # With land_at the controller lands at that tick itself (a mission done earlier holds its last point).
+            end = land_at if land_at >= 0 else log.armed_at + args.duration
+            while sim_now() < end and not self.interrupted and (land_at >= 0 or not log.mission_done):
+                watch(0.1)
+                failure = failure or self.dead() or log.diverged or (log.estop and f"emergency stop: {log.estop}")
+                slow = time.monotonic() > wall_limit
+                if slow and not failure:
+                    failure = "the flight ran slower than 0.2x real time; stopped"
+                if slow or failure and (not args.timeseries or self.dead()):   # a table: every step to the end
+                    break
+            log.flown = (min(sim_now(), end) if land_at >= 0 else sim_now()) - log.armed_at   # then the landing:
+            log.until = min(log.until, log.flown)                                             # not in the window
+            if not log.estop and not self.dead():
+                landed, why = self.land(land, watch, sim_now, call=land_at < 0 or self.interrupted)
+                failure = failure or why
+        except RuntimeError as exc:
+            failure = str(exc)
+        finally:
+            signal.signal(signal.SIGINT, previous_sigint)
+            wall = time.monotonic() - wall_start
+            cpu = {k: v - cpu_start.get(k, 0.0) for k, v in self.cpu_seconds().items()}   # the flight's, not start-up's
+            executor.shutdown()
+            node.destroy_node()
+            rclpy.try_shutdown(context=context)
+        if streams_watched:
+            rtf = (sim_now() - sim_start) / max(wall, 1e-9)
+        else:       # between the first and the last report of the flight, each dated on arrival
+            seen = [c for c in sim_clock if c[0] >= sim_start]
+            rtf = (seen[-1][0] - seen[0][0]) / max(seen[-1][1] - seen[0][1], 1e-9) if len(seen) > 1 else 0.0
+        summary = flight_summary(self.log, self.args, failure, rtf, self.domain, self.folder)
+        summary.update(cpu_s=cpu, **self.observer_died, wall_s=wall, landed=landed, interrupted=self.interrupted)
+        latency = {k: float(v) for k, v in log.simulator_diag.items() if k.startswith(("latency", "late"))}
+        if latency:
+            summary["latency"] = latency
+        add_stack_report(summary, log)
+        return summary
+
+    def _on_sigint(self, signum, frame) -> None:
+        """The first Ctrl-C lands the vehicle, the second stops everything at once."""
+        if self.interrupted:
+            raise KeyboardInterrupt
+        self.interrupted = True
+        print("fly: Ctrl-C: landing, then stopping the nodes (Ctrl-C again: stop at once)", file=sys.stderr)
+
+    def arm_on_service(self, client, watch, sim_now, deadline: float) -> None:
+        """Arm on the controller's service once the stack is up (a plant on the wall clock: a driver)."""
+        from std_srvs.srv import SetBool
+        args, log = self.args, self.log
+        lockstep = args.plant == "sim" and args.overrides.get("simulator", {}).get("lockstep", not args.real_time)
+        while missing := waiting_for(client.service_is_ready(), sim_now(),
+                                     log.newest_setpoint >= 0 if args.monitor == "streams" else log.tracker_seen,
+                                     lockstep, log.simulator_diag.get("mode") == "lockstep"):
+            watch(0.1)
+            failure = self.dead() or ("interrupted before arming" if self.interrupted else "") or (
+                " and ".join(missing) + " did not appear within 60 s" if time.monotonic() > deadline else "")
+            if failure:
+                raise RuntimeError(failure)
+        # Refused while a pre-arm check fails (docs/safety.md): asked again until the deadline.
+        arm_until(client, SetBool.Request(data=True), watch, deadline, self.dead, lambda: self.interrupted)
+
+    def land(self, client, watch, sim_now, call: bool = True) -> tuple[bool, str]:
+        """Ask the controller to land (``call``; else it lands at its land_at) and wait until it reports the
+        vehicle down, motors off: (landed, why not). The wait allows the descent from the highest altitude the
+        stack may fly, at its rate."""
+        from std_srvs.srv import Trigger
+        log = self.log
+        if call:
+            reply = answer(client, Trigger.Request(), watch, time.monotonic() + 30.0, self.dead)
+            if not reply.success:
+                return False, f"landing refused: {reply.message}"
+        rate = float(self.args.overrides.get("attitude_controller", {}).get("descent_rate", 0.3))
+        limit = sim_now() + LANDING_ALTITUDE_LIMIT_M / rate + 10.0
+        wall_limit = time.monotonic() + 120.0
+        while log.controller_diag.get("mode") != "disarmed" or not log.controller_diag.get("landed_at_s"):
+            watch(0.1)
+            if self.dead() or log.estop or sim_now() > limit or time.monotonic() > wall_limit:
+                return False, self.dead() or (f"emergency stop while landing: {log.estop}" if log.estop
+                                              else "the vehicle did not land in time")
+        spin_for(watch, 0.3)                    # the odometry of the touchdown
+        return True, ""
+
+
+def fly(args) -> int:
+    args.overrides = parse_overrides(args.param)      # the options' ranges: checked as they were parsed
+    if args.duration is None:
+        args.duration = 40.0 if args.mission == "waypoints" else 30.0
+    if args.steady_until is not None and not args.steady_from < args.steady_until <= args.duration:
+        raise ConfigError(f"--steady-until: expected more than --steady-from ({args.steady_from:g} s) and at most "
+                          f"--duration ({args.duration:g} s), got {args.steady_until:g}")
+    from quad_sim.config import read_param_file
+    from quad_sim.vehicle import load_vehicle
+    load_vehicle(args.vehicle).rotor_set(args.rotors)      # fail before starting anything
+    for node in describe(stack_args(args)):                # every file a node is given: readable, YAML
+        for path in node.params_files:
+            read_param_file(path, [node.name])
+    from ..rotors.identification import load_rotor_model
+    for path in filter(None, (args.truth, args.model)):
+        load_rotor_model(path)
+    schedule_commands(args)
+    files = flight_files(args) if args.timeseries else None
+    if args.monitor == "diagnostics" and args.plant == "external":
+        raise ConfigError("--monitor diagnostics: the flight's time comes from the simulator's diagnostics; "
+                          "with --plant external use --monitor streams")
+    flight = Flight(args)
+    try:
+        flight.start()
+        summary = flight.run()
+    except KeyboardInterrupt:                    # the second Ctrl-C: no landing
+        summary = {**flight_summary(flight.log, args, "interrupted", 0.0, flight.domain, flight.folder),
+                   "landed": False, "interrupted": True}
+    finally:
+        flight.stop()
+    name_config(config_files(stack_args(args)), summary)
+    if files:
+        write_flight(args.timeseries, args.controller, files, args.overrides["attitude_controller"]["land_at"],
+                     summary)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print_summary(summary)
+    if flight.interrupted:
+        return 130
+    return 0 if summary["ok"] else 1
