@@ -1,10 +1,22 @@
 """ament_python package quad_smc: builds with colcon on ROS 2 Jazzy and with pip in a venv."""
+import ast
 from glob import glob
 import os
 
 from setuptools import find_packages, setup
 
 PACKAGE = "quad_smc"
+HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def node_executables():
+    """The node executables of quad_smc/stack/names.py (NODES, CONTAINER), read as text: nothing is imported."""
+    names = {}
+    for node in ast.parse(open(os.path.join(HERE, "quad_smc", "stack", "names.py")).read()).body:
+        if isinstance(node, ast.Assign) and node.targets[0].id in ("NODES", "CONTAINER"):
+            names[node.targets[0].id] = ast.literal_eval(node.value)
+    return [f"{name} = quad_smc.nodes.{name}:main" for name in names["NODES"]] + \
+        [f"{names['CONTAINER']} = quad_smc.nodes.container:main"]
 
 
 def tree(folder):
@@ -38,15 +50,7 @@ setup(
     entry_points={
         "console_scripts": [
             "quad-smc = quad_smc.cli:main",
-            "simulator = quad_smc.nodes.simulator:main",
-            "test_stand = quad_smc.nodes.test_stand:main",
-            "attitude_controller = quad_smc.nodes.attitude_controller:main",
-            "position_tracker = quad_smc.nodes.position_tracker:main",
-            "param_identifier = quad_smc.nodes.param_identifier:main",
-            "recorder = quad_smc.nodes.recorder:main",
-            "player = quad_smc.nodes.player:main",
-            "visualizer = quad_smc.nodes.visualizer:main",
-            "stack = quad_smc.nodes.container:main",
+            *node_executables(),
         ],
     },
 )

@@ -15,8 +15,8 @@ import report
 
 from quad_sim.sensors import load_sensor_config
 from quad_sim.vehicle import load_vehicle
-from quad_smc.offline.paper import monte_carlo
 from quad_smc.control.gains import load_gains
+from quad_smc.offline.paper import monte_carlo
 from quad_smc.offline.simulation import Scenario, run
 
 

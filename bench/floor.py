@@ -8,7 +8,7 @@
 
 Three nodes on one EventsExecutor, named and namespaced as the stack's, with the stack's publishers,
 subscriptions and timers (``config/simulator.yaml``'s rates, the nodes' QoS from
-``quad_smc.ros.node``, the controller's and the tracker's node clocks on ``/clock``):
+``quad_smc.ros.qos``, the controller's and the tracker's node clocks on ``/clock``):
 
 * a "simulator" that each 2 ms step publishes an IMU sample, then odometry, motor speeds, ``/tf``
   and ``/clock`` when they fall due (100 Hz), a sonar Range (50 Hz), all as the stack's codecs
@@ -54,10 +54,11 @@ def run(seconds: float, parts=PARTS, rclpy_timers: bool = False) -> dict:
 
     from quad_sim.config import package_share, read_param_file
     from quad_smc.control.runtime import WATCH_PERIOD_S
-    from quad_smc.ros.node import (CLOCK_QOS, COMMAND_QOS, ROTOR_NAMES, SENSOR_BURST_QOS, SENSOR_QOS,
-                                       settle_for_real_time)
     from quad_smc.ros.executors import make_executor
     from quad_smc.ros.message_codecs import codecs
+    from quad_smc.ros.messages import ROTOR_NAMES
+    from quad_smc.ros.qos import CLOCK_QOS, COMMAND_QOS, SENSOR_BURST_QOS, SENSOR_QOS
+    from quad_smc.ros.realtime import settle_for_real_time
 
     sim = read_param_file(package_share() / "config" / "simulator.yaml", ["simulator"]).values
     imu_rate = sim.get("sensors.imu_rate", 500.0)

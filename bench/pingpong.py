@@ -117,8 +117,9 @@ def one_process(seconds: float, executor_kind: str = "events", wire: bool = True
     """
     import rclpy
     from sensor_msgs.msg import Imu, JointState
-    from quad_smc.ros.executors import make_executor
+
     from quad_smc.ros.cdr_codecs import ImuWire, JointStateWire, decode_imu, decode_joint_state
+    from quad_smc.ros.executors import make_executor
     rclpy.init()
     ping, pong = rclpy.create_node("ping"), rclpy.create_node("pong")
     state = {"last": -1}
@@ -185,6 +186,7 @@ def drive_real_time(seconds: float) -> dict:
     to the answer's arrival; an answer that never comes counts as late.
     """
     from sensor_msgs.msg import Imu, JointState
+
     from quad_smc.ros.cdr_codecs import ImuWire, decode_joint_state
     rclpy, node, executor = _node("ping", "lean")
     arrived: dict[int, float] = {}

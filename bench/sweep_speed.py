@@ -20,8 +20,8 @@ import report
 
 from quad_sim.sensors import load_sensor_config
 from quad_sim.vehicle import load_vehicle
-from quad_smc.offline import sweep
 from quad_smc.control.gains import load_gains
+from quad_smc.offline import sweep
 from quad_smc.offline.simulation import Scenario
 
 

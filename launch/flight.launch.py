@@ -16,11 +16,11 @@ processes:=separate starts a process per node.
 import tempfile
 from pathlib import Path
 
-from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
+from launch import LaunchDescription
 from quad_smc.stack.description import ARGUMENTS, CONTAINER, StackArgs, container_arguments, describe, write_params
 
 

@@ -8,10 +8,9 @@ parts and are ours (see ``config/simulator.yaml``).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields
 from pathlib import Path
-
-import math
 
 import numpy as np
 from numba import njit

@@ -1,8 +1,7 @@
 """A driver shaped like a real flight controller's bridge, for the check-driver test: its IMU at 250 Hz, a
 time-of-flight ranger (INFRARED), frames of a second vehicle (quad1/...), no motor telemetry."""
-from sensor_msgs.msg import Range
-
 from fake_driver import Driver, main
+from sensor_msgs.msg import Range
 
 
 class PlatformDriver(Driver):

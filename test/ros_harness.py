@@ -11,7 +11,6 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
-
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
 # One block of ten domain ids per test process, one id per graph within it, chosen by pid. pytest-xdist's

@@ -9,12 +9,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from ros_harness import arming_of, next_domain, probe
 
 from quad_sim.config import ConfigError
-from quad_smc.bags.recovery import recover, salvage
 from quad_smc.bags.flights import read_flight
+from quad_smc.bags.recovery import recover, salvage
 from quad_smc.bags.writer import BagWriter, typestore
-from ros_harness import arming_of, next_domain, probe
 
 STORE = typestore()
 
@@ -127,9 +127,9 @@ def recorder_of(domain: int) -> int:
 
 @pytest.mark.flight
 def test_a_recorder_killed_mid_flight_leaves_a_bag_recovered_to_the_second_before(tmp_path):
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rosbags.highlevel import AnyReader
     from rosgraph_msgs.msg import Clock
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     domain, bag = next_domain(), tmp_path / "flight"
     # The flight's own figures over 5-9 s after arming: a window the recovered bag still holds whole. In real

@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from ros_harness import graph, next_domain, node_cmd, params_file, probe, ros_env, standard_stack
 
 DOC_RATES = {"/quad/imu/data": 500, "/quad/sonar/range": 50, "/quad/odom": 100, "/quad/motor_speeds": 100,
@@ -81,9 +80,9 @@ def test_analyze_agrees_with_the_fly_summary(recorded, tmp_path):
 def test_analyze_html_writes_one_page_that_shows_every_plot_offline(recorded, tmp_path):
     import re
 
+    import browser
     import matplotlib.image
 
-    import browser
     from quad_smc.plots.html_report import PLOTS
     _, bag = recorded
     page = tmp_path / "report" / "flight.html"
@@ -272,8 +271,8 @@ def test_the_hardware_commands_run_as_written_with_the_simulator_as_the_driver(t
 def test_a_recorded_flight_replayed_into_a_fresh_controller(recorded, tmp_path):
     """Testing a controller on a recorded flight: the bag's /clock, sensors and setpoints go in, commands come out."""
     from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from sensor_msgs.msg import JointState
     from rosbags.highlevel import AnyReader
+    from sensor_msgs.msg import JointState
     summary, bag = recorded
     with AnyReader([bag]) as reader:
         bag_start_s = reader.start_time / 1e9
@@ -312,6 +311,7 @@ def test_a_recorded_flight_replayed_into_a_fresh_controller(recorded, tmp_path):
 def test_bag_writer_storages_open_with_rosbags_alone(tmp_path, storage):
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
+
     from quad_smc.bags.writer import BagWriter
     store = get_typestore(Stores.ROS2_JAZZY)
     Range = store.types["sensor_msgs/msg/Range"]
@@ -336,6 +336,7 @@ def _clock_bag(path, offset_ns, receive_clock=None):
     metadata when ``receive_clock`` is given, else as a plain rosbag2 bag (``ros2 bag record``)."""
     from rosbags.rosbag2 import Writer
     from rosbags.typesys import Stores, get_typestore
+
     from quad_smc.bags.writer import BagWriter
     store = get_typestore(Stores.ROS2_JAZZY)
     Clock, Time = store.types["rosgraph_msgs/msg/Clock"], store.types["builtin_interfaces/msg/Time"]
@@ -365,6 +366,7 @@ def _clock_bag(path, offset_ns, receive_clock=None):
 def test_a_bag_says_on_which_clock_it_was_received(tmp_path, written, offset_ns, expected):
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
+
     from quad_smc.bags.flights import _custom_data, _receive_clock
     bag = _clock_bag(tmp_path / "bag", offset_ns, written)
     with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:

@@ -4,9 +4,9 @@ import sys
 import threading
 
 import pytest
+from ros_harness import ROOT, next_domain, probe, ros_env
 
 from quad_sim.config import ConfigError
-from ros_harness import ROOT, next_domain, probe, ros_env
 
 pytestmark = pytest.mark.node
 
@@ -100,6 +100,7 @@ class SilentAfterRefusals:
 
 def test_arming_asked_until_the_deadline_names_the_last_refusal_not_the_unanswered_call():
     import time
+
     from quad_smc.ros.service_calls import arm_until
     client = SilentAfterRefusals(3)
     with pytest.raises(RuntimeError) as err:

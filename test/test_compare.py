@@ -11,8 +11,8 @@ import pytest
 
 from quad_sim.sensors import load_sensor_config
 from quad_sim.vehicle import load_vehicle
-from quad_smc.offline import paper as compare
 from quad_smc.control.gains import gains_file, load_gains
+from quad_smc.offline import paper as compare
 from quad_smc.offline.simulation import Scenario
 
 pytestmark = pytest.mark.unit

@@ -4,11 +4,11 @@ import sys
 from pathlib import Path
 
 import pytest
-
-from quad_smc.nodes import container
+import yaml
 from ros_harness import ROOT, described, graph, params_file, probe, start_simulator
 
-SETUP = ROOT / "setup.py"
+from quad_smc.nodes import container
+
 # A container whose controller raises in its IMU callback once it has flown this many samples armed.
 FAILING = """
 import sys
@@ -63,14 +63,23 @@ def test_a_broken_params_file_is_named_with_its_line(tmp_path, capsys):
 
 
 @pytest.mark.unit
-def test_every_node_executable_is_hosted_or_refused_with_a_reason():
-    text = SETUP.read_text()
-    executables = {line.split("=")[0].strip().strip('"') for line in text.splitlines() if "quad_smc.nodes." in line}
-    executables -= {"stack", "check-driver"}
-    assert executables == set(container.HOSTED) | set(container.NOT_HOSTED)
+def test_the_node_names_said_once_are_the_entry_points_the_files_and_the_hosted_nodes():
+    """stack/names.py's NODES: the installed ``ros2 run`` entry points (setup.py reads them), one file each under
+    quad_smc/nodes/, each hosted by the container or refused with a reason, and all config/stack.yaml starts."""
     import importlib
-    for module, cls in container.HOSTED.values():
-        assert hasattr(importlib.import_module(module), cls)
+    from importlib.metadata import distribution
+
+    from quad_smc.stack import names
+    scripts = {e.name: e.value for e in distribution("quad_smc").entry_points if e.group == "console_scripts"}
+    assert scripts == {"quad-smc": "quad_smc.cli:main", names.CONTAINER: "quad_smc.nodes.container:main",
+                       **{n: f"quad_smc.nodes.{n}:main" for n in names.NODES}}
+    files = {p.stem for p in (ROOT / "quad_smc" / "nodes").glob("*.py")} - {"__init__"}
+    assert files == set(names.NODES) | {"container"}
+    assert set(names.NODES) == set(names.HOSTED) | set(names.NOT_HOSTED)
+    for name, cls in names.HOSTED.items():
+        assert hasattr(importlib.import_module(names.node_module(name)), cls)
+    started = {n["executable"] for n in yaml.safe_load((ROOT / "config" / "stack.yaml").read_text())["nodes"].values()}
+    assert started <= set(names.NODES)
 
 
 def start_container(g, args: list[str], code: str | None = None) -> subprocess.Popen:

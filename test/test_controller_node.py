@@ -3,10 +3,10 @@ import os
 
 import pytest
 import rclpy
+from ros_harness import CONFIG, next_domain
 
 from quad_sim.config import ConfigError
 from quad_smc.nodes.attitude_controller import AttitudeController
-from ros_harness import CONFIG, next_domain
 
 pytestmark = pytest.mark.node
 

@@ -13,9 +13,8 @@ from quad_smc.control.filters import LowPass
 from quad_smc.control.gains import load_gains
 from quad_smc.control.laws import CONTROLLERS
 from quad_smc.control.mixer import Mixer
-from quad_smc.offline.simulation import Scenario, run
 from quad_smc.mission.tracker import TRACKER_SCHEMA, PositionTracker
-
+from quad_smc.offline.simulation import Scenario, run
 
 pytestmark = pytest.mark.unit
 

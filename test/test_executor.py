@@ -3,18 +3,16 @@ uses: messages, timers (on simulated time too), services, parameter services, Qo
 import time
 
 import pytest
-
-from ros_harness import next_domain
-
 import rclpy  # noqa: E402  (conftest stops the run, naming why, when rclpy cannot start a node)
 from rcl_interfaces.msg import Parameter, ParameterValue  # noqa: E402
 from rcl_interfaces.srv import SetParameters  # noqa: E402
+from ros_harness import next_domain
 from std_msgs.msg import String  # noqa: E402
 from std_srvs.srv import SetBool  # noqa: E402
 
 from quad_smc.offline.metrics import LatencyHistogram  # noqa: E402
-from quad_smc.ros.lean_executor import SLOW_PERIOD_S, LeanExecutor  # noqa: E402
 from quad_smc.ros.executors import EXECUTORS, make_executor  # noqa: E402
+from quad_smc.ros.lean_executor import SLOW_PERIOD_S, LeanExecutor  # noqa: E402
 
 
 @pytest.fixture(params=EXECUTORS)

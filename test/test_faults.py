@@ -4,6 +4,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from ros_harness import graph, probe, standard_stack, start_simulator
 
 from quad_sim.config import ConfigError
 from quad_sim.faults import FaultSchedule, parse_fault
@@ -11,8 +12,6 @@ from quad_sim.sensors import load_sensor_config
 from quad_sim.vehicle import load_vehicle
 from quad_smc.control.gains import load_gains
 from quad_smc.offline.simulation import Scenario, run
-from ros_harness import graph, probe, standard_stack, start_simulator
-
 
 # ------------------------------------------------------------------ offline: plant faults
 

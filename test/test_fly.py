@@ -5,17 +5,16 @@ import sys
 from pathlib import Path
 
 import numpy as np
-
 import pytest
+from ros_harness import CONFIG, fly, next_domain, same_table
 
 from quad_sim.config import read_param_file, validate
 from quad_sim.sensors import load_sensor_config
 from quad_sim.vehicle import load_vehicle
 from quad_smc.control.gains import load_gains
-from quad_smc.ros.fly_monitor import FlightLog, waiting_for
-from quad_smc.offline.simulation import Scenario, run
 from quad_smc.mission.tracker import TRACKER_SCHEMA
-from ros_harness import CONFIG, fly, next_domain, same_table
+from quad_smc.offline.simulation import Scenario, run
+from quad_smc.ros.fly_monitor import FlightLog, waiting_for
 
 
 @pytest.mark.flight

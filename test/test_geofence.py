@@ -3,17 +3,17 @@ import math
 
 import numpy as np
 import pytest
+from ros_harness import CONFIG, graph, probe, same_table, standard_stack, start_simulator
 
 from quad_sim.config import ConfigError, read_param_file, validate
 from quad_sim.faults import parse_fault
 from quad_sim.sensors import load_sensor_config
 from quad_sim.vehicle import load_vehicle
 from quad_smc.control.gains import load_gains
-from quad_smc.mission.geofence import Geofence
 from quad_smc.control.safety import SAFETY_SCHEMA, Supervisor
-from quad_smc.offline.simulation import Scenario, run
+from quad_smc.mission.geofence import Geofence
 from quad_smc.mission.tracker import TRACKER_SCHEMA, check_waypoints
-from ros_harness import CONFIG, graph, probe, same_table, standard_stack, start_simulator
+from quad_smc.offline.simulation import Scenario, run
 
 LEVEL = (1.0, 0.0, 0.0, 0.0)
 BAD_GOALS = {   # what RViz's "2D Goal Pose" sends, and the other ways a goal can be wrong

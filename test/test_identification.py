@@ -7,13 +7,13 @@ import time
 import numpy as np
 import pytest
 import yaml
+from ros_harness import graph, node_cmd, params_file
 
 from quad_sim.sensors import load_sensor_config
 from quad_sim.vehicle import load_vehicle
 from quad_smc.control.gains import load_gains
-from quad_smc.rotors.identification import asymmetry, asymmetry_from_integrals, load_rotor_model
 from quad_smc.offline.simulation import Scenario, run
-from ros_harness import graph, node_cmd, params_file
+from quad_smc.rotors.identification import asymmetry, asymmetry_from_integrals, load_rotor_model
 
 TRUTH = load_vehicle("large").rotor_set("nonidentical")
 

@@ -7,11 +7,9 @@ names is a topic that node creates.
 """
 import importlib
 import os
-import re
 from pathlib import Path
 
 import pytest
-
 import rclpy
 from ros_harness import next_domain
 
@@ -23,9 +21,10 @@ NOT_BUILT = {"stack": "the container of the others", "player": "publishes a bag'
 
 
 def executables() -> dict[str, str]:
-    """Node executable -> module, from setup.py's console scripts."""
-    text = (ROOT / "setup.py").read_text()
-    return {name: module for name, module in re.findall(r'"(\w+) = (quad_smc\.nodes\.\w+):main"', text)}
+    """Node executable -> module, from the installed package's console scripts (setup.py's)."""
+    from importlib.metadata import distribution
+    scripts = [e for e in distribution("quad_smc").entry_points if e.group == "console_scripts"]
+    return {e.name: e.value.split(":")[0] for e in scripts if e.value.startswith("quad_smc.nodes.")}
 
 
 def documented() -> dict[str, tuple[str, set[str], str]]:

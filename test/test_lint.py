@@ -1,8 +1,9 @@
 """The code passes `ruff check` with the project's rules (ruff.toml): no unused names, no lines over 120."""
-import pytest
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 pytestmark = pytest.mark.unit
 

@@ -7,7 +7,6 @@ import sys
 import numpy as np
 import pytest
 import yaml
-
 from ros_harness import CONFIG, ROOT, arming_of, graph, next_domain, probe
 
 VEHICLE = {"vehicle": {

@@ -8,7 +8,6 @@ from quad_sim.dynamics import POS, QUAT, RATE, ROTOR, VEL, Plant
 from quad_sim.rotation import quat_to_matrix
 from quad_sim.vehicle import RotorSet, load_vehicle
 
-
 pytestmark = pytest.mark.unit
 
 @pytest.fixture(scope="module")

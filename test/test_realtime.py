@@ -10,7 +10,6 @@ from quad_sim.config import ConfigError
 from quad_smc.ros import realtime
 from quad_smc.ros.realtime import CpuLatencyRequest, set_fifo_priority
 
-
 pytestmark = pytest.mark.unit
 
 def test_cpu_latency_request_writes_the_bound_and_releases_it(tmp_path):

@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
 from ros_harness import next_domain, ros_env
 
 pytestmark = pytest.mark.node

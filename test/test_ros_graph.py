@@ -6,7 +6,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from ros_harness import graph, may_raise_priority, probe, standard_stack, start_simulator
 
 pytestmark = pytest.mark.graph
@@ -275,6 +274,7 @@ def test_tilt_beyond_limit_latches_the_emergency_stop(tmp_path):
 def test_a_bad_parameter_stops_the_node_with_a_message_naming_it(tmp_path, node, param, value, needle):
     import subprocess
     import sys
+
     from ros_harness import next_domain, ros_env
     out = subprocess.run([sys.executable, "-m", f"quad_smc.nodes.{node}", "--ros-args", "-p",
                           f"{param}:={value}"], env=ros_env(next_domain()), capture_output=True, text=True,

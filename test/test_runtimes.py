@@ -11,13 +11,13 @@ from quad_sim.config import validate
 from quad_sim.runtime import SimRuntime, parse_command
 from quad_sim.sensors import load_sensor_config
 from quad_sim.vehicle import load_vehicle
-from quad_smc.control.runtime import ControllerRuntime, seen_at
 from quad_smc.control.gains import load_gains
-from quad_smc.mission.geofence import FENCE_SCHEMA
-from quad_smc.offline.metrics import AnswerLatency
+from quad_smc.control.runtime import ControllerRuntime, seen_at
 from quad_smc.control.safety import SAFETY_SCHEMA
-from quad_smc.mission.tracker import TRACKER_SCHEMA
+from quad_smc.mission.geofence import FENCE_SCHEMA
 from quad_smc.mission.runtime import TrackerRuntime
+from quad_smc.mission.tracker import TRACKER_SCHEMA
+from quad_smc.offline.metrics import AnswerLatency
 
 pytestmark = pytest.mark.unit
 
@@ -171,6 +171,43 @@ def test_a_batch_rejects_a_sample_per_vehicle_and_holds_only_that_vehicles_state
     assert np.array_equal(rt.command[1], before[0][1]) and not np.array_equal(rt.command[0], before[0][0])
     assert np.array_equal(rt.ctrl.law.integrator.value[1], before[1][1])
     assert np.array_equal(rt.estimator.euler_rate[1], before[2][1]) and rt.estimator.euler_rate[0, 0] > before[2][0, 0]
+
+
+def every_row_array(obj, batch: int, seen=None) -> list[np.ndarray]:
+    """Every array with one row per vehicle that ``obj`` holds, through the quad_smc objects it holds."""
+    seen = set() if seen is None else seen
+    if id(obj) in seen or not hasattr(obj, "__dict__"):
+        return []
+    seen.add(id(obj))
+    out = []
+    for value in vars(obj).values():
+        if isinstance(value, np.ndarray) and value.ndim and value.shape[0] == batch and value.dtype != object:
+            out.append(value)
+        elif hasattr(value, "__dict__") and type(value).__module__.startswith("quad_smc"):
+            out += every_row_array(value, batch, seen)
+    return out
+
+
+@pytest.mark.parametrize("law", ["pid", "smc", "adaptive_smc", "smc_oc"])
+def test_the_row_state_a_rejected_sample_restores_is_every_per_row_array_a_sample_changes(law):
+    """A rejected sample leaves its vehicle's rows of what the estimator and the controller name in
+    ``row_state()``. Every other array with a row per vehicle must stay as it was through a flight."""
+    batch = 3
+    rt = ControllerRuntime(VEHICLE, {**PARAMS, "controller": law}, 500.0, batch=batch)
+    rt.arm(0)
+    rt.set_reference(np.array([[0.02, -0.01, 0.1, 1.0]] * batch))
+    named = {id(a) for obj in (rt.estimator, rt.ctrl) for a in obj.row_state()}
+    every = [a for obj in (rt.estimator, rt.ctrl) for a in every_row_array(obj, batch)]
+    assert named <= {id(a) for a in every}
+    left_out = [(a, a.copy()) for a in every if id(a) not in named]
+    rng = np.random.default_rng(1)
+    for i in range(1, 400):
+        q = np.array([[1.0, 0.0, 0.0, 0.0]] * batch) + rng.normal(0, 0.01, (batch, 4))
+        q /= np.linalg.norm(q, axis=1, keepdims=True)
+        rt.sonar(i * SAMPLE_NS, i * SAMPLE_NS, np.full(batch, 0.5 + i / 400))
+        rt.imu(i * 0.002, i * SAMPLE_NS, q, rng.normal(0, 0.1, (batch, 3)), [[0.0, 0.0, 9.81]] * batch)
+    changed = [a.shape for a, before in left_out if not np.array_equal(a, before)]
+    assert not changed, f"arrays with a row per vehicle that change but no row_state() names: {changed}"
 
 
 # ------------------------------------------------------------------ the tracker's runtime

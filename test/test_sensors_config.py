@@ -8,7 +8,6 @@ from quad_sim.rotation import euler_to_quat, quat_to_euler
 from quad_sim.sensors import SensorConfig, Sensors, load_sensor_config
 from quad_sim.vehicle import load_vehicle
 
-
 pytestmark = pytest.mark.unit
 
 @pytest.fixture(scope="module")

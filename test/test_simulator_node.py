@@ -2,7 +2,6 @@
 from pathlib import Path
 
 import pytest
-
 from ros_harness import next_domain
 
 pytestmark = pytest.mark.node

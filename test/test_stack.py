@@ -2,10 +2,10 @@
 import argparse
 from pathlib import Path
 
+import launch_stub
 import pytest
 import yaml
 
-import launch_stub
 from quad_smc.stack.description import ARGUMENTS, StackArgs, add_arguments, describe, node_commands, parse_overrides
 
 pytestmark = pytest.mark.unit
@@ -163,3 +163,23 @@ def test_the_stack_description_holds_only_what_describe_reads():
     """config/stack.yaml: its nodes, nothing else (a key no code reads would mislead whoever edits it)."""
     from quad_smc.stack.description import stack_file
     assert set(stack_file()) == {"nodes"}
+
+
+def test_the_stack_arguments_said_once_make_stackargs_and_check_launch_strings():
+    from dataclasses import fields
+
+    from quad_smc.stack.description import STACK_ARGUMENTS
+    assert [f.name for f in fields(StackArgs)] == [a.name for a in STACK_ARGUMENTS] + ["overrides"]
+    assert StackArgs() == StackArgs.from_strings({name: default for name, default, _ in ARGUMENTS})
+    assert StackArgs.from_strings({"seed": "7", "real_time": "True", "truth": ""}) == StackArgs(seed=7, real_time=True)
+    from quad_sim.config import ConfigError
+    for name, bad, expected in (("controller", "lqr", "controller: expected pid or smc or adaptive_smc or smc_oc"),
+                                ("seed", "x", "seed: expected an integer"), ("visualize", "yes", "true or false")):
+        with pytest.raises(ConfigError, match=expected):
+            StackArgs.from_strings({name: bad})
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    parsed = parser.parse_args(["--seed", "3", "--real-time", "--controller", "smc"])
+    from quad_smc.stack.description import stack_args
+    assert stack_args(argparse.Namespace(**vars(parsed), overrides={})) == \
+        StackArgs(seed=3, real_time=True, controller="smc")

@@ -1,4 +1,4 @@
-"""The offline tools' knobs (`compare`, `simulate`): every option reaches the flight, data comes out whole.
+"""Offline scenario arguments (`compare`, `simulate`): every option reaches the flight, data comes out whole.
 
 Each test runs the command line a researcher would type (`quad_smc.cli.main`, in this process: the JIT
 kernels load once) and reads its `--json`.
@@ -15,8 +15,8 @@ import pytest
 
 from quad_sim.config import files_read, read_param_file, stale_in_checkout
 from quad_sim.vehicle import load_vehicle
-from quad_smc.control.runtime import ControllerRuntime
 from quad_smc.control.gains import load_gains
+from quad_smc.control.runtime import ControllerRuntime
 from quad_smc.control.safety import SAFETY_SCHEMA, rate_refusal
 from quad_smc.offline.timeseries import read
 
@@ -106,7 +106,7 @@ def test_gain_factors_are_the_ones_asked_for():
     (["--param", "simulator:sensors.imu_rate=250.0"],            # the node's imu_rate stays 500, as over ROS
      "the IMU samples arrive at 250 Hz (by their stamps) but imu_rate is 500 Hz"),
 ])
-def test_bad_knobs_are_refused_with_one_line_naming_them(args, needle):
+def test_bad_scenario_arguments_are_refused_with_one_line_naming_them(args, needle):
     out = cli("simulate", "--duration", "6", *args, ok=(2,))
     assert needle in out.stderr and "Traceback" not in out.stderr, out.stderr
 

@@ -18,8 +18,8 @@ from conftest import optional_import
 from quad_sim.config import ConfigError
 from quad_sim.sensors import load_sensor_config
 from quad_sim.vehicle import load_vehicle
-from quad_smc.offline import sweep
 from quad_smc.control.gains import load_gains
+from quad_smc.offline import sweep
 from quad_smc.offline.simulation import Scenario
 
 pytestmark = pytest.mark.unit

@@ -7,7 +7,6 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from ros_harness import graph, probe, standard_stack
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -2,15 +2,13 @@
 import time
 
 import pytest
-
-from ros_harness import next_domain
-
 import rclpy  # noqa: E402  (conftest stops the run, naming why, when rclpy cannot start a node)
 from rclpy.parameter import Parameter  # noqa: E402
+from ros_harness import next_domain
 from rosgraph_msgs.msg import Clock  # noqa: E402
 
-from quad_smc.ros.node import CLOCK_QOS  # noqa: E402
 from quad_smc.ros.executors import make_executor  # noqa: E402
+from quad_smc.ros.qos import CLOCK_QOS  # noqa: E402
 from quad_smc.ros.timers import ClockTimer  # noqa: E402
 
 pytestmark = pytest.mark.node

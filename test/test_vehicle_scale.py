@@ -10,14 +10,14 @@ import sys
 
 import numpy as np
 import pytest
+from ros_harness import next_domain
 
 from quad_sim.config import ConfigError
 from quad_sim.vehicle import RotorSet, Vehicle, load_vehicle, rotor_positions
 from quad_smc.control.gains import gains_file, uses_default_gains
-from quad_smc.rotors.identification import identify, read_stand_csv, stand_log
 from quad_smc.control.mixer import Mixer, equilibrated_condition
 from quad_smc.ros.check_driver import watchdog_figures
-from ros_harness import next_domain
+from quad_smc.rotors.identification import identify, read_stand_csv, stand_log
 
 SHIPPED = ("large", "small", "micro", "heavy")
 

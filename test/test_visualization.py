@@ -5,10 +5,10 @@ import sys
 
 import numpy as np
 import pytest
+from ros_harness import ROOT, next_domain, probe
 
 from quad_sim.vehicle import load_vehicle
 from quad_smc.plots.scene import IDLE_GREY, Scene, rotor_colours, thrust_shares
-from ros_harness import ROOT, next_domain, probe
 
 
 @pytest.mark.unit

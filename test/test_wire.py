@@ -1,10 +1,9 @@
 """The CDR codecs of the busy topics agree with rclpy's own serialization, both ways."""
 import pytest
 from conftest import tf2_msgs
+from geometry_msgs.msg import PoseStamped  # noqa: E402
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from geometry_msgs.msg import PoseStamped  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 from sensor_msgs.msg import Imu, JointState, Range  # noqa: E402

@@ -11,7 +11,6 @@ from pathlib import Path
 
 from quad_sim.config import ConfigError
 
-
 STORAGES = ("mcap", "sqlite3")
 
 

@@ -7,6 +7,7 @@ import time
 
 from quad_sim.config import ConfigError
 
+from ..control.laws import CONTROLLERS
 from ..stack import options
 
 
@@ -26,7 +27,7 @@ def add_parsers(sub) -> None:
                                  "with identical rotors.",
                           formatter_class=argparse.RawDescriptionHelpFormatter)
     cmp_.add_argument("scenario", choices=SCENARIOS, metavar="SCENARIO", help=", ".join(SCENARIOS))
-    from ..offline.knobs import add_arguments as add_scenario_arguments
+    from ..offline.scenario_args import add_arguments as add_scenario_arguments
     add_scenario_arguments(cmp_, None, "30; waypoints 40, as `fly --mission waypoints`")
     cmp_.add_argument("--draws", type=options.number(1, 100000, int), default=200,
                       help="montecarlo: number of rotor sets, 1 to 100000 (default: 200)")
@@ -47,7 +48,7 @@ def add_parsers(sub) -> None:
                                      "process: the plant with --rotors (or --truth, or one random set with "
                                      "--spread), the controller with --gains and --param overrides.")
     add_scenario_arguments(sim)
-    sim.add_argument("--controller", default="smc_oc", choices=("pid", "smc", "adaptive_smc", "smc_oc"))
+    sim.add_argument("--controller", default="smc_oc", choices=CONTROLLERS)
     sim.add_argument("--mission", default="hover", choices=("hover", "waypoints"),
                      help="hover: the attitude and altitude setpoints alone, as the paper's studies fly "
                           "(default; with --arm-at the tracker's hover, as `fly`); waypoints: the position "
@@ -87,14 +88,14 @@ def cmd_compare(args) -> int:
     from quad_sim.config import files_read
 
     from ..offline import paper as compare
+    from ..offline.scenario_args import scenario_args
     from ..plots import figures
-    from ..offline.knobs import knobs
     from ..stack.description import config_line, name_config
 
     if args.duration is None:
         args.duration = 40.0 if args.scenario == "waypoints" else 30.0
     with files_read() as files:
-        k = knobs(args)
+        k = scenario_args(args)
         base = k.scenario
         try:
             factors = compare.parse_factors(args.factors)
@@ -153,13 +154,13 @@ def cmd_simulate(args) -> int:
     from quad_sim.config import files_read
     from quad_sim.faults import FaultSchedule
 
+    from ..offline.scenario_args import scenario_args, with_spread_truth
     from ..offline.simulation import run, supervised
-    from ..offline.knobs import knobs, with_spread_truth
     from ..stack.description import config_line, name_config
 
     FaultSchedule(args.fault)                  # a bad line: one clear error, before flying
     with files_read() as files:
-        k = knobs(args, args.controller)
+        k = scenario_args(args, args.controller)
         if args.spread is not None:
             k = with_spread_truth(k)
         arm_at = args.arm_at or 0.0
@@ -221,12 +222,12 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_vehicle(args) -> int:
+    from quad_sim.config import files_read
     from quad_sim.vehicle import load_vehicle
 
     from ..control.gains import gains_file, load_gains
-    from ..stack.description import config_line, name_config
     from ..offline.vehicle_report import print_report, report
-    from quad_sim.config import files_read
+    from ..stack.description import config_line, name_config
     with files_read() as files:
         vehicle = load_vehicle(args.file)
         r = report(vehicle, load_gains(args.gains or gains_file(vehicle.name)), fly=not args.no_flight)

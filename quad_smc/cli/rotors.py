@@ -50,8 +50,8 @@ def add_parsers(sub) -> None:
 def cmd_identify(args) -> int:
     from quad_sim.vehicle import ROTORS, load_vehicle
 
-    from ..rotors.identification import identify, model_yaml, plot_fits, read_stand_csv
     from ..rotors.esc_curves import fit_curve, read_throttle
+    from ..rotors.identification import identify, model_yaml, plot_fits, read_stand_csv
 
     nominal = load_vehicle(args.vehicle).nominal if args.vehicle else None
     fits = identify(read_stand_csv(args.input, ROTORS), args.efficiency)

@@ -1,8 +1,6 @@
 """`quad-smc fly | check-driver | arm | disarm | land | estop`: the ROS 2 stack flown, checked and called."""
 from __future__ import annotations
 
-
-
 from ..stack import options
 
 

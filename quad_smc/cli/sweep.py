@@ -2,13 +2,13 @@
 from __future__ import annotations
 
 import argparse
-
 import json
 import sys
 import time
 
 from quad_sim.config import ConfigError
 
+from ..control.laws import CONTROLLERS
 from ..stack import options
 
 ENGINE_HELP = ("in this process by default; --workers N: a Dask LocalCluster of N processes; --scheduler "
@@ -23,7 +23,7 @@ def _engine_arguments(p) -> None:
 
 def add_parsers(sub) -> None:
     """`sweep` and `tune` on ``sub``, the parser's subparsers."""
-    from ..offline.knobs import add_arguments as add_scenario_arguments
+    from ..offline.scenario_args import add_arguments as add_scenario_arguments
     from ..offline.sweep import AXES, DEFAULTS
     sw = sub.add_parser(
         "sweep", help="fly a design over gains x rotor spread x noise x seeds on the batched core",
@@ -51,7 +51,7 @@ def add_parsers(sub) -> None:
                     help="flights per point: random rotor sets (default 32)")
     sw.add_argument("--chunk", type=options.number(1, 10000, int), default=1, metavar="POINTS",
                     help="design points per chunk (default 1)")
-    sw.add_argument("--controller", default="smc_oc", choices=("pid", "smc", "adaptive_smc", "smc_oc"))
+    sw.add_argument("--controller", default="smc_oc", choices=CONTROLLERS)
     _engine_arguments(sw)
     sw.set_defaults(func=cmd_sweep)
 
@@ -98,7 +98,7 @@ def cmd_sweep(args) -> int:
     from quad_sim.config import files_read
 
     from ..offline import sweep
-    from ..offline.knobs import knobs
+    from ..offline.scenario_args import scenario_args
     from ..stack.description import config_line, name_config
 
     _check("seeds", args.seeds, 1, 100000)
@@ -108,7 +108,7 @@ def cmd_sweep(args) -> int:
     if args.spread is not None:
         axes.setdefault("spread", [args.spread])
     with files_read() as files:
-        k = knobs(args, args.controller)
+        k = scenario_args(args, args.controller)
     design = (sweep.grid(axes, args.seeds) if args.design == "grid"
               else sweep.random_design(axes, args.samples, args.seeds, args.seed))
     describe = {"vehicle": k.scenario.vehicle.name, "rotors": k.rotors if k.explicit_truth else "nominal",
@@ -155,9 +155,9 @@ def cmd_sweep(args) -> int:
 def cmd_tune(args) -> int:
     from quad_sim.config import files_read
 
-    from ..offline.knobs import knobs
-    from ..stack.description import config_line, name_config
+    from ..offline.scenario_args import scenario_args
     from ..offline.tune import gains_yaml, tune
+    from ..stack.description import config_line, name_config
 
     _check("draws", args.draws, 1, 100000)
     _check("generations", args.generations, 1, 1000)
@@ -167,7 +167,7 @@ def cmd_tune(args) -> int:
     if not 0.0 <= args.saturation_limit <= 1.0:
         raise ConfigError(f"--saturation-limit: expected 0 to 1, got {args.saturation_limit:g}")
     with files_read() as files:
-        k = knobs(args, "smc_oc")
+        k = scenario_args(args, "smc_oc")
     engine = _engine(args)
     say = (lambda *a: None) if args.json else (lambda text: print(text, file=sys.stderr))
     started = time.perf_counter()

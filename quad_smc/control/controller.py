@@ -57,6 +57,11 @@ class FlightController:
         integ = self.law.integrator
         return None if integ is None else integ.gain * integ.value
 
+    def row_state(self) -> list[np.ndarray]:
+        """Every array with a row per vehicle that an update changes: the law's, the last speeds the allocation
+        starts from, and the outputs."""
+        return [self.speeds, self.saturated, self.wrench, self._e, self._de, *self.law.row_state()]
+
     def update(self, t: float, est: Estimator, reference: np.ndarray) -> np.ndarray:
         """Rotor speeds (N, 4) for the estimate and the setpoint: ``self.speeds``, overwritten by the next call."""
         e, de = self._e, self._de

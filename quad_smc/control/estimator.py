@@ -92,6 +92,13 @@ class Estimator:
         af = self.angle_filter
         self._coeffs = _NO_COEFFS if af is None else np.array(af.b + af.a)
 
+    def row_state(self) -> list[np.ndarray]:
+        """Every array with a row per vehicle that the next sample reads or writes: what a rejected sample of
+        one vehicle must leave as it was (the controller runtime restores these rows)."""
+        filters = [a for f in (self.angle_filter, self.rate_filter) if f is not None for a in f.row_state()]
+        return [self.altitude, self.climb_rate, self.euler, self.euler_rate, self.rates, self._cos_tilt,
+                self._last_sonar_t, self._yaw_raw, self._yaw_unwrapped, *filters]
+
     # The outputs (euler, rates, euler_rate, altitude, climb_rate) are written in place, one sample after
     # the other: no allocation per sample. Keep a copy of what you want to keep.
 

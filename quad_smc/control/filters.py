@@ -73,6 +73,10 @@ class LowPass:
         self.primed = True
         return y
 
+    def row_state(self) -> list[np.ndarray]:
+        """The filter's state, one row per vehicle when it filters a batch."""
+        return [self.z1, self.z2]
+
     def gain(self, freq_hz: float) -> float:
         """Magnitude of the frequency response at ``freq_hz``."""
         z = np.exp(-2j * np.pi * freq_hz / self.sample_hz)

@@ -79,6 +79,9 @@ class Integrator:
         self.band = _rows(band)
         self.value = np.zeros((batch, 4))
 
+    def row_state(self) -> list[np.ndarray]:
+        return [self.value]
+
     def add_to(self, a: np.ndarray, e: np.ndarray, dt: float, saturated: np.ndarray) -> None:
         """One step of the integral; adds ``gain * int(e) dt`` to ``a`` (N, 4) in place."""
         _integrate(e, dt, np.ascontiguousarray(saturated, dtype=np.bool_), self.value, self.gain, self.limit,
@@ -98,6 +101,10 @@ class SlidingMode:
         self.integrator: Integrator | None = None
         self.s = np.zeros((batch, 4))
         self._a = np.zeros((batch, 4))      # the output, written in place on every update
+
+    def row_state(self) -> list[np.ndarray]:
+        """The law's arrays with a row per vehicle that an update changes (the switching gain M adapts)."""
+        return [self.M, self.s, self._a, *(self.integrator.row_state() if self.integrator else ())]
 
     def update(self, e: np.ndarray, de: np.ndarray, saturated: np.ndarray) -> np.ndarray:
         _sliding(_rows(e), _rows(de), self.lam, self.M, self.phi, self.s, self._a)
@@ -151,6 +158,9 @@ class PID:
         self.integrator = Integrator(batch, gains["gains.pid.ki"], gains["gains.pid.integral_limit"],
                                      gains["gains.integration_band"])
         self.derivative_filter = LowPass(gains["gains.pid.derivative_cutoff_hz"], 1.0 / dt, 1, (batch, 4))
+
+    def row_state(self) -> list[np.ndarray]:
+        return [*self.integrator.row_state(), *self.derivative_filter.row_state()]
 
     def update(self, e, de, saturated):
         a = self.kp * e + self.kd * self.derivative_filter(de)

@@ -23,7 +23,6 @@ from numba import njit
 from quad_sim.config import ConfigError
 from quad_sim.vehicle import RotorSet, Vehicle
 
-
 # Above this the inverse amplifies a wrench's rounding errors past what the rotors can resolve.
 MAX_CONDITION = 1e8
 

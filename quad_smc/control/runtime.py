@@ -30,11 +30,26 @@ from numba import njit
 from quad_sim.rotation import quat_to_euler_into
 from quad_sim.vehicle import RotorSet, Vehicle
 
-from .controller import FlightController
 from ..rotors.identification import asymmetry_from_integrals
-from .safety import DESCENDING, MAX_RATE, MAX_SPECIFIC_FORCE, MOTORS_TURN, Supervisor, arm_refusal, rate_refusal
+from .controller import FlightController
+from .safety import DESCENDING, MOTORS_TURN, Supervisor, arm_refusal, imu_row_valid, rate_refusal
 
 FLYING = MOTORS_TURN
+# The controller's row of a trace, field by field in column order: what it knew and did after an IMU sample.
+TRACE_FIELDS = (("measured_euler", 3),       # estimated roll, pitch, yaw [rad]
+                ("measured_altitude", 1),    # estimated altitude [m]
+                ("reference", 4),            # roll, pitch, yaw [rad], altitude [m]; NaN before a setpoint
+                ("integral", 4),             # the offset-cancellation (integral) terms; NaN without
+                ("saturated", 1))            # 1.0 when the mixer clipped a rotor speed
+TRACE_WIDTH = sum(width for _, width in TRACE_FIELDS)
+
+
+def trace_columns() -> dict[str, slice]:
+    """Each field of :data:`TRACE_FIELDS` as its columns of a trace row."""
+    out, start = {}, 0
+    for name, width in TRACE_FIELDS:
+        out[name], start = slice(start, start + width), start + width
+    return out
 WATCH_PERIOD_S = 0.01        # how often ``watch`` runs in the node (a timer on its clock) and offline
 
 
@@ -54,33 +69,15 @@ def seen_at(now_ns: int, stamp_ns: int, sensor_timeout: float, sim_time: bool) -
     return now_ns
 
 
-def _row_arrays(obj, batch: int, seen=None) -> list[np.ndarray]:
-    """Every array with one row per vehicle that ``obj`` (an estimator, a law) keeps as state."""
-    seen = set() if seen is None else seen
-    if id(obj) in seen or not hasattr(obj, "__dict__"):
-        return []
-    seen.add(id(obj))
-    out = []
-    for value in vars(obj).values():
-        if isinstance(value, np.ndarray) and value.ndim and value.shape[0] == batch and value.dtype != object:
-            out.append(value)
-        elif hasattr(value, "__dict__") and type(value).__module__.startswith("quad_smc"):
-            out += _row_arrays(value, batch, seen)
-    return out
-
-
 @njit(cache=True)
 def _gate(q, w, f, previous, repeats, stuck_limit, accepted, q_unit):
     """Per vehicle: accept an IMU sample that is finite, has a unit quaternion and rates and specific force a
-    sensor can give (:func:`quad_smc.control.safety.imu_sample_valid`), and is not the ``stuck_limit``-th exact
+    sensor can give (:func:`quad_smc.control.safety.imu_row_valid`), and is not the ``stuck_limit``-th exact
     repeat in a row (0: no such test). Writes ``accepted`` and the unit quaternions; returns the numbers
     of invalid and of stuck samples."""
     invalid = stuck = 0
     for n in range(q.shape[0]):
-        norm = math.sqrt(q[n, 0] ** 2 + q[n, 1] ** 2 + q[n, 2] ** 2 + q[n, 3] ** 2)
-        ok = abs(norm - 1.0) < 0.01
-        for j in range(3):
-            ok = ok and abs(w[n, j]) < MAX_RATE and abs(f[n, j]) < MAX_SPECIFIC_FORCE
+        ok = imu_row_valid(q[n], w[n], f[n])
         accepted[n] = ok
         if not ok:
             invalid += 1
@@ -91,6 +88,7 @@ def _gate(q, w, f, previous, repeats, stuck_limit, accepted, q_unit):
         for j in range(3):
             same = same and w[n, j] == previous[n, 4 + j] and f[n, j] == previous[n, 7 + j]
         repeats[n] = repeats[n] + 1 if same else 0
+        norm = math.sqrt(q[n, 0] ** 2 + q[n, 1] ** 2 + q[n, 2] ** 2 + q[n, 3] ** 2)
         for j in range(4):
             previous[n, j] = q[n, j]
             q_unit[n, j] = q[n, j] / norm
@@ -360,48 +358,64 @@ class ControllerRuntime:
 
     def _trace_row(self) -> np.ndarray:
         est, ctrl, nan = self.estimator, self.ctrl, np.full((self.batch, 4), np.nan)
-        ref = nan if self.reference is None else np.broadcast_to(self.reference, (self.batch, 4))
-        return np.column_stack([est.euler, est.altitude, ref, nan if ctrl.integral is None else ctrl.integral,
-                                ctrl.saturated])
+        fields = {"measured_euler": est.euler, "measured_altitude": est.altitude,
+                  "reference": nan if self.reference is None else np.broadcast_to(self.reference, (self.batch, 4)),
+                  "integral": nan if ctrl.integral is None else ctrl.integral, "saturated": ctrl.saturated}
+        return np.column_stack([fields[name] for name, _ in TRACE_FIELDS])
 
     def trace_arrays(self) -> dict[str, np.ndarray]:
         """What :attr:`trace` recorded, one row per IMU sample taken: ``stamp_ns`` (M,) its stamp, ``control``
-        (M, N, 13) the state after it: estimated roll, pitch, yaw [rad] and altitude [m], the reference (roll,
-        pitch, yaw [rad], altitude [m]; NaN before one), the offset-cancellation integrals (NaN without),
-        and whether the mixer saturated (1.0 or 0.0)."""
+        (M, N, TRACE_WIDTH) the state after it, by the columns of :data:`TRACE_FIELDS`."""
         rows = self.trace or []
         return {"stamp_ns": np.array([r[0] for r in rows], dtype=np.int64),
-                "control": np.array([r[1] for r in rows]).reshape(len(rows), self.batch, 13)}
+                "control": np.array([r[1] for r in rows]).reshape(len(rows), self.batch, TRACE_WIDTH)}
 
     def _imu(self, t: float, seen_ns: float, q: np.ndarray, w: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """One sample in three steps: accept it (per vehicle), steer the vehicles that fly, land or stop them."""
+        self._count_period(t)
         est = self.estimator
-        if not t <= self._last_imu_stamp:          # a newer stamp, or the first (NaN before it)
-            if self._last_imu_stamp == self._last_imu_stamp:
-                self._imu_periods.append(t - self._last_imu_stamp)
-            self._last_imu_stamp = t
         if not self.supervised:
             est.imu_update(q, w, f)
             self.command[:] = self.ctrl.update(t, est, self._reference())
             self.last_sample_t = t
             return self.command
-        accepted, q_unit = self._accepted, self._q_unit
+        kept = self._accept(q, w, f)
+        if kept is None:                                  # every vehicle's sample rejected: nothing changes
+            return self._held()
+        held = () if kept.all() else [(a, a[~kept].copy()) for a in est.row_state()]
+        est.imu_update(self._q_unit, w, f)
+        self.last_sample_t = t
+        flying = self._steer(t, seen_ns, kept)
+        self._land(t, flying)
+        for array, rows in held:                          # a rejected sample leaves its vehicle's estimate
+            array[~kept] = rows
+        return self._held()
+
+    def _count_period(self, t: float) -> None:
+        """The IMU's period from the stamps, for the rate check before arming."""
+        if not t <= self._last_imu_stamp:          # a newer stamp, or the first (NaN before it)
+            if self._last_imu_stamp == self._last_imu_stamp:
+                self._imu_periods.append(t - self._last_imu_stamp)
+            self._last_imu_stamp = t
+
+    def _accept(self, q: np.ndarray, w: np.ndarray, f: np.ndarray) -> np.ndarray | None:
+        """The vehicles whose sample is taken (valid and not stuck: :func:`_gate`, which also writes the unit
+        quaternions); None when no vehicle's is. The rejected are counted."""
         invalid, stuck = _gate(np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(w, dtype=float),
                                np.ascontiguousarray(f, dtype=float), self._previous, self._repeats,
-                               self.p["imu_stuck_samples"], accepted, q_unit)
-        if invalid or stuck:
-            self.rejected["imu"] += invalid
-            self.rejected["imu_stuck"] += stuck
-            if invalid + stuck == self.batch:
-                return self._held()
-            held = [(a, a[~accepted].copy()) for a in _row_arrays(est, self.batch)]
-        else:
-            held = None
-        est.imu_update(q_unit, w, f)
-        self.last_sample_t = t
-        sups, steered, flying, n_steered = self.supervisors, self._steered, [], 0
+                               self.p["imu_stuck_samples"], self._accepted, self._q_unit)
+        self.rejected["imu"] += invalid
+        self.rejected["imu_stuck"] += stuck
+        return None if invalid + stuck == self.batch else self._accepted
+
+    def _steer(self, t: float, seen_ns: float, kept: np.ndarray) -> list[int]:
+        """The supervisors' checks on the taken sample (a silent sonar starts a failsafe), then the law for every
+        vehicle that flies with a setpoint; one armed without a setpoint idles. The law's state of a vehicle it
+        did not steer stays as it was. Returns the vehicles that fly."""
+        est, sups, steered, flying = self.estimator, self.supervisors, self._steered, []
         for n in range(self.batch):
             steered[n] = False
-            if not accepted[n]:
+            if not kept[n]:
                 continue
             self.last_imu[n] = seen_ns
             sup = sups[n]
@@ -418,10 +432,10 @@ class ControllerRuntime:
                     self.command[n] = self.vehicle.rotor_speed_min   # armed without a setpoint: idle, the law waits
                 else:
                     steered[n] = True
-                    n_steered += 1
+        n_steered = int(steered.sum())
         if n_steered:
             partial = n_steered < self.batch
-            law_state = [(a, a[~steered].copy()) for a in _row_arrays(self.ctrl, self.batch)] if partial else ()
+            law_state = [(a, a[~steered].copy()) for a in self.ctrl.row_state()] if partial else ()
             speeds = self.ctrl.update(t, est, self._reference())
             saturated = self.ctrl.saturated
             for n in flying:
@@ -431,6 +445,11 @@ class ControllerRuntime:
             self.command_count += n_steered
             for array, rows in law_state:
                 array[~steered] = rows
+        return flying
+
+    def _land(self, t: float, flying: list[int]) -> None:
+        """After the law: the tilt stop, and the touchdown that turns the motors off."""
+        est, sups = self.estimator, self.supervisors
         for n in flying:
             sup = sups[n]
             tilt = sup.check_tilt(est.euler[n])
@@ -440,9 +459,6 @@ class ControllerRuntime:
                 self.landed_at[n] = t
                 self.touchdowns += 1
                 self._say(n, "info", f"{sup.reason}; motors off")
-        for array, rows in held or ():
-            array[~accepted] = rows
-        return self._held()
 
     def _reference(self) -> np.ndarray:
         """The setpoint each vehicle flies: the tracker's while armed, the supervisor's while landing and in

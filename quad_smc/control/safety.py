@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from quad_sim.config import Param
 
@@ -100,16 +101,21 @@ def rate_refusal(imu_hz: float, imu_rate: float) -> str:
             f"IMU's rate")
 
 
+@njit(cache=True)
+def imu_row_valid(q, w, f) -> bool:
+    """One IMU sample, finite, a unit quaternion ``q`` (4,), and rates ``w`` and specific force ``f`` (3,) this
+    vehicle can have. Each test is a "<" comparison, which NaN fails; an infinite component makes the norm
+    infinite. The controller runtime's gate calls it on every sample."""
+    norm = math.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
+    ok = abs(norm - 1.0) < 0.01
+    for j in range(3):
+        ok = ok and abs(w[j]) < MAX_RATE and abs(f[j]) < MAX_SPECIFIC_FORCE
+    return ok
+
+
 def imu_sample_valid(q, rates, force) -> bool:
-    """Finite, a unit quaternion, and rates and specific force this vehicle can have (one sample)."""
-    if isinstance(q, np.ndarray) or isinstance(rates, np.ndarray) or isinstance(force, np.ndarray):
-        q, rates, force = (np.ravel(x).tolist() for x in (q, rates, force))
-    (qw, qx, qy, qz), (wx, wy, wz), (fx, fy, fz) = q, rates, force
-    # Each test is a "<" comparison, which NaN fails; an infinite component makes the norm infinite.
-    # Written out: this runs on every IMU sample.
-    return (abs(math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz) - 1.0) < 0.01
-            and abs(wx) < MAX_RATE and abs(wy) < MAX_RATE and abs(wz) < MAX_RATE
-            and abs(fx) < MAX_SPECIFIC_FORCE and abs(fy) < MAX_SPECIFIC_FORCE and abs(fz) < MAX_SPECIFIC_FORCE)
+    """:func:`imu_row_valid` of one sample given as sequences or arrays (of one row, or flat)."""
+    return bool(imu_row_valid(*(np.ascontiguousarray(np.ravel(x), dtype=np.float64) for x in (q, rates, force))))
 
 
 def range_sample_valid(r: float) -> bool:

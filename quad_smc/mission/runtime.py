@@ -18,8 +18,8 @@ import math
 import numpy as np
 from numba import njit
 
-from .geofence import Geofence
 from ..control.safety import DESCENDING
+from .geofence import Geofence
 from .tracker import PositionTracker, return_tracker
 
 

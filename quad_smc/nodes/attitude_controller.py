@@ -26,22 +26,22 @@ from std_srvs.srv import SetBool, Trigger
 from quad_sim.config import ConfigError
 from quad_sim.vehicle import load_vehicle
 
-from ..control.runtime import WATCH_PERIOD_S, ControllerRuntime, seen_at
 from ..control.gains import GAIN_SCHEMA, gains_file, load_gains, uses_default_gains
-from ..rotors.identification import load_rotor_model
-from ..stack.parameters import CONTROLLER_NODE_SCHEMA as NODE_SCHEMA
-from ..stack.parameters import CONTROLLER_SCHEMA as SCHEMA
-from ..stack.parameters import CONTROLLER_STRUCTURAL as STRUCTURAL
-from ..stack.parameters import CONTROLLER_VEHICLE as VEHICLE
-from ..ros.node import (COMMAND_QOS, LATCHED_QOS, ROTOR_NAMES, SENSOR_QOS, RealTimeHold, SchemaParameters, descriptor,
-                     log_events, publish_status, run_node)
+from ..control.runtime import WATCH_PERIOD_S, ControllerRuntime, seen_at
+from ..ros.cdr_codecs import decode_imu, decode_pose_stamped, decode_range
+from ..ros.diagnostics import log_events, publish_status
 from ..ros.executors import own_executor
 from ..ros.lockstep import InputAcks, TraceFile, input_qos
-from ..ros.messages import stamp_ns
 from ..ros.message_codecs import codecs
+from ..ros.messages import ROTOR_NAMES, stamp_ns
+from ..ros.node import SchemaParameters, descriptor, run_node
 from ..ros.pacing import without_other_end
+from ..ros.qos import COMMAND_QOS, LATCHED_QOS, SENSOR_QOS
+from ..ros.realtime import RealTimeHold
 from ..ros.timers import ClockTimer
-from ..ros.cdr_codecs import decode_imu, decode_pose_stamped, decode_range
+from ..rotors.identification import load_rotor_model
+from ..stack.parameters import (CONTROLLER_NODE_SCHEMA as NODE_SCHEMA, CONTROLLER_SCHEMA as SCHEMA,
+                                CONTROLLER_STRUCTURAL as STRUCTURAL, CONTROLLER_VEHICLE as VEHICLE)
 
 TOPICS = """topics (relative to the node's namespace, default /quad):
   subscribes imu/data            sensor_msgs/Imu        SensorDataQoS (reliable, depth 10 under use_sim_time)

@@ -31,20 +31,11 @@ from rclpy.executors import ExternalShutdownException
 
 from quad_sim.config import ConfigError
 
-from ..ros.node import stopping_is_not_an_error, check_params_files, profiled, settle_for_real_time
-from ..ros.executors import EXECUTORS, init_rclpy, make_executor, stop_between_callbacks
+from ..ros.executors import init_rclpy, make_executor, stop_between_callbacks
+from ..ros.node import check_params_files, profiled, stopping_is_not_an_error
+from ..ros.realtime import settle_for_real_time
+from ..stack.names import EXECUTORS, HOSTED, NOT_HOSTED, node_module
 
-# executable -> (module, class): the nodes a container hosts.
-HOSTED = {
-    "simulator": ("quad_smc.nodes.simulator", "Simulator"),
-    "attitude_controller": ("quad_smc.nodes.attitude_controller", "AttitudeController"),
-    "position_tracker": ("quad_smc.nodes.position_tracker", "PositionTrackerNode"),
-    "recorder": ("quad_smc.nodes.recorder", "Recorder"),
-    "visualizer": ("quad_smc.nodes.visualizer", "Visualizer"),
-    "param_identifier": ("quad_smc.nodes.param_identifier", "ParamIdentifier"),
-    "test_stand": ("quad_smc.nodes.test_stand", "TestStandNode"),
-}
-NOT_HOSTED = {"player": "it paces its playback with its own sleeps: run it alone (ros2 run quad_smc player)"}
 DEFAULT_EXECUTOR = "events"
 USAGE = ("usage: ros2 run quad_smc stack [--executor events|single] NODE [--ros-args ...] "
          "[-- NODE [--ros-args ...]] ...")
@@ -105,7 +96,7 @@ def host(executor_kind: str, specs: list[tuple[str, list[str]]], context) -> int
     nodes = []
     try:
         for name, ros_args in specs:
-            module, cls = HOSTED[name]
+            module, cls = node_module(name), HOSTED[name]
             try:
                 nodes.append(getattr(importlib.import_module(module), cls)(
                     context=context, cli_args=ros_args or None, use_global_arguments=False))

@@ -23,10 +23,10 @@ from std_srvs.srv import Trigger
 from quad_sim.config import ConfigError, Param
 from quad_sim.vehicle import ROTORS
 
+from ..ros.messages import stamp_ns
+from ..ros.node import SchemaParameters, run_node
 from ..rotors.identification import MIN_SAMPLES, identify, model_yaml, plot_fits
 from ..stack.parameters import EXECUTOR
-from ..ros.node import SchemaParameters, run_node
-from ..ros.messages import stamp_ns
 
 SCHEMA = (
     Param("output_file", "str", "identified_rotors.yaml", "where to write the identified coefficients"),

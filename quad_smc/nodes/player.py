@@ -18,8 +18,9 @@ from rosgraph_msgs.msg import Clock
 
 from quad_sim.config import ConfigError, Param
 
-from ..ros.node import CLOCK_QOS, SchemaParameters, run_node
 from ..ros.messages import message_class
+from ..ros.node import SchemaParameters, run_node
+from ..ros.qos import CLOCK_QOS
 
 SCHEMA = (
     Param("bag", "str", "", "the bag folder (or file) to play"),

@@ -16,7 +16,6 @@ that rose meanwhile.
 """
 from __future__ import annotations
 
-
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
@@ -24,18 +23,19 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from std_msgs.msg import String
 
-
-from ..mission.tracker import PositionTracker
-from ..stack.parameters import TRACKER_NODE_SCHEMA as SCHEMA
-from ..stack.parameters import check_tracker
 from ..mission.runtime import TrackerRuntime
-from ..ros.node import (LATCHED_QOS, SENSOR_BURST_QOS, RealTimeHold, SchemaParameters, log_events, publish_status,
-                     run_node)
+from ..mission.tracker import PositionTracker
+from ..ros.cdr_codecs import decode_odometry
+from ..ros.diagnostics import log_events, publish_status
 from ..ros.executors import spin_alone
 from ..ros.lockstep import input_qos
 from ..ros.message_codecs import codecs
+from ..ros.node import SchemaParameters, run_node
+from ..ros.qos import LATCHED_QOS, SENSOR_BURST_QOS
+from ..ros.realtime import RealTimeHold
 from ..ros.timers import ClockTimer
-from ..ros.cdr_codecs import decode_odometry
+from ..stack.parameters import TRACKER_NODE_SCHEMA as SCHEMA
+from ..stack.parameters import check_tracker
 
 TOPICS = """topics (relative to the node's namespace, default /quad):
   subscribes odom        nav_msgs/Odometry          best effort, depth 100; reliable under use_sim_time
@@ -96,7 +96,7 @@ class PositionTrackerNode(Node):
         log_events(self, self.runtime.events)
 
     def _on_odom(self, raw: bytes) -> None:
-        """An odometry sample (CDR bytes or a message: cdr_codec, wire.py) in, a setpoint out with its stamp."""
+        """An odometry sample (CDR bytes or a message: cdr_codec, cdr_codecs.py) in, a setpoint out with its stamp."""
         sec, nanosec, position, orientation, linear, _ = decode_odometry(raw)
         t_ns = sec * 1_000_000_000 + nanosec
         if t_ns == self._last_odom_ns:         # sent again (the start of a lockstep flight): answered again

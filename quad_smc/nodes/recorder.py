@@ -21,9 +21,9 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from quad_sim.config import ConfigError, Param
 
 from ..bags.writer import STORAGES, BagWriter, rclpy_qos_to_rosbags
-from ..stack.parameters import EXECUTOR
-from ..ros.node import SchemaParameters, run_node
 from ..ros.messages import message_class
+from ..ros.node import SchemaParameters, run_node
+from ..stack.parameters import EXECUTOR
 
 SCHEMA = (
     Param("output", "str", "flight_bag", "bag folder to create (must not exist)"),

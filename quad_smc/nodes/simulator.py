@@ -29,17 +29,19 @@ from quad_sim.config import ConfigError
 from quad_sim.runtime import SimRuntime, parse_command, sensor_config
 from quad_sim.vehicle import load_vehicle
 
-from ..rotors.identification import load_rotor_model
 from ..offline.metrics import AnswerLatency
-from ..stack.parameters import SIMULATOR_SCHEMA, check_simulator
-from ..ros.node import (CLOCK_QOS, ROTOR_NAMES, SENSOR_QOS, RealTimeHold, SchemaParameters, publish_status, run_node)
-from ..ros.messages import sensor_templates, stamp, stamp_ns, tf_publishers
-from ..ros.lockstep import ACK_QOS, TraceFile, stream_qos
-from ..ros.pacing import spin_flight
-from ..ros.message_codecs import codecs
 from ..ros.cdr_codecs import JointStateDecoder
+from ..ros.diagnostics import publish_status
+from ..ros.lockstep import ACK_QOS, TraceFile, stream_qos
+from ..ros.message_codecs import codecs
+from ..ros.messages import ROTOR_NAMES, sensor_templates, stamp, stamp_ns, tf_publishers
+from ..ros.node import SchemaParameters, run_node
+from ..ros.pacing import spin_flight
+from ..ros.qos import CLOCK_QOS, SENSOR_QOS
+from ..ros.realtime import RealTimeHold
+from ..rotors.identification import load_rotor_model
+from ..stack.parameters import SIMULATOR_SCHEMA as SCHEMA, check_simulator
 
-SCHEMA = SIMULATOR_SCHEMA
 STRUCTURAL = tuple(p.name for p in SCHEMA)   # changing any of them needs a restart
 
 TOPICS = """topics (relative to the node's namespace, default /quad):
@@ -72,8 +74,7 @@ class Simulator(Node):
         self._due_at: float | None = None           # wall time the next sample is due (real time only)
         self.imu_msg, self.range_msg, self.odom_msg = sensor_templates(self.sim.config, p["base_frame"],
                                                                        p["odom_frame"], p["sonar_frame"])
-        # The topics go out as CDR bytes (wire.py): templates of the messages above.
-        codec = codecs(p["cdr_codec"])
+        codec = codecs(p["cdr_codec"])        # the topics as CDR bytes (cdr_codecs.py), from the templates above
         self.imu_wire, self.odom_wire = codec["imu"](self.imu_msg), codec["odometry"](self.odom_msg)
         self.range_wire, self.clock_wire = codec["range"](self.range_msg), codec["clock"]()
         self.motor_wire = codec["joint_state"](ROTOR_NAMES, p["base_frame"])
@@ -113,7 +114,7 @@ class Simulator(Node):
         super().destroy_node()
 
     def _on_command(self, raw: bytes) -> None:
-        """A rotor-speed command (JointState as CDR bytes or a message: cdr_codec, wire.py)."""
+        """A rotor-speed command (JointState as CDR bytes or a message: cdr_codec, cdr_codecs.py)."""
         sec, nanosec, names, _, velocity, _ = self.decode_command(raw)
         speeds = parse_command(names, velocity, self.vehicle.rotor_speed_max)
         if speeds is None:

@@ -22,10 +22,12 @@ from quad_sim.runtime import PLANT_SCHEMA, TEST_STAND_SCHEMA
 from quad_sim.test_stand import TestStand
 from quad_sim.vehicle import load_vehicle
 
+from ..ros.messages import stamp
+from ..ros.node import SchemaParameters, run_node
+from ..ros.pacing import serve_until
+from ..ros.qos import CLOCK_QOS
 from ..rotors.identification import load_rotor_model
 from ..stack.parameters import EXECUTOR
-from ..ros.node import CLOCK_QOS, SchemaParameters, run_node
-from ..ros.messages import stamp
 
 # The simulator's vehicle, rotor and seed parameters (one definition of their types and ranges), said of a stand.
 _PLANT = {p.name: p for p in PLANT_SCHEMA}
@@ -89,10 +91,7 @@ class TestStandNode(Node):
                 announced = True
                 self.get_logger().info("test stand: sweep finished")
             step += 1
-            target = wall0 + step * dt_ns / 1e9 / p["real_time_factor"]
-            executor.spin_once(timeout_sec=0.0)
-            while self.context.ok() and (left := target - time.monotonic()) > 0:
-                executor.spin_once(timeout_sec=left)
+            serve_until(self, executor, wall0 + step * dt_ns / 1e9 / p["real_time_factor"])
 
 
 def main(args=None) -> int:

@@ -22,9 +22,9 @@ from visualization_msgs.msg import Marker, MarkerArray
 from quad_sim.rotation import quat_to_euler, wrap_angle
 from quad_sim.vehicle import load_vehicle
 
-from ..stack.parameters import VISUALIZER_SCHEMA
 from ..plots.scene import Scene
 from ..ros.node import SchemaParameters, run_node
+from ..stack.parameters import VISUALIZER_SCHEMA
 
 SCHEMA = VISUALIZER_SCHEMA
 

@@ -21,14 +21,14 @@ from quad_sim.runtime import SimRuntime
 from quad_sim.sensors import SensorConfig
 from quad_sim.vehicle import RotorSet, Vehicle
 
-from ..control.runtime import WATCH_PERIOD_S, ControllerRuntime, seen_at
 from ..control.controller import FlightController
-from ..mission.geofence import FENCE_SCHEMA, Geofence
-from .metrics import FlightMetrics
-from ..stack.parameters import SIMULATOR_SCHEMA
+from ..control.runtime import TRACE_WIDTH, WATCH_PERIOD_S, ControllerRuntime, seen_at, trace_columns
 from ..control.safety import SAFETY_SCHEMA, rate_refusal
-from ..mission.tracker import PositionTracker
+from ..mission.geofence import FENCE_SCHEMA, Geofence
 from ..mission.runtime import TrackerRuntime
+from ..mission.tracker import PositionTracker
+from ..stack.parameters import SIMULATOR_SCHEMA
+from .metrics import FlightMetrics
 
 
 @dataclass
@@ -115,11 +115,14 @@ def trace_of(plant: dict, control: dict, end_ns: int | None = None) -> Trace:
     for k, stamp in enumerate(imu_ns.tolist()):
         last = rows[k] = taken.get(stamp, last)
     n = state.shape[1]
-    values = np.concatenate([control["control"], np.full((1, n, 13), np.nan)])[rows]   # -1: none yet
-    integral = values[..., 8:12]
-    return Trace(t_ns / 1e9, quat_to_euler(state[..., QUAT]), state[..., 2].copy(), values[..., 0:3], command,
-                 None if np.isnan(integral).all() else integral, state[..., POS].copy(), values[..., 4:8],
-                 state[..., ROTOR].copy(), values[..., 3], values[..., 12] > 0.5)
+    values = np.concatenate([control["control"], np.full((1, n, TRACE_WIDTH), np.nan)])[rows]   # -1: none yet
+    field = {name: values[..., columns] for name, columns in trace_columns().items()}
+    integral = field["integral"]
+    return Trace(t=t_ns / 1e9, euler=quat_to_euler(state[..., QUAT]), altitude=state[..., 2].copy(),
+                 measured_euler=field["measured_euler"], command=command,
+                 integral=None if np.isnan(integral).all() else integral, position=state[..., POS].copy(),
+                 reference=field["reference"], rotor_speed=state[..., ROTOR].copy(),
+                 measured_altitude=field["measured_altitude"][..., 0], saturated=field["saturated"][..., 0] > 0.5)
 
 
 @dataclass

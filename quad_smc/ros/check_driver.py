@@ -15,7 +15,8 @@ import time
 
 import numpy as np
 
-from .node import ROTOR_NAMES, SENSOR_QOS
+from .messages import ROTOR_NAMES
+from .qos import SENSOR_QOS
 
 RATE_TOLERANCE = 0.05
 MIN_ODOM_RATE = 20.0      # the tracker's outer loop: a setpoint per odometry sample [Hz]

@@ -24,9 +24,10 @@ import signal
 
 from quad_sim.config import ConfigError
 
+from ..stack.names import EXECUTORS
 from .lean_guard import lean_refusal, poll_until
 
-EXECUTORS = ("events", "single", "lean")
+
 class PublicExecutor:
     """An rclpy executor holding ``nodes``, with the two calls the stack's loops make."""
 
@@ -78,7 +79,7 @@ def make_executor(kind: str, nodes: list, lazy_topics: tuple[str, ...] = ()):
             raise ConfigError(refusal)
         if len(nodes) != 1:
             raise ConfigError(f"executor 'lean' runs one node only, not {len(nodes)}: use 'events' or 'single'")
-        from .lean_executor import LeanExecutor      # refused at import on an rclpy it was not tested with
+        from .lean_executor import LeanExecutor  # refused at import on an rclpy it was not tested with
         return LeanExecutor(nodes[0], lazy_topics)
     return PublicExecutor(kind, nodes, nodes[0].context)
 

@@ -25,11 +25,12 @@ from pathlib import Path
 
 from quad_sim.config import ConfigError
 
-from .fly_monitor import (FlightLog, add_stack_report, cpu_seconds, flight_summary, mission_names, number,
-                          print_summary, waiting_for)
+from ..offline.timeseries import flight_files, write_flight
 from ..stack.description import (config_files, describe, name_config, node_commands, parse_overrides, schedule_commands,
                                  stack_args)
-from ..offline.timeseries import flight_files, write_flight
+from .cdr_codecs import decode_odometry, decode_pose_stamped
+from .fly_monitor import (FlightLog, add_stack_report, cpu_seconds, flight_summary, mission_names, number,
+                          print_summary, waiting_for)
 from .service_calls import answer, arm_until, spin_for
 
 MONITOR_PERIOD_S = 0.01          # the monitor takes odometry and setpoints this often [s, wall]
@@ -91,119 +92,147 @@ class Flight:
                 proc.wait()
 
     def run(self) -> dict:
-        import rclpy
-        from diagnostic_msgs.msg import DiagnosticArray
-        from geometry_msgs.msg import PoseStamped
-        from nav_msgs.msg import Odometry
-        from rclpy.signals import SignalHandlerOptions
-        from std_srvs.srv import SetBool, Trigger
-
-        from rclpy.qos import QoSProfile
-        from .node import SENSOR_BURST_QOS
-        from .executors import make_executor
-        from .cdr_codecs import decode_odometry, decode_pose_stamped
-
-        args, log = self.args, self.log
-        streams_watched = args.monitor == "streams"
-        ns = args.namespace.rstrip("/")
-        context = rclpy.Context()
-        # Ctrl-C is this process's to handle (the first lands, the second stops): rclpy's handler would
-        # shut the context down, and with it the service calls the landing needs.
-        rclpy.init(context=context, domain_id=self.domain, signal_handler_options=SignalHandlerOptions.NO)
-        node = rclpy.create_node("flight_monitor", context=context)
-        # Odometry and setpoints are queued as they come and paired by the log every MONITOR_PERIOD_S.
-        sim_clock = []            # (simulated s, monotonic s) of each simulator report: the time without odometry
-
-        def on_odom(raw):
-            sec, nanosec, p, q, _, _ = decode_odometry(raw)
-            log.queue(sec * 1_000_000_000 + nanosec, True, p, q)
-
-        def on_setpoint(raw):
-            sec, nanosec, p, q = decode_pose_stamped(raw)
-            log.queue(sec * 1_000_000_000 + nanosec, False, p, q)
-
-        def on_diag(m):
-            for s in m.status:
-                kv = {v.key: v.value for v in s.values}
-                log.on_diagnostics(s.name, kv, watched=streams_watched)
-                if s.name.endswith("simulator") and "sim_time_s" in kv:
-                    sim_clock.append((float(kv["sim_time_s"]), time.monotonic()))
-
-        if streams_watched:        # every sample, in bursts: best effort (never slowing the flight), queued deep
-            qos = QoSProfile(depth=10000, reliability=SENSOR_BURST_QOS.reliability)  # (a monitor descheduled)
-            node.create_subscription(Odometry, f"{ns}/odom", on_odom, qos, raw=True)
-            node.create_subscription(PoseStamped, f"{ns}/setpoint", on_setpoint, qos, raw=True)
-        node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
-        arm, land = node.create_client(SetBool, f"{ns}/arm"), node.create_client(Trigger, f"{ns}/land")
-        executor = make_executor(args.executor, [node])            # the nodes' (events by default)
-
-        def watch(seconds: float) -> None:
-            """Serve diagnostics, service answers and the streams for ``seconds`` (at most the period)."""
-            end = time.monotonic() + min(seconds, MONITOR_PERIOD_S)
-            while (left := end - time.monotonic()) > 0:
-                executor.spin_once(timeout_sec=left)
-            log.apply_queued(HOLD_SAMPLES)
-
-        def sim_now() -> float:
-            if streams_watched:
-                return log.newest_odom * 1e-9
-            return sim_clock[-1][0] if sim_clock else 0.0
-
-        failure, wall_start, sim_start, cpu_start, landed = "", time.monotonic(), 0.0, {}, False
+        """The flight from the monitor's side, one phase after the other: connect, wait for the arming, fly to
+        the end, land, disconnect, summarise. Any phase may end the flight with the reason."""
+        self.connect()
+        failure, landed, wall, cpu = "", False, 0.0, {}
+        self.wall_start, self.sim_start, self.cpu_start = time.monotonic(), 0.0, {}
         previous_sigint = signal.signal(signal.SIGINT, self._on_sigint)
         try:
-            deadline = time.monotonic() + 60.0
-            schedule = args.overrides.get("attitude_controller", {})
-            land_at = schedule.get("land_at", -1.0)
-            if schedule.get("arm_at", -1.0) < 0:         # no stated tick: arm on the service once the checks pass
-                self.arm_on_service(arm, watch, sim_now, deadline)
-            # When it armed, on the simulated and the wall clock: the controller's report says (armed_at_s).
-            while not log.controller_diag.get("armed_at_s"):
-                watch(0.1)
-                failure = self.dead() or ("interrupted before arming" if self.interrupted else "")
-                if not failure and time.monotonic() > deadline + 30.0:
-                    failure = ("the controller reported no arming time (armed_at_s)" +
-                               (f"; arm_at {schedule['arm_at']:g} s: its log says why "
-                                f"({self.folder / 'attitude_controller.log'})" if "arm_at" in schedule else ""))
-                if failure:
-                    raise RuntimeError(failure)
-            log.armed_at = sim_start = float(log.controller_diag["armed_at_s"])
-            log.armed_at_wall = number(log.controller_diag.get("armed_at_wall"))
-            wall_start, cpu_start = time.monotonic(), self.cpu_seconds()
-            if not args.json:
-                print(f"armed at t = {log.armed_at:.2f} s (domain {self.domain}); flying {args.mission} "
-                      f"for {args.duration:g} s of simulated time", file=sys.stderr)
-            wall_limit = time.monotonic() + args.duration / 0.2 + 30.0
-            # With land_at the controller lands at that tick itself (a mission done earlier holds its last point).
-            end = land_at if land_at >= 0 else log.armed_at + args.duration
-            while sim_now() < end and not self.interrupted and (land_at >= 0 or not log.mission_done):
-                watch(0.1)
-                failure = failure or self.dead() or log.diverged or (log.estop and f"emergency stop: {log.estop}")
-                slow = time.monotonic() > wall_limit
-                if slow and not failure:
-                    failure = "the flight ran slower than 0.2x real time; stopped"
-                if slow or failure and (not args.timeseries or self.dead()):   # a table: every step to the end
-                    break
-            log.flown = (min(sim_now(), end) if land_at >= 0 else sim_now()) - log.armed_at   # then the landing:
-            log.until = min(log.until, log.flown)                                             # not in the window
-            if not log.estop and not self.dead():
-                landed, why = self.land(land, watch, sim_now, call=land_at < 0 or self.interrupted)
+            self.wait_for_arming()
+            failure = self.fly_to_the_end()
+            if not self.log.estop and not self.dead():
+                landed, why = self.land(call=self.land_at < 0 or self.interrupted)
                 failure = failure or why
         except RuntimeError as exc:
             failure = str(exc)
         finally:
             signal.signal(signal.SIGINT, previous_sigint)
-            wall = time.monotonic() - wall_start
-            cpu = {k: v - cpu_start.get(k, 0.0) for k, v in self.cpu_seconds().items()}   # the flight's, not start-up's
-            executor.shutdown()
-            node.destroy_node()
-            rclpy.try_shutdown(context=context)
-        if streams_watched:
-            rtf = (sim_now() - sim_start) / max(wall, 1e-9)
+            wall = time.monotonic() - self.wall_start
+            cpu = {k: v - self.cpu_start.get(k, 0.0) for k, v in self.cpu_seconds().items()}   # the flight's own
+            self.disconnect()
+        return self.summary(failure, wall, cpu, landed)
+
+    def connect(self) -> None:
+        """The monitor's node in the flight's domain: the streams (unless --monitor diagnostics), /diagnostics,
+        the arm and land services, on the nodes' executor."""
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import PoseStamped
+        from nav_msgs.msg import Odometry
+        from rclpy.qos import QoSProfile
+        from rclpy.signals import SignalHandlerOptions
+        from std_srvs.srv import SetBool, Trigger
+
+        from .executors import make_executor
+        from .qos import SENSOR_BURST_QOS
+
+        args = self.args
+        self.streams_watched = args.monitor == "streams"
+        ns = args.namespace.rstrip("/")
+        self.context = rclpy.Context()
+        # Ctrl-C is this process's to handle (the first lands, the second stops): rclpy's handler would
+        # shut the context down, and with it the service calls the landing needs.
+        rclpy.init(context=self.context, domain_id=self.domain, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = node = rclpy.create_node("flight_monitor", context=self.context)
+        # Odometry and setpoints are queued as they come and paired by the log every MONITOR_PERIOD_S.
+        self.sim_clock = []       # (simulated s, monotonic s) of each simulator report: the time without odometry
+        if self.streams_watched:  # every sample, in bursts: best effort (never slowing the flight), queued deep
+            qos = QoSProfile(depth=10000, reliability=SENSOR_BURST_QOS.reliability)  # (a monitor descheduled)
+            node.create_subscription(Odometry, f"{ns}/odom", self._on_odom, qos, raw=True)
+            node.create_subscription(PoseStamped, f"{ns}/setpoint", self._on_setpoint, qos, raw=True)
+        node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 50)
+        self.arm_client = node.create_client(SetBool, f"{ns}/arm")
+        self.land_client = node.create_client(Trigger, f"{ns}/land")
+        self.executor = make_executor(args.executor, [node])            # the nodes' (events by default)
+        schedule = args.overrides.get("attitude_controller", {})
+        self.arm_at, self.land_at = schedule.get("arm_at", -1.0), schedule.get("land_at", -1.0)
+
+    def _on_odom(self, raw) -> None:
+        sec, nanosec, p, q, _, _ = decode_odometry(raw)
+        self.log.queue(sec * 1_000_000_000 + nanosec, True, p, q)
+
+    def _on_setpoint(self, raw) -> None:
+        sec, nanosec, p, q = decode_pose_stamped(raw)
+        self.log.queue(sec * 1_000_000_000 + nanosec, False, p, q)
+
+    def _on_diagnostics(self, m) -> None:
+        for s in m.status:
+            kv = {v.key: v.value for v in s.values}
+            self.log.on_diagnostics(s.name, kv, watched=self.streams_watched)
+            if s.name.endswith("simulator") and "sim_time_s" in kv:
+                self.sim_clock.append((float(kv["sim_time_s"]), time.monotonic()))
+
+    def watch(self, seconds: float) -> None:
+        """Serve diagnostics, service answers and the streams for ``seconds`` (at most the period)."""
+        end = time.monotonic() + min(seconds, MONITOR_PERIOD_S)
+        while (left := end - time.monotonic()) > 0:
+            self.executor.spin_once(timeout_sec=left)
+        self.log.apply_queued(HOLD_SAMPLES)
+
+    def sim_now(self) -> float:
+        """The newest simulated time the monitor has seen [s]."""
+        if self.streams_watched:
+            return self.log.newest_odom * 1e-9
+        return self.sim_clock[-1][0] if self.sim_clock else 0.0
+
+    def wait_for_arming(self) -> None:
+        """Until the controller reports when it armed (at its arm_at tick, or on the service once the checks
+        pass when there is no tick); the flight counts from there, on the simulated and the wall clock."""
+        log, deadline = self.log, time.monotonic() + 60.0
+        if self.arm_at < 0:
+            self.arm_on_service(deadline)
+        while not log.controller_diag.get("armed_at_s"):
+            self.watch(0.1)
+            failure = self.dead() or ("interrupted before arming" if self.interrupted else "")
+            if not failure and time.monotonic() > deadline + 30.0:
+                failure = ("the controller reported no arming time (armed_at_s)" +
+                           (f"; arm_at {self.arm_at:g} s: its log says why "
+                            f"({self.folder / 'attitude_controller.log'})" if self.arm_at >= 0 else ""))
+            if failure:
+                raise RuntimeError(failure)
+        log.armed_at = self.sim_start = float(log.controller_diag["armed_at_s"])
+        log.armed_at_wall = number(log.controller_diag.get("armed_at_wall"))
+        self.wall_start, self.cpu_start = time.monotonic(), self.cpu_seconds()
+        if not self.args.json:
+            print(f"armed at t = {log.armed_at:.2f} s (domain {self.domain}); flying {self.args.mission} "
+                  f"for {self.args.duration:g} s of simulated time", file=sys.stderr)
+
+    def fly_to_the_end(self) -> str:
+        """Watch the flight until its end in simulated time (its land_at tick, or --duration after arming, or
+        the mission done), a failure, or Ctrl-C; the failure, or "". A flight written as a table flies on to
+        the end after a failure, so that every step is in it."""
+        args, log = self.args, self.log
+        failure, wall_limit = "", time.monotonic() + args.duration / 0.2 + 30.0
+        # With land_at the controller lands at that tick itself (a mission done earlier holds its last point).
+        end = self.land_at if self.land_at >= 0 else log.armed_at + args.duration
+        while self.sim_now() < end and not self.interrupted and (self.land_at >= 0 or not log.mission_done):
+            self.watch(0.1)
+            failure = failure or self.dead() or log.diverged or (log.estop and f"emergency stop: {log.estop}")
+            slow = time.monotonic() > wall_limit
+            if slow and not failure:
+                failure = "the flight ran slower than 0.2x real time; stopped"
+            if slow or failure and (not args.timeseries or self.dead()):
+                break
+        log.flown = (min(self.sim_now(), end) if self.land_at >= 0 else self.sim_now()) - log.armed_at
+        log.until = min(log.until, log.flown)              # then the landing: not in the window
+        return failure
+
+    def disconnect(self) -> None:
+        import rclpy
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+    def summary(self, failure: str, wall: float, cpu: dict, landed: bool) -> dict:
+        """The flight's summary: the log's figures, the real-time factor, CPU per process, the stack's report."""
+        log = self.log
+        if self.streams_watched:
+            rtf = (self.sim_now() - self.sim_start) / max(wall, 1e-9)
         else:       # between the first and the last report of the flight, each dated on arrival
-            seen = [c for c in sim_clock if c[0] >= sim_start]
+            seen = [c for c in self.sim_clock if c[0] >= self.sim_start]
             rtf = (seen[-1][0] - seen[0][0]) / max(seen[-1][1] - seen[0][1], 1e-9) if len(seen) > 1 else 0.0
-        summary = flight_summary(self.log, self.args, failure, rtf, self.domain, self.folder)
+        summary = flight_summary(log, self.args, failure, rtf, self.domain, self.folder)
         summary.update(cpu_s=cpu, **self.observer_died, wall_s=wall, landed=landed, interrupted=self.interrupted)
         latency = {k: float(v) for k, v in log.simulator_diag.items() if k.startswith(("latency", "late"))}
         if latency:
@@ -218,12 +247,12 @@ class Flight:
         self.interrupted = True
         print("fly: Ctrl-C: landing, then stopping the nodes (Ctrl-C again: stop at once)", file=sys.stderr)
 
-    def arm_on_service(self, client, watch, sim_now, deadline: float) -> None:
+    def arm_on_service(self, deadline: float) -> None:
         """Arm on the controller's service once the stack is up (a plant on the wall clock: a driver)."""
         from std_srvs.srv import SetBool
-        args, log = self.args, self.log
+        args, log, watch, sim_now = self.args, self.log, self.watch, self.sim_now
         lockstep = args.plant == "sim" and args.overrides.get("simulator", {}).get("lockstep", not args.real_time)
-        while missing := waiting_for(client.service_is_ready(), sim_now(),
+        while missing := waiting_for(self.arm_client.service_is_ready(), sim_now(),
                                      log.newest_setpoint >= 0 if args.monitor == "streams" else log.tracker_seen,
                                      lockstep, log.simulator_diag.get("mode") == "lockstep"):
             watch(0.1)
@@ -232,16 +261,16 @@ class Flight:
             if failure:
                 raise RuntimeError(failure)
         # Refused while a pre-arm check fails (docs/safety.md): asked again until the deadline.
-        arm_until(client, SetBool.Request(data=True), watch, deadline, self.dead, lambda: self.interrupted)
+        arm_until(self.arm_client, SetBool.Request(data=True), watch, deadline, self.dead, lambda: self.interrupted)
 
-    def land(self, client, watch, sim_now, call: bool = True) -> tuple[bool, str]:
+    def land(self, call: bool = True) -> tuple[bool, str]:
         """Ask the controller to land (``call``; else it lands at its land_at) and wait until it reports the
         vehicle down, motors off: (landed, why not). The wait allows the descent from the highest altitude the
         stack may fly, at its rate."""
         from std_srvs.srv import Trigger
-        log = self.log
+        log, watch, sim_now = self.log, self.watch, self.sim_now
         if call:
-            reply = answer(client, Trigger.Request(), watch, time.monotonic() + 30.0, self.dead)
+            reply = answer(self.land_client, Trigger.Request(), watch, time.monotonic() + 30.0, self.dead)
             if not reply.success:
                 return False, f"landing refused: {reply.message}"
         rate = float(self.args.overrides.get("attitude_controller", {}).get("descent_rate", 0.3))

@@ -1,10 +1,13 @@
-"""Messages the nodes share: stamps, message classes by name, and the sensor messages' templates."""
+"""Messages the nodes share: the rotors' joint names, stamps, message classes by name, and the sensor
+messages' templates."""
 from __future__ import annotations
 
 import importlib
 import math
 
 import numpy as np
+
+ROTOR_NAMES = ("rotor_1", "rotor_2", "rotor_3", "rotor_4")   # the motors' joint names
 
 
 def stamp(ns: int, msg=None):

@@ -1,4 +1,4 @@
-"""What every node shares: parameters from a schema, QoS, `--help`, and `main()`.
+"""A node from a schema: its parameters with descriptors, its `--help`, and its `main()`.
 
 Nodes declare their parameters from the same :class:`~quad_sim.config.Param`
 schema the offline tools validate against, with descriptors (type, range,
@@ -9,7 +9,6 @@ reason and the old value stays.
 from __future__ import annotations
 
 import cProfile
-import gc
 import os
 import sys
 from contextlib import contextmanager
@@ -21,23 +20,12 @@ from rclpy.exceptions import ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 from quad_sim.config import ConfigError, Param, check_yaml
 
-from ..stack.parameters import CPU_WAKE_LATENCY, THREAD_PRIORITY  # noqa: F401 - where the nodes took them from
-from .realtime import CpuLatencyRequest, set_fifo_priority
 from .executors import init_rclpy, spin_alone
+from .realtime import RealTimeHold, settle_for_real_time
 
-SENSOR_QOS = qos_profile_sensor_data                      # best effort: also takes best-effort drivers
-# Best effort as SensorDataQoS, with room for a burst: in lockstep the simulator does not wait for the
-# tracker, whose odometry comes several times faster than real time and must not overflow a queue of 5.
-SENSOR_BURST_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
-COMMAND_QOS = QoSProfile(depth=1)                          # reliable, latest only
-# A state that changes seldom: kept for subscribers that join later (a latched topic in ROS 1 terms).
-LATCHED_QOS = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)  # what rclpy's TimeSource expects
-ROTOR_NAMES = ("rotor_1", "rotor_2", "rotor_3", "rotor_4")
 _TYPES = {"float": ParameterType.PARAMETER_DOUBLE, "int": ParameterType.PARAMETER_INTEGER,
           "bool": ParameterType.PARAMETER_BOOL, "str": ParameterType.PARAMETER_STRING,
           "float[]": ParameterType.PARAMETER_DOUBLE_ARRAY, "int[]": ParameterType.PARAMETER_INTEGER_ARRAY,
@@ -130,61 +118,6 @@ class SchemaParameters:
         return SetParametersResult(successful=True)
 
 
-class RealTimeHold:
-    """A node's real-time requests: the PM QoS wake-up bound from construction, SCHED_FIFO once started.
-
-    Neither is required: a request the system refuses is logged once, and the node runs on.
-    """
-
-    def __init__(self, node: Node, wake_latency_us: int, thread_priority: int):
-        self.node, self.thread_priority = node, thread_priority
-        self.cpu_latency = CpuLatencyRequest(wake_latency_us)
-        log = node.get_logger()
-        if self.cpu_latency.open():
-            log.info(f"idle CPUs held to wake within {wake_latency_us} us (/dev/cpu_dma_latency; "
-                     f"parameter cpu_wake_latency_us, -1 to leave alone)")
-        elif wake_latency_us >= 0:
-            log.info(f"{self.cpu_latency.error}: idle CPUs may wake late (parameter cpu_wake_latency_us, "
-                     f"docs/hardware.md)")
-
-    def raise_priority(self) -> None:
-        error = set_fifo_priority(self.thread_priority)
-        if error:
-            self.node.get_logger().warning(f"{error}: running at ordinary priority, samples may be answered "
-                                           f"late under load (parameter thread_priority, docs/hardware.md)")
-        elif self.thread_priority > 0:
-            self.node.get_logger().info(f"running at SCHED_FIFO priority {self.thread_priority} "
-                                        f"(parameter thread_priority, 0 for ordinary scheduling)")
-
-    def close(self) -> None:
-        self.cpu_latency.close()
-
-
-def log_events(node: Node, events: list[tuple[str, str]]) -> None:
-    """A runtime's events (level, text) into the node's log, and the list emptied. (rclpy's logger wants
-    one severity per call site: one call each.)"""
-    log = node.get_logger()
-    for level, text in events:
-        if level == "error":
-            log.error(text)
-        elif level == "warning":
-            log.warning(text)
-        else:
-            log.info(text)
-    events.clear()
-
-
-def publish_status(node: Node, publisher, level: int, message: str, values: dict, hardware_id: str = "",
-                   stamp=None) -> None:
-    """One DiagnosticStatus named after the node, in a DiagnosticArray stamped now (or ``stamp``)."""
-    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-    status = DiagnosticStatus(name=node.get_fully_qualified_name(), level=level, message=message,
-                              hardware_id=hardware_id, values=[KeyValue(key=k, value=v) for k, v in values.items()])
-    msg = DiagnosticArray(status=[status])
-    msg.header.stamp = stamp if stamp is not None else node.get_clock().now().to_msg()
-    publisher.publish(msg)
-
-
 def print_help(name: str, description: str, schema: Iterable[Param], topics: str) -> None:
     print(f"usage: ros2 run quad_smc {name} [--ros-args --params-file FILE -p NAME:=VALUE -r __ns:=/quad]\n")
     print(description.strip() + "\n")
@@ -219,24 +152,6 @@ def profiled(name: str):
     finally:
         profiler.disable()
         profiler.dump_stats(os.path.join(profile_dir, f"{name}.prof"))
-
-
-def settle_for_real_time() -> None:
-    """Make a started node's loop steadier: no full garbage collections, precise timed waits.
-
-    Everything built at start-up (modules, numba kernels, the node) is moved out of the collector's
-    reach (``gc.freeze``): a full collection of it takes milliseconds, longer than a control period.
-    On Linux the thread's timer slack (50 us by default) is set to 1 ns, so a timed wait ends when
-    asked, not up to 50 us later.
-    """
-    gc.collect()
-    gc.freeze()
-    if sys.platform.startswith("linux"):
-        try:
-            import ctypes
-            ctypes.CDLL(None).prctl(29, 1, 0, 0, 0)      # PR_SET_TIMERSLACK
-        except (OSError, AttributeError):
-            pass
 
 
 def stopping_is_not_an_error(unraisable, _default=sys.unraisablehook) -> None:

@@ -129,6 +129,20 @@ def hold_for_the_first_answer(node, executor, timeout: float) -> None:
                                           "has answered the first IMU sample yet (is a controller running?)")
 
 
+def serve_until(node, executor, target: float, spin: float = 0.0) -> None:
+    """Serve callbacks until monotonic ``target``, the next sample's place on the wall clock: in the executor
+    until ``spin`` s before it, then busy-waiting the rest (``real_time_spin``), so that the sample goes out on
+    time. Already late, it still takes what arrived. The simulator's and the test stand's real-time pacing."""
+    served = False
+    while node.context.ok() and (left := target - time.monotonic()) > spin:
+        executor.spin_once(timeout_sec=left - spin)
+        served = True
+    if not served:
+        executor.spin_once(timeout_sec=0.0)
+    while node.context.ok() and time.monotonic() < target:
+        pass
+
+
 def spin_flight(node, executor) -> None:
     """The simulator node's loop until shutdown: lockstep while the controller answers, else real time. In
     lockstep simulated time starts only once the controller has answered the first IMU sample."""
@@ -189,11 +203,4 @@ def spin_flight(node, executor) -> None:
         node.integrate()
         node.publish_due(ahead=True)
         node._due_at = target           # the next sample's place on the wall clock
-        served = False
-        while node.context.ok() and (left := target - time.monotonic()) > spin:
-            executor.spin_once(timeout_sec=left - spin)
-            served = True
-        if not served:                  # already late: still take what arrived
-            executor.spin_once(timeout_sec=0.0)
-        while time.monotonic() < target:
-            pass
+        serve_until(node, executor, target, spin)

@@ -19,8 +19,10 @@ with it; threads started later inherit it), as ros2_control's controller manager
 """
 from __future__ import annotations
 
+import gc
 import os
 import struct
+import sys
 
 PM_QOS_DEVICE = "/dev/cpu_dma_latency"
 
@@ -96,3 +98,51 @@ def set_fifo_priority(priority: int, tasks_dir: str = "/proc/self/task") -> str:
                 pass
         return f"cannot run at SCHED_FIFO priority {priority}: {exc.strerror}"
     return ""
+
+
+def settle_for_real_time() -> None:
+    """Make a started node's loop steadier: no full garbage collections, precise timed waits.
+
+    Everything built at start-up (modules, numba kernels, the node) is moved out of the collector's
+    reach (``gc.freeze``): a full collection of it takes milliseconds, longer than a control period.
+    On Linux the thread's timer slack (50 us by default) is set to 1 ns, so a timed wait ends when
+    asked, not up to 50 us later.
+    """
+    gc.collect()
+    gc.freeze()
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+            ctypes.CDLL(None).prctl(29, 1, 0, 0, 0)      # PR_SET_TIMERSLACK
+        except (OSError, AttributeError):
+            pass
+
+
+class RealTimeHold:
+    """A node's real-time requests: the PM QoS wake-up bound from construction, SCHED_FIFO once started.
+
+    Neither is required: a request the system refuses is logged once, and the node runs on.
+    """
+
+    def __init__(self, node, wake_latency_us: int, thread_priority: int):
+        self.node, self.thread_priority = node, thread_priority
+        self.cpu_latency = CpuLatencyRequest(wake_latency_us)
+        log = node.get_logger()
+        if self.cpu_latency.open():
+            log.info(f"idle CPUs held to wake within {wake_latency_us} us (/dev/cpu_dma_latency; "
+                     f"parameter cpu_wake_latency_us, -1 to leave alone)")
+        elif wake_latency_us >= 0:
+            log.info(f"{self.cpu_latency.error}: idle CPUs may wake late (parameter cpu_wake_latency_us, "
+                     f"docs/hardware.md)")
+
+    def raise_priority(self) -> None:
+        error = set_fifo_priority(self.thread_priority)
+        if error:
+            self.node.get_logger().warning(f"{error}: running at ordinary priority, samples may be answered "
+                                           f"late under load (parameter thread_priority, docs/hardware.md)")
+        elif self.thread_priority > 0:
+            self.node.get_logger().info(f"running at SCHED_FIFO priority {self.thread_priority} "
+                                        f"(parameter thread_priority, 0 for ordinary scheduling)")
+
+    def close(self) -> None:
+        self.cpu_latency.close()

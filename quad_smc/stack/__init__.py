@@ -1,1 +1,2 @@
-"""The flight stack described once: its nodes, their parameters, the command line's option types."""
+"""The flight stack described once: its arguments, the names of its nodes, executors and controllers, the nodes'
+parameters, the command line's option types."""

@@ -11,7 +11,8 @@ for the same arguments. No ROS in here.
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass, field, make_dataclass
 from pathlib import Path
 
 import yaml
@@ -19,56 +20,99 @@ import yaml
 from quad_sim.config import ConfigError, config_path, package_share
 from quad_sim.vehicle import load_vehicle
 
-from . import options
 from ..control.gains import gains_file, load_gains
+from . import options
+from .names import CONTAINER, CONTROLLERS, EXECUTORS, PROCESSES, node_module
 
 DISCOVERY_RANGES = ("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT", "OFF")   # ROS_AUTOMATIC_DISCOVERY_RANGE
 
-# The arguments of the stack: `fly` options and launch arguments alike (name, default, help).
-ARGUMENTS = (
-    ("vehicle", "large", "vehicle file: large, small, micro, heavy or a path"),
-    ("rotors", "nonidentical", "the simulator's rotor set (of the vehicle file)"),
-    ("truth", "", "identified-coefficients YAML as the simulator's rotor truth (instead of rotors)"),
-    ("controller", "smc_oc", "pid, smc, adaptive_smc or smc_oc"),
-    ("gains", "", "controller parameter file (default: config/controllers/<vehicle name>.yaml, else "
-                  "config/controllers/default.yaml)"),
-    ("model", "", "identified rotor coefficients for the controller's mixer"),
-    ("mission", "hover", "hover or waypoints"),
-    ("seed", "0", "the simulator's seed (same seed, same flight)"),
-    ("plant", "sim", "sim: start the simulator; external: a driver started on its own (docs/hardware.md), "
-                     "use_sim_time off"),
-    ("real_time", "false", "the simulator steps on the wall clock instead of in lockstep"),
-    ("namespace", "/quad", "namespace of the vehicle's nodes"),
-    ("record", "", "record the flight into this rosbag2 folder (MCAP)"),
-    ("visualize", "false", "also start the visualizer: markers for RViz and Foxglove on `visualization`"),
-    ("processes", "auto", "one: every node in one process (the `stack` container); separate: a process per "
-                          "node; auto: one with the simulator, separate with plant external (docs/composition.md)"),
-    ("executor", "events", "every node's executor: events or single (rclpy's), or lean (private rclpy API; "
-                           "not with processes one)"),
+@dataclass(frozen=True)
+class Argument:
+    """One argument of the stack: `fly --NAME` (``_`` as ``-``), the launch argument ``NAME:=``, and a field of
+    :class:`StackArgs`. ``default`` is typed (a flag's is False; None: not given); ``help`` serves both."""
+
+    name: str
+    default: object
+    help: str
+    choices: tuple = ()
+    metavar: str | None = None
+    type: Callable | None = None       # how `fly` reads the option (argparse); launch strings by ``default``'s type
+
+    @property
+    def flag(self) -> bool:
+        return isinstance(self.default, bool)
+
+    @property
+    def launch_default(self) -> str:
+        """The default as a launch argument's string ("" for none)."""
+        return "" if self.default is None else str(self.default).lower() if self.flag else str(self.default)
+
+    def from_string(self, text: str | None):
+        """A launch argument's string as this argument's value; "" or None for the default."""
+        if text is None or text == "":
+            return self.default
+        if self.flag:
+            if text.lower() not in ("true", "false"):
+                raise ConfigError(f"{self.name}: expected true or false, got {text!r}")
+            return text.lower() == "true"
+        if isinstance(self.default, int):
+            try:
+                return int(text)
+            except ValueError:
+                raise ConfigError(f"{self.name}: expected an integer, got {text!r}") from None
+        if self.choices and text not in self.choices:
+            raise ConfigError(f"{self.name}: expected {' or '.join(self.choices)}, got {text!r}")
+        return text
+
+    def add_to(self, parser) -> None:
+        """This argument as `fly`'s option ``--NAME``."""
+        option = "--" + self.name.replace("_", "-")
+        if self.flag:
+            parser.add_argument(option, action="store_true", help=self.help)
+            return
+        shown = "" if self.default is None else f" (default: {self.default})"
+        parser.add_argument(option, default=self.default, choices=self.choices or None, metavar=self.metavar,
+                            type=self.type, help=self.help + shown)
+
+
+# The stack's arguments, said once: `fly`'s options, the launch file's arguments and StackArgs come from here.
+STACK_ARGUMENTS = (
+    Argument("vehicle", "large", "vehicle file: large, small, micro, heavy or a path", metavar="NAME|PATH"),
+    Argument("rotors", "nonidentical", "the simulator's rotor set (of the vehicle file)", metavar="SET"),
+    Argument("truth", None, "identified-coefficients YAML as the simulator's rotor truth (instead of rotors)",
+             metavar="PATH"),
+    Argument("controller", "smc_oc", "the control law", choices=CONTROLLERS),
+    Argument("gains", None, "controller parameter file (default: config/controllers/<vehicle name>.yaml, else "
+                            "config/controllers/default.yaml)", metavar="PATH"),
+    Argument("model", None, "identified rotor coefficients for the controller's mixer", metavar="PATH"),
+    Argument("mission", "hover", "hover at the tracker's hover point, or the waypoints A-D",
+             choices=("hover", "waypoints")),
+    Argument("seed", 0, f"the simulator's seed, 0 to {options.SEED_MAX}: same seed, same flight", type=options.seed),
+    Argument("plant", "sim", "sim: start the simulator; external: a driver started on its own (docs/hardware.md), "
+                             "use_sim_time off", choices=("sim", "external")),
+    Argument("real_time", False, "the simulator steps on the wall clock instead of in lockstep"),
+    Argument("namespace", "/quad", "namespace of the vehicle's nodes", type=options.namespace),
+    Argument("record", None, "record the flight into this new rosbag2 folder (MCAP)", metavar="DIR",
+             type=lambda text: str(options.new_dir(text))),
+    Argument("visualize", False, "also start the visualizer: markers for RViz and Foxglove on "
+                                 "<namespace>/visualization (docs/visualization.md)"),
+    Argument("processes", "auto", "one: every node in one process on one executor (the `stack` container); "
+                                  "separate: a process per node; auto: one with the simulator, separate with plant "
+                                  "external (docs/composition.md)", choices=PROCESSES),
+    Argument("executor", "events", "every node's executor, and the container's: events or single, rclpy's public "
+                                   "API; lean: private rclpy API, rclpy 7.1 only, not with processes one",
+             choices=EXECUTORS),
 )
-PROCESSES = ("auto", "one", "separate")
-EXECUTORS = ("events", "single", "lean")
-CONTAINER = "stack"          # the container's executable (quad_smc/nodes/container.py)
+ARGUMENTS = tuple((a.name, a.launch_default, a.help) for a in STACK_ARGUMENTS)    # the launch file's declarations
 
 
-@dataclass
-class StackArgs:
-    vehicle: str = "large"
-    rotors: str = "nonidentical"
-    truth: str | None = None
-    controller: str = "smc_oc"
-    gains: str | None = None
-    model: str | None = None
-    mission: str = "hover"
-    seed: int = 0
-    plant: str = "sim"
-    real_time: bool = False
-    namespace: str = "/quad"
-    record: str | None = None
-    visualize: bool = False
-    processes: str = "auto"
-    executor: str = "events"
-    overrides: dict = field(default_factory=dict)     # {node: {parameter: value}}, applied last
+def stack_argument(name: str) -> Argument:
+    """The stack's argument ``name``, for a command that takes it as `fly` does."""
+    return next(a for a in STACK_ARGUMENTS if a.name == name)
+
+
+class _Stack:
+    """What :class:`StackArgs` knows besides its fields."""
 
     @property
     def one_process(self) -> bool:
@@ -78,22 +122,15 @@ class StackArgs:
 
     @classmethod
     def from_strings(cls, values: dict[str, str]) -> "StackArgs":
-        """From launch arguments (strings; "" for none)."""
-        v = {k: (x if x != "" else None) for k, x in values.items()}
-        try:
-            seed = int(v.get("seed") or 0)
-        except ValueError:
-            raise ConfigError(f"seed: expected an integer, got {v['seed']!r}") from None
-        flags = {}
-        for name in ("real_time", "visualize"):
-            flags[name] = str(v.get(name) or "false").lower()
-            if flags[name] not in ("true", "false"):
-                raise ConfigError(f"{name}: expected true or false, got {v[name]!r}")
-        for name, choices in (("processes", PROCESSES), ("executor", EXECUTORS)):
-            if v.get(name) is not None and v[name] not in choices:
-                raise ConfigError(f"{name}: expected {' or '.join(choices)}, got {v[name]!r}")
-        return cls(**{**{k: x for k, x in v.items() if k in cls.__dataclass_fields__ and x is not None},
-                      "seed": seed, **{k: f == "true" for k, f in flags.items()}})
+        """From launch arguments (strings; "" for none), each checked as its argument says."""
+        return cls(**{a.name: a.from_string(values.get(a.name)) for a in STACK_ARGUMENTS})
+
+
+StackArgs = make_dataclass(
+    "StackArgs", [(a.name, object, a.default) for a in STACK_ARGUMENTS]
+    + [("overrides", dict, field(default_factory=dict))], bases=(_Stack,))
+StackArgs.__doc__ = ("The stack's arguments (STACK_ARGUMENTS) and per-node overrides, {node: {parameter: value}}, "
+                     "applied last.")
 
 
 @dataclass
@@ -110,7 +147,7 @@ class NodeLaunch:
 
     @property
     def module(self) -> str:
-        return f"quad_smc.nodes.{self.executable}"
+        return node_module(self.executable)
 
 
 def stack_file() -> dict:
@@ -246,7 +283,7 @@ def node_commands(args, folder: Path) -> dict[str, list[str]]:
     cmds = {}
     if described.one_process:
         hosted = [(n, f) for n, f in zip(nodes, files) if not n.observer]
-        cmds[CONTAINER] = [sys.executable, "-m", "quad_smc.nodes.container",
+        cmds[CONTAINER] = [sys.executable, "-m", node_module(CONTAINER),
                            *container_arguments(*map(list, zip(*hosted)), described.executor)]
     for node, path in zip(nodes, files):
         if node.observer or not described.one_process:
@@ -255,11 +292,8 @@ def node_commands(args, folder: Path) -> dict[str, list[str]]:
 
 
 def stack_args(args) -> StackArgs:
-    return StackArgs(vehicle=args.vehicle, rotors=args.rotors, truth=args.truth, controller=args.controller,
-                     gains=args.gains, model=args.model, mission=args.mission, seed=args.seed, plant=args.plant,
-                     real_time=args.real_time, namespace=args.namespace, record=args.record,
-                     visualize=getattr(args, "visualize", False), processes=getattr(args, "processes", "auto"),
-                     executor=getattr(args, "executor", "events"), overrides=args.overrides)
+    """`fly`'s parsed options as the stack's arguments."""
+    return StackArgs(**{a.name: getattr(args, a.name, a.default) for a in STACK_ARGUMENTS}, overrides=args.overrides)
 
 
 def parse_overrides(items: list[str]) -> dict[str, dict]:
@@ -296,17 +330,10 @@ ARM_AT_S = 0.5       # `fly` arms at this simulated time by default: after the f
 
 
 def add_arguments(p) -> None:
-    """`quad-smc fly`'s options: the stack's arguments (ARGUMENTS) and how the flight is watched."""
-    p.add_argument("--vehicle", default="large", metavar="NAME|PATH",
-                   help="vehicle file: large, small, micro, heavy or a path (default: large)")
-    p.add_argument("--rotors", default="nonidentical", help="the simulator's rotor set (default: nonidentical)")
-    p.add_argument("--truth", metavar="PATH", help="identified-coefficients YAML as the simulator's rotor truth")
-    p.add_argument("--controller", default="smc_oc", choices=("pid", "smc", "adaptive_smc", "smc_oc"))
-    p.add_argument("--gains", metavar="PATH",
-                   help="controller parameter file (default: config/controllers/<vehicle name>.yaml, "
-                        "else config/controllers/default.yaml)")
-    p.add_argument("--model", metavar="PATH", help="identified rotor coefficients for the controller's mixer")
-    p.add_argument("--mission", default="hover", choices=("hover", "waypoints"))
+    """`quad-smc fly`'s options: the stack's arguments (STACK_ARGUMENTS), then the flight's own: when it arms
+    and for how long, its faults, how it is watched."""
+    for argument in STACK_ARGUMENTS:
+        argument.add_to(p)
     p.add_argument("--duration", type=options.number(8.0, 3600.0, unit="s"), default=None,
                    help="simulated flight time after arming, at least 8 s: a hover's take-off and hold "
                         "(default: 30 hover, 40 waypoints)")
@@ -324,24 +351,11 @@ def add_arguments(p) -> None:
     p.add_argument("--steady-until", type=options.number(0.0, low_open=True, unit="s"), default=None, metavar="S",
                    help="steady window ends this long after arming [s] (default: --duration; "
                         "`quad-smc analyze --until` takes the same window from a bag)")
-    p.add_argument("--seed", type=options.seed, default=0,
-                   help=f"the simulator's seed, 0 to {options.SEED_MAX}; same seed, same flight (default 0)")
-    p.add_argument("--real-time", action="store_true", help="step on the wall clock instead of lockstep")
-    p.add_argument("--namespace", type=options.namespace, default="/quad",
-                   help="namespace of the vehicle's nodes (default: /quad)")
     p.add_argument("--domain", type=options.domain, default=None,
                    help="ROS domain id (default: a random one; with --plant external, your driver's)")
     p.add_argument("--discovery-range", choices=DISCOVERY_RANGES,
                    default="LOCALHOST", help="ROS_AUTOMATIC_DISCOVERY_RANGE of the nodes and the monitor "
                                              "(default: LOCALHOST; SUBNET for a driver on another computer)")
-    p.add_argument("--plant", default="sim", choices=("sim", "external"),
-                   help="sim: start the simulator; external: a driver started on its own (docs/hardware.md), "
-                        "use_sim_time off")
-    p.add_argument("--record", type=lambda text: str(options.new_dir(text)), metavar="DIR",
-                   help="record the flight into this new rosbag2 folder (MCAP)")
-    p.add_argument("--visualize", action="store_true",
-                   help="also start the visualizer: markers for RViz and Foxglove on <namespace>/visualization "
-                        "(docs/visualization.md)")
     p.add_argument("--param", action="append", default=[], metavar="NODE:NAME=VALUE",
                    help="override one node parameter (VALUE as YAML), e.g. simulator:command_poll=0.001; "
                         "repeatable; applied after the parameter files")
@@ -349,13 +363,6 @@ def add_arguments(p) -> None:
                    help="streams: take odometry and setpoints for the error summary (default); diagnostics: "
                         "/diagnostics only, no error summary, the stack without an observer on its 100 Hz "
                         "streams (how bench/run.py measures lockstep speed); not with --plant external")
-    p.add_argument("--processes", default="auto", choices=PROCESSES,
-                   help="one: every node in one process on one executor, the `stack` container; separate: a "
-                        "process per node; auto (default): one with the simulator, separate with --plant external "
-                        "(docs/composition.md)")
-    p.add_argument("--executor", default="events", choices=EXECUTORS,
-                   help="every node's executor, and the container's: events (default) or single, rclpy's public "
-                        "API; lean: private rclpy API, rclpy 7.1 only, not with --processes one")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object, nothing else")
 
 

@@ -12,9 +12,10 @@ from quad_sim.config import ConfigError, Param
 from quad_sim.runtime import PLANT_SCHEMA, check_plant_params
 
 from ..control.gains import GAIN_SCHEMA
-from ..mission.geofence import FENCE_SCHEMA, check_limits
 from ..control.safety import SAFETY_SCHEMA
+from ..mission.geofence import FENCE_SCHEMA, check_limits
 from ..mission.tracker import TRACKER_SCHEMA, check_waypoints
+from .names import EXECUTORS
 
 CPU_WAKE_LATENCY = Param(
     "cpu_wake_latency_us", "int", 0, "bound on how long an idle CPU takes to wake, held while the node runs "
@@ -29,7 +30,7 @@ EXECUTOR = Param(
     "executor", "str", "events", "the executor the node spins on when run alone (in a `stack` container, the "
     "container's): events (rclpy.experimental.EventsExecutor) or single (SingleThreadedExecutor), rclpy's public "
     "API; lean: this package's executor on private rclpy API, rclpy 7.1 only (docs/composition.md)",
-    choices=("events", "single", "lean"))
+    choices=EXECUTORS)
 
 CDR_CODEC = Param(
     "cdr_codec", "bool", True, "publish and take the stack's topics (IMU, command, sonar, odometry, setpoint, "

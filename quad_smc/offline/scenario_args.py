@@ -1,4 +1,4 @@
-"""The offline tools' knobs, one syntax: `simulate`, `compare` and `sweep` build their scenario here.
+"""The offline commands' scenario arguments, one syntax: `simulate`, `compare`, `sweep` and `tune` build theirs here.
 
 The options are `fly`'s where they mean the same (``--vehicle``, ``--gains``, ``--rotors``,
 ``--truth``, ``--seed``, ``--param NODE:NAME=VALUE``), so a flight found offline is flown over ROS
@@ -17,15 +17,15 @@ from quad_sim.runtime import PLANT_SCHEMA
 from quad_sim.sensors import SensorConfig, load_sensor_config
 from quad_sim.vehicle import RotorSet, Vehicle, load_vehicle
 
-from ..stack import options
-from .paper import MONTE_CARLO_SPREAD, draw_rotor_sets
 from ..control.gains import GAIN_SCHEMA, gains_file, load_gains
-from ..mission.geofence import FENCE_SCHEMA
-from ..rotors.identification import load_rotor_model
-from ..stack.parameters import CONTROLLER_NODE_SCHEMA
 from ..control.safety import SAFETY_SCHEMA
-from .simulation import Scenario
+from ..mission.geofence import FENCE_SCHEMA
 from ..mission.tracker import TRACKER_SCHEMA
+from ..rotors.identification import load_rotor_model
+from ..stack import options
+from ..stack.parameters import CONTROLLER_NODE_SCHEMA
+from .paper import MONTE_CARLO_SPREAD, draw_rotor_sets
+from .simulation import Scenario
 
 MONTE_CARLO_SPREAD_PCT = MONTE_CARLO_SPREAD * 100     # default width of a random rotor set [+-%]
 
@@ -46,14 +46,13 @@ OFFLINE_PARAMS: dict[str, tuple[Param, ...]] = {
 
 def add_arguments(p, duration: float | None = 30.0, duration_help: str = "") -> None:
     """The scenario's options, shared by `simulate`, `compare`, `sweep` and `tune`."""
-    p.add_argument("--vehicle", default="large", metavar="NAME|PATH",
-                   help="vehicle file: a shipped name (large, small, micro, heavy) or a path (default: large)")
+    from ..stack.description import stack_argument
+    stack_argument("vehicle").add_to(p)           # as `fly` takes them; the plant's rotors and gains differ below
     p.add_argument("--gains", metavar="NAME|PATH",
                    help="controller gains file: a shipped name (large, small, default) or a path (default: the "
                         "one named like the vehicle, else the default gains)")
-    p.add_argument("--model", metavar="PATH",
-                   help="rotor coefficients the controller assumes (identified YAML); default nominal")
-    truth = p.add_mutually_exclusive_group()
+    stack_argument("model").add_to(p)
+    truth = p.add_mutually_exclusive_group()         # offline either a rotor set or a truth file, never both
     truth.add_argument("--rotors", metavar="SET",
                        help="the plant's rotor set, from the vehicle file (default: nonidentical)")
     truth.add_argument("--truth", metavar="FILE", type=Path,
@@ -63,8 +62,7 @@ def add_arguments(p, duration: float | None = 30.0, duration_help: str = "") -> 
                         f"(montecarlo and sweep draws; default {MONTE_CARLO_SPREAD_PCT:g})")
     p.add_argument("--duration", type=options.number(5.0, 3600.0, low_open=True, unit="s"), default=duration,
                    help=f"flight time [s] (default: {duration_help or f'{duration:g}'})")
-    p.add_argument("--seed", type=options.seed, default=0,
-                   help=f"random seed, 0 to {options.SEED_MAX}; same seed, same result (default: 0)")
+    stack_argument("seed").add_to(p)
     p.add_argument("--param", action="append", default=[], metavar="NODE:NAME=VALUE",
                    help="override a node parameter as `fly` does (VALUE as YAML), e.g. "
                         "attitude_controller:gains.smc_oc.C=[0,0,0,0] or simulator:sensors.angle_noise_deg=0; "
@@ -74,7 +72,7 @@ def add_arguments(p, duration: float | None = 30.0, duration_help: str = "") -> 
 
 
 @dataclass
-class Knobs:
+class ScenarioArgs:
     """What the options resolved to: the base scenario, the random-draw spread, and what was read."""
 
     scenario: Scenario
@@ -147,7 +145,7 @@ def tracker_params(overrides: dict | None = None) -> dict:
     return values
 
 
-def knobs(args, law: str = "smc_oc") -> Knobs:
+def scenario_args(args, law: str = "smc_oc") -> ScenarioArgs:
     """The base scenario the options describe (each study varies it)."""
     vehicle: Vehicle = load_vehicle(args.vehicle)
     overrides = offline_overrides(getattr(args, "param", []))
@@ -177,10 +175,10 @@ def knobs(args, law: str = "smc_oc") -> Knobs:
     if "position_tracker" in overrides:
         tracker_params(overrides["position_tracker"])          # checked now, before any flight
     explicit = getattr(args, "truth", None) is not None or getattr(args, "rotors", None) is not None
-    return Knobs(scn, spread / 100.0, rotors, overrides, explicit)
+    return ScenarioArgs(scn, spread / 100.0, rotors, overrides, explicit)
 
 
-def with_spread_truth(k: Knobs) -> Knobs:
+def with_spread_truth(k: ScenarioArgs) -> ScenarioArgs:
     """`simulate --spread`: the plant flies one random rotor set (seeded), drawn around the truth."""
     kk, aa = k.draws(1, np.random.default_rng(k.scenario.seed))
     centre = k.rotors if k.explicit_truth else "nominal"

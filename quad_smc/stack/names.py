@@ -1,0 +1,30 @@
+"""The names the stack is built of, said once: its node executables, the container, the executors, the controllers.
+
+``setup.py`` reads :data:`NODES` (as text, without importing the package) for the ``ros2 run`` entry points;
+the ``stack`` container hosts what :data:`HOSTED` names; ``config/stack.yaml`` picks from them.
+"""
+from ..control.laws import CONTROLLERS
+
+# executable -> the node's class in quad_smc/nodes/<executable>.py
+NODES = {
+    "simulator": "Simulator",
+    "attitude_controller": "AttitudeController",
+    "position_tracker": "PositionTrackerNode",
+    "recorder": "Recorder",
+    "visualizer": "Visualizer",
+    "param_identifier": "ParamIdentifier",
+    "test_stand": "TestStandNode",
+    "player": "Player",
+}
+NOT_HOSTED = {"player": "it paces its playback with its own sleeps: run it alone (ros2 run quad_smc player)"}
+HOSTED = {name: cls for name, cls in NODES.items() if name not in NOT_HOSTED}
+CONTAINER = "stack"                     # the container's executable (quad_smc/nodes/container.py)
+EXECUTORS = ("events", "single", "lean")
+PROCESSES = ("auto", "one", "separate")
+
+__all__ = ["CONTAINER", "CONTROLLERS", "EXECUTORS", "HOSTED", "NODES", "NOT_HOSTED", "PROCESSES"]
+
+
+def node_module(executable: str) -> str:
+    """The module whose ``main`` is ``executable`` (the container's is ``container``)."""
+    return f"quad_smc.nodes.{'container' if executable == CONTAINER else executable}"
