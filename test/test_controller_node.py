@@ -58,3 +58,28 @@ def test_on_the_wall_clock_the_graph_is_not_waited_for(ros):
 def test_a_wait_for_graph_entry_that_is_no_topic_of_the_node_is_refused_naming_it(ros):
     with pytest.raises(ConfigError, match="parameter 'wait_for_graph': 'odometry' is no topic this node takes"):
         controller(ros, "use_sim_time:=true", "wait_for_graph:=[odometry]")
+
+
+def test_the_arm_services_arm_twice_refuse_a_disarm_in_the_air_and_force_it(ros):
+    import numpy as np
+    from std_srvs.srv import SetBool, Trigger
+    node = controller(ros)
+    try:
+        rt, now = node.runtime, node._now()
+        for k in range(400):                               # what the pre-arm checks look at, seen now
+            rt.imu(now * 1e-9, now, np.array([[1.0, 0.0, 0.0, 0.0]]), np.array([[1e-9 * k, 0.0, 0.0]]),
+                   np.array([[0.0, 0.0, 9.81]]))
+        rt.sonar(now, now, np.array([-np.inf]))
+        rt.setpoint(now * 1e-9, now, 0.0, (1.0, 0.0, 0.0, 0.0))
+        first = node._on_arm(SetBool.Request(data=True), SetBool.Response())
+        second = node._on_arm(SetBool.Request(data=True), SetBool.Response())
+        assert first.success and first.message.startswith("armed after the IMU sample")
+        assert second.success and second.message == "already armed" and node._mode_sent == "armed"
+        rt.estimator.altitude[:] = 0.8                     # in the air
+        refused = node._on_arm(SetBool.Request(data=False), SetBool.Response())
+        assert not refused.success and refused.message.startswith("disarm refused: armed in the air at 0.80 m")
+        assert rt.mode == "armed" and "force_disarm" in {s.srv_name for s in node.services}
+        forced = node._on_force_disarm(Trigger.Request(), Trigger.Response())
+        assert forced.success and "(forced)" in forced.message and node._mode_sent == "disarmed"
+    finally:
+        node.destroy_node()

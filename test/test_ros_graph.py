@@ -161,8 +161,9 @@ def test_each_command_answers_an_imu_sample_with_its_stamp(tmp_path):
     assert all(list(m.name) == ["rotor_1", "rotor_2", "rotor_3", "rotor_4"] for m in cmd)
 
 
-def test_arm_disarm_and_emergency_stop_cut_the_motors_within_one_period(tmp_path):
-    """... and the tracker flies its mission only while armed (the controller's latched `mode`)."""
+def test_arm_forced_disarm_and_emergency_stop_cut_the_motors_within_one_period(tmp_path):
+    """... and the tracker flies its mission only while armed (the controller's latched `mode`); in the air a
+    disarm is refused and a second arming changes nothing, force_disarm stops the motors."""
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseStamped
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -195,12 +196,16 @@ def test_arm_disarm_and_emergency_stop_cut_the_motors_within_one_period(tmp_path
             assert all(v == 0.0 for _, v in cmd)                          # starts disarmed
             assert modes == ["disarmed"]                                  # latched: published before we joined
             assert all(abs(z) < 0.05 and flat for _, z, flat in setpoints)   # held on the ground, level
-            for request, srv, expect_spin, mode in ((SetBool.Request(data=True), SetBool, True, "armed"),
-                                                    (SetBool.Request(data=False), SetBool, False, "disarmed"),
-                                                    (SetBool.Request(data=True), SetBool, True, "armed"),
-                                                    (Trigger.Request(), Trigger, False, "emergency_stop")):
-                name = "/quad/arm" if srv is SetBool else "/quad/emergency_stop"
-                assert p.call(srv, name, request).success
+            for name, request, expect_spin, mode in (("arm", SetBool.Request(data=True), True, "armed"),
+                                                     ("force_disarm", Trigger.Request(), False, "disarmed"),
+                                                     ("arm", SetBool.Request(data=True), True, "armed"),
+                                                     ("emergency_stop", Trigger.Request(), False, "emergency_stop")):
+                if name == "force_disarm":      # a second after the take-off began: in the air, a disarm is refused
+                    refused = p.call(SetBool, "/quad/arm", SetBool.Request(data=False))
+                    assert not refused.success and "in the air" in refused.message, refused.message
+                    assert p.call(SetBool, "/quad/arm", SetBool.Request(data=True)).message == "already armed"
+                srv = SetBool if name == "arm" else Trigger
+                assert p.call(srv, f"/quad/{name}", request).success
                 # The controller says after which sample it acted (/diagnostics); the next one must obey.
                 assert p.spin_until(lambda: diag.get("mode") == mode, 60.0), (mode, diag)  # noqa: B023
                 t_answer = float(diag["mode_after_sample_s"])

@@ -660,3 +660,95 @@ def test_a_table_step_without_an_imu_sample_holds_the_controller_s_last_state():
     assert tr.saturated[:, 0].tolist() == [True, True, False, False]
     assert tr.command[1, 0].tolist() == [4.0, 5.0, 6.0, 7.0]              # what the plant integrated
     assert trace_of(plant, control, end_ns=4 * ms).t.size == 2
+
+
+# ------------------------------------------------------------------ the setpoint heartbeat, arm and disarm
+
+def tilted(deg: float) -> tuple[float, float, float, float]:
+    """A quaternion pitched by ``deg``, as a setpoint's."""
+    half = math.radians(deg) / 2
+    return (math.cos(half), 0.0, math.sin(half), 0.0)
+
+
+def heartbeat_flight(rt, until_s: float, setpoints_until_s: float, again_at_s: float = math.inf) -> list:
+    """IMU samples every 2 ms with a sonar echo, a setpoint (pitched 3 deg, 1.2 m) with each until
+    ``setpoints_until_s`` and again from ``again_at_s``, the watch every 10 ms as the node's timer:
+    (t, mode, reference, setpoint_lost_at) after each watch."""
+    out, q, f = [], np.array([[1.0, 0.0, 0.0, 0.0]]), np.array([[0.0, 0.0, 9.81]])
+    for k in range(1, int(round(until_s / 0.002)) + 1):
+        stamp = k * SAMPLE_NS
+        rt.sonar(stamp, stamp, np.array([1.0]))
+        if stamp / 1e9 <= setpoints_until_s or stamp / 1e9 >= again_at_s:
+            rt.setpoint(stamp / 1e9, stamp, 1.2, tilted(3.0))
+        rt.imu(stamp / 1e9, stamp, q, np.array([[1e-9 * k, 0.0, 0.0]]), f)
+        if k % 5 == 0:
+            rt.watch(stamp)
+            out.append((stamp / 1e9, rt.mode, rt.reference[0].copy(), rt.setpoint_lost_at[0]))
+    return out
+
+
+def test_without_setpoints_the_controller_holds_level_at_the_last_yaw_and_altitude_then_lands():
+    rt = armed()
+    timeout, land_after = PARAMS["setpoint_timeout"], PARAMS["setpoint_lost_land"]
+    ticks = heartbeat_flight(rt, 2.0 + timeout + land_after + 0.1, setpoints_until_s=2.0)
+    by_time = {round(t, 3): (mode, ref, lost) for t, mode, ref, lost in ticks}
+    mode, ref, lost = by_time[round(2.0 + timeout, 3)]        # exactly setpoint_timeout old: still flown
+    assert mode == "armed" and math.isnan(lost) and ref[1] == pytest.approx(math.radians(3.0))
+    mode, ref, lost = by_time[round(2.0 + timeout + 0.01, 3)]  # the first watch after it: held level
+    assert mode == "armed" and lost == pytest.approx(2.0 + timeout + 0.01)
+    assert ref[0] == ref[1] == 0.0 and ref[3] == pytest.approx(1.2) and ref[2] == pytest.approx(0.0, abs=1e-12)
+    assert by_time[round(2.0 + timeout + land_after, 3)][0] == "armed"
+    assert by_time[round(2.0 + timeout + land_after + 0.01, 3)][0] == "landing"
+    assert rt.reason.startswith("no setpoint for 5.0") and rt.reason.endswith(": landing")
+    assert not rt.supervisors[0].steered                       # a level descent, not the stale attitude
+    assert rt.diagnostics(rt.last_sample_t * 1e9)["setpoint_lost_at_s"] == f"{2.0 + timeout + 0.01:.3f}"
+    said = [text for level, text in rt.events if level == "warning"]
+    assert said[0].startswith("no setpoint for 1.01 s (setpoint_timeout 1 s): holding level at 1.20 m")
+    assert said[1].startswith("LANDING: no setpoint for 5.01 s")
+
+
+def test_setpoints_back_during_the_hold_are_flown_again():
+    rt = armed()
+    ticks = heartbeat_flight(rt, 4.0, setpoints_until_s=1.0, again_at_s=3.0)
+    lost = [t for t, _, _, at in ticks if not math.isnan(at)]
+    assert lost and lost[0] == pytest.approx(1.0 + PARAMS["setpoint_timeout"] + 0.01) and lost[-1] < 3.0
+    t, mode, ref, at = ticks[-1]
+    assert mode == "armed" and math.isnan(at) and ref[1] == pytest.approx(math.radians(3.0))
+    assert any(text.startswith("setpoints again at t = 3.000 s") for _, text in rt.events)
+
+
+def test_a_fixed_reference_has_no_heartbeat():
+    rt = armed()
+    rt.set_reference(np.array([[0.0, 0.0, 0.0, 1.0]]), standing=True)
+    for k in range(1, 4000):                      # 8 s: beyond setpoint_timeout + setpoint_lost_land
+        rt.sonar(k * SAMPLE_NS, k * SAMPLE_NS, np.array([1.0]))
+        rt.imu(k * 0.002, k * SAMPLE_NS, np.array([[1.0, 0.0, 0.0, 0.0]]), [[1e-9 * k, 0.0, 0.0]], [[0.0, 0.0, 9.81]])
+        rt.watch(k * SAMPLE_NS)
+    assert rt.mode == "armed" and math.isnan(rt.setpoint_lost_at[0]) and not rt.events
+
+
+def test_arming_twice_succeeds_and_resets_nothing():
+    rt = ControllerRuntime(VEHICLE, PARAMS, 500.0)
+    now = 1_000_000_000
+    ready(rt, now)
+    ok, message = rt.request_arm(now)
+    assert ok and message.startswith("armed after the IMU sample at t = 1.000 s")
+    rt.ctrl.law.integrator.value[:] = 0.25                   # as a flight leaves it
+    law = rt.ctrl
+    assert rt.request_arm(now + 1) == (True, "already armed")
+    assert rt.ctrl is law and np.all(law.law.integrator.value == 0.25) and rt.mode == "armed"
+
+
+def test_a_disarm_in_the_air_is_refused_unless_forced_and_on_the_ground_it_is_not():
+    rt = armed()
+    rt.estimator.altitude[:] = 0.8
+    ok, message = rt.request_disarm()
+    assert not ok and rt.mode == "armed"
+    assert message == ("disarm refused: armed in the air at 0.80 m; land first (the land service), or force it "
+                       "(force_disarm: motors off at once)")
+    ok, message = rt.request_disarm(force=True)
+    assert ok and rt.mode == "disarmed" and message.startswith("disarmed in the air at 0.80 m (forced) after")
+    grounded = armed()
+    grounded.estimator.altitude[:] = 0.01
+    assert grounded.request_disarm()[0] and grounded.mode == "disarmed"
+    assert rt.request_disarm() == (True, "already disarmed")

@@ -49,8 +49,8 @@ def add_parsers(sub) -> None:
     chk.add_argument("--json", action="store_true")
     chk.set_defaults(func=cmd_check_driver)
 
-    for action, text in (("arm", "arm the attitude_controller (its `arm` service, true)"),
-                         ("disarm", "disarm it: motors at zero from the next IMU sample (`arm`, false)"),
+    for action, text in (("arm", "arm the attitude_controller (its `arm` service, true; armed already: success)"),
+                         ("disarm", "disarm: motors at zero from the next IMU sample (`arm`, false; not in the air)"),
                          ("land", "land: descend at descent_rate, motors off on touchdown (`land`)"),
                          ("estop", "emergency stop: motors at zero, latched until re-armed (`emergency_stop`)")):
         call = sub.add_parser(action, help=text, description=text[0].upper() + text[1:] + ". What `ros2 service "
@@ -61,6 +61,9 @@ def add_parsers(sub) -> None:
                           help=f"ROS domain id, 0 to {options.DOMAIN_MAX} (default: ROS_DOMAIN_ID)")
         call.add_argument("--timeout", type=options.positive_seconds, default=10.0,
                           help="seconds to wait for the service and for its answer, above 0 (default: 10)")
+        if action == "disarm":
+            call.add_argument("--force", action="store_true",
+                              help="also in the air, where a disarm is refused: motors off at once (`force_disarm`)")
         call.set_defaults(func=cmd_call, action=action)
 
 
@@ -76,6 +79,7 @@ def cmd_check_driver(args) -> int:
 
 def cmd_call(args) -> int:
     from ..ros.service_calls import call
-    ok, message = call(args.action, args.namespace, args.domain, args.timeout)
+    action = "force_disarm" if getattr(args, "force", False) else args.action
+    ok, message = call(action, args.namespace, args.domain, args.timeout)
     print(f"{args.action}: {'accepted' if ok else 'refused'}" + (f": {message}" if message else ""))
     return 0 if ok else 1

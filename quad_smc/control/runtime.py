@@ -161,6 +161,7 @@ class ControllerRuntime:
         self._steered = np.zeros(batch, dtype=np.bool_)
         self._q_unit = np.zeros((batch, 4))
         self._silence_suspected = np.zeros(batch, dtype=bool)
+        self.setpoint_lost_at = np.full(batch, np.nan)  # when each began to hold for want of setpoints [s]
         self.armed_at_ns: float | None = None          # when the vehicle was armed, on the node's clock [ns]
         self.armed_at_wall: float | None = None        # ... and on the wall clock (UNIX time) [s]
         self.failsafe_at = np.full(batch, np.nan)      # when each vehicle went to failsafe [s]
@@ -205,7 +206,44 @@ class ControllerRuntime:
         now = now_ns if last is None else max(now_ns, last)
         self.armed_at_ns = now if last is not None and now > 0 else None
         self.armed_at_wall = wall
-        self.failsafe_at[:] = self.landed_at[:] = np.nan
+        self.failsafe_at[:] = self.landed_at[:] = self.setpoint_lost_at[:] = np.nan
+
+    def request_arm(self, now_ns: float, wall: float | None = None) -> tuple[bool, str]:
+        """The arm service: (success, what happened). Armed already: success, and nothing is reset (a second
+        call in flight must not zero the integrators); else the pre-arm checks, then :meth:`arm`."""
+        if self.mode == "armed":
+            return True, "already armed"
+        refusal = self.arm_refusal(now_ns)
+        if refusal:
+            return False, f"arming refused: {refusal}"
+        self.arm(now_ns, wall)
+        return True, self._acted("armed") + ("" if self.reference is not None else "; idling until a setpoint arrives")
+
+    def request_disarm(self, force: bool = False) -> tuple[bool, str]:
+        """The disarm service: (success, what happened). In the air (the motors may turn and the estimate is
+        above ``landed_altitude``) it is refused unless ``force``: land instead, or stop."""
+        if self.mode == "disarmed":
+            return True, "already disarmed"
+        altitude = float(self.estimator.altitude[0])
+        airborne = self.mode in FLYING and altitude > self.p["landed_altitude"]
+        if airborne and not force:
+            return False, (f"disarm refused: {self.mode} in the air at {altitude:.2f} m; land first (the land "
+                           "service), or force it (force_disarm: motors off at once)")
+        self.disarm()
+        return True, self._acted("disarmed" + (f" in the air at {altitude:.2f} m (forced)" if airborne else ""))
+
+    def request_land(self) -> tuple[bool, str]:
+        """The land service: (success, what happened); success unless in an emergency stop."""
+        if self.land():
+            return True, self._acted("landing")
+        return self.mode != "emergency_stop", {"landing": "already landing",
+                                               "failsafe": "already descending in failsafe",
+                                               "disarmed": "disarmed: motors off"}.get(self.mode,
+                                                                                       f"{self.mode}: motors off")
+
+    def _acted(self, what: str) -> str:
+        """What a command did, and the IMU sample it acts after (the next one obeys it)."""
+        return f"{what} after the IMU sample at t = {self.last_sample_t:.3f} s"
 
     def disarm(self) -> None:
         for s in self.supervisors:
@@ -298,6 +336,8 @@ class ControllerRuntime:
         self.reference = reference
         self._standing_setpoint = False
         self.last_setpoint = seen_ns
+        if not np.isnan(self.setpoint_lost_at).all():
+            self._setpoints_back(seen_ns)
         self.setpoint_lag = self.last_sample_t - stamp_s
         if self.mode == "armed" and not self.setpoint_lag <= self.setpoint_lag_max:     # also the first (nan)
             self.setpoint_lag_max = self.setpoint_lag
@@ -517,8 +557,42 @@ class ControllerRuntime:
             if age > self.p["imu_loss_timeout"]:
                 self.stop(f"IMU silent for {age:.2f} s", [n])
             send = True
+        self._watch_setpoints(now_ns)
         self._held()
         return send
+
+    def _watch_setpoints(self, now_ns: float) -> None:
+        """The setpoint heartbeat (run with :meth:`watch`): armed and flying setpoints, none for
+        ``setpoint_timeout``: hold level at the last setpoint's yaw and altitude; none for
+        ``setpoint_lost_land`` more: land. A fixed reference (an offline study's) has no heartbeat."""
+        if math.isnan(self.last_setpoint) or self._standing_setpoint or self.reference is None:
+            return
+        age = max(now_ns - self.last_setpoint, 0) / 1e9
+        timeout, land_after = self.p["setpoint_timeout"], self.p["setpoint_lost_land"]
+        if age <= timeout:
+            return
+        t = now_ns / 1e9
+        for n, sup in enumerate(self.supervisors):
+            if sup.mode != "armed":
+                continue
+            if math.isnan(self.setpoint_lost_at[n]):
+                self.setpoint_lost_at[n] = t
+                reference = np.array(np.broadcast_to(self.reference, (self.batch, 4)))
+                reference[n, :2] = 0.0                      # level: a held tilt would accelerate on and on
+                self.reference = reference
+                self._say(n, "warning", f"no setpoint for {age:.2f} s (setpoint_timeout {timeout:g} s): holding "
+                          f"level at {reference[n, 3]:.2f} m; landing after {land_after:g} s more without one")
+            elif age > timeout + land_after and sup.land(t, float(self.estimator.altitude[n])):
+                sup.reason, sup.steered = f"no setpoint for {age:.2f} s: landing", False    # level, not steered
+                self._say(n, "warning", f"LANDING: no setpoint for {age:.2f} s (setpoint_timeout + "
+                          f"setpoint_lost_land); motors off on touchdown")
+
+    def _setpoints_back(self, seen_ns: float) -> None:
+        """A setpoint after a hold for want of them: fly it again (a landing that began goes on)."""
+        for n in np.flatnonzero(~np.isnan(self.setpoint_lost_at)):
+            if self.supervisors[n].mode == "armed":
+                self._say(int(n), "info", f"setpoints again at t = {seen_ns / 1e9:.3f} s: flying them")
+            self.setpoint_lost_at[n] = np.nan
 
     # ------------------------------------------------------------ reports
     def diagnostics(self, now_ns: float) -> dict[str, str]:
@@ -534,6 +608,7 @@ class ControllerRuntime:
             "armed_at_s": when(None if self.armed_at_ns is None else self.armed_at_ns / 1e9),
             "armed_at_wall": when(self.armed_at_wall),
             "failsafe_at_s": when(self.failsafe_at[0]), "landed_at_s": when(self.landed_at[0]),
+            "setpoint_lost_at_s": when(self.setpoint_lost_at[0]),
             "saturation_share": f"{self.saturated_count / max(self.command_count, 1):.4f}",
             "imu_age_s": age(self.last_imu[0]), "sonar_age_s": age(self.last_sonar[0]),
             "setpoint_age_s": age(self.last_setpoint),

@@ -58,6 +58,10 @@ SAFETY_SCHEMA = (
           low=1.0, high=90.0),
     Param("arm_setpoint_age", "float", 1.0, "pre-arm check: a setpoint received within this long [s] (node "
           "clock)", low=0.01, high=600.0),
+    Param("setpoint_timeout", "float", 1.0, "armed, no setpoint this long: hold level at the last setpoint's "
+          "yaw and altitude, as PX4's offboard loss does [s] (node clock)", low=0.05, high=60.0),
+    Param("setpoint_lost_land", "float", 4.0, "held this long without a setpoint, after setpoint_timeout: land "
+          "[s]", low=0.0, high=600.0),
 )
 
 

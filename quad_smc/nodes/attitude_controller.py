@@ -15,7 +15,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
@@ -29,7 +29,7 @@ from quad_sim.vehicle import load_vehicle
 from ..control.gains import GAIN_SCHEMA, gains_file, load_gains, uses_default_gains
 from ..control.runtime import WATCH_PERIOD_S, ControllerRuntime, seen_at
 from ..ros.cdr_codecs import decode_imu, decode_pose_stamped, decode_range
-from ..ros.diagnostics import log_events, publish_status
+from ..ros.diagnostics import log_events, mode_level, publish_status
 from ..ros.executors import own_executor
 from ..ros.lockstep import InputAcks, TraceFile, input_qos
 from ..ros.message_codecs import codecs
@@ -57,7 +57,8 @@ TOPICS = """topics (relative to the node's namespace, default /quad):
   services   arm                 std_srvs/SetBool       true: arm (after the pre-arm checks), false: disarm;
                                                         arm_at and land_at do both at a stated simulated time
              land                std_srvs/Trigger       descend at descent_rate, disarm on touchdown
-             emergency_stop      std_srvs/Trigger"""
+             emergency_stop      std_srvs/Trigger       motors off at once, latched until re-armed
+             force_disarm        std_srvs/Trigger       disarm also in the air (arm false is refused there)"""
 
 
 class AttitudeController(Node):
@@ -102,6 +103,7 @@ class AttitudeController(Node):
         self.create_service(SetBool, "arm", self._on_arm)
         self.create_service(Trigger, "land", self._on_land)
         self.create_service(Trigger, "emergency_stop", self._on_estop)
+        self.create_service(Trigger, "force_disarm", self._on_force_disarm)
         without_other_end(self, p["wait_for_graph"], check="wait_for_graph")
         # On the node clock: simulated time under use_sim_time (timers.py: why not rclpy timers then).
         self.clock_timers = [ClockTimer(self, p["diagnostics_period"], self._publish_diagnostics),
@@ -194,6 +196,8 @@ class AttitudeController(Node):
         now = self._now()
         if self.runtime.watch(now):
             self._publish_command(*divmod(now, 1_000_000_000))   # keep the motors' watchdog fed
+        elif self.runtime.mode != self._mode_sent:                # a landing for want of setpoints
+            self._publish_mode()
         self._log_events()
 
     def _publish_command(self, sec: int, nanosec: int) -> None:
@@ -216,54 +220,39 @@ class AttitudeController(Node):
         self.mode_pub.publish(String(data=self._mode_sent))
 
     def _on_arm(self, request: SetBool.Request, response: SetBool.Response):
+        """true: arm after the pre-arm checks (armed already: success, nothing reset); false: disarm, refused in
+        the air (force_disarm forces it)."""
         rt = self.runtime
-        refusal = rt.arm_refusal(self._now()) if request.data else ""
-        if refusal:
-            response.success, response.message = False, f"arming refused: {refusal}"
-            if response.message != self._refused:          # asked again and again: said once per reason
-                self.get_logger().warning(response.message)
-            self._refused = response.message
-            return response
-        self._refused = ""
-        if request.data:
-            rt.arm(self._now(), time.time())
-            response.message = "armed" + ("" if rt.reference is not None else "; idling until a setpoint arrives")
-        else:
-            rt.disarm()
-            response.message = "disarmed"
-        response.message += f" after the IMU sample at t = {rt.last_sample_t:.3f} s"
-        self._publish_mode()
-        self.get_logger().info(response.message)
-        response.success = True
-        return response
+        ok, message = rt.request_arm(self._now(), time.time()) if request.data else rt.request_disarm()
+        return self._answer(response, ok, message)
+
+    def _on_force_disarm(self, request: Trigger.Request, response: Trigger.Response):
+        return self._answer(response, *self.runtime.request_disarm(force=True))
 
     def _on_land(self, request: Trigger.Request, response: Trigger.Response):
         """Success: the vehicle lands (or is down) with its motors off at the end; not in an emergency stop."""
-        rt = self.runtime
-        started = rt.land()
-        self._log_events()
-        self._publish_mode()
-        response.success = rt.mode != "emergency_stop"
-        response.message = (f"landing after the IMU sample at t = {rt.last_sample_t:.3f} s" if started else
-                            {"landing": "already landing", "failsafe": "already descending in failsafe",
-                             "disarmed": "disarmed: motors off"}.get(rt.mode, f"{rt.mode}: motors off"))
-        return response
+        return self._answer(response, *self.runtime.request_land())
 
     def _on_estop(self, request: Trigger.Request, response: Trigger.Response):
         self.runtime.stop("requested on the emergency_stop service")
+        return self._answer(response, True, f"emergency stop latched after the IMU sample at t = "
+                            f"{self.runtime.last_sample_t:.3f} s; re-arm to fly")
+
+    def _answer(self, response, ok: bool, message: str):
+        """A service's answer, logged (a refusal once per reason), and the mode it leaves published."""
+        response.success, response.message = ok, message
+        if ok or message != self._refused:
+            log_events(self, [("info" if ok else "warning", message)])   # one call per severity: rclpy's rule
+        self._refused = "" if ok else message
         self._log_events()
         self._publish_mode()
-        response.success = True
-        response.message = (f"emergency stop latched after the IMU sample at t = {self.runtime.last_sample_t:.3f} "
-                            "s; re-arm to fly")
         return response
 
     def _publish_diagnostics(self) -> None:
         mode, reason = self.runtime.mode, self.runtime.reason
-        level = {"armed": DiagnosticStatus.OK, "disarmed": DiagnosticStatus.OK,
-                 "landing": DiagnosticStatus.OK, "failsafe": DiagnosticStatus.WARN}.get(mode, DiagnosticStatus.ERROR)
         values = {**self.runtime.diagnostics(self._now()), "mode_after_sample_s": self._mode_after_sample}
-        publish_status(self, self.diag_pub, level, mode + (f": {reason}" if reason else ""), values, self.vehicle.name)
+        publish_status(self, self.diag_pub, mode_level(mode), mode + (f": {reason}" if reason else ""), values,
+                       self.vehicle.name)
 
     def spin(self) -> None:
         """Serve callbacks; from ``imu_poll`` before the next IMU sample is due, poll for it instead of sleeping.

@@ -25,3 +25,11 @@ def publish_status(node, publisher, level: int, message: str, values: dict, hard
     msg = DiagnosticArray(status=[status])
     msg.header.stamp = stamp if stamp is not None else node.get_clock().now().to_msg()
     publisher.publish(msg)
+
+
+def mode_level(mode: str) -> int:
+    """The DiagnosticStatus level of a controller mode: OK flying or on the ground, WARN in failsafe, ERROR in an
+    emergency stop."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+    return {"armed": DiagnosticStatus.OK, "disarmed": DiagnosticStatus.OK, "landing": DiagnosticStatus.OK,
+            "failsafe": DiagnosticStatus.WARN}.get(mode, DiagnosticStatus.ERROR)

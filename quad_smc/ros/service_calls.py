@@ -1,4 +1,4 @@
-"""`quad-smc arm | disarm | land | estop`: the controller's services from a shell.
+"""`quad-smc arm | disarm [--force] | land | estop`: the controller's services from a shell.
 
 On a ROS install `ros2 service call /quad/arm std_srvs/srv/SetBool "{data: true}"` does this; the PyPI
 wheels have no `ros2` CLI, so the package ships the calls it documents. The domain and discovery range
@@ -17,7 +17,8 @@ RESEND_S = 2.0
 # action -> (service below the namespace, request field data or None for a Trigger)
 ACTIONS = {
     "arm": ("arm", True),
-    "disarm": ("arm", False),
+    "disarm": ("arm", False),          # refused in the air: force_disarm forces it
+    "force_disarm": ("force_disarm", None),
     "land": ("land", None),
     "estop": ("emergency_stop", None),
 }
