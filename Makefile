@@ -37,11 +37,12 @@ ifneq ($(filter command line environment,$(origin PYTHON)),)
 	    echo "make: $(VENV) holds Python $$($(BIN)/python $(VERSION_OF)), not $(PYTHON): make clean first, or set VENV=" >&2; exit 1; fi
 endif
 
-# The interfaces the wheels lack (tf2_msgs for /tf), built into the venv unless an install provides them.
+# The interfaces the wheels lack (tf2_msgs for /tf) and ours (quad_smc_interfaces: the actions), built into the
+# venv unless an install provides them.
 $(IFACES): $(DEPS) interfaces/requirements.txt $(shell find interfaces -type f ! -path '*__pycache__*')
-	@$(BIN)/python -c 'import tf2_msgs.msg' 2>/dev/null || { \
+	@$(BIN)/python -c 'import tf2_msgs.msg, quad_smc_interfaces.action' 2>/dev/null || { \
 	    $(PIP) install --quiet -r interfaces/requirements.txt && $(BIN)/python interfaces/build.py $(VENV) \
-	    || test $$? -eq 3; }       # 3: no compiler here; said once, and the stack flies without /tf
+	    || test $$? -eq 3; }       # 3: no compiler here; said once, and the stack flies without /tf and actions
 	@touch $@
 
 # A regular (not editable) install: pip then puts the console scripts on the

@@ -39,6 +39,8 @@
   <test_depend>python3-ruff-pip</test_depend>
   <!-- the flight report rendered headless (test_bags_driver.py) -->
   <test_depend>chromium-browser</test_depend>
+  <!-- the actions, in this repository's interfaces/quad_smc_interfaces (docs/interfaces.md, "Actions") -->
+  <test_depend>quad_smc_interfaces</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

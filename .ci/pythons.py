@@ -63,7 +63,7 @@ def check(version: str, exe: str, full: bool = False) -> dict:
             for name, cmd in steps:
                 if run(cmd, log, cwd=tmp) != 0:
                     return {**out, "ok": False, "failed": name, "log": logfile.read_text()[-3000:]}
-            if run([str(py), "-c", "import tf2_msgs.msg"], log) != 0:           # as make does: build what lacks
+            if run([str(py), "-c", "import tf2_msgs.msg, quad_smc_interfaces.action"], log) != 0:  # as make: what lacks
                 for name, cmd in (("interface wheels", pip + ["-r", str(ROOT / "interfaces" / "requirements.txt")]),
                                   ("interfaces", [str(py), str(ROOT / "interfaces" / "build.py"), str(venv)])):
                     if run(cmd, log, cwd=tmp) != 0:

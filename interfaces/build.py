@@ -1,6 +1,7 @@
-"""Build the ROS 2 interfaces the PyPI wheels lack (tf2_msgs) into a venv, where no ROS install provides them.
+"""Build the ROS 2 interfaces the PyPI wheels lack (tf2_msgs) and this package's own (quad_smc_interfaces, the
+actions) into a venv, where no ROS install provides them.
 
-    python interfaces/build.py VENV        # skips when `import tf2_msgs` already works (a real Jazzy)
+    python interfaces/build.py VENV        # builds only what does not import yet (a real Jazzy has tf2_msgs)
     python interfaces/build.py VENV --repair-only
 
 It needs the build wheels of ``interfaces/requirements.txt`` in the venv, cmake and a C/C++ compiler. The
@@ -20,7 +21,9 @@ import tempfile
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-PACKAGES = ("tf2_msgs",)
+# package -> (the module that imports once it is built, what the stack lacks without it)
+PACKAGES = {"tf2_msgs": ("msg", "the simulator publishes no /tf"),
+            "quad_smc_interfaces": ("action", "the tracker serves no actions (takeoff, goto, follow, land)")}
 MISSING = ".interfaces-missing"      # in the venv: why the interfaces could not be built (no compiler)
 NO_TOOLS = 3                         # exit status then: `make` warns and goes on
 # A build machine's Python prefix, as the wheels' CMake files carry it.
@@ -53,7 +56,8 @@ def repair(share: Path, python_include: str, numpy_include: str) -> list[Path]:
 
 
 def present(python: Path, package: str) -> bool:
-    return subprocess.run([str(python), "-c", f"import {package}.msg"], capture_output=True).returncode == 0
+    module = f"{package}.{PACKAGES[package][0]}"
+    return subprocess.run([str(python), "-c", f"import {module}"], capture_output=True).returncode == 0
 
 
 def build(venv: Path) -> int:
@@ -64,9 +68,9 @@ def build(venv: Path) -> int:
         return 0
     for tool in ("cmake", "cc", "c++"):
         if shutil.which(tool) is None:
+            lacks = "; ".join(PACKAGES[p][1] for p in missing)
             why = (f"building {', '.join(missing)} needs '{tool}' (install cmake and a C/C++ compiler, e.g. apt "
-                   "install cmake g++, or use a ROS 2 Jazzy install that provides them): the simulator publishes "
-                   "no /tf until then")
+                   f"install cmake g++, or use a ROS 2 Jazzy install that provides them): until then {lacks}")
             print(f"interfaces: {why}", file=sys.stderr)
             (venv / MISSING).write_text(why + "\n")
             return NO_TOOLS

@@ -6,8 +6,8 @@ graph   node processes started in a private ROS domain
 flight  the whole stack flown (`quad-smc fly` or the three nodes)
 
 ROS 2 is no optional part: a run whose rclpy or rmw cannot start a node stops at once and says why, instead
-of passing with the node layers skipped. What a user's machine may lack without harm (tf2_msgs where no
-compiler built it, Chromium, the Dask extra) is skipped with the reason in the run's last lines
+of passing with the node layers skipped. What a user's machine may lack without harm (tf2_msgs and the actions where no
+compiler built them, Chromium, the Dask extra) is skipped with the reason in the run's last lines
 (:func:`optional`), and fails under CI=true, where it must be there.
 """
 import os
@@ -85,3 +85,15 @@ def tf2_msgs():
     except ImportError:
         why = Path(sys.prefix, ".interfaces-missing")     # interfaces/build.py's MISSING
         optional("tf2_msgs", why.read_text().strip() if why.exists() else "not built (make builds it)")
+
+
+def quad_smc_actions():
+    """quad_smc_interfaces.action, which `make` builds into the venv (or a workspace on a ROS install); where this
+    machine could not build it (no compiler), :func:`optional` with the reason `make` gave."""
+    from pathlib import Path
+    try:
+        import quad_smc_interfaces.action
+        return quad_smc_interfaces.action
+    except ImportError:
+        why = Path(sys.prefix, ".interfaces-missing")     # interfaces/build.py's MISSING
+        optional("quad_smc_interfaces", why.read_text().strip() if why.exists() else "not built (make builds it)")

@@ -100,3 +100,32 @@ def test_every_documented_publisher_publishes_its_topic(published):
         for node in publishers - {"(user)"}:
             assert node in published, f"{topic}: the table names {node}, which is no node executable built here"
             assert topic in published[node], f"{topic}: the table says {node} publishes it; it does not"
+
+
+def action_fields(path: Path) -> list[list[str]]:
+    """The field names (and constants) of an .action file's goal, result and feedback."""
+    parts = [[]]
+    for line in path.read_text().splitlines():
+        line = line.split("#")[0].strip()
+        if line == "---":
+            parts.append([])
+        elif line:
+            name = line.split()[1]
+            parts[-1].append(name.split("=")[0])
+    return parts
+
+
+def test_every_action_is_documented_with_its_goal_result_and_feedback_fields():
+    folder = ROOT / "interfaces" / "quad_smc_interfaces" / "action"
+    rows = {}
+    for line in (ROOT / "docs" / "interfaces.md").read_text().splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) == 4 and cells[0].startswith("`quad_smc_interfaces/action/"):
+            rows[cells[0].strip("`").rsplit("/", 1)[1]] = cells[1:]
+    actions = sorted(p.stem for p in folder.glob("*.action"))
+    assert actions == ["FollowPath", "GoTo", "Land", "Takeoff"] and sorted(rows) == actions
+    for action in actions:
+        for part, (fields, cell) in zip(("goal", "result", "feedback"), zip(action_fields(folder / f"{action}.action"),
+                                                                            rows[action])):
+            missing = [f for f in fields if f"`{f}`" not in cell]
+            assert not missing, f"{action}'s {part}: docs/interfaces.md does not name {missing}"

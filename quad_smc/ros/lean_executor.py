@@ -27,7 +27,7 @@ only needs to be current when odometry comes.
     executor.spin_once(timeout_sec)    # wait once, run everything ready
 
 Its SIGINT guard condition wakes its wait for :meth:`stop_soon` (the nodes'
-signals, hosting.stop_between_callbacks) and, where rclpy's own signal
+signals, executors.stop_between_callbacks) and, where rclpy's own signal
 handlers are installed, on SIGINT. It outlives ``shutdown``: rclpy's signal thread walks
 the list of registered guards without a lock, and unregistering one frees that
 list, so a node that stops on a signal and unregisters at once could free the
@@ -207,7 +207,7 @@ class LeanExecutor:
         return poll_until(take_all, until, end)
 
     def stop_soon(self) -> None:
-        """Shut the context down before the next callbacks run (hosting.stop_between_callbacks); wakes a
+        """Shut the context down before the next callbacks run (executors.stop_between_callbacks); wakes a
         waiting ``spin_once``."""
         self._stop_requested = True
         if self._sigint is not None:
