@@ -13,8 +13,9 @@ def node_executables():
     """The node executables of quad_smc/stack/names.py (NODES, CONTAINER), read as text: nothing is imported."""
     names = {}
     for node in ast.parse(open(os.path.join(HERE, "quad_smc", "stack", "names.py")).read()).body:
-        if isinstance(node, ast.Assign) and node.targets[0].id in ("NODES", "CONTAINER"):
-            names[node.targets[0].id] = ast.literal_eval(node.value)
+        name = getattr(node.targets[0], "id", None) if isinstance(node, ast.Assign) else None
+        if name in ("NODES", "CONTAINER"):
+            names[name] = ast.literal_eval(node.value)
     return [f"{name} = quad_smc.nodes.{name}:main" for name in names["NODES"]] + \
         [f"{names['CONTAINER']} = quad_smc.nodes.container:main"]
 

@@ -75,25 +75,22 @@ def optional_import(module: str, reason: str):
         optional(module, f"{reason} ({exc})")
 
 
-def tf2_msgs():
-    """tf2_msgs.msg, which `make` builds into the venv where the ROS wheels lack it; where this machine could not
-    build it (no compiler), :func:`optional` with the reason `make` gave."""
+def built_interface(module: str):
+    """``module`` of an interface package `make` builds into the venv (interfaces/build.py: tf2_msgs where the ROS
+    wheels lack it, quad_smc_interfaces); where this machine could not build it (no compiler), :func:`optional`
+    with the reason `make` gave."""
+    import importlib
     from pathlib import Path
     try:
-        import tf2_msgs.msg
-        return tf2_msgs.msg
+        return importlib.import_module(module)
     except ImportError:
         why = Path(sys.prefix, ".interfaces-missing")     # interfaces/build.py's MISSING
-        optional("tf2_msgs", why.read_text().strip() if why.exists() else "not built (make builds it)")
+        optional(module.split(".")[0], why.read_text().strip() if why.exists() else "not built (make builds it)")
+
+
+def tf2_msgs():
+    return built_interface("tf2_msgs.msg")
 
 
 def quad_smc_actions():
-    """quad_smc_interfaces.action, which `make` builds into the venv (or a workspace on a ROS install); where this
-    machine could not build it (no compiler), :func:`optional` with the reason `make` gave."""
-    from pathlib import Path
-    try:
-        import quad_smc_interfaces.action
-        return quad_smc_interfaces.action
-    except ImportError:
-        why = Path(sys.prefix, ".interfaces-missing")     # interfaces/build.py's MISSING
-        optional("quad_smc_interfaces", why.read_text().strip() if why.exists() else "not built (make builds it)")
+    return built_interface("quad_smc_interfaces.action")

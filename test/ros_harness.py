@@ -22,6 +22,12 @@ _BASE = 100 + _BLOCK * 10
 _ids = itertools.count()
 
 
+def console_scripts() -> dict[str, str]:
+    """The installed package's console scripts (setup.py's entry points): name -> ``module:function``."""
+    from importlib.metadata import distribution
+    return {e.name: e.value for e in distribution("quad_smc").entry_points if e.group == "console_scripts"}
+
+
 def next_domain() -> int:
     return _BASE + next(_ids) % 10
 

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from ros_harness import ROOT, described, graph, params_file, probe, start_simulator
+from ros_harness import ROOT, console_scripts, described, graph, params_file, probe, start_simulator
 
 from quad_smc.nodes import container
 
@@ -67,11 +67,9 @@ def test_the_node_names_said_once_are_the_entry_points_the_files_and_the_hosted_
     """stack/names.py's NODES: the installed ``ros2 run`` entry points (setup.py reads them), one file each under
     quad_smc/nodes/, each hosted by the container or refused with a reason, and all config/stack.yaml starts."""
     import importlib
-    from importlib.metadata import distribution
 
     from quad_smc.stack import names
-    scripts = {e.name: e.value for e in distribution("quad_smc").entry_points if e.group == "console_scripts"}
-    assert scripts == {"quad-smc": "quad_smc.cli:main", names.CONTAINER: "quad_smc.nodes.container:main",
+    assert console_scripts() == {"quad-smc": "quad_smc.cli:main", names.CONTAINER: "quad_smc.nodes.container:main",
                        **{n: f"quad_smc.nodes.{n}:main" for n in names.NODES}}
     files = {p.stem for p in (ROOT / "quad_smc" / "nodes").glob("*.py")} - {"__init__"}
     assert files == set(names.NODES) | {"container"}

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 import rclpy
-from ros_harness import next_domain
+from ros_harness import console_scripts, next_domain
 
 pytestmark = pytest.mark.node
 ROOT = Path(__file__).resolve().parents[1]
@@ -22,9 +22,8 @@ NOT_BUILT = {"stack": "the container of the others", "player": "publishes a bag'
 
 def executables() -> dict[str, str]:
     """Node executable -> module, from the installed package's console scripts (setup.py's)."""
-    from importlib.metadata import distribution
-    scripts = [e for e in distribution("quad_smc").entry_points if e.group == "console_scripts"]
-    return {e.name: e.value.split(":")[0] for e in scripts if e.value.startswith("quad_smc.nodes.")}
+    return {name: value.split(":")[0] for name, value in console_scripts().items()
+            if value.startswith("quad_smc.nodes.")}
 
 
 def documented() -> dict[str, tuple[str, set[str], str]]:

@@ -7,7 +7,7 @@ import time
 
 from quad_sim.config import ConfigError
 
-from ..control.laws import CONTROLLERS
+from ..stack.description import stack_argument
 from ..stack import options
 
 
@@ -48,7 +48,7 @@ def add_parsers(sub) -> None:
                                      "process: the plant with --rotors (or --truth, or one random set with "
                                      "--spread), the controller with --gains and --param overrides.")
     add_scenario_arguments(sim)
-    sim.add_argument("--controller", default="smc_oc", choices=CONTROLLERS)
+    stack_argument("controller").add_to(sim)
     sim.add_argument("--mission", default="hover", choices=("hover", "waypoints"),
                      help="hover: the attitude and altitude setpoints alone, as the paper's studies fly "
                           "(default; with --arm-at the tracker's hover, as `fly`); waypoints: the position "

@@ -8,7 +8,7 @@ import time
 
 from quad_sim.config import ConfigError
 
-from ..control.laws import CONTROLLERS
+from ..stack.description import stack_argument
 from ..stack import options
 
 ENGINE_HELP = ("in this process by default; --workers N: a Dask LocalCluster of N processes; --scheduler "
@@ -51,7 +51,7 @@ def add_parsers(sub) -> None:
                     help="flights per point: random rotor sets (default 32)")
     sw.add_argument("--chunk", type=options.number(1, 10000, int), default=1, metavar="POINTS",
                     help="design points per chunk (default 1)")
-    sw.add_argument("--controller", default="smc_oc", choices=CONTROLLERS)
+    stack_argument("controller").add_to(sw)
     _engine_arguments(sw)
     sw.set_defaults(func=cmd_sweep)
 

@@ -26,6 +26,7 @@ from .names import CONTAINER, CONTROLLERS, EXECUTORS, PROCESSES, node_module
 
 DISCOVERY_RANGES = ("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT", "OFF")   # ROS_AUTOMATIC_DISCOVERY_RANGE
 
+
 @dataclass(frozen=True)
 class Argument:
     """One argument of the stack: `fly --NAME` (``_`` as ``-``), the launch argument ``NAME:=``, and a field of
@@ -222,11 +223,8 @@ def config_files(args: StackArgs) -> list[Path]:
     return list(dict.fromkeys(f.resolve() for f in files))
 
 
-
 def name_config(files, summary: dict) -> None:
     """Name the config files read in ``summary``; say on stderr when the checkout holds another version."""
-    import sys
-
     from quad_sim.config import stale_in_checkout
     summary["config_files"] = [str(f) for f in files]
     for line in stale_in_checkout(files):
