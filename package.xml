@@ -19,6 +19,10 @@
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
+  <exec_depend>action_msgs</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>
+  <!-- the actions, in this repository's interfaces/quad_smc_interfaces (docs/interfaces.md, "Actions") -->
+  <exec_depend>quad_smc_interfaces</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
@@ -39,8 +43,6 @@
   <test_depend>python3-ruff-pip</test_depend>
   <!-- the flight report rendered headless (test_bags_driver.py) -->
   <test_depend>chromium-browser</test_depend>
-  <!-- the actions, in this repository's interfaces/quad_smc_interfaces (docs/interfaces.md, "Actions") -->
-  <test_depend>quad_smc_interfaces</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -1,5 +1,6 @@
 """Recording, replaying and analysing flights; the hardware-driver contract."""
 import json
+import re
 import signal
 import subprocess
 import sys
@@ -210,11 +211,46 @@ def test_check_driver_fits_a_real_platform_by_the_controllers_parameters_and_fra
     doc = json.loads(out.stdout)
     assert out.returncode == 0 and doc["pass"], json.dumps([c for c in doc["checks"] if not c["pass"]])
     skipped = {c["check"].split(":")[0] for c in doc["checks"] if c.get("skipped")}
-    assert skipped == {"motor_speeds", "command watchdog"}, doc["checks"]
+    assert skipped == {"motor_speeds", "command watchdog", "lifecycle transitions (optional)"}, doc["checks"]
     assert any("INFRARED" in c["measured"] for c in doc["checks"])
     # The same driver against the default controller (imu_rate 500): the IMU rate fails, nothing else.
     failed = [c["check"] for c in json.loads(at_500.stdout)["checks"] if not c["pass"]]
     assert at_500.returncode == 1 and failed == ["imu/data: rate 500 Hz +-5%"], failed
+
+
+@pytest.mark.graph
+def test_check_driver_drives_and_checks_a_managed_drivers_transitions_and_leaves_it_as_found(tmp_path):
+    with graph(tmp_path) as g:
+        g.start("driver", [sys.executable, str(Path(__file__).parent / "managed_driver.py"), "--ros-args",
+                           "-r", "__ns:=/quad"])
+        out = cli("check-driver", "--seconds", "2", "--spin-motors", "--json", "--domain", g.domain, timeout=120)
+        log = g.log("driver")
+    doc = json.loads(out.stdout)
+    assert out.returncode == 0 and doc["pass"], json.dumps([c for c in doc["checks"] if not c["pass"]])
+    lifecycle = [c["check"].split(": ", 1)[1] for c in doc["checks"] if c["check"].startswith("lifecycle")]
+    assert [c.split(" (")[0].split(",")[0] for c in lifecycle] == ["configure", "inactive", "activate", "deactivate"]
+    deactivate = next(c for c in doc["checks"] if "deactivate" in c["check"])
+    assert "spun at" in deactivate["measured"] and deactivate["measured"].endswith("last motor speed 0 rad/s")
+    # Found unconfigured: cleaned up again at the end.
+    assert re.findall(r"transition: (\w+)", log) == ["configure", "activate", "deactivate", "cleanup"], log
+
+
+@pytest.mark.flight
+def test_fly_on_an_external_managed_driver_configures_and_activates_it_and_deactivates_it_after(tmp_path):
+    """A lifecycle driver (no physics: it stands on the ground) flown with `--mission none`: fly brings it up
+    before arming, the flight arms and lands, and the motors go to zero by its deactivate at the end."""
+    with graph(tmp_path) as g:
+        g.start("driver", [sys.executable, str(Path(__file__).parent / "managed_driver.py"), "--ros-args",
+                           "-r", "__ns:=/quad"])
+        out = cli("fly", "--plant", "external", "--mission", "none", "--duration", "8", "--json", "--domain",
+                  g.domain, timeout=300)
+        log = g.log("driver")
+    s = json.loads(out.stdout)
+    assert out.returncode == 0 and s["ok"] and s["landed"], s
+    assert s["driver_lifecycle"] == {"node": "/quad/managed_driver",
+                                     "transitions": ["configure", "activate", "deactivate"]}, s
+    assert re.findall(r"transition: (\w+)", log) == ["configure", "activate", "deactivate"], log
+    assert s["armed_at_s"] is not None and s["waypoints"] == [] and len(s["final_position_m"]) == 3
 
 
 def hardware_commands() -> list[str]:

@@ -89,6 +89,13 @@ CASES = [
     ("fly --param attitude_controller:max_tilt_deg=500", "max_tilt_deg"),
     ("simulate --controller nope", "argument --controller: invalid choice: 'nope'"),
     ("nosuchcommand", "invalid choice: 'nosuchcommand'"),
+    ("takeoff 0", "argument HEIGHT: expected 0.01 to 10000 m, got 0"),
+    ("goto 1 0 1 --frame base_link", "argument --frame: invalid choice: 'base_link'"),
+    ("goto 1 0", "the following arguments are required: Z"),
+    ("land --descent-speed 30", "argument --descent-speed: expected 0 to 20 m/s, got 30"),
+    ("follow nothere.yaml", "nothere.yaml: no such file"),
+    ("follow path.yaml", "path.yaml:4: pose 2: unknown key 'z2' (known: id, x, y, z)"),
+    ("follow bin.yaml", "bin.yaml:1: not UTF-8 text"),
 ]
 
 
@@ -98,6 +105,7 @@ def fixtures(tmp_path_factory) -> Path:
     (folder / "bin.csv").write_bytes(b"\xb8\x00\x93PNG\r\n" + bytes(range(256)))
     (folder / "bin.yaml").write_bytes(b"\xff\xfe\x00bad")
     (folder / "afile").write_text("a file where a folder is expected\n")
+    (folder / "path.yaml").write_text("poses:\n  - {id: A, x: 1, y: 0, z: 1}\n  - {id: B, x: 1, y: 1,\n     z2: 1}\n")
     (folder / "adir").mkdir()
     (folder / "stand.csv").write_text("rotor,speed_rad_s,thrust_n,power_w\n" +
                                       "".join(f"{r},{w},{1.5e-5 * w * w},{2.5e-7 * w ** 3}\n"

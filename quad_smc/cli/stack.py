@@ -1,4 +1,5 @@
-"""`quad-smc fly | check-driver | arm | disarm | land | estop`: the ROS 2 stack flown, checked and called."""
+"""`quad-smc fly | check-driver | arm | disarm | estop | takeoff | goto | follow | land`: the ROS 2 stack flown,
+checked, called and driven."""
 from __future__ import annotations
 
 from ..stack import options
@@ -51,7 +52,6 @@ def add_parsers(sub) -> None:
 
     for action, text in (("arm", "arm the attitude_controller (its `arm` service, true; armed already: success)"),
                          ("disarm", "disarm: motors at zero from the next IMU sample (`arm`, false; not in the air)"),
-                         ("land", "land: descend at descent_rate, motors off on touchdown (`land`)"),
                          ("estop", "emergency stop: motors at zero, latched until re-armed (`emergency_stop`)")):
         call = sub.add_parser(action, help=text, description=text[0].upper() + text[1:] + ". What `ros2 service "
                               "call` does on a ROS install; the domain comes from ROS_DOMAIN_ID unless --domain.")
@@ -65,6 +65,60 @@ def add_parsers(sub) -> None:
             call.add_argument("--force", action="store_true",
                               help="also in the air, where a disarm is refused: motors off at once (`force_disarm`)")
         call.set_defaults(func=cmd_call, action=action)
+    add_action_parsers(sub)
+
+
+ACTION_SERVER_WAIT_S = 30.0    # a stack started just before: its nodes take seconds to come up on a loaded host
+
+
+def _reach(parser) -> None:
+    parser.add_argument("--namespace", type=options.namespace, default="/quad",
+                        help="the vehicle's namespace (default: /quad)")
+    parser.add_argument("--domain", type=options.domain, default=None,
+                        help=f"ROS domain id, 0 to {options.DOMAIN_MAX} (default: ROS_DOMAIN_ID)")
+    parser.add_argument("--timeout", type=options.positive_seconds, default=ACTION_SERVER_WAIT_S,
+                        help="seconds to wait for the position_tracker's action server (with --service: for the "
+                             f"controller's service and its answer), above 0 (default: {ACTION_SERVER_WAIT_S:g})")
+
+
+def add_action_parsers(sub) -> None:
+    """The tracker's actions: each waits for its server, prints progress, exits 0 on success, 1 with the reason
+    otherwise, 130 on Ctrl-C (which cancels the goal: the vehicle holds)."""
+    speed = options.number(0.0, 20.0, unit="m/s")
+    tail = (" Waits for the action server, prints a progress line from the feedback, exits 0 on success and 1 with "
+            "the reason when refused, aborted or preempted; Ctrl-C cancels the goal (the vehicle holds where it "
+            "is) and exits 130. The domain comes from ROS_DOMAIN_ID unless --domain (docs/actions.md).")
+    takeoff = sub.add_parser("takeoff", help="climb to HEIGHT above the take-off point and hold (Takeoff action)",
+                             description="Climb to HEIGHT above where the vehicle armed and hold there." + tail)
+    takeoff.add_argument("height", type=options.number(0.01, 1e4, unit="m"), metavar="HEIGHT",
+                         help="[m] above the take-off point, 0.01 to 10000")
+    takeoff.add_argument("--climb-speed", type=speed, default=0.0,
+                         help="[m/s], 0 to 20 (default 0: the tracker's speed_limit)")
+    goto = sub.add_parser("goto", help="fly to X Y Z and hold (GoTo action)",
+                          description="Fly to the position X Y Z and hold there." + tail)
+    for axis in "XYZ":
+        goto.add_argument(axis.lower(), type=options.number(-1e4, 1e4, unit="m"), metavar=axis, help=f"{axis} [m]")
+    goto.add_argument("--frame", choices=("odom", "map"), default="odom",
+                      help="the frame of X Y Z (default: odom; map: the tracker's map_frame, map_origin from odom)")
+    goto.add_argument("--speed", type=speed, default=0.0, help="[m/s], 0 to 20 (default 0: the tracker's speed_limit)")
+    goto.add_argument("--face-goal", action="store_true", help="turn to face the goal (default: keep the yaw)")
+    follow = sub.add_parser("follow", help="fly through the poses of a path file (FollowPath action)",
+                            description="Fly through the poses of PATH.yaml in order, holding at the last "
+                                        "(config/paths/abcd.yaml: the path A-D)." + tail)
+    follow.add_argument("path", type=options.in_file, metavar="PATH.yaml",
+                        help="a path file: frame, speed, poses [{id, x, y, z}] (docs/actions.md)")
+    follow.add_argument("--speed", type=speed, default=None, help="[m/s], 0 to 20 (default: the file's)")
+    land = sub.add_parser("land", help="land where the vehicle is, motors off on touchdown (Land action)",
+                          description="Descend where the vehicle is; the controller stops the motors on "
+                                      "touchdown." + tail)
+    land.add_argument("--descent-speed", type=speed, default=0.0,
+                      help="[m/s], 0 to 20 (default 0: the controller's descent_rate from here)")
+    land.add_argument("--service", action="store_true",
+                      help="call the controller's land service instead and return once it is accepted (no "
+                           "tracker needed)")
+    for parser, what in ((takeoff, "takeoff"), (goto, "goto"), (follow, "follow_path"), (land, "land")):
+        _reach(parser)
+        parser.set_defaults(func=cmd_action, action=what)
 
 
 def cmd_fly(args) -> int:
@@ -75,6 +129,17 @@ def cmd_fly(args) -> int:
 def cmd_check_driver(args) -> int:
     from ..ros.check_driver import check_driver
     return check_driver(args)
+
+
+def cmd_action(args) -> int:
+    from ..ros import action_calls as calls
+    if args.action == "land" and args.service:
+        return cmd_call(args)
+    goal = {"takeoff": lambda: calls.takeoff_goal(args.height, args.climb_speed),
+            "goto": lambda: calls.goto_goal(args.x, args.y, args.z, args.frame, args.speed, args.face_goal),
+            "follow_path": lambda: calls.follow_goal(args.path, args.speed),
+            "land": lambda: calls.land_goal(args.descent_speed)}[args.action]()
+    return calls.send(args.action, goal, args.namespace, args.domain, args.timeout)
 
 
 def cmd_call(args) -> int:

@@ -8,8 +8,10 @@ forbid. The ``position_tracker`` node and the offline simulation both call it::
 
     runtime.controller_mode(mode)                 # the controller's mode, on every change
     setpoint = runtime.odometry(t, p, q, v)       # (N, 4) roll, pitch, yaw [rad], z [m], or None
+    op = runtime.go_to([1, 0, 1], "odom")         # an operation (mission.operations): what an action asks
 
-Batch-first: N vehicles fly the same mission; each has its own way back.
+Batch-first: N vehicles fly the same mission; each has its own way back. Operations steer every vehicle
+alike and report vehicle 0's progress (the node flies one).
 """
 from __future__ import annotations
 
@@ -20,6 +22,7 @@ from numba import njit
 
 from ..control.safety import DESCENDING
 from .geofence import Geofence
+from .operations import ABORTED, Operation, Operations
 from .tracker import PositionTracker, return_tracker
 
 
@@ -39,7 +42,7 @@ def _unit(position, orientation, velocity, q_unit) -> bool:
     return True
 
 
-class TrackerRuntime:
+class TrackerRuntime(Operations):
     def __init__(self, params: dict, gravity: float, batch: int = 1, start_on_arming: bool = True):
         self.p, self.gravity, self.batch = params, gravity, batch
         self.fence = Geofence(params)
@@ -58,11 +61,31 @@ class TrackerRuntime:
         self.orientation = np.tile([1.0, 0.0, 0.0, 0.0], (batch, 1))    # ... and its attitude (w, x, y, z)
         self._setpoint = np.zeros((batch, 4))
         self._q_unit = np.zeros((batch, 4))
+        self.operation: Operation | None = None          # the newest operation (mission.operations)
+        self.ground: np.ndarray | None = None            # where the vehicles armed (N, 3) [m]
+        self.requests: list[str] = []                    # for the controller, taken by the node: "land"
+        self.last_t: float | None = None                 # the newest odometry sample's time [s]
 
     def start(self, position) -> None:
         """Start the mission now from ``position`` (N, 3), without waiting for arming or odometry."""
         self.flying = True
-        self.tracker = PositionTracker(self.p, np.asarray(position, float), self.gravity)
+        self._begin_mission(np.asarray(position, float))
+
+    def _start_mission(self, position: np.ndarray, when: str) -> None:
+        self._begin_mission(position)
+        self.reported = 0
+        self.missions_started += 1
+        self._say(0, "info", f"mission '{self.p['mission']}' starts at ({position[0, 0]:.2f}, "
+                  f"{position[0, 1]:.2f}, {position[0, 2]:.2f}) m, {when}")
+
+    def _begin_mission(self, position: np.ndarray) -> None:
+        self.tracker = PositionTracker(self.p, position, self.gravity)
+        self.ground = position.copy()
+        names = [n for n, shown in zip(self.tracker.mission.names, self.tracker.mission.reported) if shown]
+        if names:                   # mission none: an operation waiting for the arming goes on
+            if self.operation is not None:
+                self.operation.end(ABORTED, "preempted by the mission")
+            self.operation = Operation("mission", names)
 
     def retune(self, params: dict) -> None:
         self.p, self.fence = params, Geofence(params)
@@ -92,6 +115,8 @@ class TrackerRuntime:
                           "while it lands")
             elif mode not in DESCENDING:
                 self.returns.pop(n, None)
+        if row in (None, 0):
+            self._operation_sees(mode)
         armed = any(m == "armed" for m in self.modes)
         if armed != self.flying:
             changed = True
@@ -115,7 +140,12 @@ class TrackerRuntime:
         if not _unit(position, np.asarray(orientation_in, dtype=float), velocity, orientation):
             self.rejected += 1
             return None
-        self.last_position = position.copy()
+        self.last_position, self.last_t = position.copy(), t
+        op = self.operation
+        if op is not None:
+            op.position[:] = position[0]
+            if op.waits is not None and op.running and not self.flying and t > op.waits[2]:
+                self._takeoff_when_armed(op, t)          # refused: the arming did not come
         if self.fence.p["fence.enabled"]:
             self.breaches = [self.fence.breach(p) for p in position]
         elif self.breaches[0] != "":
@@ -129,15 +159,15 @@ class TrackerRuntime:
             out[:, :3], out[:, 2], out[:, 3] = 0.0, yaw, position[:, 2]
             return out
         if self.flying and self.tracker is None:
-            self.tracker = PositionTracker(self.p, position, self.gravity)
-            self.reported = 0
-            self.missions_started += 1
-            self._say(0, "info", f"mission '{self.p['mission']}' starts at ({position[0, 0]:.2f}, "
-                      f"{position[0, 1]:.2f}, {position[0, 2]:.2f}) m, t = {t:.3f} s")
+            self._start_mission(position, f"t = {t:.3f} s")
         if self.tracker is not None:
             out[:] = self.tracker.update(t, position, orientation, velocity)
             self.position[:] = self.tracker.carrot
             self.orientation[:] = self.tracker.setpoint_orientation
+            if op is not None and op.running and op.waits is not None:
+                self._takeoff_when_armed(op, t)          # armed now: it starts
+            elif op is not None and op.running:
+                self._follow_operation(position[0])
         for n, trk in self.returns.items():
             out[n] = trk.update(t, position[n:n + 1], orientation[n:n + 1], velocity[n:n + 1])[0]
             self.position[n], self.orientation[n] = trk.carrot[0], trk.setpoint_orientation[0]
@@ -152,20 +182,19 @@ class TrackerRuntime:
         return new
 
     def goal(self, position, orientation, frame: str, expected_frame: str) -> str:
-        """A hover goal at run time; "" when taken, else why not."""
+        """A hover goal at run time (the ``goal`` topic): an operation of kind ``goal``; "" when taken, else why
+        not."""
         refusal = self.fence.goal_refusal(np.asarray(position, float), np.asarray(orientation, float), frame,
                                           expected_frame)
+        if not refusal:
+            from quad_sim.rotation import quat_to_euler
+            yaw = math.degrees(float(quat_to_euler(np.array([orientation], float))[0, 2]))
+            op = self._begin("goal", [position], ["goal"], yaw_deg=yaw)
+            refusal = op.message[len("refused: "):] if op.status == ABORTED else ""
         if refusal:
             self.goals_refused += 1
             self.goal_refusal = refusal
-            return refusal
-        if self.tracker is None or self.returns:
-            return ("no mission running (no odometry yet, or the controller is not armed: "
-                    f"mode {self.modes[0]})")
-        from quad_sim.rotation import quat_to_euler
-        yaw = math.degrees(float(quat_to_euler(np.array([orientation], float))[0, 2]))
-        self.tracker.set_goal(position, yaw)
-        return ""
+        return refusal
 
     def progress(self) -> tuple[str, dict]:
         """Vehicle 0's mission report: a message and /diagnostics key-values."""
@@ -173,6 +202,9 @@ class TrackerRuntime:
                   "controller_mode": self.modes[0], "missions_started": str(self.missions_started),
                   "goals_refused": str(self.goals_refused),
                   "goal_refusal": self.goal_refusal}
+        if self.operation is not None:
+            op = self.operation
+            values.update(operation=op.kind, operation_status=op.status, operation_message=op.message)
         trk = self.returns.get(0) or self.tracker
         if trk is None:
             return ("waiting for odometry" if self.flying else "holding: waiting for the controller to arm"), values

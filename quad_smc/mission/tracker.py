@@ -29,9 +29,11 @@ from quad_sim.rotation import euler_to_quat_into, quat_to_euler_into, quat_to_ma
 
 from .geofence import FENCE_KEYS, Geofence
 
+MISSIONS = ("hover", "waypoints", "none")     # none: hold where the vehicle armed, for actions and goals
+
 TRACKER_SCHEMA = (
-    Param("mission", "str", "hover", "hover at hover_position, or fly the waypoints in order",
-          choices=("hover", "waypoints")),
+    Param("mission", "str", "hover", "hover at hover_position, fly the waypoints in order, or none: hold where "
+          "the vehicle armed (on the ground) until an action or a goal comes", choices=MISSIONS),
     Param("hover_position", "float[]", [0.0, 0.0, 1.0], "hover point x, y, z in odom [m]", low=-1e4, high=1e4,
           length=3),
     Param("waypoints.names", "str[]", ["A", "B", "C", "D"], "waypoint names, in flight order"),
@@ -69,7 +71,9 @@ class Mission:
 
 def mission_from(params: dict, start: np.ndarray) -> Mission:
     """The targets in order for vehicles starting at ``start`` (N, 3): take-off above each start, then
-    the hover point or the waypoints."""
+    the hover point or the waypoints; mission none: the start itself."""
+    if params["mission"] == "none":
+        return Mission(["start"], np.array(start, float)[:, None, :], [False], [[] for _ in range(len(start))])
     takeoff_z = params["hover_position"][2]
     if params["mission"] == "hover":
         names, pts = ["hover"], np.array([params["hover_position"]], float)
@@ -90,6 +94,8 @@ def check_waypoints(params: dict) -> None:
     if n == 0 or any(v != n for v in lengths.values()):
         raise ValueError(f"parameter 'waypoints': names, x, y and z must have the same length > 0, got "
                          f"{n} names and x/y/z lengths {lengths['x']}/{lengths['y']}/{lengths['z']}")
+    if params["mission"] == "none":
+        return
     fence = Geofence({k: params[k] for k in FENCE_KEYS if k in params})
     targets = ([("hover_position", params["hover_position"])] if params["mission"] == "hover" else
                [(f"waypoint {name}", [params[f"waypoints.{a}"][i] for a in "xyz"])
@@ -215,16 +221,25 @@ class PositionTracker:
 
     def set_goal(self, position, yaw_deg: float | None = None) -> None:
         """A new goal at run time for every vehicle: hover there (the mission so far is kept in ``arrivals``)."""
-        n = len(self.index)
-        goal = np.broadcast_to(np.asarray(position, float), (n, 3))
-        self.mission.names.append("goal")
-        self.mission.points = np.concatenate([self.mission.points, goal[:, None, :]], axis=1)
-        self.mission.reported.append(True)
-        self.index[:] = len(self.mission.names) - 1
+        self.fly_to(np.asarray(position, float)[None, :], ["goal"], yaw_deg)
+
+    def fly_to(self, points, names: list[str], yaw_deg: float | None = None, speed: float | None = None) -> int:
+        """Fly every vehicle through ``points`` (K, 3), or each through its own (N, K, 3), now, named ``names``,
+        holding at the last; the mission so far stays in ``arrivals``. ``yaw_deg``, ``speed``: this yaw setpoint
+        and carrot speed [deg, m/s] from now on (None: as they are). The index of the first new target."""
+        n, first = len(self.index), len(self.mission.names)
+        points = np.asarray(points, float)
+        self.mission.names.extend(names)
+        self.mission.points = np.concatenate([self.mission.points, np.broadcast_to(points, (n, len(names), 3))],
+                                             axis=1)
+        self.mission.reported.extend([True] * len(names))
+        self.index[:] = first
         self.hold_start[:] = np.nan
         self.recorded[:] = False
-        if yaw_deg is not None:
-            self.p = {**self.p, "yaw_deg": yaw_deg}
+        if yaw_deg is not None or speed is not None:
+            self.p = {**self.p, **({} if yaw_deg is None else {"yaw_deg": yaw_deg}),
+                      **({} if speed is None else {"speed_limit": speed})}
+        return first
 
     def update(self, t: float, position: np.ndarray, orientation: np.ndarray, velocity: np.ndarray) -> np.ndarray:
         """Odometry of every vehicle at time ``t``: position (N, 3) and orientation (N, 4, unit, w first) in

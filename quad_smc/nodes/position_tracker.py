@@ -5,7 +5,9 @@ frame ``odom``): ``pose.orientation`` is the attitude wanted (roll, pitch from
 the position loop, yaw from ``yaw_deg``), ``pose.position`` the reference
 point, whose ``z`` is the altitude setpoint. A PoseStamped on ``goal``
 replaces the mission with a hover at that pose. Mission progress goes to
-/diagnostics on every arrival and once per ``diagnostics_period``.
+/diagnostics on every arrival and once per ``diagnostics_period``. The actions
+``takeoff``, ``goto``, ``follow_path`` and ``land`` (quad_smc_interfaces) fly
+operations with feedback, cancel and a result (quad_smc/ros/tracker_actions.py).
 
 The mission starts when the attitude controller reports ``armed`` on ``mode``
 (``start_on_arming``), with a take-off above where the vehicle is then; until
@@ -42,6 +44,9 @@ TOPICS = """topics (relative to the node's namespace, default /quad):
              mode        std_msgs/String            the controller's mode (latched): the mission runs while armed
              goal        geometry_msgs/PoseStamped  new hover goal at run time, in odom_frame, within the
                                                     altitude limits and the geofence (else refused)
+  actions    takeoff, goto, follow_path, land       quad_smc_interfaces/action/Takeoff, GoTo, FollowPath, Land
+                                                    (feedback at 10 Hz of simulated time; not on executor lean)
+  calls      land        std_srvs/Trigger           the controller's, for a Land goal's touchdown
   publishes  setpoint    geometry_msgs/PoseStamped  one per odometry sample, stamped like it (a refused sample:
                                                     the setpoint held)
              fence       std_msgs/String            geofence verdict on every change (latched): "" inside, else why
@@ -68,13 +73,28 @@ class PositionTrackerNode(Node):
             self.create_subscription(String, "mode", self._on_mode, LATCHED_QOS)
         self.create_subscription(PoseStamped, "goal", self._on_goal, 10)
         self.progress_timer = ClockTimer(self, p["diagnostics_period"], self._publish_progress)   # node clock
+        self.actions = self._serve_actions()
         self.real_time = RealTimeHold(self, -1, p["thread_priority"])
         self.get_logger().info(f"mission '{p['mission']}'; waiting for odometry" +
                                (" and arming" if p["start_on_arming"] else ""))
 
     def destroy_node(self):
         self.progress_timer.destroy()
+        if self.actions is not None:
+            self.actions.destroy()
         super().destroy_node()
+
+    def _serve_actions(self):
+        """The action servers, where the executor runs coroutines and quad_smc_interfaces was built."""
+        if self.params["executor"] == "lean":
+            self.get_logger().info("executor lean: no actions (it runs no coroutines; events and single do)")
+            return None
+        try:
+            from ..ros.tracker_actions import TrackerActions
+            return TrackerActions(self, self.runtime)
+        except ImportError as exc:
+            self.get_logger().warning(f"no actions: quad_smc_interfaces is not built here ({exc}; make builds it)")
+            return None
 
     @property
     def tracker(self) -> PositionTracker | None:
@@ -122,6 +142,10 @@ class PositionTrackerNode(Node):
                                    f"(distance during the hold: mean {a.error_m:.3f} m, max {a.max_error_m:.3f} m)")
         if arrivals:
             self._publish_progress()
+        if self.actions is not None:
+            self.actions.after_sample(t_ns)
+            if rt.events:
+                self._log_events()
 
     _last_odom_ns = -1
 
@@ -135,6 +159,8 @@ class PositionTrackerNode(Node):
         if self.runtime.controller_mode(msg.data):
             self._log_events()
             self._publish_progress()
+        if self.actions is not None:
+            self.actions.mode_changed()
 
     def _on_goal(self, msg: PoseStamped) -> None:
         p, o = msg.pose.position, msg.pose.orientation

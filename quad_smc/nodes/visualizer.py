@@ -40,7 +40,9 @@ KINDS = {name: getattr(Marker, name) for name in
 
 
 def targets(p: dict) -> dict[str, tuple]:
-    """The mission's targets by name: the waypoints, or the hover point."""
+    """The mission's targets by name: the waypoints, or the hover point (mission none: none)."""
+    if p["mission"] == "none":
+        return {}
     if p["mission"] == "hover":
         return {"hover": tuple(p["hover_position"])}
     return {n: (p["waypoints.x"][i], p["waypoints.y"][i], p["waypoints.z"][i])

@@ -3,8 +3,10 @@
 Each check prints PASS, FAIL or SKIP (what could not be verified, and why) with
 the figure it measured. The IMU's rate is the controller's ``imu_rate`` (from
 the gains file the stack will fly with); the frames are options, so a second
-vehicle's ``quad1/base_link`` passes. Exit status 0 when no check failed, 1
-otherwise.
+vehicle's ``quad1/base_link`` passes. A driver that is a lifecycle node
+(managed_driver.py) has its transitions checked too: configure, activate
+(streams begin), deactivate (motors to zero); it is left in the state it was
+found in. Exit status 0 when no check failed, 1 otherwise.
 """
 from __future__ import annotations
 
@@ -81,7 +83,9 @@ def check_driver(args) -> int:
     def skip(name, why):
         results.append({"check": name, "pass": True, "skipped": True, "measured": why})
 
+    spin = lambda seconds: executor.spin_once(timeout_sec=seconds)     # noqa: E731
     try:
+        driver, found = _bring_up(node, ns, spin, got, check, skip)
         deadline = time.monotonic() + 10.0
         while time.monotonic() < deadline and not all(v for k, v in got.items() if k != "motor_speeds"):
             executor.spin_once(timeout_sec=0.05)
@@ -151,6 +155,12 @@ def check_driver(args) -> int:
         elif args.spin_motors:
             from quad_sim.vehicle import load_vehicle
             results.append(_watchdog(node, executor, ns, got, *watchdog_figures(load_vehicle(args.vehicle))))
+        if driver is not None:
+            idle = None
+            if args.spin_motors and got["motor_speeds"]:
+                from quad_sim.vehicle import load_vehicle
+                idle = _idle_commands(node, ns, watchdog_figures(load_vehicle(args.vehicle))[0])
+            _stand_down(driver, found, spin, got, check, idle)
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=context)
@@ -191,3 +201,86 @@ def _watchdog(node, executor, ns, got, idle_speed: float, spin_down: float) -> d
               if low else f"rotors reached {spun:.0f} rad/s; still spinning 1 s after the last command")
     return {"check": f"command watchdog: motors stop within {WATCHDOG_S:g} s (+{spin_down:g} s spin-down)",
             "pass": ok, "measured": figure}
+
+
+DRIVER_DISCOVERY_S = 10.0       # how long the check waits for a driver: its streams, or its lifecycle services [s]
+
+
+def _bring_up(node, ns, spin, got, check, skip):
+    """A lifecycle driver: configured and activated, each transition checked (inactive, it must stream
+    nothing); (the driver, the state it was found in), or (None, "") for a plain node."""
+    from .managed_driver import ManagedDriver, find_managed
+    end, name = time.monotonic() + DRIVER_DISCOVERY_S, ""
+    streaming = lambda: all(v for k, v in got.items() if k != "motor_speeds")     # noqa: E731
+    while not name and not streaming() and time.monotonic() < end:      # a plain driver streams from its start
+        spin(0.05)
+        name = find_managed(node, ns)
+    grace = time.monotonic() + 0.5           # an active managed driver: its services, seen just after its streams
+    while not name and time.monotonic() < grace:
+        spin(0.05)
+        name = find_managed(node, ns)
+    if not name:
+        skip("lifecycle transitions (optional)", f"a plain node: no lifecycle change_state service in {ns or '/'}; "
+             "fly drives no transitions")
+        return None, ""
+    driver = ManagedDriver(node, name, spin)
+    found = state = driver.state()
+    if state == "unconfigured":
+        ok = driver.change("configure")
+        state = driver.state()
+        check(f"lifecycle {name}: configure (open the link) -> inactive", ok and state == "inactive", state)
+    if state == "inactive":
+        for v in got.values():
+            v.clear()
+        end = time.monotonic() + 0.5
+        while time.monotonic() < end:
+            spin(0.01)
+        check(f"lifecycle {name}: inactive, no sensor stream", not got["imu/data"],
+              f"{len(got['imu/data'])} IMU samples in 0.5 s")
+        ok = driver.change("activate")
+        state = driver.state()
+        check(f"lifecycle {name}: activate (stream sensors, take commands) -> active", ok and state == "active",
+              f"{state} (found {found})")
+    elif state != "active":
+        check(f"lifecycle {name}: can be activated", False, f"found {found}")
+    return driver, found
+
+
+def _idle_commands(node, ns: str, speed: float):
+    """A function that sends one command of ``speed`` [rad/s] on every rotor."""
+    from rclpy.qos import QoSProfile
+    from sensor_msgs.msg import JointState
+    pub = node.create_publisher(JointState, f"{ns}/command/motor_speed", QoSProfile(depth=1))
+
+    def send() -> None:
+        cmd = JointState(name=list(ROTOR_NAMES), velocity=[speed] * 4)
+        cmd.header.stamp = node.get_clock().now().to_msg()
+        pub.publish(cmd)
+    return send
+
+
+def _stand_down(driver, found: str, spin, got, check, idle=None) -> None:
+    """Deactivate (motors to zero) checked, then the driver back in the state it was found in. ``idle``
+    (--spin-motors): the motors spin at idle before, and are still commanded after: an inactive driver takes
+    no command."""
+    def serve(seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            if idle is not None:
+                idle()
+            spin(0.005)
+    serve(0.3)
+    spun = max((max(m.velocity, default=0.0) for _, m in got["motor_speeds"][-10:]), default=0.0)
+    got["motor_speeds"].clear()
+    ok = driver.change("deactivate")
+    serve(0.3)
+    state = driver.state()
+    speeds = [max(m.velocity, default=0.0) for _, m in got["motor_speeds"]]
+    motors = (f"spun at {spun:.0f} rad/s before, " if idle is not None else "") + (
+        f"last motor speed {speeds[-1]:.0f} rad/s" if speeds else "no motor_speeds after it")
+    check(f"lifecycle {driver.name}: deactivate (motors to zero) -> inactive",
+          ok and state == "inactive" and (not speeds or speeds[-1] == 0.0), f"{state}, {motors}")
+    if found == "active":
+        driver.change("activate")
+    elif found == "unconfigured":
+        driver.change("cleanup")

@@ -4,7 +4,8 @@ Starts ``simulator``, ``attitude_controller`` and ``position_tracker`` (``--proc
 one each) in a fresh ROS domain (localhost discovery), each with its parameter files. The controller arms
 itself after the IMU sample at ``--arm-at`` s of simulated time (pre-arm checks first) and lands at
 ``--arm-at + --duration`` (its ``arm_at``, ``land_at``), so a seed gives one flight on any host; with
-``--plant external`` it is armed on its service once the checks pass, and landed on its service. The first
+``--plant external`` it is armed on its service once the checks pass, and landed on its service; a driver that
+is a lifecycle node is configured and activated before, deactivated after (managed_driver.py). The first
 Ctrl-C lands (the ``land`` service), the second stops at once. A monitor node takes odometry and setpoints
 (100 Hz each) for the attitude-error summary; ``--monitor diagnostics`` watches /diagnostics only (no error
 summary, no observer on the stack's streams: BENCHMARKS.md). The summary's ``stack`` entry carries the
@@ -50,6 +51,7 @@ class Flight:
         self.procs: dict[str, subprocess.Popen] = {}
         self.observer_died: dict[str, str] = {}     # observer -> why it exited
         self.interrupted = False                    # a first Ctrl-C came: land, then stop
+        self.driver = None                          # a managed driver's lifecycle (--plant external)
         self.log = FlightLog(steady_from=args.steady_from, until=args.steady_until or args.duration,
                              mission_names=tuple(mission_names(args.mission)) if args.mission != "hover" else ())
 
@@ -110,6 +112,8 @@ class Flight:
             signal.signal(signal.SIGINT, previous_sigint)
             wall = time.monotonic() - self.wall_start
             cpu = {k: v - self.cpu_start.get(k, 0.0) for k, v in self.cpu_seconds().items()}   # the flight's own
+            stood_down = self.stand_down_driver()         # also after a failure: motors to zero
+            failure = failure or stood_down
             self.disconnect()
         return self.summary(failure, wall, cpu, landed)
 
@@ -238,6 +242,8 @@ class Flight:
         if latency:
             summary["latency"] = latency
         add_stack_report(summary, log)
+        if self.driver is not None:
+            summary["driver_lifecycle"] = {"node": self.driver.name, "transitions": self.driver.done}
         return summary
 
     def _on_sigint(self, signum, frame) -> None:
@@ -255,13 +261,39 @@ class Flight:
         while missing := waiting_for(self.arm_client.service_is_ready(), sim_now(),
                                      log.newest_setpoint >= 0 if args.monitor == "streams" else log.tracker_seen,
                                      lockstep, log.simulator_diag.get("mode") == "lockstep"):
+            self.bring_up_driver()
             watch(0.1)
             failure = self.dead() or ("interrupted before arming" if self.interrupted else "") or (
                 " and ".join(missing) + " did not appear within 60 s" if time.monotonic() > deadline else "")
             if failure:
                 raise RuntimeError(failure)
+        self.bring_up_driver()
         # Refused while a pre-arm check fails (docs/safety.md): asked again until the deadline.
         arm_until(self.arm_client, SetBool.Request(data=True), watch, deadline, self.dead, lambda: self.interrupted)
+
+    def bring_up_driver(self) -> None:
+        """--plant external: a driver that is a lifecycle node (its change_state service in the namespace),
+        once seen, configured and activated (a plain node: nothing to do)."""
+        if self.args.plant != "external" or self.driver is not None:
+            return
+        from .managed_driver import ManagedDriver, find_managed
+        name = find_managed(self.node, self.args.namespace)
+        if name:
+            self.driver = ManagedDriver(self.node, name, self.watch)
+            why = self.driver.bring_up()
+            if why:
+                raise RuntimeError(why)
+            print(f"fly: driver {name} is a lifecycle node: " + (", ".join(self.driver.done) or "active already")
+                  + "; deactivated after the flight", file=sys.stderr)
+
+    def stand_down_driver(self) -> str:
+        """A managed driver deactivated (motors to zero) after the flight: "" or why not."""
+        if self.driver is None:
+            return ""
+        try:
+            return "" if self.driver.change("deactivate") else f"driver {self.driver.name}: deactivate failed"
+        except RuntimeError as exc:
+            return f"driver {self.driver.name}: deactivate: {exc}"
 
     def land(self, call: bool = True) -> tuple[bool, str]:
         """Ask the controller to land (``call``; else it lands at its land_at) and wait until it reports the

@@ -127,8 +127,9 @@ class FlightLog:
             out = dict.fromkeys(out)
         out["steady_samples"] = self.n
         # At the end of the window (before the landing), and the altitude where the flight ended.
-        out["final_position_error_m"] = (float(np.linalg.norm(self.window_position - self.last_target)) if watched
-                                         else None)
+        out["final_position_error_m"] = (float(np.linalg.norm(self.window_position - self.last_target))
+                                         if watched and self.last_target is not None else None)
+        out["final_position_m"] = self.last_position.tolist() if watched else None
         out["final_altitude_m"] = float(self.last_position[2]) if watched else number(
             self.controller_diag.get("altitude_m"))
         return out
@@ -245,11 +246,15 @@ def _tracker_defaults() -> dict:
 
 
 def mission_names(mission: str):
-    return ["hover"] if mission == "hover" else _tracker_defaults()["waypoints.names"]
+    fixed = {"hover": ["hover"], "none": []}
+    return fixed[mission] if mission in fixed else _tracker_defaults()["waypoints.names"]
 
 
-def _mission_end(mission: str) -> np.ndarray:
+def _mission_end(mission: str) -> np.ndarray | None:
+    """Where the mission ends (none: nowhere)."""
     p = _tracker_defaults()
+    if mission == "none":
+        return None
     if mission == "hover":
         return np.array(p["hover_position"])
     return np.array([p["waypoints.x"][-1], p["waypoints.y"][-1], p["waypoints.z"][-1]])
@@ -276,8 +281,10 @@ def print_summary(s: dict) -> None:
     else:
         print(f"  steady-state mean error  roll {s['roll_mean_deg']:+.3f} deg  pitch {s['pitch_mean_deg']:+.3f} deg"
               f"  yaw {s['yaw_mean_deg']:+.3f} deg  altitude {s['alt_mean_m']:+.4f} m")
-        print(f"  final position error {s['final_position_error_m']:.3f} m; real-time factor {s['rtf']:.2f}; "
-              f"node logs in {s['logs']}")
+        error = s["final_position_error_m"]
+        print(f"  final position ({', '.join(f'{v:.2f}' for v in s['final_position_m'])}) m" +
+              ("" if error is None else f", {error:.3f} m from the mission's end") +
+              f"; real-time factor {s['rtf']:.2f}; node logs in {s['logs']}")
     if s.get("config_files"):
         print("  config: " + ", ".join(s["config_files"]))
 

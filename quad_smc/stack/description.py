@@ -21,6 +21,7 @@ from quad_sim.config import ConfigError, config_path, package_share
 from quad_sim.vehicle import load_vehicle
 
 from ..control.gains import gains_file, load_gains
+from ..mission.tracker import MISSIONS
 from . import options
 from .names import CONTAINER, CONTROLLERS, EXECUTORS, PROCESSES, node_module
 
@@ -86,8 +87,9 @@ STACK_ARGUMENTS = (
     Argument("gains", None, "controller parameter file (default: config/controllers/<vehicle name>.yaml, else "
                             "config/controllers/default.yaml)", metavar="PATH"),
     Argument("model", None, "identified rotor coefficients for the controller's mixer", metavar="PATH"),
-    Argument("mission", "hover", "hover at the tracker's hover point, or the waypoints A-D",
-             choices=("hover", "waypoints")),
+    Argument("mission", "hover", "hover at the tracker's hover point, the waypoints A-D, or none: armed on the "
+                                 "ground, waiting for actions (quad-smc takeoff, goto, follow, land)",
+             choices=MISSIONS),
     Argument("seed", 0, f"the simulator's seed, 0 to {options.SEED_MAX}: same seed, same flight", type=options.seed),
     Argument("plant", "sim", "sim: start the simulator; external: a driver started on its own (docs/hardware.md), "
                              "use_sim_time off", choices=("sim", "external")),

@@ -1,4 +1,4 @@
-"""The names the stack is built of, said once: its node executables, the container, the executors, the controllers.
+"""The names the stack is built of, said once: node executables, container, executors, controllers, actions.
 
 ``setup.py`` reads :data:`NODES` (as text, without importing the package) for the ``ros2 run`` entry points;
 the ``stack`` container hosts what :data:`HOSTED` names; ``config/stack.yaml`` picks from them.
@@ -20,9 +20,11 @@ NOT_HOSTED = {"player": "it paces its playback with its own sleeps: run it alone
 HOSTED = {name: cls for name, cls in NODES.items() if name not in NOT_HOSTED}
 CONTAINER = "stack"                     # the container's executable (quad_smc/nodes/container.py)
 EXECUTORS = ("events", "single", "lean")
+# the position tracker's action servers (below its namespace) -> their type in quad_smc_interfaces.action
+ACTIONS = {"takeoff": "Takeoff", "goto": "GoTo", "follow_path": "FollowPath", "land": "Land"}
 PROCESSES = ("auto", "one", "separate")
 
-__all__ = ["CONTAINER", "CONTROLLERS", "EXECUTORS", "HOSTED", "NODES", "NOT_HOSTED", "PROCESSES"]
+__all__ = ["ACTIONS", "CONTAINER", "CONTROLLERS", "EXECUTORS", "HOSTED", "NODES", "NOT_HOSTED", "PROCESSES"]
 
 
 def node_module(executable: str) -> str:

@@ -107,3 +107,12 @@ def new_dir(text: str) -> Path:
         raise argparse.ArgumentTypeError(f"{path} already exists (expected a new folder)")
     _writable_below(path)
     return path
+
+
+def in_file(text: str) -> Path:
+    """A file to read: there, and a file (what is in it is checked where it is read)."""
+    path = Path(text)
+    if not path.is_file():
+        raise argparse.ArgumentTypeError(f"{path}: {'a folder' if path.is_dir() else 'no such file'} "
+                                         "(expected a file to read)")
+    return path

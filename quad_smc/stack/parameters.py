@@ -127,6 +127,9 @@ CONTROLLER_STRUCTURAL = ("vehicle", "model_file", "imu_rate", "filter.enabled", 
 TRACKER_NODE_SCHEMA = TRACKER_SCHEMA + FENCE_SCHEMA + (
     Param("gravity", "float", 9.81, "gravity used to turn accelerations into tilt [m/s^2]", low=0.1, high=30.0),
     Param("odom_frame", "str", "odom", "frame of the setpoint"),
+    Param("map_frame", "str", "map", "goals (actions) may also be in this frame, map_origin from odom_frame"),
+    Param("map_origin", "float[]", [0.0, 0.0, 0.0], "where map_frame's origin is in odom_frame [m]: a fixed "
+          "offset (no tf listener), zero in the simulator, where the two coincide", low=-1e4, high=1e4, length=3),
     Param("diagnostics_period", "float", 1.0, "period of the mission report (node clock) [s]", low=0.05,
           high=60.0),
     Param("start_on_arming", "bool", True, "start the mission when the controller's mode turns armed (until "
