@@ -197,6 +197,14 @@ def stale_in_checkout(files: Iterable[Path], share: Path | None = None, cwd: Pat
     return out
 
 
+def note_read(path: str | Path) -> None:
+    """Count ``path`` among the files read (:func:`files_read`): a reader of a file that is not a parameter
+    file says so itself."""
+    for files in _READERS:
+        if Path(path).resolve() not in files:
+            files.append(Path(path).resolve())
+
+
 def read_param_file(path: str | Path, node_names: Iterable[str] = ()) -> ParamFile:
     """Read the ``ros__parameters`` that apply to a node from a parameter file.
 
@@ -205,9 +213,7 @@ def read_param_file(path: str | Path, node_names: Iterable[str] = ()) -> ParamFi
     over them, later ones winning, as ``--params-file`` does.
     """
     path = Path(path)
-    for files in _READERS:
-        if path.resolve() not in files:
-            files.append(path.resolve())
+    note_read(path)
     text = read_text(path, "a ROS parameter file (YAML)")
     try:
         tree = yaml.compose(text)

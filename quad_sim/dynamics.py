@@ -19,6 +19,8 @@ costs a few microseconds and a thousand vehicles cost well under a millisecond.
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 from numba import njit
 
@@ -77,42 +79,45 @@ def _derivative(x, cmd, k, alpha, pos, spin, mass, inertia, J, tau_m, g, drag, h
 
 
 @njit(cache=True)
-def _rk4_batch(X, CMD, K, ALPHA, pos, spin, mass, inertia, J, tau_m, g, drag, h_force, EXT,
-               speed_max, dt, steps, OUT, ACC):
-    """``steps`` RK4 steps of every vehicle from X into OUT (which may be X), the command held."""
+def _rk4_batch(X, CMD, K, ALPHA, POS_, SPIN, MASS, INERTIA, J, TAU_M, G, DRAG, H_FORCE, EXT,
+               SPEED_MAX, dt, steps, OUT, ACC):
+    """``steps`` RK4 steps of every vehicle from X into OUT (which may be X), the command held; the frame
+    arguments in capitals have a row per vehicle (one batch may mix vehicles)."""
     for s in range(steps):
-        _rk4_step(X if s == 0 else OUT, CMD, K, ALPHA, pos, spin, mass, inertia, J, tau_m, g, drag, h_force, EXT,
-                  speed_max, dt, OUT, ACC)
+        _rk4_step(X if s == 0 else OUT, CMD, K, ALPHA, POS_, SPIN, MASS, INERTIA, J, TAU_M, G, DRAG, H_FORCE, EXT,
+                  SPEED_MAX, dt, OUT, ACC)
 
 
 @njit(cache=True)
-def _rk4_step(X, CMD, K, ALPHA, pos, spin, mass, inertia, J, tau_m, g, drag, h_force, EXT,
-              speed_max, dt, OUT, ACC):
+def _rk4_step(X, CMD, K, ALPHA, POS_, SPIN, MASS, INERTIA, J, TAU_M, G, DRAG, H_FORCE, EXT,
+              SPEED_MAX, dt, OUT, ACC):
     n, m = X.shape
     k1 = np.empty(m); k2 = np.empty(m); k3 = np.empty(m); k4 = np.empty(m)
     xt = np.empty(m); cmd = np.empty(4); x0 = np.empty(m)
     for b in range(n):
+        pos, spin, mass, inertia, drag = POS_[b], SPIN[b], MASS[b], INERTIA[b], DRAG[b]
+        j_r, tau_m, g, h_force = J[b], TAU_M[b], G[b], H_FORCE[b]
         for i in range(4):
             c = CMD[b, i]
             if not c > 0.0:                          # also catches NaN: a NaN command stops the rotor
                 c = 0.0
-            cmd[i] = min(c, speed_max)
+            cmd[i] = min(c, SPEED_MAX[b])
         for j in range(m):
             x0[j] = X[b, j]
         if tau_m <= 0.0:
             for i in range(4):
                 x0[13 + i] = cmd[i]
         k_b = K[b]; a_b = ALPHA[b]; e_b = EXT[b]
-        _derivative(x0, cmd, k_b, a_b, pos, spin, mass, inertia, J, tau_m, g, drag, h_force, e_b, k1)
+        _derivative(x0, cmd, k_b, a_b, pos, spin, mass, inertia, j_r, tau_m, g, drag, h_force, e_b, k1)
         for j in range(m):
             xt[j] = x0[j] + 0.5 * dt * k1[j]
-        _derivative(xt, cmd, k_b, a_b, pos, spin, mass, inertia, J, tau_m, g, drag, h_force, e_b, k2)
+        _derivative(xt, cmd, k_b, a_b, pos, spin, mass, inertia, j_r, tau_m, g, drag, h_force, e_b, k2)
         for j in range(m):
             xt[j] = x0[j] + 0.5 * dt * k2[j]
-        _derivative(xt, cmd, k_b, a_b, pos, spin, mass, inertia, J, tau_m, g, drag, h_force, e_b, k3)
+        _derivative(xt, cmd, k_b, a_b, pos, spin, mass, inertia, j_r, tau_m, g, drag, h_force, e_b, k3)
         for j in range(m):
             xt[j] = x0[j] + dt * k3[j]
-        _derivative(xt, cmd, k_b, a_b, pos, spin, mass, inertia, J, tau_m, g, drag, h_force, e_b, k4)
+        _derivative(xt, cmd, k_b, a_b, pos, spin, mass, inertia, j_r, tau_m, g, drag, h_force, e_b, k4)
         for j in range(m):
             OUT[b, j] = x0[j] + dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
         norm = np.sqrt(OUT[b, 6] ** 2 + OUT[b, 7] ** 2 + OUT[b, 8] ** 2 + OUT[b, 9] ** 2)
@@ -130,27 +135,37 @@ def _rk4_step(X, CMD, K, ALPHA, pos, spin, mass, inertia, J, tau_m, g, drag, h_f
 
 
 class Plant:
-    """A batch of N quadrotors of one vehicle type, each with its own rotor truth.
+    """A batch of N quadrotors, each with its own rotor truth: of one vehicle type, or a row per vehicle
+    (a fleet: ``Plant([large, small])``).
 
     ``step(state, command)`` advances ``(N, 17)`` states by ``dt`` with rotor
-    speed commands ``(N, 4)`` held constant over the step (zero-order hold).
+    speed commands ``(N, 4)`` held constant over the step (zero-order hold). Rows never mix: a vehicle's
+    state is the same, bit for bit, whether it flies alone or in a batch.
     """
 
-    def __init__(self, vehicle: Vehicle, rotors: RotorSet | None = None, batch: int = 1,
+    def __init__(self, vehicle: Vehicle | Sequence[Vehicle], rotors: RotorSet | None = None, batch: int = 1,
                  dt: float = 1e-3, k: np.ndarray | None = None, alpha: np.ndarray | None = None):
-        rotors = rotors or vehicle.nominal
-        self.vehicle, self.batch, self.dt = vehicle, int(batch), float(dt)
+        """``vehicle`` one type for the whole batch, or one per row (then ``batch`` is their count and each
+        row's rotors default to its vehicle's nominal ones)."""
+        rows = [vehicle] * int(batch) if isinstance(vehicle, Vehicle) else list(vehicle)
+        batch = len(rows)
+        self.vehicle, self.vehicles, self.batch, self.dt = rows[0], rows, batch, float(dt)
+        nominal_k = np.array([v.nominal.k for v in rows]) if rotors is None else rotors.k
+        nominal_alpha = np.array([v.nominal.alpha for v in rows]) if rotors is None else rotors.alpha
         # Own, writable copies: faults change them in flight (loss of effectiveness).
-        self.k = np.array(np.broadcast_to(rotors.k if k is None else k, (batch, ROTORS)), dtype=float)
-        self.alpha = np.array(np.broadcast_to(rotors.alpha if alpha is None else alpha, (batch, ROTORS)), dtype=float)
+        self.k = np.array(np.broadcast_to(nominal_k if k is None else k, (batch, ROTORS)), dtype=float)
+        self.alpha = np.array(np.broadcast_to(nominal_alpha if alpha is None else alpha, (batch, ROTORS)),
+                              dtype=float)
         #: external force (world, N) and torque (body, N m) per vehicle, e.g. gusts
         self.external_wrench = np.zeros((batch, 6))
         #: world acceleration over the last step (for the accelerometer)
         self.accel = np.zeros((batch, 3))
-        self._pos = np.ascontiguousarray(vehicle.positions, float)
-        self._spin = np.ascontiguousarray(vehicle.spin, float)
-        self._inertia = np.ascontiguousarray(vehicle.inertia, float)
-        self._drag = np.ascontiguousarray(vehicle.body_drag, float)
+        frame = lambda name: np.ascontiguousarray([getattr(v, name) for v in rows], float)  # noqa: E731
+        self._pos, self._spin, self._inertia, self._drag = (frame(n) for n in ("positions", "spin", "inertia",
+                                                                               "body_drag"))
+        self._mass, self._rotor_inertia, self._tau_m, self._gravity, self._h_force, self._speed_max = (
+            frame(n) for n in ("mass", "rotor_inertia", "motor_time_constant", "gravity", "h_force",
+                               "rotor_speed_max"))
 
     def initial_state(self, position=(0.0, 0.0, 0.0), euler=(0.0, 0.0, 0.0),
                       rotor_speed=0.0, velocity=(0.0, 0.0, 0.0), rates=(0.0, 0.0, 0.0)) -> np.ndarray:
@@ -169,10 +184,9 @@ class Plant:
         may be ``state``). Several steps in one call give the same state, bit for bit, as one call each."""
         if out is None:
             out = np.empty_like(state)
-        v = self.vehicle
-        _rk4_batch(state, command, self.k, self.alpha, self._pos, self._spin, v.mass, self._inertia,
-                   v.rotor_inertia, v.motor_time_constant, v.gravity, self._drag, v.h_force,
-                   self.external_wrench, v.rotor_speed_max, self.dt if dt is None else dt, steps, out, self.accel)
+        _rk4_batch(state, command, self.k, self.alpha, self._pos, self._spin, self._mass, self._inertia,
+                   self._rotor_inertia, self._tau_m, self._gravity, self._drag, self._h_force,
+                   self.external_wrench, self._speed_max, self.dt if dt is None else dt, steps, out, self.accel)
         return out
 
     # Quantities the model predicts, used by tests, sensors and docs.
@@ -180,5 +194,5 @@ class Plant:
         """Thrust and body torques (T, tau_x, tau_y, tau_z) of the rotors at steady speed, (N, 4)."""
         w2 = state[:, ROTOR] ** 2
         f = self.k * w2
-        return np.stack([f.sum(1), f @ self._pos[:, 1], -(f @ self._pos[:, 0]),
-                         -(self.alpha * w2) @ self._spin], axis=1)
+        return np.stack([f.sum(1), (f * self._pos[:, :, 1]).sum(1), -(f * self._pos[:, :, 0]).sum(1),
+                         -(self.alpha * w2 * self._spin).sum(1)], axis=1)

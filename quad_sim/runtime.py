@@ -163,8 +163,7 @@ class SimRuntime:
             distance = self.sensors.sonar(x)
             burst = self._noise_scale("sonar", t) if faulty else 1.0
             if burst != 1.0:
-                distance = distance + (burst - 1.0) * self.config.sonar_noise * \
-                    self.sensors.rng.standard_normal(self.batch)
+                distance = distance + (burst - 1.0) * self.config.sonar_noise * self.sensors.normal(self.batch)
             # As sensor_msgs/Range carries it (float32): offline and over ROS the controller reads one value.
             self._add(out, "sonar", t_ns, distance.astype(np.float32).astype(np.float64))
         if self.odometry and self.step % self.odom_every == 0:
@@ -173,9 +172,9 @@ class SimRuntime:
         q, rates, f = self.sensors.imu(x, self.plant.accel)
         burst = self._noise_scale("imu", t) if faulty else 1.0
         if burst != 1.0:
-            c, rng = self.config, self.sensors.rng
-            rates = rates + (burst - 1.0) * np.radians(c.gyro_noise_deg_s) * rng.standard_normal((self.batch, 3))
-            f = f + (burst - 1.0) * c.accel_noise * rng.standard_normal((self.batch, 3))
+            c, draw = self.config, self.sensors.normal
+            rates = rates + (burst - 1.0) * np.radians(c.gyro_noise_deg_s) * draw(self.batch, (3,))
+            f = f + (burst - 1.0) * c.accel_noise * draw(self.batch, (3,))
         self._add(out, "imu", t_ns, (q, rates, f))
         out.sort(key=lambda s: _ORDER[s.sensor])        # stable: within a sensor, as taken
         if self.trace is not None:

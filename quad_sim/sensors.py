@@ -96,10 +96,17 @@ class _Channels:
 
 
 class Sensors:
-    """Samples the sensors of a batch of vehicles from the plant's true state."""
+    """Samples the sensors of a batch of vehicles from the plant's true state.
 
-    def __init__(self, config: SensorConfig, gravity: float, rng: np.random.Generator):
-        self.config, self.gravity, self.rng = config, gravity, rng
+    ``rng`` one generator for the whole batch, or one per vehicle (a fleet: each vehicle's noise its own, so
+    adding a vehicle leaves the others' noise as it was); a vehicle alone draws the same numbers from its
+    generator either way.
+    """
+
+    def __init__(self, config: SensorConfig, gravity: float, rng: np.random.Generator | list[np.random.Generator]):
+        self.config, self.gravity = config, gravity
+        self.rngs = list(rng) if isinstance(rng, (list, tuple)) else None
+        self.rng = self.rngs[0] if self.rngs else rng
         self._gyro_bias = np.radians(np.asarray(config.gyro_bias_deg_s, float))
         self._accel_bias = np.asarray(config.accel_bias, float)
         c = config
@@ -116,11 +123,26 @@ class Sensors:
         The same numbers, in the same order, as one ``(n, ...)`` draw per noisy channel.
         """
         out = channels.buffer(n)
-        if channels.all_noisy:
+        if self.rngs is not None:
+            if channels.any_noisy:
+                for row, rng in enumerate(self._row_rngs(n)):
+                    out[channels.noisy, row] = rng.standard_normal((channels.noisy_count,) + out.shape[2:])
+        elif channels.all_noisy:
             self.rng.standard_normal(out=out)
         elif channels.any_noisy:
             out[channels.noisy] = self.rng.standard_normal((channels.noisy_count,) + out.shape[1:])
         return out
+
+    def _row_rngs(self, n: int) -> list[np.random.Generator]:
+        if len(self.rngs) != n:
+            raise ValueError(f"Sensors: {len(self.rngs)} generators (one per vehicle) for a batch of {n}")
+        return self.rngs
+
+    def normal(self, n: int, shape: tuple = ()) -> np.ndarray:
+        """Standard normal draws (n, *shape) from the noise stream (each vehicle's from its own)."""
+        if self.rngs is None:
+            return self.rng.standard_normal((n, *shape))
+        return np.stack([rng.standard_normal(shape) for rng in self._row_rngs(n)])
 
     def imu(self, state: np.ndarray, accel_world: np.ndarray):
         """Orientation (N,4), body rates (N,3) [rad/s], specific force (N,3) [m/s^2].

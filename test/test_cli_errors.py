@@ -96,6 +96,10 @@ CASES = [
     ("follow nothere.yaml", "nothere.yaml: no such file"),
     ("follow path.yaml", "path.yaml:4: pose 2: unknown key 'z2' (known: id, x, y, z)"),
     ("follow bin.yaml", "bin.yaml:1: not UTF-8 text"),
+    ("simulate --fleet nothere", "no fleet named 'nothere' (shipped: four, pair"),
+    ("simulate --fleet fleet.yaml", "fleet.yaml:5: vehicle 2: parameter 'controller': expected one of"),
+    ("simulate --fleet bin.yaml", "bin.yaml:1: not UTF-8 text"),
+    ("simulate --fleet pair --rotors identical", "--fleet: the fleet file gives each vehicle its own; drop --rotors"),
 ]
 
 
@@ -106,6 +110,8 @@ def fixtures(tmp_path_factory) -> Path:
     (folder / "bin.yaml").write_bytes(b"\xff\xfe\x00bad")
     (folder / "afile").write_text("a file where a folder is expected\n")
     (folder / "path.yaml").write_text("poses:\n  - {id: A, x: 1, y: 0, z: 1}\n  - {id: B, x: 1, y: 1,\n     z2: 1}\n")
+    (folder / "fleet.yaml").write_text("fleet:\n  vehicles:\n    - {name: a, vehicle: large}\n"
+                                       "    - name: b\n      controller: lqr\n      vehicle: small\n")
     (folder / "adir").mkdir()
     (folder / "stand.csv").write_text("rotor,speed_rad_s,thrust_n,power_w\n" +
                                       "".join(f"{r},{w},{1.5e-5 * w * w},{2.5e-7 * w ** 3}\n"

@@ -49,10 +49,17 @@ def add_parsers(sub) -> None:
                                      "--spread), the controller with --gains and --param overrides.")
     add_scenario_arguments(sim)
     stack_argument("controller").add_to(sim)
-    sim.add_argument("--mission", default="hover", choices=("hover", "waypoints"),
+    sim.add_argument("--mission", default=None, choices=("hover", "waypoints"),
                      help="hover: the attitude and altitude setpoints alone, as the paper's studies fly "
                           "(default; with --arm-at the tracker's hover, as `fly`); waypoints: the position "
-                          "tracker's path through A-D, ending with it")
+                          "tracker's path through A-D, ending with it; with --fleet: every vehicle's mission "
+                          "instead of the fleet file's")
+    sim.add_argument("--fleet", metavar="NAME|PATH",
+                     help="fly a fleet file (config/fleets: pair, four, or a path): each vehicle with its own "
+                          "vehicle, rotors, gains, controller, start and mission, and its own noise; a row per "
+                          "vehicle, the closest approach of any two, --json a 'vehicles' list (docs/fleet.md). "
+                          "The file gives what --vehicle, --gains, --rotors, --truth, --spread, --model, "
+                          "--controller and --seed would")
     sim.add_argument("--timeseries", type=options.out_file, metavar="FILE",
                      help="write every sample to FILE: .csv, or .parquet with pyarrow (docs/api.md)")
     sim.add_argument("--fault", action="append", default=[], metavar="LINE",
@@ -152,6 +159,9 @@ def cmd_compare(args) -> int:
 
 def cmd_simulate(args) -> int:
     from quad_sim.config import files_read
+    if args.fleet:
+        return cmd_simulate_fleet(args)
+    args.mission = args.mission or "hover"
     from quad_sim.faults import FaultSchedule
 
     from ..offline.scenario_args import scenario_args, with_spread_truth
@@ -219,6 +229,60 @@ def cmd_simulate(args) -> int:
         print(f"  wrote {args.timeseries}")
     print(config_line(files))
     return 0 if r["stable"] else 1
+
+
+# What a fleet file gives each vehicle: these options are refused beside --fleet (default, option).
+FLEET_GIVES = (("gains", None, "--gains"), ("model", None, "--model"), ("rotors", None, "--rotors"),
+               ("truth", None, "--truth"), ("spread", None, "--spread"), ("fault", [], "--fault"),
+               ("arm_at", None, "--arm-at"), ("land_at", None, "--land-at"), ("param", [], "--param"),
+               ("seed", 0, "--seed (the fleet file's fleet.seed)"))
+
+
+def cmd_simulate_fleet(args) -> int:
+    from quad_sim.config import files_read
+
+    from ..offline.fleet import fly_fleet, summary as fleet_summary
+    from ..stack.description import config_line, name_config, stack_argument
+    from ..stack.fleet import load_fleet
+
+    given = [flag for dest, default, flag in FLEET_GIVES if getattr(args, dest, default) != default]
+    given += [f"--{name}" for name in ("vehicle", "controller") if getattr(args, name) != stack_argument(name).default]
+    if given:
+        raise ConfigError(f"--fleet: the fleet file gives each vehicle its own; drop {', '.join(given)}")
+    with files_read() as files:
+        fleet = load_fleet(args.fleet)
+        started = time.perf_counter()
+        flight = fly_fleet(fleet, args.duration, args.mission)
+        wall = time.perf_counter() - started
+        doc = fleet_summary(flight)
+        doc["real_time_factor"] = args.duration / wall
+        if args.timeseries:
+            from ..offline.timeseries import write
+            write(args.timeseries, [(v.name, o.trace) for v, o in zip(fleet.vehicles, flight.outcomes)])
+            doc["timeseries"] = str(args.timeseries)
+    name_config(files, doc)
+    if args.json:
+        print(json.dumps(doc))
+        return 0 if doc["ok"] else 1
+    print(f"Offline fleet flight: {fleet.source}, {len(fleet.vehicles)} vehicles, {args.duration:g} s "
+          f"(seed {fleet.seed}, each vehicle its own noise)")
+    print(f"  {'name':<10} {'vehicle':<8} {'controller':<12} {'mission':<10} {'roll mean':>10} {'pitch mean':>11}"
+          f" {'waypoints':>9}  final position [m]")
+    for v in doc["vehicles"]:
+        reached = f"{len(v['waypoints'])}" if v["mission"] == "waypoints" else "-"
+        print(f"  {v['name']:<10} {v['vehicle']:<8} {v['controller']:<12} {v['mission']:<10} "
+              f"{v['roll_mean_deg']:+9.3f}° {v['pitch_mean_deg']:+10.3f}° {reached:>9}  "
+              f"({', '.join(f'{c:.2f}' for c in v['final_position_m'])})"
+              + ("" if v["stable"] else "  UNSTABLE"))
+    pair = doc["closest_pair"]
+    print("  fleet: " + (f"closest approach {doc['closest_approach_m']:.2f} m ({pair[0]} and {pair[1]}, at "
+                         f"{doc['closest_at_s']:.2f} s), min_separation {doc['min_separation_m']:g} m"
+                         if pair else "one vehicle, no separation") +
+          f"; {doc['real_time_factor']:.1f}x real time; " + ("ok" if doc["ok"] else f"FAILED: {doc['failure']}"))
+    if args.timeseries:
+        print(f"  wrote {args.timeseries}")
+    print(config_line(files))
+    return 0 if doc["ok"] else 1
 
 
 def cmd_vehicle(args) -> int:

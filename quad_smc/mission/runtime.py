@@ -129,6 +129,15 @@ class TrackerRuntime(Operations):
                           "it restarts on the next arming")
         return changed
 
+    def hold(self, why: str) -> None:
+        """Every vehicle holds where it is now, whatever it was flying (a fleet's separation breach): the
+        running operation aborts with ``why``."""
+        if self.operation is not None and self.operation.running:
+            self.operation.end(ABORTED, why)
+        if self.tracker is not None and self.last_position is not None:
+            self.tracker.fly_to(self.last_position[:, None, :], ["hold"])
+        self._say(0, "warn", f"holding: {why}")
+
     def _say(self, n: int, level: str, text: str) -> None:
         self.events.append((level, text if self.batch == 1 else f"vehicle {n}: {text}"))
 

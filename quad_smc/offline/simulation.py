@@ -43,13 +43,14 @@ class Scenario:
     sensors: SensorConfig = field(default_factory=SensorConfig)
     batch: int = 1
     duration: float = 30.0
-    seed: int = 0
+    seed: int | tuple = 0                   # the noise stream's seed (a fleet's vehicle: its own entropy tuple)
     physics_rate: float = 1000.0
     control_rate: float | None = None       # the controller's imu_rate parameter (default: the IMU's rate);
                                             # one the IMU's stamps disagree with is refused, as arming is
     setpoint: tuple = (0.0, 0.0, 0.0, 1.0)  # roll, pitch, yaw [rad], altitude [m]
     initial_euler: tuple = (0.0, 0.0, 0.0)
     initial_altitude: float = 0.0           # 0 = standing on the ground
+    start_xy: tuple = (0.0, 0.0)            # where it stands in odom [m] (a fleet's vehicles stand apart)
     steady_from: float = 5.0
     tracker: dict | None = None             # position-tracker parameters: every vehicle flies the mission
     end_with_mission: bool = False          # with a tracker: the run ends once every vehicle's mission is
@@ -155,54 +156,70 @@ def safety_params(scn: Scenario) -> dict:
     return {**values, **(scn.safety or {})}
 
 
-def run(scn: Scenario, record: bool = False) -> Outcome:
-    v, n = scn.vehicle, scn.batch
-    rate = scn.control_rate or scn.sensors.imu_rate
-    refusal = rate_refusal(scn.sensors.imu_rate, rate)
-    if refusal:                # what the controller node answers an arm request with, before the flight
-        raise ConfigError(f"arming refused: {refusal}")
-    watched = supervised(scn)
-    sim = SimRuntime(v, scn.truth or v.nominal, scn.sensors, np.random.default_rng(scn.seed), scn.physics_rate,
-                     batch=n, truth_k=scn.truth_k, truth_alpha=scn.truth_alpha, faults=scn.faults,
-                     initial_position=(0.0, 0.0, scn.initial_altitude), initial_euler=scn.initial_euler,
-                     odometry=scn.tracker is not None or scn.gains.get("altitude_source", "sonar") != "sonar")
-    params = {**scn.gains, **safety_params(scn)} if watched else scn.gains
-    ctl = ControllerRuntime(v, params, rate, batch=n, model=scn.model, law=scn.law,
-                            supervised=watched, sonar_min_range=scn.sensors.sonar_min_range)
-    ctl.estimator.altitude[:] = scn.initial_altitude
-    if watched:
-        ctl.schedule(arm_at=scn.arm_at, land_at=scn.land_at)
-        if scn.arm_at is None:
-            ctl.arm(0.0)
-    ref = np.broadcast_to(np.asarray(scn.setpoint, float), (n, 4)).copy()
-    ctl.set_reference(ref, standing=True)
-    step = scn.setpoint[3] - scn.initial_altitude
-    metrics = FlightMetrics(n, scn.steady_from, settle_band=max(0.05 * abs(step), 0.02))
-    trk = None
-    if scn.tracker is not None:
-        trk = TrackerRuntime({**validate(FENCE_SCHEMA, {}), **scn.tracker, **(scn.fence or {})}, v.gravity, n)
-        if scn.fence is None:
-            trk.fence = Geofence({**trk.p, "fence.enabled": False, "min_altitude": -1e9, "max_altitude": 1e9})
-        if scn.arm_at is None:
-            trk.start(sim.state[:, POS])
-        # Armed at a stated tick: until then it holds the vehicle at its odometry, as the node does.
-        trk.modes = [s.mode for s in ctl.supervisors]
-    watch_every = int(round(WATCH_PERIOD_S * 1e9 / sim.dt_ns))
-    # When the controller node counts a sample as seen: its clock is the last /clock, sent after the answer of
-    # the step it stamps (the simulator's default clock_rate), and a newer stamp is taken instead (seen_at).
-    clock_every = int(round(scn.physics_rate / CLOCK_RATE_HZ))
-    timeout = params.get("sensor_timeout")
-    steps = int(round(scn.duration * scn.physics_rate))
-    touchdown, touchdowns = np.full(n, np.nan), 0
-    if record:
-        sim.trace, ctl.trace = [], []
-    while sim.step < steps:
+class Flight:
+    """One scenario's closed loop, stepped one IMU period at a time: :func:`run` steps it to its end, a fleet
+    (``quad_smc.offline.fleet``) steps one per vehicle side by side."""
+
+    def __init__(self, scn: Scenario, record: bool = False):
+        v, n = scn.vehicle, scn.batch
+        rate = scn.control_rate or scn.sensors.imu_rate
+        refusal = rate_refusal(scn.sensors.imu_rate, rate)
+        if refusal:                # what the controller node answers an arm request with, before the flight
+            raise ConfigError(f"arming refused: {refusal}")
+        self.scn, self.record, self.watched = scn, record, supervised(scn)
+        self.sim = sim = SimRuntime(v, scn.truth or v.nominal, scn.sensors, np.random.default_rng(scn.seed),
+                                    scn.physics_rate, batch=n, truth_k=scn.truth_k, truth_alpha=scn.truth_alpha,
+                                    faults=scn.faults, initial_position=(*scn.start_xy, scn.initial_altitude),
+                                    initial_euler=scn.initial_euler, odometry=scn.tracker is not None
+                                    or scn.gains.get("altitude_source", "sonar") != "sonar")
+        self.params = params = {**scn.gains, **safety_params(scn)} if self.watched else scn.gains
+        self.ctl = ctl = ControllerRuntime(v, params, rate, batch=n, model=scn.model, law=scn.law,
+                                           supervised=self.watched, sonar_min_range=scn.sensors.sonar_min_range)
+        ctl.estimator.altitude[:] = scn.initial_altitude
+        if self.watched:
+            ctl.schedule(arm_at=scn.arm_at, land_at=scn.land_at)
+            if scn.arm_at is None:
+                ctl.arm(0.0)
+        ref = np.broadcast_to(np.asarray(scn.setpoint, float), (n, 4)).copy()
+        ctl.set_reference(ref, standing=True)
+        step = scn.setpoint[3] - scn.initial_altitude
+        self.metrics = FlightMetrics(n, scn.steady_from, settle_band=max(0.05 * abs(step), 0.02))
+        self.trk = trk = None
+        if scn.tracker is not None:
+            self.trk = trk = TrackerRuntime({**validate(FENCE_SCHEMA, {}), **scn.tracker, **(scn.fence or {})},
+                                            v.gravity, n)
+            if scn.fence is None:
+                trk.fence = Geofence({**trk.p, "fence.enabled": False, "min_altitude": -1e9, "max_altitude": 1e9})
+            if scn.arm_at is None:
+                trk.start(sim.state[:, POS])
+            # Armed at a stated tick: until then it holds the vehicle at its odometry, as the node does.
+            trk.modes = [s.mode for s in ctl.supervisors]
+        self.watch_every = int(round(WATCH_PERIOD_S * 1e9 / sim.dt_ns))
+        # When the controller node counts a sample as seen: its clock is the last /clock, sent after the answer
+        # of the step it stamps (the simulator's default clock_rate), and a newer stamp is taken instead (seen_at).
+        self.clock_every = int(round(scn.physics_rate / CLOCK_RATE_HZ))
+        self.timeout = params.get("sensor_timeout")
+        self.steps = int(round(scn.duration * scn.physics_rate))
+        self.touchdown, self.touchdowns = np.full(n, np.nan), 0
+        self.ended = False
+        if record:
+            sim.trace, ctl.trace = [], []
+
+    @property
+    def done(self) -> bool:
+        """The duration flown, or (``end_with_mission``) every vehicle's mission."""
+        return self.ended or self.sim.step >= self.steps
+
+    def step(self) -> None:
+        """One IMU period: the samples due to the controller and the tracker, the command, the plant."""
+        sim, ctl, trk, scn, watched = self.sim, self.ctl, self.trk, self.scn, self.watched
         t_ns = sim.t_ns
         t = sim.step / scn.physics_rate
         x = sim.state
+        clock_every = self.clock_every
         clock_ns = (sim.step - 1) // clock_every * clock_every * sim.dt_ns if sim.step else 0
         for sample in sim.samples():
-            seen = t_ns if timeout is None else seen_at(clock_ns, sample.stamp_ns, timeout, True)
+            seen = t_ns if self.timeout is None else seen_at(clock_ns, sample.stamp_ns, self.timeout, True)
             if sample.sensor == "sonar":
                 ctl.sonar(sample.stamp_ns, seen, sample.values)
             elif sample.sensor == "odom":
@@ -221,25 +238,36 @@ def run(scn: Scenario, record: bool = False) -> Outcome:
                 ctl.imu(sample.stamp_ns / 1e9, seen, *sample.values)
                 if trk is not None and watched:
                     _follow_modes(trk, ctl)
-        if watched and sim.step % watch_every == 0 and ctl.watch(t_ns) and trk is not None:
+        if watched and sim.step % self.watch_every == 0 and ctl.watch(t_ns) and trk is not None:
             _follow_modes(trk, ctl)
-        if watched and ctl.touchdowns != touchdowns:       # stopped in this step: where it was
-            touchdowns = ctl.touchdowns
-            down = np.isnan(touchdown) & ~np.isnan(ctl.landed_at)
-            touchdown[down] = x[down, 2]
+        if watched and ctl.touchdowns != self.touchdowns:       # stopped in this step: where it was
+            self.touchdowns = ctl.touchdowns
+            down = np.isnan(self.touchdown) & ~np.isnan(ctl.landed_at)
+            self.touchdown[down] = x[down, 2]
         cmd, ref = ctl.command, ctl.reference
         true_euler = quat_to_euler(x[:, QUAT])
         error = ref - np.column_stack([true_euler, x[:, POS][:, 2]])
         error[:, 2] = wrap_angle(error[:, 2])
-        metrics.update(t, error, cmd, ctl.ctrl.saturated)
+        self.metrics.update(t, error, cmd, ctl.ctrl.saturated)
         sim.set_command(cmd)
         sim.advance()
         if scn.end_with_mission and trk is not None and trk.tracker is not None and trk.tracker.done.all():
-            break
-    trace = trace_of(sim.trace_arrays(), ctl.trace_arrays()) if record else None
-    return Outcome(metrics.results(), trace, ctl.ctrl, trk.tracker if trk else None,
-                   ctl.supervisors if watched else None, ctl, sim.step / scn.physics_rate,
-                   touchdown if watched else None)
+            self.ended = True
+
+    def outcome(self) -> Outcome:
+        sim, ctl, trk = self.sim, self.ctl, self.trk
+        trace = trace_of(sim.trace_arrays(), ctl.trace_arrays()) if self.record else None
+        return Outcome(self.metrics.results(), trace, ctl.ctrl, trk.tracker if trk else None,
+                       ctl.supervisors if self.watched else None, ctl, sim.step / self.scn.physics_rate,
+                       self.touchdown if self.watched else None)
+
+
+def run(scn: Scenario, record: bool = False) -> Outcome:
+    """Fly ``scn`` to its end (``record``: with its :class:`Trace`)."""
+    flight = Flight(scn, record)
+    while not flight.done:
+        flight.step()
+    return flight.outcome()
 
 
 def _follow_modes(trk: TrackerRuntime, ctl: ControllerRuntime) -> None:
