@@ -16,7 +16,9 @@ stack composed in one process (``lockstep_rtf_composed``, with ordinary
 messages instead of the CDR codec ``lockstep_rtf_composed_messages``) against
 the one-process ping-pong on the same executor (``dds_roundtrip_rtf_oneprocess``) and against its
 floor, the stack's own topics, rates, QoS and timers in one process with nothing computed
-(``lockstep_floor_rtf_composed``, ``bench/floor.py``); the stack in
+(``lockstep_floor_rtf_composed``, ``bench/floor.py``); fleets of 4 and 8 vehicles composed in lockstep
+(``fleet_lockstep_rtf_4``, ``_8``, and a vehicle-step's cost against one vehicle's composed,
+``fleet_vehicle_step_cost_vs_one_4``, ``_8``); the stack in
 real time at 500 Hz (latency from the IMU sample's stamp, i.e. its place on the
 wall clock, to the command's arrival at the simulator; share later than 2 ms;
 CPU per node) beside its floor on this machine (``floor_*``: the bare
@@ -47,6 +49,7 @@ sys.path.insert(0, str(HERE))
 
 import callbacks  # noqa: E402
 import closed_loop  # noqa: E402
+import fleet_speed  # noqa: E402
 import floor  # noqa: E402
 import pingpong  # noqa: E402
 import plant_speed  # noqa: E402
@@ -178,6 +181,7 @@ def measure(quick: bool) -> dict:
     r["lockstep_rtf_composed_messages"] = fly(
         "--mission", "hover", "--duration", seconds, "--domain", "77", "--monitor", "diagnostics", "--processes",
         "one", *MESSAGES)["rtf"]
+    r.update(fleet_speed.measure(r["lockstep_rtf_composed"], seconds))
     r["lockstep_composed_vs_roundtrip"] = r["lockstep_rtf_composed"] / r["dds_roundtrip_rtf_oneprocess"]
     r["lockstep_composed_vs_floor"] = r["lockstep_rtf_composed"] / r["lockstep_floor_rtf_composed"]
     r["lockstep_floor_vs_roundtrip"] = r["lockstep_floor_rtf_composed"] / r["dds_roundtrip_rtf_oneprocess"]

@@ -11,7 +11,8 @@ step it::
     sim.advance()                  # integrate one IMU period (RK4 at physics_rate)
 
 It is batch-first: N vehicles, each with its own rotor truth, one fault
-schedule for all of them.
+schedule for all of them. A fleet of vehicles of several kinds, each with its own noise and faults, is a
+:class:`FleetRuntime` over one SimRuntime per vehicle: their plants step as one batch.
 """
 from __future__ import annotations
 
@@ -223,6 +224,14 @@ class SimRuntime:
     def advance(self) -> bool:
         """Integrate one IMU period; True when the command watchdog stopped the motors at this step
         (no command for ``command_timeout`` of simulated time: the motors stay off until one comes)."""
+        stopped = self.hold_command()
+        self.plant.step(self.state, self.command, out=self.state, steps=self.imu_every)
+        self.step += self.imu_every
+        return stopped
+
+    def hold_command(self) -> bool:
+        """The command the next IMU period integrates, through the watchdog (and into the trace): what
+        :meth:`advance` does before the plant steps. True when the watchdog stopped the motors now."""
         stopped = False
         if self.t_ns - self.last_command_ns > self.command_timeout * 1e9:
             self.command[:] = 0.0
@@ -233,8 +242,57 @@ class SimRuntime:
         if self.trace is not None:
             self.trace.append((self.t_ns, self._imu_given_ns, self.state.copy(), self.command.copy()))
             self._imu_given_ns = -1
-        self.plant.step(self.state, self.command, out=self.state, steps=self.imu_every)
-        self.step += self.imu_every
+        return stopped
+
+
+class FleetRuntime:
+    """Several vehicles' :class:`SimRuntime` (each its own vehicle, rotors, noise stream, faults and
+    watchdog) whose plants step as one batch: one kernel call per IMU period for the whole fleet.
+
+    Each runtime's state, rotor coefficients, external wrench and acceleration become its row of the
+    fleet's plant (views), so its samples and faults work as alone; rows never mix, so each vehicle flies
+    bit for bit as it would alone.
+    """
+
+    def __init__(self, sims: list[SimRuntime]):
+        if len({(s.imu_every, s.dt_ns) for s in sims}) != 1:
+            raise ConfigError("a fleet's vehicles share one physics rate and one IMU rate")
+        self.sims = sims
+        self.plant = Plant([s.vehicle for s in sims], dt=sims[0].plant.dt,
+                           k=np.concatenate([s.plant.k for s in sims]),
+                           alpha=np.concatenate([s.plant.alpha for s in sims]))
+        self.state = np.concatenate([s.state for s in sims])
+        self.command = np.zeros((len(sims), 4))
+        for i, s in enumerate(sims):
+            row = slice(i, i + 1)
+            s.state = self.state[row]
+            for name in ("k", "alpha", "external_wrench", "accel"):
+                setattr(s.plant, name, getattr(self.plant, name)[row])
+
+    @property
+    def t_ns(self) -> int:
+        return self.sims[0].t_ns
+
+    @property
+    def step(self) -> int:
+        return self.sims[0].step
+
+    @property
+    def imu_every(self) -> int:
+        return self.sims[0].imu_every
+
+    @property
+    def dt_ns(self) -> int:
+        return self.sims[0].dt_ns
+
+    def advance(self) -> list[bool]:
+        """Integrate one IMU period of every vehicle; per vehicle, whether its watchdog stopped its motors."""
+        stopped = [s.hold_command() for s in self.sims]
+        for i, s in enumerate(self.sims):
+            self.command[i] = s.command[0]
+        self.plant.step(self.state, self.command, out=self.state, steps=self.sims[0].imu_every)
+        for s in self.sims:
+            s.step += s.imu_every
         return stopped
 
 

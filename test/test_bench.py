@@ -13,7 +13,7 @@ BENCH = Path(__file__).resolve().parents[1] / "bench"
 
 @pytest.mark.unit
 @pytest.mark.parametrize("script", ["run", "plant_speed", "closed_loop", "callbacks", "pingpong", "floor",
-                                    "sweep_speed", "step_cost", "touchdown", "ab_rtf", "trace_digest"])
+                                    "sweep_speed", "step_cost", "touchdown", "ab_rtf", "trace_digest", "fleet_speed"])
 def test_each_benchmark_explains_itself(script):
     out = subprocess.run([sys.executable, str(BENCH / f"{script}.py"), "--help"], capture_output=True, text=True,
                          timeout=120)

@@ -100,6 +100,10 @@ CASES = [
     ("simulate --fleet fleet.yaml", "fleet.yaml:5: vehicle 2: parameter 'controller': expected one of"),
     ("simulate --fleet bin.yaml", "bin.yaml:1: not UTF-8 text"),
     ("simulate --fleet pair --rotors identical", "--fleet: the fleet file gives each vehicle its own; drop --rotors"),
+    ("fly --fleet nothere", "no fleet named 'nothere' (shipped: four, pair"),
+    ("fly --fleet pair --seed 3", "--fleet: the fleet file gives each vehicle its own; drop --seed"),
+    ("fly --fleet cross.yaml", "cross.yaml: missions would cross: a takeoff->A and b takeoff->hover come within"),
+    ("fly --fleet pair --plant external", "--fleet: a fleet flies in the fleet's simulator (plant sim)"),
 ]
 
 
@@ -112,6 +116,8 @@ def fixtures(tmp_path_factory) -> Path:
     (folder / "path.yaml").write_text("poses:\n  - {id: A, x: 1, y: 0, z: 1}\n  - {id: B, x: 1, y: 1,\n     z2: 1}\n")
     (folder / "fleet.yaml").write_text("fleet:\n  vehicles:\n    - {name: a, vehicle: large}\n"
                                        "    - name: b\n      controller: lqr\n      vehicle: small\n")
+    (folder / "cross.yaml").write_text("fleet:\n  vehicles:\n    - {name: a, vehicle: large}\n    - {name: b, "
+                                       "vehicle: large, start: [0.75, -0.75, 0], mission: hover, hover: [0, 1.5, 1]}\n")
     (folder / "adir").mkdir()
     (folder / "stand.csv").write_text("rotor,speed_rad_s,thrust_n,power_w\n" +
                                       "".join(f"{r},{w},{1.5e-5 * w * w},{2.5e-7 * w ** 3}\n"

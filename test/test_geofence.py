@@ -114,8 +114,10 @@ def test_over_ros_bad_goals_are_refused_and_the_vehicle_keeps_its_hover(tmp_path
                     if s.name.endswith("position_tracker"):
                         seen["trk"] = {v.key: v.value for v in s.values}
             p.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
-            p.node.create_subscription(PoseStamped, "/quad/setpoint", lambda m: seen.__setitem__(
+            setpoints = p.node.create_subscription(PoseStamped, "/quad/setpoint", lambda m: seen.__setitem__(
                 "setpoint", (m.pose.position.x, m.pose.position.y, m.pose.position.z)), 50)
+            # Matched with the tracker before time starts: in lockstep 10 s may fly in half a second.
+            assert p.spin_until(lambda: setpoints.get_publisher_count() > 0, 60.0)
             start_simulator(g, {"wait_for_subscribers": ["imu/data", "odom:2"]})    # this probe listens too
             assert p.spin_until(lambda: seen["pos"], 60.0), g.log("simulator")
             armed_at = ARM_AT

@@ -20,6 +20,11 @@ AUTOMATIC = {"/parameter_events", "/rosout"}           # rclpy's own, on every n
 NOT_BUILT = {"stack": "the container of the others", "player": "publishes a bag's topics, whatever they are"}
 
 
+def _below(topic: str, namespaces: list[str]) -> str:
+    """``topic`` without the first of ``namespaces`` it is below."""
+    return next((topic[len(ns):] for ns in namespaces if topic.startswith(ns)), topic)
+
+
 def executables() -> dict[str, str]:
     """Node executable -> module, from the installed package's console scripts (setup.py's)."""
     return {name: value.split(":")[0] for name, value in console_scripts().items()
@@ -66,8 +71,11 @@ def published(tmp_path_factory) -> dict[str, dict[str, tuple[str, str]]]:
                        and c.__module__ == module]
             assert len(classes) == 1, (name, classes)
             node = classes[0]()
+            # The fleet's simulator publishes the simulator's topics below each vehicle's name (its fleet
+            # parameter's default: the pair, large and small): the table has them as the simulator's.
+            fleet = [f"/{n}/" for n in getattr(getattr(node, "fleet", None), "names", [])]
             try:
-                out[name] = {p.topic_name.removeprefix("/quad/"): (
+                out[name] = {_below(p.topic_name.removeprefix("/quad/"), fleet): (
                     f"{p.msg_type.__module__.split('.')[0]}/msg/{p.msg_type.__name__}", qos_words(p.qos_profile))
                     for p in node.publishers if p.topic_name not in AUTOMATIC}
             finally:

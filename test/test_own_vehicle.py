@@ -115,6 +115,9 @@ def test_the_nodes_started_by_hand_hover_the_own_vehicle_at_one_metre(own, tmp_p
             # wall-clock moment, while the flight runs on in lockstep several times faster than real time).
             assert p.spin_until(lambda: armed, 60.0), g.log("attitude_controller")
             armed_at = armed[0]
-            assert p.spin_until(lambda: z and z[-1][0] > armed_at + 10.0, 180.0), (z[-1:], g.log("attitude_controller"))
+            # Until 50 samples of the steady window came: in lockstep many times faster than real time a probe
+            # that lags loses samples from the simulator's history (depth 100), and the flight flies on.
+            assert p.spin_until(lambda: sum(t > armed_at + 7.0 for t, _ in z) > 50, 180.0), \
+                (z[-1:], g.log("attitude_controller"))
     late = np.array([h for t, h in z if t > armed_at + 7.0])
     assert len(late) > 50 and abs(late.mean() - 1.0) < 0.03, late.mean()

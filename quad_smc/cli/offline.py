@@ -233,9 +233,8 @@ def cmd_simulate(args) -> int:
 
 # What a fleet file gives each vehicle: these options are refused beside --fleet (default, option).
 FLEET_GIVES = (("gains", None, "--gains"), ("model", None, "--model"), ("rotors", None, "--rotors"),
-               ("truth", None, "--truth"), ("spread", None, "--spread"), ("fault", [], "--fault"),
-               ("arm_at", None, "--arm-at"), ("land_at", None, "--land-at"), ("param", [], "--param"),
-               ("seed", 0, "--seed (the fleet file's fleet.seed)"))
+               ("truth", None, "--truth"), ("spread", None, "--spread"), ("fault", [], "--fault (the fleet file's "
+               "faults, per vehicle)"), ("param", [], "--param"), ("seed", 0, "--seed (the fleet file's fleet.seed)"))
 
 
 def cmd_simulate_fleet(args) -> int:
@@ -249,10 +248,14 @@ def cmd_simulate_fleet(args) -> int:
     given += [f"--{name}" for name in ("vehicle", "controller") if getattr(args, name) != stack_argument(name).default]
     if given:
         raise ConfigError(f"--fleet: the fleet file gives each vehicle its own; drop {', '.join(given)}")
+    arm_at = args.arm_at or 0.0
+    if args.land_at is not None and not arm_at < args.land_at < arm_at + args.duration:
+        raise ConfigError(f"--land-at: expected a time after {arm_at:g} s and before the end "
+                          f"({arm_at + args.duration:g} s), got {args.land_at:g}")
     with files_read() as files:
         fleet = load_fleet(args.fleet)
         started = time.perf_counter()
-        flight = fly_fleet(fleet, args.duration, args.mission)
+        flight = fly_fleet(fleet, args.duration, args.mission, args.arm_at, args.land_at)
         wall = time.perf_counter() - started
         doc = fleet_summary(flight)
         doc["real_time_factor"] = args.duration / wall

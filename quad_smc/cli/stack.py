@@ -122,6 +122,9 @@ def add_action_parsers(sub) -> None:
 
 
 def cmd_fly(args) -> int:
+    if args.fleet:
+        from ..ros.fly_fleet import fly_fleet
+        return fly_fleet(args)
     from ..ros.fly import fly
     return fly(args)
 

@@ -136,7 +136,7 @@ class TrackerRuntime(Operations):
             self.operation.end(ABORTED, why)
         if self.tracker is not None and self.last_position is not None:
             self.tracker.fly_to(self.last_position[:, None, :], ["hold"])
-        self._say(0, "warn", f"holding: {why}")
+        self._say(0, "warning", f"holding: {why}")
 
     def _say(self, n: int, level: str, text: str) -> None:
         self.events.append((level, text if self.batch == 1 else f"vehicle {n}: {text}"))

@@ -23,14 +23,14 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
-from std_msgs.msg import String
+from std_msgs.msg import Header, String
 
 from ..mission.runtime import TrackerRuntime
 from ..mission.tracker import PositionTracker
 from ..ros.cdr_codecs import decode_odometry
 from ..ros.diagnostics import log_events, publish_status
 from ..ros.executors import spin_alone
-from ..ros.lockstep import input_qos
+from ..ros.lockstep import ACK_QOS, input_qos
 from ..ros.message_codecs import codecs
 from ..ros.node import SchemaParameters, run_node
 from ..ros.qos import LATCHED_QOS, SENSOR_BURST_QOS
@@ -44,11 +44,13 @@ TOPICS = """topics (relative to the node's namespace, default /quad):
              mode        std_msgs/String            the controller's mode (latched): the mission runs while armed
              goal        geometry_msgs/PoseStamped  new hover goal at run time, in odom_frame, within the
                                                     altitude limits and the geofence (else refused)
+             separation  std_msgs/Header            a fleet's vehicles too close (frame_id: which): hold
   actions    takeoff, goto, follow_path, land       quad_smc_interfaces/action/Takeoff, GoTo, FollowPath, Land
                                                     (feedback at 10 Hz of simulated time; not on executor lean)
   calls      land        std_srvs/Trigger           the controller's, for a Land goal's touchdown
   publishes  setpoint    geometry_msgs/PoseStamped  one per odometry sample, stamped like it (a refused sample:
                                                     the setpoint held)
+             input_ack   std_msgs/Header            a separation notice taken (frame_id separation, its stamp)
              fence       std_msgs/String            geofence verdict on every change (latched): "" inside, else why
              /diagnostics diagnostic_msgs/DiagnosticArray  mission progress"""
 
@@ -72,6 +74,8 @@ class PositionTrackerNode(Node):
         if p["start_on_arming"]:
             self.create_subscription(String, "mode", self._on_mode, LATCHED_QOS)
         self.create_subscription(PoseStamped, "goal", self._on_goal, 10)
+        self.create_subscription(Header, "separation", self._on_separation, ACK_QOS)
+        self.ack_pub = self.create_publisher(Header, "input_ack", ACK_QOS)
         self.progress_timer = ClockTimer(self, p["diagnostics_period"], self._publish_progress)   # node clock
         self.actions = self._serve_actions()
         self.real_time = RealTimeHold(self, -1, p["thread_priority"])
@@ -171,6 +175,14 @@ class PositionTrackerNode(Node):
             self._publish_progress()
         else:
             self.get_logger().info(f"new goal ({p.x:.2f}, {p.y:.2f}, {p.z:.2f}) m")
+
+    def _on_separation(self, msg: Header) -> None:
+        """The fleet's simulator: this vehicle and another came too close (``frame_id`` says which). Hold where
+        the vehicle is; acknowledged, so that a lockstep step goes on once every tracker holds."""
+        self.runtime.hold(f"separation: {msg.frame_id}")
+        self._log_events()
+        self.ack_pub.publish(Header(stamp=msg.stamp, frame_id="separation"))
+        self._publish_progress()
 
     def _publish_progress(self) -> None:
         message, values = self.runtime.progress()

@@ -1,16 +1,13 @@
 """`simulator`: the plant as a ROS 2 node. It owns /clock.
 
-Each IMU period it publishes /clock and the sensor samples that fall due,
-then integrates the physics (1 kHz RK4) over the period with the latest
-rotor-speed command; the plant, the sensors, the faults and the sample
-schedule are :class:`quad_sim.runtime.SimRuntime`. With ``lockstep: true`` it
-first waits for the command answering its latest IMU sample (matched by
-stamp), so a run is repeatable and can go faster than real time; simulated
-time holds at the first sample until a controller answers it, and once one
-has, while none answers (a controller killed, a timeout) it steps on the
-wall clock at ``real_time_factor``. A command watchdog stops the motors when
-no command has arrived for ``command_timeout`` of simulated time. The thrust
-stand is its own node, ``test_stand``.
+Each IMU period it publishes /clock and the sensor samples that fall due, then integrates the physics
+(1 kHz RK4) over the period with the latest rotor-speed command; the plant, the sensors, the faults and the
+sample schedule are :class:`quad_sim.runtime.SimRuntime`. With ``lockstep: true`` it first waits for the
+command answering its latest IMU sample (matched by stamp), so a run is repeatable and can go faster than
+real time; simulated time holds at the first sample until a controller answers it, and once one has, while
+none answers (a controller killed, a timeout) it steps on the wall clock at ``real_time_factor``. A command
+watchdog stops the motors when no command has arrived for ``command_timeout`` of simulated time. The thrust
+stand is its own node, ``test_stand``; a fleet's vehicles are ``fleet_simulator``.
 """
 from __future__ import annotations
 
@@ -93,6 +90,7 @@ class Simulator(Node):
         self._wall_start = time.monotonic()
         self.command_sub = self.create_subscription(JointState, "command/motor_speed", self._on_command,
                                                     SENSOR_QOS, raw=p["cdr_codec"])
+        self.command_subs = [self.command_sub]          # what the pacing takes the answer from
         self.create_subscription(String, "faults/inject", self._on_fault, 10)
         if self.awaited_inputs:
             self.ack_sub = self.create_subscription(Header, "input_ack", self._on_ack, ACK_QOS)

@@ -6,7 +6,8 @@ gains, law and mission (relative to its start), and its own noise stream (the fl
 vehicle draws from its own generator (``quad_sim.sensors.Sensors``), so a vehicle's flight is the same,
 bit for bit, alone or beside others, and adding a vehicle changes no other vehicle's trace.
 
-The vehicles fly side by side, one control step (IMU period) each in turn: after every step the smallest
+The vehicles fly side by side, one control step (IMU period) each in turn, their plants one batch
+(``quad_sim.runtime.FleetRuntime``), as the fleet's simulator node steps them: after every step the smallest
 distance between any two (true positions) is taken; below the fleet's ``min_separation`` every tracker holds
 where its vehicle is and the flight fails naming the pair. Missions whose straight segments would come
 that close are refused before the flight (:func:`quad_smc.stack.fleet.crossing`).
@@ -22,11 +23,13 @@ from quad_sim.sensors import load_sensor_config
 from quad_sim.vehicle import RotorSet, load_vehicle
 
 from ..control.gains import gains_file, load_gains
+from ..mission.geofence import FENCE_DEFAULTS
 from ..rotors.identification import load_rotor_model
 from quad_sim.config import ConfigError
 from quad_sim.dynamics import POS
+from quad_sim.runtime import FleetRuntime, SimRuntime
 
-from ..stack.fleet import Fleet, FleetVehicle, crossing
+from ..stack.fleet import SEPARATION_CHECKED, Fleet, FleetVehicle, crossing
 from .paper import draw_rotor_sets
 from .scenario_args import controller_imu_rate, tracker_params
 from .simulation import Flight, Outcome, Scenario
@@ -79,8 +82,11 @@ def mission_params(fv: FleetVehicle) -> dict:
     return params
 
 
-def scenario_of(fv: FleetVehicle, duration: float) -> tuple[Scenario, str]:
-    """The vehicle's flight, and what its plant's rotors are."""
+def scenario_of(fv: FleetVehicle, duration: float, arm_at: float | None = None,
+                land_at: float | None = None) -> tuple[Scenario, str]:
+    """The vehicle's flight, and what its plant's rotors are. ``arm_at`` (simulated s): the stack `fly` flies,
+    armed at that tick through the pre-arm checks, with the controller's safety logic and the tracker's
+    geofence (``simulate --arm-at``); ``land_at``: landed at that tick."""
     vehicle = load_vehicle(fv.vehicle)
     gains_path = fv.gains or gains_file(vehicle.name)
     truth, truth_name = truth_of(fv, vehicle)
@@ -88,7 +94,19 @@ def scenario_of(fv: FleetVehicle, duration: float) -> tuple[Scenario, str]:
                    duration=duration, seed=fv.seed, control_rate=controller_imu_rate(gains_path), faults=fv.faults,
                    tracker=mission_params(fv), start_xy=fv.start[:2],
                    initial_euler=(0.0, 0.0, math.radians(fv.start[2])))
+    if arm_at is not None:
+        fence = {key: scn.tracker.get(key, value) for key, value in FENCE_DEFAULTS.items()}
+        scn = scn.with_(arm_at=arm_at, land_at=land_at, fence=fence, steady_from=arm_at + scn.steady_from)
     return scn, truth_name
+
+
+def sim_runtime(fv: FleetVehicle, sensors, physics_rate: float, command_timeout: float = math.inf) -> SimRuntime:
+    """The vehicle's simulated plant and sensors as the fleet's simulator node steps them: the runtime an
+    offline flight of :func:`scenario_of` builds, with the node's command watchdog."""
+    vehicle = load_vehicle(fv.vehicle)
+    return SimRuntime(vehicle, truth_of(fv, vehicle)[0], sensors, np.random.default_rng(fv.seed), physics_rate,
+                      faults=fv.faults, command_timeout=command_timeout, initial_position=(*fv.start[:2], 0.0),
+                      initial_euler=(0.0, 0.0, math.radians(fv.start[2])))
 
 
 def closest_approach(names: list[str], t: np.ndarray, positions: np.ndarray) -> Separation:
@@ -103,26 +121,42 @@ def closest_approach(names: list[str], t: np.ndarray, positions: np.ndarray) -> 
     return best
 
 
-def fly_fleet(fleet: Fleet, duration: float = 40.0, mission: str | None = None) -> FleetFlight:
-    """Fly every vehicle for ``duration`` s (simulated), side by side; ``mission`` replaces every vehicle's.
-    Missions that would cross are a ConfigError, before anything flies."""
+def nearest_pair(positions: np.ndarray) -> tuple[float, int, int]:
+    """The two closest of the vehicles at ``positions`` (V, 3): their distance [m] and rows (inf, -1, -1 with
+    fewer than two)."""
+    if len(positions) < 2:
+        return math.inf, -1, -1
+    gaps = np.linalg.norm(positions[:, None, :] - positions[None, :, :], axis=2)
+    gaps[np.tril_indices(len(positions))] = np.inf
+    i, j = np.unravel_index(int(np.argmin(gaps)), gaps.shape)
+    return float(gaps[i, j]), int(i), int(j)
+
+
+def fly_fleet(fleet: Fleet, duration: float = 40.0, mission: str | None = None, arm_at: float | None = None,
+              land_at: float | None = None) -> FleetFlight:
+    """Fly every vehicle for ``duration`` s (simulated; with ``arm_at``, from then), side by side; ``mission``
+    replaces every vehicle's; ``arm_at``, ``land_at`` as :func:`scenario_of` has them. Missions that would
+    cross are a ConfigError, before anything flies."""
     if mission is not None:
         fleet = replace(fleet, vehicles=tuple(replace(v, mission=mission) for v in fleet.vehicles))
     refusal = crossing(fleet)
     if refusal:
         raise ConfigError(f"{fleet.source}: {refusal}")
-    built = [scenario_of(fv, duration) for fv in fleet.vehicles]
+    end = duration if arm_at is None else arm_at + duration
+    built = [scenario_of(fv, end, arm_at, land_at) for fv in fleet.vehicles]
     flights = [Flight(scn, record=True) for scn, _ in built]
+    plant = FleetRuntime([f.sim for f in flights])            # one batched plant step for every vehicle
     names, t, closest, breach = fleet.names, [], [], None
     while not all(f.done for f in flights):
         for f in flights:
-            f.step()
-        t.append(flights[0].sim.t_ns / 1e9)
-        closest.append(np.stack([f.sim.state[0, POS] for f in flights]))
-        if breach is None and len(flights) > 1:
-            s = closest_approach(names, np.array(t[-1:]), closest[-1][None])
-            if s.distance_m < fleet.min_separation:
-                breach = s
+            f.step(integrate=False)
+        plant.advance()
+        t.append(plant.t_ns / 1e9)
+        closest.append(plant.state[:, POS].copy())
+        if breach is None:
+            d, i, j = nearest_pair(closest[-1])
+            if d < fleet.min_separation:
+                breach = s = Separation(d, (names[i], names[j]), t[-1])
                 why = (f"separation: {s.pair[0]} and {s.pair[1]} within {s.distance_m:.2f} m "
                        f"(min_separation {fleet.min_separation:g} m)")
                 for f in flights:
@@ -158,5 +192,4 @@ def summary(flight: FleetFlight) -> dict:
             "min_separation_m": flight.fleet.min_separation,
             "closest_approach_m": s.distance_m if s.pair else None,
             "closest_pair": list(s.pair) if s.pair else [], "closest_at_s": s.at_s,
-            "separation_checked": "before the flight: the straight segments between each vehicle's targets; in "
-                                  "flight: the true positions after every control step"}
+            "separation_checked": SEPARATION_CHECKED}

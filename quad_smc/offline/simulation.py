@@ -210,8 +210,9 @@ class Flight:
         """The duration flown, or (``end_with_mission``) every vehicle's mission."""
         return self.ended or self.sim.step >= self.steps
 
-    def step(self) -> None:
-        """One IMU period: the samples due to the controller and the tracker, the command, the plant."""
+    def step(self, integrate: bool = True) -> None:
+        """One IMU period: the samples due to the controller and the tracker, the command, the plant
+        (``integrate`` False: the command set, the plant left to a fleet's batch, ``FleetRuntime``)."""
         sim, ctl, trk, scn, watched = self.sim, self.ctl, self.trk, self.scn, self.watched
         t_ns = sim.t_ns
         t = sim.step / scn.physics_rate
@@ -250,7 +251,8 @@ class Flight:
         error[:, 2] = wrap_angle(error[:, 2])
         self.metrics.update(t, error, cmd, ctl.ctrl.saturated)
         sim.set_command(cmd)
-        sim.advance()
+        if integrate:
+            sim.advance()
         if scn.end_with_mission and trk is not None and trk.tracker is not None and trk.tracker.done.all():
             self.ended = True
 

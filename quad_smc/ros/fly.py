@@ -319,6 +319,7 @@ class Flight:
 
 def fly(args) -> int:
     args.overrides = parse_overrides(args.param)      # the options' ranges: checked as they were parsed
+    args.mission = args.mission or "hover"
     if args.duration is None:
         args.duration = 40.0 if args.mission == "waypoints" else 30.0
     if args.steady_until is not None and not args.steady_from < args.steady_until <= args.duration:

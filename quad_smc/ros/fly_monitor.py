@@ -192,9 +192,11 @@ def add_stack_report(summary: dict, log: FlightLog) -> None:
         summary["ok"], summary["failure"] = False, broken
 
 
-def flight_summary(log: FlightLog, args, failure: str, rtf: float, domain: int, folder) -> dict:
-    """The summary `fly` prints (`--json`: this dict)."""
-    names = list(mission_names(args.mission))
+def flight_summary(log: FlightLog, args, failure: str, rtf: float, domain: int, folder, mission=None,
+                   truth=None) -> dict:
+    """The summary `fly` prints (`--json`: this dict). ``mission`` (a fleet's vehicle): its waypoint names and
+    where it ends (default: the tracker's, of ``args.mission``); ``truth``: its rotors (default: of the args)."""
+    names = list(mission_names(args.mission)) if mission is None else list(mission[0])
     waypoints = []
     for name in names:
         w = log.waypoints.get(name)
@@ -202,7 +204,7 @@ def flight_summary(log: FlightLog, args, failure: str, rtf: float, domain: int, 
                           "arrival_s": None if w is None else float(w["arrival_s"]) - (log.armed_at or 0.0),
                           "error_m": None if w is None else float(w["error_m"]),
                           "max_error_m": None if w is None else float(w["max_error_m"])})
-    log.last_target = _mission_end(args.mission)
+    log.last_target = _mission_end(args.mission) if mission is None else mission[1]
     # A flight the controller ended in a failsafe descent failed, whether or not it saw the waypoints first.
     failure = failure or (f"the controller went to failsafe ({log.failsafe})" if log.failsafe else "")
     ok = not failure and all(w["reached"] for w in waypoints)
@@ -227,7 +229,7 @@ def flight_summary(log: FlightLog, args, failure: str, rtf: float, domain: int, 
 
         from ..rotors.identification import asymmetry, load_rotor_model
         vehicle = load_vehicle(args.vehicle)
-        truth = load_rotor_model(args.truth) if args.truth else vehicle.rotor_set(args.rotors)
+        truth = truth or (load_rotor_model(args.truth) if args.truth else vehicle.rotor_set(args.rotors))
         diag = log.controller_diag
         summary["lift_asymmetry_estimate"] = {"roll": float(diag["lift_asymmetry_roll"]),
                                               "pitch": float(diag["lift_asymmetry_pitch"])}

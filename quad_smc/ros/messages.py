@@ -59,20 +59,32 @@ def tf_publishers(node, base_frame: str, odom_frame: str, sonar_frame: str):
     """The simulator's /tf publisher and its one-transform message (odom -> base_link), having sent
     base_link -> sonar_link (the beam along the body's -z: REP-117's x along the beam) on /tf_static,
     latched as tf2's static broadcaster does; (None, None) without tf2_msgs."""
+    publisher, messages = bodies_tf(node, odom_frame, [(base_frame, sonar_frame)])
+    return publisher, messages[0] if messages else None
+
+
+def bodies_tf(node, odom_frame: str, bodies: list[tuple[str, str]]):
+    """The /tf publisher and one one-transform message (odom -> body) per body of ``bodies`` ((body frame,
+    sonar frame) pairs: a fleet has one per vehicle), having sent every body -> sonar in one latched /tf_static
+    message; (None, []) without tf2_msgs."""
     try:
         from tf2_msgs.msg import TFMessage
     except ImportError:
         node.get_logger().warning("tf2_msgs not found: no /tf (make builds it: interfaces/build.py)")
-        return None, None
+        return None, []
     from geometry_msgs.msg import TransformStamped
     from rclpy.qos import DurabilityPolicy, QoSProfile
     static = node.create_publisher(TFMessage, "/tf_static", QoSProfile(depth=1,
                                                                       durability=DurabilityPolicy.TRANSIENT_LOCAL))
-    sonar = TransformStamped()
-    sonar.header.frame_id, sonar.child_frame_id = base_frame, sonar_frame
-    sonar.header.stamp = node.get_clock().now().to_msg()
-    sonar.transform.rotation.w = sonar.transform.rotation.y = math.sqrt(0.5)    # 90 deg about y: x down
-    static.publish(TFMessage(transforms=[sonar]))
-    body = TransformStamped()
-    body.header.frame_id, body.child_frame_id = odom_frame, base_frame
-    return node.create_publisher(TFMessage, "/tf", 100), TFMessage(transforms=[body])
+    sonars, messages = [], []
+    for base_frame, sonar_frame in bodies:
+        sonar = TransformStamped()
+        sonar.header.frame_id, sonar.child_frame_id = base_frame, sonar_frame
+        sonar.header.stamp = node.get_clock().now().to_msg()
+        sonar.transform.rotation.w = sonar.transform.rotation.y = math.sqrt(0.5)    # 90 deg about y: x down
+        sonars.append(sonar)
+        body = TransformStamped()
+        body.header.frame_id, body.child_frame_id = odom_frame, base_frame
+        messages.append(TFMessage(transforms=[body]))
+    static.publish(TFMessage(transforms=sonars))
+    return node.create_publisher(TFMessage, "/tf", 100), messages

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Callable
-from dataclasses import dataclass, field, make_dataclass
+from dataclasses import dataclass, field, make_dataclass, replace
 from pathlib import Path
 
 import yaml
@@ -87,9 +87,13 @@ STACK_ARGUMENTS = (
     Argument("gains", None, "controller parameter file (default: config/controllers/<vehicle name>.yaml, else "
                             "config/controllers/default.yaml)", metavar="PATH"),
     Argument("model", None, "identified rotor coefficients for the controller's mixer", metavar="PATH"),
-    Argument("mission", "hover", "hover at the tracker's hover point, the waypoints A-D, or none: armed on the "
-                                 "ground, waiting for actions (quad-smc takeoff, goto, follow, land)",
-             choices=MISSIONS),
+    Argument("mission", None, "hover at the tracker's hover point (the default), the waypoints A-D, or none: "
+                              "armed on the ground, waiting for actions (quad-smc takeoff, goto, follow, land); with "
+                              "a fleet: every vehicle's mission instead of the fleet file's", choices=MISSIONS),
+    Argument("fleet", None, "a fleet file (config/fleets: pair, four, or a path): every vehicle of it in the fleet's "
+                            "simulator, a controller and a tracker per vehicle under /<name> (docs/fleet.md); the "
+                            "file gives what vehicle, rotors, truth, controller, gains and seed give one vehicle",
+             metavar="NAME|PATH"),
     Argument("seed", 0, f"the simulator's seed, 0 to {options.SEED_MAX}: same seed, same flight", type=options.seed),
     Argument("plant", "sim", "sim: start the simulator; external: a driver started on its own (docs/hardware.md), "
                              "use_sim_time off", choices=("sim", "external")),
@@ -171,7 +175,10 @@ def _vehicle(value: str) -> str:
 
 
 def describe(args: StackArgs) -> list[NodeLaunch]:
-    """The nodes the arguments ask for, in start order."""
+    """The nodes the arguments ask for, in start order (a fleet's: ``quad_smc.stack.fleet.describe_fleet``)."""
+    if args.fleet:
+        from .fleet import load_fleet
+        return describe_fleet(load_fleet(args.fleet), args)
     stack, cfg = stack_file(), package_share() / "config"
     if args.one_process and args.executor == "lean":
         raise ConfigError("executor 'lean' runs one node alone: with processes one, use events or single")
@@ -183,7 +190,7 @@ def describe(args: StackArgs) -> list[NodeLaunch]:
                       "lockstep": not args.real_time, **({"truth_file": _path(args.truth)} if args.truth else {})},
         "attitude_controller": {"vehicle": vehicle, "controller": args.controller,
                                 **({"model_file": _path(args.model)} if args.model else {})},
-        "position_tracker": {"mission": args.mission},
+        "position_tracker": {"mission": args.mission or "hover"},
         "recorder": {"output": _path(args.record)} if args.record else {},
         "visualizer": _visualizer(stack, cfg, vehicle, args) if args.visualize else {},
     }
@@ -199,6 +206,41 @@ def describe(args: StackArgs) -> list[NodeLaunch]:
         out.append(NodeLaunch(name, node["executable"], args.namespace, files, params, node.get("observer", False)))
     _await_odometry(out, gains, args.overrides)
     return out
+
+
+def describe_fleet(fleet, args: "StackArgs") -> list[NodeLaunch]:
+    """The fleet's nodes, in start order: one ``fleet_simulator`` for every vehicle, then per vehicle its
+    controller and its tracker under ``/<name>``, each as the stack description gives one vehicle's
+    (``describe``), with the vehicle's file, gains, law and mission (``args.mission``, when given, instead);
+    ``args`` (StackArgs) the rest, its overrides applied to every vehicle's nodes. A ``timeseries`` given to
+    the simulator or the controllers names a folder: ``<name>_simulator.npz`` and ``<name>_controller.npz``."""
+    from .fleet import mission_overrides
+    from .parameters import FLEET_GIVES
+    if args.plant != "sim":
+        raise ConfigError("a fleet flies in the fleet's simulator: plant external is one vehicle's driver")
+    nodes, simulator = [], None
+    for fv in fleet.vehicles:
+        tracker = {**args.overrides.get("position_tracker", {}), **mission_overrides(fv, args.mission)}
+        own = replace(args, fleet=None, vehicle=fv.vehicle, controller=fv.controller, gains=fv.gains or None,
+                           mission=args.mission or fv.mission, namespace=f"/{fv.name}", record=None,
+                           visualize=False, overrides={**args.overrides, "position_tracker": tracker})
+        described = describe(own)
+        simulator = simulator or next(n for n in described if n.name == "simulator")
+        inputs = next(n for n in described if n.name == "simulator").params.get("lockstep_inputs", [])
+        simulator.params["lockstep_inputs"] = list(dict.fromkeys([*simulator.params.get("lockstep_inputs", []),
+                                                                  *inputs]))
+        for node in described:
+            if node.name in ("attitude_controller", "position_tracker"):
+                if node.params.get("timeseries"):       # in a fleet it names a folder: a file per vehicle
+                    node.params["timeseries"] = str(Path(node.params["timeseries"]) / f"{fv.name}_controller.npz")
+                nodes.append(replace(node, name=f"{fv.name}_{node.name}"))
+    params = {k: v for k, v in simulator.params.items() if k not in FLEET_GIVES}
+    listened = params.pop("wait_for_subscribers", [])
+    params["wait_for_subscribers"] = list(dict.fromkeys(topic if topic.startswith("/") else f"/{fv.name}/{topic}"
+                                                        for fv in fleet.vehicles for topic in listened))
+    params["fleet"] = str(Path(fleet.source).resolve())
+    fleet_sim = NodeLaunch("fleet_simulator", "fleet_simulator", "/", simulator.params_files, params)
+    return [fleet_sim, *nodes]
 
 
 def _await_odometry(nodes: list[NodeLaunch], gains: str, overrides: dict) -> None:
@@ -220,7 +262,12 @@ def config_files(args: StackArgs) -> list[Path]:
     files = [package_share() / "config" / "stack.yaml"]
     for node in describe(args):
         files += node.params_files
-    files.append(config_path("vehicles", _vehicle(args.vehicle)))
+    if args.fleet:                      # the fleet file and each of its vehicles' files
+        from .fleet import load_fleet
+        fleet = load_fleet(args.fleet)
+        files += [Path(fleet.source)] + [config_path("vehicles", _vehicle(v.vehicle)) for v in fleet.vehicles]
+    else:
+        files.append(config_path("vehicles", _vehicle(args.vehicle)))
     files += [Path(f) for f in (args.truth, args.model) if f]
     return list(dict.fromkeys(f.resolve() for f in files))
 
@@ -246,7 +293,7 @@ def _visualizer(stack: dict, cfg: Path, vehicle: str, args: StackArgs) -> dict:
     values: dict = {}
     for f in tracker.get("params_files", []):
         values.update(read_param_file(cfg / f, ["position_tracker"]).values)
-    values.update({"mission": args.mission, **args.overrides.get("position_tracker", {})})
+    values.update({"mission": args.mission or "hover", **args.overrides.get("position_tracker", {})})
     keys = ("mission", "hover_position", "waypoints.names", "waypoints.x", "waypoints.y", "waypoints.z")
     return {"vehicle": vehicle, **{k: values[k] for k in keys if k in values}}
 

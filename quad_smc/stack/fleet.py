@@ -118,6 +118,10 @@ def planned_path(fv: FleetVehicle) -> tuple[list[str], np.ndarray]:
     return names, np.array(points, float)
 
 
+SEPARATION_CHECKED = ("before the flight: the straight segments between each vehicle's targets; in flight: the "
+                      "true positions after every control step")
+
+
 def crossing(fleet: Fleet) -> str:
     """Why the fleet's missions would cross, or "": two vehicles' planned segments (:func:`planned_path`)
     come closer than ``min_separation``, whenever each would fly them (the timing is not checked)."""
@@ -258,3 +262,13 @@ def _value(entries: dict, param: Param, fail, what: str, parent=None):
         return param.check(value)
     except ConfigError as exc:
         fail(node, f"{what}{exc} ({param.description})")
+
+
+# ------------------------------------------------------------------ the fleet's stack
+def mission_overrides(fv: FleetVehicle, mission: str | None = None) -> dict:
+    """The vehicle's position-tracker parameters the fleet sets: its mission (or ``mission``) with its points in
+    odom (relative to its start in the file), its yaw the start's."""
+    names = [name for name, _ in fv.waypoints]
+    return {"mission": mission or fv.mission, "hover_position": fv.absolute(fv.hover), "waypoints.names": names,
+            **{f"waypoints.{a}": [fv.absolute(p)[i] for _, p in fv.waypoints] for i, a in enumerate("xyz")},
+            "yaw_deg": fv.start[2]}

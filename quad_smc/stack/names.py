@@ -15,6 +15,7 @@ NODES = {
     "param_identifier": "ParamIdentifier",
     "test_stand": "TestStandNode",
     "player": "Player",
+    "fleet_simulator": "FleetSimulator",
 }
 NOT_HOSTED = {"player": "it paces its playback with its own sleeps: run it alone (ros2 run quad_smc player)"}
 HOSTED = {name: cls for name, cls in NODES.items() if name not in NOT_HOSTED}

@@ -80,6 +80,19 @@ SIMULATOR_SCHEMA = PLANT_SCHEMA + (
 )
 
 
+# The fleet's simulator: the simulator's parameters but those the fleet file gives each vehicle (its vehicle,
+# rotors, seed, start and faults) and its frames (each vehicle's are <name>/base_link and <name>/sonar_link).
+FLEET_GIVES = ("vehicle", "rotor_set", "truth_file", "seed", "initial_position", "initial_yaw_deg", "faults",
+               "base_frame", "sonar_frame")
+FLEET_SIMULATOR_SCHEMA = (
+    Param("fleet", "str", "pair", "fleet file: shipped name (pair, four) or path (docs/fleet.md); every vehicle "
+          "of it is simulated, its topics under /<name>"),
+    replace(TIMESERIES, description="record every step of every vehicle and write them into this folder, "
+            "<name>_simulator.npz each, when the node stops, for `quad-smc fly --timeseries`; empty: off"),
+) + tuple(replace(p, description=p.description.replace("odom -> base_link", "odom -> <name>/base_link"))
+          for p in SIMULATOR_SCHEMA if p.name not in FLEET_GIVES + ("timeseries",))
+
+
 def check_simulator(v: dict) -> None:
     check_plant_params(v, ("clock_rate",))
     ratio = v["sensors.imu_rate"] / v["clock_rate"]

@@ -1,0 +1,105 @@
+"""One simulated vehicle's topics on a simulator node: its samples out, its commands and acknowledgements in.
+
+The fleet's simulator (``fleet_simulator``) holds one :class:`VehicleLink` per vehicle, each under the
+vehicle's namespace (``/large/imu/data``, ``/large/command/motor_speed``, ...), the topics and QoS of the
+one-vehicle ``simulator``; the node paces them together (``quad_smc.ros.pacing``).
+"""
+from __future__ import annotations
+
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import Imu, JointState, Range
+from std_msgs.msg import Header
+
+from quad_sim.runtime import SimRuntime, parse_command
+
+from .cdr_codecs import JointStateDecoder
+from .lockstep import ACK_QOS, stream_qos
+from .message_codecs import codecs
+from .messages import ROTOR_NAMES, sensor_templates, stamp_ns
+from .qos import SENSOR_QOS
+
+
+class VehicleLink:
+    """``sim``'s vehicle on ``node`` under ``namespace`` (absolute, e.g. ``/large``); ``frames`` its body, world
+    and sonar frame ids; ``inputs`` the lockstep inputs its controller acknowledges (``lockstep_inputs``)."""
+
+    def __init__(self, node, name: str, sim: SimRuntime, namespace: str, frames: tuple[str, str, str],
+                 cdr_codec: bool, inputs: tuple[str, ...], tf_wire=None):
+        self.node, self.name, self.sim, self.frames = node, name, sim, frames
+        ns = namespace.rstrip("/") + "/"
+        imu_msg, range_msg, odom_msg = sensor_templates(sim.config, *frames)
+        codec = codecs(cdr_codec)
+        self.imu_wire, self.odom_wire = codec["imu"](imu_msg), codec["odometry"](odom_msg)
+        self.range_wire = codec["range"](range_msg)
+        self.motor_wire = codec["joint_state"](ROTOR_NAMES, frames[0])
+        self.tf_wire = tf_wire
+        c = sim.config
+        self.imu_pub = node.create_publisher(Imu, ns + "imu/data", stream_qos(c.imu_rate))
+        self.sonar_pub = node.create_publisher(Range, ns + "sonar/range", stream_qos(c.sonar_rate))
+        self.odom_pub = node.create_publisher(Odometry, ns + "odom", stream_qos(c.odom_rate))
+        self.motor_pub = node.create_publisher(JointState, ns + "motor_speeds", stream_qos(c.odom_rate))
+        self.decode_command = JointStateDecoder()
+        self.command_sub = node.create_subscription(JointState, ns + "command/motor_speed", self._on_command,
+                                                    SENSOR_QOS, raw=cdr_codec)
+        # Per lockstep input, the stamps sent and not yet acknowledged by the vehicle's controller.
+        self.awaited: dict[str, set[int]] = {topic: set() for topic in inputs}
+        if inputs:
+            self.ack_sub = node.create_subscription(Header, ns + "input_ack", self._on_ack, ACK_QOS)
+        self.last_command_stamp, self.rejected_commands = -1, 0
+        self.awaiting: int | None = None          # the stamp of the IMU sample sent last, None: none this step
+        self.on_answer = lambda: None             # called with every command that answers the awaited sample
+
+    @property
+    def answered(self) -> bool:
+        """The IMU sample of the step (if one went out) has its command."""
+        return self.awaiting is None or self.last_command_stamp == self.awaiting
+
+    def _on_command(self, raw) -> None:
+        sec, nanosec, names, _, velocity, _ = self.decode_command(raw)
+        speeds = parse_command(names, velocity, self.sim.vehicle.rotor_speed_max)
+        if speeds is None:
+            self.rejected_commands += 1
+            return
+        self.sim.set_command([speeds])
+        self.last_command_stamp = sec * 1_000_000_000 + nanosec
+        if self.last_command_stamp == self.awaiting:
+            self.on_answer()
+
+    def _on_ack(self, msg: Header) -> None:
+        awaited = self.awaited.get(msg.frame_id)
+        if awaited is not None:
+            awaited.discard(stamp_ns(msg.stamp))
+
+    def prepare(self, offset: int) -> tuple[list, list, list, object]:
+        """The samples due now: (the sonar and IMU messages to send, with their publishers), the odometry and
+        motor samples for after the answer, the sonar stamps, and the IMU message (None: none this step)."""
+        outbox, after, sonar_stamps, imu = [], [], [], None
+        self.awaiting = None
+        for sample in self.sim.samples():
+            sec, nanosec = divmod(offset + sample.stamp_ns, 1_000_000_000)
+            if sample.sensor == "imu":
+                q, w, f = sample.values
+                imu = self.imu_wire.pack(sec, nanosec, q[0].tolist(), w[0].tolist(), f[0].tolist())
+                outbox.append((self.imu_pub, imu))
+                self.awaiting = offset + sample.stamp_ns
+            elif sample.sensor == "sonar":
+                outbox.append((self.sonar_pub, self.range_wire.pack(sec, nanosec, float(sample.values[0]))))
+                sonar_stamps.append(offset + sample.stamp_ns)
+            else:
+                after.append((sec, nanosec, sample))
+        return outbox, after, sonar_stamps, imu
+
+    def publish_samples(self, after: list, tf_pub) -> list:
+        """Publish odometry (with its /tf) and motor speeds; the (publisher, message) pairs of the odometry."""
+        odometry = []
+        for sec, nanosec, sample in after:
+            if sample.sensor == "odom":
+                position, q, velocity, rates = (v[0].tolist() for v in sample.values)
+                msg = self.odom_wire.pack(sec, nanosec, position, q, velocity, rates)
+                self.odom_pub.publish(msg)
+                odometry.append((self.odom_pub, msg))
+                if tf_pub is not None and self.tf_wire is not None:    # odom -> <name>/base_link
+                    tf_pub.publish(self.tf_wire.pack(sec, nanosec, position, q))
+            elif sample.sensor == "motors":
+                self.motor_pub.publish(self.motor_wire.pack(sec, nanosec, sample.values[0].tolist()))
+        return odometry
