@@ -11,7 +11,9 @@ stack description (config/stack.yaml, quad_smc/stack/description.py). For real h
 plant:=external starts no simulator and turns use_sim_time off; start your
 driver (docs/hardware.md) in the same namespace. With the simulator every
 node runs in one process (the `stack` container, docs/composition.md);
-processes:=separate starts a process per node.
+processes:=separate starts a process per node. fleet:=pair flies every
+vehicle of a fleet file in the fleet's simulator, a controller and a tracker
+under each vehicle's name (docs/fleet.md): arm each on /<name>/arm.
 """
 import tempfile
 from pathlib import Path

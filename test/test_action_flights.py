@@ -127,7 +127,7 @@ def test_follow_path_reaches_a_to_d_with_feedback_in_order_at_10_hz_and_a_goal_o
             follow.kill()
         assert first.startswith("follow_path: flying to A, ") and first.endswith(" m left\n"), (first, err)
         assert follow.returncode == 130, (follow.returncode, out, err)
-        assert out.splitlines()[-1].startswith("follow_path: canceled: canceled: holding at ("), out
+        assert out.splitlines()[-1].startswith("follow_path: canceled: canceled: holding at ("), (out, err)
 
 
 @pytest.mark.graph

@@ -189,9 +189,12 @@ def fly_with_faults(tmp_path, faults, seconds, kill_controller_at=None, land_at=
         standard_stack(g, ctl=schedule, trk={"mission": "hover"}, simulator=False)
         with probe(g.domain) as p:
             p.node.create_subscription(Odometry, "/quad/odom", on_odom, qos)
-            p.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
+            diagnostics = p.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
             p.node.create_subscription(JointState, "/quad/motor_speeds", lambda m: seen["motor"].append(
                 (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, max(m.velocity))), qos)
+            # The controller's and the tracker's reports matched before time starts: a lockstep flight many
+            # times faster than real time may be through a mode before a late match would see it.
+            assert p.spin_until(lambda: diagnostics.get_publisher_count() >= 2, 60.0)
             # Time starts once the controller, the tracker and this probe listen.
             start_simulator(g, {"wait_for_subscribers": ["imu/data", "odom:2", "motor_speeds"],
                                 **({"faults": faults} if faults else {})})

@@ -87,6 +87,10 @@ BAD = [
      ":3: vehicle 1: give rotor_set or truth_file, not both"),
     ("fleet:\n  vehicles:\n    - {name: a, vehicle: large,\n       path: nothere.yaml}\n",
      ":4: vehicle 1: path: "),
+    ("fleet:\n  vehicles:\n    - name: a\n      vehicle: large\n      waypoints:\n        - {id: P, x: 1, y: 0}\n",
+     ":6: pose 1: missing 'z' [m]"),
+    ("fleet:\n  vehicles:\n    - {name: a, vehicle: large, waypoints: [{x: 1, y: 0, z: 1}], path: p.yaml}\n",
+     ":3: vehicle 1: give waypoints or path, not both"),
 ]
 
 
@@ -97,6 +101,20 @@ def test_a_bad_fleet_file_is_refused_naming_the_line(tmp_path, text, needle):
     with pytest.raises(ConfigError) as exc:
         load_fleet(f)
     assert str(exc.value).startswith(str(f)) and needle in str(exc.value), str(exc.value)
+
+
+def test_inline_waypoints_and_a_path_file_are_relative_to_the_start(tmp_path):
+    from quad_smc.stack.fleet import mission_overrides
+    (tmp_path / "square.yaml").write_text("poses:\n  - {id: P, x: 1, y: 0, z: 1}\n  - {id: Q, x: 1, y: 1, z: 2}\n")
+    f = tmp_path / "f.yaml"
+    f.write_text("fleet:\n  vehicles:\n    - {name: a, vehicle: large, start: [2, 3, 0], waypoints: [{id: P, x: 1, "
+                 "y: 0, z: 1}, {x: 0, y: -1, z: 1.5}]}\n    - {name: b, vehicle: small, start: [-4, 0, 90], path: "
+                 "square.yaml}\n")
+    a, b = load_fleet(f).vehicles
+    assert a.waypoints == (("P", (1.0, 0.0, 1.0)), ("2", (0.0, -1.0, 1.5))) and b.waypoints[1][0] == "Q"
+    p = mission_overrides(a)
+    assert p["waypoints.x"] == [3.0, 2.0] and p["waypoints.y"] == [3.0, 2.0] and p["waypoints.z"] == [1.0, 1.5]
+    assert mission_overrides(b)["waypoints.x"] == [-3.0, -3.0] and mission_overrides(b)["yaw_deg"] == 90.0
 
 
 def test_a_fifth_vehicle_leaves_the_first_four_flights_as_they_were(tmp_path):
@@ -192,3 +210,22 @@ def test_segment_distance():
     assert segment_distance(p(0, 0, 0), p(1, 0, 0), p(3, 0, 0), p(4, 0, 0)) == pytest.approx(2.0)   # in line
     assert segment_distance(p(0, 0, 0), p(0, 0, 0), p(0, 3, 0), p(0, 3, 4)) == pytest.approx(3.0)   # a point
     assert segment_distance(p(0, 0, 0), p(1, 0, 0), p(0, 1, 0), p(1, 1, 0)) == pytest.approx(1.0)   # parallel
+
+
+def test_the_fleet_layouts_show_every_vehicle_on_documented_topics():
+    import yaml
+    from test_visualization import _documented_topics, foxglove_topics
+
+    from quad_smc.stack.layouts import foxglove_layout, rviz_layout
+    names, documented = ["large", "small"], _documented_topics()
+
+    def as_one_vehicle(topic: str) -> str:                  # the fleet's topics are the simulator's, per name
+        return next((f"/quad/{topic[len(n) + 2:]}" for n in names if topic.startswith(f"/{n}/")), topic)
+    used = foxglove_topics(json.loads(foxglove_layout(names)))
+    for name in names:
+        assert {f"/{name}/visualization", f"/{name}/visualization/attitude_error", f"/{name}/mode"} <= used
+    assert not any(t.startswith("/quad/") for t in used) and {as_one_vehicle(t) for t in used} <= documented
+    rviz = yaml.safe_load(rviz_layout(names))["Visualization Manager"]
+    shown = {d["Topic"]["Value"] for d in rviz["Displays"] if "Topic" in d}
+    assert {"/large/visualization", "/small/visualization"} <= shown
+    assert {as_one_vehicle(t) for t in shown} <= documented and rviz["Global Options"]["Fixed Frame"] == "odom"

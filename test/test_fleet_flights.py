@@ -108,3 +108,34 @@ def test_every_vehicle_has_its_topics_its_frames_on_tf_and_the_fleet_its_closest
     last = diag[-1]
     assert last["vehicles"] == "large small" and last["closest_pair"] == "large and small", last
     assert 2.5 < float(last["closest_approach_m"]) < 3.5 and last["separation_breach"] == "", last
+
+
+@pytest.mark.flight
+def test_a_fleet_recorded_with_its_markers_is_analysed_per_vehicle(tmp_path):
+    """`fly --fleet --record --visualize`: one bag of every vehicle's topics, a visualizer per vehicle, the
+    fleet's layouts written; `analyze` reads the bag a vehicle at a time, as each flew."""
+    import json
+    import subprocess
+    import sys
+
+    from ros_harness import fly
+    bag = tmp_path / "bag"
+    code, s = fly("--fleet", "pair", "--mission", "hover", "--duration", "12", "--record", str(bag), "--visualize")
+    assert code == 0 and s["ok"] and s["landed"], s
+    assert [Path(p).name for p in s["layouts"]] == ["pair.rviz", "pair_layout.json"]
+    assert all(Path(p).is_file() for p in s["layouts"])
+    out = subprocess.run([sys.executable, "-m", "quad_smc.cli", "analyze", str(bag), "--json"], capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    doc = json.loads(out.stdout)
+    assert [v["name"] for v in doc["vehicles"]] == ["large", "small"], doc
+    for v, flown in zip(doc["vehicles"], s["vehicles"]):
+        assert v["steady_samples"] > 500 and abs(v["roll_mean_deg"] - flown["roll_mean_deg"]) < 0.05, (v, flown)
+    from quad_smc.bags.flights import open_bag
+    reader = open_bag(bag)
+    try:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    finally:
+        reader.close()
+    for name in ("large", "small"):
+        assert counts.get(f"/{name}/visualization", 0) > 10 and counts.get(f"/{name}/odom", 0) > 1000, counts

@@ -105,12 +105,8 @@ def _documented_topics() -> set[str]:
     return {n if n.startswith("/") else f"/quad/{n}" for n in (r[0].strip("`") for r in rows[2:])}
 
 
-@pytest.mark.unit
-def test_the_foxglove_layout_and_the_rviz_config_open_documented_topics():
-    import yaml
-    topics = _documented_topics()
-    layout = json.loads((ROOT / "config/foxglove/quad_smc_layout.json").read_text())
-
+def foxglove_topics(layout: dict) -> set[str]:
+    """The topics a Foxglove layout opens, every panel of it placed in its tree (asserted)."""
     def leaves(node):
         return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
     assert sorted(leaves(layout["layout"])) == sorted(layout["configById"])     # every panel placed, none missing
@@ -118,6 +114,14 @@ def test_the_foxglove_layout_and_the_rviz_config_open_documented_topics():
     for panel in layout["configById"].values():
         paths = [p["value"] for p in panel.get("paths", [])] + ([panel["path"]] if "path" in panel else [])
         used |= {p.split(".")[0] for p in paths}
+    return used
+
+
+@pytest.mark.unit
+def test_the_foxglove_layout_and_the_rviz_config_open_documented_topics():
+    import yaml
+    topics = _documented_topics()
+    used = foxglove_topics(json.loads((ROOT / "config/foxglove/quad_smc_layout.json").read_text()))
     assert {"/quad/visualization", "/quad/visualization/attitude_error", "/quad/mode"} <= used
     assert used <= topics, used - topics
     rviz = yaml.safe_load((ROOT / "config/rviz/quad_smc.rviz").read_text())["Visualization Manager"]

@@ -65,6 +65,17 @@ def open_bag(path: Path, salvage: bool = False):
         raise ConfigError(f"{path}: not a readable rosbag2 bag ({exc}){hint}") from None
 
 
+def vehicle_namespaces(path: str | Path, salvage: bool = False) -> list[str]:
+    """The namespaces of the vehicles a bag holds (each with its ``odom``): one, or a fleet's (`fly --fleet
+    --record`), in the bag's order."""
+    reader = open_bag(Path(path), salvage)
+    try:
+        topics = [c.topic for c in reader.connections]
+    finally:
+        reader.close()
+    return list(dict.fromkeys(t[:-len("/odom")] for t in topics if t.endswith("/odom") and t.count("/") >= 2))
+
+
 def read_flight(path: str | Path, namespace: str = "/quad", salvage: bool = False) -> FlightData:
     path, ns = Path(path), namespace.rstrip("/")
     data = FlightData()
@@ -96,6 +107,8 @@ def read_flight(path: str | Path, namespace: str = "/quad", salvage: bool = Fals
                 data.measured.append(list(msg.velocity))
             else:
                 for s in msg.status:
+                    if not s.name.startswith(ns + "/"):       # a fleet's bag: another vehicle's node
+                        continue
                     if s.name.endswith("attitude_controller"):
                         data.controller_t.append(_stamp(msg.header))
                         data.controller.append({kv.key: kv.value for kv in s.values})

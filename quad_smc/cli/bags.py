@@ -35,8 +35,9 @@ def add_parsers(sub) -> None:
     ana.add_argument("bags", type=Path, nargs="+", metavar="BAG", help="one or two bags")
     ana.add_argument("--plot", type=options.out_dir, metavar="DIR", help="write the paper-style plots")
     ana.add_argument("--json", action="store_true", help="print one JSON object, nothing else")
-    ana.add_argument("--namespace", type=options.namespace, default="/quad",
-                     help="the vehicle's namespace in the bag (default: /quad)")
+    ana.add_argument("--namespace", type=options.namespace, default=None,
+                     help="the vehicle's namespace in the bag (default: /quad; a fleet's bag, `fly --fleet "
+                          "--record`: every vehicle's, a row each)")
     ana.add_argument("--steady-from", type=options.number(0.0, unit="s"), default=5.0,
                      help="the window starts this long after arming [s]")
     ana.add_argument("--until", type=options.number(0.0, low_open=True, unit="s"), default=None,
@@ -82,9 +83,14 @@ def cmd_replay(args) -> int:
 
 
 def cmd_analyze(args) -> int:
-    from ..bags.flights import analyze, plot_flights, read_flight
+    from ..bags.flights import analyze, plot_flights, read_flight, vehicle_namespaces
     if len(args.bags) > 2:
         raise ConfigError(f"analyze takes one bag or two to compare, got {len(args.bags)}")
+    if args.namespace is None and len(args.bags) == 1:
+        vehicles = vehicle_namespaces(args.bags[0], args.salvage)
+        if len(vehicles) > 1 and "/quad" not in vehicles:
+            return analyze_fleet(args, vehicles)
+    args.namespace = args.namespace or "/quad"
     labels = [str(b) for b in args.bags] if len(set(map(str, args.bags))) == len(args.bags) else \
         [f"{i + 1}: {b}" for i, b in enumerate(args.bags)]
     flights = {label: read_flight(b, args.namespace, salvage=args.salvage) for label, b in zip(labels, args.bags)}
@@ -124,6 +130,33 @@ def cmd_analyze(args) -> int:
             print(f"  {n}: received on simulated time: no command latency (the recorder's clock moves in /clock steps)")
     for p in plots:
         print(f"plot: {p}")
+    return 0
+
+
+def analyze_fleet(args, namespaces: list[str]) -> int:
+    """A fleet's bag: each vehicle analysed as one vehicle's bag is, a column (``--json``: a ``vehicles`` list)."""
+    from ..bags.flights import analyze, read_flight
+    if args.plot or args.html:
+        raise ConfigError(f"{args.bags[0]}: a fleet's bag ({', '.join(namespaces)}): --plot and --html are of one "
+                          "vehicle, give its --namespace")
+    if args.until is not None and args.until <= args.steady_from:
+        raise ConfigError(f"--until: expected more than --steady-from ({args.steady_from:g} s), got {args.until:g}")
+    results = {ns.lstrip("/"): analyze(read_flight(args.bags[0], ns, salvage=args.salvage), args.steady_from,
+                                       args.until) for ns in namespaces}
+    if args.json:
+        print(json.dumps({"bag": str(args.bags[0]), "vehicles": [{"name": name, **r} for name, r in results.items()],
+                          "plots": []}))
+        return 0
+    names = list(results)
+    print(f"{args.bags[0]}: a fleet of {len(names)} vehicles")
+    print("| figure | " + " | ".join(names) + " |")
+    print("|---|" + "---|" * len(names))
+    for k in ("roll_mean_deg", "pitch_mean_deg", "yaw_mean_deg", "alt_mean_m", "roll_rms_deg", "pitch_rms_deg",
+              "path_error_rms_m", "chattering", "duration_s"):
+        print(f"| {k} | " + " | ".join("-" if results[n][k] is None else f"{results[n][k]:.4g}" for n in names) + " |")
+    for n in names:
+        for w in results[n]["waypoints"]:
+            print(f"  {n}: waypoint {w['name']} at {w['arrival_s']:.2f} s after arming, error {w['error_m']:.3f} m")
     return 0
 
 

@@ -51,9 +51,15 @@ def read_path_file(path: str | Path) -> PathFile:
         fail(entries["speed"][1], f"speed {speed:g} m/s: expected 0 (the tracker's speed_limit) or 0.01 to 20")
     if "poses" not in entries:
         fail(root, "missing 'poses': expected a list of {id, x, y, z}")
-    poses = entries["poses"][1]
+    ids, points = read_poses(entries["poses"][1], fail, "'poses'")
+    return PathFile(frame, speed, ids, points)
+
+
+def read_poses(poses, fail, what: str) -> tuple[list[str], list[list[float]]]:
+    """A YAML list node of ``{id, x, y, z}`` mappings: the ids (default 1, 2, ...) and the points [m];
+    ``fail(node, text)`` raises with the node's line, ``what`` names the list in its messages."""
     if not isinstance(poses, yaml.SequenceNode) or not poses.value:
-        fail(poses, "'poses': expected a non-empty list of {id, x, y, z}")
+        fail(poses, f"{what}: expected a non-empty list of {{id, x, y, z}}")
     ids, points = [], []
     for i, pose in enumerate(poses.value):
         if not isinstance(pose, yaml.MappingNode):
@@ -71,8 +77,8 @@ def read_path_file(path: str | Path) -> PathFile:
         ids.append(_scalar(fields, "id", str(i + 1), str, fail))
         points.append(point)
     if len(set(ids)) != len(ids):
-        fail(poses, f"'poses': ids must differ, got {ids}")
-    return PathFile(frame, speed, ids, points)
+        fail(poses, f"{what}: ids must differ, got {ids}")
+    return ids, points
 
 
 def _scalar(entries: dict, key: str, default, kind, fail):

@@ -36,6 +36,7 @@ from ..ros.node import SchemaParameters, run_node
 from ..ros.pacing import spin_flight
 from ..ros.qos import CLOCK_QOS, SENSOR_QOS
 from ..ros.realtime import RealTimeHold
+from ..ros.vehicle_link import publish_samples
 from ..rotors.identification import load_rotor_model
 from ..stack.parameters import SIMULATOR_SCHEMA as SCHEMA, check_simulator
 
@@ -255,18 +256,7 @@ class Simulator(Node):
 
     def _publish_samples(self, after: list) -> list:
         """Publish odometry (with its /tf) and motor speeds; the (publisher, message) pairs of the odometry."""
-        odometry = []
-        for sec, nanosec, sample in after:
-            if sample.sensor == "odom":
-                position, q, velocity, rates = (v[0].tolist() for v in sample.values)
-                msg = self.odom_wire.pack(sec, nanosec, position, q, velocity, rates)
-                self.odom_pub.publish(msg)
-                odometry.append((self.odom_pub, msg))
-                if self.tf_pub is not None:          # odom -> base_link: the odometry sample's pose and stamp
-                    self.tf_pub.publish(self.tf_wire.pack(sec, nanosec, position, q))
-            elif sample.sensor == "motors":
-                self.motor_pub.publish(self.motor_wire.pack(sec, nanosec, sample.values[0].tolist()))
-        return odometry
+        return publish_samples(self, after, self.tf_pub)
 
     def _publish_diagnostics(self, t_ns: int) -> None:
         values = {"mode": "lockstep" if self.in_lockstep else "real time", "sim_time_s": f"{t_ns / 1e9:.3f}",

@@ -95,14 +95,20 @@ def send(name: str, goal, namespace: str = "/quad", domain: int | None = None, t
                     raise ConfigError(f"{server} in {where} went away {what}")
             return future.result()
 
-        handle = until(client.send_goal_async(goal, feedback_callback=on_feedback), "before answering the goal")
-        if not handle.accepted:
-            print(f"{name}: rejected by {server}", file=out)
-            return 1
+        sent = client.send_goal_async(goal, feedback_callback=on_feedback)
         try:
+            handle = until(sent, "before answering the goal")
+            if not handle.accepted:
+                print(f"{name}: rejected by {server}", file=out)
+                return 1
             answer = until(handle.get_result_async(), "before the result")
         except KeyboardInterrupt:
+            # Also before the goal's answer was taken: its first feedback may come in the same spin.
             print(f"{name}: Ctrl-C: canceling the goal", file=out, flush=True)
+            handle = until(sent, "before answering the goal")
+            if not handle.accepted:
+                print(f"{name}: rejected by {server}", file=out)
+                return 130
             until(handle.cancel_goal_async(), "before answering the cancel")
             answer = until(handle.get_result_async(), "before the result")
             print(f"{name}: {GOAL_STATES.get(answer.status, answer.status)}: {outcome(name, answer.result)}", file=out)

@@ -69,7 +69,7 @@ class Flight:
             if proc.poll() is not None:
                 tail = (self.folder / f"{node}.log").read_text().strip().splitlines()[-3:]
                 why = f"node {node} exited with status {proc.returncode}: " + " | ".join(tail)
-                if node not in OBSERVERS:
+                if node not in OBSERVERS and not node.endswith(tuple(f"_{o}" for o in OBSERVERS)):  # a fleet's
                     return why
                 if node not in self.observer_died:
                     self.observer_died[node] = why

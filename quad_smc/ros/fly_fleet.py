@@ -24,6 +24,7 @@ from quad_sim.config import ConfigError
 from ..offline.fleet import scenario_of
 from ..stack.description import config_files, name_config, parse_overrides, schedule_commands, stack_args
 from ..stack.fleet import SEPARATION_CHECKED, Fleet, load_fleet, mission_overrides
+from ..stack.layouts import write_layouts
 from .cdr_codecs import decode_odometry, decode_pose_stamped
 from .fly import HOLD_SAMPLES, MONITOR_PERIOD_S, Flight
 from .fly_monitor import FlightLog, add_stack_report, flight_summary, number
@@ -31,7 +32,7 @@ from .service_calls import answer, spin_for
 
 # What a fleet file gives each vehicle: these options are refused beside --fleet (option, its default).
 FLEET_GIVES = (("vehicle", "large"), ("rotors", "nonidentical"), ("truth", None), ("controller", "smc_oc"),
-               ("gains", None), ("model", None), ("seed", 0), ("fault", []), ("record", None), ("visualize", False))
+               ("gains", None), ("model", None), ("seed", 0), ("fault", []))
 
 
 class FleetFlight(Flight):
@@ -254,6 +255,9 @@ def fly_fleet(args) -> int:
     schedule_commands(args)
     folder = _fleet_files(args) if args.timeseries else None
     flight = FleetFlight(args, fleet)
+    layouts = write_layouts(flight.folder, Path(fleet.source).stem, fleet.names) if args.visualize else []
+    if layouts and not args.json:
+        print(f"fly: layouts of the fleet for RViz and Foxglove: {', '.join(map(str, layouts))}", file=sys.stderr)
     try:
         flight.start()
         summary = flight.run()
@@ -263,6 +267,8 @@ def fly_fleet(args) -> int:
     finally:
         flight.stop()
     name_config(config_files(stack_args(args)), summary)
+    if layouts:
+        summary["layouts"] = [str(p) for p in layouts]
     if folder is not None:
         _write_fleet_table(args, fleet, folder, summary)
     if args.json:

@@ -91,15 +91,22 @@ class VehicleLink:
 
     def publish_samples(self, after: list, tf_pub) -> list:
         """Publish odometry (with its /tf) and motor speeds; the (publisher, message) pairs of the odometry."""
-        odometry = []
-        for sec, nanosec, sample in after:
-            if sample.sensor == "odom":
-                position, q, velocity, rates = (v[0].tolist() for v in sample.values)
-                msg = self.odom_wire.pack(sec, nanosec, position, q, velocity, rates)
-                self.odom_pub.publish(msg)
-                odometry.append((self.odom_pub, msg))
-                if tf_pub is not None and self.tf_wire is not None:    # odom -> <name>/base_link
-                    tf_pub.publish(self.tf_wire.pack(sec, nanosec, position, q))
-            elif sample.sensor == "motors":
-                self.motor_pub.publish(self.motor_wire.pack(sec, nanosec, sample.values[0].tolist()))
-        return odometry
+        return publish_samples(self, after, tf_pub)
+
+
+def publish_samples(owner, after: list, tf_pub) -> list:
+    """The odometry (with its /tf: the sample's pose and stamp) and motor-speed samples of ``after`` through
+    ``owner``'s wires and publishers (a simulator's, or a fleet's vehicle link); the odometry's (publisher,
+    message) pairs."""
+    odometry = []
+    for sec, nanosec, sample in after:
+        if sample.sensor == "odom":
+            position, q, velocity, rates = (v[0].tolist() for v in sample.values)
+            msg = owner.odom_wire.pack(sec, nanosec, position, q, velocity, rates)
+            owner.odom_pub.publish(msg)
+            odometry.append((owner.odom_pub, msg))
+            if tf_pub is not None and owner.tf_wire is not None:
+                tf_pub.publish(owner.tf_wire.pack(sec, nanosec, position, q))
+        elif sample.sensor == "motors":
+            owner.motor_pub.publish(owner.motor_wire.pack(sec, nanosec, sample.values[0].tolist()))
+    return odometry

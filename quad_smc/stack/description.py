@@ -213,7 +213,8 @@ def describe_fleet(fleet, args: "StackArgs") -> list[NodeLaunch]:
     controller and its tracker under ``/<name>``, each as the stack description gives one vehicle's
     (``describe``), with the vehicle's file, gains, law and mission (``args.mission``, when given, instead);
     ``args`` (StackArgs) the rest, its overrides applied to every vehicle's nodes. A ``timeseries`` given to
-    the simulator or the controllers names a folder: ``<name>_simulator.npz`` and ``<name>_controller.npz``."""
+    the simulator or the controllers names a folder: ``<name>_simulator.npz`` and ``<name>_controller.npz``.
+    ``visualize``: a visualizer per vehicle under its name; ``record``: one recorder of every vehicle's topics."""
     from .fleet import mission_overrides
     from .parameters import FLEET_GIVES
     if args.plant != "sim":
@@ -222,18 +223,21 @@ def describe_fleet(fleet, args: "StackArgs") -> list[NodeLaunch]:
     for fv in fleet.vehicles:
         tracker = {**args.overrides.get("position_tracker", {}), **mission_overrides(fv, args.mission)}
         own = replace(args, fleet=None, vehicle=fv.vehicle, controller=fv.controller, gains=fv.gains or None,
-                           mission=args.mission or fv.mission, namespace=f"/{fv.name}", record=None,
-                           visualize=False, overrides={**args.overrides, "position_tracker": tracker})
+                      mission=args.mission or fv.mission, namespace=f"/{fv.name}",
+                      overrides={**args.overrides, "position_tracker": tracker})
         described = describe(own)
         simulator = simulator or next(n for n in described if n.name == "simulator")
         inputs = next(n for n in described if n.name == "simulator").params.get("lockstep_inputs", [])
         simulator.params["lockstep_inputs"] = list(dict.fromkeys([*simulator.params.get("lockstep_inputs", []),
                                                                   *inputs]))
         for node in described:
-            if node.name in ("attitude_controller", "position_tracker"):
+            if node.name in ("attitude_controller", "position_tracker", "visualizer"):
                 if node.params.get("timeseries"):       # in a fleet it names a folder: a file per vehicle
                     node.params["timeseries"] = str(Path(node.params["timeseries"]) / f"{fv.name}_controller.npz")
                 nodes.append(replace(node, name=f"{fv.name}_{node.name}"))
+            elif node.name == "recorder" and not any(n.name == "recorder" for n in nodes):
+                node.params["topics"] = [*(f"/{v.name}/" for v in fleet.vehicles), "/clock", "/diagnostics"]
+                nodes.append(replace(node, namespace="/"))
     params = {k: v for k, v in simulator.params.items() if k not in FLEET_GIVES}
     listened = params.pop("wait_for_subscribers", [])
     params["wait_for_subscribers"] = list(dict.fromkeys(topic if topic.startswith("/") else f"/{fv.name}/{topic}"

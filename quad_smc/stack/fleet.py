@@ -16,8 +16,9 @@
           gains: ""            # a gains file ("": the one named like the vehicle, else the default gains)
           mission: waypoints   # hover, waypoints or none
           hover: [0, 0, 1]     # hover point relative to the start [m]
-          path: ""             # a path file (config/paths): its poses, relative to the start, are the
-                               # waypoints; "": the tracker's A-D, relative to the start
+          waypoints: []        # the waypoints relative to the start: [{id: A, x: 1.5, y: 0, z: 1}, ...]
+          path: ""             # ... or a path file (config/paths) whose poses, relative to the start, they
+                               # are; neither: the tracker's A-D, relative to the start
           faults: []           # its fault schedule, as the simulator's faults parameter (docs/safety.md)
 
 Points are relative to each vehicle's start, so one mission flies the same shape wherever a vehicle
@@ -38,7 +39,7 @@ from quad_sim.config import ConfigError, Param, check_yaml, config_path, note_re
 from quad_sim.faults import FaultSchedule
 
 from ..control.laws import CONTROLLERS
-from ..mission.paths import read_path_file
+from ..mission.paths import read_path_file, read_poses
 from ..mission.tracker import MISSIONS
 
 FLEET_SCHEMA = (
@@ -63,6 +64,7 @@ VEHICLE_SCHEMA = (
           choices=MISSIONS),
     Param("hover", "float[]", [0.0, 0.0, 1.0], "hover point relative to the start [m]", low=-1e4, high=1e4,
           length=3),
+    Param("waypoints", "list", [], "the waypoints relative to the start, a list of {id, x, y, z} [m] (none: A-D)"),
     Param("path", "str", "", "a path file whose poses, relative to the start, are the waypoints (\"\": A-D)"),
     Param("faults", "str[]", [], "the vehicle's fault schedule, as the simulator's faults parameter takes it "
           "(docs/safety.md)"),
@@ -207,6 +209,11 @@ def load_fleet(name_or_path: str | Path) -> Fleet:
         if v["truth_file"] and "rotor_set" in fields:
             fail(fields["truth_file"][0], f"{where}: give rotor_set or truth_file, not both")
         waypoints = ABCD
+        if v["path"] and "waypoints" in fields:
+            fail(fields["path"][0], f"{where}: give waypoints or path, not both")
+        if "waypoints" in fields:
+            ids, points = read_poses(fields["waypoints"][1], fail, f"{where}: waypoints")
+            waypoints = tuple((i_, tuple(p)) for i_, p in zip(ids, points))
         if v["path"]:
             try:
                 path_file = read_path_file(_beside(path, v["path"]))
