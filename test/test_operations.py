@@ -177,6 +177,15 @@ def test_a_takeoff_before_the_arming_waits_for_it_then_climbs_or_is_refused_at_t
     waiting = late.takeoff(1.0)
     assert late.cancel(waiting) and waiting.status == CANCELED
 
+    early = TrackerRuntime(validate(TRACKER_NODE_SCHEMA, {"mission": "none"}), 9.81)
+    op = early.takeoff(1.0)                               # before any odometry: a stack still starting
+    assert op.running and op.waits[2] is None, op.message
+    early.odometry(5.0, [[0.0, 0.0, 0.0]], LEVEL, [[0.0] * 3])
+    early.odometry(5.0 + ARM_WAIT_S - 0.01, [[0.0, 0.0, 0.0]], LEVEL, [[0.0] * 3])
+    assert op.running                                     # the wait counts from the first sample
+    early.odometry(5.01 + ARM_WAIT_S, [[0.0, 0.0, 0.0]], LEVEL, [[0.0] * 3])
+    assert op.status == ABORTED and "did not arm within 10 s" in op.message
+
 
 def test_a_path_file_is_read_with_its_defaults_and_refused_naming_the_line(tmp_path):
     from quad_smc.mission.paths import read_path_file

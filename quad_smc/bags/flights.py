@@ -67,13 +67,13 @@ def open_bag(path: Path, salvage: bool = False):
 
 def vehicle_namespaces(path: str | Path, salvage: bool = False) -> list[str]:
     """The namespaces of the vehicles a bag holds (each with its ``odom``): one, or a fleet's (`fly --fleet
-    --record`), in the bag's order."""
+    --record`), sorted (a bag keeps its topics in the order the recorder found them)."""
     reader = open_bag(Path(path), salvage)
     try:
         topics = [c.topic for c in reader.connections]
     finally:
         reader.close()
-    return list(dict.fromkeys(t[:-len("/odom")] for t in topics if t.endswith("/odom") and t.count("/") >= 2))
+    return sorted({t[:-len("/odom")] for t in topics if t.endswith("/odom") and t.count("/") >= 2})
 
 
 def read_flight(path: str | Path, namespace: str = "/quad", salvage: bool = False) -> FlightData:

@@ -38,7 +38,8 @@ class Operation:
     position: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))   # vehicle 0's, newest [m]
     distance_left: float = math.nan          # [m] along the rest of its targets
     current_id: str = ""
-    waits: tuple | None = None               # a takeoff before the arming: (height, climb speed, until [s])
+    waits: tuple | None = None               # a takeoff before the arming: (height, climb speed, until [s];
+                                             # None: ARM_WAIT_S from the first odometry sample)
 
     @property
     def running(self) -> bool:
@@ -84,9 +85,10 @@ class Operations:
         if not height > 0.0:
             return refused("takeoff", f"height {height:g} m: expected above 0")
         self._catch_up("takeoff")
-        if self.tracker is None and not self.returns and self.last_t is not None and \
-                self.modes[0] not in ("emergency_stop", "failsafe"):
-            op = Operation("takeoff", ["takeoff"], waits=(height, climb_speed, self.last_t + ARM_WAIT_S))
+        if self.tracker is None and not self.returns and self.modes[0] not in ("emergency_stop", "failsafe"):
+            # Before any odometry too (a stack still starting): the wait then counts from the first sample.
+            until = None if self.last_t is None else self.last_t + ARM_WAIT_S
+            op = Operation("takeoff", ["takeoff"], waits=(height, climb_speed, until))
             if self.operation is not None and self.operation.end(ABORTED, "preempted by takeoff"):
                 self._say(0, "info", f"{self.operation.kind} preempted by takeoff")
             self.operation = op

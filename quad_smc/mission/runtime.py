@@ -22,7 +22,7 @@ from numba import njit
 
 from ..control.safety import DESCENDING
 from .geofence import Geofence
-from .operations import ABORTED, Operation, Operations
+from .operations import ABORTED, ARM_WAIT_S, Operation, Operations
 from .tracker import PositionTracker, return_tracker
 
 
@@ -153,6 +153,8 @@ class TrackerRuntime(Operations):
         op = self.operation
         if op is not None:
             op.position[:] = position[0]
+            if op.waits is not None and op.waits[2] is None:     # sent before any odometry: the wait starts
+                op.waits = (*op.waits[:2], t + ARM_WAIT_S)
             if op.waits is not None and op.running and not self.flying and t > op.waits[2]:
                 self._takeoff_when_armed(op, t)          # refused: the arming did not come
         if self.fence.p["fence.enabled"]:
