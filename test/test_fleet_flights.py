@@ -1,6 +1,7 @@
 """`quad-smc fly --fleet`: a fleet's stack over ROS, against the offline fleet, to the last bit."""
 from pathlib import Path
 
+import numpy as np
 import pytest
 from ros_harness import same_table
 
@@ -96,10 +97,15 @@ def test_every_vehicle_has_its_topics_its_frames_on_tf_and_the_fleet_its_closest
                                                                  ("odom", "small/base_link")}
     assert {(t.header.frame_id, t.child_frame_id) for t in static} == {("large/base_link", "large/sonar_link"),
                                                                      ("small/base_link", "small/sonar_link")}
-    for name, start_x in (("large", 0.0), ("small", 3.0)):
+    # Each flies the same path from its own start, 3 m apart (the probe may join mid-flight: compared at the
+    # same stamps).
+    x = {name: {(m.header.stamp.sec, m.header.stamp.nanosec): m.pose.pose.position.x for m in samples}
+         for name, samples in odom.items()}
+    apart = [x["small"][k] - x["large"][k] for k in x["large"].keys() & x["small"].keys()]
+    assert len(apart) > 200 and abs(np.median(apart) - 3.0) < 0.1, np.median(apart)
+    for name in ("large", "small"):
         assert {m.header.frame_id for m in odom[name]} == {"odom"}
         assert {m.child_frame_id for m in odom[name]} == {f"{name}/base_link"}
-        assert abs(odom[name][0].pose.pose.position.x - start_x) < 0.05       # each from its own start
         pose = {(t.header.stamp.sec, t.header.stamp.nanosec): t.transform.translation for t in tf
                 if t.child_frame_id == f"{name}/base_link"}
         matched = [(pose[k], m.pose.pose.position) for m in odom[name]
