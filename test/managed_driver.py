@@ -7,8 +7,7 @@ physics: a flight with it proves the handshake, not the laws.
 """
 import random
 
-import rclpy
-from fake_driver import Driver
+from fake_driver import Driver, main
 from nav_msgs.msg import Odometry
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from sensor_msgs.msg import Imu, JointState, Range
@@ -84,12 +83,4 @@ class ManagedDriver(LifecycleNode):
 
 
 if __name__ == "__main__":
-    rclpy.init()
-    node = ManagedDriver()
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    main(ManagedDriver)

@@ -177,11 +177,16 @@ def test_recorder_sigterm_mid_flight_leaves_a_readable_bag_with_every_message(tm
     assert recorded[-1] >= sent_before[-1] - 0.5e9
 
 
+def start_driver(g, script: str, namespace: str = "/quad"):
+    """One of this folder's stand-in drivers (``script``.py) in ``namespace``."""
+    return g.start("driver", [sys.executable, str(Path(__file__).parent / f"{script}.py"), "--ros-args", "-r",
+                              f"__ns:={namespace}"])
+
+
 @pytest.mark.graph
 def test_check_driver_names_the_broken_points_of_a_broken_driver(tmp_path):
     with graph(tmp_path) as g:
-        g.start("broken", [sys.executable, str(Path(__file__).parent / "broken_driver.py"), "--ros-args",
-                           "-r", "__ns:=/quad"])
+        start_driver(g, "broken_driver")
         out = cli("check-driver", "--seconds", "3", "--spin-motors", "--json", "--domain", g.domain, timeout=120)
     doc = json.loads(out.stdout)
     assert out.returncode == 1 and not doc["pass"]
@@ -200,8 +205,7 @@ def test_check_driver_fits_a_real_platform_by_the_controllers_parameters_and_fra
     next(iter(gains.values()))["ros__parameters"]["imu_rate"] = 250.0
     (tmp_path / "gains.yaml").write_text(yaml.safe_dump(gains))
     with graph(tmp_path) as g:
-        g.start("driver", [sys.executable, str(Path(__file__).parent / "platform_driver.py"), "--ros-args",
-                           "-r", "__ns:=/quad1"])
+        start_driver(g, "platform_driver", "/quad1")
         out = cli("check-driver", "--namespace", "/quad1", "--seconds", "3", "--spin-motors", "--json",
                   "--gains", tmp_path / "gains.yaml", "--base-frame", "quad1/base_link", "--odom-frame",
                   "quad1/odom", "--range-frame", "quad1/range_link", "--domain", g.domain, timeout=120)
@@ -221,8 +225,7 @@ def test_check_driver_fits_a_real_platform_by_the_controllers_parameters_and_fra
 @pytest.mark.graph
 def test_check_driver_drives_and_checks_a_managed_drivers_transitions_and_leaves_it_as_found(tmp_path):
     with graph(tmp_path) as g:
-        g.start("driver", [sys.executable, str(Path(__file__).parent / "managed_driver.py"), "--ros-args",
-                           "-r", "__ns:=/quad"])
+        start_driver(g, "managed_driver")
         out = cli("check-driver", "--seconds", "2", "--spin-motors", "--json", "--domain", g.domain, timeout=120)
         log = g.log("driver")
     doc = json.loads(out.stdout)
@@ -240,8 +243,7 @@ def test_fly_on_an_external_managed_driver_configures_and_activates_it_and_deact
     """A lifecycle driver (no physics: it stands on the ground) flown with `--mission none`: fly brings it up
     before arming, the flight arms and lands, and the motors go to zero by its deactivate at the end."""
     with graph(tmp_path) as g:
-        g.start("driver", [sys.executable, str(Path(__file__).parent / "managed_driver.py"), "--ros-args",
-                           "-r", "__ns:=/quad"])
+        start_driver(g, "managed_driver")
         out = cli("fly", "--plant", "external", "--mission", "none", "--duration", "8", "--json", "--domain",
                   g.domain, timeout=300)
         log = g.log("driver")

@@ -12,7 +12,7 @@ from quad_sim.config import ConfigError
 from quad_sim.dynamics import Plant
 from quad_sim.sensors import SensorConfig, Sensors
 from quad_sim.vehicle import load_vehicle
-from quad_smc.offline.fleet import closest_approach, fly_fleet
+from quad_smc.offline.fleet import SeparationWatch, fly_fleet
 from quad_smc.stack.fleet import load_fleet, noise_seed
 
 pytestmark = pytest.mark.unit
@@ -131,13 +131,17 @@ def test_a_fifth_vehicle_leaves_the_first_four_flights_as_they_were(tmp_path):
     assert not np.array_equal(before.outcomes[0].trace.measured_euler, before.outcomes[1].trace.measured_euler)
 
 
-def test_closest_approach_names_the_pair_and_the_time():
+def test_the_separation_watch_names_the_closest_pair_and_the_time_and_the_first_breach():
     t = np.array([0.0, 1.0, 2.0])
     pos = np.zeros((3, 3, 3))
     pos[:, 1, 0] = [3.0, 0.4, 2.0]                         # b comes within 0.4 m of a at 1 s
     pos[:, 2, 0] = [9.0, 9.0, 9.0]
-    s = closest_approach(["a", "b", "c"], t, pos)
+    watch = SeparationWatch(["a", "b", "c"], 0.5)
+    breaches = [watch.update(t[k], pos[k]) for k in range(3)]
+    s = watch.closest
     assert s.pair == ("a", "b") and s.distance_m == pytest.approx(0.4) and s.at_s == 1.0
+    assert breaches == [None, s, None] and watch.breach == s
+    assert watch.reason(s) == "a and b within 0.40 m (min_separation 0.5 m)"
 
 
 def test_simulate_fleet_pair_flies_both_vehicles_through_their_waypoints(tmp_path):

@@ -18,9 +18,10 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Header
 
+from quad_sim.dynamics import POS
 from quad_sim.runtime import FleetRuntime, sensor_config
 
-from ..offline.fleet import nearest_pair, sim_runtime
+from ..offline.fleet import SeparationWatch, sim_runtime
 from ..offline.metrics import AnswerLatency
 from ..ros.diagnostics import publish_status
 from ..ros.lockstep import ACK_QOS, TraceFile
@@ -58,14 +59,12 @@ class FleetSimulator(Node):
         self.tf_pub, tf_msgs = bodies_tf(self, odom, [(f"{n}/base_link", f"{n}/sonar_link") for n in names]) \
             if p["publish_tf"] else (None, [])
         codec = codecs(p["cdr_codec"])
-        inputs = tuple(p["lockstep_inputs"]) if p["lockstep"] else ()
+        # A breach of the separation goes to every tracker, which holds and acknowledges it (in lockstep awaited).
+        inputs = (*p["lockstep_inputs"], "separation") if p["lockstep"] else ()
         self.links = [VehicleLink(self, n, s, f"/{n}", (f"{n}/base_link", odom, f"{n}/sonar_link"), p["cdr_codec"],
                                   inputs, codec["transform"](tf_msgs[i]) if tf_msgs else None)
                       for i, (n, s) in enumerate(zip(names, sims))]
-        # A breach of the separation goes to every tracker, which holds and acknowledges it (in lockstep awaited).
         self.separation_pubs = [self.create_publisher(Header, f"/{n}/separation", ACK_QOS) for n in names]
-        for link in self.links if inputs else ():
-            link.awaited["separation"] = set()
         # Per NAME:TOPIC, the stamps sent and not yet acknowledged (each link holds its own vehicle's sets).
         self.awaited_inputs = {f"{link.name}:{topic}": stamps for link in self.links
                                for topic, stamps in link.awaited.items()}
@@ -76,8 +75,8 @@ class FleetSimulator(Node):
         self.clock_wire = codec["clock"]()
         self.stamp_offset_ns = 0 if p["publish_clock"] else time.time_ns()
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.closest = (float("inf"), "", 0.0)      # the closest approach so far: distance [m], pair, when [s]
-        self.breach = ""
+        self.separation = SeparationWatch(names, self.fleet.min_separation)
+        self.breach = ""                             # the breach in words, once it came
         self._wall_start = time.monotonic()
         for s in sims:
             s.warm_up()
@@ -205,14 +204,11 @@ class FleetSimulator(Node):
                 self.get_logger().warning(f"{link.name}: no command for {self.params['command_timeout']:g} s: "
                                           "motors stopped")
         t_ns = self.sim.t_ns
-        distance, i, j = nearest_pair(self.sim.state[:, :3])
-        if distance < self.closest[0]:
-            self.closest = (distance, f"{self.links[i].name} and {self.links[j].name}", t_ns / 1e9)
-        if distance < self.fleet.min_separation and not self.breach:
-            pair = f"{self.links[i].name} and {self.links[j].name} within {distance:.2f} m"
-            self.breach = f"{pair} at {t_ns / 1e9:.2f} s (min_separation {self.fleet.min_separation:g} m)"
+        breach = self.separation.update(t_ns / 1e9, self.sim.state[:, POS])
+        if breach is not None:
+            self.breach = f"{breach.words} at {breach.at_s:.2f} s (min_separation {self.fleet.min_separation:g} m)"
             self.get_logger().error(f"separation breached: {self.breach}; every tracker holds")
-            self._tell_trackers(t_ns, f"{pair} (min_separation {self.fleet.min_separation:g} m)")
+            self._tell_trackers(t_ns, self.separation.reason(breach))
 
     def _tell_trackers(self, t_ns: int, why: str) -> None:
         """Every tracker holds (the separation topic); in lockstep the next step waits for all of them, so that
@@ -226,12 +222,13 @@ class FleetSimulator(Node):
             await_inputs(self, self._executor, self.params["lockstep_timeout"], t_ns)
 
     def _publish_diagnostics(self, t_ns: int) -> None:
-        distance, pair, at = self.closest
+        closest = self.separation.closest
+        pair = " and ".join(closest.pair) if closest.pair else ""
         values = {"mode": "lockstep" if self.in_lockstep else "real time", "sim_time_s": f"{t_ns / 1e9:.3f}",
                   "real_time_factor": f"{t_ns / 1e9 / max(time.monotonic() - self._wall_start, 1e-9):.3f}",
                   "vehicles": " ".join(link.name for link in self.links),
-                  "closest_approach_m": f"{distance:.3f}" if pair else "", "closest_pair": pair,
-                  "closest_at_s": f"{at:.3f}", "min_separation_m": f"{self.fleet.min_separation:g}",
+                  "closest_approach_m": f"{closest.distance_m:.3f}" if pair else "", "closest_pair": pair,
+                  "closest_at_s": f"{closest.at_s:.3f}", "min_separation_m": f"{self.fleet.min_separation:g}",
                   "separation_breach": self.breach,
                   "rejected_commands": str(sum(link.rejected_commands for link in self.links)),
                   **{k: str(v) for k, v in self.stats.items()}, **self.latency.diagnostics()}

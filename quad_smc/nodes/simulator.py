@@ -36,7 +36,7 @@ from ..ros.node import SchemaParameters, run_node
 from ..ros.pacing import spin_flight
 from ..ros.qos import CLOCK_QOS, SENSOR_QOS
 from ..ros.realtime import RealTimeHold
-from ..ros.vehicle_link import publish_samples
+from ..ros.vehicle_link import prepare_samples, publish_samples
 from ..rotors.identification import load_rotor_model
 from ..stack.parameters import SIMULATOR_SCHEMA as SCHEMA, check_simulator
 
@@ -148,7 +148,7 @@ class Simulator(Node):
         self._inputs = [(p, m) for p, m in self._outbox if p is self.sonar_pub]
         self._outbox = [(p, m) for p, m in self._outbox if p is not self.sonar_pub]
         if "sonar/range" in awaited:
-            awaited["sonar/range"].update(offset + t for t in self._sonar_stamps)
+            awaited["sonar/range"].update(self._sonar_stamps)
         odometry = [offset + sample.stamp_ns for _, _, sample in self._after or () if sample.sensor == "odom"]
         for topic in ("odom", "setpoint"):
             if topic in awaited:
@@ -195,21 +195,11 @@ class Simulator(Node):
         diagnostics wait for :meth:`publish_after` (BENCHMARKS.md: why), unless :meth:`send_inputs` sends the
         sonar and odometry ahead of the IMU sample (lockstep_inputs).
         """
-        offset, outbox, after, sonar_stamps = self.stamp_offset_ns, [], [], []
-        self._imu_out, imu_stamp = False, self.sim.t_ns
-        for sample in self.sim.samples():
-            sec, nanosec = divmod(offset + sample.stamp_ns, 1_000_000_000)
-            if sample.sensor == "imu":
-                q, w, f = sample.values
-                msg = self.imu_wire.pack(sec, nanosec, q[0].tolist(), w[0].tolist(), f[0].tolist())
-                outbox.append((self.imu_pub, msg))
-                # The last sample sent is awaited, a delayed one too: its command acts from this step, as offline.
-                self._imu_out, self._prepared_imu, imu_stamp = True, msg, sample.stamp_ns
-            elif sample.sensor == "sonar":
-                outbox.append((self.sonar_pub, self.range_wire.pack(sec, nanosec, float(sample.values[0]))))
-                sonar_stamps.append(sample.stamp_ns)
-            else:
-                after.append((sec, nanosec, sample))
+        offset = self.stamp_offset_ns
+        outbox, after, sonar_stamps, imu, imu_ns = prepare_samples(self, self.sim.samples(), offset)
+        self._imu_out, imu_stamp = imu is not None, self.sim.t_ns if imu is None else imu_ns
+        if imu is not None:
+            self._prepared_imu = imu
         # Whether the sample before this one was answered: only then is an answer worth busy-waiting for
         # (no controller, or a driver checker sending commands at its own pace, answers none).
         self._answering = self.last_command_stamp == self._awaiting

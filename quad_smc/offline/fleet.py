@@ -15,24 +15,22 @@ that close are refused before the flight (:func:`quad_smc.stack.fleet.crossing`)
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
+from quad_sim.dynamics import POS
+from quad_sim.runtime import FleetRuntime, SimRuntime
 from quad_sim.sensors import load_sensor_config
 from quad_sim.vehicle import RotorSet, load_vehicle
 
 from ..control.gains import gains_file, load_gains
 from ..mission.geofence import FENCE_DEFAULTS
 from ..rotors.identification import load_rotor_model
-from quad_sim.config import ConfigError
-from quad_sim.dynamics import POS
-from quad_sim.runtime import FleetRuntime, SimRuntime
-
-from ..stack.fleet import SEPARATION_CHECKED, Fleet, FleetVehicle, crossing
+from ..stack.fleet import SEPARATION_CHECKED, Fleet, FleetVehicle, mission_overrides, refuse_crossing
 from .paper import draw_rotor_sets
 from .scenario_args import controller_imu_rate, tracker_params
-from .simulation import Flight, Outcome, Scenario
+from .simulation import Flight, Outcome, Scenario, sim_of
 
 
 @dataclass(frozen=True)
@@ -42,6 +40,38 @@ class Separation:
     distance_m: float
     pair: tuple[str, str] | None
     at_s: float
+
+    @property
+    def words(self) -> str:
+        """``a and b within 0.98 m``."""
+        return f"{self.pair[0]} and {self.pair[1]} within {self.distance_m:.2f} m"
+
+
+class SeparationWatch:
+    """The closest two of a fleet's vehicles so far, and the first step they came closer than
+    ``min_separation``, one step at a time: the offline fleet's and the fleet simulator node's watch."""
+
+    def __init__(self, names: list[str], min_separation: float):
+        self.names, self.min_separation = names, min_separation
+        self.closest = Separation(math.inf, None, 0.0)
+        self.breach: Separation | None = None
+
+    def update(self, t: float, positions: np.ndarray) -> Separation | None:
+        """The vehicles at ``positions`` (V, 3) at ``t`` [s]; the breach, on the step it comes (else None)."""
+        distance, i, j = nearest_pair(positions)
+        if i < 0:
+            return None
+        now = Separation(distance, (self.names[i], self.names[j]), t)
+        if distance < self.closest.distance_m:
+            self.closest = now
+        if self.breach is None and distance < self.min_separation:
+            self.breach = now
+            return now
+        return None
+
+    def reason(self, s: Separation) -> str:
+        """What a tracker is told to hold for: ``a and b within 0.98 m (min_separation 1 m)``."""
+        return f"{s.words} (min_separation {self.min_separation:g} m)"
 
 
 @dataclass
@@ -75,11 +105,8 @@ def mission_params(fv: FleetVehicle) -> dict:
     relative = {"mission": fv.mission, "hover_position": list(fv.hover), "waypoints.names": names,
                 **{f"waypoints.{a}": [p[i] for _, p in fv.waypoints] for i, a in enumerate("xyz")},
                 "yaw_deg": fv.start[2]}
-    params = tracker_params(relative)            # checked as the node checks them: relative to the take-off
-    params["hover_position"] = fv.absolute(fv.hover)
-    for i, axis in enumerate("xy"):
-        params[f"waypoints.{axis}"] = [p[i] + fv.start[i] for _, p in fv.waypoints]
-    return params
+    # Checked as the node checks them, relative to the take-off; then flown in odom, as the fleet's nodes are.
+    return {**tracker_params(relative), **mission_overrides(fv)}
 
 
 def scenario_of(fv: FleetVehicle, duration: float, arm_at: float | None = None,
@@ -101,24 +128,10 @@ def scenario_of(fv: FleetVehicle, duration: float, arm_at: float | None = None,
 
 
 def sim_runtime(fv: FleetVehicle, sensors, physics_rate: float, command_timeout: float = math.inf) -> SimRuntime:
-    """The vehicle's simulated plant and sensors as the fleet's simulator node steps them: the runtime an
-    offline flight of :func:`scenario_of` builds, with the node's command watchdog."""
-    vehicle = load_vehicle(fv.vehicle)
-    return SimRuntime(vehicle, truth_of(fv, vehicle)[0], sensors, np.random.default_rng(fv.seed), physics_rate,
-                      faults=fv.faults, command_timeout=command_timeout, initial_position=(*fv.start[:2], 0.0),
-                      initial_euler=(0.0, 0.0, math.radians(fv.start[2])))
-
-
-def closest_approach(names: list[str], t: np.ndarray, positions: np.ndarray) -> Separation:
-    """The smallest distance between any two vehicles over ``positions`` (steps, V, 3) at times ``t``."""
-    best = Separation(math.inf, None, 0.0)
-    for i in range(len(names)):
-        for j in range(i + 1, len(names)):
-            d = np.linalg.norm(positions[:, i] - positions[:, j], axis=1)
-            k = int(np.argmin(d))
-            if d[k] < best.distance_m:
-                best = Separation(float(d[k]), (names[i], names[j]), float(t[k]))
-    return best
+    """The vehicle's simulated plant and sensors as the fleet's simulator node steps them (its sensor settings
+    and physics rate, its command watchdog): the runtime an offline flight of :func:`scenario_of` builds."""
+    scn = scenario_of(fv, 1.0)[0].with_(sensors=sensors, physics_rate=physics_rate)
+    return sim_of(scn, command_timeout)
 
 
 def nearest_pair(positions: np.ndarray) -> tuple[float, int, int]:
@@ -138,32 +151,23 @@ def fly_fleet(fleet: Fleet, duration: float = 40.0, mission: str | None = None, 
     replaces every vehicle's; ``arm_at``, ``land_at`` as :func:`scenario_of` has them. Missions that would
     cross are a ConfigError, before anything flies."""
     if mission is not None:
-        fleet = replace(fleet, vehicles=tuple(replace(v, mission=mission) for v in fleet.vehicles))
-    refusal = crossing(fleet)
-    if refusal:
-        raise ConfigError(f"{fleet.source}: {refusal}")
+        fleet = fleet.with_mission(mission)
+    refuse_crossing(fleet)
     end = duration if arm_at is None else arm_at + duration
     built = [scenario_of(fv, end, arm_at, land_at) for fv in fleet.vehicles]
     flights = [Flight(scn, record=True) for scn, _ in built]
     plant = FleetRuntime([f.sim for f in flights])            # one batched plant step for every vehicle
-    names, t, closest, breach = fleet.names, [], [], None
+    watch = SeparationWatch(fleet.names, fleet.min_separation)
     while not all(f.done for f in flights):
         for f in flights:
             f.step(integrate=False)
         plant.advance()
-        t.append(plant.t_ns / 1e9)
-        closest.append(plant.state[:, POS].copy())
-        if breach is None:
-            d, i, j = nearest_pair(closest[-1])
-            if d < fleet.min_separation:
-                breach = s = Separation(d, (names[i], names[j]), t[-1])
-                why = (f"separation: {s.pair[0]} and {s.pair[1]} within {s.distance_m:.2f} m "
-                       f"(min_separation {fleet.min_separation:g} m)")
-                for f in flights:
-                    f.trk.hold(why)
-    separation = closest_approach(names, np.array(t), np.array(closest))
+        breach = watch.update(plant.t_ns / 1e9, plant.state[:, POS])
+        if breach is not None:
+            for f in flights:
+                f.trk.hold(f"separation: {watch.reason(breach)}")
     return FleetFlight(fleet, [s for s, _ in built], [f.outcome() for f in flights], [n for _, n in built],
-                       separation, breach)
+                       watch.closest, watch.breach)
 
 
 def summary(flight: FleetFlight) -> dict:

@@ -9,6 +9,7 @@ batch-first: one call flies N vehicles, each with its own rotor truth.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -156,6 +157,18 @@ def safety_params(scn: Scenario) -> dict:
     return {**values, **(scn.safety or {})}
 
 
+def sim_of(scn: Scenario, command_timeout: float = math.inf) -> SimRuntime:
+    """The scenario's simulated plant and sensors (``command_timeout``: the simulator node's watchdog; offline
+    every step is answered). A run without a position loop draws no odometry, so that it keeps its noise
+    stream."""
+    v = scn.vehicle
+    return SimRuntime(v, scn.truth or v.nominal, scn.sensors, np.random.default_rng(scn.seed), scn.physics_rate,
+                      batch=scn.batch, truth_k=scn.truth_k, truth_alpha=scn.truth_alpha, faults=scn.faults,
+                      command_timeout=command_timeout, initial_position=(*scn.start_xy, scn.initial_altitude),
+                      initial_euler=scn.initial_euler, odometry=scn.tracker is not None
+                      or scn.gains.get("altitude_source", "sonar") != "sonar")
+
+
 class Flight:
     """One scenario's closed loop, stepped one IMU period at a time: :func:`run` steps it to its end, a fleet
     (``quad_smc.offline.fleet``) steps one per vehicle side by side."""
@@ -167,11 +180,7 @@ class Flight:
         if refusal:                # what the controller node answers an arm request with, before the flight
             raise ConfigError(f"arming refused: {refusal}")
         self.scn, self.record, self.watched = scn, record, supervised(scn)
-        self.sim = sim = SimRuntime(v, scn.truth or v.nominal, scn.sensors, np.random.default_rng(scn.seed),
-                                    scn.physics_rate, batch=n, truth_k=scn.truth_k, truth_alpha=scn.truth_alpha,
-                                    faults=scn.faults, initial_position=(*scn.start_xy, scn.initial_altitude),
-                                    initial_euler=scn.initial_euler, odometry=scn.tracker is not None
-                                    or scn.gains.get("altitude_source", "sonar") != "sonar")
+        self.sim = sim = sim_of(scn)
         self.params = params = {**scn.gains, **safety_params(scn)} if self.watched else scn.gains
         self.ctl = ctl = ControllerRuntime(v, params, rate, batch=n, model=scn.model, law=scn.law,
                                            supervised=self.watched, sonar_min_range=scn.sensors.sonar_min_range)

@@ -20,10 +20,11 @@ from types import SimpleNamespace
 import numpy as np
 
 from quad_sim.config import ConfigError
+from quad_sim.vehicle import load_vehicle
 
-from ..offline.fleet import scenario_of
+from ..offline.fleet import truth_of
 from ..stack.description import config_files, name_config, parse_overrides, schedule_commands, stack_args
-from ..stack.fleet import SEPARATION_CHECKED, Fleet, load_fleet, mission_overrides
+from ..stack.fleet import SEPARATION_CHECKED, Fleet, load_fleet, mission_overrides, refuse_crossing
 from ..stack.layouts import write_layouts
 from .cdr_codecs import decode_odometry, decode_pose_stamped
 from .fly import HOLD_SAMPLES, MONITOR_PERIOD_S, Flight
@@ -198,12 +199,12 @@ class FleetFlight(Flight):
         rtf = (self.sim_now() - self.sim_start) / max(wall, 1e-9)
         vehicles = []
         for fv in self.fleet.vehicles:
-            scn, truth_name = scenario_of(fv, 10.0)
+            truth, truth_name = truth_of(fv, load_vehicle(fv.vehicle))
             mine = SimpleNamespace(**{**vars(self.args), "vehicle": fv.vehicle, "rotors": truth_name, "truth": None,
                                       "controller": fv.controller, "mission": self.missions[fv.name][2],
                                       "seed": self.fleet.seed, "fault": list(fv.faults)})
             row = flight_summary(self.logs[fv.name], mine, "", rtf, self.domain, self.folder,
-                                 mission=self.missions[fv.name][:2], truth=scn.truth)
+                                 mission=self.missions[fv.name][:2], truth=truth)
             add_stack_report(row, self.logs[fv.name])
             vehicles.append({"name": fv.name, **row, "start": list(fv.start)})
         failure = failure or "; ".join(f"{v['name']}: {v['failure']}" for v in vehicles if not v["ok"])
@@ -246,10 +247,7 @@ def fly_fleet(args) -> int:
         raise ConfigError("--fleet: a fleet flies in the fleet's simulator (plant sim), on the events or single "
                           "executor")
     fleet = load_fleet(args.fleet)
-    from ..stack.fleet import crossing
-    refusal = crossing(fleet if args.mission is None else _with_mission(fleet, args.mission))
-    if refusal:
-        raise ConfigError(f"{fleet.source}: {refusal}")
+    refuse_crossing(fleet if args.mission is None else fleet.with_mission(args.mission))
     if args.duration is None:
         args.duration = 40.0
     schedule_commands(args)
@@ -276,11 +274,6 @@ def fly_fleet(args) -> int:
     else:
         print_fleet_summary(summary)
     return 130 if flight.interrupted else 0 if summary["ok"] else 1
-
-
-def _with_mission(fleet: Fleet, mission: str) -> Fleet:
-    from dataclasses import replace
-    return replace(fleet, vehicles=tuple(replace(v, mission=mission) for v in fleet.vehicles))
 
 
 def _fleet_files(args) -> Path:

@@ -73,25 +73,35 @@ class VehicleLink:
     def prepare(self, offset: int) -> tuple[list, list, list, object]:
         """The samples due now: (the sonar and IMU messages to send, with their publishers), the odometry and
         motor samples for after the answer, the sonar stamps, and the IMU message (None: none this step)."""
-        outbox, after, sonar_stamps, imu = [], [], [], None
-        self.awaiting = None
-        for sample in self.sim.samples():
-            sec, nanosec = divmod(offset + sample.stamp_ns, 1_000_000_000)
-            if sample.sensor == "imu":
-                q, w, f = sample.values
-                imu = self.imu_wire.pack(sec, nanosec, q[0].tolist(), w[0].tolist(), f[0].tolist())
-                outbox.append((self.imu_pub, imu))
-                self.awaiting = offset + sample.stamp_ns
-            elif sample.sensor == "sonar":
-                outbox.append((self.sonar_pub, self.range_wire.pack(sec, nanosec, float(sample.values[0]))))
-                sonar_stamps.append(offset + sample.stamp_ns)
-            else:
-                after.append((sec, nanosec, sample))
+        outbox, after, sonar_stamps, imu, imu_ns = prepare_samples(self, self.sim.samples(), offset)
+        self.awaiting = None if imu is None else offset + imu_ns
         return outbox, after, sonar_stamps, imu
 
     def publish_samples(self, after: list, tf_pub) -> list:
         """Publish odometry (with its /tf) and motor speeds; the (publisher, message) pairs of the odometry."""
         return publish_samples(self, after, tf_pub)
+
+
+def prepare_samples(owner, samples, offset: int) -> tuple[list, list, list, object, int | None]:
+    """``samples`` (a SimRuntime's, due now) through ``owner``'s wires (a simulator's, or a fleet's vehicle
+    link), stamped ``offset`` ns later: the sonar and IMU messages to send with their publishers, the
+    odometry and motor samples for after the answer ((sec, nanosec, sample)), the sonar stamps [ns], and the
+    IMU message with its sample's stamp [ns, without the offset] (None, None: none this step). The last IMU
+    sample is the one awaited, a delayed one too: its command acts from this step, as offline."""
+    outbox, after, sonar_stamps, imu, imu_ns = [], [], [], None, None
+    for sample in samples:
+        sec, nanosec = divmod(offset + sample.stamp_ns, 1_000_000_000)
+        if sample.sensor == "imu":
+            q, w, f = sample.values
+            imu, imu_ns = owner.imu_wire.pack(sec, nanosec, q[0].tolist(), w[0].tolist(), f[0].tolist()), \
+                sample.stamp_ns
+            outbox.append((owner.imu_pub, imu))
+        elif sample.sensor == "sonar":
+            outbox.append((owner.sonar_pub, owner.range_wire.pack(sec, nanosec, float(sample.values[0]))))
+            sonar_stamps.append(offset + sample.stamp_ns)
+        else:
+            after.append((sec, nanosec, sample))
+    return outbox, after, sonar_stamps, imu, imu_ns
 
 
 def publish_samples(owner, after: list, tf_pub) -> list:

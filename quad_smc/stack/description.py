@@ -226,10 +226,10 @@ def describe_fleet(fleet, args: "StackArgs") -> list[NodeLaunch]:
                       mission=args.mission or fv.mission, namespace=f"/{fv.name}",
                       overrides={**args.overrides, "position_tracker": tracker})
         described = describe(own)
-        simulator = simulator or next(n for n in described if n.name == "simulator")
-        inputs = next(n for n in described if n.name == "simulator").params.get("lockstep_inputs", [])
+        own_simulator = next(n for n in described if n.name == "simulator")
+        simulator = simulator or own_simulator         # the first vehicle's, every vehicle's lockstep inputs
         simulator.params["lockstep_inputs"] = list(dict.fromkeys([*simulator.params.get("lockstep_inputs", []),
-                                                                  *inputs]))
+                                                                  *own_simulator.params.get("lockstep_inputs", [])]))
         for node in described:
             if node.name in ("attitude_controller", "position_tracker", "visualizer"):
                 if node.params.get("timeseries"):       # in a fleet it names a folder: a file per vehicle

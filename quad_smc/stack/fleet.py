@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import re
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -107,6 +107,10 @@ class Fleet:
     def names(self) -> list[str]:
         return [v.name for v in self.vehicles]
 
+    def with_mission(self, mission: str) -> "Fleet":
+        """The fleet with every vehicle flying ``mission`` (`--mission` beside `--fleet`)."""
+        return replace(self, vehicles=tuple(replace(v, mission=mission) for v in self.vehicles))
+
 
 def planned_path(fv: FleetVehicle) -> tuple[list[str], np.ndarray]:
     """The straight segments a vehicle's mission flies, as the tracker plans them: from its start up to the
@@ -139,6 +143,14 @@ def crossing(fleet: Fleet) -> str:
                                 f"come within {d:.2f} m (min_separation {fleet.min_separation:g} m; checked: the "
                                 "straight segments between the targets, whatever the timing)")
     return ""
+
+
+def refuse_crossing(fleet: Fleet) -> None:
+    """A ConfigError naming the file when the fleet's missions would cross (:func:`crossing`), before anything
+    flies."""
+    refusal = crossing(fleet)
+    if refusal:
+        raise ConfigError(f"{fleet.source}: {refusal}")
 
 
 def _segment(names: list[str], m: int) -> str:
