@@ -35,6 +35,23 @@ def stamp_s(msg):
     return h.sec + h.nanosec * 1e-9
 
 
+STACK_NODES = ("simulator", "attitude_controller", "position_tracker")
+
+
+def split_periodic(reports, period_s, tol_s=0.01):
+    """A node's /diagnostics reports, ``[(stamp_s, values), ...]`` in arrival order, split into the stamps on
+    its timer's grid (every ``period_s`` from a phase of its own) and the reports off it, each with the report
+    before it. The grid's phase is the one most stamps share."""
+    stamps = np.array([t for t, _ in reports])
+
+    def on_grid(phase):
+        return np.abs((stamps - phase + period_s / 2) % period_s - period_s / 2) <= tol_s
+
+    grid = max((on_grid(t) for t in stamps), key=np.sum)
+    events = [(reports[i - 1][1], reports[i][1]) for i in range(1, len(reports)) if not grid[i]]
+    return np.unique(stamps[grid]), events
+
+
 def test_topics_types_frames_and_rates_match_the_doc(tmp_path):
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseStamped
@@ -67,10 +84,13 @@ def test_topics_types_frames_and_rates_match_the_doc(tmp_path):
             # Armed once the probe sees the IMU: its first samples are then of the vehicle on the ground.
             assert p.spin_until(lambda: seen["imu/data"], 60.0)
             assert p.arm("/quad/arm").success
-            assert p.spin_until(lambda: len(seen["/clock"]) and stamp_s(seen["/clock"][-1]) > 6.0, 120.0)
+            # Six simulated seconds, and four reports from each node (the probe may have joined late).
+            assert p.spin_until(lambda: len(seen["/clock"]) and stamp_s(seen["/clock"][-1]) > 6.0
+                                and all(sum(s.name == f"/quad/{node}" for m in seen["/diagnostics"]
+                                            for s in m.status) >= 4 for node in STACK_NODES), 120.0)
             graph_types = dict(p.node.get_topic_names_and_types())
             # By default no node takes a real-time priority (thread_priority 0): they share the CPU.
-            for node in ("simulator", "attitude_controller", "position_tracker"):
+            for node in STACK_NODES:
                 assert os.SCHED_FIFO not in g.policies(node), node
     for name, (doc_type, _publisher, rate, frame, _qos) in doc.items():
         if name not in types:
@@ -85,10 +105,18 @@ def test_topics_types_frames_and_rates_match_the_doc(tmp_path):
             by_node = {}
             for m in msgs:
                 for s in m.status:
-                    by_node.setdefault(s.name, []).append(stamp_s(m))
+                    by_node.setdefault(s.name, []).append((stamp_s(m), {v.key: v.value for v in s.values}))
             assert {"/quad/attitude_controller", "/quad/position_tracker", "/quad/simulator"} <= set(by_node)
-            for node, stamps in by_node.items():
-                assert 1.0 / np.median(np.diff(np.unique(stamps))) == pytest.approx(rate, rel=0.05), node
+            for node, reports in by_node.items():
+                periodic, events = split_periodic(reports, 1.0 / rate)
+                assert len(periodic) >= 3, (node, periodic)
+                assert 1.0 / np.median(np.diff(periodic)) == pytest.approx(rate, rel=0.05), (node, periodic)
+                # Off the period's grid only the tracker, and only on an event it documents: the controller's
+                # mode changed or a waypoint was reached.
+                for before, report in events:
+                    assert node == "/quad/position_tracker", (node, report)
+                    assert (report.get("controller_mode") != before.get("controller_mode")
+                            or sorted(report) != sorted(before)), (before, report)
             continue
         stamps = np.array([stamp_s(m) for m in msgs])
         window = stamps[(stamps >= 2.0) & (stamps < 6.0)]
