@@ -192,7 +192,7 @@ def every_row_array(obj, batch: int, seen=None) -> list[np.ndarray]:
 def test_the_row_state_a_rejected_sample_restores_is_every_per_row_array_a_sample_changes(law):
     """A rejected sample leaves its vehicle's rows of what the estimator and the controller name in
     ``row_state()``. Every other array with a row per vehicle must stay as it was through a flight."""
-    batch = 3
+    batch = 5            # not 3: the work spaces of the estimator (3,) and the mixer (3, 4) are no vehicle's rows
     rt = ControllerRuntime(VEHICLE, {**PARAMS, "controller": law}, 500.0, batch=batch)
     rt.arm(0)
     rt.set_reference(np.array([[0.02, -0.01, 0.1, 1.0]] * batch))

@@ -34,6 +34,7 @@ class FlightController:
         self.saturated = np.zeros(batch, dtype=bool)
         self.wrench = np.zeros((batch, 4))
         self._e, self._de = np.zeros((batch, 4)), np.zeros((batch, 4))
+        self._scratch = np.zeros((3, 4))
         self._body = np.array([vehicle.mass, vehicle.gravity, *vehicle.inertia, vehicle.rotor_inertia], float)
 
     def new_estimator(self, gains: dict, imu_rate: float, sonar_min_range: float = 0.02) -> Estimator:
@@ -71,7 +72,7 @@ class FlightController:
         m = self.mixer
         # In place: each vehicle's row of the last command is read (the rotors' net spin) before it is written.
         _allocate(a, est.euler, est.euler_rate, self.speeds, self._body, self.vehicle.spin, m.inverse, m.u_min,
-                  m.u_max, m.thrust_min, m.thrust_max, self.wrench, self.speeds, self.saturated)
+                  m.u_max, m.thrust_min, m.thrust_max, self.wrench, self.speeds, self.saturated, self._scratch)
         return self.speeds
 
 
@@ -89,13 +90,13 @@ def _errors(euler, euler_rate, altitude, climb_rate, reference, e, de):
 
 @njit(cache=True)
 def _allocate(a, euler, rate, last_speeds, body, spin, inverse, u_min, u_max, thrust_min, thrust_max,
-              wrench, speeds, saturated):
+              wrench, speeds, saturated, scratch):
     """Axis accelerations -> thrust and torques (model inversion with gyroscopic terms) -> rotor speeds.
 
-    ``body`` = (mass, gravity, Ix, Iy, Iz, rotor inertia); the rotors' net spin uses the last command.
+    ``body`` = (mass, gravity, Ix, Iy, Iz, rotor inertia); the rotors' net spin uses the last command;
+    ``scratch`` (3, 4) is the mixer's work space.
     """
     mass, gravity, ix, iy, iz, jr = body[0], body[1], body[2], body[3], body[4], body[5]
-    scratch = np.empty((3, 4))
     for n in range(a.shape[0]):
         dphi, dtheta, dpsi = rate[n, 0], rate[n, 1], rate[n, 2]
         omega_r = 0.0

@@ -25,14 +25,14 @@ def _wrap(a):
 
 @njit(cache=True)
 def _imu_update(q, w, f, filtered, prime, c, az1, az2, rz1, rz2, yaw_raw, yaw_unwrapped, gravity, dt,
-                euler, rates, euler_rate, cos_tilt, altitude, climb_rate):
+                euler, rates, euler_rate, cos_tilt, altitude, climb_rate, raw):
     """The IMU step of every vehicle in one pass: attitude, filter, Euler rates, vertical kinematics.
 
     The filter (coefficients ``c`` = b0, b1, b2, a1, a2) runs on roll, pitch and a continuous
     (unwrapped) yaw, so the jump at +-pi does not ring.
     """
     b0, b1, b2, a1, a2 = c[0], c[1], c[2], c[3], c[4]
-    raw = np.empty(3)     # roll, pitch, (unwrapped) yaw of one vehicle
+    # raw (3,): work space for roll, pitch, (unwrapped) yaw of one vehicle
     for n in range(q.shape[0]):
         qw, qx, qy, qz = q[n, 0], q[n, 1], q[n, 2], q[n, 3]
         raw[0] = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
@@ -89,6 +89,7 @@ class Estimator:
         self._last_sonar_t = np.full(batch, -np.inf)
         self._yaw_raw = np.zeros(batch)
         self._yaw_unwrapped = np.zeros(batch)
+        self._raw = np.zeros(3)
         af = self.angle_filter
         self._coeffs = _NO_COEFFS if af is None else np.array(af.b + af.a)
 
@@ -110,11 +111,11 @@ class Estimator:
         if af is None:
             _imu_update(q, w, f, False, False, _NO_COEFFS, _NO_STATE, _NO_STATE, _NO_STATE, _NO_STATE,
                         self._yaw_raw, self._yaw_unwrapped, self.gravity, self.dt, self.euler, self.rates,
-                        self.euler_rate, self._cos_tilt, self.altitude, self.climb_rate)
+                        self.euler_rate, self._cos_tilt, self.altitude, self.climb_rate, self._raw)
             return
         _imu_update(q, w, f, True, not af.primed, self._coeffs, af.z1, af.z2, rf.z1, rf.z2,
                     self._yaw_raw, self._yaw_unwrapped, self.gravity, self.dt, self.euler, self.rates,
-                    self.euler_rate, self._cos_tilt, self.altitude, self.climb_rate)
+                    self.euler_rate, self._cos_tilt, self.altitude, self.climb_rate, self._raw)
         af.primed = rf.primed = True
 
     def sonar_update(self, t: float, distance: np.ndarray, period: float) -> None:

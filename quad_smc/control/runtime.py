@@ -32,7 +32,8 @@ from quad_sim.vehicle import RotorSet, Vehicle
 
 from ..rotors.identification import asymmetry_from_integrals
 from .controller import FlightController
-from .safety import DESCENDING, MOTORS_TURN, Supervisor, arm_refusal, imu_row_valid, rate_refusal
+from .fused import SampleStep
+from .safety import DESCENDING, MOTORS_TURN, Supervisor, arm_refusal, imu_gate, rate_refusal
 
 FLYING = MOTORS_TURN
 # The controller's row of a trace, field by field in column order: what it knew and did after an IMU sample.
@@ -67,37 +68,6 @@ def seen_at(now_ns: int, stamp_ns: int, sensor_timeout: float, sim_time: bool) -
     if sim_time and now_ns < stamp_ns <= now_ns + sensor_timeout * 1e9:
         return stamp_ns
     return now_ns
-
-
-@njit(cache=True)
-def _gate(q, w, f, previous, repeats, stuck_limit, accepted, q_unit):
-    """Per vehicle: accept an IMU sample that is finite, has a unit quaternion and rates and specific force a
-    sensor can give (:func:`quad_smc.control.safety.imu_row_valid`), and is not the ``stuck_limit``-th exact
-    repeat in a row (0: no such test). Writes ``accepted`` and the unit quaternions; returns the numbers
-    of invalid and of stuck samples."""
-    invalid = stuck = 0
-    for n in range(q.shape[0]):
-        ok = imu_row_valid(q[n], w[n], f[n])
-        accepted[n] = ok
-        if not ok:
-            invalid += 1
-            continue
-        same = True
-        for j in range(4):
-            same = same and q[n, j] == previous[n, j]
-        for j in range(3):
-            same = same and w[n, j] == previous[n, 4 + j] and f[n, j] == previous[n, 7 + j]
-        repeats[n] = repeats[n] + 1 if same else 0
-        norm = math.sqrt(q[n, 0] ** 2 + q[n, 1] ** 2 + q[n, 2] ** 2 + q[n, 3] ** 2)
-        for j in range(4):
-            previous[n, j] = q[n, j]
-            q_unit[n, j] = q[n, j] / norm
-        for j in range(3):
-            previous[n, 4 + j], previous[n, 7 + j] = w[n, j], f[n, j]
-        if 0 < stuck_limit <= repeats[n]:
-            accepted[n] = False
-            stuck += 1
-    return invalid, stuck
 
 
 @njit(cache=True)
@@ -171,6 +141,8 @@ class ControllerRuntime:
         self._arm_refused = ""
         self._standing_setpoint = False                # set_reference(): a source always fresh
         self.trace: list | None = None                 # [] to record each IMU sample taken: trace_arrays()
+        self._step: SampleStep | None = None
+        self._sample_step()                            # the arrays in its arena from the start
 
     def _controller(self) -> FlightController:
         return FlightController(self.vehicle, self.p, self.law, batch=self.batch, rate=self.imu_rate,
@@ -194,11 +166,13 @@ class ControllerRuntime:
         self.p = params
         for s in self.supervisors:
             s.p = params
+        self._sample_step()
 
     def arm(self, now_ns: float, wall: float | None = None) -> None:
         """Arm every vehicle with fresh integrators; the sonar's silence counts from the newest IMU sample
         (armed before any, this node's clock may not run yet: then from the first one)."""
         self.ctrl = self._controller()
+        self._sample_step()
         self.setpoint_lag_max = math.nan
         for s in self.supervisors:
             s.arm()
@@ -315,7 +289,7 @@ class ControllerRuntime:
     def set_reference(self, reference: np.ndarray, standing: bool = False) -> None:
         """The setpoints to fly (N, 4); ``standing``: a fixed reference (an offline scenario's) that counts as a
         fresh setpoint for the pre-arm check until a setpoint arrives."""
-        self.reference = reference
+        self.reference = np.ascontiguousarray(np.broadcast_to(np.asarray(reference, float), (self.batch, 4)))
         self._standing_setpoint = standing
 
     def setpoint(self, stamp_s: float, seen_ns: float, z, orientation) -> bool:
@@ -414,12 +388,23 @@ class ControllerRuntime:
         """One sample in three steps: accept it (per vehicle), steer the vehicles that fly, land or stop them."""
         self._count_period(t)
         est = self.estimator
+        q, w, f = np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(w, dtype=float), \
+            np.ascontiguousarray(f, dtype=float)
         if not self.supervised:
-            est.imu_update(q, w, f)
-            self.command[:] = self.ctrl.update(t, est, self._reference())
+            self._sample_step()(q, w, f, self._reference(), seen_ns)
             self.last_sample_t = t
             return self.command
-        kept = self._accept(q, w, f)
+        if self._steady(seen_ns):
+            # Every vehicle armed on the tracker's setpoint, none due a failsafe: gate to mixer in one call.
+            invalid, stuck = self._sample_step()(q, w, f, self.reference, seen_ns)
+            if not (invalid or stuck):
+                self._steady_after(t, seen_ns)
+                return self.command
+            self.rejected["imu"] += invalid       # the gate ran: on, vehicle by vehicle, from its verdicts
+            self.rejected["imu_stuck"] += stuck
+            kept = None if invalid + stuck == self.batch else self._accepted
+        else:
+            kept = self._accept(q, w, f)
         if kept is None:                                  # every vehicle's sample rejected: nothing changes
             return self._held()
         held = () if kept.all() else [(a, a[~kept].copy()) for a in est.row_state()]
@@ -431,6 +416,46 @@ class ControllerRuntime:
             array[~kept] = rows
         return self._held()
 
+    def _sample_step(self) -> SampleStep:
+        """The fused sample of the controller in use (rebuilt after arming or a new law)."""
+        step = self._step
+        if step is None or not step.current(self.ctrl, self.p):
+            step = self._step = SampleStep(self.estimator, self.ctrl, self, self.p.get("imu_stuck_samples", 0))
+        return step
+
+    def _steady(self, seen_ns: float) -> bool:
+        """Every vehicle armed with a setpoint, and the altitude's measurement of none older than
+        ``sonar_timeout`` (the check :meth:`_steer` makes): the sample needs no supervisor between its stages."""
+        if self.reference is None:
+            return False
+        armed_at = self.armed_at_ns if self.armed_at_ns is not None else (seen_ns if seen_ns > 0 else None)
+        for n, sup in enumerate(self.supervisors):
+            if sup.mode != "armed":
+                return False
+            echo = self.last_echo[n]
+            since = echo if echo == echo else armed_at
+            if since is not None and (seen_ns - since) / 1e9 > self.p["sonar_timeout"]:
+                return False
+        return True
+
+    def _steady_after(self, t: float, seen_ns: float) -> None:
+        """What :meth:`_steer` and :meth:`_land` do after a steady sample: every vehicle steered, counted,
+        checked for tilt."""
+        self.last_sample_t = t
+        if self.armed_at_ns is None and seen_ns > 0:
+            self.armed_at_ns = seen_ns
+        step = self._step                          # it wrote the commands, last_imu and _steered
+        self.saturated_count += step.saturated
+        self.command_count += self.batch
+        for sup in self.supervisors:
+            sup.grounded_since = math.nan          # armed, not descending: no touchdown under way
+        limit = self.p["max_tilt_deg"]
+        if math.degrees(step.max_tilt) > limit:
+            for n, tilt in enumerate(step.tilt.tolist()):
+                if math.degrees(tilt) > limit:
+                    self.stop(self.supervisors[n].check_tilt(self.estimator.euler[n]), [n])
+            self._held()
+
     def _count_period(self, t: float) -> None:
         """The IMU's period from the stamps, for the rate check before arming."""
         if not t <= self._last_imu_stamp:          # a newer stamp, or the first (NaN before it)
@@ -439,9 +464,9 @@ class ControllerRuntime:
             self._last_imu_stamp = t
 
     def _accept(self, q: np.ndarray, w: np.ndarray, f: np.ndarray) -> np.ndarray | None:
-        """The vehicles whose sample is taken (valid and not stuck: :func:`_gate`, which also writes the unit
+        """The vehicles whose sample is taken (valid and not stuck: :func:`imu_gate`, which also writes the unit
         quaternions); None when no vehicle's is. The rejected are counted."""
-        invalid, stuck = _gate(np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(w, dtype=float),
+        invalid, stuck = imu_gate(np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(w, dtype=float),
                                np.ascontiguousarray(f, dtype=float), self._previous, self._repeats,
                                self.p["imu_stuck_samples"], self._accepted, self._q_unit)
         self.rejected["imu"] += invalid
@@ -634,7 +659,7 @@ class ControllerRuntime:
         rt = ControllerRuntime(self.vehicle, self.p, self.imu_rate, model=self.model, law=self.law,
                                supervised=self.supervised)
         q, w, f = np.array([[1.0, 0.0, 0.0, 0.0]]), np.zeros((1, 3)), np.array([[0.0, 0.0, 9.81]])
-        for i, t_ns in enumerate((0, 2_000_000, 4_000_000)):
+        for i, t_ns in enumerate((0, 2_000_000, 4_000_000, 6_000_000)):
             rt.sonar(t_ns, t_ns, np.array([1.0]))
             rt.odometry(t_ns, t_ns, np.array([1.0]))
             rt.setpoint(t_ns / 1e9, t_ns, 1.0, (1.0, 0.0, 0.0, 0.0))
@@ -642,3 +667,5 @@ class ControllerRuntime:
             rt.watch(t_ns)
             if i == 0:
                 rt.arm(t_ns)         # then the law flies the setpoint (test_runtimes checks nothing is left)
+            elif i == 2:
+                rt.land()            # the stage-by-stage path of a descent

@@ -117,6 +117,37 @@ def imu_row_valid(q, w, f) -> bool:
     return ok
 
 
+@njit(cache=True)
+def imu_gate(q, w, f, previous, repeats, stuck_limit, accepted, q_unit):
+    """Per vehicle: accept an IMU sample that is finite, has a unit quaternion and rates and specific force a
+    sensor can give (:func:`imu_row_valid`), and is not the ``stuck_limit``-th exact
+    repeat in a row (0: no such test). Writes ``accepted`` and the unit quaternions; returns the numbers
+    of invalid and of stuck samples."""
+    invalid = stuck = 0
+    for n in range(q.shape[0]):
+        ok = imu_row_valid(q[n], w[n], f[n])
+        accepted[n] = ok
+        if not ok:
+            invalid += 1
+            continue
+        same = True
+        for j in range(4):
+            same = same and q[n, j] == previous[n, j]
+        for j in range(3):
+            same = same and w[n, j] == previous[n, 4 + j] and f[n, j] == previous[n, 7 + j]
+        repeats[n] = repeats[n] + 1 if same else 0
+        norm = math.sqrt(q[n, 0] ** 2 + q[n, 1] ** 2 + q[n, 2] ** 2 + q[n, 3] ** 2)
+        for j in range(4):
+            previous[n, j] = q[n, j]
+            q_unit[n, j] = q[n, j] / norm
+        for j in range(3):
+            previous[n, 4 + j], previous[n, 7 + j] = w[n, j], f[n, j]
+        if 0 < stuck_limit <= repeats[n]:
+            accepted[n] = False
+            stuck += 1
+    return invalid, stuck
+
+
 def imu_sample_valid(q, rates, force) -> bool:
     """:func:`imu_row_valid` of one sample given as sequences or arrays (of one row, or flat)."""
     return bool(imu_row_valid(*(np.ascontiguousarray(np.ravel(x), dtype=np.float64) for x in (q, rates, force))))

@@ -28,7 +28,7 @@ from quad_sim.vehicle import load_vehicle
 
 from ..control.gains import GAIN_SCHEMA, gains_file, load_gains, uses_default_gains
 from ..control.runtime import WATCH_PERIOD_S, ControllerRuntime, seen_at
-from ..ros.cdr_codecs import decode_imu, decode_pose_stamped, decode_range
+from ..ros.cdr_codecs import decode_imu_into, decode_pose_stamped, decode_range
 from ..ros.diagnostics import log_events, mode_level, publish_status
 from ..ros.executors import own_executor
 from ..ros.lockstep import InputAcks, TraceFile, input_qos
@@ -38,7 +38,7 @@ from ..ros.node import SchemaParameters, descriptor, run_node
 from ..ros.pacing import without_other_end
 from ..ros.qos import COMMAND_QOS, LATCHED_QOS, SENSOR_QOS
 from ..ros.realtime import RealTimeHold
-from ..ros.timers import ClockTimer
+from ..ros.timers import ClockTimer, SimTimeFlag
 from ..rotors.identification import load_rotor_model
 from ..stack.parameters import (CONTROLLER_NODE_SCHEMA as NODE_SCHEMA, CONTROLLER_SCHEMA as SCHEMA,
                                 CONTROLLER_STRUCTURAL as STRUCTURAL, CONTROLLER_VEHICLE as VEHICLE)
@@ -82,7 +82,9 @@ class AttitudeController(Node):
         # Commands at a stated tick of simulated time (`quad-smc fly --arm-at`): the same runtime call offline.
         self.runtime.schedule(arm_at=p["arm_at"] if p["arm_at"] >= 0 else None,
                               land_at=p["land_at"] if p["land_at"] >= 0 else None)
-        self._sample = (np.zeros((1, 4)), np.zeros((1, 3)), np.zeros((1, 3)))   # the IMU sample, reused
+        self._imu = np.zeros(11)          # the IMU sample, reused; the runtime reads q, w, f as views of it
+        self._sample = (self._imu[:4].reshape(1, 4), self._imu[5:8].reshape(1, 3), self._imu[8:].reshape(1, 3))
+        self._sim_time = SimTimeFlag(self)
         self._last_imu_ns = -1
         self._range = np.zeros(1)                                                  # the sonar's, reused
         self.imu_arrived_at: float | None = None     # wall (monotonic) time of the last IMU sample
@@ -93,7 +95,7 @@ class AttitudeController(Node):
         self.mode_pub = self.create_publisher(String, "mode", LATCHED_QOS)
         self._mode_sent = self._mode_after_sample = self._refused = ""
         self._publish_mode()
-        self.inputs, sensor_qos = InputAcks(self), input_qos(self, SENSOR_QOS)
+        self.inputs, sensor_qos = InputAcks(self, p["cdr_codec"]), input_qos(self, SENSOR_QOS)
         self.create_subscription(Imu, "imu/data", self._on_imu, sensor_qos, raw=p["cdr_codec"])
         self.create_subscription(Range, "sonar/range", self._on_sonar, sensor_qos, raw=p["cdr_codec"])
         if p["altitude_source"] != "sonar":             # odometry's z corrects the altitude too (or alone)
@@ -132,8 +134,7 @@ class AttitudeController(Node):
         return self.get_clock().now().nanoseconds
 
     def _seen_at(self, stamp: int) -> int:
-        clock = self.get_clock()
-        return seen_at(clock.now().nanoseconds, stamp, self.params["sensor_timeout"], clock.ros_time_is_active)
+        return seen_at(self.get_clock().now().nanoseconds, stamp, self.params["sensor_timeout"], self._sim_time.active)
 
     def _on_imu(self, raw: bytes) -> None:
         """One IMU sample (CDR bytes or a message: cdr_codec, ros.cdr_codecs) in, one command out, stamped like it."""
@@ -141,15 +142,13 @@ class AttitudeController(Node):
         if self.imu_arrived_at is not None:
             self.imu_interval = arrived - self.imu_arrived_at
         self.imu_arrived_at = arrived
-        sec, nanosec, q, w, a = decode_imu(raw)
-        buf_q, buf_w, buf_a = self._sample
-        buf_q[0], buf_w[0], buf_a[0] = q, w, a
+        sec, nanosec = decode_imu_into(raw, self._imu)
         t_ns = sec * 1_000_000_000 + nanosec         # seconds as offline: integer ns / 1e9
         if self._graph_missing and self._graph_incomplete():
             return                                   # in lockstep the simulator sends this sample again
         if t_ns != self._last_imu_ns:                # a sample sent again (a lockstep start): answered again,
             self._last_imu_ns = t_ns                 # not taken twice
-            self.runtime.imu(t_ns / 1e9, self._seen_at(t_ns), buf_q, buf_w, buf_a)
+            self.runtime.imu(t_ns / 1e9, self._seen_at(t_ns), *self._sample)
         self._publish_command(sec, nanosec)
 
     def _graph_incomplete(self) -> bool:

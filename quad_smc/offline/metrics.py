@@ -11,10 +11,45 @@ when no roll or pitch exceeded ``max_angle_deg`` and nothing became non-finite.
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 
 import numpy as np
+from numba import njit
+
+from quad_sim.rotation import quat_to_euler_into
 
 KEYS = ("roll", "pitch", "yaw", "alt")
+
+
+@njit(cache=True)
+def _update_from_state(t, steady, chatter, state, reference, command, saturated, max_angle, band, stable,
+                       last_outside, total, total_sq, saturated_n, chatter_sum, prev_cmd, euler, e):
+    """FlightMetrics.update on the error of the true state, per vehicle (``euler`` (N, 3) and ``e`` (4,) work
+    space); 1 when the step counts (steady)."""
+    quat_to_euler_into(state[:, 6:10], euler)
+    for n in range(state.shape[0]):
+        e[0], e[1] = reference[n, 0] - euler[n, 0], reference[n, 1] - euler[n, 1]
+        e[2] = (reference[n, 2] - euler[n, 2] + np.pi) % (2 * np.pi) - np.pi
+        e[3] = reference[n, 3] - state[n, 2]
+        ok = abs(e[0]) <= max_angle and abs(e[1]) <= max_angle
+        for j in range(4):
+            ok = ok and math.isfinite(e[j])
+        stable[n] = stable[n] and ok
+        if abs(e[3]) > band[n]:
+            last_outside[n] = t
+        if steady:
+            for j in range(4):
+                total[n, j] += e[j]
+                total_sq[n, j] += e[j] * e[j]
+            saturated_n[n] += saturated[n]
+            if chatter:
+                row = 0.0                                 # numpy's mean of a row of four: a sum from 0, then / 4
+                for j in range(4):
+                    row += abs(command[n, j] - prev_cmd[n, j])
+                chatter_sum[n] += row / 4.0
+        for j in range(4):
+            prev_cmd[n, j] = command[n, j]
+    return 1 if steady else 0
 
 
 class FlightMetrics:
@@ -31,6 +66,7 @@ class FlightMetrics:
         self.settle_band = np.broadcast_to(np.asarray(settle_band, float), (batch,))
         self.last_outside = np.zeros(batch)
         self.saturated_n = np.zeros(batch, dtype=np.int64)
+        self._euler, self._e = np.zeros((batch, 3)), np.zeros(4)      # update_from_state's work space
 
     def update(self, t: float, error: np.ndarray, command: np.ndarray, saturated: np.ndarray | None = None) -> None:
         """``error`` (N, 4): roll, pitch, yaw [rad], altitude [m]; ``command`` (N, 4) rad/s; ``saturated`` (N,):
@@ -47,6 +83,23 @@ class FlightMetrics:
                 self.chatter_sum += np.abs(command - self.prev_cmd).mean(axis=1)
                 self.chatter_n += 1
         self.prev_cmd = command.copy()
+
+    def update_from_state(self, t: float, state: np.ndarray, reference: np.ndarray, command: np.ndarray,
+                          saturated: np.ndarray) -> None:
+        """:meth:`update` with the error of the true ``state`` (N, 17) from ``reference`` (N, 4): roll, pitch and
+        wrapped yaw from its quaternion, altitude from its z; one compiled call, the same numbers (numpy's
+        order of operations, its row mean included)."""
+        if self.prev_cmd is None:
+            self.prev_cmd = np.zeros_like(self.sum)
+            first = True
+        else:
+            first = False
+        self.n += _update_from_state(t, t >= self.steady_from, not first, state, reference, command, saturated,
+                                     self.max_angle, self.settle_band, self.stable, self.last_outside, self.sum,
+                                     self.sum_sq, self.saturated_n, self.chatter_sum, self.prev_cmd, self._euler,
+                                     self._e)
+        if t >= self.steady_from and not first:
+            self.chatter_n += 1
 
     def results(self) -> list[dict]:
         n = max(self.n, 1)
@@ -134,7 +187,9 @@ class AnswerLatency:
     def __init__(self):
         self.from_due, self.from_publish = LatencyHistogram(), LatencyHistogram()
         self.answered = 0
-        self._pending: dict[int, tuple[float, float]] = {}     # stamp -> (due, published), oldest first
+        # stamp -> (due, published), oldest first; ordered by links, so that finding the oldest stays O(1)
+        # however many were taken from the front (a dict scans past the holes they leave)
+        self._pending: OrderedDict[int, tuple[float, float]] = OrderedDict()
 
     def sent(self, stamp: int, due: float, published: float) -> None:
         self._expire(published)

@@ -254,11 +254,8 @@ class Flight:
             self.touchdowns = ctl.touchdowns
             down = np.isnan(self.touchdown) & ~np.isnan(ctl.landed_at)
             self.touchdown[down] = x[down, 2]
-        cmd, ref = ctl.command, ctl.reference
-        true_euler = quat_to_euler(x[:, QUAT])
-        error = ref - np.column_stack([true_euler, x[:, POS][:, 2]])
-        error[:, 2] = wrap_angle(error[:, 2])
-        self.metrics.update(t, error, cmd, ctl.ctrl.saturated)
+        cmd = ctl.command
+        self.metrics.update_from_state(t, x, ctl.reference, cmd, ctl.ctrl.saturated)
         sim.set_command(cmd)
         if integrate:
             sim.advance()

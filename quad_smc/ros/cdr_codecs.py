@@ -84,6 +84,21 @@ def decode_imu(buf):
     return sec, nanosec, (w, x, y, z), tuple(rest[:3]), tuple(rest[3:])
 
 
+def decode_imu_into(buf, sample) -> tuple[int, int]:
+    """:func:`decode_imu` into ``sample`` (11,): ``w`` then the wire's order (x, y, z, w, the rates, the
+    specific force), so that ``sample[:4]`` is (w, x, y, z), ``sample[5:8]`` the rates and ``sample[8:]``
+    the force; (sec, nanosec). One ``struct`` call and two copies."""
+    e = endianness(buf)
+    if e is None:
+        sec, nanosec, (qw, qx, qy, qz), w, a = decode_imu(buf)
+        sample[:] = (qw, qx, qy, qz, qw, *w, *a)
+        return sec, nanosec
+    values = _after_strings(e, "4d72x3d72x3d", (COUNT[e].unpack_from(buf, 12)[0],)).unpack_from(buf)
+    sample[1:] = values[2:]
+    sample[0] = values[5]
+    return values[0], values[1]
+
+
 # ---------------------------------------------------------------- sensor_msgs/JointState
 
 class JointStateWire(Template):

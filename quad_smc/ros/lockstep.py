@@ -18,6 +18,8 @@ from rclpy.duration import Duration
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 
+from .cdr import Template
+
 # Reliable: a lost acknowledgement would hold a step until lockstep_timeout.
 ACK_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -26,10 +28,11 @@ class InputAcks:
     """Under ``use_sim_time``, ``input_ack`` of ``node``: one message per input taken. Off otherwise (on the
     wall clock no simulator waits)."""
 
-    def __init__(self, node):
+    def __init__(self, node, cdr_codec: bool = True):
         self.pub = node.create_publisher(Header, "input_ack", ACK_QOS) \
             if node.get_parameter("use_sim_time").value else None
         self._ack = Header()
+        self._wires: dict[str, Template] | None = {} if cdr_codec else None    # CDR bytes per topic acknowledged
         self._last_ns: dict[str, int] = {}
 
     def new(self, topic: str, stamp_ns: int) -> bool:
@@ -65,10 +68,17 @@ class InputAcks:
 
     def acknowledge(self, topic: str, sec: int, nanosec: int) -> None:
         """The input on ``topic`` stamped so was taken (after taking it)."""
-        if self.pub is not None:
-            ack = self._ack
-            ack.frame_id, ack.stamp.sec, ack.stamp.nanosec = topic, sec, nanosec
-            self.pub.publish(ack)
+        if self.pub is None:
+            return
+        if self._wires is not None:
+            wire = self._wires.get(topic)
+            if wire is None:
+                wire = self._wires[topic] = Template(Header(frame_id=topic), [], stamp="stamp")
+            self.pub.publish(wire.pack(sec, nanosec))
+            return
+        ack = self._ack
+        ack.frame_id, ack.stamp.sec, ack.stamp.nanosec = topic, sec, nanosec
+        self.pub.publish(ack)
 
 
 def input_qos(node, wall_clock: QoSProfile) -> QoSProfile:

@@ -62,3 +62,18 @@ class ClockTimer:
         if self._timer is not None:
             self.node.destroy_timer(self._timer)
             self._timer = None
+
+
+class SimTimeFlag:
+    """Whether ``node``'s clock runs on simulated time (``active``), kept by a jump callback on the clock's
+    change: read on every sample, where asking the clock would cost a call into rcl each time."""
+
+    def __init__(self, node):
+        clock = node.get_clock()
+        self.active = clock.ros_time_is_active
+        self._jumps = clock.create_jump_callback(JumpThreshold(min_forward=None, min_backward=None,
+                                                               on_clock_change=True), post_callback=self._on_jump)
+
+    def _on_jump(self, jump) -> None:
+        if jump.clock_change in (ClockChange.ROS_TIME_ACTIVATED, ClockChange.ROS_TIME_DEACTIVATED):
+            self.active = jump.clock_change == ClockChange.ROS_TIME_ACTIVATED
