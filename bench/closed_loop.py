@@ -30,8 +30,9 @@ def steps_per_second(batch: int, duration: float, repeats: int = 3) -> float:
     run(scenario(batch, 0.01))                  # warm-up: JIT compile
     best = 0.0
     for _ in range(repeats):
+        scn = scenario(batch, duration)         # its files read before the clock starts: the loop is timed
         t0 = time.perf_counter()
-        run(scenario(batch, duration))
+        run(scn)
         best = max(best, batch * duration * 1000.0 / (time.perf_counter() - t0))
     return best
 

@@ -80,20 +80,20 @@ def _derivative(x, cmd, k, alpha, pos, spin, mass, inertia, J, tau_m, g, drag, h
 
 @njit(cache=True)
 def _rk4_batch(X, CMD, K, ALPHA, POS_, SPIN, MASS, INERTIA, J, TAU_M, G, DRAG, H_FORCE, EXT,
-               SPEED_MAX, dt, steps, OUT, ACC):
+               SPEED_MAX, dt, steps, OUT, ACC, WORK):
     """``steps`` RK4 steps of every vehicle from X into OUT (which may be X), the command held; the frame
-    arguments in capitals have a row per vehicle (one batch may mix vehicles)."""
+    arguments in capitals have a row per vehicle (one batch may mix vehicles). ``WORK`` (7, 17) is the
+    integrator's work space (nothing is allocated per step)."""
     for s in range(steps):
         _rk4_step(X if s == 0 else OUT, CMD, K, ALPHA, POS_, SPIN, MASS, INERTIA, J, TAU_M, G, DRAG, H_FORCE, EXT,
-                  SPEED_MAX, dt, OUT, ACC)
+                  SPEED_MAX, dt, OUT, ACC, WORK)
 
 
 @njit(cache=True)
 def _rk4_step(X, CMD, K, ALPHA, POS_, SPIN, MASS, INERTIA, J, TAU_M, G, DRAG, H_FORCE, EXT,
-              SPEED_MAX, dt, OUT, ACC):
+              SPEED_MAX, dt, OUT, ACC, WORK):
     n, m = X.shape
-    k1 = np.empty(m); k2 = np.empty(m); k3 = np.empty(m); k4 = np.empty(m)
-    xt = np.empty(m); cmd = np.empty(4); x0 = np.empty(m)
+    k1, k2, k3, k4, xt, x0, cmd = WORK[0], WORK[1], WORK[2], WORK[3], WORK[4], WORK[5], WORK[6, :4]
     for b in range(n):
         pos, spin, mass, inertia, drag = POS_[b], SPIN[b], MASS[b], INERTIA[b], DRAG[b]
         j_r, tau_m, g, h_force = J[b], TAU_M[b], G[b], H_FORCE[b]
@@ -160,6 +160,7 @@ class Plant:
         self.external_wrench = np.zeros((batch, 6))
         #: world acceleration over the last step (for the accelerometer)
         self.accel = np.zeros((batch, 3))
+        self._work = np.zeros((7, STATE_SIZE))      # the integrator's stages, rewritten by every step
         frame = lambda name: np.ascontiguousarray([getattr(v, name) for v in rows], float)  # noqa: E731
         self._pos, self._spin, self._inertia, self._drag = (frame(n) for n in ("positions", "spin", "inertia",
                                                                                "body_drag"))
@@ -186,7 +187,8 @@ class Plant:
             out = np.empty_like(state)
         _rk4_batch(state, command, self.k, self.alpha, self._pos, self._spin, self._mass, self._inertia,
                    self._rotor_inertia, self._tau_m, self._gravity, self._drag, self._h_force,
-                   self.external_wrench, self._speed_max, self.dt if dt is None else dt, steps, out, self.accel)
+                   self.external_wrench, self._speed_max, self.dt if dt is None else dt, steps, out, self.accel,
+                   self._work)
         return out
 
     # Quantities the model predicts, used by tests, sensors and docs.

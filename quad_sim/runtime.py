@@ -177,7 +177,8 @@ class SimRuntime:
             rates = rates + (burst - 1.0) * np.radians(c.gyro_noise_deg_s) * draw(self.batch, (3,))
             f = f + (burst - 1.0) * c.accel_noise * draw(self.batch, (3,))
         self._add(out, "imu", t_ns, (q, rates, f))
-        out.sort(key=lambda s: _ORDER[s.sensor])        # stable: within a sensor, as taken
+        if len(out) > 1:
+            out.sort(key=lambda s: _ORDER[s.sensor])    # stable: within a sensor, as taken
         if self.trace is not None:
             self._imu_given_ns = next((s.stamp_ns for s in reversed(out) if s.sensor == "imu"), -1)
         return out

@@ -34,13 +34,14 @@ PID_LAW, SMC_LAW, ADAPTIVE_LAW, OFFSET_LAW = 0, 1, 2, 3
 # the booleans: the gate's verdicts, the mixer's saturation, the runtime's steered, a row per vehicle each
 
 
-@njit(cache=True)
+# Inlined: a view made in the caller's body costs half what one returned from a call does (its reference counts).
+@njit(cache=True, inline="always")
 def _v2(buf, layout, k):
     o, r, c = layout[k, 0], layout[k, 1], layout[k, 2]
     return buf[o:o + r * c].reshape((r, c))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _v1(buf, layout, k):
     o = layout[k, 0]
     return buf[o:o + layout[k, 1] * layout[k, 2]]
@@ -178,6 +179,7 @@ class SampleStep:
         self.tilt = arena.views[TILT]
         self.ints = np.zeros(5 + batch, dtype=np.int64)
         self.ints[1:5] = gate is not None, af is not None, kind, stuck_limit
+        self.stuck_limit = stuck_limit
         self.bools = np.zeros(3 * batch, dtype=np.bool_)
         for k, (owner, name) in enumerate(((gate, "_repeats"), (gate, "_accepted"), (ctrl, "saturated"),
                                            (runtime, "_steered"))):
@@ -189,7 +191,7 @@ class SampleStep:
 
     def current(self, ctrl: FlightController, params: dict) -> bool:
         """Still bound to the controller, law and parameters in use."""
-        return ctrl is self.ctrl and ctrl.law is self.law and params.get("imu_stuck_samples", 0) == self.ints[4]
+        return ctrl is self.ctrl and ctrl.law is self.law and params.get("imu_stuck_samples", 0) == self.stuck_limit
 
     def __call__(self, q: np.ndarray, w: np.ndarray, f: np.ndarray, reference: np.ndarray,
                  seen_ns: float) -> tuple[int, int]:

@@ -38,7 +38,7 @@ from ..ros.node import SchemaParameters, descriptor, run_node
 from ..ros.pacing import without_other_end
 from ..ros.qos import COMMAND_QOS, LATCHED_QOS, SENSOR_QOS
 from ..ros.realtime import RealTimeHold
-from ..ros.timers import ClockTimer, SimTimeFlag
+from ..ros.timers import ClockTimer, NodeTime
 from ..rotors.identification import load_rotor_model
 from ..stack.parameters import (CONTROLLER_NODE_SCHEMA as NODE_SCHEMA, CONTROLLER_SCHEMA as SCHEMA,
                                 CONTROLLER_STRUCTURAL as STRUCTURAL, CONTROLLER_VEHICLE as VEHICLE)
@@ -84,7 +84,7 @@ class AttitudeController(Node):
                               land_at=p["land_at"] if p["land_at"] >= 0 else None)
         self._imu = np.zeros(11)          # the IMU sample, reused; the runtime reads q, w, f as views of it
         self._sample = (self._imu[:4].reshape(1, 4), self._imu[5:8].reshape(1, 3), self._imu[8:].reshape(1, 3))
-        self._sim_time = SimTimeFlag(self)
+        self._time = NodeTime(self)
         self._last_imu_ns = -1
         self._range = np.zeros(1)                                                  # the sonar's, reused
         self.imu_arrived_at: float | None = None     # wall (monotonic) time of the last IMU sample
@@ -122,7 +122,7 @@ class AttitudeController(Node):
     def destroy_node(self):
         self.real_time.close()
         self.trace_file.write()
-        for timer in (*self.clock_timers, self.inputs):
+        for timer in (*self.clock_timers, self.inputs, self._time):
             timer.destroy()
         super().destroy_node()
 
@@ -134,7 +134,7 @@ class AttitudeController(Node):
         return self.get_clock().now().nanoseconds
 
     def _seen_at(self, stamp: int) -> int:
-        return seen_at(self.get_clock().now().nanoseconds, stamp, self.params["sensor_timeout"], self._sim_time.active)
+        return seen_at(self._time.now_ns(), stamp, self.params["sensor_timeout"], self._time.sim_time)
 
     def _on_imu(self, raw: bytes) -> None:
         """One IMU sample (CDR bytes or a message: cdr_codec, ros.cdr_codecs) in, one command out, stamped like it."""

@@ -64,16 +64,27 @@ class ClockTimer:
             self._timer = None
 
 
-class SimTimeFlag:
-    """Whether ``node``'s clock runs on simulated time (``active``), kept by a jump callback on the clock's
-    change: read on every sample, where asking the clock would cost a call into rcl each time."""
+class NodeTime:
+    """``node``'s clock read on every sample: ``sim_time`` whether it runs on simulated time, ``now_ns()`` its
+    time. Under simulated time the clock moves only when /clock sets it (100 Hz by default, against 500 IMU
+    samples a second), so a jump callback keeps the time it was set to, and a sample reads that instead of
+    asking the clock (an rclpy Time built each time); on the system clock ``now_ns()`` asks it."""
 
     def __init__(self, node):
-        clock = node.get_clock()
-        self.active = clock.ros_time_is_active
-        self._jumps = clock.create_jump_callback(JumpThreshold(min_forward=None, min_backward=None,
-                                                               on_clock_change=True), post_callback=self._on_jump)
+        self._clock = clock = node.get_clock()
+        self.sim_time = clock.ros_time_is_active
+        self._now_ns = clock.now().nanoseconds
+        self._jumps = clock.create_jump_callback(
+            JumpThreshold(min_forward=Duration(nanoseconds=1), min_backward=Duration(nanoseconds=-1),
+                          on_clock_change=True), post_callback=self._on_jump)
 
     def _on_jump(self, jump) -> None:
         if jump.clock_change in (ClockChange.ROS_TIME_ACTIVATED, ClockChange.ROS_TIME_DEACTIVATED):
-            self.active = jump.clock_change == ClockChange.ROS_TIME_ACTIVATED
+            self.sim_time = jump.clock_change == ClockChange.ROS_TIME_ACTIVATED
+        self._now_ns = self._clock.now().nanoseconds
+
+    def now_ns(self) -> int:
+        return self._now_ns if self.sim_time else self._clock.now().nanoseconds
+
+    def destroy(self) -> None:
+        self._jumps.unregister()
