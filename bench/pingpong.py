@@ -4,10 +4,11 @@
 
 Two variants, each in its own pair of processes:
 
-* ``lean`` (the bound the stack is held to): what the nodes do, and nothing
-  else. Both sides spin :class:`quad_smc.ros.lean_executor.LeanExecutor`, take
-  and publish CDR bytes through :mod:`quad_smc.ros.cdr_codecs`; the driver
-  busy-takes the answer for up to 2 ms as the simulator does (``command_poll``).
+* ``stack`` (the bound the stack is held to): what the nodes do, and nothing
+  else. Both sides spin the nodes' default executor (rclpy's EventsExecutor,
+  ``quad_smc.ros.executors``), take and publish CDR bytes through
+  :mod:`quad_smc.ros.cdr_codecs`; the driver busy-takes the answer for up to
+  2 ms as the simulator does (``command_poll``).
 * ``rclpy`` (the issue's anchor): rclpy's SingleThreadedExecutor and message
   objects on both sides, the driver spinning once per message.
 
@@ -37,9 +38,9 @@ def _node(name: str, variant: str):
     import rclpy
     rclpy.init()
     node = rclpy.create_node(name)
-    if variant == "lean":
-        from quad_smc.ros.lean_executor import LeanExecutor
-        return rclpy, node, LeanExecutor(node)
+    if variant == "stack":
+        from quad_smc.ros.executors import make_executor
+        return rclpy, node, make_executor("events", [node])
     executor = rclpy.executors.SingleThreadedExecutor()
     executor.add_node(node)
     return rclpy, node, executor
@@ -50,7 +51,7 @@ def echo(variant: str, priority: bool = False) -> None:
     from sensor_msgs.msg import Imu, JointState
     rclpy, node, executor = _node("pong", variant)
     pub = node.create_publisher(JointState, "pong", 1)
-    if variant == "lean":
+    if variant == "stack":
         from quad_smc.ros.cdr_codecs import JointStateWire, decode_imu
         wire = JointStateWire(ROTORS)
 
@@ -63,7 +64,7 @@ def echo(variant: str, priority: bool = False) -> None:
         def answer(msg):
             out.header.stamp = msg.header.stamp
             pub.publish(out)
-    node.create_subscription(Imu, "ping", answer, 10, raw=variant == "lean")
+    node.create_subscription(Imu, "ping", answer, 10, raw=variant == "stack")
     if priority:
         _real_time_priority()
     try:
@@ -80,10 +81,10 @@ def drive(seconds: float, variant: str) -> dict:
     rclpy, node, executor = _node("ping", variant)
     state = {"last": -1}
     pub = node.create_publisher(Imu, "ping", 10)
-    if variant == "lean":
+    if variant == "stack":
         from quad_smc.ros.cdr_codecs import ImuWire, decode_joint_state
         wire = ImuWire(Imu())
-        sub = node.create_subscription(JointState, "pong", lambda raw: state.__setitem__(
+        node.create_subscription(JointState, "pong", lambda raw: state.__setitem__(
             "last", decode_joint_state(raw)[1]), 1, raw=True)
     else:
         node.create_subscription(JointState, "pong", lambda m: state.__setitem__("last", m.header.stamp.nanosec), 1)
@@ -93,9 +94,9 @@ def drive(seconds: float, variant: str) -> dict:
     while time.monotonic() - t0 < seconds:
         i += 1
         stamp = i % 1_000_000_000
-        if variant == "lean":
+        if variant == "stack":
             pub.publish(wire.pack(0, stamp, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 9.81)))
-            executor.poll(lambda: state["last"] == stamp, time.monotonic() + POLL_S, [sub])  # noqa: B023 - called here
+            executor.poll(lambda: state["last"] == stamp, time.monotonic() + POLL_S)  # noqa: B023 - called here
         else:
             msg.header.stamp.nanosec = stamp
             pub.publish(msg)
@@ -188,10 +189,10 @@ def drive_real_time(seconds: float) -> dict:
     from sensor_msgs.msg import Imu, JointState
 
     from quad_smc.ros.cdr_codecs import ImuWire, decode_joint_state
-    rclpy, node, executor = _node("ping", "lean")
+    rclpy, node, executor = _node("ping", "stack")
     arrived: dict[int, float] = {}
     pub = node.create_publisher(Imu, "ping", 10)
-    sub = node.create_subscription(JointState, "pong", lambda raw: arrived.setdefault(
+    node.create_subscription(JointState, "pong", lambda raw: arrived.setdefault(
         decode_joint_state(raw)[1], time.monotonic()), 1, raw=True)
     wire = ImuWire(Imu())
     _wait_for_peer(node, executor)
@@ -206,7 +207,7 @@ def drive_real_time(seconds: float) -> dict:
         pub.publish(wire.pack(0, i, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 9.81)))
         dues.append(due)
         due += period
-        executor.poll(lambda: i in arrived, min(time.monotonic() + POLL_S, due - SPIN_S), [sub])  # noqa: B023
+        executor.poll(lambda: i in arrived, min(time.monotonic() + POLL_S, due - SPIN_S))  # noqa: B023
     end = time.monotonic() + 0.1
     while time.monotonic() < end:
         executor.spin_once(timeout_sec=end - time.monotonic())
@@ -253,13 +254,13 @@ def measure_real_time(seconds: float = 30.0) -> dict:
     from quad_smc.ros.realtime import CpuLatencyRequest
     domain = int(os.environ.get("ROS_DOMAIN_ID", "77"))
     with CpuLatencyRequest(0):
-        r = _run_pair("realtime", "lean", seconds, domain, priority=True)
+        r = _run_pair("realtime", "stack", seconds, domain, priority=True)
     return {"floor_latency_median_ms": r["median_ms"], "floor_latency_p99_ms": r["p99_ms"],
             "floor_late_command_share": r["late_share"], "floor_missing": r["missing"]}
 
 
 def measure(seconds: float = 10.0) -> dict:
-    """Both variants; ``dds_roundtrip_rtf`` is the lean one (the stack's own path).
+    """Both variants; ``dds_roundtrip_rtf`` is the stack's own path.
 
     Idle CPUs are held to wake at once (PM QoS, as the simulator and the controller do by default,
     ``cpu_wake_latency_us``), so the bound sees the system the stack sees.
@@ -268,13 +269,13 @@ def measure(seconds: float = 10.0) -> dict:
     domain = int(os.environ.get("ROS_DOMAIN_ID", "77"))
     with CpuLatencyRequest(0) as request:
         held = request.held
-        lean = measure_variant(seconds, "lean", domain)
+        stack = measure_variant(seconds, "stack", domain)
         anchor = measure_variant(seconds, "rclpy", domain)
     if not held:
         print(f"pingpong: {request.error}: measured with the system's idle states", file=sys.stderr)
-    return {"dds_roundtrip_rtf": lean["rtf"], "dds_roundtrips_per_s": lean["roundtrips_per_s"],
+    return {"dds_roundtrip_rtf": stack["rtf"], "dds_roundtrips_per_s": stack["roundtrips_per_s"],
             "cpu_wake_latency_held": held,
-            "dds_roundtrip_lost": lean["lost"], "dds_roundtrip_rtf_rclpy_executor": anchor["rtf"]}
+            "dds_roundtrip_lost": stack["lost"], "dds_roundtrip_rtf_rclpy_executor": anchor["rtf"]}
 
 
 def main() -> None:
@@ -283,8 +284,8 @@ def main() -> None:
     parser.add_argument("--executor", choices=("events", "single"), default="events",
                         help="oneprocess: the executor both ends share")
     parser.add_argument("--priority", action="store_true", help="echo: at SCHED_FIFO, as the nodes run")
-    parser.add_argument("--variant", choices=("lean", "rclpy", "wire", "messages"), default="lean",
-                        help="two processes: lean or rclpy; one process: wire (CDR bytes) or messages")
+    parser.add_argument("--variant", choices=("stack", "rclpy", "wire", "messages"), default="stack",
+                        help="two processes: stack or rclpy; one process: wire (CDR bytes) or messages")
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
@@ -303,7 +304,7 @@ def main() -> None:
     r = measure(args.seconds)
     r.update(measure_real_time(args.seconds))
     print(json.dumps(r) if args.json else
-          f"ping-pong, lean executor + CDR bytes (the stack's path): {r['dds_roundtrip_rtf']:.2f}x real time "
+          f"ping-pong, EventsExecutor + CDR bytes (the stack's path): {r['dds_roundtrip_rtf']:.2f}x real time "
           f"at 500 Hz ({r['dds_roundtrips_per_s']:.0f} round trips/s, {r['dds_roundtrip_lost']} lost)\n"
           f"ping-pong, rclpy SingleThreadedExecutor + message objects: "
           f"{r['dds_roundtrip_rtf_rclpy_executor']:.2f}x real time at 500 Hz\n"

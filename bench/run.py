@@ -7,11 +7,13 @@
 Figures: the plant core against RotorPy; the closed-loop core at N = 1, 64,
 1024; the nodes' own Python work per IMU sample, in-process without the
 middleware (``controller_imu_callback_us``, ``simulator_sample_step_us``, ``tracker_odom_callback_us``,
-``bench/callbacks.py``); the full ROS stack (three processes) in lockstep
+``bench/callbacks.py``); the busy topics encoded and decoded by our CDR codec, by rclpy's
+messages and by the rosbags typestore, per message and per lockstep step (``codec_*``,
+``bench/wire_codecs.py``); the full ROS stack (three processes) in lockstep
 against the bare ping-pong bound of the same messages, executor and wire path
 (``lockstep_rtf`` watched on /diagnostics only, as the bound has no observer;
 ``lockstep_rtf_monitored`` with `quad-smc fly`'s default monitor taking
-odometry and setpoints; ``lockstep_rtf_lean`` on the private-API executor); the
+odometry and setpoints); the
 stack composed in one process (``lockstep_rtf_composed``, with ordinary
 messages instead of the CDR codec ``lockstep_rtf_composed_messages``) against
 the one-process ping-pong on the same executor (``dds_roundtrip_rtf_oneprocess``) and against its
@@ -49,6 +51,7 @@ sys.path.insert(0, str(HERE))
 
 import callbacks  # noqa: E402
 import closed_loop  # noqa: E402
+import wire_codecs  # noqa: E402
 import fleet_speed  # noqa: E402
 import floor  # noqa: E402
 import pingpong  # noqa: E402
@@ -152,6 +155,7 @@ def measure(quick: bool) -> dict:
     r.update(closed_loop.measure(montecarlo=not quick))
     r.update(sweep_speed.measure(quick))
     r.update({k: v for k, v in callbacks.measure(2000 if quick else 5000).items() if k.endswith("_us")})
+    r.update(wire_codecs.measure(5000 if quick else 20000))
     r.update(vm_stalls(5.0 if quick else 20.0))
     r.update(cpu_sharing(3 if quick else 5))
     r.update(pingpong.measure(5.0 if quick else 10.0))
@@ -165,8 +169,6 @@ def measure(quick: bool) -> dict:
     r["lockstep_rtf"] = lock["rtf"]
     r["lockstep_flight_ok"] = lock["ok"]
     r["lockstep_cpu_s"] = lock.get("cpu_s", {})
-    r["lockstep_rtf_lean"] = fly("--mission", "hover", "--duration", seconds, "--domain", "75", "--monitor",
-                                 "diagnostics", "--processes", "separate", "--executor", "lean")["rtf"]
     r["lockstep_rtf_monitored"] = fly("--mission", "hover", "--duration", seconds, "--domain", "74",
                                       "--processes", "separate")["rtf"]
     # The composed stack straight after its own bound, the one-process ping-pong on the same executor, and

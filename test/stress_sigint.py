@@ -2,8 +2,8 @@
 
     .venv/bin/python test/stress_sigint.py recorder 80      # docs/reliability.md: {0: 80}
 
-Not a pytest module (a few minutes per node): the reliability check behind the executor's retired
-SIGINT guards (quad_smc/ros/lean_executor.py). A segfault shows as -11, with Python's fault handler trace.
+Not a pytest module (a few minutes per node): the reliability check of a node's stop on SIGINT
+(docs/reliability.md). A segfault shows as -11, with Python's fault handler trace.
 """
 import os
 import shutil

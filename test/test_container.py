@@ -37,7 +37,7 @@ def container_args(tmp: Path, names: list[str], ctl=None, trk=None, sim=None, ex
     ([], "no node given"),
     (["pilot"], "unknown node 'pilot'"),
     (["player"], "node 'player' is not hosted in a container"),
-    (["--executor", "lean", "simulator"], "lean runs one node alone"),
+    (["--executor", "lean", "simulator"], "--executor 'lean': expected one of events, single"),
     (["simulator", "-r", "__ns:=/quad"], "expected --ros-args before its arguments"),
 ])
 def test_bad_arguments_are_refused_before_anything_starts(argv, expected, capsys):

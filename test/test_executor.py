@@ -1,4 +1,4 @@
-"""Every executor a node may spin on (quad_smc/ros/executors.py: events, single, lean) serves what the stack
+"""Every executor a node may spin on (quad_smc/ros/executors.py: events, single) serves what the stack
 uses: messages, timers (on simulated time too), services, parameter services, QoS events; and polls."""
 import time
 
@@ -12,83 +12,77 @@ from std_srvs.srv import SetBool  # noqa: E402
 
 from quad_smc.offline.metrics import LatencyHistogram  # noqa: E402
 from quad_smc.ros.executors import EXECUTORS, make_executor  # noqa: E402
-from quad_smc.ros.lean_executor import SLOW_PERIOD_S, LeanExecutor  # noqa: E402
 
 
 @pytest.fixture(params=EXECUTORS)
 def pair(request):
-    """A node served by the executor under test (``lean`` in the tests' words), another on rclpy's."""
+    """A node served by the executor under test (``under_test``), another on rclpy's single-threaded one."""
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=next_domain())
     served = rclpy.create_node("served", context=ctx)
     other = rclpy.create_node("other", context=ctx)
-    lean = make_executor(request.param, [served])
+    under_test = make_executor(request.param, [served])
     plain = rclpy.executors.SingleThreadedExecutor(context=ctx)
     plain.add_node(other)
     try:
-        yield served, other, lean, plain
+        yield served, other, under_test, plain
     finally:
-        lean.shutdown()
+        under_test.shutdown()
         plain.shutdown()
         served.destroy_node()
         other.destroy_node()
         rclpy.try_shutdown(context=ctx)
 
 
-def spin_both(lean, plain, until, seconds=10.0):
+def spin_both(under_test, plain, until, seconds=10.0):
     end = time.monotonic() + seconds
     while not until() and time.monotonic() < end:
-        lean.spin_once(0.005)
+        under_test.spin_once(0.005)
         plain.spin_once(0.005)
     return until()
 
 
 @pytest.mark.node
 def test_messages_timers_services_and_parameters(pair):
-    served, other, lean, plain = pair
+    served, other, under_test, plain = pair
     got, ticks = [], []
     served.create_subscription(String, "topic", lambda m: got.append(m.data), 10)
     served.create_timer(0.01, lambda: ticks.append(1))
     served.create_service(SetBool, "srv", lambda req, res: setattr(res, "success", req.data) or res)
     served.declare_parameter("gain", 1.0)
     pub = other.create_publisher(String, "topic", 10)
-    assert spin_both(lean, plain, lambda: pub.get_subscription_count() > 0 and served.count_publishers("/topic"))
-    spin_both(lean, plain, lambda: False, 0.3)
+    assert spin_both(under_test, plain, lambda: pub.get_subscription_count() > 0 and served.count_publishers("/topic"))
+    spin_both(under_test, plain, lambda: False, 0.3)
     pub.publish(String(data="hello"))
-    assert spin_both(lean, plain, lambda: got == ["hello"])
-    assert spin_both(lean, plain, lambda: len(ticks) >= 5)             # a timer created after the executor
+    assert spin_both(under_test, plain, lambda: got == ["hello"])
+    assert spin_both(under_test, plain, lambda: len(ticks) >= 5)             # a timer created after the executor
 
     client = other.create_client(SetBool, "/srv")
-    assert spin_both(lean, plain, client.service_is_ready)
+    assert spin_both(under_test, plain, client.service_is_ready)
     future = client.call_async(SetBool.Request(data=True))
-    assert spin_both(lean, plain, future.done) and future.result().success
+    assert spin_both(under_test, plain, future.done) and future.result().success
 
     params = other.create_client(SetParameters, "/served/set_parameters")
-    assert spin_both(lean, plain, params.service_is_ready)
+    assert spin_both(under_test, plain, params.service_is_ready)
     future = params.call_async(SetParameters.Request(parameters=[Parameter(
         name="gain", value=ParameterValue(type=3, double_value=2.5))]))
-    assert spin_both(lean, plain, future.done) and future.result().results[0].successful
+    assert spin_both(under_test, plain, future.done) and future.result().results[0].successful
     assert served.get_parameter("gain").value == 2.5
 
 
 @pytest.mark.node
 def test_poll_takes_in_order_until_told(pair):
-    served, other, lean, plain = pair
+    served, other, under_test, plain = pair
     got = []
-    a = served.create_subscription(String, "a", lambda m: got.append("a" + m.data), 10)
+    served.create_subscription(String, "a", lambda m: got.append("a" + m.data), 10)
     served.create_subscription(String, "b", lambda m: got.append("b" + m.data), 10)
     pub_a, pub_b = other.create_publisher(String, "a", 10), other.create_publisher(String, "b", 10)
-    assert spin_both(lean, plain, lambda: pub_a.get_subscription_count() and pub_b.get_subscription_count()
+    assert spin_both(under_test, plain, lambda: pub_a.get_subscription_count() and pub_b.get_subscription_count()
                      and served.count_publishers("/a") and served.count_publishers("/b"))
-    spin_both(lean, plain, lambda: False, 0.3)           # both ends matched, not just the publisher's
+    spin_both(under_test, plain, lambda: False, 0.3)           # both ends matched, not just the publisher's
     pub_b.publish(String(data="1"))
-    assert lean.poll(lambda: got == ["b1"], time.monotonic() + 5.0), got
-    assert not lean.poll(lambda: False, time.monotonic() + 0.01, [a])   # nothing came: gives up at the end
-    if isinstance(lean, LeanExecutor):                  # only the lean one takes just the subscriptions named
-        pub_a.publish(String(data="2"))
-        pub_b.publish(String(data="3"))
-        assert lean.poll(lambda: "a2" in got, time.monotonic() + 5.0, [a]) and "b3" not in got
-        assert SLOW_PERIOD_S <= 0.01
+    assert under_test.poll(lambda: got == ["b1"], time.monotonic() + 5.0), got
+    assert not under_test.poll(lambda: False, time.monotonic() + 0.01)   # nothing came: gives up at the end
 
 
 @pytest.mark.node
@@ -97,19 +91,19 @@ def test_timers_run_on_simulated_time(pair):
     wall clock did meanwhile."""
     from rclpy.parameter import Parameter as RclpyParameter
     from rosgraph_msgs.msg import Clock
-    served, other, lean, plain = pair
+    served, other, under_test, plain = pair
     served.set_parameters([RclpyParameter("use_sim_time", RclpyParameter.Type.BOOL, True)])
     ticks = []
     served.create_timer(0.1, lambda: ticks.append(served.get_clock().now().nanoseconds))
     clock = other.create_publisher(Clock, "/clock", 10)
-    assert spin_both(lean, plain, lambda: clock.get_subscription_count() > 0)
-    spin_both(lean, plain, lambda: False, 0.3)
+    assert spin_both(under_test, plain, lambda: clock.get_subscription_count() > 0)
+    spin_both(under_test, plain, lambda: False, 0.3)
     for ms in range(0, 1001, 10):                       # 1 s of simulated time in 10 ms steps, fast
         msg = Clock()
         msg.clock.sec, msg.clock.nanosec = divmod(10_000_000 * (ms // 10) + 5_000_000_000, 1_000_000_000)
         clock.publish(msg)
-        spin_both(lean, plain, lambda: False, 0.005)
-    assert spin_both(lean, plain, lambda: len(ticks) >= 10, 2.0), ticks
+        spin_both(under_test, plain, lambda: False, 0.005)
+    assert spin_both(under_test, plain, lambda: len(ticks) >= 10, 2.0), ticks
     assert all(5_000_000_000 <= t <= 6_000_000_000 for t in ticks), ticks   # simulated time, not the wall's
 
 
@@ -129,12 +123,12 @@ def test_qos_events_are_served(pair):
     """An incompatible-QoS event (a reliable reader, a best-effort writer) reaches its callback."""
     from rclpy.event_handler import SubscriptionEventCallbacks
     from rclpy.qos import QoSProfile, ReliabilityPolicy
-    served, other, lean, plain = pair
+    served, other, under_test, plain = pair
     events = []
     served.create_subscription(String, "qos", lambda m: None, QoSProfile(depth=1),
                                event_callbacks=SubscriptionEventCallbacks(incompatible_qos=events.append))
     other.create_publisher(String, "qos", QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
-    assert spin_both(lean, plain, lambda: bool(events))
+    assert spin_both(under_test, plain, lambda: bool(events))
     assert events[0].total_count >= 1
 
 
@@ -149,76 +143,6 @@ def test_latency_histogram_counts_missing_answers_as_late():
     assert s["samples"] == 100 and s["missing"] == 2 and s["late_share"] == pytest.approx(0.02)
     assert s["median_ms"] == pytest.approx(0.31, abs=0.011) and s["p99_ms"] == float("inf")
     assert s["max_ms"] == pytest.approx(0.3)         # of the answers that came
-
-
-@pytest.mark.node
-@pytest.mark.parametrize("pair", ["lean"], indirect=True)      # lazy subscriptions are the lean executor's alone
-def test_lazy_subscriptions_are_not_waited_on_and_are_taken_first(pair):
-    served, other, lean_unused, plain = pair
-    lean = LeanExecutor(served, lazy_topics=("/lazy",))
-    got = []
-    served.create_subscription(String, "lazy", lambda m: got.append("lazy" + m.data), 10)
-    served.create_subscription(String, "eager", lambda m: got.append("eager" + m.data), 10)
-    pubs = [other.create_publisher(String, t, 10) for t in ("lazy", "eager")]
-    assert spin_both(lean, plain, lambda: all(p.get_subscription_count() for p in pubs)
-                     and served.count_publishers("/lazy") and served.count_publishers("/eager"))
-    spin_both(lean, plain, lambda: False, 0.3)
-    lean._refresh()
-    assert [s.topic_name for s in lean.subs] == ["/eager"] and len(lean.lazy) == 1
-    pubs[0].publish(String(data="1"))
-    pubs[0].publish(String(data="2"))
-    time.sleep(0.2)
-    pubs[1].publish(String(data="3"))
-    assert spin_both(lean, plain, lambda: "eager3" in got)
-    assert got == ["lazy1", "lazy2", "eager3"]           # the lazy ones drained first
-    lean.shutdown()
-
-
-@pytest.mark.graph
-def test_an_executor_made_after_a_signal_stops_cleanly_and_quietly():
-    """Ctrl-C during a node's start-up: rclpy has shut the context down before the executor exists."""
-    import subprocess
-    import sys
-    from pathlib import Path
-    code = """
-import rclpy
-from rclpy.executors import ExternalShutdownException
-from rclpy.node import Node
-from quad_smc.ros.lean_executor import LeanExecutor
-rclpy.init(domain_id=%d)
-node = Node("starting")
-rclpy.shutdown()                      # what rclpy's SIGINT handler does
-try:
-    LeanExecutor(node)
-except ExternalShutdownException:
-    print("clean stop")
-""" % next_domain()
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
-                         cwd=Path(__file__).resolve().parents[1])
-    assert out.stdout.strip() == "clean stop" and out.returncode == 0, out.stdout + out.stderr
-    assert "Traceback" not in out.stderr and "Exception ignored" not in out.stderr, out.stderr
-
-
-@pytest.mark.node
-def test_a_shut_down_executor_keeps_its_signal_guard_registered_until_exit():
-    """rclpy's signal thread walks its guard list without a lock; unregistering frees that list. So
-    ``shutdown`` retires the guard (still registered, still alive) and exit releases it."""
-    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-
-    from quad_smc.ros import lean_executor as executor
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=next_domain())
-    node = rclpy.create_node("stopping", context=ctx)
-    lean = LeanExecutor(node)
-    guard = lean._sigint
-    try:
-        lean.shutdown()
-        assert guard in executor._RETIRED_GUARDS
-        with guard.handle, pytest.raises(ValueError, match="already registered"):
-            _rclpy.register_sigint_guard_condition(guard.handle)       # still in rclpy's list, not freed
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
 
 
 _SIGNAL_IN_A_CALLBACK = """

@@ -149,11 +149,11 @@ def test_the_harness_starts_the_described_stack():
     assert nodes["simulator"].params["wait_for_subscribers"] == ["imu/data", "odom"]
 
 
-def test_the_lean_executor_is_refused_for_nodes_sharing_a_process():
+def test_an_executor_or_arrangement_not_offered_is_refused():
     from quad_sim.config import ConfigError
-    with pytest.raises(ConfigError, match="executor 'lean' runs one node alone"):
-        describe(StackArgs(processes="one", executor="lean"))
-    assert describe(StackArgs(processes="separate", executor="lean"))[0].params["executor"] == "lean"
+    with pytest.raises(ConfigError, match="executor: expected events or single"):
+        StackArgs.from_strings({"executor": "lean"})
+    assert describe(StackArgs(processes="separate", executor="single"))[0].params["executor"] == "single"
     with pytest.raises(ConfigError, match="processes: expected auto or one or separate"):
         StackArgs.from_strings({"processes": "two"})
 

@@ -56,8 +56,8 @@ def parse(argv: list[str]) -> tuple[str, list[tuple[str, list[str]]]]:
             executor = args.pop(0)
         else:
             raise UsageError("--executor: expected one of " + ", ".join(EXECUTORS))
-    if executor not in EXECUTORS or executor == "lean":
-        raise UsageError(f"--executor '{executor}': expected events or single (lean runs one node alone)")
+    if executor not in EXECUTORS:
+        raise UsageError(f"--executor '{executor}': expected one of {', '.join(EXECUTORS)}")
     groups, current = [], []
     for arg in args + ["--"]:
         if arg == "--":
@@ -145,7 +145,7 @@ def main(args=None) -> int:
     if "-h" in argv[1:2] or "--help" in argv[1:2]:
         try:
             print(USAGE + "\n\nexample:\n" + __doc__.split("\n\n", 1)[1].split("\n\nNode modules")[0])
-            print(f"\nexecutors: {', '.join(e for e in EXECUTORS if e != 'lean')} (default {DEFAULT_EXECUTOR})")
+            print(f"\nexecutors: {', '.join(EXECUTORS)} (default {DEFAULT_EXECUTOR})")
             print(f"nodes: {', '.join(HOSTED)}\nFull contract: docs/composition.md")
         except BrokenPipeError:       # `--help | head`
             pass

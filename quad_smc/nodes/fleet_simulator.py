@@ -70,7 +70,6 @@ class FleetSimulator(Node):
                                for topic, stamps in link.awaited.items()}
         for link in self.links:
             link.on_answer = self._on_answer
-        self.command_subs = [link.command_sub for link in self.links]
         self.clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS) if p["publish_clock"] else None
         self.clock_wire = codec["clock"]()
         self.stamp_offset_ns = 0 if p["publish_clock"] else time.time_ns()

@@ -46,7 +46,7 @@ TOPICS = """topics (relative to the node's namespace, default /quad):
                                                     altitude limits and the geofence (else refused)
              separation  std_msgs/Header            a fleet's vehicles too close (frame_id: which): hold
   actions    takeoff, goto, follow_path, land       quad_smc_interfaces/action/Takeoff, GoTo, FollowPath, Land
-                                                    (feedback at 10 Hz of simulated time; not on executor lean)
+                                                    (feedback at 10 Hz of simulated time)
   calls      land        std_srvs/Trigger           the controller's, for a Land goal's touchdown
   publishes  setpoint    geometry_msgs/PoseStamped  one per odometry sample, stamped like it (a refused sample:
                                                     the setpoint held)
@@ -90,9 +90,6 @@ class PositionTrackerNode(Node):
 
     def _serve_actions(self):
         """The action servers, where the executor runs coroutines and quad_smc_interfaces was built."""
-        if self.params["executor"] == "lean":
-            self.get_logger().info("executor lean: no actions (it runs no coroutines; events and single do)")
-            return None
         try:
             from ..ros.tracker_actions import TrackerActions
             return TrackerActions(self, self.runtime)
@@ -191,7 +188,7 @@ class PositionTrackerNode(Node):
 
 def main(args=None) -> int:
     return run_node("position_tracker", PositionTrackerNode, (__doc__, SCHEMA, TOPICS),
-                    spin=lambda node: spin_alone(node, lazy_topics=("/clock",)), argv=args)
+                    spin=spin_alone, argv=args)
 
 
 if __name__ == "__main__":

@@ -91,7 +91,6 @@ class Simulator(Node):
         self._wall_start = time.monotonic()
         self.command_sub = self.create_subscription(JointState, "command/motor_speed", self._on_command,
                                                     SENSOR_QOS, raw=p["cdr_codec"])
-        self.command_subs = [self.command_sub]          # what the pacing takes the answer from
         self.create_subscription(String, "faults/inject", self._on_fault, 10)
         if self.awaited_inputs:
             self.ack_sub = self.create_subscription(Header, "input_ack", self._on_ack, ACK_QOS)

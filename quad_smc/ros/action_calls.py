@@ -76,8 +76,7 @@ def send(name: str, goal, namespace: str = "/quad", domain: int | None = None, t
         client = ActionClient(node, getattr(actions(), ACTIONS[name]), server)
         if not client.wait_for_server(timeout_sec=timeout):
             raise ConfigError(f"no action server {server} in {where} within {timeout:g} s: is the position_tracker "
-                              "running there (same ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE), with an "
-                              "executor other than lean?")
+                              "running there (same ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE)?")
         last_line = [0.0]
 
         def on_feedback(message) -> None:

@@ -2,8 +2,8 @@
 
 ``events``  ``rclpy.experimental.EventsExecutor``: public API, any number of nodes
 ``single``  ``rclpy.executors.SingleThreadedExecutor``: public API, any number of nodes
-``lean``    :class:`~quad_smc.ros.lean_executor.LeanExecutor`: private rclpy API, one node only, on the
-            rclpy versions it was tested with (BENCHMARKS.md has what it buys)
+
+(A third, on private rclpy API, was deleted once it no longer paid: BENCHMARKS.md.)
 
 The simulator's and the test stand's loops call ``spin_once(timeout)`` and
 ``poll(until, end)``; every executor here takes both, so one loop drives a
@@ -20,12 +20,26 @@ interrupts at once.
 """
 from __future__ import annotations
 
+import os
 import signal
+import time
 
 from quad_sim.config import ConfigError
 
 from ..stack.names import EXECUTORS
-from .lean_guard import lean_refusal, poll_until
+
+
+def poll_until(serve, until, end: float) -> bool:
+    """``serve()`` (take what is ready, without sleeping) until ``until()`` or monotonic ``end``, yielding the
+    CPU between rounds; True if ``until()``. For an answer due within a fraction of a millisecond."""
+    while not until():
+        serve()
+        if until():
+            return True
+        if time.monotonic() >= end:
+            return False
+        os.sched_yield()
+    return True
 
 
 class PublicExecutor:
@@ -49,12 +63,8 @@ class PublicExecutor:
         while self.context.ok():
             self.executor.spin_once(timeout_sec=1.0)
 
-    def poll(self, until, end: float, subscriptions=None) -> bool:
-        """Serve whatever is ready, without sleeping, until ``until()`` or monotonic ``end``; True if ``until()``.
-
-        ``subscriptions`` (which ones to take, for the lean executor) is not needed: in one process the
-        answer to a message is itself a ready callback of this executor.
-        """
+    def poll(self, until, end: float) -> bool:
+        """Serve whatever is ready, without sleeping, until ``until()`` or monotonic ``end``; True if ``until()``."""
         return poll_until(lambda: self.executor.spin_once(timeout_sec=0.0), until, end)
 
     def stop_soon(self) -> None:
@@ -69,18 +79,11 @@ class PublicExecutor:
         self.executor.shutdown()
 
 
-def make_executor(kind: str, nodes: list, lazy_topics: tuple[str, ...] = ()):
-    """The executor ``kind`` (one of EXECUTORS) for ``nodes``; ``lazy_topics`` only matter to the lean one.
-    A kind that cannot run here raises ConfigError (a node exits with status 2 and the message)."""
+def make_executor(kind: str, nodes: list) -> PublicExecutor:
+    """The executor ``kind`` (one of EXECUTORS) for ``nodes``; another kind raises ConfigError (a node exits
+    with status 2 and the message)."""
     if kind not in EXECUTORS:
         raise ConfigError(f"executor '{kind}': expected one of {', '.join(EXECUTORS)}")
-    if kind == "lean":
-        if refusal := lean_refusal():
-            raise ConfigError(refusal)
-        if len(nodes) != 1:
-            raise ConfigError(f"executor 'lean' runs one node only, not {len(nodes)}: use 'events' or 'single'")
-        from .lean_executor import LeanExecutor  # refused at import on an rclpy it was not tested with
-        return LeanExecutor(nodes[0], lazy_topics)
     return PublicExecutor(kind, nodes, nodes[0].context)
 
 
@@ -109,19 +112,18 @@ def stop_between_callbacks(executor) -> None:
     signal.signal(signal.SIGTERM, request)
 
 
-def own_executor(node, lazy_topics: tuple[str, ...] = ()):
+def own_executor(node) -> PublicExecutor:
     """The executor ``node``'s ``executor`` parameter names, holding it alone, stopped by a signal between
-    callbacks. ``lazy_topics``: subscriptions the lean executor drains when it wakes instead of waiting
-    on them."""
-    executor = make_executor(node.params["executor"], [node], lazy_topics)
+    callbacks."""
+    executor = make_executor(node.params["executor"], [node])
     stop_between_callbacks(executor)
     return executor
 
 
-def spin_alone(node, lazy_topics: tuple[str, ...] = ()) -> None:
+def spin_alone(node) -> None:
     """Run ``node`` alone until shutdown, on the executor its ``executor`` parameter names: its
     own loop when it has one (``drive(executor)``: the simulator, the test stand), else the executor spins."""
-    executor = own_executor(node, lazy_topics)
+    executor = own_executor(node)
     try:
         if hasattr(node, "drive"):
             node.drive(executor)

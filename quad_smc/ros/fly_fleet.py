@@ -243,9 +243,8 @@ def fly_fleet(args) -> int:
     given = [f"--{name.replace('_', '-')}" for name, default in FLEET_GIVES if getattr(args, name, default) != default]
     if given:
         raise ConfigError(f"--fleet: the fleet file gives each vehicle its own; drop {', '.join(given)}")
-    if args.plant != "sim" or args.processes == "separate" and args.executor == "lean":
-        raise ConfigError("--fleet: a fleet flies in the fleet's simulator (plant sim), on the events or single "
-                          "executor")
+    if args.plant != "sim":
+        raise ConfigError("--fleet: a fleet flies in the fleet's simulator (plant sim)")
     fleet = load_fleet(args.fleet)
     refuse_crossing(fleet if args.mission is None else fleet.with_mission(args.mission))
     if args.duration is None:

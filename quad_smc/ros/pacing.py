@@ -65,13 +65,13 @@ def without_other_end(node, topics, check: str = "") -> list[str]:
 
 
 def poll_command(node, executor, end: float) -> None:
-    """Busy-take the command answering the IMU sample just sent (a fleet's: every vehicle's, on its
-    ``command_subs``), until ``end`` (monotonic) at most.
+    """Busy-take the command answering the IMU sample just sent (a fleet's: every vehicle's), until ``end``
+    (monotonic) at most.
 
     The answer comes within a fraction of a millisecond; taking it in a loop (yielding the CPU
     between tries) beats a wait that puts this thread to sleep and has the middleware wake it.
     """
-    executor.poll(lambda: node.last_command_stamp == node._awaiting, end, node.command_subs)
+    executor.poll(lambda: node.last_command_stamp == node._awaiting, end)
 
 
 def await_inputs(node, executor, timeout: float, t_ns: int, hold: bool = False) -> None:

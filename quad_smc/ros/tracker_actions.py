@@ -5,8 +5,6 @@ executor: every goal is accepted and, when the runtime refuses it (frame, geofen
 armed), aborted at once with the reason in its result. Feedback goes out at 10 Hz of simulated time, on the
 odometry samples' stamps; a cancel holds the vehicle where it is; a newer goal preempts the running one,
 whose result says so. A landing asks the controller's ``land`` service for the touchdown.
-
-Actions need an executor that runs coroutines (events, single): with ``executor: lean`` there are none.
 """
 from __future__ import annotations
 

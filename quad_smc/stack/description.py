@@ -106,8 +106,7 @@ STACK_ARGUMENTS = (
     Argument("processes", "auto", "one: every node in one process on one executor (the `stack` container); "
                                   "separate: a process per node; auto: one with the simulator, separate with plant "
                                   "external (docs/composition.md)", choices=PROCESSES),
-    Argument("executor", "events", "every node's executor, and the container's: events or single, rclpy's public "
-                                   "API; lean: private rclpy API, rclpy 7.1 only, not with processes one",
+    Argument("executor", "events", "every node's executor, and the container's: events or single (rclpy's)",
              choices=EXECUTORS),
 )
 ARGUMENTS = tuple((a.name, a.launch_default, a.help) for a in STACK_ARGUMENTS)    # the launch file's declarations
@@ -180,8 +179,6 @@ def describe(args: StackArgs) -> list[NodeLaunch]:
         from .fleet import load_fleet
         return describe_fleet(load_fleet(args.fleet), args)
     stack, cfg = stack_file(), package_share() / "config"
-    if args.one_process and args.executor == "lean":
-        raise ConfigError("executor 'lean' runs one node alone: with processes one, use events or single")
     vehicle = _vehicle(args.vehicle)
     gains = _path(args.gains) or str(gains_file(load_vehicle(vehicle).name))
     sim_time = args.plant == "sim"

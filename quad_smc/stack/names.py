@@ -20,7 +20,7 @@ NODES = {
 NOT_HOSTED = {"player": "it paces its playback with its own sleeps: run it alone (ros2 run quad_smc player)"}
 HOSTED = {name: cls for name, cls in NODES.items() if name not in NOT_HOSTED}
 CONTAINER = "stack"                     # the container's executable (quad_smc/nodes/container.py)
-EXECUTORS = ("events", "single", "lean")
+EXECUTORS = ("events", "single")
 # the position tracker's action servers (below its namespace) -> their type in quad_smc_interfaces.action
 ACTIONS = {"takeoff": "Takeoff", "goto": "GoTo", "follow_path": "FollowPath", "land": "Land"}
 PROCESSES = ("auto", "one", "separate")

@@ -29,7 +29,7 @@ THREAD_PRIORITY = Param(
 EXECUTOR = Param(
     "executor", "str", "events", "the executor the node spins on when run alone (in a `stack` container, the "
     "container's): events (rclpy.experimental.EventsExecutor) or single (SingleThreadedExecutor), rclpy's public "
-    "API; lean: this package's executor on private rclpy API, rclpy 7.1 only (docs/composition.md)",
+    "API (docs/composition.md)",
     choices=EXECUTORS)
 
 CDR_CODEC = Param(
