@@ -258,10 +258,9 @@ class AttitudeController(Node):
 
         Only while samples come at their period on the wall clock (the last interval at least 3/4 of it): in
         lockstep they come as fast as the stack runs, and a poll at this node's real-time priority would take
-        the CPU the simulator and the tracker need to send the next one. /clock is taken lazily: drained before
-        each sample, and at least every 10 ms of wall time.
+        the CPU the simulator and the tracker need to send the next one.
         """
-        executor = own_executor(self, ("/clock",))
+        executor = own_executor(self)
         period, window = 1.0 / self.params["imu_rate"], self.params["imu_poll"]
         try:
             while self.context.ok():
