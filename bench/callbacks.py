@@ -5,7 +5,8 @@
 
 * ``controller_imu_callback_us``: the attitude controller's IMU callback, armed and flying a hover
   setpoint (sample decoded from CDR bytes, checked, estimator, smc_oc, mixer, command encoded); the
-  command's publish is replaced by nothing.
+  command's publish is replaced by nothing. ``controller_clock_read_us``: what keeping the node's time
+  costs each /clock update (100 Hz; the callback reads the kept time).
 * ``simulator_sample_step_us``: one 2 ms step of the simulator node in lockstep (the IMU sample and,
   at their rates, sonar, odometry, motor speeds and /clock, all encoded; then two 1 ms RK4 steps); its
   publishes replaced by nothing.
@@ -64,6 +65,22 @@ def _node(make, params_file: str, *arguments: str):
         rclpy.try_shutdown()
 
 
+def _clock_read_us(ctl, samples: int, repeats: int) -> float:
+    """What the controller's NodeTime adds to each /clock update (its jump callback keeps the time the IMU
+    callback reads): a /clock update's cost with it, less without it. Left out of the IMU callback's figure,
+    which reads the kept time; /clock comes at 100 Hz against 500 IMU samples, so a fifth of this belongs
+    to each sample."""
+    from rclpy.time import Time
+    clock, ticks = ctl.get_clock(), iter(range(1, 10 ** 9))
+
+    def update(n: int) -> None:
+        for _ in range(n):
+            clock.set_ros_time_override(Time(nanoseconds=next(ticks) * 10_000_000))
+    with_it = _best_us(update, samples, repeats)
+    ctl._time.destroy()
+    return with_it - _best_us(update, samples, repeats)
+
+
 def measure(samples: int = 5000, repeats: int = 3) -> dict:
     from geometry_msgs.msg import PoseStamped
     from nav_msgs.msg import Odometry
@@ -102,6 +119,8 @@ def measure(samples: int = 5000, repeats: int = 3) -> dict:
         fly(samples)                                     # warm-up
         out["controller_imu_callback_us"] = _best_us(fly, samples, repeats)
         out["controller_mode_after"] = ctl.runtime.mode
+    with _node(AttitudeController, "controllers/large.yaml", "-p", "use_sim_time:=true") as ctl:
+        out["controller_clock_read_us"] = _clock_read_us(ctl, samples, repeats)     # disarmed: no failsafe
 
     with _node(Simulator, "simulator.yaml", "-p", "lockstep:=true") as sim:
         for name in ("imu_pub", "sonar_pub", "odom_pub", "motor_pub", "clock_pub", "diag_pub"):

@@ -73,3 +73,19 @@ def test_on_the_system_clock_it_is_an_rclpy_timer_and_follows_a_switch_of_time_s
     assert 20 <= len(seen) <= 110                                   # about every 10 ms of wall time
     node.set_parameters([Parameter("use_sim_time", value=True)])
     assert not list(node.timers)
+
+
+def test_node_time_is_the_clock_s_time_through_steps_a_jump_back_and_a_switch_to_the_system_clock(sim_time):
+    """NodeTime (the controller's per-sample clock read) keeps the time /clock set, by the jumps' deltas:
+    after every update it equals the node clock's own reading, also after time went back (a replay
+    restarted) and once the node leaves simulated time."""
+    from quad_smc.ros.timers import NodeTime
+    node, tick, _ = sim_time
+    kept = NodeTime(node)
+    assert kept.sim_time and kept.now_ns() == node.get_clock().now().nanoseconds
+    for ns in (10_000_000, 20_000_000, 20_000_001, 5_000_000, 1_000_000_000, 1_010_000_000):
+        tick(ns)
+        assert kept.now_ns() == ns
+    node.set_parameters([Parameter("use_sim_time", value=False)])
+    assert not kept.sim_time and abs(kept.now_ns() - time.time_ns()) < 1_000_000_000     # the system clock's
+    kept.destroy()

@@ -81,7 +81,9 @@ class NodeTime:
     def _on_jump(self, jump) -> None:
         if jump.clock_change in (ClockChange.ROS_TIME_ACTIVATED, ClockChange.ROS_TIME_DEACTIVATED):
             self.sim_time = jump.clock_change == ClockChange.ROS_TIME_ACTIVATED
-        self._now_ns = self._clock.now().nanoseconds
+            self._now_ns = self._clock.now().nanoseconds
+        else:                       # rcl's delta: the new time less the one before, in ns (every change comes)
+            self._now_ns += jump.delta.nanoseconds
 
     def now_ns(self) -> int:
         return self._now_ns if self.sim_time else self._clock.now().nanoseconds
