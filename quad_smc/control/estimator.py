@@ -16,6 +16,7 @@ from .filters import LowPass, filter_step
 
 _NO_COEFFS = np.zeros(5)
 _NO_STATE = np.zeros((1, 3))
+_TAKE_ALL = np.ones(1, dtype=np.bool_)       # sonar_update without a mask (not read)
 
 
 @njit(cache=True)
@@ -118,10 +119,12 @@ class Estimator:
                     self.euler_rate, self._cos_tilt, self.altitude, self.climb_rate, self._raw)
         af.primed = rf.primed = True
 
-    def sonar_update(self, t: float, distance: np.ndarray, period: float) -> None:
-        """Correct the altitude with a sonar range (REP-117: -inf too close, +inf no echo)."""
-        _sonar_correct(np.ascontiguousarray(distance, dtype=float), self._cos_tilt, t, self.l1 * period,
-                       self.l2 * period, self.altitude, self.climb_rate, self._last_sonar_t)
+    def sonar_update(self, t: float, distance: np.ndarray, period: float, taken: np.ndarray | None = None) -> None:
+        """Correct the altitude with a sonar range (REP-117: -inf too close, +inf no echo); ``taken`` (N,), when
+        given: the vehicles whose range the runtime took (the others' correct nothing)."""
+        _sonar_correct(np.ascontiguousarray(distance, dtype=float), _TAKE_ALL if taken is None else taken,
+                       taken is not None, self._cos_tilt, t, self.l1 * period, self.l2 * period, self.altitude,
+                       self.climb_rate, self._last_sonar_t)
 
     def altitude_update(self, t: float, z: np.ndarray, period: float) -> None:
         """Correct the altitude with a measured height above the take-off point (odometry's z) [m]."""
@@ -141,10 +144,11 @@ def _observe(n, z, valid, t, gain1, gain2, altitude, climb_rate, last_t):
 
 
 @njit(cache=True)
-def _sonar_correct(distance, cos_tilt, t, gain1, gain2, altitude, climb_rate, last_t):
-    """A range (tilt-compensated; closer than the minimum: on the ground) corrects the altitude."""
+def _sonar_correct(distance, taken, masked, cos_tilt, t, gain1, gain2, altitude, climb_rate, last_t):
+    """A range (tilt-compensated; closer than the minimum: on the ground) corrects the altitude; ``masked``:
+    only where ``taken``."""
     for n in range(distance.shape[0]):
-        d = distance[n]
+        d = distance[n] if not masked or taken[n] else np.nan
         too_close = d == -np.inf
         valid = math.isfinite(d) or too_close
         z = 0.0 if too_close else (d if valid else 0.0) * cos_tilt[n]

@@ -138,7 +138,7 @@ class SampleStep:
 
     def __init__(self, est: Estimator, ctrl: FlightController, runtime: object | None, stuck_limit: int = 0):
         law, m, batch = ctrl.law, ctrl.mixer, ctrl.batch
-        self.est, self.ctrl, self.law = est, ctrl, law
+        self.ctrl, self.law = ctrl, law
         gate = runtime if runtime is not None and runtime.supervised else None
         af, rf = est.angle_filter, est.rate_filter
         self.filters = (af, rf)
@@ -179,7 +179,6 @@ class SampleStep:
         self.tilt = arena.views[TILT]
         self.ints = np.zeros(5 + batch, dtype=np.int64)
         self.ints[1:5] = gate is not None, af is not None, kind, stuck_limit
-        self.stuck_limit = stuck_limit
         self.bools = np.zeros(3 * batch, dtype=np.bool_)
         for k, (owner, name) in enumerate(((gate, "_repeats"), (gate, "_accepted"), (ctrl, "saturated"),
                                            (runtime, "_steered"))):
@@ -189,9 +188,9 @@ class SampleStep:
                 setattr(owner, name, view)
         self.saturated, self.max_tilt = 0, 0.0
 
-    def current(self, ctrl: FlightController, params: dict) -> bool:
-        """Still bound to the controller, law and parameters in use."""
-        return ctrl is self.ctrl and ctrl.law is self.law and params.get("imu_stuck_samples", 0) == self.stuck_limit
+    def current(self, ctrl: FlightController) -> bool:
+        """Still bound to the controller and law in use."""
+        return ctrl is self.ctrl and ctrl.law is self.law
 
     def __call__(self, q: np.ndarray, w: np.ndarray, f: np.ndarray, reference: np.ndarray,
                  seen_ns: float) -> tuple[int, int]:

@@ -32,7 +32,6 @@ from quad_sim.vehicle import RotorSet, Vehicle
 
 from ..rotors.identification import asymmetry_from_integrals
 from .controller import FlightController
-from .estimator import _sonar_correct
 from .fused import SampleStep
 from .safety import DESCENDING, MOTORS_TURN, Supervisor, arm_refusal, imu_gate, rate_refusal
 
@@ -92,19 +91,6 @@ def _sonar_seen(ranges, supervised, seen_ns, echo_counts, valid, last_sonar, bel
     return invalid
 
 
-@njit(cache=True)
-def _sonar_sample(ranges, supervised, seen_ns, correct, valid, last_sonar, below_min, last_echo, masked, cos_tilt,
-                  t, gain1, gain2, altitude, climb_rate, last_t):
-    """One range sample in one call: :func:`_sonar_seen`, then (``correct``: sonar is the altitude's source, its
-    echoes count) the estimator's correction by the valid ranges (``masked`` (N,): NaN where invalid)."""
-    invalid = _sonar_seen(ranges, supervised, seen_ns, correct, valid, last_sonar, below_min, last_echo)
-    if invalid < ranges.shape[0] and correct:
-        for n in range(ranges.shape[0]):
-            masked[n] = ranges[n] if valid[n] else np.nan
-        _sonar_correct(masked, cos_tilt, t, gain1, gain2, altitude, climb_rate, last_t)
-    return invalid
-
-
 def _period(last_ns: int | None, stamp_ns: int, first: float) -> float:
     """A measurement's period from its stamp and the one before [s], within 1 ms .. 0.1 s; ``first`` for
     the first one."""
@@ -136,7 +122,6 @@ class ControllerRuntime:
         self.last_setpoint = math.nan
         self.sonar_below_min = np.zeros(batch, dtype=bool)
         self._range_valid = np.zeros(batch, dtype=np.bool_)
-        self._masked_range = np.zeros(batch)           # the valid ranges, NaN elsewhere: the estimator's input
         self._setpoint_q, self._setpoint_euler = np.zeros((1, 4)), np.zeros((1, 3))
         self._last_sonar_stamp: int | None = None
         self._last_odom_stamp: int | None = None
@@ -345,16 +330,17 @@ class ControllerRuntime:
 
     def sonar(self, stamp_ns: int, seen_ns: float, ranges: np.ndarray) -> None:
         """Sonar ranges (N,) [m]: +inf no echo, -inf closer than the minimum range (REP-117)."""
-        ranges, est = np.ascontiguousarray(ranges, dtype=float), self.estimator
-        period = _period(self._last_sonar_stamp, stamp_ns, 0.02)
-        # With odometry as the altitude's source a range is seen and counted, and corrects nothing.
-        invalid = _sonar_sample(ranges, self.supervised, float(seen_ns), self.altitude_source != "odometry",
-                                self._range_valid, self.last_sonar, self.sonar_below_min, self.last_echo,
-                                self._masked_range, est._cos_tilt, stamp_ns / 1e9, est.l1 * period, est.l2 * period,
-                                est.altitude, est.climb_rate, est._last_sonar_t)
+        ranges = np.ascontiguousarray(ranges, dtype=float)
+        invalid = _sonar_seen(ranges, self.supervised, float(seen_ns), self.altitude_source != "odometry",
+                              self._range_valid, self.last_sonar, self.sonar_below_min, self.last_echo)
         self.rejected["sonar"] += invalid
-        if invalid < self.batch:
-            self._last_sonar_stamp = stamp_ns
+        if invalid == self.batch:
+            return
+        period = _period(self._last_sonar_stamp, stamp_ns, 0.02)
+        self._last_sonar_stamp = stamp_ns
+        if self.altitude_source == "odometry":
+            return                                     # seen and counted, not the altitude's source
+        self.estimator.sonar_update(stamp_ns / 1e9, ranges, period, self._range_valid)
 
     def odometry(self, stamp_ns: int, seen_ns: float, z: np.ndarray) -> None:
         """Odometry's altitude (N,) [m] above the take-off point: the observer's correction when
@@ -404,9 +390,7 @@ class ControllerRuntime:
         est = self.estimator
         q, w, f = np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(w, dtype=float), \
             np.ascontiguousarray(f, dtype=float)
-        step = self._step
-        if step.ctrl is not self.ctrl or step.law is not self.ctrl.law:
-            step = self._sample_step()
+        step = self._sample_step()
         if not self.supervised:
             step(q, w, f, self._reference(), seen_ns)
             self.last_sample_t = t
@@ -434,9 +418,10 @@ class ControllerRuntime:
         return self._held()
 
     def _sample_step(self) -> SampleStep:
-        """The fused sample of the controller in use (rebuilt after arming or a new law)."""
+        """The fused sample of the controller in use: built again for a new one (arming) or a new law (retune:
+        new parameters come with one)."""
         step = self._step
-        if step is None or not step.current(self.ctrl, self.p):
+        if step is None or not step.current(self.ctrl):
             step = self._step = SampleStep(self.estimator, self.ctrl, self, self.p.get("imu_stuck_samples", 0))
         return step
 

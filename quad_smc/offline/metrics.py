@@ -24,8 +24,10 @@ KEYS = ("roll", "pitch", "yaw", "alt")
 @njit(cache=True)
 def _update_from_state(t, steady, chatter, state, reference, command, saturated, max_angle, band, stable,
                        last_outside, total, total_sq, saturated_n, chatter_sum, prev_cmd, euler, e):
-    """FlightMetrics.update on the error of the true state, per vehicle (``euler`` (N, 3) and ``e`` (4,) work
-    space); 1 when the step counts (steady)."""
+    """A step of :class:`FlightMetrics`, per vehicle: stability, settling, and from ``steady`` on the error's
+    sums, saturation and (``chatter``: a last command exists) the command's change; ``euler`` (N, 3) and ``e``
+    (4,) are work space. The numbers of numpy's expressions, its row mean's order included. 1 when the step
+    counts (steady)."""
     quat_to_euler_into(state[:, 6:10], euler)
     for n in range(state.shape[0]):
         e[0], e[1] = reference[n, 0] - euler[n, 0], reference[n, 1] - euler[n, 1]
@@ -61,45 +63,26 @@ class FlightMetrics:
         self.sum_sq = np.zeros((batch, 4))
         self.chatter_sum = np.zeros(batch)
         self.chatter_n = 0
-        self.prev_cmd: np.ndarray | None = None
+        self.prev_cmd = np.zeros((batch, 4))          # the last step's command, once there was one (_stepped)
+        self._stepped = False
         self.stable = np.ones(batch, dtype=bool)
         self.settle_band = np.broadcast_to(np.asarray(settle_band, float), (batch,))
         self.last_outside = np.zeros(batch)
         self.saturated_n = np.zeros(batch, dtype=np.int64)
         self._euler, self._e = np.zeros((batch, 3)), np.zeros(4)      # update_from_state's work space
 
-    def update(self, t: float, error: np.ndarray, command: np.ndarray, saturated: np.ndarray | None = None) -> None:
-        """``error`` (N, 4): roll, pitch, yaw [rad], altitude [m]; ``command`` (N, 4) rad/s; ``saturated`` (N,):
-        the mixer clipped a rotor speed in this step."""
-        self.stable &= np.isfinite(error).all(axis=1) & (np.abs(error[:, :2]) <= self.max_angle).all(axis=1)
-        self.last_outside = np.where(np.abs(error[:, 3]) > self.settle_band, t, self.last_outside)
-        if t >= self.steady_from:
-            self.n += 1
-            self.sum += error
-            self.sum_sq += error * error
-            if saturated is not None:
-                self.saturated_n += saturated
-            if self.prev_cmd is not None:
-                self.chatter_sum += np.abs(command - self.prev_cmd).mean(axis=1)
-                self.chatter_n += 1
-        self.prev_cmd = command.copy()
-
     def update_from_state(self, t: float, state: np.ndarray, reference: np.ndarray, command: np.ndarray,
                           saturated: np.ndarray) -> None:
-        """:meth:`update` with the error of the true ``state`` (N, 17) from ``reference`` (N, 4): roll, pitch and
-        wrapped yaw from its quaternion, altitude from its z; one compiled call, the same numbers (numpy's
-        order of operations, its row mean included)."""
-        if self.prev_cmd is None:
-            self.prev_cmd = np.zeros_like(self.sum)
-            first = True
-        else:
-            first = False
-        self.n += _update_from_state(t, t >= self.steady_from, not first, state, reference, command, saturated,
-                                     self.max_angle, self.settle_band, self.stable, self.last_outside, self.sum,
-                                     self.sum_sq, self.saturated_n, self.chatter_sum, self.prev_cmd, self._euler,
-                                     self._e)
-        if t >= self.steady_from and not first:
+        """One step at ``t`` [s]: the error of the true ``state`` (N, 17) from ``reference`` (N, 4) (roll, pitch,
+        wrapped yaw [rad] from its quaternion, altitude [m] from its z), the rotor ``command`` (N, 4) [rad/s]
+        and ``saturated`` (N,): the mixer clipped a rotor speed in this step. One compiled call."""
+        steady, chatter = t >= self.steady_from, self._stepped       # chatter: from the second step on
+        self.n += _update_from_state(t, steady, chatter, state, reference, command, saturated, self.max_angle,
+                                     self.settle_band, self.stable, self.last_outside, self.sum, self.sum_sq,
+                                     self.saturated_n, self.chatter_sum, self.prev_cmd, self._euler, self._e)
+        if steady and chatter:
             self.chatter_n += 1
+        self._stepped = True
 
     def results(self) -> list[dict]:
         n = max(self.n, 1)
