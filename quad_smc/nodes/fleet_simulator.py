@@ -28,7 +28,7 @@ from ..ros.lockstep import ACK_QOS, TraceFile
 from ..ros.message_codecs import codecs
 from ..ros.messages import bodies_tf, stamp
 from ..ros.node import SchemaParameters, run_node
-from ..ros.pacing import await_inputs, spin_flight
+from ..ros.pacing import await_inputs, resend_awaited, send_prepared, spin_flight
 from ..ros.qos import CLOCK_QOS
 from ..ros.realtime import RealTimeHold
 from ..ros.vehicle_link import VehicleLink
@@ -161,23 +161,8 @@ class FleetSimulator(Node):
         for publisher, msg in self._inputs:
             publisher.publish(msg)
 
-    def send_prepared(self) -> bool:
-        if self._outbox is None:
-            return False
-        outbox, self._outbox = self._outbox, None
-        if self._imu_out:
-            self._awaiting, self._awaited_msgs = self._prepared_stamp, self._prepared_imus
-        sent_at = time.monotonic()
-        for publisher, msg in outbox:
-            publisher.publish(msg)
-        if self._imu_out:
-            self.latency.sent(self._awaiting, sent_at if self._due_at is None else min(self._due_at, sent_at),
-                              sent_at)
-        return self._imu_out
-
-    def resend_awaited(self) -> None:
-        for publisher, msg in self._awaited_msgs:
-            publisher.publish(msg)
+    send_prepared = send_prepared           # what publish_due prepared, then awaited (ros/pacing.py)
+    resend_awaited = resend_awaited
 
     def publish_after(self) -> None:
         """Every vehicle's odometry and motor speeds, then /clock and the diagnostics."""

@@ -33,7 +33,7 @@ from ..ros.lockstep import ACK_QOS, TraceFile, stream_qos
 from ..ros.message_codecs import codecs
 from ..ros.messages import ROTOR_NAMES, sensor_templates, stamp, stamp_ns, tf_publishers
 from ..ros.node import SchemaParameters, run_node
-from ..ros.pacing import spin_flight
+from ..ros.pacing import resend_awaited, send_prepared, spin_flight
 from ..ros.qos import CLOCK_QOS, SENSOR_QOS
 from ..ros.realtime import RealTimeHold
 from ..ros.vehicle_link import prepare_samples, publish_samples
@@ -198,7 +198,7 @@ class Simulator(Node):
         outbox, after, sonar_stamps, imu, imu_ns = prepare_samples(self, self.sim.samples(), offset)
         self._imu_out, imu_stamp = imu is not None, self.sim.t_ns if imu is None else imu_ns
         if imu is not None:
-            self._prepared_imu = imu
+            self._prepared_imus = [(self.imu_pub, imu)]
         # Whether the sample before this one was answered: only then is an answer worth busy-waiting for
         # (no controller, or a driver checker sending commands at its own pace, answers none).
         self._answering = self.last_command_stamp == self._awaiting
@@ -207,27 +207,9 @@ class Simulator(Node):
         self.stats["imu_samples"] += 1
         return self._imu_out if ahead else self.send_prepared()
 
-    def send_prepared(self) -> bool:
-        """Publish what :meth:`publish_due` prepared; True when an IMU sample went out."""
-        if self._outbox is None:
-            return False
-        outbox, self._outbox = self._outbox, None
-        if self._imu_out:
-            self._awaiting, self._awaited_msg = self._prepared_stamp, self._prepared_imu
-        sent_at = time.monotonic()
-        for publisher, msg in outbox:
-            publisher.publish(msg)
-        if self._imu_out:   # callbacks run on this thread only: the answer cannot come before this line
-            self.latency.sent(self._awaiting, sent_at if self._due_at is None else min(self._due_at, sent_at),
-                              sent_at)
-        return self._imu_out
-
-    _awaited_msg = None
-
-    def resend_awaited(self) -> None:
-        """Publish the awaited IMU sample again (same stamp): the hold at the start of a lockstep flight."""
-        if self._awaited_msg is not None:
-            self.imu_pub.publish(self._awaited_msg)
+    send_prepared = send_prepared           # what publish_due prepared, then awaited (ros/pacing.py)
+    resend_awaited = resend_awaited
+    _awaited_msgs: list = []
 
     def publish_after(self) -> None:
         """What :meth:`publish_due` left for after the answer: odometry, motor speeds, /clock, diagnostics."""

@@ -64,6 +64,29 @@ def without_other_end(node, topics, check: str = "") -> list[str]:
     return missing
 
 
+def send_prepared(node) -> bool:
+    """A simulator's ``send_prepared`` (the one-vehicle's and the fleet's): publish what its ``publish_due``
+    prepared (``_outbox``); the step's IMU messages (``_prepared_imus``, (publisher, message) pairs) become
+    the awaited ones, which :func:`resend_awaited` sends again. True when an IMU sample went out."""
+    if node._outbox is None:
+        return False
+    outbox, node._outbox = node._outbox, None
+    if node._imu_out:
+        node._awaiting, node._awaited_msgs = node._prepared_stamp, node._prepared_imus
+    sent_at = time.monotonic()
+    for publisher, msg in outbox:
+        publisher.publish(msg)
+    if node._imu_out:   # callbacks run on this thread only: the answer cannot come before this line
+        node.latency.sent(node._awaiting, sent_at if node._due_at is None else min(node._due_at, sent_at), sent_at)
+    return node._imu_out
+
+
+def resend_awaited(node) -> None:
+    """Publish the awaited IMU samples again (same stamps): the hold at the start of a lockstep flight."""
+    for publisher, msg in node._awaited_msgs:
+        publisher.publish(msg)
+
+
 def poll_command(node, executor, end: float) -> None:
     """Busy-take the command answering the IMU sample just sent (a fleet's: every vehicle's), until ``end``
     (monotonic) at most.
