@@ -29,6 +29,9 @@ from .vehicle import ROTORS, RotorSet, Vehicle
 
 STATE_SIZE = 13 + ROTORS
 POS, VEL, QUAT, RATE, ROTOR = slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13), slice(13, 17)
+# The vehicle's frame constants the integrator reads, in the order of Plant._frame (_rk4_frame).
+_FRAME = ("positions", "spin", "inertia", "body_drag", "mass", "rotor_inertia", "motor_time_constant", "gravity",
+          "h_force", "rotor_speed_max")
 
 
 @njit(cache=True)
@@ -78,7 +81,9 @@ def _derivative(x, cmd, k, alpha, pos, spin, mass, inertia, J, tau_m, g, drag, h
     dx[9] = 0.5 * (qw * r + qx * q - qy * p)
 
 
-@njit(cache=True)
+# Inlined into their callers (numba's inlining: the same operations): a call of nineteen arrays costs more
+# than the four derivatives it makes.
+@njit(cache=True, inline="always")
 def _rk4_batch(X, CMD, K, ALPHA, POS_, SPIN, MASS, INERTIA, J, TAU_M, G, DRAG, H_FORCE, EXT,
                SPEED_MAX, dt, steps, OUT, ACC, WORK):
     """``steps`` RK4 steps of every vehicle from X into OUT (which may be X), the command held; the frame
@@ -90,6 +95,19 @@ def _rk4_batch(X, CMD, K, ALPHA, POS_, SPIN, MASS, INERTIA, J, TAU_M, G, DRAG, H
 
 
 @njit(cache=True)
+def _rk4_frame(X, CMD, K, ALPHA, EXT, FRAME, dt, steps, OUT, ACC, WORK):
+    """:func:`_rk4_batch` with the frame's constant arrays read from one buffer (:meth:`Plant._frame_views`'s
+    layout): a call takes a few arrays, not eighteen (numba's dispatch costs about 0.1 us per array)."""
+    n = X.shape[0]
+    POS_, SPIN = FRAME[:12 * n].reshape((n, 4, 3)), FRAME[12 * n:16 * n].reshape((n, 4))
+    INERTIA, DRAG = FRAME[16 * n:19 * n].reshape((n, 3)), FRAME[19 * n:22 * n].reshape((n, 3))
+    MASS, J, TAU_M = FRAME[22 * n:23 * n], FRAME[23 * n:24 * n], FRAME[24 * n:25 * n]
+    G, H_FORCE, SPEED_MAX = FRAME[25 * n:26 * n], FRAME[26 * n:27 * n], FRAME[27 * n:28 * n]
+    _rk4_batch(X, CMD, K, ALPHA, POS_, SPIN, MASS, INERTIA, J, TAU_M, G, DRAG, H_FORCE, EXT, SPEED_MAX, dt, steps,
+               OUT, ACC, WORK)
+
+
+@njit(cache=True, inline="always")
 def _rk4_step(X, CMD, K, ALPHA, POS_, SPIN, MASS, INERTIA, J, TAU_M, G, DRAG, H_FORCE, EXT,
               SPEED_MAX, dt, OUT, ACC, WORK):
     n, m = X.shape
@@ -161,12 +179,26 @@ class Plant:
         #: world acceleration over the last step (for the accelerometer)
         self.accel = np.zeros((batch, 3))
         self._work = np.zeros((7, STATE_SIZE))      # the integrator's stages, rewritten by every step
-        frame = lambda name: np.ascontiguousarray([getattr(v, name) for v in rows], float)  # noqa: E731
-        self._pos, self._spin, self._inertia, self._drag = (frame(n) for n in ("positions", "spin", "inertia",
-                                                                               "body_drag"))
-        self._mass, self._rotor_inertia, self._tau_m, self._gravity, self._h_force, self._speed_max = (
-            frame(n) for n in ("mass", "rotor_inertia", "motor_time_constant", "gravity", "h_force",
-                               "rotor_speed_max"))
+        # The frame's constants, a row per vehicle, in one buffer (_rk4_frame reads it), each a view of it.
+        self._frame = np.concatenate([np.ravel([getattr(v, name) for v in rows]).astype(float) for name in _FRAME])
+        (self._pos, self._spin, self._inertia, self._drag, self._mass, self._rotor_inertia, self._tau_m,
+         self._gravity, self._h_force, self._speed_max) = self._frame_views(batch)
+
+    def adopt(self, k, alpha, external_wrench, accel, frame, work) -> None:
+        """Keep these arrays, views of a caller's buffer (quad_sim.fused) of its own shapes holding its values,
+        as its lift and drag coefficients, external wrench, acceleration, frame constants and work space."""
+        self.k, self.alpha, self.external_wrench, self.accel, self._frame, self._work = (
+            k, alpha, external_wrench, accel, frame, work)
+        (self._pos, self._spin, self._inertia, self._drag, self._mass, self._rotor_inertia, self._tau_m,
+         self._gravity, self._h_force, self._speed_max) = self._frame_views(self.batch)
+
+    def _frame_views(self, n: int) -> list[np.ndarray]:
+        views, at = [], 0
+        for shape in ((n, 4, 3), (n, 4), (n, 3), (n, 3)) + ((n,),) * 6:
+            size = int(np.prod(shape))
+            views.append(self._frame[at:at + size].reshape(shape))
+            at += size
+        return views
 
     def initial_state(self, position=(0.0, 0.0, 0.0), euler=(0.0, 0.0, 0.0),
                       rotor_speed=0.0, velocity=(0.0, 0.0, 0.0), rates=(0.0, 0.0, 0.0)) -> np.ndarray:
@@ -185,10 +217,8 @@ class Plant:
         may be ``state``). Several steps in one call give the same state, bit for bit, as one call each."""
         if out is None:
             out = np.empty_like(state)
-        _rk4_batch(state, command, self.k, self.alpha, self._pos, self._spin, self._mass, self._inertia,
-                   self._rotor_inertia, self._tau_m, self._gravity, self._drag, self._h_force,
-                   self.external_wrench, self._speed_max, self.dt if dt is None else dt, steps, out, self.accel,
-                   self._work)
+        _rk4_frame(state, command, self.k, self.alpha, self.external_wrench, self._frame,
+                   self.dt if dt is None else dt, steps, out, self.accel, self._work)
         return out
 
     # Quantities the model predicts, used by tests, sensors and docs.

@@ -26,6 +26,7 @@ import numpy as np
 from .config import ConfigError, Param
 from .dynamics import ROTOR, Plant
 from .faults import FaultSchedule
+from .fused import IMU, ODOMETRY, SONAR, StepArena, _advance_and_sample, _sample_into, blank_slots
 from .sensors import SENSOR_SCHEMA, SensorConfig, Sensors
 from .test_stand import STAND_SCHEMA
 from .vehicle import RotorSet, Vehicle
@@ -118,16 +119,26 @@ class SimRuntime:
         # [] to record every step (trace_arrays); the stamp of the IMU sample samples() gave in this step, or -1
         self.trace: list | None = None
         self._imu_given_ns = -1
+        # The state, the command, the plant's arrays and the draws in one buffer for the fused step (fused.py);
+        # None (a fleet's vehicle, whose state is a row of the fleet's): samples() and advance() only.
+        self._arena: StepArena | None = StepArena(self.sensors, self.plant, self.state, self.command)
+        self.state, self.command = self._arena.state, self._arena.command
+        self.plant.adopt(**self._arena.plant_arrays)
 
     def warm_up(self) -> None:
         """Compile the plant's and the sensors' kernels now, on throw-away copies (the run's state and noise
         stream are untouched): a node then does no compiling once it has said it is up."""
         sensors = Sensors(self.config, self.vehicle.gravity, np.random.default_rng(0))
         x = self.state.copy()
+        arena, wire, slots = StepArena(sensors, self.plant, x, self.command), np.zeros(8, np.uint8), \
+            blank_slots(self.batch)
         sensors.imu(x, self.plant.accel)
         sensors.odometry(x)
         sensors.sonar(x)
         copy.deepcopy(self.plant).step(x, np.zeros_like(self.command), out=x)
+        every = IMU | SONAR | ODOMETRY
+        _sample_into(arena.fb, wire, slots, self.batch, 0, every, arena.take(every))
+        _advance_and_sample(arena.fb, wire, slots, self.batch, self.plant.dt, self.imu_every, 0, IMU, arena.take(IMU))
 
     @property
     def t_ns(self) -> int:
@@ -182,6 +193,45 @@ class SimRuntime:
         if self.trace is not None:
             self._imu_given_ns = next((s.stamp_ns for s in reversed(out) if s.sensor == "imu"), -1)
         return out
+
+    def sample_into(self, wire: np.ndarray, slots: np.ndarray, stamp_offset_ns: int = 0) -> int:
+        """What :meth:`samples` gives at this step, written into ``wire`` (uint8, native-endian) at ``slots``
+        (:mod:`.fused`), stamped ``stamp_offset_ns`` after the step's time, in one compiled call: the same
+        readings from the same noise draws. Returns what fell due (fused.IMU, SONAR, ODOMETRY bits; the
+        motor speeds come with the odometry), or 0 when this step needs :meth:`samples` instead (a fault
+        scheduled, a delayed sample to give): then nothing was drawn or written."""
+        due = self._fused_due()
+        if due:
+            _sample_into(self._arena.fb, wire, slots, self.batch, stamp_offset_ns + self.t_ns, due,
+                         self._arena.take(due))
+        return due
+
+    def advance_into(self, wire: np.ndarray, slots: np.ndarray, stamp_offset_ns: int = 0) -> tuple[bool, int]:
+        """:meth:`advance`, then :meth:`sample_into` at the step it reaches: the plant's step, the sensors and
+        the writing in one compiled call. Returns (advance's answer, sample_into's); with 0, nothing was
+        sampled (the step reached needs :meth:`samples`)."""
+        if self._arena is None or self.faults.faults or self._delayed:
+            return self.advance(), 0
+        stopped = self.hold_command()
+        self.step += self.imu_every
+        due = self._fused_due()
+        _advance_and_sample(self._arena.fb, wire, slots, self.batch, self.plant.dt, self.imu_every,
+                            stamp_offset_ns + self.t_ns, due, self._arena.take(due))
+        return stopped, due
+
+    def _fused_due(self) -> int:
+        """What falls due at this step (fused.IMU, SONAR, ODOMETRY bits); 0 when faults or a delayed sample
+        leave it to :meth:`samples`."""
+        if self._arena is None or self.faults.faults or self._delayed:
+            return 0
+        due = IMU
+        if self.step % self.sonar_every == 0:
+            due |= SONAR
+        if self.odometry and self.step % self.odom_every == 0:
+            due |= ODOMETRY
+        if self.trace is not None:
+            self._imu_given_ns = self.t_ns
+        return due
 
     def _noise_scale(self, sensor: str, t: float) -> float:
         bursts = [f.args["scale"] for f in self.faults.sensor(sensor, t) if f.kind == "noise_burst"]
@@ -266,7 +316,7 @@ class FleetRuntime:
         self.command = np.zeros((len(sims), 4))
         for i, s in enumerate(sims):
             row = slice(i, i + 1)
-            s.state = self.state[row]
+            s.state, s._arena = self.state[row], None
             for name in ("k", "alpha", "external_wrench", "accel"):
                 setattr(s.plant, name, getattr(self.plant, name)[row])
 

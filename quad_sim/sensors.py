@@ -95,6 +95,47 @@ class _Channels:
 
 
 
+class NormalStream:
+    """One generator's standard normal draws, handed out from a block drawn ahead: the numbers, in their order,
+    that drawing each where it is needed gives (a numpy Generator draws every normal on its own: ``n`` draws
+    of one are one draw of ``n``), for one generator call per block."""
+
+    def __init__(self, rng: np.random.Generator, size: int = 1024):
+        self.rng, self.block, self.at = rng, np.empty(size), size      # at: the next number to hand out
+
+    @property
+    def size(self) -> int:
+        return self.block.shape[0]
+
+    def take(self, count: int) -> np.ndarray:
+        """The next ``count`` numbers (a view, good until the next call; more than a block: a new array)."""
+        if count > self.size:                   # a large batch: the block's rest, then straight from the generator
+            out = np.concatenate([self.block[self.at:], self.rng.standard_normal(count - (self.size - self.at))])
+            self.at = self.size
+            return out
+        if self.at + count > self.size:
+            self.refill()
+        out = self.block[self.at:self.at + count]
+        self.at += count
+        return out
+
+    def refill(self) -> None:
+        """The numbers not yet handed out to the block's start, the rest of it drawn anew."""
+        rest = self.size - self.at
+        self.block[:rest] = self.block[self.at:].copy()
+        self.rng.standard_normal(out=self.block[rest:])
+        self.at = 0
+
+    def adopt(self, block: np.ndarray) -> None:
+        """Hand out from ``block`` (a view of a caller's buffer, quad_sim.fused) from now on, the numbers not
+        yet handed out carried over to its end."""
+        rest = self.size - self.at
+        if rest > block.shape[0]:
+            raise ValueError(f"NormalStream: {rest} numbers to carry into a block of {block.shape[0]}")
+        block[block.shape[0] - rest:] = self.block[self.at:]
+        self.block, self.at = block, block.shape[0] - rest
+
+
 class Sensors:
     """Samples the sensors of a batch of vehicles from the plant's true state.
 
@@ -107,6 +148,7 @@ class Sensors:
         self.config, self.gravity = config, gravity
         self.rngs = list(rng) if isinstance(rng, (list, tuple)) else None
         self.rng = self.rngs[0] if self.rngs else rng
+        self.stream = NormalStream(rng) if self.rngs is None else None       # the one generator's draws
         self._gyro_bias = np.radians(np.asarray(config.gyro_bias_deg_s, float))
         self._accel_bias = np.asarray(config.accel_bias, float)
         c = config
@@ -128,9 +170,10 @@ class Sensors:
                 for row, rng in enumerate(self._row_rngs(n)):
                     out[channels.noisy, row] = rng.standard_normal((channels.noisy_count,) + out.shape[2:])
         elif channels.all_noisy:
-            self.rng.standard_normal(out=out)
+            out.reshape(-1)[:] = self.stream.take(out.size)
         elif channels.any_noisy:
-            out[channels.noisy] = self.rng.standard_normal((channels.noisy_count,) + out.shape[1:])
+            shape = (channels.noisy_count,) + out.shape[1:]
+            out[channels.noisy] = self.stream.take(int(np.prod(shape))).reshape(shape)
         return out
 
     def _row_rngs(self, n: int) -> list[np.random.Generator]:
@@ -141,7 +184,7 @@ class Sensors:
     def normal(self, n: int, shape: tuple = ()) -> np.ndarray:
         """Standard normal draws (n, *shape) from the noise stream (each vehicle's from its own)."""
         if self.rngs is None:
-            return self.rng.standard_normal((n, *shape))
+            return self.stream.take(n * int(np.prod(shape))).reshape((n, *shape)).copy()
         return np.stack([rng.standard_normal(shape) for rng in self._row_rngs(n)])
 
     def imu(self, state: np.ndarray, accel_world: np.ndarray):
@@ -152,7 +195,7 @@ class Sensors:
         n = state.shape[0]
         q, rates, f = np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3))
         _imu(state, np.ascontiguousarray(accel_world, dtype=float), self.gravity, self._gyro_bias,
-             self._accel_bias, self._draws(n, self._imu_noise), self._imu_noise.std, q, rates, f)
+             self._accel_bias, self._draws(n, self._imu_noise), self._imu_noise.std, q, rates, f, np.empty(3))
         return q, rates, f
 
     def sonar(self, state: np.ndarray) -> np.ndarray:
@@ -209,8 +252,8 @@ def _to_body(state, n, v, out):
 # ``draws`` (channels, N, 3) are standard normal, ``std`` (channels,) their scale: noise = draws * std.
 
 @njit(cache=True)
-def _imu(state, accel, gravity, gyro_bias, accel_bias, draws, std, q, rates, f):
-    f_world = np.empty(3)
+def _imu(state, accel, gravity, gyro_bias, accel_bias, draws, std, q, rates, f, f_world):
+    """``f_world`` (3,): work space."""
     for n in range(state.shape[0]):
         if std[0] > 0:
             _noisy_attitude(state, n, draws[0, n], std[0], q[n])

@@ -155,4 +155,15 @@ def test_the_noise_is_one_draw_per_noisy_channel_in_channel_order(large, config)
         f_body = np.einsum("nji,nj->ni", rot, accel + [0.0, 0.0, large.gravity])
         assert np.allclose(f, f_body + d_f, rtol=0, atol=1e-12)
         assert np.allclose(quat_to_euler(q), quat_to_euler(x[:, 6:10]) + d_att, rtol=0, atol=1e-9)
-    assert sensors.rng.standard_normal() == ref.standard_normal()      # the same number of draws in all
+    assert sensors.stream.take(1)[0] == ref.standard_normal()      # the same number of draws in all
+
+
+def test_the_noise_stream_hands_out_the_generator_draws_in_order():
+    """Takes of any size (within a block, across its end, larger than it) and a move to another block give
+    the numbers one generator of the same seed draws one after another."""
+    from quad_sim.sensors import NormalStream
+    stream, ref = NormalStream(np.random.default_rng(11), size=16), np.random.default_rng(11)
+    taken = [stream.take(k).copy() for k in (3, 9, 5, 1, 40, 16, 2)]
+    stream.adopt(np.empty(32))
+    taken += [stream.take(k).copy() for k in (7, 30, 33)]
+    assert np.array_equal(np.concatenate(taken), ref.standard_normal(sum(t.size for t in taken)))

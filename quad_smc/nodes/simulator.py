@@ -36,7 +36,8 @@ from ..ros.node import SchemaParameters, run_node
 from ..ros.pacing import resend_awaited, send_prepared, spin_flight
 from ..ros.qos import CLOCK_QOS, SENSOR_QOS
 from ..ros.realtime import RealTimeHold
-from ..ros.vehicle_link import prepare_samples, publish_samples
+from ..ros.sample_wire import SampleWire
+from ..ros.vehicle_link import prepare_samples, prepare_wire, publish_samples
 from ..rotors.identification import load_rotor_model
 from ..stack.parameters import SIMULATOR_SCHEMA as SCHEMA, check_simulator
 
@@ -88,6 +89,7 @@ class Simulator(Node):
         self.tf_pub, tf_msg = tf_publishers(self, p["base_frame"], p["odom_frame"], p["sonar_frame"]) \
             if p["publish_tf"] else (None, None)
         self.tf_wire = codec["transform"](tf_msg) if tf_msg is not None else None
+        self.wire = SampleWire.of(self)      # the fused sampling writes into it (None: stage by stage)
         self._wall_start = time.monotonic()
         self.command_sub = self.create_subscription(JointState, "command/motor_speed", self._on_command,
                                                     SENSOR_QOS, raw=p["cdr_codec"])
@@ -194,8 +196,12 @@ class Simulator(Node):
         diagnostics wait for :meth:`publish_after` (BENCHMARKS.md: why), unless :meth:`send_inputs` sends the
         sonar and odometry ahead of the IMU sample (lockstep_inputs).
         """
-        offset = self.stamp_offset_ns
-        outbox, after, sonar_stamps, imu, imu_ns = prepare_samples(self, self.sim.samples(), offset)
+        offset, sim = self.stamp_offset_ns, self.sim
+        due, self._sampled = (self._sampled[1] if self._sampled[0] == sim.step else 0), (-1, 0)
+        if not due and self.wire is not None:
+            due = sim.sample_into(self.wire.buffer, self.wire.slots, offset)
+        outbox, after, sonar_stamps, imu, imu_ns = (prepare_wire(self, due, offset) if due
+                                                    else prepare_samples(self, sim.samples(), offset))
         self._imu_out, imu_stamp = imu is not None, self.sim.t_ns if imu is None else imu_ns
         if imu is not None:
             self._prepared_imus = [(self.imu_pub, imu)]
@@ -237,9 +243,18 @@ class Simulator(Node):
         publish_status(self, self.diag_pub, DiagnosticStatus.OK, values["mode"], values, self.vehicle.name,
                        stamp(self.stamp_offset_ns + t_ns))
 
+    _sampled = (-1, 0)          # (step, what the fused step sampled at it (quad_sim.fused bits)) for publish_due
+
     def integrate(self) -> None:
-        t_ns = self.sim.t_ns
-        if self.sim.advance():
+        """Integrate one IMU period; with the fused step (``wire``) also sample the step reached, into the wire,
+        for :meth:`publish_due`, which comes next with nothing between (both loops of ros/pacing.py)."""
+        t_ns, sim = self.sim.t_ns, self.sim
+        if self.wire is None:
+            stopped = sim.advance()
+        else:
+            stopped, due = sim.advance_into(self.wire.buffer, self.wire.slots, self.stamp_offset_ns)
+            self._sampled = (sim.step, due)
+        if stopped:
             self.stats["watchdog_stops"] += 1
             self.stats["watchdog_stop_at_s"] = t_ns / 1e9
             self.stats["last_command_at_s"] = self.sim.last_command_ns / 1e9

@@ -125,6 +125,12 @@ class Template:
             t.sec = t.nanosec = 0
         self.buf = bytearray(_exact(serialize_message(msg), type(msg)))
 
+    @property
+    def places(self) -> list[tuple[int, str]]:
+        """(offset in :attr:`buf`, ``struct`` kind ``d`` or ``f``) of each group's first field, in the order
+        of ``fields``; the stamp's seconds are at :attr:`stamp_at`, its nanoseconds 4 bytes on."""
+        return [(at, st.format[-1]) for at, st in self._groups]
+
     def pack(self, sec: int, nanosec: int, *groups) -> bytes:
         """Bytes with this stamp and each group of values (wire order) at its place."""
         buf = self.buf

@@ -10,13 +10,15 @@ from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Imu, JointState, Range
 from std_msgs.msg import Header
 
-from quad_sim.runtime import SimRuntime, parse_command
+from quad_sim.fused import ODOMETRY, SONAR
+from quad_sim.runtime import Sample, SimRuntime, parse_command
 
 from .cdr_codecs import JointStateDecoder
 from .lockstep import ACK_QOS, stream_qos
 from .message_codecs import codecs
 from .messages import ROTOR_NAMES, sensor_templates, stamp_ns
 from .qos import SENSOR_QOS
+from .sample_wire import SampleWire
 
 
 class VehicleLink:
@@ -104,19 +106,42 @@ def prepare_samples(owner, samples, offset: int) -> tuple[list, list, list, obje
     return outbox, after, sonar_stamps, imu, imu_ns
 
 
+def prepare_wire(owner, due: int, offset: int) -> tuple[list, list, list, object, int]:
+    """:func:`prepare_samples`' answer for a step whose samples ``due`` (quad_sim.fused bits) the fused sampling
+    wrote into ``owner.wire`` (a :class:`.SampleWire`): the odometry and motor samples for after the answer
+    carry the wire, whose bytes :func:`publish_samples` sends."""
+    wire, t_ns = owner.wire, owner.sim.t_ns
+    outbox, after, sonar_stamps = [], [], []
+    if due & SONAR:
+        outbox.append((owner.sonar_pub, wire.message("range")))
+        sonar_stamps.append(offset + t_ns)
+    if due & ODOMETRY:
+        sec, nanosec = divmod(offset + t_ns, 1_000_000_000)
+        after += [(sec, nanosec, Sample("odom", t_ns, wire)), (sec, nanosec, Sample("motors", t_ns, wire))]
+    imu = wire.message("imu")
+    outbox.append((owner.imu_pub, imu))
+    return outbox, after, sonar_stamps, imu, t_ns
+
+
 def publish_samples(owner, after: list, tf_pub) -> list:
     """The odometry (with its /tf: the sample's pose and stamp) and motor-speed samples of ``after`` through
-    ``owner``'s wires and publishers (a simulator's, or a fleet's vehicle link); the odometry's (publisher,
-    message) pairs."""
+    ``owner``'s wires and publishers (a simulator's, or a fleet's vehicle link), or as the fused sampling wrote
+    them (:func:`prepare_wire`); the odometry's (publisher, message) pairs."""
     odometry = []
     for sec, nanosec, sample in after:
+        wire = sample.values if isinstance(sample.values, SampleWire) else None
         if sample.sensor == "odom":
-            position, q, velocity, rates = (v[0].tolist() for v in sample.values)
-            msg = owner.odom_wire.pack(sec, nanosec, position, q, velocity, rates)
+            if wire is None:
+                position, q, velocity, rates = (v[0].tolist() for v in sample.values)
+                msg = owner.odom_wire.pack(sec, nanosec, position, q, velocity, rates)
+            else:
+                msg = wire.message("odometry")
             owner.odom_pub.publish(msg)
             odometry.append((owner.odom_pub, msg))
             if tf_pub is not None and owner.tf_wire is not None:
-                tf_pub.publish(owner.tf_wire.pack(sec, nanosec, position, q))
+                tf_pub.publish(owner.tf_wire.pack(sec, nanosec, position, q) if wire is None
+                               else wire.message("transform"))
         elif sample.sensor == "motors":
-            owner.motor_pub.publish(owner.motor_wire.pack(sec, nanosec, sample.values[0].tolist()))
+            owner.motor_pub.publish(owner.motor_wire.pack(sec, nanosec, sample.values[0].tolist()) if wire is None
+                                    else wire.message("motors"))
     return odometry
