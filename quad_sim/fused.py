@@ -114,13 +114,14 @@ def _advance_and_sample(fb, wire, slots, n, dt, steps, stamp_ns, due, at):
 
 
 @njit(cache=True, inline="always")
-def _fill(draws, noisy, block, at):
-    """Each noisy channel's row of ``draws`` (channels, count) from ``block`` on from ``at``, channel after
-    channel (as :meth:`.Sensors._draws` fills them); the next place in the block."""
-    for c in range(draws.shape[0]):
+def _fill(draws, channels, noisy, block, at):
+    """Each noisy channel's part of ``draws`` (``channels`` equal parts, flat) from ``block`` on from ``at``,
+    channel after channel (as :meth:`.Sensors._draws` fills them); the next place in the block."""
+    size = draws.shape[0] // channels
+    for c in range(channels):
         if noisy[c] > 0.0:
-            for j in range(draws.shape[1]):
-                draws[c, j] = block[at]
+            for j in range(size):
+                draws[c * size + j] = block[at]
                 at += 1
     return at
 
@@ -141,20 +142,16 @@ def _sample_rows(state, accel, fb, wire, slots, stamp_ns, due, at):
     odom_draws = fb[at + 9 * n:at + 21 * n].reshape((4, n, 3))
     sonar_draws = fb[at + 21 * n:at + 22 * n]
     at += 22 * n
-    q, at = _take(fb, at, n, 4)
-    rates, at = _take(fb, at, n, 3)
-    force, at = _take(fb, at, n, 3)
-    pos, at = _take(fb, at, n, 3)
-    q_odom, at = _take(fb, at, n, 4)
-    velocity, at = _take(fb, at, n, 3)
-    rates_odom, at = _take(fb, at, n, 3)
-    distance, f_world = fb[at:at + n], fb[at + n:at + n + 3]
+    readings = fb[at:at + 24 * n].reshape((n, 24))     # a row per vehicle: one reshape, then slices
+    q, rates, force, pos = readings[:, 0:4], readings[:, 4:7], readings[:, 7:10], readings[:, 10:13]
+    q_odom, velocity, rates_odom, distance = readings[:, 13:17], readings[:, 17:20], readings[:, 20:23], readings[:, 23]
+    f_world = fb[at + 24 * n:at + 24 * n + 3]
     at = taken
     if due & SONAR:
-        at = _fill(sonar_draws.reshape((1, n)), fb[24:25], block, at)
+        at = _fill(sonar_draws, 1, fb[24:25], block, at)
     if due & ODOMETRY:
-        at = _fill(odom_draws.reshape((4, 3 * n)), fb[20:24], block, at)
-    at = _fill(imu_draws.reshape((3, 3 * n)), fb[17:20], block, at)
+        at = _fill(fb[_HEAD + 9 * n:_HEAD + 21 * n], 4, fb[20:24], block, at)
+    at = _fill(fb[_HEAD:_HEAD + 9 * n], 3, fb[17:20], block, at)
     if due & SONAR:
         _sonar(state, sonar_draws, fb[13], fb[14], fb[15], distance)
     if due & ODOMETRY:
@@ -223,9 +220,11 @@ class StepArena:
         """Where in the block the draws of the samples ``due`` start, the block refilled first when they would
         run past its end; the stream's place moves on past them (the kernel reads them)."""
         stream, count = self.stream, self.draws[due]
-        if stream.at + count > stream.size:
+        at = stream.at
+        if at + count > stream.block.shape[0]:
             stream.refill()
-        at, stream.at = stream.at, stream.at + count
+            at = 0
+        stream.at = at + count
         return at
 
 

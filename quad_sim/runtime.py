@@ -122,6 +122,11 @@ class SimRuntime:
         # The state, the command, the plant's arrays and the draws in one buffer for the fused step (fused.py);
         # None (a fleet's vehicle, whose state is a row of the fleet's): samples() and advance() only.
         self._arena: StepArena | None = StepArena(self.sensors, self.plant, self.state, self.command)
+        # What falls due at each step of the schedule's period (fused.IMU, SONAR, ODOMETRY bits), by step % period.
+        self._period = math.lcm(self.imu_every, self.sonar_every, self.odom_every)
+        self._dues = {s: IMU | (SONAR if s % self.sonar_every == 0 else 0)
+                      | (ODOMETRY if odometry and s % self.odom_every == 0 else 0)
+                      for s in range(0, self._period, self.imu_every)}
         self.state, self.command = self._arena.state, self._arena.command
         self.plant.adopt(**self._arena.plant_arrays)
 
@@ -200,10 +205,10 @@ class SimRuntime:
         readings from the same noise draws. Returns what fell due (fused.IMU, SONAR, ODOMETRY bits; the
         motor speeds come with the odometry), or 0 when this step needs :meth:`samples` instead (a fault
         scheduled, a delayed sample to give): then nothing was drawn or written."""
-        due = self._fused_due()
-        if due:
-            _sample_into(self._arena.fb, wire, slots, self.batch, stamp_offset_ns + self.t_ns, due,
-                         self._arena.take(due))
+        if self._arena is None or self.faults.faults or self._delayed:
+            return 0
+        due, at = self._due_now()
+        _sample_into(self._arena.fb, wire, slots, self.batch, stamp_offset_ns + self.t_ns, due, at)
         return due
 
     def advance_into(self, wire: np.ndarray, slots: np.ndarray, stamp_offset_ns: int = 0) -> tuple[bool, int]:
@@ -213,25 +218,18 @@ class SimRuntime:
         if self._arena is None or self.faults.faults or self._delayed:
             return self.advance(), 0
         stopped = self.hold_command()
-        self.step += self.imu_every
-        due = self._fused_due()
+        self.step = step = self.step + self.imu_every
+        due, at = self._due_now()
         _advance_and_sample(self._arena.fb, wire, slots, self.batch, self.plant.dt, self.imu_every,
-                            stamp_offset_ns + self.t_ns, due, self._arena.take(due))
+                            stamp_offset_ns + step * self.dt_ns, due, at)
         return stopped, due
 
-    def _fused_due(self) -> int:
-        """What falls due at this step (fused.IMU, SONAR, ODOMETRY bits); 0 when faults or a delayed sample
-        leave it to :meth:`samples`."""
-        if self._arena is None or self.faults.faults or self._delayed:
-            return 0
-        due = IMU
-        if self.step % self.sonar_every == 0:
-            due |= SONAR
-        if self.odometry and self.step % self.odom_every == 0:
-            due |= ODOMETRY
+    def _due_now(self) -> tuple[int, int]:
+        """What falls due at this step (fused bits), and where its draws start in the arena's noise block."""
+        due = self._dues[self.step % self._period]
         if self.trace is not None:
             self._imu_given_ns = self.t_ns
-        return due
+        return due, self._arena.take(due)
 
     def _noise_scale(self, sensor: str, t: float) -> float:
         bursts = [f.args["scale"] for f in self.faults.sensor(sensor, t) if f.kind == "noise_burst"]
@@ -283,15 +281,15 @@ class SimRuntime:
     def hold_command(self) -> bool:
         """The command the next IMU period integrates, through the watchdog (and into the trace): what
         :meth:`advance` does before the plant steps. True when the watchdog stopped the motors now."""
-        stopped = False
-        if self.t_ns - self.last_command_ns > self.command_timeout * 1e9:
+        stopped, t_ns = False, self.step * self.dt_ns
+        if t_ns - self.last_command_ns > self.command_timeout * 1e9:
             self.command[:] = 0.0
             stopped = not self.watchdog_tripped and self.last_command_ns > 0
             self.watchdog_tripped = True
         else:
             self.watchdog_tripped = False
         if self.trace is not None:
-            self.trace.append((self.t_ns, self._imu_given_ns, self.state.copy(), self.command.copy()))
+            self.trace.append((t_ns, self._imu_given_ns, self.state.copy(), self.command.copy()))
             self._imu_given_ns = -1
         return stopped
 
@@ -360,6 +358,7 @@ def parse_command(names: list[str], speeds: list[float], top: float) -> list[flo
         if len(names) != 4 or set(names) != set(ROTOR_NAMES):
             return None
         speeds = [speeds[names.index(n)] for n in ROTOR_NAMES]
-    if not all(0.0 <= v < math.inf for v in speeds):       # NaN fails too
-        return None
-    return [min(v, top) for v in speeds]
+    a, b, c, d = speeds
+    if not (0.0 <= a < math.inf and 0.0 <= b < math.inf and 0.0 <= c < math.inf and 0.0 <= d < math.inf):
+        return None                                         # NaN fails too
+    return [min(a, top), min(b, top), min(c, top), min(d, top)]

@@ -51,7 +51,9 @@ doubles = st.lists(anything, max_size=5)
 @given(stamp=stamps, frame=frames, name=names, position=doubles, velocity=doubles, effort=doubles)
 def test_joint_state(stamp, frame, name, position, velocity, effort):
     m = stamped(JointState(name=name, position=position, velocity=velocity, effort=effort), stamp, frame)
-    assert cdr_codecs.decode_joint_state(serialize_message(m)) == (*stamp, name, position, velocity, effort)
+    raw = serialize_message(m)
+    for _ in range(2):          # the layout read, then the one struct call of a known layout
+        assert cdr_codecs.decode_joint_state(raw) == (*stamp, name, position, velocity, effort)
     if name:
         v = [float(i) for i in range(len(name))]
         sent = deserialize_message(cdr_codecs.JointStateWire(name, frame).pack(*stamp, v), JointState)

@@ -53,6 +53,9 @@ TOPICS = """topics (relative to the node's namespace, default /quad):
   subscribes command/motor_speed sensor_msgs/JointState         rotor_1..rotor_4 velocity [rad/s]
              faults/inject       std_msgs/String                one fault line (docs/safety.md) or 'clear'"""
 
+_NOT_SAMPLED = (-1, 0)
+
+
 class Simulator(Node):
     def __init__(self, **options):      # rclpy Node options: cli_args, context, ... (a container's)
         super().__init__("simulator", **options)
@@ -197,12 +200,13 @@ class Simulator(Node):
         sonar and odometry ahead of the IMU sample (lockstep_inputs).
         """
         offset, sim = self.stamp_offset_ns, self.sim
-        due, self._sampled = (self._sampled[1] if self._sampled[0] == sim.step else 0), (-1, 0)
-        if not due and self.wire is not None:
-            due = sim.sample_into(self.wire.buffer, self.wire.slots, offset)
+        step, due = self._sampled
+        self._sampled = _NOT_SAMPLED
+        if step != sim.step:
+            due = sim.sample_into(self.wire.buffer, self.wire.slots, offset) if self.wire is not None else 0
         outbox, after, sonar_stamps, imu, imu_ns = (prepare_wire(self, due, offset) if due
                                                     else prepare_samples(self, sim.samples(), offset))
-        self._imu_out, imu_stamp = imu is not None, self.sim.t_ns if imu is None else imu_ns
+        self._imu_out, imu_stamp = imu is not None, sim.t_ns if imu is None else imu_ns
         if imu is not None:
             self._prepared_imus = [(self.imu_pub, imu)]
         # Whether the sample before this one was answered: only then is an answer worth busy-waiting for
@@ -222,7 +226,8 @@ class Simulator(Node):
         if self._after is None:
             return
         after, self._after = self._after, None
-        self._publish_samples(after)
+        if after:
+            self._publish_samples(after)
         t_ns = self.sim.t_ns
         if self.clock_pub is not None and self.sim.step % self.clock_every == 0:
             if not self._imu_out and "/clock" in self.awaited_inputs:   # no command to wait for: the clock's ack
@@ -243,12 +248,12 @@ class Simulator(Node):
         publish_status(self, self.diag_pub, DiagnosticStatus.OK, values["mode"], values, self.vehicle.name,
                        stamp(self.stamp_offset_ns + t_ns))
 
-    _sampled = (-1, 0)          # (step, what the fused step sampled at it (quad_sim.fused bits)) for publish_due
+    _sampled = _NOT_SAMPLED     # (step, what the fused step sampled at it (quad_sim.fused bits)) for publish_due
 
     def integrate(self) -> None:
         """Integrate one IMU period; with the fused step (``wire``) also sample the step reached, into the wire,
         for :meth:`publish_due`, which comes next with nothing between (both loops of ros/pacing.py)."""
-        t_ns, sim = self.sim.t_ns, self.sim
+        sim = self.sim
         if self.wire is None:
             stopped = sim.advance()
         else:
@@ -256,7 +261,7 @@ class Simulator(Node):
             self._sampled = (sim.step, due)
         if stopped:
             self.stats["watchdog_stops"] += 1
-            self.stats["watchdog_stop_at_s"] = t_ns / 1e9
+            self.stats["watchdog_stop_at_s"] = (sim.step - sim.imu_every) * sim.dt_ns / 1e9
             self.stats["last_command_at_s"] = self.sim.last_command_ns / 1e9
             self.get_logger().warning(f"no command for {self.params['command_timeout']:g} s: motors stopped")
 

@@ -116,25 +116,28 @@ class JointStateWire(Template):
 class JointStateDecoder:
     """(sec, nanosec, names, position, velocity, effort) of JointState bytes (or a JointState).
 
-    The names are read once per layout: the next message is of the same layout when its frame, names
-    and the three sequence lengths are byte for byte those of the last one.
+    The names are read once per layout: the next message is of the same layout when its encapsulation,
+    frame, names and the three sequence lengths are byte for byte those of the last one; it is then read
+    with one ``struct`` call (stamp and the three arrays).
     """
 
     def __init__(self):
-        self._last = None       # (endianness, header bytes, (offset, bytes) of the 2nd and 3rd lengths, layout)
+        # (encapsulation bytes, end of the frame and names, their bytes, (offset, bytes) of the 2nd and 3rd
+        # lengths, names, struct of stamp and arrays, where each array ends in its values)
+        self._last = None
 
     def __call__(self, buf):
+        last = self._last
+        if (last is not None and type(buf) is bytes and buf[:2] == last[0] and buf[12:last[1]] == last[2]
+                and buf[last[3]:last[3] + 4] == last[4] and buf[last[5]:last[5] + 4] == last[6]):
+            values, (p, v, f) = last[8].unpack_from(buf, 4), last[9]
+            return values[0], values[1], list(last[7]), list(values[2:p]), list(values[p:v]), list(values[v:f])
         e = endianness(buf)
         if e is None:
             m = _message(buf, JointState)
             return (m.header.stamp.sec, m.header.stamp.nanosec, list(m.name), list(m.position), list(m.velocity),
                     list(m.effort))
-        last = self._last
-        if (last is not None and last[0] == e and buf[12:len(last[1]) + 12] == last[1]
-                and all(buf[at:at + 4] == b for at, b in last[2])):
-            names, arrays = last[3]
-        else:
-            names, arrays = self._layout(buf, e)
+        names, arrays = self._layout(buf, e)
         sec, nanosec = STAMP[e].unpack_from(buf, 4)
         return (sec, nanosec, list(names), *(list(st.unpack_from(buf, at)) for at, st in arrays))
 
@@ -156,9 +159,17 @@ class JointStateDecoder:
             pos = align(pos + 4, 8) if n else pos + 4
             arrays.append((pos, struct.Struct(f"{e}{n}d")))
             pos += 8 * n
-        layout = (tuple(names), tuple(arrays))
-        self._last = (e, bytes(buf[12:lengths[0][0] + 4]), lengths[1:], layout)
-        return layout
+        # The whole message from the stamp on in one struct: the stamp, then each array after its gap.
+        counts = [st.size // 8 for _, st in arrays]
+        fmt, at = f"{e}iI", 12
+        for (offset, _), count in zip(arrays, counts):
+            if count:
+                fmt, at = fmt + f"{offset - at}x{count}d", offset + 8 * count
+        ends = tuple(2 + sum(counts[:i + 1]) for i in range(3))
+        (first, first_bytes), (second, second_bytes) = lengths[1:]
+        self._last = (bytes(buf[:2]), lengths[0][0] + 4, bytes(buf[12:lengths[0][0] + 4]), first, first_bytes,
+                      second, second_bytes, tuple(names), struct.Struct(fmt), ends)
+        return tuple(names), tuple(arrays)
 
 
 decode_joint_state = JointStateDecoder()
