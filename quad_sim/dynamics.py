@@ -110,7 +110,7 @@ def _rk4_frame(X, CMD, K, ALPHA, EXT, FRAME, dt, steps, OUT, ACC, WORK):
 @njit(cache=True, inline="always")
 def _rk4_step(X, CMD, K, ALPHA, POS_, SPIN, MASS, INERTIA, J, TAU_M, G, DRAG, H_FORCE, EXT,
               SPEED_MAX, dt, OUT, ACC, WORK):
-    n, m = X.shape
+    n, m = X.shape[0], STATE_SIZE        # a constant: the loops over the state unroll
     k1, k2, k3, k4, xt, x0, cmd = WORK[0], WORK[1], WORK[2], WORK[3], WORK[4], WORK[5], WORK[6, :4]
     for b in range(n):
         pos, spin, mass, inertia, drag = POS_[b], SPIN[b], MASS[b], INERTIA[b], DRAG[b]

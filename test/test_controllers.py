@@ -175,7 +175,7 @@ def test_tracker_takes_a_new_goal_at_run_time():
     level = np.array([[1.0, 0.0, 0.0, 0.0]])
     tracker.update(0.0, np.zeros((1, 3)), level, np.zeros((1, 3)))
     tracker.set_goal([2.0, -1.0, 1.5], yaw_deg=90.0)
-    assert np.allclose(tracker.target, [[2.0, -1.0, 1.5]])
+    assert np.allclose(tracker.target, [[2.0, -1.0, 1.5]]) and not tracker.done[0] and not tracker.finished(0)
     yawed = np.array([[np.cos(np.pi / 4), 0.0, 0.0, np.sin(np.pi / 4)]])
     to_body = quat_to_matrix(yawed)[0].T
     for i in range(1, 2000):                       # a vehicle that sits exactly on the reference point
@@ -183,7 +183,7 @@ def test_tracker_takes_a_new_goal_at_run_time():
     assert np.allclose(tracker.carrot, [[2.0, -1.0, 1.5]]) and sp[3] == pytest.approx(1.5)
     assert sp[2] == pytest.approx(np.radians(90.0))
     assert np.allclose(tracker.setpoint_orientation, yawed)
-    assert tracker.mission.arrivals[0][-1].name == "goal" and tracker.done[0]
+    assert tracker.mission.arrivals[0][-1].name == "goal" and tracker.done[0] and tracker.finished(0)
     # Facing +y and moving forward (body x) at 1 m/s, on the goal: brake by pitching back (nose up).
     sp = tracker.update(20.0, tracker.carrot.copy(), yawed, np.array([[1.0, 0.0, 0.0]]))[0]
     assert sp[0] == pytest.approx(0.0, abs=1e-12) and sp[1] == pytest.approx(-params["kd"] / 9.81)

@@ -71,7 +71,9 @@ def test_odometry(stamp, frame, child, p, q, v, r, covs):
     tl, ta = m.twist.twist.linear, m.twist.twist.angular
     tl.x, tl.y, tl.z = v
     ta.x, ta.y, ta.z = r
-    assert cdr_codecs.decode_odometry(serialize_message(m)) == (*stamp, p, q, v, r)
+    raw = serialize_message(m)
+    for _ in range(2):          # the layout read, then the known one
+        assert cdr_codecs.decode_odometry(raw) == (*stamp, p, q, v, r)
     assert deserialize_message(cdr_codecs.OdometryWire(m).pack(*stamp, p, q, v, r), Odometry) == m
 
 

@@ -59,7 +59,7 @@ class Geofence:
     def _outside(self, position) -> str:
         if not self.p["fence.enabled"]:
             return ""
-        x, y, z = (float(v) for v in position)
+        x, y, z = np.asarray(position, dtype=float).tolist()
         r = math.hypot(x, y)
         if r > self.p["fence.radius"]:
             return f"{r:.2f} m from the take-off point, beyond fence.radius {self.p['fence.radius']:g} m"

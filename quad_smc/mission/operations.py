@@ -226,7 +226,7 @@ class Operations:
         if op.kind == "land":
             if not op.handed_over and trk.carrot[0, 2] - self.ground[0, 2] < LAND_HANDOVER_M:
                 self._hand_over(op)
-        elif trk.done[0] and trk.index[0] >= op.first:
+        elif trk.index[0] >= op.first and trk.finished(0):
             op.end(SUCCEEDED)
 
     def progress_of(self, op: Operation) -> Operation:

@@ -219,6 +219,11 @@ class PositionTracker:
         last = len(self.mission.names) - 1
         return (self.index == last) & (self.recorded | (not self.mission.reported[last]))
 
+    def finished(self, n: int) -> bool:
+        """``done`` of vehicle ``n`` alone (a sample's check, without the arrays)."""
+        last = len(self.mission.names) - 1
+        return bool(self.index[n] == last and (self.recorded[n] or not self.mission.reported[last]))
+
     def set_goal(self, position, yaw_deg: float | None = None) -> None:
         """A new goal at run time for every vehicle: hover there (the mission so far is kept in ``arrivals``)."""
         self.fly_to(np.asarray(position, float)[None, :], ["goal"], yaw_deg)
@@ -246,12 +251,13 @@ class PositionTracker:
         odom, linear velocity (N, 3) in the body frame. Returns the setpoints (N, 4)."""
         dt = 0.0 if self._last_t is None else max(t - self._last_t, 0.0)
         self._last_t = t
-        position = np.ascontiguousarray(position, dtype=float)
-        if _hold(t, position, self.target, self.p["acceptance_radius"], self.p["hold_time"], self.hold_start,
+        position, target = np.ascontiguousarray(position, dtype=float), self.target
+        if _hold(t, position, target, self.p["acceptance_radius"], self.p["hold_time"], self.hold_start,
                  self.hold_max, self.hold_sum, self.hold_n, self.recorded, self._complete):
             self._advance(np.flatnonzero(self._complete))
+            target = self.target                # the next waypoint's
         setpoint = np.empty((len(position), 4))
-        _reference(dt, self.target, position, np.ascontiguousarray(orientation, dtype=float),
+        _reference(dt, target, position, np.ascontiguousarray(orientation, dtype=float),
                    np.ascontiguousarray(velocity, dtype=float), self._gains, self.carrot, self.carrot_velocity,
                    setpoint, self.setpoint_orientation)
         return setpoint

@@ -192,12 +192,12 @@ class AnswerLatency:
         return True
 
     def _expire(self, now: float) -> None:
-        limit = now - self.from_due.limit
-        while self._pending:
-            key = next(iter(self._pending))
-            if self._pending[key][1] > limit:
+        pending, limit = self._pending, now - self.from_due.limit
+        while pending:
+            key, (_, published) = next(iter(pending.items()))
+            if published > limit:
                 return
-            del self._pending[key]
+            del pending[key]
             if self.answered:
                 self.from_due.record_missing()
                 self.from_publish.record_missing()

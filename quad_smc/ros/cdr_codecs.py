@@ -196,10 +196,37 @@ def decode_odometry(buf):
         v, r = m.twist.twist.linear, m.twist.twist.angular
         return (m.header.stamp.sec, m.header.stamp.nanosec, (p.x, p.y, p.z), (o.w, o.x, o.y, o.z),
                 (v.x, v.y, v.z), (r.x, r.y, r.z))
-    # After header.frame_id and child_frame_id: pose (7 doubles), cov[36], twist (6), cov[36].
-    layout = _after_strings(e, "7d288x6d", _string_lengths(buf, e, 2))
+    layout = _odometry_layout.get(buf)
+    if layout is None:
+        # After header.frame_id and child_frame_id: pose (7 doubles), cov[36], twist (6), cov[36].
+        lengths = _string_lengths(buf, e, 2)
+        layout = _odometry_layout.keep(buf, lengths, _after_strings(e, "7d288x6d", lengths))
     sec, nanosec, px, py, pz, x, y, z, w, *twist = layout.unpack_from(buf)
     return sec, nanosec, (px, py, pz), (w, x, y, z), tuple(twist[:3]), tuple(twist[3:])
+
+
+class _LastLayout:
+    """A decoder's last layout: a message whose encapsulation and strings (after the stamp) are byte for byte
+    those of the last one is read with the last one's ``struct``, the strings' lengths not read again."""
+
+    def __init__(self):
+        self.encapsulation, self.end, self.strings, self.layout = b"", 0, b"", None
+
+    def get(self, buf) -> struct.Struct | None:
+        if (type(buf) is bytes and buf[:2] == self.encapsulation and buf[12:self.end] == self.strings):
+            return self.layout
+        return None
+
+    def keep(self, buf, lengths: tuple, layout: struct.Struct) -> struct.Struct:
+        """``layout`` for messages whose strings after the stamp have these CDR ``lengths``, as ``buf``'s."""
+        end = 12
+        for n in lengths:
+            end = align(end, 4) + 4 + n
+        self.encapsulation, self.end, self.strings, self.layout = bytes(buf[:2]), end, bytes(buf[12:end]), layout
+        return layout
+
+
+_odometry_layout = _LastLayout()
 
 
 # ---------------------------------------------------------------- geometry_msgs/PoseStamped
