@@ -297,7 +297,7 @@ class ControllerRuntime:
         not a unit quaternion). One vehicle's (``z`` a number, ``orientation`` 4 numbers) for every row, or
         one per row (``z`` (N,), ``orientation`` (N, 4): an offline batch). Its lag behind the IMU is the
         outer loop's delay."""
-        per_row = np.ndim(z) > 0
+        per_row = not isinstance(z, float) and np.ndim(z) > 0
         rows = [(z[n], orientation[n]) for n in range(self.batch)] if per_row else [(z, orientation)]
         reference = np.empty((self.batch, 4))     # a new one: the last may be held elsewhere
         for n, (row_z, row_q) in enumerate(rows):
@@ -310,7 +310,7 @@ class ControllerRuntime:
         self.reference = reference
         self._standing_setpoint = False
         self.last_setpoint = seen_ns
-        if not np.isnan(self.setpoint_lost_at).all():
+        if not all(map(math.isnan, self.setpoint_lost_at.tolist())):
             self._setpoints_back(seen_ns)
         self.setpoint_lag = self.last_sample_t - stamp_s
         if self.mode == "armed" and not self.setpoint_lag <= self.setpoint_lag_max:     # also the first (nan)
@@ -323,8 +323,7 @@ class ControllerRuntime:
         if not (all(map(math.isfinite, orientation)) and math.isfinite(z)) or abs(norm - 1.0) > 0.01:
             return None
         q, euler = self._setpoint_q, self._setpoint_euler
-        q[0] = orientation
-        q /= norm
+        q[0] = [c / norm for c in orientation]
         quat_to_euler_into(q, euler)
         return euler[0]
 
