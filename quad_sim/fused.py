@@ -23,6 +23,7 @@ import numpy as np
 from numba import njit
 
 from .dynamics import _rk4_frame
+from .samples import Sample
 from .sensors import _imu, _odometry, _sonar
 
 # What falls due (sample_into's ``due``): the IMU sample, the sonar, the odometry (with /tf and the motor speeds).
@@ -231,3 +232,36 @@ class StepArena:
 def blank_slots(n: int) -> np.ndarray:
     """Slots (n, SLOTS) that write nothing, to fill in."""
     return np.full((n, SLOTS), -1, dtype=np.int64)
+
+
+class Readings:
+    """A wire of plain arrays for a batch of ``n``: each reading of each vehicle at its own place, read back as
+    the arrays :meth:`.SimRuntime.samples` gives (an offline flight's fused step). The stamps are not
+    written (the caller knows the step)."""
+
+    _SIZES = ((IMU_Q, 4), (IMU_RATES, 3), (IMU_FORCE, 3), (ODOM_POSITION, 3), (ODOM_Q, 4), (ODOM_VELOCITY, 3),
+              (ODOM_RATES, 3), (MOTOR_SPEEDS, 4))
+
+    def __init__(self, n: int):
+        words = sum(size for _, size in self._SIZES) * n
+        self.wire = np.zeros(8 * words + 8 * n, np.uint8)      # then the ranges, float32, a word each
+        f8, f4 = self.wire.view(np.float64), self.wire.view(np.float32)
+        self.slots, self.arrays, at = blank_slots(n), {}, 0
+        for column, size in self._SIZES:
+            self.arrays[column] = f8[at:at + size * n].reshape(n, size)
+            self.slots[:, column:column + size] = at + np.arange(size * n).reshape(n, size)
+            at += size * n
+        self.slots[:, RANGE] = 2 * at + 2 * np.arange(n)
+        self._ranges = f4[2 * at:2 * at + 2 * n:2]
+
+    def samples(self, due: int, t_ns: int) -> list:
+        """The samples ``due`` (fused bits) at ``t_ns`` as :meth:`.SimRuntime.samples` gives them, in its order
+        (sonar, odometry and motor speeds, IMU); their arrays are this wire's, good until the next sampling."""
+        a, out = self.arrays, []
+        if due & SONAR:         # as sensor_msgs/Range carries it (float32), in float64 as samples() gives it
+            out.append(Sample("sonar", t_ns, self._ranges.astype(np.float64)))
+        if due & ODOMETRY:
+            out.append(Sample("odom", t_ns, (a[ODOM_POSITION], a[ODOM_Q], a[ODOM_VELOCITY], a[ODOM_RATES])))
+            out.append(Sample("motors", t_ns, a[MOTOR_SPEEDS]))
+        out.append(Sample("imu", t_ns, (a[IMU_Q], a[IMU_RATES], a[IMU_FORCE])))
+        return out

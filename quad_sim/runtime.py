@@ -19,7 +19,6 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import replace
-from typing import NamedTuple
 
 import numpy as np
 
@@ -27,6 +26,7 @@ from .config import ConfigError, Param
 from .dynamics import ROTOR, Plant
 from .faults import FaultSchedule
 from .fused import IMU, ODOMETRY, SONAR, StepArena, _advance_and_sample, _sample_into, blank_slots
+from .samples import Sample
 from .sensors import SENSOR_SCHEMA, SensorConfig, Sensors
 from .test_stand import STAND_SCHEMA
 from .vehicle import RotorSet, Vehicle
@@ -71,15 +71,6 @@ def sensor_config(values: dict) -> SensorConfig:
 
 # A step's samples in publication order, by sensor (SimRuntime.samples).
 _ORDER = {"sonar": 0, "odom": 1, "motors": 1, "imu": 2}
-
-class Sample(NamedTuple):
-    """One sensor's reading of every vehicle: ``sensor`` imu, sonar, odom or motors; ``stamp_ns`` the
-    simulated time it was taken; ``values`` sonar (N,) [m]; imu (q (N,4), rates (N,3), specific force
-    (N,3)); odom (position (N,3), q (N,4), body velocity (N,3), body rates (N,3)); motors (N,4) [rad/s]."""
-
-    sensor: str
-    stamp_ns: int
-    values: object
 
 
 def _blank(sensor: str, values, v: float):

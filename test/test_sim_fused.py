@@ -170,3 +170,29 @@ def test_a_steady_step_allocates_only_the_records_of_its_arguments():
     count, same, shared = out.stdout.split()
     assert (same, shared) == ("True", "True")
     assert float(count) == 3, out.stdout
+
+
+def test_an_offline_flight_fused_is_the_flight_stage_by_stage(monkeypatch):
+    """A waypoints flight with odometry, sonar and the tracker, offline: its trace and metrics with the fused
+    step are those of samples() and advance() alone, bit for bit."""
+    from quad_sim.config import validate
+    from quad_sim.sensors import load_sensor_config
+    from quad_smc.control.gains import load_gains
+    from quad_smc.mission.tracker import TRACKER_SCHEMA
+    from quad_smc.offline.simulation import Scenario, run
+
+    def fly():
+        return run(Scenario(VEHICLE, load_gains("large"), "smc_oc", truth=VEHICLE.rotor_set("nonidentical"),
+                            sensors=load_sensor_config(), duration=3.0, seed=4,
+                            tracker=validate(TRACKER_SCHEMA, {"mission": "waypoints"})), record=True)
+    fast = fly()
+    monkeypatch.setattr(SimRuntime, "sample_into", lambda self, wire, slots, offset=0: 0)
+    monkeypatch.setattr(SimRuntime, "advance_into", lambda self, wire, slots, offset=0: (self.advance(), 0))
+    staged = fly()
+    assert fast.results == staged.results
+    compared = 0
+    for name, value in vars(fast.trace).items():
+        if isinstance(value, np.ndarray):
+            assert np.array_equal(value, getattr(staged.trace, name)), name
+            compared += 1
+    assert compared >= 10 and fast.tracker.mission.arrivals == staged.tracker.mission.arrivals

@@ -17,6 +17,7 @@ import numpy as np
 from quad_sim.config import ConfigError, validate
 from quad_sim.dynamics import POS, QUAT, ROTOR
 from quad_sim.faults import FaultSchedule
+from quad_sim.fused import Readings
 from quad_sim.rotation import quat_to_euler, wrap_angle
 from quad_sim.runtime import SimRuntime
 from quad_sim.sensors import SensorConfig
@@ -213,6 +214,9 @@ class Flight:
         self.ended = False
         if record:
             sim.trace, ctl.trace = [], []
+        # The fused step (quad_sim.fused, as the simulator node takes it): the plant's step and the next
+        # samples in one call, into these arrays; ``_due`` what the last one sampled (0: samples() instead).
+        self.readings, self._due = Readings(n), 0
 
     @property
     def done(self) -> bool:
@@ -228,7 +232,8 @@ class Flight:
         x = sim.state
         clock_every = self.clock_every
         clock_ns = (sim.step - 1) // clock_every * clock_every * sim.dt_ns if sim.step else 0
-        for sample in sim.samples():
+        due, self._due = self._due or sim.sample_into(self.readings.wire, self.readings.slots), 0
+        for sample in self.readings.samples(due, t_ns) if due else sim.samples():
             seen = t_ns if self.timeout is None else seen_at(clock_ns, sample.stamp_ns, self.timeout, True)
             if sample.sensor == "sonar":
                 ctl.sonar(sample.stamp_ns, seen, sample.values)
@@ -258,7 +263,7 @@ class Flight:
         self.metrics.update_from_state(t, x, ctl.reference, cmd, ctl.ctrl.saturated)
         sim.set_command(cmd)
         if integrate:
-            sim.advance()
+            self._due = sim.advance_into(self.readings.wire, self.readings.slots)[1]
         if scn.end_with_mission and trk is not None and trk.tracker is not None and trk.tracker.done.all():
             self.ended = True
 
