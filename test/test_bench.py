@@ -46,7 +46,7 @@ def test_the_step_cost_benchmark_times_every_stage_of_a_composed_flight():
     assert out.returncode == 0, out.stderr[-3000:]
     r = json.loads(out.stdout)
     assert r["steps"] > 3000 and r["rtf"] > 0                  # 8 s after arming at 500 Hz, and the start
-    assert {"AttitudeController._on_imu", "Simulator._on_command", "SimRuntime.samples"} <= set(r["us_per_step"])
+    assert {"AttitudeController._on_imu", "Simulator._on_command", "SimRuntime.advance_into"} <= set(r["us_per_step"])
     assert r["us_per_step"]["PublicExecutor.poll"] > r["us_per_step"]["AttitudeController._on_imu"]
 
 

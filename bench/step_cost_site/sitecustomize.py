@@ -33,7 +33,8 @@ if OUT:
         timed(attitude_controller.AttitudeController, name)
     timed(position_tracker.PositionTrackerNode, "_on_odom")
     timed(hosting.PublicExecutor, "poll")
-    timed(runtime.SimRuntime, "samples")
+    for name in ("samples", "advance_into"):      # stage by stage (faults), the fused step (every other step)
+        timed(runtime.SimRuntime, name)
     timed(control_runtime.ControllerRuntime, "imu")
 
     @atexit.register

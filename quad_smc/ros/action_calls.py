@@ -8,6 +8,7 @@ goal (the vehicle holds where it is) and exits 130. The domain comes from ROS_DO
 from __future__ import annotations
 
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -84,9 +85,11 @@ def send(name: str, goal, namespace: str = "/quad", domain: int | None = None, t
                 last_line[0] = time.monotonic()
                 print(f"{name}: {describe(name, message.feedback)}", file=out, flush=True)
 
-        def until(future, what: str):
+        def until(future, what: str, interruptible: bool = True):
             seen = time.monotonic()
             while not future.done():
+                if interruptible and interrupted:
+                    raise KeyboardInterrupt
                 executor.spin_once(timeout_sec=0.1)
                 if client.server_is_ready():
                     seen = time.monotonic()
@@ -94,6 +97,10 @@ def send(name: str, goal, namespace: str = "/quad", domain: int | None = None, t
                     raise ConfigError(f"{server} in {where} went away {what}")
             return future.result()
 
+        # Ctrl-C as a flag the waits look at: a KeyboardInterrupt raised where the signal lands (a feedback
+        # callback inside the executor, a finalizer) can be swallowed there, and the goal would fly on.
+        interrupted = []
+        previous = _on_sigint(lambda signum, frame: interrupted.append(signum))
         sent = client.send_goal_async(goal, feedback_callback=on_feedback)
         try:
             handle = until(sent, "before answering the goal")
@@ -104,14 +111,17 @@ def send(name: str, goal, namespace: str = "/quad", domain: int | None = None, t
         except KeyboardInterrupt:
             # Also before the goal's answer was taken: its first feedback may come in the same spin.
             print(f"{name}: Ctrl-C: canceling the goal", file=out, flush=True)
-            handle = until(sent, "before answering the goal")
+            handle = until(sent, "before answering the goal", interruptible=False)
             if not handle.accepted:
                 print(f"{name}: rejected by {server}", file=out)
                 return 130
-            until(handle.cancel_goal_async(), "before answering the cancel")
-            answer = until(handle.get_result_async(), "before the result")
+            until(handle.cancel_goal_async(), "before answering the cancel", interruptible=False)
+            answer = until(handle.get_result_async(), "before the result", interruptible=False)
             print(f"{name}: {GOAL_STATES.get(answer.status, answer.status)}: {outcome(name, answer.result)}", file=out)
             return 130
+        finally:
+            if previous is not None:
+                signal.signal(signal.SIGINT, previous)
         ok = answer.status == GoalStatus.STATUS_SUCCEEDED and answer.result.success
         print(f"{name}: {GOAL_STATES.get(answer.status, answer.status)}: {outcome(name, answer.result)}", file=out)
         return 0 if ok else 1
@@ -120,6 +130,16 @@ def send(name: str, goal, namespace: str = "/quad", domain: int | None = None, t
 
 
 GOAL_STATES = {4: "succeeded", 5: "canceled", 6: "aborted"}     # action_msgs/GoalStatus
+
+
+def _on_sigint(handler):
+    """``handler`` for SIGINT from now on; the handler to put back after, or None when it could not be set
+    (not the main thread, whose Ctrl-C it is). One Python did not set is put back as Python's own."""
+    try:
+        previous = signal.signal(signal.SIGINT, handler)
+    except ValueError:
+        return None
+    return signal.default_int_handler if previous is None else previous
 
 
 def takeoff_goal(height: float, climb_speed: float):
