@@ -1,10 +1,12 @@
-"""A simulator step's sensor samples in one compiled call, written straight into the outgoing messages.
+"""A simulator step in one compiled call: the plant's step, the sensors due, their readings in the messages.
 
 :meth:`.runtime.SimRuntime.samples` calls the sensor kernels one by one (:mod:`.sensors`) and hands back
-arrays, which a node then packs field by field into its messages: for one vehicle most of that time was
-numba's dispatch and the Python around it. :func:`sample_into` runs the same kernels (the same numbers, in
-the same order, from the same noise draws) inside one compiled function and writes each reading at its
-place in a byte buffer the caller laid out: a node's messages, whose bytes it then sends as they are.
+arrays, which a node then packs field by field into its messages, and :meth:`~.runtime.SimRuntime.advance`
+steps the plant in another call: for one vehicle most of that time was numba's dispatch and the Python
+around it. :func:`_advance_and_sample` (``SimRuntime.advance_into``; :func:`_sample_into` without the plant's
+step, ``SimRuntime.sample_into``) runs the same kernels (the same numbers, in the same order, from the same
+noise draws) inside one compiled function and writes each reading at its place in a byte buffer the caller
+laid out: a node's messages, whose bytes it then sends as they are, or plain arrays (:class:`Readings`).
 
 Where a reading goes is a table of *slots*, a row per vehicle with a column per reading (the constants
 below): an index into the buffer seen as float64 (the readings), float32 (the range) or int32 (a stamp's
