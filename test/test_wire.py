@@ -197,3 +197,16 @@ def test_the_message_codecs_send_what_the_cdr_codecs_send(stamp, q, w, a, p, v, 
     raw = cdr_codecs.TransformWire(template).pack(*stamp, p, q)
     assert deserialize_message(raw, tf2.TFMessage) == message_codecs.TransformMessage(template).pack(*stamp, p, q)
     assert set(message_codecs.codecs(True)) == set(message_codecs.codecs(False))
+
+
+def test_odometry_of_two_layouts_in_turn_read_apart():
+    """Two vehicles' odometry (child frames of other lengths) through one decoder in turn: the known layout
+    changes with each, and each reads as its own."""
+    a, b = Odometry(child_frame_id="a/base_link"), Odometry(child_frame_id="large/base_link")
+    a.header.frame_id = b.header.frame_id = "odom"
+    a.pose.pose.position.x, b.pose.pose.position.x = 1.0, 2.0
+    a.twist.twist.angular.z, b.twist.twist.angular.z = 3.0, 4.0
+    raws = [serialize_message(m) for m in (a, b)]
+    for raw, x, r in [(raws[0], 1.0, 3.0), (raws[1], 2.0, 4.0)] * 2:
+        decoded = cdr_codecs.decode_odometry(raw)
+        assert decoded[2][0] == x and decoded[5][2] == r

@@ -207,14 +207,16 @@ def decode_odometry(buf):
 
 class _LastLayout:
     """A decoder's last layout: a message whose encapsulation and strings (after the stamp) are byte for byte
-    those of the last one is read with the last one's ``struct``, the strings' lengths not read again."""
+    those of the last one is read with the last one's ``struct``, the strings' lengths not read again. Kept
+    as one tuple, replaced whole: a reader on another thread sees one layout or the other, never a mix."""
 
     def __init__(self):
-        self.encapsulation, self.end, self.strings, self.layout = b"", 0, b"", None
+        self._last = (b"", 0, b"", None)        # encapsulation, end of the strings, their bytes, the struct
 
     def get(self, buf) -> struct.Struct | None:
-        if (type(buf) is bytes and buf[:2] == self.encapsulation and buf[12:self.end] == self.strings):
-            return self.layout
+        encapsulation, end, strings, layout = self._last
+        if type(buf) is bytes and buf[:2] == encapsulation and buf[12:end] == strings:
+            return layout
         return None
 
     def keep(self, buf, lengths: tuple, layout: struct.Struct) -> struct.Struct:
@@ -222,7 +224,7 @@ class _LastLayout:
         end = 12
         for n in lengths:
             end = align(end, 4) + 4 + n
-        self.encapsulation, self.end, self.strings, self.layout = bytes(buf[:2]), end, bytes(buf[12:end]), layout
+        self._last = (bytes(buf[:2]), end, bytes(buf[12:end]), layout)
         return layout
 
 
