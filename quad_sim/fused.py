@@ -42,21 +42,26 @@ SLOTS = 40
 
 NATIVE_LITTLE_ENDIAN = sys.byteorder == "little"   # the buffer's views are native; the wire is little-endian
 
-_HEAD = 32      # the arena's constants: gyro bias 0:3, accel bias 3:6, IMU std 6:9, odom std 9:13, sonar std 13,
+# The arena of a batch of n, in order (fb offsets):
+_HEAD = 32      # the constants: gyro bias 0:3, accel bias 3:6, IMU std 6:9, odom std 9:13, sonar std 13,
                 # min range 14, max range 15, gravity 16; which channels are noisy (1.0): IMU 17:20, odom
                 # 20:24, sonar 24
+# then, per vehicle times n from _HEAD on: the noise draws of the IMU (9), the odometry (12) and the sonar
+# (1), the readings (24), then a work vector (3), the plant's arrays (66 per vehicle) and its work space
+_IMU_DRAWS, _ODOM_DRAWS, _SONAR_DRAWS, _READINGS, _PLANT = 0, 9, 21, 22, 46
 _WORK = 7 * 17  # the integrator's work space (dynamics._rk4_batch)
-_BLOCK = 32 * 22    # the noise stream's block per vehicle: 32 steps of every sensor's draws
+_BLOCK = 32 * 22    # last, the noise stream's block per vehicle: 32 steps of every sensor's draws
 
 
-def _plant_at(n: int) -> int:
-    """Where the plant's arrays start in the arena of a batch of ``n``: after the constants, the noise draws
-    (22 per vehicle), the readings (24 per vehicle) and a work vector (3)."""
-    return _HEAD + 46 * n + 3
+@njit(cache=True, inline="always")
+def _plant_at(n):
+    """Where the plant's arrays start in the arena of a batch of ``n``."""
+    return _HEAD + _PLANT * n + 3
 
 
-def _block_at(n: int) -> int:
-    """Where the noise stream's block starts: after the plant's arrays (66 per vehicle and the work space)."""
+@njit(cache=True, inline="always")
+def _block_at(n):
+    """Where the noise stream's block starts: after the plant's arrays and the work space."""
     return _plant_at(n) + 66 * n + _WORK
 
 
@@ -73,15 +78,14 @@ def _take(fb, at, rows, cols):
 def _plant(fb, n):
     """The plant's arrays in the arena: state (n, 17), command (n, 4), lift and drag coefficients (n, 4),
     external wrench (n, 6), acceleration (n, 3), frame (28 n) and work space (7, 17)."""
-    at = _HEAD + 46 * n + 3            # _plant_at
-    state, at = _take(fb, at, n, 17)
+    state, at = _take(fb, _plant_at(n), n, 17)
     command, at = _take(fb, at, n, 4)
     k, at = _take(fb, at, n, 4)
     alpha, at = _take(fb, at, n, 4)
     wrench, at = _take(fb, at, n, 6)
     accel, at = _take(fb, at, n, 3)
     frame = fb[at:at + 28 * n]
-    work = fb[at + 28 * n:at + 28 * n + 7 * 17].reshape((7, 17))
+    work = fb[at + 28 * n:at + 28 * n + _WORK].reshape((7, 17))
     return state, command, k, alpha, wrench, accel, frame, work
 
 
@@ -137,24 +141,23 @@ def _sample_rows(state, accel, fb, wire, slots, stamp_ns, due, at):
     :meth:`.SimRuntime.samples` draws in), the sensors' kernels on it, each reading into ``wire`` (uint8) at
     its slot of ``slots`` (N, SLOTS)."""
     n = state.shape[0]
-    block = fb[_HEAD + 46 * n + 3 + 66 * n + 7 * 17:]          # _block_at
+    block = fb[_block_at(n):]
     f8, f4, i4 = wire.view(np.float64), wire.view(np.float32), wire.view(np.int32)
     sec, nanosec = stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000
-    taken, at = at, _HEAD
-    imu_draws = fb[at:at + 9 * n].reshape((3, n, 3))
-    odom_draws = fb[at + 9 * n:at + 21 * n].reshape((4, n, 3))
-    sonar_draws = fb[at + 21 * n:at + 22 * n]
-    at += 22 * n
-    readings = fb[at:at + 24 * n].reshape((n, 24))     # a row per vehicle: one reshape, then slices
+    imu_flat = fb[_HEAD + _IMU_DRAWS * n:_HEAD + _ODOM_DRAWS * n]
+    odom_flat = fb[_HEAD + _ODOM_DRAWS * n:_HEAD + _SONAR_DRAWS * n]
+    sonar_draws = fb[_HEAD + _SONAR_DRAWS * n:_HEAD + _READINGS * n]
+    start = _HEAD + _READINGS * n
+    readings = fb[start:start + 24 * n].reshape((n, 24))     # a row per vehicle: one reshape, then slices
     q, rates, force, pos = readings[:, 0:4], readings[:, 4:7], readings[:, 7:10], readings[:, 10:13]
     q_odom, velocity, rates_odom, distance = readings[:, 13:17], readings[:, 17:20], readings[:, 20:23], readings[:, 23]
-    f_world = fb[at + 24 * n:at + 24 * n + 3]
-    at = taken
+    f_world = fb[start + 24 * n:start + 24 * n + 3]
     if due & SONAR:
         at = _fill(sonar_draws, 1, fb[24:25], block, at)
     if due & ODOMETRY:
-        at = _fill(fb[_HEAD + 9 * n:_HEAD + 21 * n], 4, fb[20:24], block, at)
-    at = _fill(fb[_HEAD:_HEAD + 9 * n], 3, fb[17:20], block, at)
+        at = _fill(odom_flat, 4, fb[20:24], block, at)
+    at = _fill(imu_flat, 3, fb[17:20], block, at)
+    imu_draws, odom_draws = imu_flat.reshape((3, n, 3)), odom_flat.reshape((4, n, 3))
     if due & SONAR:
         _sonar(state, sonar_draws, fb[13], fb[14], fb[15], distance)
     if due & ODOMETRY:
@@ -199,10 +202,9 @@ class StepArena:
         fb[0:3], fb[3:6], fb[6:9] = sensors._gyro_bias, sensors._accel_bias, sensors._imu_noise.std
         fb[9:13], fb[13:16], fb[16] = sensors._odom_noise.std, (c.sonar_noise, c.sonar_min_range,
                                                                 c.sonar_max_range), sensors.gravity
-        at = _HEAD
-        sensors._imu_noise._buf = fb[at:at + 9 * n].reshape(3, n, 3)
-        sensors._odom_noise._buf = fb[at + 9 * n:at + 21 * n].reshape(4, n, 3)
-        sensors._sonar_noise._buf = fb[at + 21 * n:at + 22 * n].reshape(1, n)
+        sensors._imu_noise._buf = fb[_HEAD + _IMU_DRAWS * n:_HEAD + _ODOM_DRAWS * n].reshape(3, n, 3)
+        sensors._odom_noise._buf = fb[_HEAD + _ODOM_DRAWS * n:_HEAD + _SONAR_DRAWS * n].reshape(4, n, 3)
+        sensors._sonar_noise._buf = fb[_HEAD + _SONAR_DRAWS * n:_HEAD + _READINGS * n].reshape(1, n)
         fb[17:20], fb[20:24] = sensors._imu_noise.noisy, sensors._odom_noise.noisy
         fb[24] = sensors._sonar_noise.noisy[0]
         sensors.stream.adopt(fb[_block_at(n):])
@@ -222,13 +224,7 @@ class StepArena:
     def take(self, due: int) -> int:
         """Where in the block the draws of the samples ``due`` start, the block refilled first when they would
         run past its end; the stream's place moves on past them (the kernel reads them)."""
-        stream, count = self.stream, self.draws[due]
-        at = stream.at
-        if at + count > stream.block.shape[0]:
-            stream.refill()
-            at = 0
-        stream.at = at + count
-        return at
+        return self.stream.reserve(self.draws[due])
 
 
 def blank_slots(n: int) -> np.ndarray:

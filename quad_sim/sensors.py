@@ -113,11 +113,16 @@ class NormalStream:
             out = np.concatenate([self.block[self.at:], self.rng.standard_normal(count - (self.size - self.at))])
             self.at = self.size
             return out
+        at = self.reserve(count)
+        return self.block[at:at + count]
+
+    def reserve(self, count: int) -> int:
+        """Where in the block the next ``count`` numbers (at most a block) start, the block refilled first when
+        they would run past its end; they count as handed out (a compiled caller reads them there)."""
         if self.at + count > self.size:
             self.refill()
-        out = self.block[self.at:self.at + count]
-        self.at += count
-        return out
+        at, self.at = self.at, self.at + count
+        return at
 
     def refill(self) -> None:
         """The numbers not yet handed out to the block's start, the rest of it drawn anew."""
