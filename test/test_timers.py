@@ -89,3 +89,31 @@ def test_node_time_is_the_clock_s_time_through_steps_a_jump_back_and_a_switch_to
     node.set_parameters([Parameter("use_sim_time", value=False)])
     assert not kept.sim_time and abs(kept.now_ns() - time.time_ns()) < 1_000_000_000     # the system clock's
     kept.destroy()
+
+
+def test_a_node_s_clock_consumers_share_one_jump_callback_and_run_in_the_order_added(sim_time):
+    """ClockJumps: the NodeTime, two ClockTimers and one more consumer of a node cost one rclpy jump callback
+    per /clock update, not four; each sees the updated time, in the order added; the last one gone, it is
+    unregistered."""
+    from quad_smc.ros.timers import ClockJumps, NodeTime
+    node, tick, _ = sim_time
+    clock, made = node.get_clock(), []
+    create = clock.create_jump_callback
+    clock.create_jump_callback = lambda *a, **k: made.append(1) or create(*a, **k)
+    seen, ms = [], 1_000_000
+    kept = NodeTime(node)
+    fast = ClockTimer(node, 0.010, lambda: seen.append(("10 ms", kept.now_ns())))
+    slow = ClockTimer(node, 0.020, lambda: seen.append(("20 ms", kept.now_ns())))
+    jumps = ClockJumps.of(node)
+    last = jumps.add(lambda now, delta: seen.append(("moved", now, delta)))
+    for t in (10, 20):
+        tick(t * ms)
+    assert len(made) == 1
+    assert seen == [("10 ms", 10 * ms), ("moved", 10 * ms, 10 * ms),
+                    ("10 ms", 20 * ms), ("20 ms", 20 * ms), ("moved", 20 * ms, 10 * ms)]
+    for consumer in (fast, slow, kept):
+        consumer.destroy()
+    jumps.remove(last)
+    assert not hasattr(node, "_quad_clock_jumps")
+    tick(30 * ms)
+    assert len(seen) == 5

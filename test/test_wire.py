@@ -98,6 +98,26 @@ def test_range(stamp, frame, kind, limits, distance):
 
 
 @SETTINGS
+@given(stamp=stamps, frame=frames)
+def test_header(stamp, frame):
+    """lockstep's input_ack: a Header's bytes (as rclpy and the controller's acknowledgement write them, and from
+    a big-endian host) read as the message reads."""
+    import struct
+
+    from std_msgs.msg import Header
+
+    from quad_smc.ros.cdr import Template
+    m = Header(frame_id=frame)
+    m.stamp.sec, m.stamp.nanosec = stamp
+    want = (*stamp, frame)
+    assert cdr_codecs.decode_header(serialize_message(m)) == want
+    assert cdr_codecs.decode_header(Template(Header(frame_id=frame), [], stamp="stamp").pack(*stamp)) == want
+    assert cdr_codecs.decode_header(m) == want
+    big = b"\x00\x00\x00\x00" + struct.pack(">iII", *stamp, len(frame) + 1) + frame.encode() + b"\x00"
+    assert cdr_codecs.decode_header(big) == want
+
+
+@SETTINGS
 @given(stamp=stamps, frames_=st.tuples(frames, frames), p=vec, q=quat)
 def test_clock_and_transform(stamp, frames_, p, q):
     from geometry_msgs.msg import TransformStamped

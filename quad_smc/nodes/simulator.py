@@ -27,11 +27,11 @@ from quad_sim.runtime import SimRuntime, parse_command, sensor_config
 from quad_sim.vehicle import load_vehicle
 
 from ..offline.metrics import AnswerLatency
-from ..ros.cdr_codecs import JointStateDecoder
+from ..ros.cdr_codecs import JointStateDecoder, decode_header
 from ..ros.diagnostics import publish_status
 from ..ros.lockstep import ACK_QOS, TraceFile, stream_qos
 from ..ros.message_codecs import codecs
-from ..ros.messages import ROTOR_NAMES, sensor_templates, stamp, stamp_ns, tf_publishers
+from ..ros.messages import ROTOR_NAMES, sensor_templates, stamp, tf_publishers
 from ..ros.node import SchemaParameters, run_node
 from ..ros.pacing import resend_awaited, send_prepared, spin_flight
 from ..ros.qos import CLOCK_QOS, SENSOR_QOS
@@ -98,7 +98,7 @@ class Simulator(Node):
                                                     SENSOR_QOS, raw=p["cdr_codec"])
         self.create_subscription(String, "faults/inject", self._on_fault, 10)
         if self.awaited_inputs:
-            self.ack_sub = self.create_subscription(Header, "input_ack", self._on_ack, ACK_QOS)
+            self.ack_sub = self.create_subscription(Header, "input_ack", self._on_ack, ACK_QOS, raw=p["cdr_codec"])
         self.sim.warm_up()
         self.trace_file = TraceFile(self, self.sim, p["timeseries"])
         # In lockstep the simulator busy-waits on each answer: at a real-time priority that would starve
@@ -131,11 +131,12 @@ class Simulator(Node):
             self.in_lockstep = True
             self.get_logger().info("controller answering: stepping in lockstep")
 
-    def _on_ack(self, msg: Header) -> None:
-        """The controller took the input on ``frame_id`` stamped so."""
-        awaited = self.awaited_inputs.get(msg.frame_id)
+    def _on_ack(self, raw) -> None:
+        """The controller took the input on ``frame_id`` stamped so (a Header, as CDR bytes or a message)."""
+        sec, nanosec, topic = decode_header(raw)
+        awaited = self.awaited_inputs.get(topic)
         if awaited is not None:
-            awaited.discard(stamp_ns(msg.stamp))
+            awaited.discard(sec * 1_000_000_000 + nanosec)
 
     @property
     def inputs_awaited(self) -> bool:

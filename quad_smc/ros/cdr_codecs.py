@@ -3,7 +3,7 @@
 At 500 Hz most of a node's work would be rclpy building and converting Python
 message objects (an Imu is a header, three vectors and three covariance
 arrays). The nodes take their busy topics (IMU, command, odometry, setpoint,
-sonar) with ``raw=True`` and publish bytes (those and motor speeds, ``/tf``,
+sonar, lockstep's ``input_ack``) with ``raw=True`` and publish bytes (those and motor speeds, ``/tf``,
 ``/clock``) through the codecs here, on the layout rules of :mod:`.cdr`. The
 types on the wire are unchanged, so every other ROS node sees ordinary
 messages. Bytes in an encapsulation this module does not read are decoded by
@@ -28,6 +28,7 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu, JointState, Range
+from std_msgs.msg import Header
 
 from .cdr import COUNT, STAMP, Template, align, endianness, skip_string
 
@@ -282,6 +283,21 @@ def _range_layout(e: str, frame_count: int) -> struct.Struct:
     """After the frame: radiation_type (uint8), then field_of_view, min_range, max_range, range (float32)."""
     range_at = align(16 + frame_count + 1, 4) + 12
     return struct.Struct(f"{e}4xiI{range_at - 12}xf")
+
+
+# ---------------------------------------------------------------- std_msgs/Header (lockstep's input_ack)
+
+def decode_header(buf) -> tuple[int, int, str]:
+    """(sec, nanosec, frame_id) of Header bytes (or a Header)."""
+    e = endianness(buf)
+    if e is None:
+        m = _message(buf, Header)
+        return m.stamp.sec, m.stamp.nanosec, m.frame_id
+    sec, nanosec, count = _HEADER[e].unpack_from(buf, 4)
+    return sec, nanosec, bytes(buf[16:15 + count]).decode()     # the count takes in the terminating NUL
+
+
+_HEADER = {e: struct.Struct(f"{e}iII") for e in "<>"}     # the stamp, then the frame's length
 
 
 # ---------------------------------------------------------------- rosgraph_msgs/Clock, tf2_msgs/TFMessage

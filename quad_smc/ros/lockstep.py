@@ -13,12 +13,11 @@ its clock (the IMU watch, which may fail safe and say so on ``mode``) ran.
 from __future__ import annotations
 
 import numpy as np
-from rclpy.clock import ClockChange, JumpThreshold
-from rclpy.duration import Duration
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 
 from .cdr import Template
+from .timers import ClockJumps
 
 # Reliable: a lost acknowledgement would hold a step until lockstep_timeout.
 ACK_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
@@ -46,24 +45,22 @@ class InputAcks:
     _jumps = None
 
     def acknowledge_clock(self, node, answered) -> None:
-        """From now on acknowledge each /clock update on ``input_ack`` (frame_id ``/clock``) after the callbacks
-        on the node's clock registered before this call (its ClockTimers), unless ``answered(now_ns)``: an IMU
-        sample of that stamp was taken, and the simulator waits for the command instead."""
+        """From now on acknowledge each forward /clock update on ``input_ack`` (frame_id ``/clock``) after the
+        consumers of the node's clock added before this call (its ClockTimers), unless ``answered(now_ns)``: an
+        IMU sample of that stamp was taken, and the simulator waits for the command instead."""
         if self.pub is None:
             return
+        jumps = ClockJumps.of(node)
 
-        def on_jump(jump) -> None:
-            if jump.clock_change == ClockChange.ROS_TIME_NO_CHANGE and jump.delta.nanoseconds > 0:
-                now = node.get_clock().now().nanoseconds
-                if not answered(now):
-                    self.acknowledge("/clock", *divmod(now, 1_000_000_000))
-        self._jumps = node.get_clock().create_jump_callback(
-            JumpThreshold(min_forward=Duration(nanoseconds=1), min_backward=None, on_clock_change=False),
-            post_callback=on_jump)
+        def moved(now: int, delta: int) -> None:
+            if delta > 0 and jumps.sim_time and not answered(now):
+                self.acknowledge("/clock", *divmod(now, 1_000_000_000))
+        self._jumps = (jumps, jumps.add(moved))
 
     def destroy(self) -> None:
         if self._jumps is not None:
-            self._jumps.unregister()
+            jumps, consumer = self._jumps
+            jumps.remove(consumer)
             self._jumps = None
 
     def acknowledge(self, topic: str, sec: int, nanosec: int) -> None:

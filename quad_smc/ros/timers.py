@@ -11,11 +11,68 @@ executor's timer thread; in lockstep that costs more than the timers' own work
 executor's thread in both cases, from within the ``/clock`` callback under
 simulated time. A switch of time source at run time (``use_sim_time`` set) moves
 the timer between the two.
+
+A node's clock consumers (its ClockTimers, its :class:`NodeTime`, lockstep's
+/clock acknowledgement) share one jump callback, :class:`ClockJumps`: rclpy
+builds a jump's objects and each consumer read the clock again for every
+callback registered, on every ``/clock`` update.
 """
 from __future__ import annotations
 
 from rclpy.clock import ClockChange, JumpThreshold
 from rclpy.duration import Duration
+
+
+class ClockJumps:
+    """The one jump callback of ``node``'s clock that its consumers share (:meth:`of`): each ``/clock``
+    update reads the clock once and calls ``moved(now_ns, delta_ns)`` of every consumer, in the order they
+    were added (as rcl calls its own callbacks); a switch of time source calls ``switched(sim_time)``."""
+
+    @staticmethod
+    def of(node) -> ClockJumps:
+        jumps = getattr(node, "_quad_clock_jumps", None)
+        if jumps is None:
+            jumps = node._quad_clock_jumps = ClockJumps(node)
+        return jumps
+
+    def __init__(self, node):
+        self._node, self._clock = node, node.get_clock()
+        self.sim_time = self._clock.ros_time_is_active
+        self.now_ns = self._clock.now().nanoseconds      # the clock's time at the last update
+        self._consumers: list[tuple] = []
+        self._handle = self._clock.create_jump_callback(
+            JumpThreshold(min_forward=Duration(nanoseconds=1), min_backward=Duration(nanoseconds=-1),
+                          on_clock_change=True), post_callback=self._on_jump)
+
+    def add(self, moved, switched=None) -> tuple:
+        """Call ``moved(now_ns, delta_ns)`` on every change of the clock's time from now on, and ``switched``
+        on a switch of time source; the handle for :meth:`remove`."""
+        consumer = (moved, switched)
+        self._consumers.append(consumer)
+        return consumer
+
+    def remove(self, consumer: tuple) -> None:
+        """No more calls to ``consumer``; the last one gone, the jump callback is unregistered."""
+        if consumer in self._consumers:
+            self._consumers.remove(consumer)
+        if not self._consumers and self._handle is not None:
+            self._handle.unregister()
+            self._handle = None
+            if getattr(self._node, "_quad_clock_jumps", None) is self:
+                del self._node._quad_clock_jumps
+
+    def _on_jump(self, jump) -> None:
+        change = jump.clock_change
+        self.now_ns = now = self._clock.now().nanoseconds
+        if change in (ClockChange.ROS_TIME_ACTIVATED, ClockChange.ROS_TIME_DEACTIVATED):
+            self.sim_time = change == ClockChange.ROS_TIME_ACTIVATED
+            for _, switched in tuple(self._consumers):
+                if switched is not None:
+                    switched(self.sim_time)
+            return
+        delta = jump.delta.nanoseconds      # rcl's: the new time less the one before (every change comes)
+        for moved, _ in tuple(self._consumers):
+            moved(now, delta)
 
 
 class ClockTimer:
@@ -26,11 +83,9 @@ class ClockTimer:
         self.period_ns = int(round(period_s * 1e9))
         self._timer = None
         self._next_ns: int | None = None          # under simulated time: when the callback is due next
-        clock = node.get_clock()
-        self._jumps = clock.create_jump_callback(
-            JumpThreshold(min_forward=Duration(nanoseconds=1), min_backward=Duration(nanoseconds=-1),
-                          on_clock_change=True), post_callback=self._on_jump)
-        self._follow(clock.ros_time_is_active)
+        self._jumps = ClockJumps.of(node)
+        self._consumer = self._jumps.add(self._moved, self._follow)
+        self._follow(self._jumps.sim_time)
 
     def _follow(self, sim_time: bool) -> None:
         """On simulated time: counted from now on the jumps; on the system clock: an rclpy timer."""
@@ -38,19 +93,14 @@ class ClockTimer:
             if self._timer is not None:
                 self.node.destroy_timer(self._timer)
                 self._timer = None
-            self._next_ns = self.node.get_clock().now().nanoseconds + self.period_ns
+            self._next_ns = self._jumps.now_ns + self.period_ns
         elif self._timer is None:
             self._timer = self.node.create_timer(self.period_s, self.callback)
 
-    def _on_jump(self, jump) -> None:
-        change = jump.clock_change
-        if change in (ClockChange.ROS_TIME_ACTIVATED, ClockChange.ROS_TIME_DEACTIVATED):
-            self._follow(change == ClockChange.ROS_TIME_ACTIVATED)
-            return
+    def _moved(self, now: int, delta: int) -> None:
         if self._timer is not None or self._next_ns is None:
             return
-        now = self.node.get_clock().now().nanoseconds
-        if jump.delta.nanoseconds < 0:              # time went back (a replay restarted): count anew
+        if delta < 0:                               # time went back (a replay restarted): count anew
             self._next_ns = now + self.period_ns
         elif now >= self._next_ns:
             # As rcl's timers: once per update however far it jumped, the next due time on the period's grid.
@@ -58,7 +108,7 @@ class ClockTimer:
             self.callback()
 
     def destroy(self) -> None:
-        self._jumps.unregister()
+        self._jumps.remove(self._consumer)
         if self._timer is not None:
             self.node.destroy_timer(self._timer)
             self._timer = None
@@ -67,26 +117,22 @@ class ClockTimer:
 class NodeTime:
     """``node``'s clock read on every sample: ``sim_time`` whether it runs on simulated time, ``now_ns()`` its
     time. Under simulated time the clock moves only when /clock sets it (100 Hz by default, against 500 IMU
-    samples a second), so a jump callback keeps the time it was set to, and a sample reads that instead of
-    asking the clock (an rclpy Time built each time); on the system clock ``now_ns()`` asks it."""
+    samples a second), so the clock's jumps (:class:`ClockJumps`) keep the time it was set to, and a sample
+    reads that instead of asking the clock (an rclpy Time built each time); on the system clock ``now_ns()``
+    asks it."""
 
     def __init__(self, node):
-        self._clock = clock = node.get_clock()
-        self.sim_time = clock.ros_time_is_active
-        self._now_ns = clock.now().nanoseconds
-        self._jumps = clock.create_jump_callback(
-            JumpThreshold(min_forward=Duration(nanoseconds=1), min_backward=Duration(nanoseconds=-1),
-                          on_clock_change=True), post_callback=self._on_jump)
+        self._clock = node.get_clock()
+        self._jumps = ClockJumps.of(node)
+        self._consumer = self._jumps.add(lambda now, delta: None)      # kept registered while this lives
 
-    def _on_jump(self, jump) -> None:
-        if jump.clock_change in (ClockChange.ROS_TIME_ACTIVATED, ClockChange.ROS_TIME_DEACTIVATED):
-            self.sim_time = jump.clock_change == ClockChange.ROS_TIME_ACTIVATED
-            self._now_ns = self._clock.now().nanoseconds
-        else:                       # rcl's delta: the new time less the one before, in ns (every change comes)
-            self._now_ns += jump.delta.nanoseconds
+    @property
+    def sim_time(self) -> bool:
+        return self._jumps.sim_time
 
     def now_ns(self) -> int:
-        return self._now_ns if self.sim_time else self._clock.now().nanoseconds
+        jumps = self._jumps
+        return jumps.now_ns if jumps.sim_time else self._clock.now().nanoseconds
 
     def destroy(self) -> None:
-        self._jumps.unregister()
+        self._jumps.remove(self._consumer)

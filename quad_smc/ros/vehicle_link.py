@@ -13,10 +13,10 @@ from std_msgs.msg import Header
 from quad_sim.fused import ODOMETRY, SONAR
 from quad_sim.runtime import Sample, SimRuntime, parse_command
 
-from .cdr_codecs import JointStateDecoder
+from .cdr_codecs import JointStateDecoder, decode_header
 from .lockstep import ACK_QOS, stream_qos
 from .message_codecs import codecs
-from .messages import ROTOR_NAMES, sensor_templates, stamp_ns
+from .messages import ROTOR_NAMES, sensor_templates
 from .qos import SENSOR_QOS
 from .sample_wire import SampleWire
 
@@ -46,7 +46,7 @@ class VehicleLink:
         # Per lockstep input, the stamps sent and not yet acknowledged by the vehicle's controller.
         self.awaited: dict[str, set[int]] = {topic: set() for topic in inputs}
         if inputs:
-            self.ack_sub = node.create_subscription(Header, ns + "input_ack", self._on_ack, ACK_QOS)
+            self.ack_sub = node.create_subscription(Header, ns + "input_ack", self._on_ack, ACK_QOS, raw=cdr_codec)
         self.last_command_stamp, self.rejected_commands = -1, 0
         self.awaiting: int | None = None          # the stamp of the IMU sample sent last, None: none this step
         self.on_answer = lambda: None             # called with every command that answers the awaited sample
@@ -67,10 +67,11 @@ class VehicleLink:
         if self.last_command_stamp == self.awaiting:
             self.on_answer()
 
-    def _on_ack(self, msg: Header) -> None:
-        awaited = self.awaited.get(msg.frame_id)
+    def _on_ack(self, raw) -> None:
+        sec, nanosec, topic = decode_header(raw)
+        awaited = self.awaited.get(topic)
         if awaited is not None:
-            awaited.discard(stamp_ns(msg.stamp))
+            awaited.discard(sec * 1_000_000_000 + nanosec)
 
     def prepare(self, offset: int) -> tuple[list, list, list, object]:
         """The samples due now: (the sonar and IMU messages to send, with their publishers), the odometry and
