@@ -250,6 +250,13 @@ class SimRuntime:
         self.command[:] = speeds
         self.last_command_ns = self.t_ns
 
+    def set_vehicle_command(self, speeds: list[float], n: int = 0) -> None:
+        """:meth:`set_command` of vehicle ``n`` alone: its four rotor speeds [rad/s] (a node's command; a row
+        set number by number costs a third of a (1, 4) array's assignment)."""
+        row = self.command[n]
+        row[0], row[1], row[2], row[3] = speeds
+        self.last_command_ns = self.t_ns
+
     def trace_arrays(self) -> dict[str, np.ndarray]:
         """What :attr:`trace` recorded, one row per step: ``t_ns`` (S,), ``imu_ns`` (S,) the stamp of the IMU
         sample given in the step (-1: none), ``state`` (S, N, 17) before the step, ``command`` (S, N, 4) [rad/s]

@@ -196,3 +196,15 @@ def test_an_offline_flight_fused_is_the_flight_stage_by_stage(monkeypatch):
             assert np.array_equal(value, getattr(staged.trace, name)), name
             compared += 1
     assert compared >= 10 and fast.tracker.mission.arrivals == staged.tracker.mission.arrivals
+
+
+def test_one_vehicle_s_command_is_set_command_of_its_row_alone():
+    """set_vehicle_command (the node's command) writes the row set_command would, and feeds the watchdog."""
+    by_row, whole = _runtime(3, SensorConfig()), _runtime(3, SensorConfig())
+    for sim in (by_row, whole):
+        sim.set_command(np.full((3, 4), 100.0))
+        sim.advance()
+    by_row.set_vehicle_command([1.0, 2.0, 3.0, 4.0], 1)
+    whole.set_command([[100.0] * 4, [1.0, 2.0, 3.0, 4.0], [100.0] * 4])
+    assert by_row.command.tolist() == whole.command.tolist()
+    assert by_row.last_command_ns == whole.last_command_ns == by_row.t_ns > 0

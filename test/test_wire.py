@@ -1,4 +1,7 @@
 """The CDR codecs of the busy topics agree with rclpy's own serialization, both ways."""
+import struct
+
+import numpy as np
 import pytest
 from conftest import tf2_msgs
 from geometry_msgs.msg import PoseStamped  # noqa: E402
@@ -41,6 +44,12 @@ def test_imu(stamp, frame, q, w, a, covs):
     m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z = a
     assert cdr_codecs.decode_imu(serialize_message(m)) == (*stamp, q, w, a)
     assert deserialize_message(cdr_codecs.ImuWire(m).pack(*stamp, q, w, a), Imu) == m
+    # Into the controller's sample: bytes (the compiled path), other bytes-like and the message (the rest)
+    want = [q[0], q[1], q[2], q[3], q[0], *w, *a]
+    for raw in (serialize_message(m), bytearray(serialize_message(m)), m):
+        sample = np.full(11, np.nan)
+        assert cdr_codecs.decode_imu_into(raw, sample) == stamp
+        assert sample.tolist() == want
 
 
 names = st.lists(st.text(st.characters(codec="ascii", exclude_characters="\x00"), max_size=9), max_size=5)
@@ -167,6 +176,18 @@ def test_big_endian_bytes_decode_like_little_endian():
     big = bytearray(b"\x00\x00\x00\x00")
     big += struct_swap(little[4:], [("i", 4), ("I", 4), ("I", 4)], "imu\x00")
     assert cdr_codecs.decode_imu(bytes(big)) == cdr_codecs.decode_imu(little)
+    samples = np.zeros((2, 11))
+    assert cdr_codecs.decode_imu_into(bytes(big), samples[0]) == cdr_codecs.decode_imu_into(little, samples[1])
+    assert samples[0].tolist() == samples[1].tolist() and samples[0, 0] == 1.0
+
+
+def test_imu_bytes_cut_short_are_read_by_the_struct_path_which_says_so():
+    """Ending in the force (its covariance and last number cut off): not read by the compiled path."""
+    raw = serialize_message(stamped(Imu(), (7, 8), "imu"))
+    sample = np.zeros(11)
+    assert cdr_codecs.decode_imu_into(raw[:-72], sample) == (7, 8)      # the covariance is not read
+    with pytest.raises(struct.error):
+        cdr_codecs.decode_imu_into(raw[:-80], sample)
 
 
 def struct_swap(body: bytes, head, text: str) -> bytes:

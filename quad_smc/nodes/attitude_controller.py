@@ -29,6 +29,7 @@ from quad_sim.vehicle import load_vehicle
 from ..control.gains import GAIN_SCHEMA, gains_file, load_gains, uses_default_gains
 from ..control.runtime import WATCH_PERIOD_S, ControllerRuntime, seen_at
 from ..ros.cdr_codecs import decode_imu_into, decode_pose_stamped, decode_range
+from ..ros.cdr_codecs import warm_up as warm_up_codecs
 from ..ros.diagnostics import log_events, mode_level, publish_status
 from ..ros.executors import own_executor
 from ..ros.lockstep import InputAcks, TraceFile, input_qos
@@ -77,6 +78,7 @@ class AttitudeController(Node):
         model = load_rotor_model(p["model_file"]) if p["model_file"] else None
         self.runtime = ControllerRuntime(self.vehicle, p.values, p["imu_rate"], model=model)
         self.runtime.warm_up()
+        warm_up_codecs()
         self._graph_missing = list(p["wait_for_graph"]) if self.get_parameter("use_sim_time").value else []
         self._graph_said = False
         # Commands at a stated tick of simulated time (`quad-smc fly --arm-at`): the same runtime call offline.

@@ -123,7 +123,7 @@ class Simulator(Node):
         if speeds is None:
             self.rejected_commands += 1
             return
-        self.sim.set_command([speeds])
+        self.sim.set_vehicle_command(speeds)
         self.last_command_stamp = sec * 1_000_000_000 + nanosec
         if self.latency.answered_by(self.last_command_stamp, time.monotonic()):
             self.stats["answered"] += 1

@@ -24,9 +24,12 @@ from __future__ import annotations
 import functools
 import struct
 
+import numpy as np
+from numba import njit
+
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-from rclpy.serialization import deserialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Imu, JointState, Range
 from std_msgs.msg import Header
 
@@ -88,7 +91,12 @@ def decode_imu(buf):
 def decode_imu_into(buf, sample) -> tuple[int, int]:
     """:func:`decode_imu` into ``sample`` (11,): ``w`` then the wire's order (x, y, z, w, the rates, the
     specific force), so that ``sample[:4]`` is (w, x, y, z), ``sample[5:8]`` the rates and ``sample[8:]``
-    the force; (sec, nanosec). One ``struct`` call and two copies."""
+    the force; (sec, nanosec). Little-endian bytes in one compiled call (a third of the ``struct`` call and
+    copies, which read the rest)."""
+    if type(buf) is bytes:
+        read, sec, nanosec = _imu_little_endian(buf, sample)
+        if read:
+            return sec, nanosec
     e = endianness(buf)
     if e is None:
         sec, nanosec, (qw, qx, qy, qz), w, a = decode_imu(buf)
@@ -100,6 +108,39 @@ def decode_imu_into(buf, sample) -> tuple[int, int]:
     return values[0], values[1]
 
 
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the compiled decoders, so that the first sample does not wait."""
+    decode_imu_into(serialize_message(Imu()), np.zeros(11))
+
+
+@njit(cache=True, inline="always")
+def _uint32(buf, at):
+    return (np.int64(buf[at]) | (np.int64(buf[at + 1]) << 8) | (np.int64(buf[at + 2]) << 16)
+            | (np.int64(buf[at + 3]) << 24))
+
+
+@njit(cache=True)
+def _imu_little_endian(buf, sample):
+    """:func:`decode_imu_into` of little-endian CDR bytes, the doubles' bytes copied as they are (the
+    numbers ``struct`` reads); (False, 0, 0) for bytes of another encapsulation, or too short."""
+    size = len(buf)
+    if size < 16 or buf[0] != 0 or buf[1] != 1:
+        return False, np.int64(0), np.int64(0)
+    at = 4 + (12 + _uint32(buf, 12) + 7) // 8 * 8   # the orientation, after the frame (its count has the NUL)
+    if size < at + 224:                          # 4 + 9 + 3 + 9 + 3 doubles: to the force's end
+        return False, np.int64(0), np.int64(0)
+    out = sample.view(np.uint8)
+    for i in range(32):                          # orientation x, y, z, w; w again first
+        out[8 + i] = buf[at + i]
+    for i in range(8):
+        out[i] = buf[at + 24 + i]
+    for i in range(24):                          # the rates after the orientation's covariance, the force after theirs
+        out[40 + i] = buf[at + 104 + i]
+        out[64 + i] = buf[at + 200 + i]
+    sec = _uint32(buf, 4)
+    return True, sec - ((sec >> 31) << 32), _uint32(buf, 8)      # sec is an int32
+
+
 # ---------------------------------------------------------------- sensor_msgs/JointState
 
 class JointStateWire(Template):
@@ -109,9 +150,14 @@ class JointStateWire(Template):
         msg = JointState(name=list(names), velocity=[0.0] * len(names))
         msg.header.frame_id = frame_id
         super().__init__(msg, [("velocity", len(names))])
+        (self._velocity_at, self._velocity), = self._groups
 
-    def pack(self, sec: int, nanosec: int, velocity) -> bytes:  # noqa: D102
-        return super().pack(sec, nanosec, velocity)
+    def pack(self, sec: int, nanosec: int, velocity) -> bytes:
+        """:meth:`Template.pack` of the one group, without its loop (500 commands a second)."""
+        buf = self.buf
+        STAMP["<"].pack_into(buf, self.stamp_at, sec, nanosec)
+        self._velocity.pack_into(buf, self._velocity_at, *velocity)
+        return bytes(buf)
 
 
 class JointStateDecoder:
