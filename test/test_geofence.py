@@ -57,6 +57,20 @@ def test_a_good_goal_passes_and_the_limits_follow_the_parameters():
 
 
 @pytest.mark.unit
+def test_the_verdicts_of_a_batch_are_each_row_s_breach():
+    """Geofence.breaches (the tracker's per sample) says what breach says of each row: inside, beyond the
+    radius, above the ceiling, on the edge, NaN; and nothing when the fence is off."""
+    fence = Geofence({"fence.radius": 5.0, "fence.max_altitude": 3.0, "max_altitude": 3.0})
+    rows = [(0.0, 0.0, 1.0), (6.0, 0.0, 1.0), (3.0, 4.0, 1.0), (0.0, 0.0, 3.5), (math.nan, 0.0, 1.0),
+            (3.0, 4.0, 3.0), (-4.0, -3.5, 2.0)]
+    verdicts = fence.breaches(np.array(rows))
+    assert verdicts == [fence.breach(r) for r in rows]
+    assert [bool(v) for v in verdicts] == [False, True, False, True, False, False, True]
+    off = Geofence({"fence.enabled": False})
+    assert off.breaches(np.array(rows)) == [""] * len(rows)
+
+
+@pytest.mark.unit
 def test_waypoints_outside_the_limits_are_refused_at_load():
     check_waypoints(tracker_params(mission="waypoints"))          # the shipped missions fit the defaults
     check_waypoints(tracker_params(mission="hover"))

@@ -56,6 +56,14 @@ class Geofence:
         outside = self._outside(position)
         return f"geofence: {outside}" if outside else ""
 
+    def breaches(self, positions) -> list[str]:
+        """:meth:`breach` of each row of ``positions`` (N, 3); the words are built only for a row outside."""
+        if not self.p["fence.enabled"]:
+            return [""] * len(positions)
+        radius, top = self.p["fence.radius"], self.p["fence.max_altitude"]
+        return ["" if math.hypot(x, y) <= radius and z <= top else self.breach((x, y, z))
+                for x, y, z in np.asarray(positions, dtype=float).tolist()]
+
     def _outside(self, position) -> str:
         if not self.p["fence.enabled"]:
             return ""

@@ -158,7 +158,7 @@ class TrackerRuntime(Operations):
             if op.waits is not None and op.running and not self.flying and t > op.waits[2]:
                 self._takeoff_when_armed(op, t)          # refused: the arming did not come
         if self.fence.p["fence.enabled"]:
-            self.breaches = [self.fence.breach(p) for p in position]
+            self.breaches = self.fence.breaches(position)
         elif self.breaches[0] != "":
             self.breaches = [""] * self.batch
         out = self._setpoint

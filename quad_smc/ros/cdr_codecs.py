@@ -285,9 +285,15 @@ class PoseStampedWire(Template):
         msg = PoseStamped()
         msg.header.frame_id = frame_id
         super().__init__(msg, [("pose.position.x", 7)])
+        (self._pose_at, self._pose), = self._groups
 
-    def pack(self, sec: int, nanosec: int, position, q) -> bytes:  # noqa: D102 - q (w, x, y, z)
-        return super().pack(sec, nanosec, (*position, q[1], q[2], q[3], q[0]))
+    def pack(self, sec: int, nanosec: int, position, q) -> bytes:
+        """:meth:`Template.pack` of the pose, ``q`` (w, x, y, z), without its loop (a setpoint per odometry)."""
+        buf = self.buf
+        STAMP["<"].pack_into(buf, self.stamp_at, sec, nanosec)
+        x, y, z = position
+        self._pose.pack_into(buf, self._pose_at, x, y, z, q[1], q[2], q[3], q[0])
+        return bytes(buf)
 
 
 def decode_pose_stamped(buf):
