@@ -149,6 +149,9 @@ class Simulator(Node):
         acknowledgements; True when some are awaited. Offline they are taken in that order too."""
         if not self.awaited_inputs or self._outbox is None:
             return False
+        if not self._sonar_stamps and not self._after:      # the IMU sample alone (four steps in five)
+            self._inputs = []
+            return self.inputs_awaited
         offset, awaited = self.stamp_offset_ns, self.awaited_inputs
         self._inputs = [(p, m) for p, m in self._outbox if p is self.sonar_pub]
         self._outbox = [(p, m) for p, m in self._outbox if p is not self.sonar_pub]
