@@ -407,7 +407,7 @@ class ControllerRuntime:
             kept = self._accept(q, w, f)
         if kept is None:                                  # every vehicle's sample rejected: nothing changes
             return self._held()
-        held = () if kept.all() else [(a, a[~kept].copy()) for a in est.row_state()]
+        held = () if all(kept.tolist()) else [(a, a[~kept].copy()) for a in est.row_state()]
         est.imu_update(self._q_unit, w, f)
         self.last_sample_t = t
         flying = self._steer(t, seen_ns, kept)
@@ -466,10 +466,10 @@ class ControllerRuntime:
 
     def _accept(self, q: np.ndarray, w: np.ndarray, f: np.ndarray) -> np.ndarray | None:
         """The vehicles whose sample is taken (valid and not stuck: :func:`imu_gate`, which also writes the unit
-        quaternions); None when no vehicle's is. The rejected are counted."""
-        invalid, stuck = imu_gate(np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(w, dtype=float),
-                               np.ascontiguousarray(f, dtype=float), self._previous, self._repeats,
-                               self.p["imu_stuck_samples"], self._accepted, self._q_unit)
+        quaternions); None when no vehicle's is. The rejected are counted. ``q``, ``w``, ``f``: C-contiguous
+        float arrays (:meth:`_imu` made them so)."""
+        invalid, stuck = imu_gate(q, w, f, self._previous, self._repeats, self.p["imu_stuck_samples"],
+                                  self._accepted, self._q_unit)
         self.rejected["imu"] += invalid
         self.rejected["imu_stuck"] += stuck
         return None if invalid + stuck == self.batch else self._accepted
@@ -478,7 +478,7 @@ class ControllerRuntime:
         """The supervisors' checks on the taken sample (a silent sonar starts a failsafe), then the law for every
         vehicle that flies with a setpoint; one armed without a setpoint idles. The law's state of a vehicle it
         did not steer stays as it was. Returns the vehicles that fly."""
-        est, sups, steered, flying = self.estimator, self.supervisors, self._steered, []
+        est, sups, steered, flying, n_steered = self.estimator, self.supervisors, self._steered, [], 0
         for n in range(self.batch):
             steered[n] = False
             if not kept[n]:
@@ -498,7 +498,7 @@ class ControllerRuntime:
                     self.command[n] = self.vehicle.rotor_speed_min   # armed without a setpoint: idle, the law waits
                 else:
                     steered[n] = True
-        n_steered = int(steered.sum())
+                    n_steered += 1
         if n_steered:
             partial = n_steered < self.batch
             law_state = [(a, a[~steered].copy()) for a in self.ctrl.row_state()] if partial else ()
