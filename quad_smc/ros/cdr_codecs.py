@@ -236,15 +236,15 @@ class OdometryWire(Template):
 
 def decode_odometry(buf):
     """(sec, nanosec, position, (w, x, y, z), body linear velocity, body rates) of Odometry bytes."""
-    e = endianness(buf)
-    if e is None:
-        m = _message(buf, Odometry)
-        p, o = m.pose.pose.position, m.pose.pose.orientation
-        v, r = m.twist.twist.linear, m.twist.twist.angular
-        return (m.header.stamp.sec, m.header.stamp.nanosec, (p.x, p.y, p.z), (o.w, o.x, o.y, o.z),
-                (v.x, v.y, v.z), (r.x, r.y, r.z))
-    layout = _odometry_layout.get(buf)
+    layout = _odometry_layout.get(buf)          # bytes of the last layout: read at once
     if layout is None:
+        e = endianness(buf)
+        if e is None:
+            m = _message(buf, Odometry)
+            p, o = m.pose.pose.position, m.pose.pose.orientation
+            v, r = m.twist.twist.linear, m.twist.twist.angular
+            return (m.header.stamp.sec, m.header.stamp.nanosec, (p.x, p.y, p.z), (o.w, o.x, o.y, o.z),
+                    (v.x, v.y, v.z), (r.x, r.y, r.z))
         # After header.frame_id and child_frame_id: pose (7 doubles), cov[36], twist (6), cov[36].
         lengths = _string_lengths(buf, e, 2)
         layout = _odometry_layout.keep(buf, lengths, _after_strings(e, "7d288x6d", lengths))
