@@ -6,7 +6,9 @@
 * ``controller_imu_callback_us``: the attitude controller's IMU callback, armed and flying a hover
   setpoint (sample decoded from CDR bytes, checked, estimator, smc_oc, mixer, command encoded); the
   command's publish is replaced by nothing. ``controller_clock_read_us``: what keeping the node's time
-  costs each /clock update (100 Hz; the callback reads the kept time).
+  costs each /clock update (100 Hz; the callback reads the kept time). The node clock's consumers share
+  one jump callback (``ClockJumps``), which keeps the time for all of them: NodeTime's own share is
+  a call that does nothing, so this is about zero, within the host's noise either way.
 * ``simulator_sample_step_us``: one 2 ms step of the simulator node in lockstep (the IMU sample and,
   at their rates, sonar, odometry, motor speeds and /clock, all encoded; then two 1 ms RK4 steps); its
   publishes replaced by nothing.
@@ -66,8 +68,8 @@ def _node(make, params_file: str, *arguments: str):
 
 
 def _clock_read_us(ctl, samples: int, repeats: int) -> float:
-    """What the controller's NodeTime adds to each /clock update (its jump callback keeps the time the IMU
-    callback reads): a /clock update's cost with it, less without it. Left out of the IMU callback's figure,
+    """What the controller's NodeTime adds to each /clock update (the shared jump callback keeps the time the
+    IMU callback reads): a /clock update's cost with it, less without it. Left out of the IMU callback's figure,
     which reads the kept time; /clock comes at 100 Hz against 500 IMU samples, so a fifth of this belongs
     to each sample."""
     from rclpy.time import Time
