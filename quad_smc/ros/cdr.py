@@ -139,3 +139,13 @@ class Template:
         for (at, st), values in zip(self._groups, groups):
             st.pack_into(buf, at, *values)
         return bytes(buf)
+
+    def pack_one(self, sec: int, nanosec: int, *values) -> bytes:
+        """:meth:`pack` of a template of one group, its values (wire order) the arguments: without the loop
+        over groups and their tuples (the busy messages, hundreds a second)."""
+        buf = self.buf
+        if self.stamp_at is not None:
+            STAMP["<"].pack_into(buf, self.stamp_at, sec, nanosec)
+        at, st = self._groups[0]
+        st.pack_into(buf, at, *values)
+        return bytes(buf)

@@ -150,14 +150,9 @@ class JointStateWire(Template):
         msg = JointState(name=list(names), velocity=[0.0] * len(names))
         msg.header.frame_id = frame_id
         super().__init__(msg, [("velocity", len(names))])
-        (self._velocity_at, self._velocity), = self._groups
 
-    def pack(self, sec: int, nanosec: int, velocity) -> bytes:
-        """:meth:`Template.pack` of the one group, without its loop (500 commands a second)."""
-        buf = self.buf
-        STAMP["<"].pack_into(buf, self.stamp_at, sec, nanosec)
-        self._velocity.pack_into(buf, self._velocity_at, *velocity)
-        return bytes(buf)
+    def pack(self, sec: int, nanosec: int, velocity) -> bytes:  # noqa: D102
+        return self.pack_one(sec, nanosec, *velocity)
 
 
 class JointStateDecoder:
@@ -285,15 +280,9 @@ class PoseStampedWire(Template):
         msg = PoseStamped()
         msg.header.frame_id = frame_id
         super().__init__(msg, [("pose.position.x", 7)])
-        (self._pose_at, self._pose), = self._groups
 
-    def pack(self, sec: int, nanosec: int, position, q) -> bytes:
-        """:meth:`Template.pack` of the pose, ``q`` (w, x, y, z), without its loop (a setpoint per odometry)."""
-        buf = self.buf
-        STAMP["<"].pack_into(buf, self.stamp_at, sec, nanosec)
-        x, y, z = position
-        self._pose.pack_into(buf, self._pose_at, x, y, z, q[1], q[2], q[3], q[0])
-        return bytes(buf)
+    def pack(self, sec: int, nanosec: int, position, q) -> bytes:  # noqa: D102 - q (w, x, y, z)
+        return self.pack_one(sec, nanosec, *position, q[1], q[2], q[3], q[0])
 
 
 def decode_pose_stamped(buf):
@@ -317,7 +306,7 @@ class RangeWire(Template):
         super().__init__(template, [("range", 1, "f")])
 
     def pack(self, sec: int, nanosec: int, distance: float) -> bytes:  # noqa: D102
-        return super().pack(sec, nanosec, (distance,))
+        return self.pack_one(sec, nanosec, distance)
 
 
 def decode_range(buf):
@@ -367,4 +356,4 @@ class TransformWire(Template):
         super().__init__(template, [("transforms[0].transform.translation.x", 7)], stamp="transforms[0].header.stamp")
 
     def pack(self, sec: int, nanosec: int, position, q) -> bytes:  # noqa: D102 - q (w, x, y, z)
-        return super().pack(sec, nanosec, (*position, q[1], q[2], q[3], q[0]))
+        return self.pack_one(sec, nanosec, *position, q[1], q[2], q[3], q[0])

@@ -62,7 +62,7 @@ class VehicleLink:
         if speeds is None:
             self.rejected_commands += 1
             return
-        self.sim.set_command([speeds])
+        self.sim.set_vehicle_command(speeds)
         self.last_command_stamp = sec * 1_000_000_000 + nanosec
         if self.last_command_stamp == self.awaiting:
             self.on_answer()
