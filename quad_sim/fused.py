@@ -60,6 +60,14 @@ def _plant_at(n):
 
 
 @njit(cache=True, inline="always")
+def _draws(fb, n):
+    """The noise draws in the arena of a batch of ``n``, flat: the IMU's (3 channels of (n, 3)), the odometry's
+    (4 of (n, 3)) and the sonar's (n)."""
+    return (fb[_HEAD + _IMU_DRAWS * n:_HEAD + _ODOM_DRAWS * n], fb[_HEAD + _ODOM_DRAWS * n:_HEAD + _SONAR_DRAWS * n],
+            fb[_HEAD + _SONAR_DRAWS * n:_HEAD + _READINGS * n])
+
+
+@njit(cache=True, inline="always")
 def _block_at(n):
     """Where the noise stream's block starts: after the plant's arrays and the work space."""
     return _plant_at(n) + 66 * n + _WORK
@@ -144,9 +152,7 @@ def _sample_rows(state, accel, fb, wire, slots, stamp_ns, due, at):
     block = fb[_block_at(n):]
     f8, f4, i4 = wire.view(np.float64), wire.view(np.float32), wire.view(np.int32)
     sec, nanosec = stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000
-    imu_flat = fb[_HEAD + _IMU_DRAWS * n:_HEAD + _ODOM_DRAWS * n]
-    odom_flat = fb[_HEAD + _ODOM_DRAWS * n:_HEAD + _SONAR_DRAWS * n]
-    sonar_draws = fb[_HEAD + _SONAR_DRAWS * n:_HEAD + _READINGS * n]
+    imu_flat, odom_flat, sonar_draws = _draws(fb, n)
     start = _HEAD + _READINGS * n
     readings = fb[start:start + 24 * n].reshape((n, 24))     # a row per vehicle: one reshape, then slices
     q, rates, force, pos = readings[:, 0:4], readings[:, 4:7], readings[:, 7:10], readings[:, 10:13]
@@ -202,9 +208,9 @@ class StepArena:
         fb[0:3], fb[3:6], fb[6:9] = sensors._gyro_bias, sensors._accel_bias, sensors._imu_noise.std
         fb[9:13], fb[13:16], fb[16] = sensors._odom_noise.std, (c.sonar_noise, c.sonar_min_range,
                                                                 c.sonar_max_range), sensors.gravity
-        sensors._imu_noise._buf = fb[_HEAD + _IMU_DRAWS * n:_HEAD + _ODOM_DRAWS * n].reshape(3, n, 3)
-        sensors._odom_noise._buf = fb[_HEAD + _ODOM_DRAWS * n:_HEAD + _SONAR_DRAWS * n].reshape(4, n, 3)
-        sensors._sonar_noise._buf = fb[_HEAD + _SONAR_DRAWS * n:_HEAD + _READINGS * n].reshape(1, n)
+        imu, odom, sonar = _draws(fb, n)
+        sensors._imu_noise._buf, sensors._odom_noise._buf = imu.reshape(3, n, 3), odom.reshape(4, n, 3)
+        sensors._sonar_noise._buf = sonar.reshape(1, n)
         fb[17:20], fb[20:24] = sensors._imu_noise.noisy, sensors._odom_noise.noisy
         fb[24] = sensors._sonar_noise.noisy[0]
         sensors.stream.adopt(fb[_block_at(n):])
