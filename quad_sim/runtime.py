@@ -250,11 +250,9 @@ class SimRuntime:
         self.command[:] = speeds
         self.last_command_ns = self.t_ns
 
-    def set_vehicle_command(self, speeds: list[float], n: int = 0) -> None:
-        """:meth:`set_command` of vehicle ``n`` alone: its four rotor speeds [rad/s] (a node's command; a row
-        set number by number costs a third of a (1, 4) array's assignment)."""
-        row = self.command[n]
-        row[0], row[1], row[2], row[3] = speeds
+    def command_written(self) -> None:
+        """A node wrote a vehicle's command into :attr:`command` in place (a codec decoding into its row):
+        the watchdog is fed as by :meth:`set_command`."""
         self.last_command_ns = self.t_ns
 
     def trace_arrays(self) -> dict[str, np.ndarray]:

@@ -2,6 +2,7 @@
 uses: messages, timers (on simulated time too), services, parameter services, QoS events; and polls."""
 import time
 
+import numpy as np
 import pytest
 import rclpy  # noqa: E402  (conftest stops the run, naming why, when rclpy cannot start a node)
 from rcl_interfaces.msg import Parameter, ParameterValue  # noqa: E402
@@ -116,6 +117,20 @@ def test_latency_histogram_summary():
     assert s["samples"] == 101 and s["median_ms"] == pytest.approx(0.31, abs=0.011)
     assert s["p99_ms"] == pytest.approx(5.0, abs=0.011)     # the 100th of 101 values
     assert s["max_ms"] == pytest.approx(250.0) and s["late_share"] == pytest.approx(2 / 101)
+
+
+@pytest.mark.node
+def test_latency_histogram_bins_as_one_record_at_a_time_would():
+    """Records kept and binned together (past FOLD_EVERY, and at a read) land in the bins that binning each
+    at once gives: ``int(seconds / resolution)``, the last bin beyond the limit, none below zero."""
+    h = LatencyHistogram(resolution=1e-5, limit=0.1, late_after=0.002)
+    values = np.random.default_rng(3).exponential(0.003, h.FOLD_EVERY + 1000).tolist() + [0.0, -1e-6, 7.0]
+    expected = np.zeros_like(h.counts)
+    for seconds in values:
+        h.record(seconds)
+        expected[min(int(seconds / 1e-5) if seconds > 0 else 0, expected.size - 1)] += 1
+    assert h.n == len(values) and h.counts.tolist() == expected.tolist()
+    assert h.max == 7.0 and h.late == sum(v > 0.002 for v in values)
 
 
 @pytest.mark.node

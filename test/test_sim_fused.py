@@ -198,13 +198,15 @@ def test_an_offline_flight_fused_is_the_flight_stage_by_stage(monkeypatch):
     assert compared >= 10 and fast.tracker.mission.arrivals == staged.tracker.mission.arrivals
 
 
-def test_one_vehicle_s_command_is_set_command_of_its_row_alone():
-    """set_vehicle_command (the node's command) writes the row set_command would, and feeds the watchdog."""
+def test_a_command_written_into_its_row_is_set_command_of_that_row():
+    """A row written in place and command_written (the node's command) are what set_command does: the same
+    command, and the watchdog fed."""
     by_row, whole = _runtime(3, SensorConfig()), _runtime(3, SensorConfig())
     for sim in (by_row, whole):
         sim.set_command(np.full((3, 4), 100.0))
         sim.advance()
-    by_row.set_vehicle_command([1.0, 2.0, 3.0, 4.0], 1)
+    by_row.command[1] = [1.0, 2.0, 3.0, 4.0]
+    by_row.command_written()
     whole.set_command([[100.0] * 4, [1.0, 2.0, 3.0, 4.0], [100.0] * 4])
     assert by_row.command.tolist() == whole.command.tolist()
     assert by_row.last_command_ns == whole.last_command_ns == by_row.t_ns > 0

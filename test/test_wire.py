@@ -168,6 +168,47 @@ def test_joint_states_of_the_same_length_but_other_sequences_read_apart():
         assert decoder(raw)[3:5] == (position, velocity)
 
 
+speeds = st.one_of(st.floats(0.0, 2000.0), st.sampled_from([-1.0, -0.0, 0.0, 1500.0, float("nan"), float("inf")]))
+rotor_names = st.one_of(st.just(["rotor_1", "rotor_2", "rotor_3", "rotor_4"]), st.just([]),
+                        st.permutations(["rotor_1", "rotor_2", "rotor_3", "rotor_4"]),
+                        st.just(["rotor_1", "rotor_2", "rotor_3", "rotor_5"]))
+
+
+@SETTINGS
+@given(st.lists(st.tuples(stamps, st.sampled_from(["", "base_link", "b"]), rotor_names,
+                          st.lists(speeds, min_size=3, max_size=5), st.sampled_from([[], [1.0]]),
+                          st.sampled_from(["bytes", "bytearray", "message"])), min_size=1, max_size=8))
+def test_the_command_reader_takes_what_parse_command_takes(stream):
+    """Each command of a stream (the layout kept, changed, learned again; speeds refused; bytes and
+    messages) is written into the row, or refused, as decoding it and parse_command say; a refused one
+    leaves the row as it was."""
+    from quad_sim.runtime import parse_command
+    reader, row = cdr_codecs.CommandReader(1000.0), np.full(4, 7.0)
+    for stamp, frame, name, velocity, effort, kind in stream + stream:
+        m = stamped(JointState(name=name, velocity=velocity, effort=effort), stamp, frame)
+        raw = {"bytes": serialize_message(m), "bytearray": bytearray(serialize_message(m)), "message": m}[kind]
+        expected = parse_command(name, velocity, 1000.0)       # effort is not read
+        before = row.tolist()
+        taken = reader(raw, row)
+        if expected is None:
+            assert taken is None and row.tolist() == before
+        else:
+            assert taken == stamp[0] * 1_000_000_000 + stamp[1] and row.tolist() == expected
+
+
+def test_the_command_reader_reads_the_controller_s_stream_compiled():
+    """The controller's commands (JointStateWire) after the first are read in the compiled call: the
+    decoder of other layouts is not called."""
+    from quad_smc.ros.messages import ROTOR_NAMES
+    wire, reader, row = cdr_codecs.JointStateWire(ROTOR_NAMES), cdr_codecs.CommandReader(1000.0), np.zeros(4)
+    assert reader(wire.pack(1, 2, (1.0, 2.0, 3.0, 4.0)), row) == 1_000_000_002
+    reader.decode = None                      # any call of it would fail
+    assert reader(wire.pack(-1, 5, (5.0, 1e6, 0.0, 2.5)), row) == -999_999_995
+    assert row.tolist() == [5.0, 1000.0, 0.0, 2.5]
+    assert reader(wire.pack(3, 0, (5.0, float("nan"), 0.0, 2.5)), row) is None
+    assert row.tolist() == [5.0, 1000.0, 0.0, 2.5]
+
+
 def test_big_endian_bytes_decode_like_little_endian():
     """CDR from a big-endian host: the same values, through the same fast path."""
     m = stamped(Imu(), (7, 8), "imu")

@@ -23,11 +23,11 @@ from sensor_msgs.msg import Imu, JointState, Range
 from std_msgs.msg import Header, String
 
 from quad_sim.config import ConfigError
-from quad_sim.runtime import SimRuntime, parse_command, sensor_config
+from quad_sim.runtime import SimRuntime, sensor_config
 from quad_sim.vehicle import load_vehicle
 
 from ..offline.metrics import AnswerLatency
-from ..ros.cdr_codecs import JointStateDecoder, decode_header
+from ..ros.cdr_codecs import CommandReader, decode_header, warm_up
 from ..ros.diagnostics import publish_status
 from ..ros.lockstep import ACK_QOS, TraceFile, stream_qos
 from ..ros.message_codecs import codecs
@@ -80,7 +80,8 @@ class Simulator(Node):
         self.imu_wire, self.odom_wire = codec["imu"](self.imu_msg), codec["odometry"](self.odom_msg)
         self.range_wire, self.clock_wire = codec["range"](self.range_msg), codec["clock"]()
         self.motor_wire = codec["joint_state"](ROTOR_NAMES, p["base_frame"])
-        self.decode_command = JointStateDecoder()
+        self.read_command, self._command_row = CommandReader(self.vehicle.rotor_speed_max), self.sim.command[0]
+        self._lockstep = p["lockstep"]
         self.imu_pub = self.create_publisher(Imu, "imu/data", stream_qos(self.sim.config.imu_rate))
         self.sonar_pub = self.create_publisher(Range, "sonar/range", stream_qos(self.sim.config.sonar_rate))
         self.odom_pub = self.create_publisher(Odometry, "odom", stream_qos(self.sim.config.odom_rate))
@@ -100,6 +101,7 @@ class Simulator(Node):
         if self.awaited_inputs:
             self.ack_sub = self.create_subscription(Header, "input_ack", self._on_ack, ACK_QOS, raw=p["cdr_codec"])
         self.sim.warm_up()
+        warm_up()
         self.trace_file = TraceFile(self, self.sim, p["timeseries"])
         # In lockstep the simulator busy-waits on each answer: at a real-time priority that would starve
         # every ordinary process (the tracker, a monitor) on a small machine, and pacing needs none.
@@ -118,16 +120,15 @@ class Simulator(Node):
 
     def _on_command(self, raw: bytes) -> None:
         """A rotor-speed command (JointState as CDR bytes or a message: cdr_codec, cdr_codecs.py)."""
-        sec, nanosec, names, _, velocity, _ = self.decode_command(raw)
-        speeds = parse_command(names, velocity, self.vehicle.rotor_speed_max)
-        if speeds is None:
+        stamp_ns = self.read_command(raw, self._command_row)
+        if stamp_ns is None:
             self.rejected_commands += 1
             return
-        self.sim.set_vehicle_command(speeds)
-        self.last_command_stamp = sec * 1_000_000_000 + nanosec
-        if self.latency.answered_by(self.last_command_stamp, time.monotonic()):
+        self.sim.command_written()
+        self.last_command_stamp = stamp_ns
+        if self.latency.answered_by(stamp_ns, time.monotonic()):
             self.stats["answered"] += 1
-        if self.params["lockstep"] and self.last_command_stamp == self._awaiting and not self.in_lockstep:
+        if self._lockstep and stamp_ns == self._awaiting and not self.in_lockstep:
             self.in_lockstep = True
             self.get_logger().info("controller answering: stepping in lockstep")
 

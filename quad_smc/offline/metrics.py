@@ -127,35 +127,58 @@ class LatencyHistogram:
     def __init__(self, resolution: float = 1e-5, limit: float = 0.1, late_after: float = 0.002):
         self.resolution, self.late_after, self.limit = resolution, late_after, limit
         self.counts = np.zeros(int(round(limit / resolution)) + 1, dtype=np.int64)  # last bin: beyond limit
-        self.n = self.late = self.missing = 0
+        self._n = self.late = self.missing = 0
         self.max = 0.0
+        # Recorded and not yet binned: a list append is the cheapest record a sample's loop can make; they are
+        # binned together when read (a summary, n) or every FOLD_EVERY.
+        self._recent: list[float] = []
+
+    FOLD_EVERY = 4096
 
     def record(self, seconds: float) -> None:
-        i = int(seconds / self.resolution) if seconds > 0 else 0
-        self.counts[min(i, self.counts.size - 1)] += 1
-        self.n += 1
-        self.late += seconds > self.late_after
-        if seconds > self.max:
-            self.max = seconds
+        recent = self._recent
+        recent.append(seconds)
+        if len(recent) >= self.FOLD_EVERY:
+            self._fold()
+
+    def _fold(self) -> None:
+        """Bin what :meth:`record` kept: as recording them one by one would (``seconds / resolution``, floored;
+        none negative)."""
+        if not self._recent:
+            return
+        seconds, self._recent = np.array(self._recent), []
+        bins = np.minimum(np.where(seconds > 0, seconds / self.resolution, 0.0), self.counts.size - 1)
+        self.counts += np.bincount(bins.astype(np.int64), minlength=self.counts.size)
+        self._n += seconds.size
+        self.late += int(np.count_nonzero(seconds > self.late_after))
+        self.max = max(self.max, float(seconds.max()))
+
+    @property
+    def n(self) -> int:
+        """The samples recorded, answered or missing."""
+        self._fold()
+        return self._n
 
     def record_missing(self) -> None:
         self.counts[-1] += 1
-        self.n += 1
+        self._n += 1
         self.late += 1
         self.missing += 1
 
     def quantile(self, q: float) -> float:
         """Upper edge of the bin holding the ``q`` quantile [s] (the limit's bin: the largest seen, or
         infinite when answers are missing)."""
-        if self.n == 0:
+        n = self.n
+        if n == 0:
             return float("nan")
-        i = int(np.searchsorted(np.cumsum(self.counts), q * self.n))
+        i = int(np.searchsorted(np.cumsum(self.counts), q * n))
         if i == self.counts.size - 1:
             return math.inf if self.missing else self.max
         return min((i + 1) * self.resolution, self.max)
 
     def summary(self) -> dict[str, float]:
         """Median, p99 and max [ms] of the answers, the share later than ``late_after`` or missing, the counts."""
+        self._fold()
         return {"median_ms": self.quantile(0.5) * 1e3, "p99_ms": self.quantile(0.99) * 1e3,
                 "max_ms": self.max * 1e3, "late_share": self.late / max(self.n, 1), "samples": self.n,
                 "missing": self.missing}

@@ -33,6 +33,8 @@ from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Imu, JointState, Range
 from std_msgs.msg import Header
 
+from quad_sim.runtime import ROTOR_NAMES, parse_command
+
 from .cdr import COUNT, STAMP, Template, align, endianness, skip_string
 
 
@@ -111,6 +113,9 @@ def decode_imu_into(buf, sample) -> tuple[int, int]:
 def warm_up() -> None:
     """Compile (or load from numba's cache) the compiled decoders, so that the first sample does not wait."""
     decode_imu_into(serialize_message(Imu()), np.zeros(11))
+    reader, command = CommandReader(1.0), JointStateWire(ROTOR_NAMES).pack(0, 0, (0.0,) * 4)
+    for _ in range(2):                  # the layout learned, then read compiled
+        reader(command, np.zeros(4))
 
 
 @njit(cache=True, inline="always")
@@ -215,6 +220,72 @@ class JointStateDecoder:
 
 
 decode_joint_state = JointStateDecoder()
+
+
+class CommandReader:
+    """A rotor-speed command (JointState bytes, or a message) into a vehicle's command row, as
+    :func:`quad_sim.runtime.parse_command` takes it: four finite speeds >= 0 [rad/s] named rotor_1..4 (any
+    order) or unnamed, capped at ``top``.
+
+    A command of the layout of the last one taken with its names in rotor order (a controller's stream) is
+    read, checked and written in one compiled call; any other goes through :class:`JointStateDecoder` and
+    ``parse_command``, and teaches the reader its layout.
+    """
+
+    def __init__(self, top: float):
+        self.top = top
+        self.decode = JointStateDecoder()
+        # The layout: bytes 12 up to the speeds (frame, names, the counts) and after them (effort's count).
+        self._head = self._tail = None
+        self._speeds = np.zeros(4)                  # the compiled call's speeds, before they are checked
+
+    def __call__(self, buf, row: np.ndarray) -> int | None:
+        """The command's stamp [ns], its speeds written into ``row`` (4,); None when it is refused (``row`` as it
+        was)."""
+        if self._head is not None and type(buf) is bytes:
+            read, sec, nanosec = _speeds_little_endian(buf, self._head, self._tail, self._speeds, self.top, row)
+            if read:
+                return sec * 1_000_000_000 + nanosec if read > 0 else None
+        sec, nanosec, names, position, velocity, effort = self.decode(buf)
+        speeds = parse_command(names, velocity, self.top)
+        if speeds is None:
+            return None
+        row[0], row[1], row[2], row[3] = speeds
+        if (type(buf) is bytes and buf[:2] == b"\x00\x01" and names in ([], _ROTOR_ORDER) and not position
+                and not effort):
+            at = self.decode._layout(buf, "<")[1][1][0]      # where the speeds lie (velocity's values)
+            self._head = np.frombuffer(buf[12:at], np.uint8).copy()
+            self._tail = np.frombuffer(buf[at + 32:], np.uint8).copy()
+        return sec * 1_000_000_000 + nanosec
+
+
+_ROTOR_ORDER = list(ROTOR_NAMES)
+
+
+@njit(cache=True)
+def _speeds_little_endian(buf, head, tail, speeds, top, row):
+    """:class:`CommandReader` of little-endian bytes of its layout: (1, sec, nanosec) with the speeds in
+    ``row``, (-1, ...) for speeds refused (``row`` unchanged), (0, ...) for bytes of another layout."""
+    at = 12 + head.size
+    if len(buf) != at + 32 + tail.size or buf[0] != 0 or buf[1] != 1:
+        return 0, np.int64(0), np.int64(0)
+    for i in range(head.size):
+        if buf[12 + i] != head[i]:
+            return 0, np.int64(0), np.int64(0)
+    for i in range(tail.size):
+        if buf[at + 32 + i] != tail[i]:
+            return 0, np.int64(0), np.int64(0)
+    out = speeds.view(np.uint8)
+    for i in range(32):
+        out[i] = buf[at + i]
+    sec = _uint32(buf, 4)
+    sec, nanosec = sec - ((sec >> 31) << 32), _uint32(buf, 8)      # sec is an int32
+    for j in range(4):
+        if not (0.0 <= speeds[j] < np.inf):                          # NaN fails too
+            return -1, sec, nanosec
+    for j in range(4):
+        row[j] = min(speeds[j], top)
+    return 1, sec, nanosec
 
 
 # ---------------------------------------------------------------- nav_msgs/Odometry

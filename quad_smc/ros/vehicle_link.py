@@ -11,9 +11,9 @@ from sensor_msgs.msg import Imu, JointState, Range
 from std_msgs.msg import Header
 
 from quad_sim.fused import ODOMETRY, SONAR
-from quad_sim.runtime import Sample, SimRuntime, parse_command
+from quad_sim.runtime import Sample, SimRuntime
 
-from .cdr_codecs import JointStateDecoder, decode_header
+from .cdr_codecs import CommandReader, decode_header
 from .lockstep import ACK_QOS, stream_qos
 from .message_codecs import codecs
 from .messages import ROTOR_NAMES, sensor_templates
@@ -40,7 +40,7 @@ class VehicleLink:
         self.sonar_pub = node.create_publisher(Range, ns + "sonar/range", stream_qos(c.sonar_rate))
         self.odom_pub = node.create_publisher(Odometry, ns + "odom", stream_qos(c.odom_rate))
         self.motor_pub = node.create_publisher(JointState, ns + "motor_speeds", stream_qos(c.odom_rate))
-        self.decode_command = JointStateDecoder()
+        self.read_command = CommandReader(self.sim.vehicle.rotor_speed_max)
         self.command_sub = node.create_subscription(JointState, ns + "command/motor_speed", self._on_command,
                                                     SENSOR_QOS, raw=cdr_codec)
         # Per lockstep input, the stamps sent and not yet acknowledged by the vehicle's controller.
@@ -57,13 +57,12 @@ class VehicleLink:
         return self.awaiting is None or self.last_command_stamp == self.awaiting
 
     def _on_command(self, raw) -> None:
-        sec, nanosec, names, _, velocity, _ = self.decode_command(raw)
-        speeds = parse_command(names, velocity, self.sim.vehicle.rotor_speed_max)
-        if speeds is None:
+        stamp_ns = self.read_command(raw, self.sim.command[0])
+        if stamp_ns is None:
             self.rejected_commands += 1
             return
-        self.sim.set_vehicle_command(speeds)
-        self.last_command_stamp = sec * 1_000_000_000 + nanosec
+        self.sim.command_written()
+        self.last_command_stamp = stamp_ns
         if self.last_command_stamp == self.awaiting:
             self.on_answer()
 
