@@ -83,3 +83,69 @@ def test_the_arm_services_arm_twice_refuse_a_disarm_in_the_air_and_force_it(ros)
         assert forced.success and "(forced)" in forced.message and node._mode_sent == "disarmed"
     finally:
         node.destroy_node()
+
+
+def test_a_steady_sample_flown_from_its_bytes_answers_what_the_stages_answer(ros):
+    """Two controllers take the same IMU bytes, ranges and setpoints: one flies steady samples from the bytes
+    in one compiled call (ros/steady_wire.py), the other decodes, runs the runtime and packs stage by stage.
+    Their commands are the same, stamp and speeds, sample by sample: through arming, invalid and stuck samples (the
+    gate's rejection inside the compiled call), big-endian bytes and a message object, and a tilt stop."""
+    import numpy as np
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import Imu, Range
+    from std_srvs.srv import SetBool
+    compiled, staged = (controller(ros, "use_sim_time:=true", "imu_stuck_samples:=3") for _ in range(2))
+    staged._steady_wire = None
+    sent = {id(compiled): [], id(staged): []}
+    for node in (compiled, staged):
+        node.command_pub.publish = sent[id(node)].append
+    done, steady_done = [], compiled.runtime.steady_done           # called after each compiled call
+    compiled.runtime.steady_done = lambda *a: done.append(a[2:4]) or steady_done(*a)
+    rng = np.random.default_rng(5)
+    try:
+        for i in range(1, 700):
+            t = divmod(i * 2_000_000, 1_000_000_000)
+            if i % 10 == 0:
+                sonar = Range(range=1.0)
+                sonar.header.stamp.sec, sonar.header.stamp.nanosec = t
+                raws = [serialize_message(sonar)]
+            else:
+                raws = []
+            setpoint = PoseStamped()
+            setpoint.header.stamp.sec, setpoint.header.stamp.nanosec = t
+            setpoint.pose.position.z, setpoint.pose.orientation.w = 1.0, 1.0
+            imu = Imu()
+            imu.header.stamp.sec, imu.header.stamp.nanosec = t
+            q = np.array([1.0, 0.0, 0.0, 0.0]) + rng.normal(0, 0.01 if i < 600 else 0.6, 4)
+            (imu.orientation.w, imu.orientation.x, imu.orientation.y, imu.orientation.z) = q / np.linalg.norm(q)
+            w = rng.normal(0, 0.2, 3)
+            if i % 97 == 0:
+                w[1] = np.nan                             # invalid
+            if 300 <= i < 306:
+                w[:] = 0.0                                # the same sample again: stuck after three
+                imu.orientation.w, imu.orientation.x, imu.orientation.y, imu.orientation.z = 1.0, 0.0, 0.0, 0.0
+            imu.angular_velocity.x, imu.angular_velocity.y, imu.angular_velocity.z = w
+            imu.linear_acceleration.z = 9.81 + (rng.normal(0, 0.3) if not 300 <= i < 306 else 0.0)
+            raw = serialize_message(imu)
+            for node in (compiled, staged):
+                for r in raws:
+                    node._on_sonar(r)
+                if i % 5 == 0:
+                    node._on_setpoint(serialize_message(setpoint))
+                node._on_imu(imu if i % 50 == 7 else raw)   # now and then a message, not bytes
+                if i == 30:
+                    assert node._on_arm(SetBool.Request(data=True), SetBool.Response()).success
+        assert compiled.runtime.mode == staged.runtime.mode == "emergency_stop"     # the tilt: same sample
+        assert len(sent[id(compiled)]) == len(sent[id(staged)]) == 699
+        from rclpy.serialization import deserialize_message
+        from sensor_msgs.msg import JointState
+        read = [[(m.header.stamp.sec, m.header.stamp.nanosec, list(m.velocity))
+                 for m in (deserialize_message(b, JointState) for b in sent[id(node)])] for node in (compiled, staged)]
+        assert read[0] == read[1]                         # (their padding bytes differ: each template's own)
+        assert len({tuple(v) for _, _, v in read[0]}) > 500
+        assert len(done) > 500 and {(1, 0), (0, 1)} <= set(done)      # the gate's rejections among them
+        assert compiled.runtime.rejected == staged.runtime.rejected and compiled.runtime.rejected["imu_stuck"]
+    finally:
+        for node in (compiled, staged):
+            node.destroy_node()

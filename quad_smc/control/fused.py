@@ -2,7 +2,7 @@
 
 Each stage is its own numba kernel (:mod:`.estimator`, :mod:`.laws`, :mod:`.controller`), and the runtime
 called them one by one, each call paying numba's dispatch (about 40 ns per array argument) and the Python
-around it: for one vehicle that was most of the sample. :func:`_fly_sample` calls the same kernels from
+around it: for one vehicle that was most of the sample. :func:`fly_sample` calls the same kernels from
 inside one compiled function, so the numbers are the same, computed in the same order.
 
 The arrays those kernels read and write live in one :class:`Arena`: a float, an integer and a boolean
@@ -48,7 +48,7 @@ def _v1(buf, layout, k):
 
 
 @njit(cache=True)
-def _fly_sample(q, w, f, reference, seen_ns, fb, layout, ib, bb, prime, d_prime):
+def fly_sample(q, w, f, reference, seen_ns, fb, layout, ib, bb, prime, d_prime):
     """One IMU sample (q, w, f: (N, 4), (N, 3), (N, 3)) and the setpoint (N, 4) through the arena's state.
 
     Gated (``ib[1]``): the IMU gate first (:func:`.safety.imu_gate`); when it rejects any vehicle's
@@ -131,7 +131,7 @@ class Arena:
 
 
 class SampleStep:
-    """:func:`_fly_sample` bound to one estimator, one controller and the runtime (``quad_smc.control.runtime``)
+    """:func:`fly_sample` bound to one estimator, one controller and the runtime (``quad_smc.control.runtime``)
     whose command, last_imu and steered rows it writes; supervised, with the runtime's IMU gate (its last
     samples, repeat counts, verdicts, unit quaternions and ``stuck_limit``). Building it moves their arrays
     into its arena; they keep their values and stay where their owners find them."""
@@ -197,14 +197,24 @@ class SampleStep:
         """One sample of every vehicle; (invalid, stuck) from the gate. Both 0: the commands are in the
         controller's ``speeds`` and the runtime's ``command``, the tilts in :attr:`tilt` (the largest in
         :attr:`max_tilt`), the number of saturated vehicles in :attr:`saturated`."""
-        af, rf = self.filters
-        d = self.derivative
-        invalid, stuck, self.saturated, self.max_tilt = _fly_sample(
-            q, w, f, reference, float(seen_ns), self.arena.buffer, self.arena.layout, self.ints, self.bools,
-            af is not None and not af.primed, d is not None and not d.primed)
+        prime, d_prime = self.primes()
+        return self.took(*fly_sample(q, w, f, reference, float(seen_ns), self.arena.buffer, self.arena.layout,
+                                      self.ints, self.bools, prime, d_prime))
+
+    def primes(self) -> tuple[bool, bool]:
+        """``prime`` and ``d_prime`` of :func:`fly_sample`: whether the attitude's and the PID's derivative
+        filters start on this sample (a kernel that calls it takes them from here)."""
+        af, d = self.filters[0], self.derivative
+        return af is not None and not af.primed, d is not None and not d.primed
+
+    def took(self, invalid: int, stuck: int, saturated: int, max_tilt: float) -> tuple[int, int]:
+        """What :func:`fly_sample` returned, kept (the filters primed once a sample went through); (invalid,
+        stuck)."""
+        self.saturated, self.max_tilt = saturated, max_tilt
         if not (invalid or stuck):
+            af, rf = self.filters
             if af is not None:
                 af.primed = rf.primed = True
-            if d is not None:
-                d.primed = True
+            if self.derivative is not None:
+                self.derivative.primed = True
         return invalid, stuck

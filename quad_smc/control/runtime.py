@@ -362,7 +362,30 @@ class ControllerRuntime:
         itself) changes nothing: the vehicle keeps its last command. Then the commands :meth:`schedule` set
         that fall due (they act from the next sample on, as a service call between two samples does).
         """
-        command = self._imu(t, seen_ns, q, w, f)
+        return self._imu_done(t, seen_ns, self._imu(t, seen_ns, q, w, f))
+
+    def steady_step(self, t: float, seen_ns: float) -> SampleStep | None:
+        """For a node that runs the fused sample itself (decoding the IMU into it): the sample stamped ``t``
+        counted, and the :class:`SampleStep` to run when the sample is steady (:meth:`_steady`), else None (then
+        :meth:`imu` takes it). After running it, :meth:`steady_done` with the gate's verdicts: the two are
+        what :meth:`imu` does for a steady sample."""
+        self._count_period(t)
+        if not self.supervised or not self._steady(seen_ns):
+            return None
+        return self._sample_step()
+
+    def steady_done(self, t: float, seen_ns: float, invalid: int, stuck: int, w: np.ndarray,
+                    f: np.ndarray) -> np.ndarray:
+        """:meth:`imu` after the step of :meth:`steady_step` ran on a sample (its rates ``w`` and force ``f``:
+        C-contiguous float) with the gate's verdicts ``invalid``, ``stuck``: the rotor speeds (N, 4) to
+        command."""
+        if not (invalid or stuck):
+            self._steady_after(t, seen_ns)
+            return self._imu_done(t, seen_ns, self.command)
+        return self._imu_done(t, seen_ns, self._gate_rejected(t, seen_ns, invalid, stuck, w, f))
+
+    def _imu_done(self, t: float, seen_ns: float, command: np.ndarray) -> np.ndarray:
+        """After a sample: the scheduled commands that fall due, the trace."""
         if t >= self.arm_at or t >= self.land_at:
             self._scheduled(t, seen_ns)
         if self.trace is not None:
@@ -386,7 +409,6 @@ class ControllerRuntime:
     def _imu(self, t: float, seen_ns: float, q: np.ndarray, w: np.ndarray, f: np.ndarray) -> np.ndarray:
         """One sample in three steps: accept it (per vehicle), steer the vehicles that fly, land or stop them."""
         self._count_period(t)
-        est = self.estimator
         q, w, f = np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(w, dtype=float), \
             np.ascontiguousarray(f, dtype=float)
         step = self._sample_step()
@@ -400,11 +422,22 @@ class ControllerRuntime:
             if not (invalid or stuck):
                 self._steady_after(t, seen_ns)
                 return self.command
-            self.rejected["imu"] += invalid       # the gate ran: on, vehicle by vehicle, from its verdicts
-            self.rejected["imu_stuck"] += stuck
-            kept = None if invalid + stuck == self.batch else self._accepted
-        else:
-            kept = self._accept(q, w, f)
+            return self._gate_rejected(t, seen_ns, invalid, stuck, w, f)
+        return self._by_vehicle(t, seen_ns, self._accept(q, w, f), w, f)
+
+    def _gate_rejected(self, t: float, seen_ns: float, invalid: int, stuck: int, w: np.ndarray,
+                       f: np.ndarray) -> np.ndarray:
+        """A steady sample whose fused step's gate rejected some vehicle's: on, vehicle by vehicle, from its
+        verdicts."""
+        self.rejected["imu"] += invalid
+        self.rejected["imu_stuck"] += stuck
+        return self._by_vehicle(t, seen_ns, None if invalid + stuck == self.batch else self._accepted, w, f)
+
+    def _by_vehicle(self, t: float, seen_ns: float, kept: np.ndarray | None, w: np.ndarray,
+                    f: np.ndarray) -> np.ndarray:
+        """The taken samples (``kept``, None: none) through the estimator, the supervisors and the law, stage
+        by stage."""
+        est = self.estimator
         if kept is None:                                  # every vehicle's sample rejected: nothing changes
             return self._held()
         held = () if all(kept.tolist()) else [(a, a[~kept].copy()) for a in est.row_state()]

@@ -1,14 +1,12 @@
 """`attitude_controller`: attitude and altitude control on IMU and sonar samples.
 
-One rotor-speed command per IMU sample, stamped with that sample's stamp.
-Starts disarmed (motors at zero). ``arm`` (std_srvs/SetBool) arms or disarms
-and clears a latched emergency stop or failsafe; ``emergency_stop``
-(std_srvs/Trigger) stops the motors and latches; so does an attitude beyond
-``max_tilt_deg``. Every change of mode goes out on ``mode`` (std_msgs/String,
-latched): the tracker starts its mission when it reads ``armed``. Armed
-without a setpoint yet, the rotors idle at ``rotor_speed_min``. Samples with
-NaN, Inf or impossible values are rejected and counted; a silent IMU or sonar
-starts the failsafe (docs/safety.md).
+One rotor-speed command per IMU sample, stamped with that sample's stamp. Starts disarmed (motors at
+zero). ``arm`` (std_srvs/SetBool) arms or disarms and clears a latched emergency stop or failsafe;
+``emergency_stop`` (std_srvs/Trigger) stops the motors and latches; so does an attitude beyond
+``max_tilt_deg``. Every change of mode goes out on ``mode`` (std_msgs/String, latched): the tracker starts
+its mission when it reads ``armed``. Armed without a setpoint yet, the rotors idle at ``rotor_speed_min``.
+Samples with NaN, Inf or impossible values are rejected and counted; a silent IMU or sonar starts the
+failsafe (docs/safety.md).
 """
 from __future__ import annotations
 
@@ -39,6 +37,7 @@ from ..ros.node import SchemaParameters, descriptor, run_node
 from ..ros.pacing import without_other_end
 from ..ros.qos import COMMAND_QOS, LATCHED_QOS, SENSOR_QOS
 from ..ros.realtime import RealTimeHold
+from ..ros.steady_wire import SteadyWire
 from ..ros.timers import ClockTimer, NodeTime
 from ..rotors.identification import load_rotor_model
 from ..stack.parameters import (CONTROLLER_NODE_SCHEMA as NODE_SCHEMA, CONTROLLER_SCHEMA as SCHEMA,
@@ -92,6 +91,7 @@ class AttitudeController(Node):
         self.imu_arrived_at: float | None = None     # wall (monotonic) time of the last IMU sample
         self.imu_interval = 0.0                      # wall time between the last two IMU samples [s]
         self.command_wire = codecs(p["cdr_codec"])["joint_state"](ROTOR_NAMES)
+        self._steady_wire = SteadyWire.of(self.command_wire)        # None: the samples stage by stage
         self.command_pub = self.create_publisher(JointState, "command/motor_speed", COMMAND_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.mode_pub = self.create_publisher(String, "mode", LATCHED_QOS)
@@ -140,17 +140,28 @@ class AttitudeController(Node):
 
     def _on_imu(self, raw: bytes) -> None:
         """One IMU sample (CDR bytes or a message: cdr_codec, ros.cdr_codecs) in, one command out, stamped like it."""
-        arrived = time.monotonic()
-        if self.imu_arrived_at is not None:
-            self.imu_interval = arrived - self.imu_arrived_at
-        self.imu_arrived_at = arrived
-        sec, nanosec = decode_imu_into(raw, self._imu)
+        arrived, last = time.monotonic(), self.imu_arrived_at
+        self.imu_interval, self.imu_arrived_at = self.imu_interval if last is None else arrived - last, arrived
+        # Little-endian bytes of a steady sample: decoded, flown and answered in one call (ros/steady_wire.py).
+        stamp = SteadyWire.stamp(raw) if self._steady_wire is not None else None
+        sec, nanosec = stamp or decode_imu_into(raw, self._imu)
         t_ns = sec * 1_000_000_000 + nanosec         # seconds as offline: integer ns / 1e9
         if self._graph_missing and self._graph_incomplete():
             return                                   # in lockstep the simulator sends this sample again
         if t_ns != self._last_imu_ns:                # a sample sent again (a lockstep start): answered again,
             self._last_imu_ns = t_ns                 # not taken twice
-            self.runtime.imu(t_ns / 1e9, self._seen_at(t_ns), *self._sample)
+            rt, t, seen = self.runtime, t_ns / 1e9, self._seen_at(t_ns)
+            step = rt.steady_step(t, seen) if stamp else None
+            verdicts = self._steady_wire(step, raw, self._imu, rt.reference, seen) if step else None
+            if verdicts is None:
+                if stamp:
+                    decode_imu_into(raw, self._imu)
+                rt.imu(t, seen, *self._sample)
+            else:
+                rt.steady_done(t, seen, *verdicts, *self._sample[1:])
+                if verdicts == (0, 0) and rt.mode == self._mode_sent and not rt.events:
+                    self.command_pub.publish(self._steady_wire.command())     # the law's, as computed
+                    return
         self._publish_command(sec, nanosec)
 
     def _graph_incomplete(self) -> bool:
