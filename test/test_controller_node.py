@@ -149,3 +149,58 @@ def test_a_steady_sample_flown_from_its_bytes_answers_what_the_stages_answer(ros
     finally:
         for node in (compiled, staged):
             node.destroy_node()
+
+
+_NO_COMPILING_ONCE_UP = """
+import sys
+import numpy as np, rclpy
+from geometry_msgs.msg import PoseStamped
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import Imu, Range
+from std_srvs.srv import SetBool
+from quad_smc.nodes.attitude_controller import AttitudeController
+from quad_smc.ros.cdr_codecs import CommandReader, warm_up
+from quad_smc.ros.messages import ROTOR_NAMES
+
+def kernels():
+    return {obj.py_func.__qualname__: len(obj.overloads) for name, mod in list(sys.modules.items())
+            if name.startswith(("quad_smc", "quad_sim")) for obj in list(vars(mod).values())
+            if hasattr(obj, "overloads") and hasattr(obj, "py_func")}
+
+rclpy.init(domain_id=%d)
+node = AttitudeController(cli_args=["--ros-args", "--params-file", "%s", "-p", "use_sim_time:=true"])
+warm_up()                                       # what the simulator calls before its first command
+ready, reader, row, commands = kernels(), CommandReader(2000.0), np.zeros(4), []
+node.command_pub.publish = commands.append
+for i in range(1, 300):
+    t = divmod(i * 2_000_000, 1_000_000_000)
+    sonar, setpoint, imu = (Range(range=1.0), PoseStamped(), Imu())
+    for msg in (sonar, setpoint, imu):
+        msg.header.stamp.sec, msg.header.stamp.nanosec = t
+    setpoint.pose.position.z = setpoint.pose.orientation.w = imu.orientation.w = 1.0
+    imu.linear_acceleration.z, imu.angular_velocity.x = 9.81, 1e-6 * i
+    if i %% 10 == 0:
+        node._on_sonar(serialize_message(sonar))
+    if i %% 5 == 0:
+        node._on_setpoint(serialize_message(setpoint))
+    node._on_imu(serialize_message(imu))
+    reader(commands[-1], row)
+    if i == 30:
+        assert node._on_arm(SetBool.Request(data=True), SetBool.Response()).success
+late = {k: n - ready.get(k, 0) for k, n in kernels().items() if n > ready.get(k, 0)}
+print(node.runtime.mode, late)
+node.destroy_node()
+rclpy.shutdown()
+"""
+
+
+def test_the_controller_node_and_the_command_reader_compile_nothing_once_they_are_up():
+    """In a fresh interpreter: once the controller node is up (and the codecs warmed, as the simulator warms
+    them), its samples from the bytes, steady ones in the compiled call, and the simulator's reading of its
+    commands compile nothing and load nothing from numba's cache (a load in flight stalls the stack)."""
+    import subprocess
+    import sys
+    script = _NO_COMPILING_ONCE_UP % (next_domain(), CONFIG / "controllers" / "large.yaml")
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert out.stdout.strip().splitlines()[-1] == "armed {}", out.stdout

@@ -91,7 +91,7 @@ class AttitudeController(Node):
         self.imu_arrived_at: float | None = None     # wall (monotonic) time of the last IMU sample
         self.imu_interval = 0.0                      # wall time between the last two IMU samples [s]
         self.command_wire = codecs(p["cdr_codec"])["joint_state"](ROTOR_NAMES)
-        self._steady_wire = SteadyWire.of(self.command_wire)        # None: the samples stage by stage
+        self._steady_wire = SteadyWire.of(self.command_wire, self.runtime)  # None: the samples stage by stage
         self.command_pub = self.create_publisher(JointState, "command/motor_speed", COMMAND_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.mode_pub = self.create_publisher(String, "mode", LATCHED_QOS)

@@ -10,13 +10,18 @@ other, so the numbers are theirs; what goes is the Python between the three call
 """
 from __future__ import annotations
 
+import copy
 import struct
 import sys
 
 import numpy as np
 from numba import njit
 
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import Imu
+
 from ..control.fused import COMMAND, SampleStep, fly_sample
+from ..control.runtime import ControllerRuntime
 from .cdr_codecs import JointStateWire, _imu_little_endian
 
 _STAMP = struct.Struct("<iI")
@@ -56,10 +61,13 @@ class SteadyWire:
         self.stamp_at, self.speeds_at = command_wire.stamp_at, command_wire.places[0][0]
 
     @classmethod
-    def of(cls, command_wire) -> SteadyWire | None:
+    def of(cls, command_wire, runtime: ControllerRuntime) -> SteadyWire | None:
+        """For the commands of ``command_wire`` and the samples of ``runtime``, warmed up (:meth:`warm_up`)."""
         if sys.byteorder != "little" or not isinstance(command_wire, JointStateWire):
             return None
-        return cls(command_wire)
+        wire = cls(command_wire)
+        wire.warm_up(runtime)
+        return wire
 
     @staticmethod
     def stamp(raw) -> tuple[int, int] | None:
@@ -80,6 +88,25 @@ class SteadyWire:
         if not read:
             return None
         return step.took(invalid, stuck, saturated, max_tilt)
+
+    def warm_up(self, runtime) -> None:
+        """Compile (or load from numba's cache) the kernel now, on a throw-away runtime of ``runtime``'s
+        parameters, armed on a setpoint, and a copy of the template: no state of either is touched, and the
+        first steady sample of a flight does not wait (a compile there stalls the stack for a second)."""
+        rt = ControllerRuntime(runtime.vehicle, runtime.p, runtime.imu_rate, model=runtime.model, law=runtime.law)
+        rt.arm(0)
+        rt.setpoint(0.0, 0, 1.0, (1.0, 0.0, 0.0, 0.0))
+        imu = Imu()
+        imu.orientation.w, imu.linear_acceleration.z = 1.0, 9.81
+        spare = copy.copy(self.wire)
+        spare.buf = bytearray(self.wire.buf)            # the template's bytes untouched
+        spare = SteadyWire(spare)
+        for t_ns in (2_000_000, 4_000_000):
+            imu.header.stamp.nanosec = t_ns
+            step = rt.steady_step(t_ns / 1e9, t_ns)
+            assert step is not None, "the warm-up's runtime is not steady"
+            rt.steady_done(t_ns / 1e9, t_ns, *spare(step, serialize_message(imu), np.zeros(11), rt.reference, t_ns),
+                           np.zeros((1, 3)), np.array([[0.0, 0.0, 9.81]]))
 
     def command(self) -> bytes:
         """The command the last steady sample computed, stamped with that sample's stamp."""
