@@ -87,7 +87,7 @@ def test_the_arm_services_arm_twice_refuse_a_disarm_in_the_air_and_force_it(ros)
 
 def test_a_steady_sample_flown_from_its_bytes_answers_what_the_stages_answer(ros):
     """Two controllers take the same IMU bytes, ranges and setpoints: one flies steady samples from the bytes
-    in one compiled call (ros/steady_wire.py), the other decodes, runs the runtime and packs stage by stage.
+    in one compiled call (ros/fused_wire.py), the other decodes, runs the runtime and packs stage by stage.
     Their commands are the same, stamp and speeds, sample by sample: through arming, invalid and stuck samples (the
     gate's rejection inside the compiled call), big-endian bytes and a message object, and a tilt stop."""
     import numpy as np
@@ -96,12 +96,12 @@ def test_a_steady_sample_flown_from_its_bytes_answers_what_the_stages_answer(ros
     from sensor_msgs.msg import Imu, Range
     from std_srvs.srv import SetBool
     compiled, staged = (controller(ros, "use_sim_time:=true", "imu_stuck_samples:=3") for _ in range(2))
-    staged._steady_wire = None
+    staged._fused_wire = None
     sent = {id(compiled): [], id(staged): []}
     for node in (compiled, staged):
         node.command_pub.publish = sent[id(node)].append
-    done, steady_done = [], compiled.runtime.steady_done           # called after each compiled call
-    compiled.runtime.steady_done = lambda *a: done.append(a[2:4]) or steady_done(*a)
+    done, fused_done = [], compiled.runtime.fused_done             # called after each compiled call
+    compiled.runtime.fused_done = lambda *a: done.append(a[2:4]) or fused_done(*a)
     rng = np.random.default_rng(5)
     try:
         for i in range(1, 700):

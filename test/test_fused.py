@@ -25,8 +25,12 @@ def flown(law: str, batch: int, filtered: bool, fused: bool, samples: int = 600)
     with the fused sample (``fused``) or with every sample stage by stage; what the runtime holds after it."""
     params = {**PARAMS, "controller": law, "filter.enabled": filtered, "imu_stuck_samples": 3}
     rt = ControllerRuntime(VEHICLE, params, 500.0, batch=batch)
+    idle = []
     if not fused:
-        rt._steady = lambda seen_ns: False
+        rt._steady, rt._idle = (lambda seen_ns: False), (lambda: False)
+    else:
+        is_idle = rt._idle
+        rt._idle = lambda: idle.append(is_idle()) or idle[-1]
     rng = np.random.default_rng(7)
     rt.arm(0)
     commands, stuck = [], np.array([[1.0, 0.0, 0.0, 0.0]] * batch)
@@ -43,8 +47,10 @@ def flown(law: str, batch: int, filtered: bool, fused: bool, samples: int = 600)
         w, f = rng.normal(0, 0.2, (batch, 3)), np.array([[0.0, 0.0, 9.81]] * batch) + rng.normal(0, 0.3, (batch, 3))
         if i % 97 == 0:
             w[i % batch, 1] = math.nan                    # one vehicle's sample invalid
-        if 200 <= i < 206:                                # the same sample again: stuck after three
+        if 200 <= i < 206 or 520 <= i < 526:             # the same sample again: stuck after three
             q, w, f = stuck, np.zeros((batch, 3)), np.array([[0.0, 0.0, 9.81]] * batch)
+        if i == 480:
+            rt.stop("stopped", list(range(batch)))        # the motors off: idle samples from here on
         rt.imu(t_ns / 1e9, t_ns, q, w, f)
         commands.append(rt.command.copy())
     est, ctrl = rt.estimator, rt.ctrl
@@ -52,14 +58,16 @@ def flown(law: str, batch: int, filtered: bool, fused: bool, samples: int = 600)
             "climb": est.climb_rate, "integral": ctrl.integral, "wrench": ctrl.wrench,
             "saturated": ctrl.saturated, "rejected": dict(rt.rejected), "counts": (rt.command_count,
                                                                                   rt.saturated_count),
-            "M": getattr(ctrl.law, "M", None), "mode": [s.mode for s in rt.supervisors]}
+            "M": getattr(ctrl.law, "M", None), "mode": [s.mode for s in rt.supervisors], "last_imu": rt.last_imu, **(
+                {"idle_samples": sum(idle)} if fused else {})}
 
 
 @pytest.mark.parametrize("law", ["pid", "smc", "adaptive_smc", "smc_oc"])
 @pytest.mark.parametrize("batch,filtered", [(1, True), (3, True), (2, False)])
 def test_the_fused_sample_computes_what_the_stages_compute_bit_for_bit(law, batch, filtered):
     fused, stages = flown(law, batch, filtered, True), flown(law, batch, filtered, False)
-    assert fused["mode"] == ["armed"] * batch and fused["rejected"]["imu"] > 0 and fused["rejected"]["imu_stuck"] > 0
+    assert fused["mode"] == ["emergency_stop"] * batch and fused["idle_samples"] > 100
+    assert fused["rejected"]["imu"] > 2 and fused["rejected"]["imu_stuck"] > 2       # armed and idle both
     for key, value in stages.items():
         if isinstance(value, np.ndarray):
             assert np.array_equal(fused[key], value, equal_nan=True), key

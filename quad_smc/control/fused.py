@@ -48,7 +48,7 @@ def _v1(buf, layout, k):
 
 
 @njit(cache=True)
-def fly_sample(q, w, f, reference, seen_ns, fb, layout, ib, bb, prime, d_prime):
+def fly_sample(q, w, f, reference, seen_ns, fb, layout, ib, bb, prime, d_prime, idle):
     """One IMU sample (q, w, f: (N, 4), (N, 3), (N, 3)) and the setpoint (N, 4) through the arena's state.
 
     Gated (``ib[1]``): the IMU gate first (:func:`.safety.imu_gate`); when it rejects any vehicle's
@@ -57,7 +57,9 @@ def fly_sample(q, w, f, reference, seen_ns, fb, layout, ib, bb, prime, d_prime):
     the allocation with its saturation, and each vehicle's tilt ``max(|roll|, |pitch|)`` [rad] into the
     TILT slot for the supervisor; then the speeds into the runtime's command and, supervised, as its
     steering does for vehicles that all fly, ``seen_ns`` into its last_imu and every vehicle steered.
-    ``prime``, ``d_prime``: the attitude and the PID's derivative filters start on this sample. Returns
+    ``prime``, ``d_prime``: the attitude and the PID's derivative filters start on this sample. ``idle``: no
+    vehicle's motors turn; after the estimator only the commands (zero) and, supervised, the steering's
+    bookkeeping of vehicles that do not fly (``seen_ns`` into last_imu, none steered). Returns
     (invalid, stuck, saturated vehicles, largest tilt [rad]).
     """
     batch = q.shape[0]
@@ -76,6 +78,15 @@ def fly_sample(q, w, f, reference, seen_ns, fb, layout, ib, bb, prime, d_prime):
                 _v2(fb, layout, AZ2), _v2(fb, layout, RZ1), _v2(fb, layout, RZ2), _v1(fb, layout, YAW_RAW),
                 _v1(fb, layout, YAW_UNWRAPPED), sc[0], sc[1], euler, rates, euler_rate, _v1(fb, layout, COS_TILT),
                 altitude, climb_rate, _v1(fb, layout, RAW))
+    if idle:
+        command, last_imu = _v2(fb, layout, COMMAND), _v1(fb, layout, LAST_IMU)
+        for n in range(batch):
+            for j in range(4):
+                command[n, j] = 0.0
+            if ib[1]:
+                last_imu[n] = seen_ns
+                steered[n] = False
+        return 0, 0, 0, 0.0
     e, de, a = _v2(fb, layout, E), _v2(fb, layout, DE), _v2(fb, layout, A)
     _errors(euler, euler_rate, altitude, climb_rate, reference, e, de)
     law = ib[3]
@@ -193,13 +204,14 @@ class SampleStep:
         return ctrl is self.ctrl and ctrl.law is self.law
 
     def __call__(self, q: np.ndarray, w: np.ndarray, f: np.ndarray, reference: np.ndarray,
-                 seen_ns: float) -> tuple[int, int]:
+                 seen_ns: float, idle: bool = False) -> tuple[int, int]:
         """One sample of every vehicle; (invalid, stuck) from the gate. Both 0: the commands are in the
         controller's ``speeds`` and the runtime's ``command``, the tilts in :attr:`tilt` (the largest in
-        :attr:`max_tilt`), the number of saturated vehicles in :attr:`saturated`."""
+        :attr:`max_tilt`), the number of saturated vehicles in :attr:`saturated`. ``idle``: the estimate only,
+        the commands zero (:func:`fly_sample`)."""
         prime, d_prime = self.primes()
         return self.took(*fly_sample(q, w, f, reference, float(seen_ns), self.arena.buffer, self.arena.layout,
-                                      self.ints, self.bools, prime, d_prime))
+                                     self.ints, self.bools, prime, d_prime, idle), idle)
 
     def primes(self) -> tuple[bool, bool]:
         """``prime`` and ``d_prime`` of :func:`fly_sample`: whether the attitude's and the PID's derivative
@@ -207,14 +219,14 @@ class SampleStep:
         af, d = self.filters[0], self.derivative
         return af is not None and not af.primed, d is not None and not d.primed
 
-    def took(self, invalid: int, stuck: int, saturated: int, max_tilt: float) -> tuple[int, int]:
-        """What :func:`fly_sample` returned, kept (the filters primed once a sample went through); (invalid,
-        stuck)."""
+    def took(self, invalid: int, stuck: int, saturated: int, max_tilt: float, idle: bool) -> tuple[int, int]:
+        """What :func:`fly_sample` returned (``idle`` as it was called), kept: the filters that a sample went
+        through primed; (invalid, stuck)."""
         self.saturated, self.max_tilt = saturated, max_tilt
         if not (invalid or stuck):
             af, rf = self.filters
             if af is not None:
                 af.primed = rf.primed = True
-            if self.derivative is not None:
+            if self.derivative is not None and not idle:
                 self.derivative.primed = True
         return invalid, stuck

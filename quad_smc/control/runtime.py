@@ -129,6 +129,7 @@ class ControllerRuntime:
         self._repeats = np.zeros(batch, dtype=np.int64)
         self._accepted = np.zeros(batch, dtype=np.bool_)
         self._steered = np.zeros(batch, dtype=np.bool_)
+        self._no_reference = np.zeros((batch, 4))      # the setpoint an idle fused sample is given (unread)
         self._q_unit = np.zeros((batch, 4))
         self._silence_suspected = np.zeros(batch, dtype=bool)
         self.setpoint_lost_at = np.full(batch, np.nan)  # when each began to hold for want of setpoints [s]
@@ -364,25 +365,37 @@ class ControllerRuntime:
         """
         return self._imu_done(t, seen_ns, self._imu(t, seen_ns, q, w, f))
 
-    def steady_step(self, t: float, seen_ns: float) -> SampleStep | None:
+    def fused_sample(self, t: float, seen_ns: float) -> tuple[SampleStep, np.ndarray, bool] | None:
         """For a node that runs the fused sample itself (decoding the IMU into it): the sample stamped ``t``
-        counted, and the :class:`SampleStep` to run when the sample is steady (:meth:`_steady`), else None (then
-        :meth:`imu` takes it). After running it, :meth:`steady_done` with the gate's verdicts: the two are
-        what :meth:`imu` does for a steady sample."""
+        counted, and what to run it with when it needs no supervisor between its stages: (the
+        :class:`SampleStep`, the setpoint, ``idle``) for a steady sample (:meth:`_steady`) or, ``idle`` true, one
+        with no vehicle's motors turning (:meth:`_idle`); else None (then :meth:`imu` takes it). After running
+        it, :meth:`fused_done` with the gate's verdicts: the two are what :meth:`imu` does for such a sample."""
         self._count_period(t)
-        if not self.supervised or not self._steady(seen_ns):
+        if not self.supervised:
             return None
-        return self._sample_step()
+        if self._steady(seen_ns):
+            self._fused_idle = False
+            return self._sample_step(), self.reference, False
+        if self._idle():
+            self._fused_idle = True
+            return self._sample_step(), self._no_reference, True
+        return None
 
-    def steady_done(self, t: float, seen_ns: float, invalid: int, stuck: int, w: np.ndarray,
-                    f: np.ndarray) -> np.ndarray:
-        """:meth:`imu` after the step of :meth:`steady_step` ran on a sample (its rates ``w`` and force ``f``:
+    _fused_idle = False
+
+    def fused_done(self, t: float, seen_ns: float, invalid: int, stuck: int, w: np.ndarray,
+                   f: np.ndarray) -> np.ndarray:
+        """:meth:`imu` after the step of :meth:`fused_sample` ran on a sample (its rates ``w`` and force ``f``:
         C-contiguous float) with the gate's verdicts ``invalid``, ``stuck``: the rotor speeds (N, 4) to
         command."""
-        if not (invalid or stuck):
+        if invalid or stuck:
+            return self._imu_done(t, seen_ns, self._gate_rejected(t, seen_ns, invalid, stuck, w, f))
+        if self._fused_idle:
+            self.last_sample_t = t
+        else:
             self._steady_after(t, seen_ns)
-            return self._imu_done(t, seen_ns, self.command)
-        return self._imu_done(t, seen_ns, self._gate_rejected(t, seen_ns, invalid, stuck, w, f))
+        return self._imu_done(t, seen_ns, self.command)
 
     def _imu_done(self, t: float, seen_ns: float, command: np.ndarray) -> np.ndarray:
         """After a sample: the scheduled commands that fall due, the trace."""
@@ -421,6 +434,13 @@ class ControllerRuntime:
             invalid, stuck = step(q, w, f, self.reference, seen_ns)
             if not (invalid or stuck):
                 self._steady_after(t, seen_ns)
+                return self.command
+            return self._gate_rejected(t, seen_ns, invalid, stuck, w, f)
+        if self._idle():
+            # No vehicle's motors turn: the gate and the estimate in one call, the commands zero.
+            invalid, stuck = step(q, w, f, self._no_reference, seen_ns, idle=True)
+            if not (invalid or stuck):
+                self.last_sample_t = t
                 return self.command
             return self._gate_rejected(t, seen_ns, invalid, stuck, w, f)
         return self._by_vehicle(t, seen_ns, self._accept(q, w, f), w, f)
@@ -469,6 +489,14 @@ class ControllerRuntime:
                 return False
             since = echo if echo == echo else armed_at
             if since is not None and (seen_ns - since) / 1e9 > timeout:
+                return False
+        return True
+
+    def _idle(self) -> bool:
+        """No vehicle's motors turn (each disarmed, stopped or landed): a sample only gates and estimates (what
+        :meth:`_steer` and :meth:`_land` do then), and commands zero."""
+        for sup in self.supervisors:
+            if sup.mode in FLYING:
                 return False
         return True
 

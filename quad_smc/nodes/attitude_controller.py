@@ -37,7 +37,7 @@ from ..ros.node import SchemaParameters, descriptor, run_node
 from ..ros.pacing import without_other_end
 from ..ros.qos import COMMAND_QOS, LATCHED_QOS, SENSOR_QOS
 from ..ros.realtime import RealTimeHold
-from ..ros.steady_wire import SteadyWire
+from ..ros.fused_wire import FusedWire
 from ..ros.timers import ClockTimer, NodeTime
 from ..rotors.identification import load_rotor_model
 from ..stack.parameters import (CONTROLLER_NODE_SCHEMA as NODE_SCHEMA, CONTROLLER_SCHEMA as SCHEMA,
@@ -91,7 +91,7 @@ class AttitudeController(Node):
         self.imu_arrived_at: float | None = None     # wall (monotonic) time of the last IMU sample
         self.imu_interval = 0.0                      # wall time between the last two IMU samples [s]
         self.command_wire = codecs(p["cdr_codec"])["joint_state"](ROTOR_NAMES)
-        self._steady_wire = SteadyWire.of(self.command_wire, self.runtime)  # None: the samples stage by stage
+        self._fused_wire = FusedWire.of(self.command_wire, self.runtime)   # None: the samples stage by stage
         self.command_pub = self.create_publisher(JointState, "command/motor_speed", COMMAND_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.mode_pub = self.create_publisher(String, "mode", LATCHED_QOS)
@@ -142,8 +142,8 @@ class AttitudeController(Node):
         """One IMU sample (CDR bytes or a message: cdr_codec, ros.cdr_codecs) in, one command out, stamped like it."""
         arrived, last = time.monotonic(), self.imu_arrived_at
         self.imu_interval, self.imu_arrived_at = self.imu_interval if last is None else arrived - last, arrived
-        # Little-endian bytes of a steady sample: decoded, flown and answered in one call (ros/steady_wire.py).
-        stamp = SteadyWire.stamp(raw) if self._steady_wire is not None else None
+        # Little-endian bytes of a steady or idle sample: decoded, flown, answered in one call (ros/fused_wire.py).
+        stamp = FusedWire.stamp(raw) if self._fused_wire is not None else None
         sec, nanosec = stamp or decode_imu_into(raw, self._imu)
         t_ns = sec * 1_000_000_000 + nanosec         # seconds as offline: integer ns / 1e9
         if self._graph_missing and self._graph_incomplete():
@@ -151,16 +151,16 @@ class AttitudeController(Node):
         if t_ns != self._last_imu_ns:                # a sample sent again (a lockstep start): answered again,
             self._last_imu_ns = t_ns                 # not taken twice
             rt, t, seen = self.runtime, t_ns / 1e9, self._seen_at(t_ns)
-            step = rt.steady_step(t, seen) if stamp else None
-            verdicts = self._steady_wire(step, raw, self._imu, rt.reference, seen) if step else None
+            fused = rt.fused_sample(t, seen) if stamp else None
+            verdicts = self._fused_wire(*fused, raw, self._imu, seen) if fused else None
             if verdicts is None:
                 if stamp:
                     decode_imu_into(raw, self._imu)
                 rt.imu(t, seen, *self._sample)
             else:
-                rt.steady_done(t, seen, *verdicts, *self._sample[1:])
+                rt.fused_done(t, seen, *verdicts, *self._sample[1:])
                 if verdicts == (0, 0) and rt.mode == self._mode_sent and not rt.events:
-                    self.command_pub.publish(self._steady_wire.command())     # the law's, as computed
+                    self.command_pub.publish(self._fused_wire.command())      # as computed
                     return
         self._publish_command(sec, nanosec)
 
