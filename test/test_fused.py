@@ -25,12 +25,13 @@ def flown(law: str, batch: int, filtered: bool, fused: bool, samples: int = 600)
     with the fused sample (``fused``) or with every sample stage by stage; what the runtime holds after it."""
     params = {**PARAMS, "controller": law, "filter.enabled": filtered, "imu_stuck_samples": 3}
     rt = ControllerRuntime(VEHICLE, params, 500.0, batch=batch)
-    idle = []
+    idle, descending = [], []
     if not fused:
-        rt._steady, rt._idle = (lambda seen_ns: False), (lambda: False)
+        rt._steady, rt._idle, rt._descending = (lambda seen_ns: False), (lambda: False), (lambda: False)
     else:
-        is_idle = rt._idle
+        is_idle, is_descending = rt._idle, rt._descending
         rt._idle = lambda: idle.append(is_idle()) or idle[-1]
+        rt._descending = lambda: descending.append(is_descending()) or descending[-1]
     rng = np.random.default_rng(7)
     rt.arm(0)
     commands, stuck = [], np.array([[1.0, 0.0, 0.0, 0.0]] * batch)
@@ -49,6 +50,8 @@ def flown(law: str, batch: int, filtered: bool, fused: bool, samples: int = 600)
             w[i % batch, 1] = math.nan                    # one vehicle's sample invalid
         if 200 <= i < 206 or 520 <= i < 526:             # the same sample again: stuck after three
             q, w, f = stuck, np.zeros((batch, 3)), np.array([[0.0, 0.0, 9.81]] * batch)
+        if i == 380:
+            rt.land()                                     # the supervisors' descent
         if i == 480:
             rt.stop("stopped", list(range(batch)))        # the motors off: idle samples from here on
         rt.imu(t_ns / 1e9, t_ns, q, w, f)
@@ -59,7 +62,7 @@ def flown(law: str, batch: int, filtered: bool, fused: bool, samples: int = 600)
             "saturated": ctrl.saturated, "rejected": dict(rt.rejected), "counts": (rt.command_count,
                                                                                   rt.saturated_count),
             "M": getattr(ctrl.law, "M", None), "mode": [s.mode for s in rt.supervisors], "last_imu": rt.last_imu, **(
-                {"idle_samples": sum(idle)} if fused else {})}
+                {"idle_samples": sum(idle), "descending_samples": sum(descending)} if fused else {})}
 
 
 @pytest.mark.parametrize("law", ["pid", "smc", "adaptive_smc", "smc_oc"])
@@ -67,6 +70,7 @@ def flown(law: str, batch: int, filtered: bool, fused: bool, samples: int = 600)
 def test_the_fused_sample_computes_what_the_stages_compute_bit_for_bit(law, batch, filtered):
     fused, stages = flown(law, batch, filtered, True), flown(law, batch, filtered, False)
     assert fused["mode"] == ["emergency_stop"] * batch and fused["idle_samples"] > 100
+    assert fused["descending_samples"] > 90
     assert fused["rejected"]["imu"] > 2 and fused["rejected"]["imu_stuck"] > 2       # armed and idle both
     for key, value in stages.items():
         if isinstance(value, np.ndarray):

@@ -21,6 +21,9 @@ from .laws import PID, AdaptiveSlidingMode, _adapt, _integrate, _sliding
 from .safety import imu_gate
 
 PID_LAW, SMC_LAW, ADAPTIVE_LAW, OFFSET_LAW = 0, 1, 2, 3
+# What fly_sample runs: all of it; the estimate with the commands zero (no motor turns); the estimate only;
+# the law only (on the estimate the call before made, with a setpoint computed in between: a descent's).
+WHOLE, IDLE, ESTIMATE, LAW = 0, 1, 2, 3
 
 # The arena's float arrays, in slot order: (owner, attribute) of each, read where it lives.
 # 2-D float slots
@@ -48,7 +51,7 @@ def _v1(buf, layout, k):
 
 
 @njit(cache=True)
-def fly_sample(q, w, f, reference, seen_ns, fb, layout, ib, bb, prime, d_prime, idle):
+def fly_sample(q, w, f, reference, seen_ns, fb, layout, ib, bb, prime, d_prime, stage):
     """One IMU sample (q, w, f: (N, 4), (N, 3), (N, 3)) and the setpoint (N, 4) through the arena's state.
 
     Gated (``ib[1]``): the IMU gate first (:func:`.safety.imu_gate`); when it rejects any vehicle's
@@ -57,28 +60,32 @@ def fly_sample(q, w, f, reference, seen_ns, fb, layout, ib, bb, prime, d_prime, 
     the allocation with its saturation, and each vehicle's tilt ``max(|roll|, |pitch|)`` [rad] into the
     TILT slot for the supervisor; then the speeds into the runtime's command and, supervised, as its
     steering does for vehicles that all fly, ``seen_ns`` into its last_imu and every vehicle steered.
-    ``prime``, ``d_prime``: the attitude and the PID's derivative filters start on this sample. ``idle``: no
-    vehicle's motors turn; after the estimator only the commands (zero) and, supervised, the steering's
-    bookkeeping of vehicles that do not fly (``seen_ns`` into last_imu, none steered). Returns
-    (invalid, stuck, saturated vehicles, largest tilt [rad]).
+    ``prime``, ``d_prime``: the attitude and the PID's derivative filters start on this sample. ``stage``
+    WHOLE runs all of it; IDLE (no vehicle's motors turn) after the estimator only the commands (zero) and,
+    supervised, the steering's bookkeeping of vehicles that do not fly (``seen_ns`` into last_imu, none
+    steered); ESTIMATE the gate and the estimator alone; LAW all after the estimator (which the ESTIMATE call
+    before ran). Returns (invalid, stuck, saturated vehicles, largest tilt [rad]).
     """
     batch = q.shape[0]
     repeats, accepted, saturated, steered = ib[5:5 + batch], bb[:batch], bb[batch:2 * batch], bb[2 * batch:]
     sc = _v1(fb, layout, SCALARS)
     euler, rates, euler_rate = _v2(fb, layout, EULER), _v2(fb, layout, RATES), _v2(fb, layout, EULER_RATE)
     altitude, climb_rate = _v1(fb, layout, ALTITUDE), _v1(fb, layout, CLIMB_RATE)
-    attitude = q
-    if ib[1]:
-        q_unit = _v2(fb, layout, Q_UNIT)
-        invalid, stuck = imu_gate(q, w, f, _v2(fb, layout, PREVIOUS), repeats, ib[4], accepted, q_unit)
-        if invalid + stuck:
-            return invalid, stuck, 0, 0.0
-        attitude = q_unit
-    _imu_update(attitude, w, f, ib[2] != 0, prime, _v1(fb, layout, COEFFS), _v2(fb, layout, AZ1),
-                _v2(fb, layout, AZ2), _v2(fb, layout, RZ1), _v2(fb, layout, RZ2), _v1(fb, layout, YAW_RAW),
-                _v1(fb, layout, YAW_UNWRAPPED), sc[0], sc[1], euler, rates, euler_rate, _v1(fb, layout, COS_TILT),
-                altitude, climb_rate, _v1(fb, layout, RAW))
-    if idle:
+    if stage != LAW:
+        attitude = q
+        if ib[1]:
+            q_unit = _v2(fb, layout, Q_UNIT)
+            invalid, stuck = imu_gate(q, w, f, _v2(fb, layout, PREVIOUS), repeats, ib[4], accepted, q_unit)
+            if invalid + stuck:
+                return invalid, stuck, 0, 0.0
+            attitude = q_unit
+        _imu_update(attitude, w, f, ib[2] != 0, prime, _v1(fb, layout, COEFFS), _v2(fb, layout, AZ1),
+                    _v2(fb, layout, AZ2), _v2(fb, layout, RZ1), _v2(fb, layout, RZ2), _v1(fb, layout, YAW_RAW),
+                    _v1(fb, layout, YAW_UNWRAPPED), sc[0], sc[1], euler, rates, euler_rate,
+                    _v1(fb, layout, COS_TILT), altitude, climb_rate, _v1(fb, layout, RAW))
+    if stage == ESTIMATE:
+        return 0, 0, 0, 0.0
+    if stage == IDLE:
         command, last_imu = _v2(fb, layout, COMMAND), _v1(fb, layout, LAST_IMU)
         for n in range(batch):
             for j in range(4):
@@ -204,14 +211,14 @@ class SampleStep:
         return ctrl is self.ctrl and ctrl.law is self.law
 
     def __call__(self, q: np.ndarray, w: np.ndarray, f: np.ndarray, reference: np.ndarray,
-                 seen_ns: float, idle: bool = False) -> tuple[int, int]:
+                 seen_ns: float, stage: int = WHOLE) -> tuple[int, int]:
         """One sample of every vehicle; (invalid, stuck) from the gate. Both 0: the commands are in the
         controller's ``speeds`` and the runtime's ``command``, the tilts in :attr:`tilt` (the largest in
-        :attr:`max_tilt`), the number of saturated vehicles in :attr:`saturated`. ``idle``: the estimate only,
-        the commands zero (:func:`fly_sample`)."""
+        :attr:`max_tilt`), the number of saturated vehicles in :attr:`saturated`. ``stage``: what of it runs
+        (:func:`fly_sample`)."""
         prime, d_prime = self.primes()
         return self.took(*fly_sample(q, w, f, reference, float(seen_ns), self.arena.buffer, self.arena.layout,
-                                     self.ints, self.bools, prime, d_prime, idle), idle)
+                                     self.ints, self.bools, prime, d_prime, stage), stage)
 
     def primes(self) -> tuple[bool, bool]:
         """``prime`` and ``d_prime`` of :func:`fly_sample`: whether the attitude's and the PID's derivative
@@ -219,14 +226,14 @@ class SampleStep:
         af, d = self.filters[0], self.derivative
         return af is not None and not af.primed, d is not None and not d.primed
 
-    def took(self, invalid: int, stuck: int, saturated: int, max_tilt: float, idle: bool) -> tuple[int, int]:
-        """What :func:`fly_sample` returned (``idle`` as it was called), kept: the filters that a sample went
+    def took(self, invalid: int, stuck: int, saturated: int, max_tilt: float, stage: int) -> tuple[int, int]:
+        """What :func:`fly_sample` returned (``stage`` as it was called), kept: the filters that a sample went
         through primed; (invalid, stuck)."""
         self.saturated, self.max_tilt = saturated, max_tilt
         if not (invalid or stuck):
             af, rf = self.filters
-            if af is not None:
+            if af is not None and stage != LAW:
                 af.primed = rf.primed = True
-            if self.derivative is not None and not idle:
+            if self.derivative is not None and stage in (WHOLE, LAW):
                 self.derivative.primed = True
         return invalid, stuck

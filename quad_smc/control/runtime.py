@@ -32,7 +32,7 @@ from quad_sim.vehicle import RotorSet, Vehicle
 
 from ..rotors.identification import asymmetry_from_integrals
 from .controller import FlightController
-from .fused import SampleStep
+from .fused import ESTIMATE, IDLE, LAW, WHOLE, SampleStep
 from .safety import DESCENDING, MOTORS_TURN, Supervisor, arm_refusal, imu_gate, rate_refusal
 
 FLYING = MOTORS_TURN
@@ -365,21 +365,22 @@ class ControllerRuntime:
         """
         return self._imu_done(t, seen_ns, self._imu(t, seen_ns, q, w, f))
 
-    def fused_sample(self, t: float, seen_ns: float) -> tuple[SampleStep, np.ndarray, bool] | None:
+    def fused_sample(self, t: float, seen_ns: float) -> tuple[SampleStep, np.ndarray, int] | None:
         """For a node that runs the fused sample itself (decoding the IMU into it): the sample stamped ``t``
         counted, and what to run it with when it needs no supervisor between its stages: (the
-        :class:`SampleStep`, the setpoint, ``idle``) for a steady sample (:meth:`_steady`) or, ``idle`` true, one
-        with no vehicle's motors turning (:meth:`_idle`); else None (then :meth:`imu` takes it). After running
-        it, :meth:`fused_done` with the gate's verdicts: the two are what :meth:`imu` does for such a sample."""
+        :class:`SampleStep`, the setpoint, its stage) for a steady sample (:meth:`_steady`, stage WHOLE) or one
+        with no vehicle's motors turning (:meth:`_idle`, stage IDLE); else None (then :meth:`imu` takes it).
+        After running it, :meth:`fused_done` with the gate's verdicts: the two are what :meth:`imu` does for
+        such a sample."""
         self._count_period(t)
         if not self.supervised:
             return None
         if self._steady(seen_ns):
             self._fused_idle = False
-            return self._sample_step(), self.reference, False
+            return self._sample_step(), self.reference, WHOLE
         if self._idle():
             self._fused_idle = True
-            return self._sample_step(), self._no_reference, True
+            return self._sample_step(), self._no_reference, IDLE
         return None
 
     _fused_idle = False
@@ -438,11 +439,22 @@ class ControllerRuntime:
             return self._gate_rejected(t, seen_ns, invalid, stuck, w, f)
         if self._idle():
             # No vehicle's motors turn: the gate and the estimate in one call, the commands zero.
-            invalid, stuck = step(q, w, f, self._no_reference, seen_ns, idle=True)
+            invalid, stuck = step(q, w, f, self._no_reference, seen_ns, IDLE)
             if not (invalid or stuck):
                 self.last_sample_t = t
                 return self.command
             return self._gate_rejected(t, seen_ns, invalid, stuck, w, f)
+        if self._descending():
+            # Every vehicle landing or in failsafe: the estimate, the supervisors' descent on it, the law.
+            invalid, stuck = step(q, w, f, self._no_reference, seen_ns, ESTIMATE)
+            if invalid or stuck:
+                return self._gate_rejected(t, seen_ns, invalid, stuck, w, f)
+            self.last_sample_t = t
+            step(q, w, f, self._reference(), seen_ns, LAW)
+            self.saturated_count += step.saturated
+            self.command_count += self.batch
+            self._land(t, list(range(self.batch)))
+            return self._held()
         return self._by_vehicle(t, seen_ns, self._accept(q, w, f), w, f)
 
     def _gate_rejected(self, t: float, seen_ns: float, invalid: int, stuck: int, w: np.ndarray,
@@ -497,6 +509,14 @@ class ControllerRuntime:
         :meth:`_steer` and :meth:`_land` do then), and commands zero."""
         for sup in self.supervisors:
             if sup.mode in FLYING:
+                return False
+        return True
+
+    def _descending(self) -> bool:
+        """Every vehicle landing or in failsafe: a sample is what :meth:`_steer` and :meth:`_land` do then, the law
+        on the supervisors' descent (which needs the estimate of the sample)."""
+        for sup in self.supervisors:
+            if sup.mode not in DESCENDING:
                 return False
         return True
 

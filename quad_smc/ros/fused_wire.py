@@ -29,7 +29,7 @@ _STAMP = struct.Struct("<iI")
 
 
 @njit(cache=True)
-def _fly_bytes(raw, sample, reference, seen_ns, fb, layout, ib, bb, prime, d_prime, idle, out, stamp_at, speeds_at):
+def _fly_bytes(raw, sample, reference, seen_ns, fb, layout, ib, bb, prime, d_prime, stage, out, stamp_at, speeds_at):
     """One vehicle's IMU bytes ``raw`` decoded into ``sample`` (11,), flown (:func:`fly_sample` on its views);
     unless the gate rejected it, the command and the stamp written into ``out`` (the command's bytes) at
     ``speeds_at`` and ``stamp_at``. Returns (read, invalid, stuck, saturated, max_tilt): read False for bytes
@@ -39,7 +39,7 @@ def _fly_bytes(raw, sample, reference, seen_ns, fb, layout, ib, bb, prime, d_pri
         return False, 0, 0, 0, 0.0
     q, w, f = sample[0:4].reshape((1, 4)), sample[5:8].reshape((1, 3)), sample[8:11].reshape((1, 3))
     invalid, stuck, saturated, max_tilt = fly_sample(q, w, f, reference, seen_ns, fb, layout, ib, bb, prime,
-                                                     d_prime, idle)
+                                                     d_prime, stage)
     if invalid + stuck == 0:
         for i in range(8):                      # the stamp as the sample's bytes have it (little-endian both)
             out[stamp_at + i] = raw[4 + i]
@@ -77,18 +77,18 @@ class FusedWire:
             return _STAMP.unpack_from(raw, 4)
         return None
 
-    def __call__(self, step: SampleStep, reference: np.ndarray, idle: bool, raw: bytes, sample: np.ndarray,
+    def __call__(self, step: SampleStep, reference: np.ndarray, stage: int, raw: bytes, sample: np.ndarray,
                  seen_ns: float) -> tuple[int, int] | None:
-        """``step`` (one vehicle's) with ``reference`` and ``idle`` (what ControllerRuntime.fused_sample gave)
+        """``step`` (one vehicle's) with ``reference`` and ``stage`` (what ControllerRuntime.fused_sample gave)
         on the IMU bytes ``raw``, decoded into ``sample`` (11,: the layout of decode_imu_into); (invalid, stuck)
         from its gate, both 0 with the command in :meth:`command`. None: bytes it does not read, nothing ran."""
         prime, d_prime = step.primes()
         read, invalid, stuck, saturated, max_tilt = _fly_bytes(
             raw, sample, reference, float(seen_ns), step.arena.buffer, step.arena.layout, step.ints, step.bools,
-            prime, d_prime, idle, self.out, self.stamp_at, self.speeds_at)
+            prime, d_prime, stage, self.out, self.stamp_at, self.speeds_at)
         if not read:
             return None
-        return step.took(invalid, stuck, saturated, max_tilt, idle)
+        return step.took(invalid, stuck, saturated, max_tilt, stage)
 
     def warm_up(self, runtime) -> None:
         """Compile (or load from numba's cache) the kernel now, on a throw-away runtime of ``runtime``'s
