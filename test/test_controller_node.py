@@ -159,7 +159,8 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Imu, Range
 from std_srvs.srv import SetBool
 from quad_smc.nodes.attitude_controller import AttitudeController
-from quad_smc.ros.cdr_codecs import CommandReader, warm_up
+from nav_msgs.msg import Odometry
+from quad_smc.ros.cdr_codecs import CommandReader, decode_odometry_into, warm_up
 from quad_smc.ros.messages import ROTOR_NAMES
 
 def kernels():
@@ -169,7 +170,7 @@ def kernels():
 
 rclpy.init(domain_id=%d)
 node = AttitudeController(cli_args=["--ros-args", "--params-file", "%s", "-p", "use_sim_time:=true"])
-warm_up()                                       # what the simulator calls before its first command
+warm_up()                                       # what the simulator and the tracker call first
 ready, reader, row, commands = kernels(), CommandReader(2000.0), np.zeros(4), []
 node.command_pub.publish = commands.append
 for i in range(1, 300):
@@ -185,6 +186,9 @@ for i in range(1, 300):
         node._on_setpoint(serialize_message(setpoint))
     node._on_imu(serialize_message(imu))
     reader(commands[-1], row)
+    odometry = Odometry(child_frame_id="base_link")
+    odometry.header.frame_id = "odom"
+    decode_odometry_into(serialize_message(odometry), np.zeros(14))
     if i == 30:
         assert node._on_arm(SetBool.Request(data=True), SetBool.Response()).success
 late = {k: n - ready.get(k, 0) for k, n in kernels().items() if n > ready.get(k, 0)}
@@ -194,10 +198,11 @@ rclpy.shutdown()
 """
 
 
-def test_the_controller_node_and_the_command_reader_compile_nothing_once_they_are_up():
-    """In a fresh interpreter: once the controller node is up (and the codecs warmed, as the simulator warms
-    them), its samples from the bytes, steady ones in the compiled call, and the simulator's reading of its
-    commands compile nothing and load nothing from numba's cache (a load in flight stalls the stack)."""
+def test_the_controller_node_and_the_decoders_compile_nothing_once_they_are_up():
+    """In a fresh interpreter: once the controller node is up (and the codecs warmed, as the simulator and the
+    tracker warm them), its samples from the bytes, the fused ones in the compiled call, the simulator's
+    reading of its commands and the tracker's of odometry compile nothing and load nothing from numba's
+    cache (a load in flight stalls the stack)."""
     import subprocess
     import sys
     script = _NO_COMPILING_ONCE_UP % (next_domain(), CONFIG / "controllers" / "large.yaml")

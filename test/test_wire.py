@@ -84,6 +84,13 @@ def test_odometry(stamp, frame, child, p, q, v, r, covs):
     for _ in range(2):          # the layout read, then the known one
         assert cdr_codecs.decode_odometry(raw) == (*stamp, p, q, v, r)
     assert deserialize_message(cdr_codecs.OdometryWire(m).pack(*stamp, p, q, v, r), Odometry) == m
+    # Into a sample: through the bytes (the compiled path), a bytearray and the message, the same
+    samples = np.zeros((3, 14))
+    for sample, source in zip(samples, (raw, bytearray(raw), m)):
+        assert cdr_codecs.decode_odometry_into(source, sample) == stamp
+    assert samples[0].tolist() == samples[1].tolist() == samples[2].tolist()
+    assert (samples[0, :3].tolist(), samples[0, 3:7].tolist(), samples[0, 8:11].tolist(),
+            samples[0, 11:].tolist()) == (list(p), list(q), list(v), list(r))
 
 
 @SETTINGS

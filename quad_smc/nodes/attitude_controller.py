@@ -205,7 +205,7 @@ class AttitudeController(Node):
         self._log_events()
 
     def _watch_sensors(self) -> None:
-        now = self._now()
+        now = self._time.now_ns()        # the clock this ClockTimer was run on, not read again
         if self.runtime.watch(now):
             self._publish_command(*divmod(now, 1_000_000_000))   # keep the motors' watchdog fed
         elif self.runtime.mode != self._mode_sent:                # a landing for want of setpoints

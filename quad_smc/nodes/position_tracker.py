@@ -27,7 +27,8 @@ from std_msgs.msg import Header, String
 
 from ..mission.runtime import TrackerRuntime
 from ..mission.tracker import PositionTracker
-from ..ros.cdr_codecs import decode_odometry
+from ..ros.cdr_codecs import decode_odometry_into
+from ..ros.cdr_codecs import warm_up as warm_up_codecs
 from ..ros.diagnostics import log_events, publish_status
 from ..ros.executors import spin_alone
 from ..ros.lockstep import ACK_QOS, input_qos
@@ -64,7 +65,8 @@ class PositionTrackerNode(Node):
         self.runtime = TrackerRuntime(p.values, p["gravity"], start_on_arming=p["start_on_arming"])
         # Before any topic: a node in the graph is one that answers (in lockstep time runs once it listens).
         self._warm_up()
-        self._sample = (np.zeros((1, 3)), np.zeros((1, 4)), np.zeros((1, 3)))   # the odometry sample, reused
+        self._odom = np.zeros(14)       # the odometry sample, reused (decode_odometry_into's layout); its views:
+        self._sample = (self._odom[:3].reshape(1, 3), self._odom[3:7].reshape(1, 4), self._odom[8:11].reshape(1, 3))
         self.setpoint_wire = codecs(p["cdr_codec"])["pose"](p["odom_frame"])
         self.pub = self.create_publisher(PoseStamped, "setpoint", 10)
         self.fence_pub = self.create_publisher(String, "fence", LATCHED_QOS)
@@ -109,6 +111,7 @@ class PositionTrackerNode(Node):
             tracker.update(t, np.zeros((1, 3)), np.array([[1.0, 0.0, 0.0, 0.0]]), np.zeros((1, 3)))
         TrackerRuntime(self.params.values, self.params["gravity"]).odometry(
             0.0, np.zeros((1, 3)), np.array([[1.0, 0.0, 0.0, 0.0]]), np.zeros((1, 3)))
+        warm_up_codecs()
 
     def _retune(self, values: dict) -> None:
         self.runtime.retune(values)
@@ -118,15 +121,14 @@ class PositionTrackerNode(Node):
 
     def _on_odom(self, raw: bytes) -> None:
         """An odometry sample (CDR bytes or a message: cdr_codec, cdr_codecs.py) in, a setpoint out with its stamp."""
-        sec, nanosec, position, orientation, linear, _ = decode_odometry(raw)
+        sec, nanosec = decode_odometry_into(raw, self._odom)
         t_ns = sec * 1_000_000_000 + nanosec
         if t_ns == self._last_odom_ns:         # sent again (the start of a lockstep flight): answered again
             self.pub.publish(self._last_setpoint)
             return
         self._last_odom_ns = t_ns
-        rt, (buf_p, buf_q, buf_v) = self.runtime, self._sample
-        buf_p[0], buf_q[0], buf_v[0] = position, orientation, linear
-        if rt.odometry((sec * 1_000_000_000 + nanosec) / 1e9, buf_p, buf_q, buf_v) is None:
+        rt = self.runtime
+        if rt.odometry(t_ns / 1e9, *self._sample) is None:
             # Refused (not finite, not a unit quaternion): the setpoint held, answering this sample all the
             # same (a lockstep simulator waits for an answer to each).
             self._publish_setpoint(sec, nanosec)

@@ -113,6 +113,7 @@ def decode_imu_into(buf, sample) -> tuple[int, int]:
 def warm_up() -> None:
     """Compile (or load from numba's cache) the compiled decoders, so that the first sample does not wait."""
     decode_imu_into(serialize_message(Imu()), np.zeros(11))
+    decode_odometry_into(serialize_message(Odometry()), np.zeros(14))
     reader, command = CommandReader(1.0), JointStateWire(ROTOR_NAMES).pack(0, 0, (0.0,) * 4)
     for _ in range(2):                  # the layout learned, then read compiled
         reader(command, np.zeros(4))
@@ -316,6 +317,44 @@ def decode_odometry(buf):
         layout = _odometry_layout.keep(buf, lengths, _after_strings(e, "7d288x6d", lengths))
     sec, nanosec, px, py, pz, x, y, z, w, *twist = layout.unpack_from(buf)
     return sec, nanosec, (px, py, pz), (w, x, y, z), tuple(twist[:3]), tuple(twist[3:])
+
+
+def decode_odometry_into(buf, sample) -> tuple[int, int]:
+    """:func:`decode_odometry` into ``sample`` (14,): the position, ``w``, then the orientation in the wire's
+    order (x, y, z, w), the body linear velocity and rates, so that ``sample[:3]`` is the position,
+    ``sample[3:7]`` (w, x, y, z), ``sample[8:11]`` the velocity and ``sample[11:]`` the rates; (sec,
+    nanosec). Little-endian bytes in one compiled call, as the IMU (:func:`decode_imu_into`)."""
+    if type(buf) is bytes:
+        read, sec, nanosec = _odometry_little_endian(buf, sample)
+        if read:
+            return sec, nanosec
+    sec, nanosec, position, (w, x, y, z), velocity, rates = decode_odometry(buf)
+    sample[:] = (*position, w, x, y, z, w, *velocity, *rates)
+    return sec, nanosec
+
+
+@njit(cache=True)
+def _odometry_little_endian(buf, sample):
+    """:func:`decode_odometry_into` of little-endian CDR bytes, the doubles' bytes copied as they are; (False,
+    0, 0) for bytes of another encapsulation, or too short."""
+    size = len(buf)
+    if size < 16 or buf[0] != 0 or buf[1] != 1:
+        return False, np.int64(0), np.int64(0)
+    child = (12 + _uint32(buf, 12) + 3) // 4 * 4          # child_frame_id's count, after the frame [from 4]
+    if size < 4 + child + 4:
+        return False, np.int64(0), np.int64(0)
+    at = 4 + (child + 4 + _uint32(buf, 4 + child) + 7) // 8 * 8     # the pose, after the child frame
+    if size < at + 392:                          # pose (7 doubles), its covariance (36), the twist (6)
+        return False, np.int64(0), np.int64(0)
+    out = sample.view(np.uint8)
+    for i in range(56):                          # the position, the orientation x, y, z, w
+        out[i + 8 if i >= 24 else i] = buf[at + i]
+    for i in range(8):                           # w again, before x
+        out[24 + i] = buf[at + 48 + i]
+    for i in range(48):                          # the twist, after the pose's covariance
+        out[64 + i] = buf[at + 344 + i]
+    sec = _uint32(buf, 4)
+    return True, sec - ((sec >> 31) << 32), _uint32(buf, 8)      # sec is an int32
 
 
 class _LastLayout:
