@@ -25,8 +25,10 @@ from rclpy.duration import Duration
 
 class ClockJumps:
     """The one jump callback of ``node``'s clock that its consumers share (:meth:`of`): each ``/clock``
-    update reads the clock once and calls ``moved(now_ns, delta_ns)`` of every consumer, in the order they
-    were added (as rcl calls its own callbacks); a switch of time source calls ``switched(sim_time)``."""
+    update moves the time kept by rcl's delta and calls ``moved(now_ns, delta_ns)`` of every consumer, in the
+    order they were added (as rcl calls its own callbacks); a switch of time source reads the clock and calls
+    ``switched(sim_time)``. Made and called on the thread that serves the node (the stack's executors are
+    single-threaded), so that no update comes between the first reading and the callback's registration."""
 
     @staticmethod
     def of(node) -> ClockJumps:
@@ -38,7 +40,7 @@ class ClockJumps:
     def __init__(self, node):
         self._node, self._clock = node, node.get_clock()
         self.sim_time = self._clock.ros_time_is_active
-        self.now_ns = self._clock.now().nanoseconds      # the clock's time at the last update
+        self.now_ns = self._clock.now().nanoseconds      # the clock's time at the last update (its jumps kept)
         self._consumers: list[tuple] = []
         self._handle = self._clock.create_jump_callback(
             JumpThreshold(min_forward=Duration(nanoseconds=1), min_backward=Duration(nanoseconds=-1),
@@ -63,14 +65,17 @@ class ClockJumps:
 
     def _on_jump(self, jump) -> None:
         change = jump.clock_change
-        self.now_ns = now = self._clock.now().nanoseconds
         if change in (ClockChange.ROS_TIME_ACTIVATED, ClockChange.ROS_TIME_DEACTIVATED):
+            self.now_ns = self._clock.now().nanoseconds
             self.sim_time = change == ClockChange.ROS_TIME_ACTIVATED
             for _, switched in tuple(self._consumers):
                 if switched is not None:
                     switched(self.sim_time)
             return
-        delta = jump.delta.nanoseconds      # rcl's: the new time less the one before (every change comes)
+        # rcl's delta: the new time less the one before. Every change comes (thresholds of 1 ns both ways), so
+        # the time kept plus it is the clock's time, without reading the clock (an rclpy Time built each time).
+        delta = jump.delta.nanoseconds
+        self.now_ns = now = self.now_ns + delta
         for moved, _ in tuple(self._consumers):
             moved(now, delta)
 
