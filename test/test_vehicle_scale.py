@@ -113,3 +113,30 @@ def test_every_shipped_vehicle_hovers_over_ros(name):
     assert out.returncode == 0 and s["ok"] and s["vehicle"] == name, s
     assert s["waypoints"][0]["reached"]
     assert abs(s["roll_mean_deg"]) <= 0.05 and abs(s["pitch_mean_deg"]) <= 0.05, s
+
+
+def _speeds(stamp: float, speed: float):
+    from sensor_msgs.msg import JointState
+    m = JointState(name=["rotor_1", "rotor_2", "rotor_3", "rotor_4"], velocity=[speed] * 4)
+    m.header.stamp.sec, m.header.stamp.nanosec = int(stamp), int(round((stamp % 1) * 1e9))
+    return m
+
+
+@pytest.mark.unit
+def test_the_watchdog_delay_is_judged_by_the_driver_s_stamps_when_they_are_on_this_clock():
+    """check-driver's watchdog: the motors stop 0.2 s after the last command (at 1000 s). Received 0.1 s late
+    (this process stalled), a driver on this clock is judged by its stamps; one on another clock (stamped
+    5 s off) as received; one that never stops, never; one that stops late, late by both."""
+    from quad_smc.ros.check_driver import watchdog_delay
+    stream = [(1000.0 + k * 0.01, _speeds(1000.0 + k * 0.01, 80.0 if k < 20 else 0.0)) for k in range(1, 60)]
+    stalled = [(r + (0.1 if 15 <= k <= 25 else 0.0), m) for k, (r, m) in enumerate(stream, 1)]
+    delay, as_received, stamped = watchdog_delay(stalled, 1000.0, 1000.0, 80.0)
+    assert stamped and abs(delay - 0.2) < 1e-6 and abs(as_received - 0.3) < 1e-6
+    elsewhere = [(r, _speeds(1005.0 + (r - 1000.0), m.velocity[0])) for r, m in stalled]
+    delay, as_received, stamped = watchdog_delay(elsewhere, 1000.0, 1000.0, 80.0)
+    assert not stamped and delay == as_received and abs(delay - 0.3) < 1e-6
+    spinning = [(r, _speeds(r, 80.0)) for r, _ in stream]
+    assert watchdog_delay(spinning, 1000.0, 1000.0, 80.0) == (float("inf"), float("inf"), False)
+    late = [(r, _speeds(r, 80.0 if r < 1000.6 else 0.0)) for r, _ in stream]
+    delay, _, _ = watchdog_delay(late, 1000.0, 1000.0, 80.0)
+    assert delay > 0.5

@@ -72,13 +72,13 @@ class FleetSimulator(Node):
             link.on_answer = self._on_answer
         self.clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS) if p["publish_clock"] else None
         self.clock_wire = codec["clock"]()
-        self.stamp_offset_ns = 0 if p["publish_clock"] else time.time_ns()
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.separation = SeparationWatch(names, self.fleet.min_separation)
         self.breach = ""                             # the breach in words, once it came
         self._wall_start = time.monotonic()
         for s in sims:
             s.warm_up()
+        self.stamp_offset_ns = 0 if p["publish_clock"] else time.time_ns()     # system time (spin_flight)
         folder = p["timeseries"]
         self.trace_files = [TraceFile(self, s, f"{folder}/{n}_simulator.npz") for n, s in zip(names, sims)] \
             if folder else []

@@ -87,8 +87,6 @@ class Simulator(Node):
         self.odom_pub = self.create_publisher(Odometry, "odom", stream_qos(self.sim.config.odom_rate))
         self.motor_pub = self.create_publisher(JointState, "motor_speeds", stream_qos(self.sim.config.odom_rate))
         self.clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS) if p["publish_clock"] else None
-        # Without /clock the simulator stamps like a hardware driver: system time (ROS time).
-        self.stamp_offset_ns = 0 if p["publish_clock"] else time.time_ns()
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.tf_pub, tf_msg = tf_publishers(self, p["base_frame"], p["odom_frame"], p["sonar_frame"]) \
             if p["publish_tf"] else (None, None)
@@ -102,6 +100,9 @@ class Simulator(Node):
             self.ack_sub = self.create_subscription(Header, "input_ack", self._on_ack, ACK_QOS, raw=p["cdr_codec"])
         self.sim.warm_up()
         warm_up()
+        # Without /clock the simulator stamps like a hardware driver: system time (ROS time; set again when the
+        # flight starts, pacing.spin_flight).
+        self.stamp_offset_ns = 0 if p["publish_clock"] else time.time_ns()
         self.trace_file = TraceFile(self, self.sim, p["timeseries"])
         # In lockstep the simulator busy-waits on each answer: at a real-time priority that would starve
         # every ordinary process (the tracker, a monitor) on a small machine, and pacing needs none.

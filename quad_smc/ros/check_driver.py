@@ -175,6 +175,31 @@ def check_driver(args) -> int:
     return 0 if not failed else 1
 
 
+SAME_CLOCK_S = 0.01       # a driver whose stamps are this close to reception (median) shares this clock
+
+
+def watchdog_delay(received: list, stopped_at: float, last_stamp: float,
+                   idle_speed: float) -> tuple[float, float, bool]:
+    """How long after the last command the rotors were below 10 % of ``idle_speed``: (the delay judged, the
+    delay as received, whether the driver's stamps gave the first) [s]; inf when they never were.
+
+    ``received``: (reception time, JointState) of the motor speeds after the stop, ``stopped_at`` when the last
+    command went out (the same clock), ``last_stamp`` that command's stamp. As received the delay holds this
+    process's own delays too (a host stall of a tenth of a second fails the check); a driver whose stamps are
+    on this clock (median within SAME_CLOCK_S of reception: on this machine, or synchronized) is judged by them,
+    the stamp of its first slow sample less the last command's, when that is the shorter.
+    """
+    low = [(r, m) for r, m in received if max(m.velocity) < 0.1 * idle_speed]
+    if not low:
+        return math.inf, math.inf, False
+    as_received = low[0][0] - stopped_at
+    lags = [r - _stamp(m) for r, m in received]
+    if abs(float(np.median(lags))) >= SAME_CLOCK_S:
+        return as_received, as_received, False
+    by_stamps = _stamp(low[0][1]) - last_stamp
+    return (by_stamps, as_received, True) if by_stamps < as_received else (as_received, as_received, False)
+
+
 def _watchdog(node, executor, ns, got, idle_speed: float, spin_down: float) -> dict:
     from rclpy.qos import QoSProfile
     from sensor_msgs.msg import JointState
@@ -188,17 +213,20 @@ def _watchdog(node, executor, ns, got, idle_speed: float, spin_down: float) -> d
         pub.publish(cmd)
         executor.spin_once(timeout_sec=0.002)
     spun = max((max(m.velocity) for _, m in got["motor_speeds"]), default=0.0)
-    stopped_at = time.time()
+    stopped_at, last_stamp = time.time(), _stamp(cmd)
     got["motor_speeds"].clear()
     end = time.monotonic() + 1.0
     while time.monotonic() < end:
         executor.spin_once(timeout_sec=0.01)
-    low = [r for r, m in got["motor_speeds"] if max(m.velocity) < 0.1 * idle_speed]
-    delay = (low[0] - stopped_at) if low else math.inf
+    delay, as_received, stamped = watchdog_delay(got["motor_speeds"], stopped_at, last_stamp, idle_speed)
     limit = WATCHDOG_S + spin_down
     ok = spun > 0.5 * idle_speed and delay <= limit
-    figure = (f"rotors reached {spun:.0f} rad/s; below 10 % {delay:.3f} s after the last command"
-              if low else f"rotors reached {spun:.0f} rad/s; still spinning 1 s after the last command")
+    lags = [r - _stamp(m) for r, m in got["motor_speeds"]]
+    lag = f"; its stamps {float(np.median(lags)) * 1e3:.1f} ms before reception" if lags else ""
+    how = (f" by the driver's stamps ({as_received:.3f} s as received{lag})" if stamped else
+           f" as received{lag}")
+    figure = (f"rotors reached {spun:.0f} rad/s; below 10 % {delay:.3f} s after the last command{how}"
+              if delay < math.inf else f"rotors reached {spun:.0f} rad/s; still spinning 1 s after the last command")
     return {"check": f"command watchdog: motors stop within {WATCHDOG_S:g} s (+{spin_down:g} s spin-down)",
             "pass": ok, "measured": figure}
 

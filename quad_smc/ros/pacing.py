@@ -174,6 +174,10 @@ def spin_flight(node, executor) -> None:
     lockstep, timeout, command_poll = p["lockstep"], p["lockstep_timeout"], p["command_poll"]
     real_time_factor, spin = p["real_time_factor"], p["real_time_spin"]
     wait_for_subscribers(node, executor)
+    if node.clock_pub is None:
+        # Stamped on the system clock (no /clock, a driver's stamps): simulated time starts now, so the stamps
+        # are the wall time of their samples, not late by the start-up (a warm-up's compiling, the waits).
+        node.stamp_offset_ns = time.time_ns() - node.sim.t_ns
     first = lockstep
     period = node.sim.imu_every * node.sim.dt_ns / 1e9
     wall0 = time.monotonic()
