@@ -373,30 +373,40 @@ class ControllerRuntime:
         After running it, :meth:`fused_done` with the gate's verdicts: the two are what :meth:`imu` does for
         such a sample."""
         self._count_period(t)
-        if not self.supervised:
-            return None
-        if self._steady(seen_ns):
-            self._fused_idle = False
-            return self._sample_step(), self.reference, WHOLE
-        if self._idle():
-            self._fused_idle = True
-            return self._sample_step(), self._no_reference, IDLE
-        return None
-
-    _fused_idle = False
+        fused = self._fused_stage(seen_ns) if self.supervised else None
+        return None if fused is None else (self._sample_step(), *fused)
 
     def fused_done(self, t: float, seen_ns: float, invalid: int, stuck: int, w: np.ndarray,
                    f: np.ndarray) -> np.ndarray:
         """:meth:`imu` after the step of :meth:`fused_sample` ran on a sample (its rates ``w`` and force ``f``:
         C-contiguous float) with the gate's verdicts ``invalid``, ``stuck``: the rotor speeds (N, 4) to
         command."""
+        return self._imu_done(t, seen_ns, self._fused_after(t, seen_ns, invalid, stuck, w, f))
+
+    _fused_idle = False
+
+    def _fused_stage(self, seen_ns: float) -> tuple[np.ndarray, int] | None:
+        """(the setpoint, the stage) of a supervised sample the fused step takes whole: steady (WHOLE) or with no
+        vehicle's motors turning (IDLE); None for any other. Which it was is kept for :meth:`_fused_after`."""
+        if self._steady(seen_ns):
+            self._fused_idle = False
+            return self.reference, WHOLE
+        if self._idle():
+            self._fused_idle = True
+            return self._no_reference, IDLE
+        return None
+
+    def _fused_after(self, t: float, seen_ns: float, invalid: int, stuck: int, w: np.ndarray,
+                     f: np.ndarray) -> np.ndarray:
+        """After the fused step of :meth:`_fused_stage`'s sample, with its gate's verdicts: the steady sample's
+        bookkeeping, or the idle one's, or on vehicle by vehicle when the gate rejected some."""
         if invalid or stuck:
-            return self._imu_done(t, seen_ns, self._gate_rejected(t, seen_ns, invalid, stuck, w, f))
+            return self._gate_rejected(t, seen_ns, invalid, stuck, w, f)
         if self._fused_idle:
             self.last_sample_t = t
         else:
             self._steady_after(t, seen_ns)
-        return self._imu_done(t, seen_ns, self.command)
+        return self.command
 
     def _imu_done(self, t: float, seen_ns: float, command: np.ndarray) -> np.ndarray:
         """After a sample: the scheduled commands that fall due, the trace."""
@@ -430,20 +440,12 @@ class ControllerRuntime:
             step(q, w, f, self._reference(), seen_ns)
             self.last_sample_t = t
             return self.command
-        if self._steady(seen_ns):
-            # Every vehicle armed on the tracker's setpoint, none due a failsafe: gate to mixer in one call.
-            invalid, stuck = step(q, w, f, self.reference, seen_ns)
-            if not (invalid or stuck):
-                self._steady_after(t, seen_ns)
-                return self.command
-            return self._gate_rejected(t, seen_ns, invalid, stuck, w, f)
-        if self._idle():
-            # No vehicle's motors turn: the gate and the estimate in one call, the commands zero.
-            invalid, stuck = step(q, w, f, self._no_reference, seen_ns, IDLE)
-            if not (invalid or stuck):
-                self.last_sample_t = t
-                return self.command
-            return self._gate_rejected(t, seen_ns, invalid, stuck, w, f)
+        fused = self._fused_stage(seen_ns)
+        if fused is not None:
+            # Every vehicle armed on the tracker's setpoint, none due a failsafe: gate to mixer in one call; or no
+            # vehicle's motors turn: the gate and the estimate in one call, the commands zero.
+            reference, stage = fused
+            return self._fused_after(t, seen_ns, *step(q, w, f, reference, seen_ns, stage), w, f)
         if self._descending():
             # Every vehicle landing or in failsafe: the estimate, the supervisors' descent on it, the law.
             invalid, stuck = step(q, w, f, self._no_reference, seen_ns, ESTIMATE)
