@@ -50,6 +50,8 @@ class Geofence:
         params = {**FENCE_DEFAULTS, **(params or {})}
         check_limits(params)
         self.p = {k: params[k] for k in FENCE_KEYS}
+        #: (radius, ceiling [m], enabled) for a compiled check (mission.tracker._tracked)
+        self.limits = np.array([self.p["fence.radius"], self.p["fence.max_altitude"], float(self.p["fence.enabled"])])
 
     def breach(self, position) -> str:
         """Why ``position`` (3,) is outside the fence, or "" (also when the fence is off)."""

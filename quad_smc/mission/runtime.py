@@ -18,28 +18,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from ..control.safety import DESCENDING
 from .geofence import Geofence
 from .operations import ABORTED, ARM_WAIT_S, Operation, Operations
-from .tracker import PositionTracker, return_tracker
-
-
-@njit(cache=True)
-def _unit(position, orientation, velocity, q_unit) -> bool:
-    """Every value finite and every quaternion a unit one (within 1 %): then ``q_unit`` holds them normalised."""
-    for n in range(position.shape[0]):
-        norm = math.sqrt(orientation[n, 0] ** 2 + orientation[n, 1] ** 2 + orientation[n, 2] ** 2
-                         + orientation[n, 3] ** 2)
-        if not abs(norm - 1.0) <= 0.01:
-            return False
-        for j in range(3):
-            if not (math.isfinite(position[n, j]) and math.isfinite(velocity[n, j])):
-                return False
-        for j in range(4):
-            q_unit[n, j] = orientation[n, j] / norm
-    return True
+from .tracker import REFUSED, PositionTracker, _unit, return_tracker
 
 
 class TrackerRuntime(Operations):
@@ -61,6 +44,9 @@ class TrackerRuntime(Operations):
         self.orientation = np.tile([1.0, 0.0, 0.0, 0.0], (batch, 1))    # ... and its attitude (w, x, y, z)
         self._setpoint = np.zeros((batch, 4))
         self._q_unit = np.zeros((batch, 4))
+        self._last_position = np.zeros((batch, 3))       # what last_position is after a fused sample
+        self._no_operation = np.zeros(3)                 # the fused kernel's vehicle 0 position, with no operation
+        self._inside = [""] * batch                      # every vehicle inside the geofence (never changed)
         self.operation: Operation | None = None          # the newest operation (mission.operations)
         self.ground: np.ndarray | None = None            # where the vehicles armed (N, 3) [m]
         self.requests: list[str] = []                    # for the controller, taken by the node: "land"
@@ -145,6 +131,10 @@ class TrackerRuntime(Operations):
         """Odometry of every vehicle (position (N,3), orientation (N,4) w first, body velocity (N,3)) in,
         the setpoints (N, 4) out; None when refused (not finite, not a unit quaternion)."""
         position, velocity = np.asarray(position, dtype=float), np.asarray(velocity, dtype=float)
+        if self.tracker is not None and self.flying and not self.returns:
+            fused = self._fused(t, position, np.asarray(orientation_in, dtype=float), velocity)
+            if fused is not False:
+                return fused
         orientation = self._q_unit
         if not _unit(position, np.asarray(orientation_in, dtype=float), velocity, orientation):
             self.rejected += 1
@@ -183,6 +173,28 @@ class TrackerRuntime(Operations):
             out[n] = trk.update(t, position[n:n + 1], orientation[n:n + 1], velocity[n:n + 1])[0]
             self.position[n], self.orientation[n] = trk.carrot[0], trk.setpoint_orientation[0]
         return out
+
+    def _fused(self, t: float, position: np.ndarray, orientation: np.ndarray, velocity: np.ndarray):
+        """:meth:`odometry` of a running mission flown by the tracker alone (no way back, no takeoff waiting for
+        the arming, no landing) in one compiled call (:func:`.tracker._tracked`): the same numbers in the same
+        order. False when it is not such a sample (then the stages take it)."""
+        op, trk = self.operation, self.tracker
+        if op is not None and (op.waits is not None or op.kind == "land"):
+            return False
+        code, outside = trk.track_into(t, position, orientation, velocity, self._q_unit, self._last_position,
+                                       self._no_operation if op is None else op.position, self.fence.limits,
+                                       self._setpoint, self.position, self.orientation)
+        if code == REFUSED:
+            self.rejected += 1
+            return None
+        self.last_position, self.last_t = self._last_position, t
+        if outside:
+            self.breaches = self.fence.breaches(position)
+        elif self.breaches is not self._inside:
+            self.breaches = self._inside
+        if op is not None and op.running:
+            self._follow_operation(position[0])
+        return self._setpoint
 
     def new_arrivals(self) -> list:
         """Vehicle 0's waypoint arrivals since the last call."""

@@ -137,15 +137,15 @@ def _bounded(x: float) -> float:
 
 @njit(cache=True)
 def _reference(dt, target, position, orientation, velocity_body, gains, carrot, carrot_velocity, setpoint,
-               setpoint_orientation):
+               setpoint_orientation, rotation, euler):
     """Move each carrot towards its target, PD on it -> (roll, pitch, yaw, z) setpoints and their quaternion.
 
-    ``gains`` = speed limit, accel limit, kp, kd, tilt limit [rad], yaw setpoint [rad], gravity.
+    ``gains`` = speed limit, accel limit, kp, kd, tilt limit [rad], yaw setpoint [rad], gravity; ``rotation``
+    (N, 3, 3) and ``euler`` (N, 3): work space.
     """
     speed_limit, accel_limit, kp, kd, limit, yaw_setpoint, gravity = (gains[0], gains[1], gains[2], gains[3],
                                                                       gains[4], gains[5], gains[6])
     n_vehicles = position.shape[0]
-    rotation, euler = np.empty((n_vehicles, 3, 3)), np.empty((n_vehicles, 3))
     quat_to_matrix_into(orientation, rotation)
     quat_to_euler_into(orientation, euler)
     for n in range(n_vehicles):
@@ -174,6 +174,65 @@ def _reference(dt, target, position, orientation, velocity_body, gains, carrot, 
     euler_to_quat_into(setpoint[:, :3], setpoint_orientation)
 
 
+#: What :func:`_tracked` did with a sample: refused it (not finite, not a unit quaternion), flew it, or stopped
+#: after the hold's bookkeeping because a vehicle completed its hold (the caller moves on, then flies it).
+REFUSED, FLOWN, HOLD_COMPLETE = 0, 1, 2
+
+
+@njit(cache=True)
+def _tracked(t, dt, position, orientation, velocity, q_unit, last_position, op_position, fence, points, index, hold,
+             holds, hold_n, recorded, complete, target, gains, carrot, carrot_velocity, setpoint, setpoint_orientation,
+             rotation, euler, reference_position, reference_orientation):
+    """One odometry sample of a running mission in one call: what :meth:`.TrackerRuntime.odometry` does stage by
+    stage with the same kernels in the same order (the unit check into ``q_unit``, ``last_position`` and
+    vehicle 0's ``op_position`` (3,) kept, the hold against the targets ``points[n, index[n]]``, the
+    reference into ``setpoint`` and the reference point and attitude). ``hold`` = (acceptance radius, hold
+    time); ``holds`` (3, N) the holds' start, largest and summed distance; ``fence`` = (radius, ceiling [m],
+    enabled). Returns (REFUSED, FLOWN or HOLD_COMPLETE, whether a vehicle may be outside the fence: then its
+    words come from :meth:`.Geofence.breaches`; clearly inside by a margin, they are "")."""
+    if not _unit(position, orientation, velocity, q_unit):
+        return REFUSED, False
+    n_vehicles = position.shape[0]
+    for n in range(n_vehicles):
+        for j in range(3):
+            last_position[n, j] = position[n, j]
+            target[n, j] = points[n, index[n], j]
+    for j in range(3):
+        op_position[j] = position[0, j]
+    outside = False
+    if fence[2] != 0.0:
+        inner = fence[0] * (1.0 - 1e-9)
+        for n in range(n_vehicles):
+            if not (position[n, 0] ** 2 + position[n, 1] ** 2 < inner * inner and position[n, 2] <= fence[1]):
+                outside = True
+    if _hold(t, position, target, hold[0], hold[1], holds[0], holds[1], holds[2], hold_n, recorded, complete):
+        return HOLD_COMPLETE, outside
+    _reference(dt, target, position, q_unit, velocity, gains, carrot, carrot_velocity, setpoint,
+               setpoint_orientation, rotation, euler)
+    for n in range(n_vehicles):
+        for j in range(3):
+            reference_position[n, j] = carrot[n, j]
+        for j in range(4):
+            reference_orientation[n, j] = setpoint_orientation[n, j]
+    return FLOWN, outside
+
+
+@njit(cache=True)
+def _unit(position, orientation, velocity, q_unit) -> bool:
+    """Every value finite and every quaternion a unit one (within 1 %): then ``q_unit`` holds them normalised."""
+    for n in range(position.shape[0]):
+        norm = math.sqrt(orientation[n, 0] ** 2 + orientation[n, 1] ** 2 + orientation[n, 2] ** 2
+                         + orientation[n, 3] ** 2)
+        if not abs(norm - 1.0) <= 0.01:
+            return False
+        for j in range(3):
+            if not (math.isfinite(position[n, j]) and math.isfinite(velocity[n, j])):
+                return False
+        for j in range(4):
+            q_unit[n, j] = orientation[n, j] / norm
+    return True
+
+
 class PositionTracker:
     """The outer loop of N vehicles: ``update(t, position, orientation, velocity) -> (N, 4)`` roll, pitch,
     yaw, z setpoints; ``setpoint_orientation`` (N, 4) holds the attitude as a quaternion."""
@@ -191,13 +250,15 @@ class PositionTracker:
         self.carrot = start.copy()
         self.carrot_velocity = np.zeros((n, 3))
         self.setpoint_orientation = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
-        self.hold_start = np.full(n, np.nan)          # nan: not within the radius
-        self.hold_max, self.hold_sum = np.zeros(n), np.zeros(n)
+        self.holds = np.zeros((3, n))                 # rows: the views below (one array for the fused kernel)
+        self.hold_start, self.hold_max, self.hold_sum = self.holds
+        self.hold_start[:] = np.nan                   # nan: not within the radius
         self.hold_n = np.zeros(n, dtype=np.int64)
         self.recorded = np.zeros(n, dtype=np.bool_)   # the current target's hold is complete (the last one)
         self._complete = np.zeros(n, dtype=np.bool_)
         self._rows = np.arange(n)
         self._last_t: float | None = None
+        self._target, self._rotation, self._euler = np.zeros((n, 3)), np.zeros((n, 3, 3)), np.zeros((n, 3))
 
     @property
     def p(self) -> dict:
@@ -249,18 +310,52 @@ class PositionTracker:
     def update(self, t: float, position: np.ndarray, orientation: np.ndarray, velocity: np.ndarray) -> np.ndarray:
         """Odometry of every vehicle at time ``t``: position (N, 3) and orientation (N, 4, unit, w first) in
         odom, linear velocity (N, 3) in the body frame. Returns the setpoints (N, 4)."""
-        dt = 0.0 if self._last_t is None else max(t - self._last_t, 0.0)
-        self._last_t = t
+        dt = self.dt(t)
         position, target = np.ascontiguousarray(position, dtype=float), self.target
         if _hold(t, position, target, self.p["acceptance_radius"], self.p["hold_time"], self.hold_start,
                  self.hold_max, self.hold_sum, self.hold_n, self.recorded, self._complete):
             self._advance(np.flatnonzero(self._complete))
-            target = self.target                # the next waypoint's
         setpoint = np.empty((len(position), 4))
-        _reference(dt, target, position, np.ascontiguousarray(orientation, dtype=float),
-                   np.ascontiguousarray(velocity, dtype=float), self._gains, self.carrot, self.carrot_velocity,
-                   setpoint, self.setpoint_orientation)
+        self.reference(dt, position, orientation, velocity, setpoint)
         return setpoint
+
+    def track_into(self, t: float, position: np.ndarray, orientation: np.ndarray, velocity: np.ndarray,
+                   q_unit: np.ndarray, last_position: np.ndarray, op_position: np.ndarray, fence: np.ndarray,
+                   setpoint: np.ndarray, reference_position: np.ndarray, reference_orientation: np.ndarray):
+        """A running mission's odometry sample for :meth:`.TrackerRuntime.odometry`, in one compiled call
+        (:func:`_tracked`, its arguments of these names) unless a vehicle completes its hold: then the move
+        to the next target and the reference stage follow it, as in :meth:`update`. Returns what
+        :func:`_tracked` does; a refused sample leaves the tracker as it was."""
+        last_t = self._last_t
+        dt = self.dt(t)
+        p = self.p
+        code, outside = _tracked(t, dt, position, orientation, velocity, q_unit, last_position, op_position, fence,
+                                 self.mission.points, self.index, (p["acceptance_radius"], p["hold_time"]),
+                                 self.holds, self.hold_n, self.recorded, self._complete, self._target, self._gains,
+                                 self.carrot, self.carrot_velocity, setpoint, self.setpoint_orientation,
+                                 self._rotation, self._euler, reference_position, reference_orientation)
+        if code == REFUSED:
+            self._last_t = last_t
+        elif code == HOLD_COMPLETE:
+            self._advance(np.flatnonzero(self._complete))
+            self.reference(dt, position, q_unit, velocity, setpoint)
+            reference_position[:] = self.carrot
+            reference_orientation[:] = self.setpoint_orientation
+        return code, outside
+
+    def dt(self, t: float) -> float:
+        """The time since the last sample [s] (0 at the first), ``t`` kept as the last."""
+        dt = 0.0 if self._last_t is None else max(t - self._last_t, 0.0)
+        self._last_t = t
+        return dt
+
+    def reference(self, dt: float, position, orientation, velocity, setpoint: np.ndarray) -> None:
+        """The reference stage of :meth:`update` after its hold, towards the current targets, into ``setpoint``
+        (N, 4)."""
+        _reference(dt, self.target, np.ascontiguousarray(position, dtype=float),
+                   np.ascontiguousarray(orientation, dtype=float), np.ascontiguousarray(velocity, dtype=float),
+                   self._gains, self.carrot, self.carrot_velocity, setpoint, self.setpoint_orientation,
+                   self._rotation, self._euler)
 
     def _advance(self, vehicles: np.ndarray) -> None:
         """Vehicles whose hold just completed: report the arrival, move on (the last target is kept)."""

@@ -109,8 +109,10 @@ class PositionTrackerNode(Node):
         tracker = PositionTracker(self.params.values, np.zeros((1, 3)), self.params["gravity"])
         for t in (0.0, 0.01):
             tracker.update(t, np.zeros((1, 3)), np.array([[1.0, 0.0, 0.0, 0.0]]), np.zeros((1, 3)))
-        TrackerRuntime(self.params.values, self.params["gravity"]).odometry(
-            0.0, np.zeros((1, 3)), np.array([[1.0, 0.0, 0.0, 0.0]]), np.zeros((1, 3)))
+        runtime, level = TrackerRuntime(self.params.values, self.params["gravity"]), np.array([[1.0, 0.0, 0.0, 0.0]])
+        runtime.odometry(0.0, np.zeros((1, 3)), level, np.zeros((1, 3)))        # held
+        runtime.start(np.zeros((1, 3)))
+        runtime.odometry(0.01, np.zeros((1, 3)), level, np.zeros((1, 3)))       # a mission's, in one call
         warm_up_codecs()
 
     def _retune(self, values: dict) -> None:
