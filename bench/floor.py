@@ -4,6 +4,7 @@
     python bench/floor.py --without timers  # one part left out: what it costs (repeatable)
     python bench/floor.py --without all     # the IMU and the command alone: dds_roundtrip_rtf_oneprocess's pattern
     python bench/floor.py --rclpy-timers    # the timers as rclpy timers, as the nodes had them before
+    python bench/floor.py --lockstep-inputs # with the stack's lockstep inputs: acknowledged before the IMU
     python bench/floor.py --json
 
 Three nodes on one EventsExecutor, named and namespaced as the stack's, with the stack's publishers,
@@ -20,6 +21,12 @@ subscriptions and timers (``config/simulator.yaml``'s rates, the nodes' QoS from
 
 The timers are the stack's :class:`quad_smc.ros.timers.ClockTimer`; ``--rclpy-timers`` makes them
 rclpy timers on the node clocks, which the EventsExecutor updates on every ``/clock``.
+
+``--lockstep-inputs`` adds what the stack's lockstep does to be a function of its inputs (the simulator's
+``lockstep_inputs``, ``quad_smc.ros.lockstep``): a step's sonar and odometry go out before its IMU sample,
+the controller acknowledges the sonar and the setpoint answering the odometry on ``input_ack``, and the
+IMU sample waits for both. That is a protocol of the stack, not its nodes' work; the default floor
+(``lockstep_floor_rtf_composed``) has no acknowledgements, and what they cost is the difference.
 
 Every callback only reads the stamp it needs. What the stack spends beyond this is its nodes' own
 work; what this spends beyond the bare ping-pong of the IMU and the command (``--without all``,
@@ -42,9 +49,11 @@ _STAMP = struct.Struct("<iI")
 PARTS = ("sonar", "odometry", "motors_tf", "clock", "timers")    # what the stack adds to the ping-pong
 
 
-def run(seconds: float, parts=PARTS, rclpy_timers: bool = False) -> dict:
+def run(seconds: float, parts=PARTS, rclpy_timers: bool = False, lockstep_inputs: bool = False) -> dict:
     """``parts``: which of PARTS to add to the IMU and the command (all: the stack's pattern); ``rclpy_timers``:
-    the timers as rclpy's on the node clocks instead of the stack's ClockTimer."""
+    the timers as rclpy's on the node clocks instead of the stack's ClockTimer; ``lockstep_inputs``: the sonar
+    and the setpoint acknowledged before the IMU sample goes out, as the stack's lockstep has it (needs
+    the sonar and the odometry among ``parts``)."""
     import rclpy
     from geometry_msgs.msg import PoseStamped, TransformStamped
     from nav_msgs.msg import Odometry
@@ -89,10 +98,36 @@ def run(seconds: float, parts=PARTS, rclpy_timers: bool = False) -> dict:
     plant.create_subscription(JointState, "command/motor_speed", on_command, SENSOR_QOS, raw=True)
     after = []                                 # (every n steps, publish(t_ns))
     from tf2_msgs.msg import TFMessage
+    ahead, awaited, acks = after, set(), [0]   # lockstep_inputs: sent before the IMU, (topic, stamp) awaited
+    sonar_taken = setpoint_taken = lambda raw: None     # noqa: E731  (the default floor: nothing done)
+    if lockstep_inputs:
+        if not {"sonar", "odometry"} <= set(parts):
+            raise SystemExit("floor: --lockstep-inputs needs the sonar and the odometry")
+        from std_msgs.msg import Header
+
+        from quad_smc.ros.cdr import Template
+        from quad_smc.ros.cdr_codecs import decode_header
+        from quad_smc.ros.lockstep import ACK_QOS
+        ahead, ack_pub = [], ctl.create_publisher(Header, "input_ack", ACK_QOS)
+        sonar_ack, setpoint_ack = (Template(Header(frame_id=topic), [], stamp="stamp") for topic in
+                                   ("sonar/range", "setpoint"))
+
+        def sonar_taken(raw):                  # the controller's InputAcks.acknowledge
+            ack_pub.publish(sonar_ack.pack(*_STAMP.unpack_from(raw, 4)))
+
+        def setpoint_taken(raw):
+            ack_pub.publish(setpoint_ack.pack(*_STAMP.unpack_from(raw, 4)))
+
+        def acknowledged(raw):                 # the simulator's _on_ack
+            sec, nanosec, topic = decode_header(raw)
+            awaited.discard((topic, sec * 1_000_000_000 + nanosec))
+            acks[0] += 1
+        plant.create_subscription(Header, "input_ack", acknowledged, ACK_QOS, raw=True)
     if "sonar" in parts:
         sonar_pub = plant.create_publisher(Range, "sonar/range", 10)
-        ctl.create_subscription(Range, "sonar/range", lambda raw: None, SENSOR_QOS, raw=True)
-        after.append((every["sonar"], lambda t_ns: sonar_pub.publish(range_wire.pack(*divmod(t_ns, 10**9), 1.0))))
+        ctl.create_subscription(Range, "sonar/range", sonar_taken, SENSOR_QOS, raw=True)
+        ahead.append((every["sonar"], lambda t_ns: sonar_pub.publish(range_wire.pack(*divmod(t_ns, 10**9), 1.0)),
+                      *(("sonar/range",),) * lockstep_inputs))
     if "odometry" in parts:                    # and the tracker's setpoint answering each sample
         setpoint_pub = trk.create_publisher(PoseStamped, "setpoint", 10)
         odom_pub = plant.create_publisher(Odometry, "odom", 10)
@@ -101,9 +136,10 @@ def run(seconds: float, parts=PARTS, rclpy_timers: bool = False) -> dict:
             setpoint_pub.publish(setpoint_wire.pack(*_STAMP.unpack_from(raw, 4), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0, 0.0)))
 
         trk.create_subscription(Odometry, "odom", on_odom, SENSOR_BURST_QOS, raw=True)
-        ctl.create_subscription(PoseStamped, "setpoint", lambda raw: None, 10, raw=True)
-        after.append((every["odom"], lambda t_ns: odom_pub.publish(odom_wire.pack(
-            *divmod(t_ns, 10**9), (0.0,) * 3, (1.0, 0.0, 0.0, 0.0), (0.0,) * 3, (0.0,) * 3))))
+        ctl.create_subscription(PoseStamped, "setpoint", setpoint_taken, 10, raw=True)
+        ahead.append((every["odom"], lambda t_ns: odom_pub.publish(odom_wire.pack(
+            *divmod(t_ns, 10**9), (0.0,) * 3, (1.0, 0.0, 0.0, 0.0), (0.0,) * 3, (0.0,) * 3)),
+            *(("setpoint",),) * lockstep_inputs))
     if "motors_tf" in parts:                   # published, taken by nobody in the stack
         motor_pub = plant.create_publisher(JointState, "motor_speeds", 10)
         tf_pub = plant.create_publisher(TFMessage, "/tf", 100)
@@ -112,7 +148,7 @@ def run(seconds: float, parts=PARTS, rclpy_timers: bool = False) -> dict:
         def motors_tf(t_ns):
             motor_pub.publish(motor_wire.pack(*divmod(t_ns, 10**9), (0.0,) * 4))
             tf_pub.publish(tf_wire.pack(*divmod(t_ns, 10**9), (0.0,) * 3, (1.0, 0.0, 0.0, 0.0)))
-        after.append((every["odom"], motors_tf))
+        ahead.append((every["odom"], motors_tf, *((),) * lockstep_inputs))
     if "clock" in parts:                       # the controller's and the tracker's node clocks take it
         clock_pub = plant.create_publisher(Clock, "/clock", CLOCK_QOS)
         after.append((every["clock"], lambda t_ns: clock_pub.publish(clock_wire.pack(*divmod(t_ns, 10**9)))))
@@ -130,6 +166,13 @@ def run(seconds: float, parts=PARTS, rclpy_timers: bool = False) -> dict:
             steps += 1
             t_ns = steps * period_ns
             sec, nanosec = divmod(t_ns, 1_000_000_000)
+            if ahead is not after:             # the stack's send_inputs, then await_inputs
+                for n, publish, topics in ahead:
+                    if steps % n == 0:
+                        publish(t_ns)
+                        awaited.update((topic, t_ns) for topic in topics)
+                if awaited:
+                    lost += not executor.poll(lambda: not awaited, time.monotonic() + 0.5)
             imu_pub.publish(imu_wire.pack(sec, nanosec, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 9.81)))
             for n, publish in after:
                 if steps % n == 0:
@@ -140,18 +183,24 @@ def run(seconds: float, parts=PARTS, rclpy_timers: bool = False) -> dict:
         executor.shutdown()
         rclpy.try_shutdown()
     return {"rtf": steps * period_ns / 1e9 / elapsed, "us_per_step": elapsed / steps * 1e6, "steps": steps,
-            "lost": lost, "parts": sorted(parts), "rclpy_timers": rclpy_timers}
+            "lost": lost, "parts": sorted(parts), "rclpy_timers": rclpy_timers, "lockstep_inputs": lockstep_inputs,
+            "every": every, "acknowledged": acks[0]}
 
 
-def measure(seconds: float = 10.0) -> dict:
-    """The floor of the composed stack, in a process of its own (``lockstep_floor_rtf_composed``)."""
+def measure(seconds: float = 10.0, lockstep_inputs: bool = False) -> dict:
+    """The floor of the composed stack, in a process of its own (``lockstep_floor_rtf_composed``); with
+    ``lockstep_inputs``, the floor with the stack's acknowledgements (``lockstep_floor_rtf_composed_inputs``)."""
     env = {**os.environ, "ROS_DOMAIN_ID": os.environ.get("ROS_DOMAIN_ID", "79"),
            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    out = subprocess.run([sys.executable, __file__, "--json", "--seconds", str(seconds)], env=env,
+    out = subprocess.run([sys.executable, __file__, "--json", "--seconds", str(seconds),
+                          *["--lockstep-inputs"] * lockstep_inputs], env=env,
                          capture_output=True, text=True, timeout=seconds + 120)
     if out.returncode != 0:
         raise RuntimeError(f"bench/floor.py failed (exit {out.returncode}):\n{out.stderr[-2000:]}")
     r = json.loads(out.stdout.strip().splitlines()[-1])
+    if lockstep_inputs:
+        return {"lockstep_floor_rtf_composed_inputs": r["rtf"], "lockstep_floor_inputs_us_per_step": r["us_per_step"],
+                "lockstep_floor_inputs_lost": r["lost"]}
     return {"lockstep_floor_rtf_composed": r["rtf"], "lockstep_floor_us_per_step": r["us_per_step"],
             "lockstep_floor_lost": r["lost"]}
 
@@ -159,7 +208,8 @@ def measure(seconds: float = 10.0) -> dict:
 def show(r: dict) -> None:
     without = [p for p in PARTS if p not in r["parts"]]
     what = "the stack's topics and timers" + (f" without {', '.join(without)}" if without else "") + (
-        " (rclpy's timers)" if r["rclpy_timers"] and "timers" in r["parts"] else "")
+        " (rclpy's timers)" if r["rclpy_timers"] and "timers" in r["parts"] else "") + (
+        ", its lockstep inputs acknowledged" if r["lockstep_inputs"] else "")
     print(f"{what}, nothing computed: {r['rtf']:.2f} x real time, {r['us_per_step']:.1f} us per 2 ms step "
           f"({r['steps']} steps, {r['lost']} unanswered)")
 
@@ -172,6 +222,10 @@ if __name__ == "__main__":
                                  "pattern of bench/pingpong.py --role oneprocess)")
         parser.add_argument("--rclpy-timers", action="store_true",
                             help="the timers as rclpy timers on the node clocks, not ClockTimer (what they cost)")
+        parser.add_argument("--lockstep-inputs", action="store_true",
+                            help="the sonar and the setpoint acknowledged before each IMU sample, as the stack's "
+                                 "lockstep has them (what that protocol costs)")
     report.main(__doc__, lambda args: run(args.seconds, () if "all" in args.without else
-                                          tuple(p for p in PARTS if p not in args.without), args.rclpy_timers),
+                                          tuple(p for p in PARTS if p not in args.without), args.rclpy_timers,
+                                          args.lockstep_inputs),
                 show, options)

@@ -18,7 +18,10 @@ stack composed in one process (``lockstep_rtf_composed``, with ordinary
 messages instead of the CDR codec ``lockstep_rtf_composed_messages``) against
 the one-process ping-pong on the same executor (``dds_roundtrip_rtf_oneprocess``) and against its
 floor, the stack's own topics, rates, QoS and timers in one process with nothing computed
-(``lockstep_floor_rtf_composed``, ``bench/floor.py``); fleets of 4 and 8 vehicles composed in lockstep
+(``lockstep_floor_rtf_composed``, ``bench/floor.py``), and against that floor with the stack's lockstep
+inputs acknowledged before each IMU sample (``lockstep_floor_rtf_composed_inputs``,
+``lockstep_composed_vs_floor_inputs``: the share of the gap the protocol, not node work, takes); fleets of 4
+and 8 vehicles composed in lockstep
 (``fleet_lockstep_rtf_4``, ``_8``, and a vehicle-step's cost against one vehicle's composed,
 ``fleet_vehicle_step_cost_vs_one_4``, ``_8``); the stack in
 real time at 500 Hz (latency from the IMU sample's stamp, i.e. its place on the
@@ -180,12 +183,14 @@ def measure(quick: bool) -> dict:
     r["lockstep_rtf_composed"] = composed["rtf"]
     r["lockstep_composed_flight_ok"] = composed["ok"]
     r["lockstep_composed_cpu_s"] = composed.get("cpu_s", {})
+    r.update(floor.measure(5.0 if quick else 10.0, lockstep_inputs=True))
     r["lockstep_rtf_composed_messages"] = fly(
         "--mission", "hover", "--duration", seconds, "--domain", "77", "--monitor", "diagnostics", "--processes",
         "one", *MESSAGES)["rtf"]
     r.update(fleet_speed.measure(r["lockstep_rtf_composed"], seconds))
     r["lockstep_composed_vs_roundtrip"] = r["lockstep_rtf_composed"] / r["dds_roundtrip_rtf_oneprocess"]
     r["lockstep_composed_vs_floor"] = r["lockstep_rtf_composed"] / r["lockstep_floor_rtf_composed"]
+    r["lockstep_composed_vs_floor_inputs"] = r["lockstep_rtf_composed"] / r["lockstep_floor_rtf_composed_inputs"]
     r["lockstep_floor_vs_roundtrip"] = r["lockstep_floor_rtf_composed"] / r["dds_roundtrip_rtf_oneprocess"]
     r.update(pingpong.measure_real_time(10.0 if quick else 30.0))
     seconds = "15" if quick else "60"

@@ -39,6 +39,19 @@ def test_the_floor_benchmark_answers_every_sample_of_the_stack_topics():
     assert r["steps"] > 100 and r["lost"] == 0 and len(r["parts"]) == 5, r
 
 
+@pytest.mark.graph
+def test_the_floor_with_the_lockstep_inputs_awaits_an_acknowledgement_of_each():
+    """Every sonar sample and every setpoint answering an odometry sample acknowledged, each before its IMU
+    sample went out (awaited: none lost)."""
+    out = subprocess.run([sys.executable, str(BENCH / "floor.py"), "--seconds", "1", "--json", "--lockstep-inputs"],
+                         capture_output=True, text=True, timeout=120, env=ros_env(next_domain()))
+    assert out.returncode == 0, out.stderr[-3000:]
+    r = json.loads(out.stdout)
+    every = r["every"]
+    assert r["steps"] > 100 and r["lost"] == 0 and r["lockstep_inputs"], r
+    assert r["acknowledged"] == r["steps"] // every["sonar"] + r["steps"] // every["odom"], r
+
+
 @pytest.mark.flight
 def test_the_step_cost_benchmark_times_every_stage_of_a_composed_flight():
     out = subprocess.run([sys.executable, str(BENCH / "step_cost.py"), "--seconds", "8", "--json"],
