@@ -12,8 +12,6 @@ from quad_smc.mission.geofence import FENCE_SCHEMA
 from quad_smc.mission.runtime import TrackerRuntime
 from quad_smc.mission.tracker import FLOWN, HOLD_COMPLETE, REFUSED, TRACKER_SCHEMA, PositionTracker
 
-pytestmark = pytest.mark.unit
-
 PARAMS = {**validate(TRACKER_SCHEMA, {"mission": "waypoints", "hold_time": 0.3, "speed_limit": 2.0,
                                       "accel_limit": 2.0}),
           **validate(FENCE_SCHEMA, {"fence.radius": 2.2})}      # waypoint B (1.5, 1.5) 2.12 m out
@@ -65,6 +63,7 @@ def flown(fused: bool, batch: int = 3, samples: int = 1500, seed: int = 4) -> tu
     return held, codes
 
 
+@pytest.mark.unit
 def test_the_fused_sample_gives_the_stages_numbers_bit_for_bit():
     """Sample by sample the setpoints, the reference point and attitude, the geofence verdicts and what the
     mission keeps are the stages' own, through refusals, holds completed, vehicles outside the fence and on
@@ -84,6 +83,7 @@ def test_the_fused_sample_gives_the_stages_numbers_bit_for_bit():
     assert any(fused["arrivals"]) and fused["operation"][:2] == ("goto", "succeeded")
 
 
+@pytest.mark.unit
 def test_a_refused_sample_leaves_the_tracker_as_it_was():
     """A refused sample between two good ones: the next one's time step runs from the good one before."""
     rt = TrackerRuntime(PARAMS, 9.81)
@@ -125,6 +125,7 @@ print((after - before) / 200, all(same), out is rt._setpoint)
 """
 
 
+@pytest.mark.unit
 def test_a_mission_sample_allocates_only_its_arguments_records_and_writes_the_same_buffers():
     """200 samples of a mission: numba's runtime allocates (its own count, NUMBA_NRT_STATS) only the 23
     records that hand the fused call its arrays, nothing inside it (the reference's rotation and angles are
@@ -134,3 +135,46 @@ def test_a_mission_sample_allocates_only_its_arguments_records_and_writes_the_sa
                          env={**os.environ, "NUMBA_NRT_STATS": "1"})
     assert out.returncode == 0, out.stderr[-3000:]
     assert out.stdout.split() == ["23.0", "True", "True"], out.stdout
+
+
+_NO_COMPILING_ONCE_UP = """
+import sys
+import numpy as np, rclpy
+from nav_msgs.msg import Odometry
+from rclpy.serialization import serialize_message
+from std_msgs.msg import String
+from quad_smc.nodes.position_tracker import PositionTrackerNode
+
+def kernels():
+    return {obj.py_func.__qualname__: len(obj.overloads) for name, mod in list(sys.modules.items())
+            if name.startswith(("quad_smc", "quad_sim")) for obj in list(vars(mod).values())
+            if hasattr(obj, "overloads") and hasattr(obj, "py_func")}
+
+rclpy.init(domain_id=%d)
+node = PositionTrackerNode(cli_args=["--ros-args", "--params-file", "%s", "-p", "mission:=waypoints"])
+node.pub.publish = lambda raw: None
+ready = kernels()
+for i in range(1, 400):
+    if i == 20:
+        node._on_mode(String(data="armed"))
+    odometry = Odometry(child_frame_id="base_link")
+    odometry.header.frame_id = "odom"
+    odometry.header.stamp.sec, odometry.header.stamp.nanosec = divmod(i * 10_000_000, 1_000_000_000)
+    odometry.pose.pose.orientation.w, odometry.pose.pose.position.x = 1.0, 1e-3 * i
+    node._on_odom(serialize_message(odometry))
+late = {k: n - ready.get(k, 0) for k, n in kernels().items() if n > ready.get(k, 0)}
+print(node.tracker is not None, late)
+node.destroy_node()
+rclpy.shutdown()
+"""
+
+
+@pytest.mark.node
+def test_the_tracker_node_compiles_nothing_once_it_is_up():
+    """In a fresh interpreter: once the tracker node is up, its held samples and a mission's (the fused call)
+    compile nothing and load nothing from numba's cache (a load in flight stalls the stack)."""
+    from ros_harness import CONFIG, next_domain
+    out = subprocess.run([sys.executable, "-c", _NO_COMPILING_ONCE_UP % (next_domain(), CONFIG / "tracker.yaml")],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert out.stdout.strip().splitlines()[-1] == "True {}", out.stdout
