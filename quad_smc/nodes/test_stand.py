@@ -24,7 +24,7 @@ from quad_sim.vehicle import load_vehicle
 
 from ..ros.messages import stamp
 from ..ros.node import SchemaParameters, run_node
-from ..ros.pacing import serve_until
+from ..ros.pacing import Running, serve_until
 from ..ros.qos import CLOCK_QOS
 from ..rotors.identification import load_rotor_model
 from ..stack.parameters import EXECUTOR
@@ -70,8 +70,8 @@ class TestStandNode(Node):
         speed_msg, wrench_msg, power_msg, clock_msg = JointState(), WrenchStamped(), BatteryState(), Clock()
         power_msg.voltage, power_msg.present = float(p["test_stand.voltage"]), True
         dt_ns = int(round(p["sample_period"] * 1e9))
-        step, wall0, announced = 0, time.monotonic(), False
-        while self.context.ok():
+        step, wall0, announced, running = 0, time.monotonic(), False, Running(self.context)
+        while running.up:
             t_ns = step * dt_ns
             if self.clock_pub is not None:
                 stamp(t_ns, clock_msg.clock)
@@ -91,7 +91,7 @@ class TestStandNode(Node):
                 announced = True
                 self.get_logger().info("test stand: sweep finished")
             step += 1
-            serve_until(self, executor, wall0 + step * dt_ns / 1e9 / p["real_time_factor"])
+            serve_until(executor, wall0 + step * dt_ns / 1e9 / p["real_time_factor"], running)
 
 
 def main(args=None) -> int:

@@ -153,17 +153,34 @@ def hold_for_the_first_answer(node, executor, timeout: float) -> None:
                                           "has answered the first IMU sample yet (is a controller running?)")
 
 
-def serve_until(node, executor, target: float, spin: float = 0.0) -> None:
+class Running:
+    """Whether ``context`` is up, as ``context.ok()`` would say, read as a flag.
+
+    rclpy's ``Context.ok()`` takes a lock and the C context's guard (2.4 us in-process), and the loops ask on
+    every step and every turn of a busy wait. The flag is cleared by the context's shutdown callback
+    (``Context.on_shutdown``: ``shutdown`` and ``try_shutdown`` run it; at once if it is already down).
+    """
+
+    def __init__(self, context):
+        self.up = True
+        context.on_shutdown(self._down)     # held weakly by the context: the loop holds this object
+
+    def _down(self) -> None:
+        self.up = False
+
+
+def serve_until(executor, target: float, running: Running, spin: float = 0.0) -> None:
     """Serve callbacks until monotonic ``target``, the next sample's place on the wall clock: in the executor
     until ``spin`` s before it, then busy-waiting the rest (``real_time_spin``), so that the sample goes out on
-    time. Already late, it still takes what arrived. The simulator's and the test stand's real-time pacing."""
+    time. Already late, it still takes what arrived. The simulator's and the test stand's real-time pacing,
+    while their context is ``running``."""
     served = False
-    while node.context.ok() and (left := target - time.monotonic()) > spin:
+    while running.up and (left := target - time.monotonic()) > spin:
         executor.spin_once(timeout_sec=left - spin)
         served = True
     if not served:
         executor.spin_once(timeout_sec=0.0)
-    while node.context.ok() and time.monotonic() < target:
+    while running.up and time.monotonic() < target:
         pass
 
 
@@ -178,11 +195,11 @@ def spin_flight(node, executor) -> None:
         # Stamped on the system clock (no /clock, a driver's stamps): simulated time starts now, so the stamps
         # are the wall time of their samples, not late by the start-up (a warm-up's compiling, the waits).
         node.stamp_offset_ns = time.time_ns() - node.sim.t_ns
-    first = lockstep
+    first, running = lockstep, Running(node.context)
     period = node.sim.imu_every * node.sim.dt_ns / 1e9
     wall0 = time.monotonic()
     sim0 = 0.0
-    while node.context.ok():
+    while running.up:
         t_ns = node.sim.t_ns
         if lockstep and (first or node.in_lockstep) and node._outbox is None:
             node.publish_due(ahead=True)
@@ -199,7 +216,7 @@ def spin_flight(node, executor) -> None:
             deadline = time.monotonic() + timeout
             if sent:
                 poll_command(node, executor, time.monotonic() + command_poll)
-            while sent and node.last_command_stamp != node._awaiting and node.context.ok():
+            while sent and node.last_command_stamp != node._awaiting and running.up:
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     node.get_logger().warning(
@@ -224,11 +241,11 @@ def spin_flight(node, executor) -> None:
         if sent:
             if node._answering:
                 poll_command(node, executor, min(time.monotonic() + command_poll, prepare_by))
-            while (node.last_command_stamp != node._awaiting and node.context.ok()
+            while (node.last_command_stamp != node._awaiting and running.up
                    and (left := prepare_by - time.monotonic()) > 0):
                 executor.spin_once(timeout_sec=left)
         node.publish_after()            # once answered: not competing with the controller
         node.integrate()
         node.publish_due(ahead=True)
         node._due_at = target           # the next sample's place on the wall clock
-        serve_until(node, executor, target, spin)
+        serve_until(executor, target, running, spin)
