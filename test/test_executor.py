@@ -203,3 +203,18 @@ def test_a_signal_during_a_callback_stops_the_node_after_it(kind, signame):
     assert out.returncode == 0, out.stdout + out.stderr
     assert out.stdout.strip() == "stopped ['ping']", out.stdout + out.stderr
     assert "Traceback" not in out.stderr and "FATAL" not in out.stderr and "Failed" not in out.stderr, out.stderr
+
+
+@pytest.mark.node
+def test_the_loops_running_flag_follows_its_context_down():
+    """`pacing.Running` says what `Context.ok()` says: up while the context is, down from its shutdown on
+    (try_shutdown and shutdown alike), and down at once when made for a context already shut down."""
+    from quad_smc.ros.pacing import Running
+    for stop in ("try_shutdown", "shutdown"):
+        context = rclpy.Context()
+        rclpy.init(context=context, domain_id=next_domain())
+        running = Running(context)
+        assert running.up and context.ok()
+        getattr(context, stop)()
+        assert not running.up and not context.ok()
+        assert not Running(context).up
