@@ -13,6 +13,17 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
+
+#: Put before a script a test runs in a fresh interpreter: ``kernels()``, how many compiled overloads each numba
+#: kernel of the package's loaded modules has (more after a call: that call compiled, or loaded from the cache).
+KERNELS = """
+import sys
+
+def kernels():
+    return {obj.py_func.__qualname__: len(obj.overloads) for name, mod in list(sys.modules.items())
+            if name.startswith(("quad_smc", "quad_sim")) for obj in list(vars(mod).values())
+            if hasattr(obj, "overloads") and hasattr(obj, "py_func")}
+"""
 # One block of ten domain ids per test process, one id per graph within it, chosen by pid. pytest-xdist's
 # workers (gw0, gw1, ...) take consecutive blocks from their parent's pid, so no two of one run share a domain.
 _WORKER = os.environ.get("PYTEST_XDIST_WORKER", "gw")[2:]

@@ -3,7 +3,7 @@ import os
 
 import pytest
 import rclpy
-from ros_harness import CONFIG, next_domain
+from ros_harness import CONFIG, KERNELS, next_domain
 
 from quad_sim.config import ConfigError
 from quad_smc.nodes.attitude_controller import AttitudeController
@@ -163,11 +163,6 @@ from nav_msgs.msg import Odometry
 from quad_smc.ros.cdr_codecs import CommandReader, decode_odometry_into, warm_up
 from quad_smc.ros.messages import ROTOR_NAMES
 
-def kernels():
-    return {obj.py_func.__qualname__: len(obj.overloads) for name, mod in list(sys.modules.items())
-            if name.startswith(("quad_smc", "quad_sim")) for obj in list(vars(mod).values())
-            if hasattr(obj, "overloads") and hasattr(obj, "py_func")}
-
 rclpy.init(domain_id=%d)
 node = AttitudeController(cli_args=["--ros-args", "--params-file", "%s", "-p", "use_sim_time:=true"])
 warm_up()                                       # what the simulator and the tracker call first
@@ -205,7 +200,7 @@ def test_the_controller_node_and_the_decoders_compile_nothing_once_they_are_up()
     cache (a load in flight stalls the stack)."""
     import subprocess
     import sys
-    script = _NO_COMPILING_ONCE_UP % (next_domain(), CONFIG / "controllers" / "large.yaml")
+    script = KERNELS + _NO_COMPILING_ONCE_UP % (next_domain(), CONFIG / "controllers" / "large.yaml")
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]
     assert out.stdout.strip().splitlines()[-1] == "armed {}", out.stdout

@@ -592,11 +592,6 @@ from quad_smc.control.gains import load_gains
 from quad_smc.stack.parameters import CONTROLLER_NODE_SCHEMA
 from quad_smc.control.safety import SAFETY_SCHEMA
 
-def kernels():
-    return {obj.py_func.__qualname__: len(obj.overloads) for name, mod in list(sys.modules.items())
-            if name.startswith(("quad_smc", "quad_sim")) for obj in list(vars(mod).values())
-            if hasattr(obj, "overloads") and hasattr(obj, "py_func")}
-
 vehicle = load_vehicle("large")
 params = {**validate(CONTROLLER_NODE_SCHEMA, {}), **load_gains("large"), "controller": "%s"}
 ctl = ControllerRuntime(vehicle, params, 500.0)
@@ -637,8 +632,9 @@ def test_no_kernel_compiles_or_loads_once_a_flight_has_begun(law):
     time)."""
     import subprocess
     import sys
-    out = subprocess.run([sys.executable, "-c", _NO_COMPILING_IN_FLIGHT % law], capture_output=True, text=True,
-                         timeout=300)
+    from ros_harness import KERNELS
+    out = subprocess.run([sys.executable, "-c", KERNELS + _NO_COMPILING_IN_FLIGHT % law], capture_output=True,
+                         text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]
     assert out.stdout.strip() == "armed {}", out.stdout
 

@@ -145,11 +145,6 @@ from rclpy.serialization import serialize_message
 from std_msgs.msg import String
 from quad_smc.nodes.position_tracker import PositionTrackerNode
 
-def kernels():
-    return {obj.py_func.__qualname__: len(obj.overloads) for name, mod in list(sys.modules.items())
-            if name.startswith(("quad_smc", "quad_sim")) for obj in list(vars(mod).values())
-            if hasattr(obj, "overloads") and hasattr(obj, "py_func")}
-
 rclpy.init(domain_id=%d)
 node = PositionTrackerNode(cli_args=["--ros-args", "--params-file", "%s", "-p", "mission:=waypoints"])
 node.pub.publish = lambda raw: None
@@ -173,8 +168,8 @@ rclpy.shutdown()
 def test_the_tracker_node_compiles_nothing_once_it_is_up():
     """In a fresh interpreter: once the tracker node is up, its held samples and a mission's (the fused call)
     compile nothing and load nothing from numba's cache (a load in flight stalls the stack)."""
-    from ros_harness import CONFIG, next_domain
-    out = subprocess.run([sys.executable, "-c", _NO_COMPILING_ONCE_UP % (next_domain(), CONFIG / "tracker.yaml")],
-                         capture_output=True, text=True, timeout=300)
+    from ros_harness import CONFIG, KERNELS, next_domain
+    script = KERNELS + _NO_COMPILING_ONCE_UP % (next_domain(), CONFIG / "tracker.yaml")
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]
     assert out.stdout.strip().splitlines()[-1] == "True {}", out.stdout
