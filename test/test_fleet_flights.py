@@ -98,11 +98,13 @@ def test_every_vehicle_has_its_topics_its_frames_on_tf_and_the_fleet_its_closest
     assert {(t.header.frame_id, t.child_frame_id) for t in static} == {("large/base_link", "large/sonar_link"),
                                                                      ("small/base_link", "small/sonar_link")}
     # Each flies the same path from its own start, 3 m apart (the probe may join mid-flight: compared at the
-    # same stamps).
+    # same stamps). On the wall clock each vehicle's samples are late by what its host gives it, so the two
+    # fly apart a little: with both CPUs saturated (a second CI run beside this one) the median was 0.16-0.17 m
+    # off. What is checked is the start each odometry counts from (a shared one gives 0 m), not the tracking.
     x = {name: {(m.header.stamp.sec, m.header.stamp.nanosec): m.pose.pose.position.x for m in samples}
          for name, samples in odom.items()}
     apart = [x["small"][k] - x["large"][k] for k in x["large"].keys() & x["small"].keys()]
-    assert len(apart) > 200 and abs(np.median(apart) - 3.0) < 0.1, np.median(apart)
+    assert len(apart) > 200 and abs(np.median(apart) - 3.0) < 0.5, np.median(apart)
     for name in ("large", "small"):
         assert {m.header.frame_id for m in odom[name]} == {"odom"}
         assert {m.child_frame_id for m in odom[name]} == {f"{name}/base_link"}
