@@ -310,7 +310,7 @@ class PositionTracker:
     def update(self, t: float, position: np.ndarray, orientation: np.ndarray, velocity: np.ndarray) -> np.ndarray:
         """Odometry of every vehicle at time ``t``: position (N, 3) and orientation (N, 4, unit, w first) in
         odom, linear velocity (N, 3) in the body frame. Returns the setpoints (N, 4)."""
-        dt = self.dt(t)
+        dt, self._last_t = self.dt(t), t
         position, target = np.ascontiguousarray(position, dtype=float), self.target
         if _hold(t, position, target, self.p["acceptance_radius"], self.p["hold_time"], self.hold_start,
                  self.hold_max, self.hold_sum, self.hold_n, self.recorded, self._complete):
@@ -326,17 +326,15 @@ class PositionTracker:
         (:func:`_tracked`, its arguments of these names) unless a vehicle completes its hold: then the move
         to the next target and the reference stage follow it, as in :meth:`update`. Returns what
         :func:`_tracked` does; a refused sample leaves the tracker as it was."""
-        last_t = self._last_t
-        dt = self.dt(t)
-        p = self.p
+        dt, p = self.dt(t), self.p
         code, outside = _tracked(t, dt, position, orientation, velocity, q_unit, last_position, op_position, fence,
                                  self.mission.points, self.index, (p["acceptance_radius"], p["hold_time"]),
                                  self.holds, self.hold_n, self.recorded, self._complete, self._target, self._gains,
                                  self.carrot, self.carrot_velocity, setpoint, self.setpoint_orientation,
                                  self._rotation, self._euler, reference_position, reference_orientation)
-        if code == REFUSED:
-            self._last_t = last_t
-        elif code == HOLD_COMPLETE:
+        if code != REFUSED:
+            self._last_t = t
+        if code == HOLD_COMPLETE:
             self._advance(np.flatnonzero(self._complete))
             self.reference(dt, position, q_unit, velocity, setpoint)
             reference_position[:] = self.carrot
@@ -344,10 +342,8 @@ class PositionTracker:
         return code, outside
 
     def dt(self, t: float) -> float:
-        """The time since the last sample [s] (0 at the first), ``t`` kept as the last."""
-        dt = 0.0 if self._last_t is None else max(t - self._last_t, 0.0)
-        self._last_t = t
-        return dt
+        """The time from the last sample taken to ``t`` [s] (0 before the first)."""
+        return 0.0 if self._last_t is None else max(t - self._last_t, 0.0)
 
     def reference(self, dt: float, position, orientation, velocity, setpoint: np.ndarray) -> None:
         """The reference stage of :meth:`update` after its hold, towards the current targets, into ``setpoint``
