@@ -178,6 +178,12 @@ def check_driver(args) -> int:
 SAME_CLOCK_S = 0.01       # a driver whose stamps are this close to reception (median) shares this clock
 
 
+def stamp_lag(received: list) -> float | None:
+    """The median of reception time less stamp [s] over ``received`` ((reception time, message) pairs); None
+    for none."""
+    return float(np.median([r - _stamp(m) for r, m in received])) if received else None
+
+
 def watchdog_delay(received: list, stopped_at: float, last_stamp: float,
                    idle_speed: float) -> tuple[float, float, bool]:
     """How long after the last command the rotors were below 10 % of ``idle_speed``: (the delay judged, the
@@ -193,8 +199,7 @@ def watchdog_delay(received: list, stopped_at: float, last_stamp: float,
     if not low:
         return math.inf, math.inf, False
     as_received = low[0][0] - stopped_at
-    lags = [r - _stamp(m) for r, m in received]
-    if abs(float(np.median(lags))) >= SAME_CLOCK_S:
+    if abs(stamp_lag(received)) >= SAME_CLOCK_S:
         return as_received, as_received, False
     by_stamps = _stamp(low[0][1]) - last_stamp
     return (by_stamps, as_received, True) if by_stamps < as_received else (as_received, as_received, False)
@@ -221,8 +226,8 @@ def _watchdog(node, executor, ns, got, idle_speed: float, spin_down: float) -> d
     delay, as_received, stamped = watchdog_delay(got["motor_speeds"], stopped_at, last_stamp, idle_speed)
     limit = WATCHDOG_S + spin_down
     ok = spun > 0.5 * idle_speed and delay <= limit
-    lags = [r - _stamp(m) for r, m in got["motor_speeds"]]
-    lag = f"; its stamps {float(np.median(lags)) * 1e3:.1f} ms before reception" if lags else ""
+    lag_s = stamp_lag(got["motor_speeds"])
+    lag = f"; its stamps {lag_s * 1e3:.1f} ms before reception" if lag_s is not None else ""
     how = (f" by the driver's stamps ({as_received:.3f} s as received{lag})" if stamped else
            f" as received{lag}")
     figure = (f"rotors reached {spun:.0f} rad/s; below 10 % {delay:.3f} s after the last command{how}"
