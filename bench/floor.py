@@ -99,7 +99,15 @@ def run(seconds: float, parts=PARTS, rclpy_timers: bool = False, lockstep_inputs
     after = []                                 # (every n steps, publish(t_ns))
     from tf2_msgs.msg import TFMessage
     ahead, awaited, acks = after, set(), [0]   # lockstep_inputs: sent before the IMU, (topic, stamp) awaited
-    sonar_taken = setpoint_taken = lambda raw: None     # noqa: E731  (the default floor: nothing done)
+
+    def taken(topic):                          # the controller's InputAcks.acknowledge (the default floor: nothing)
+        if not lockstep_inputs:
+            return lambda raw: None
+        wire = Template(Header(frame_id=topic), [], stamp="stamp")
+        return lambda raw: ack_pub.publish(wire.pack(*_STAMP.unpack_from(raw, 4)))
+
+    def entry(n, publish, *topics):            # what ``ahead`` holds: with lockstep_inputs, the topics awaited too
+        return (n, publish, topics) if lockstep_inputs else (n, publish)
     if lockstep_inputs:
         if not {"sonar", "odometry"} <= set(parts):
             raise SystemExit("floor: --lockstep-inputs needs the sonar and the odometry")
@@ -109,14 +117,6 @@ def run(seconds: float, parts=PARTS, rclpy_timers: bool = False, lockstep_inputs
         from quad_smc.ros.cdr_codecs import decode_header
         from quad_smc.ros.lockstep import ACK_QOS
         ahead, ack_pub = [], ctl.create_publisher(Header, "input_ack", ACK_QOS)
-        sonar_ack, setpoint_ack = (Template(Header(frame_id=topic), [], stamp="stamp") for topic in
-                                   ("sonar/range", "setpoint"))
-
-        def sonar_taken(raw):                  # the controller's InputAcks.acknowledge
-            ack_pub.publish(sonar_ack.pack(*_STAMP.unpack_from(raw, 4)))
-
-        def setpoint_taken(raw):
-            ack_pub.publish(setpoint_ack.pack(*_STAMP.unpack_from(raw, 4)))
 
         def acknowledged(raw):                 # the simulator's _on_ack
             sec, nanosec, topic = decode_header(raw)
@@ -125,9 +125,9 @@ def run(seconds: float, parts=PARTS, rclpy_timers: bool = False, lockstep_inputs
         plant.create_subscription(Header, "input_ack", acknowledged, ACK_QOS, raw=True)
     if "sonar" in parts:
         sonar_pub = plant.create_publisher(Range, "sonar/range", 10)
-        ctl.create_subscription(Range, "sonar/range", sonar_taken, SENSOR_QOS, raw=True)
-        ahead.append((every["sonar"], lambda t_ns: sonar_pub.publish(range_wire.pack(*divmod(t_ns, 10**9), 1.0)),
-                      *(("sonar/range",),) * lockstep_inputs))
+        ctl.create_subscription(Range, "sonar/range", taken("sonar/range"), SENSOR_QOS, raw=True)
+        ahead.append(entry(every["sonar"], lambda t_ns: sonar_pub.publish(range_wire.pack(*divmod(t_ns, 10**9), 1.0)),
+                           "sonar/range"))
     if "odometry" in parts:                    # and the tracker's setpoint answering each sample
         setpoint_pub = trk.create_publisher(PoseStamped, "setpoint", 10)
         odom_pub = plant.create_publisher(Odometry, "odom", 10)
@@ -136,10 +136,9 @@ def run(seconds: float, parts=PARTS, rclpy_timers: bool = False, lockstep_inputs
             setpoint_pub.publish(setpoint_wire.pack(*_STAMP.unpack_from(raw, 4), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0, 0.0)))
 
         trk.create_subscription(Odometry, "odom", on_odom, SENSOR_BURST_QOS, raw=True)
-        ctl.create_subscription(PoseStamped, "setpoint", setpoint_taken, 10, raw=True)
-        ahead.append((every["odom"], lambda t_ns: odom_pub.publish(odom_wire.pack(
-            *divmod(t_ns, 10**9), (0.0,) * 3, (1.0, 0.0, 0.0, 0.0), (0.0,) * 3, (0.0,) * 3)),
-            *(("setpoint",),) * lockstep_inputs))
+        ctl.create_subscription(PoseStamped, "setpoint", taken("setpoint"), 10, raw=True)
+        ahead.append(entry(every["odom"], lambda t_ns: odom_pub.publish(odom_wire.pack(
+            *divmod(t_ns, 10**9), (0.0,) * 3, (1.0, 0.0, 0.0, 0.0), (0.0,) * 3, (0.0,) * 3)), "setpoint"))
     if "motors_tf" in parts:                   # published, taken by nobody in the stack
         motor_pub = plant.create_publisher(JointState, "motor_speeds", 10)
         tf_pub = plant.create_publisher(TFMessage, "/tf", 100)
@@ -148,7 +147,7 @@ def run(seconds: float, parts=PARTS, rclpy_timers: bool = False, lockstep_inputs
         def motors_tf(t_ns):
             motor_pub.publish(motor_wire.pack(*divmod(t_ns, 10**9), (0.0,) * 4))
             tf_pub.publish(tf_wire.pack(*divmod(t_ns, 10**9), (0.0,) * 3, (1.0, 0.0, 0.0, 0.0)))
-        ahead.append((every["odom"], motors_tf, *((),) * lockstep_inputs))
+        ahead.append(entry(every["odom"], motors_tf))
     if "clock" in parts:                       # the controller's and the tracker's node clocks take it
         clock_pub = plant.create_publisher(Clock, "/clock", CLOCK_QOS)
         after.append((every["clock"], lambda t_ns: clock_pub.publish(clock_wire.pack(*divmod(t_ns, 10**9)))))
