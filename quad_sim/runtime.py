@@ -29,7 +29,7 @@ from .fused import IMU, ODOMETRY, SONAR, StepArena, _advance_and_sample, _sample
 from .samples import Sample
 from .sensors import SENSOR_SCHEMA, SensorConfig, Sensors
 from .test_stand import STAND_SCHEMA
-from .vehicle import RotorSet, Vehicle
+from .vehicle import ROTOR_NAMES, RotorSet, Vehicle
 
 PLANT_SCHEMA = (
     Param("vehicle", "str", "large", "vehicle file: shipped name (large, small, micro, heavy) or path"),
@@ -341,7 +341,6 @@ class FleetRuntime:
         return stopped
 
 
-ROTOR_NAMES = ("rotor_1", "rotor_2", "rotor_3", "rotor_4")
 _ROTOR_NAMES = list(ROTOR_NAMES)
 
 

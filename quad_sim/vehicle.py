@@ -18,6 +18,7 @@ from .config import ConfigError, Param, config_path, read_param_file, validate
 
 FRAMES = {"plus": (0.0, 90.0, 180.0, 270.0), "x": (45.0, 135.0, 225.0, 315.0)}
 ROTORS = 4
+ROTOR_NAMES = ("rotor_1", "rotor_2", "rotor_3", "rotor_4")   # the motors' joint names, in rotor order
 
 VEHICLE_SCHEMA = (
     Param("name", "str", None, "short name of the vehicle"),

@@ -252,15 +252,12 @@ class CommandReader:
         if speeds is None:
             return None
         row[0], row[1], row[2], row[3] = speeds
-        if (type(buf) is bytes and buf[:2] == b"\x00\x01" and names in ([], _ROTOR_ORDER) and not position
+        if (type(buf) is bytes and buf[:2] == b"\x00\x01" and tuple(names) in ((), ROTOR_NAMES) and not position
                 and not effort):
             at = self.decode._layout(buf, "<")[1][1][0]      # where the speeds lie (velocity's values)
             self._head = np.frombuffer(buf[12:at], np.uint8).copy()
             self._tail = np.frombuffer(buf[at + 32:], np.uint8).copy()
         return sec * 1_000_000_000 + nanosec
-
-
-_ROTOR_ORDER = list(ROTOR_NAMES)
 
 
 @njit(cache=True)

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-ROTOR_NAMES = ("rotor_1", "rotor_2", "rotor_3", "rotor_4")   # the motors' joint names
+from quad_sim.vehicle import ROTOR_NAMES  # noqa: F401  the motors' joint names, for the nodes
 
 
 def stamp(ns: int, msg=None):
