@@ -13,7 +13,8 @@ BENCH = Path(__file__).resolve().parents[1] / "bench"
 
 @pytest.mark.unit
 @pytest.mark.parametrize("script", ["run", "plant_speed", "closed_loop", "callbacks", "pingpong", "floor",
-                                    "sweep_speed", "step_cost", "touchdown", "ab_rtf", "trace_digest", "fleet_speed"])
+                                    "sweep_speed", "step_cost", "touchdown", "ab_rtf", "trace_digest", "fleet_speed",
+                                    "python_calls"])
 def test_each_benchmark_explains_itself(script):
     out = subprocess.run([sys.executable, str(BENCH / f"{script}.py"), "--help"], capture_output=True, text=True,
                          timeout=120)
@@ -61,6 +62,36 @@ def test_the_step_cost_benchmark_times_every_stage_of_a_composed_flight():
     assert r["steps"] > 3000 and r["rtf"] > 0                  # 8 s after arming at 500 Hz, and the start
     assert {"AttitudeController._on_imu", "Simulator._on_command", "SimRuntime.advance_into"} <= set(r["us_per_step"])
     assert r["us_per_step"]["PublicExecutor.poll"] > r["us_per_step"]["AttitudeController._on_imu"]
+
+
+@pytest.mark.flight
+def test_the_python_call_count_finds_the_stack_running_more_python_than_its_floor():
+    """Counted in steady steps of both (the start-up drops out): some in each, more in the stack, whose nodes
+    compute, than in the floor, whose callbacks only read stamps."""
+    out = subprocess.run([sys.executable, str(BENCH / "python_calls.py"), "--json"],
+                         capture_output=True, text=True, timeout=600, env=ros_env(next_domain()))
+    assert out.returncode == 0, out.stderr[-3000:]
+    r = json.loads(out.stdout)
+    assert 0 < r["floor_python_calls_per_step"] < r["stack_python_calls_per_step"], r
+    assert r["floor_c_calls_per_step"] > 0 and r["stack_c_calls_per_step"] > 0, r
+
+
+@pytest.mark.flight
+def test_the_added_python_calls_run_in_every_other_block_of_one_flight():
+    out = subprocess.run([sys.executable, str(BENCH / "python_calls.py"), "--added", "30", "--seconds", "30",
+                          "--json"], capture_output=True, text=True, timeout=600, env=ros_env(next_domain()))
+    assert out.returncode == 0, out.stderr[-3000:]
+    r = json.loads(out.stdout)
+    # 20 s after the first 10 s at 500 Hz: ten blocks of 1000 steps, half with the calls, less a step a block
+    assert r["steps_with"] >= 4 * 999 and r["steps_without"] >= 4 * 999, r
+    assert r["added_calls_own_us"] > 0 and r["step_us_with_added"] > 0 and r["step_us_without"] > 0, r
+
+
+@pytest.mark.unit
+def test_python_calls_refuses_a_flight_too_short_to_leave_its_start_out():
+    out = subprocess.run([sys.executable, str(BENCH / "python_calls.py"), "--added", "30", "--seconds", "20"],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode != 0 and "--seconds 20: expected at least 30" in out.stderr, out.stderr
 
 
 @pytest.mark.unit
