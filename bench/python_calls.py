@@ -49,13 +49,8 @@ def _stack(seconds: float, mode: str) -> dict:
     """A composed hover of ``seconds`` with the site's ``mode``: what its loop's process wrote."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "calls.json"
-        env = {**os.environ, "QUAD_SMC_PYTHON_CALLS": str(out), "QUAD_SMC_PYTHON_CALLS_MODE": mode,
-               "PYTHONPATH": os.pathsep.join([str(HERE / "python_calls_site"), os.environ.get("PYTHONPATH", "")])}
-        fly = subprocess.run([sys.executable, "-m", "quad_smc.cli", "fly", "--json", "--processes", "one",
-                              "--monitor", "diagnostics", "--duration", str(seconds)], env=env, capture_output=True,
-                             text=True, timeout=900)
-        if fly.returncode != 0 or not out.exists():
-            raise SystemExit(f"python_calls: the flight failed (exit {fly.returncode}):\n{fly.stderr[-2000:]}")
+        report.composed_flight(seconds, HERE / "python_calls_site", {
+            "QUAD_SMC_PYTHON_CALLS": str(out), "QUAD_SMC_PYTHON_CALLS_MODE": mode}, out, "python_calls")
         return json.loads(out.read_text())
 
 

@@ -12,11 +12,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import subprocess
-import sys
 import tempfile
 from pathlib import Path
+
+import report
 
 HERE = Path(__file__).resolve().parent
 
@@ -24,14 +23,8 @@ HERE = Path(__file__).resolve().parent
 def measure(seconds: float) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "cost.json"
-        env = {**os.environ, "QUAD_SMC_STEP_COST": str(out),
-               "PYTHONPATH": os.pathsep.join([str(HERE / "step_cost_site"), os.environ.get("PYTHONPATH", "")])}
-        fly = subprocess.run([sys.executable, "-m", "quad_smc.cli", "fly", "--json", "--processes", "one",
-                              "--monitor", "diagnostics", "--duration", str(seconds)], env=env, capture_output=True,
-                             text=True, timeout=600)
-        if fly.returncode != 0 or not out.exists():
-            raise SystemExit(f"step_cost: the flight failed (exit {fly.returncode}):\n{fly.stderr[-2000:]}")
-        summary = json.loads(fly.stdout.strip().splitlines()[-1])
+        summary = report.composed_flight(seconds, HERE / "step_cost_site", {"QUAD_SMC_STEP_COST": str(out)}, out,
+                                         "step_cost")
         totals = json.loads(out.read_text())
     steps = totals["PublicExecutor.poll"]["calls"]
     per_step = {k: round(v["s"] / steps * 1e6, 1) for k, v in sorted(totals.items(), key=lambda kv: -kv[1]["s"])}
