@@ -17,6 +17,7 @@ around them), and the same loop in this process alone.
 """
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import subprocess
@@ -77,11 +78,11 @@ def count() -> dict:
 
 
 def _alone_us(added: int) -> float:
-    """The added calls' loop in this process alone: us for ``added`` calls, best of five."""
-    space = {}
-    exec(compile("".join(f"def f{i}(holder):\n    return holder.x + {i}\n" for i in range(added)), "added", "exec"),
-         space)
-    functions, holder = [space[f"f{i}"] for i in range(added)], type("Holder", (), {"x": 1})()
+    """The site's added calls in a loop in this process alone: us for ``added`` calls, best of five."""
+    spec = importlib.util.spec_from_file_location("python_calls_site", HERE / "python_calls_site" / "sitecustomize.py")
+    site = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(site)                   # its probe stays off: no QUAD_SMC_PYTHON_CALLS here
+    functions, holder = site.added_functions(added), type("Holder", (), {"x": 1})()
 
     def loop():
         for f in functions:

@@ -7,6 +7,16 @@ import os
 import sys
 import time
 
+
+def added_functions(n: int) -> list:
+    """``n`` distinct one-line Python functions of one argument (distinct code objects, as a step's own are);
+    bench/python_calls.py times the same ones alone."""
+    space = {}
+    exec(compile("".join(f"def f{i}(holder):\n    return holder.x + {i}\n" for i in range(n)), "added_calls",
+                 "exec"), space)
+    return [space[f"f{i}"] for i in range(n)]
+
+
 OUT, MODE = os.environ.get("QUAD_SMC_PYTHON_CALLS"), os.environ.get("QUAD_SMC_PYTHON_CALLS_MODE", "")
 if OUT:
     from quad_smc.nodes import simulator
@@ -15,13 +25,13 @@ if OUT:
     integrate = simulator.Simulator.integrate
 
     if MODE == "count":
-        calls = {"python": 0, "c": 0}
+        found.update(python=0, c=0)
 
         def profile(frame, event, arg):
             if event == "call":
-                calls["python"] += 1
+                found["python"] += 1
             elif event == "c_call":
-                calls["c"] += 1
+                found["c"] += 1
 
         def counted(self):
             found["steps"] += 1
@@ -35,40 +45,33 @@ if OUT:
                 return spin_flight(node, executor)
             finally:
                 sys.setprofile(None)
-                found.update(calls)
         simulator.Simulator.integrate, simulator.spin_flight = counted, profiled
     else:
-        added = int(MODE.partition(":")[2])
         BLOCK, SETTLE = 1000, 5000      # steps a block; steps left out at the start (arming, the climb)
-        source = "".join(f"def f{i}(holder):\n    return holder.x + {i}\n" for i in range(added))
-        space = {}
-        exec(compile(source, "added_calls", "exec"), space)     # distinct code objects, as a step's own are
-        functions = [space[f"f{i}"] for i in range(added)]
+        functions = added_functions(int(MODE.partition(":")[2]))
         holder = type("Holder", (), {"x": 1})()
-        clock = time.perf_counter_ns
-        totals = {"with": [0, 0], "without": [0, 0], "own_ns": 0, "last": None}
+        clock, last = time.perf_counter_ns, [None]
+        found.update({"with": [0, 0], "without": [0, 0], "own_ns": 0})     # [ns, steps] each
 
         def with_added(self):
             now, n = clock(), found["steps"]
             found["steps"] = n + 1
             adding = (n // BLOCK) % 2 == 1
-            if totals["last"] is not None and n > SETTLE and n % BLOCK:     # a step wholly in its block
-                entry = totals["with" if adding else "without"]
-                entry[0] += now - totals["last"]
+            if last[0] is not None and n > SETTLE and n % BLOCK:     # a step wholly in its block
+                entry = found["with" if adding else "without"]
+                entry[0] += now - last[0]
                 entry[1] += 1
-            totals["last"] = now
+            last[0] = now
             if adding:
                 start = clock()
                 for f in functions:
                     f(holder)
-                totals["own_ns"] += clock() - start
+                found["own_ns"] += clock() - start
             return integrate(self)
         simulator.Simulator.integrate = with_added
-        found["totals"] = totals
 
     @atexit.register
     def _write():
         if found["steps"]:                      # the process that ran the simulator's loop
             with open(OUT, "w") as f:
-                json.dump({k: v for k, v in found.items() if k != "totals"} | (
-                    {k: v for k, v in found["totals"].items() if k != "last"} if "totals" in found else {}), f)
+                json.dump(found, f)
